@@ -388,4 +388,5 @@ def det_Ar(params: FalconParams, xyz) -> np.ndarray:
     NaN where the point is unreachable."""
     ik = inverse(params, xyz)
     A, _ = constraint_matrices(params, ik)
-    return np.linalg.det(np.where(ik.reachable[..., None, None], A, np.nan))
+    det = np.linalg.det(np.where(ik.reachable[..., None, None], A, np.eye(3)))
+    return np.where(ik.reachable, det, np.nan)

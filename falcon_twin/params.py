@@ -96,9 +96,13 @@ class FalconParams:
     i_max: float = 2.0  # A per channel, DFRobot 2x2A shield
 
     # --- joint limits (radians; thesis convention, theta2 absolute, rel = theta2 - theta1)
-    theta1_range: tuple[float, float] = (-60 * _DEG, 110 * _DEG)  # actuated crank stops
-    theta2_rel_range: tuple[float, float] = (-170 * _DEG, 170 * _DEG)  # knee, passive
-    theta3_range: tuple[float, float] = (25 * _DEG, 155 * _DEG)  # parallelogram, passive
+    # The Falcon's crank stops bound theta1; the knee cannot fold onto the crank (theta2 - theta1
+    # stays between the stops of its adapter); the rods cannot fold onto the knee arm.
+    # With these ranges the usable workspace of the original preset spans about +-0.1 m in x
+    # and y and 0.04-0.18 m in z (Fig 12b quotes +-0.1 m and 0-0.15 m).
+    theta1_range: tuple[float, float] = (-45 * _DEG, 100 * _DEG)  # actuated crank stops
+    theta2_rel_range: tuple[float, float] = (15 * _DEG, 170 * _DEG)  # knee, passive
+    theta3_range: tuple[float, float] = (30 * _DEG, 150 * _DEG)  # parallelogram, passive
 
     name: str = field(default="custom", compare=False)
 
@@ -311,6 +315,5 @@ PRESETS: dict[str, dict] = {
         "pv0": 0.050,
         "m_a": 0.060,
         "m_b": 0.020,
-        "theta1_range": (-60 * _DEG, 110 * _DEG),
     },
 }
