@@ -1,0 +1,66 @@
+"""Controllers of the Falcon: PID, velocity loop, IGM position loop, haptic force control,
+the safety layer and reference trajectories. They see only the Backend interface
+(:mod:`falcon_twin.backends.base`), so the same objects drive the simulator and the hardware."""
+
+from falcon_twin.control.controller import Controller, PlatformEstimator, RunLog, run
+from falcon_twin.control.drive import back_emf_duty, duty_to_torque, torque_limit, torque_to_duty
+from falcon_twin.control.haptic import HapticController
+from falcon_twin.control.pid import PID
+from falcon_twin.control.position_loop import PositionLoop, gravity_duty
+from falcon_twin.control.safety import (
+    BoxFixture,
+    SafetyConfig,
+    SafetyEvent,
+    SafetyLayer,
+    SphereFixture,
+    check_fixture,
+    default_fixture,
+)
+from falcon_twin.control.trajectory import (
+    Ellipse,
+    Hold,
+    MinimumJerk,
+    Sequence,
+    Trajectory,
+    thesis_ellipse,
+    with_lead_in,
+)
+from falcon_twin.control.velocity_loop import (
+    VelocityEstimator,
+    VelocityLoop,
+    angle_to_counts,
+    counts_to_angle,
+)
+
+__all__ = [
+    "PID",
+    "VelocityEstimator",
+    "VelocityLoop",
+    "counts_to_angle",
+    "angle_to_counts",
+    "PositionLoop",
+    "gravity_duty",
+    "HapticController",
+    "SafetyLayer",
+    "SafetyConfig",
+    "SafetyEvent",
+    "BoxFixture",
+    "SphereFixture",
+    "check_fixture",
+    "default_fixture",
+    "Trajectory",
+    "Hold",
+    "Ellipse",
+    "MinimumJerk",
+    "Sequence",
+    "thesis_ellipse",
+    "with_lead_in",
+    "Controller",
+    "PlatformEstimator",
+    "RunLog",
+    "run",
+    "torque_to_duty",
+    "duty_to_torque",
+    "back_emf_duty",
+    "torque_limit",
+]

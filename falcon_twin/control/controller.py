@@ -1,0 +1,137 @@
+"""What every controller shares, and the loop that runs one on a :class:`Backend`.
+
+A controller turns the :class:`~falcon_twin.backends.base.State` of one control period into a
+:class:`~falcon_twin.backends.base.Command`; it sees nothing but the Backend interface
+(``read``/``write``/``step``), so the same object drives the simulator and the hardware.
+:func:`run` is that loop; it records what a person needs to judge the run.
+"""
+
+from __future__ import annotations
+
+import abc
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from falcon_twin import kinematics
+from falcon_twin.backends.base import Backend, Command, State
+from falcon_twin.params import FalconParams
+
+__all__ = ["Controller", "PlatformEstimator", "RunLog", "run"]
+
+
+class PlatformEstimator:
+    """Platform position from measured angles by forward geometry (ERRATA, forward geometry),
+    warm-started with the previous solution; keeps the last good position on failure and
+    reports ``ok = False``."""
+
+    def __init__(self, params: FalconParams, guess=None) -> None:
+        self.params = params
+        self.xyz = (
+            kinematics.default_guess(params) if guess is None else np.asarray(guess, dtype=float)
+        )
+        self.ok = True
+
+    def update(self, theta1) -> np.ndarray:
+        fk = kinematics.forward(self.params, theta1, self.xyz)
+        self.ok = bool(fk.converged)
+        if self.ok:
+            self.xyz = fk.xyz
+        return self.xyz.copy()
+
+
+class Controller(abc.ABC):
+    """Base class: :meth:`reset` at the start of a run, :meth:`update` once per period.
+
+    ``telemetry`` holds the arrays of the last update that :func:`run` records (for example
+    the reference and the estimated platform position); keys must stay the same all run.
+    """
+
+    params: FalconParams
+    dt: float
+
+    def __init__(self) -> None:
+        self.telemetry: dict[str, np.ndarray] = {}
+
+    @abc.abstractmethod
+    def reset(self, state: State) -> None: ...
+
+    @abc.abstractmethod
+    def update(self, state: State) -> Command: ...
+
+
+@dataclass
+class RunLog:
+    """Arrays of one run, one row per control period (SI units)."""
+
+    params: FalconParams
+    data: dict[str, np.ndarray] = field(default_factory=dict)
+    wall_time: float = 0.0
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.data[key]
+
+    def __contains__(self, key: str) -> bool:
+        return key in self.data
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        np.savez_compressed(path, **self.data)
+        return path
+
+
+def run(
+    backend: Backend,
+    controller: Controller,
+    duration: float,
+    *,
+    home: bool = True,
+    progress: bool = False,
+) -> RunLog:
+    """Run ``controller`` on an open ``backend`` for ``duration`` seconds of backend time.
+
+    Records per period: ``time``, ``counts``, ``theta1``, ``duty`` (what the controller asked),
+    ``applied`` (what the backend applied), every key of ``controller.telemetry``, and on a
+    simulator the ground truth ``true_theta1``, ``true_theta1_dot``, ``platform_xyz``.
+    The motors are stopped (zero duty) when the run ends or fails.
+    """
+    if not duration > 0:
+        raise ValueError(f"duration must be positive, got {duration!r}")
+    state = backend.home() if home else backend.read()
+    controller.reset(state)
+    n = int(round(duration / backend.control_period))
+    rows: dict[str, list] = {}
+
+    def record(key, value):
+        rows.setdefault(key, []).append(np.asarray(value))
+
+    steps = range(n)
+    if progress:
+        from tqdm import tqdm
+
+        steps = tqdm(steps, desc=type(controller).__name__, unit="step")
+    start = _time.perf_counter()
+    try:
+        for _ in steps:
+            cmd = controller.update(state)
+            applied = backend.write(cmd)
+            record("time", state.time)
+            record("counts", state.counts)
+            record("theta1", state.theta1)
+            record("duty", cmd.value)
+            record("applied", applied.value)
+            for key, value in controller.telemetry.items():
+                record(key, value)
+            if state.true_theta1 is not None:
+                record("true_theta1", state.true_theta1)
+                record("true_theta1_dot", state.true_theta1_dot)
+            if state.platform_xyz is not None:
+                record("platform_xyz", state.platform_xyz)
+            state = backend.step()
+    finally:
+        backend.write(Command.pwm(np.zeros(3)))
+    log = RunLog(backend.params, {k: np.stack(v) for k, v in rows.items()})
+    log.wall_time = _time.perf_counter() - start
+    return log

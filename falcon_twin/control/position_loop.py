@@ -1,0 +1,113 @@
+"""Position control through the inverse geometric model (thesis 6.3 and 7, Fig 20).
+
+Cartesian trajectory ``x*(t)`` -> IGM (eqs 8-13, ERRATA E1-E3) -> joint-angle references
+``theta*`` -> joint-velocity references
+
+    w* = J^-1 x*_dot + k_position (theta* - theta)          (eq 21: theta_dot = J^-1 p_dot)
+
+-> per-motor velocity PID (:class:`~falcon_twin.control.velocity_loop.VelocityLoop`) -> PWM, with
+an optional gravity feed-forward: the duty that produces ``G(theta)`` (eq 42) at standstill.
+Targets pass through the safety layer's fixture; a target the IGM cannot reach within the joint
+limits is refused (the last good one is held).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from falcon_twin import dynamics, kinematics
+from falcon_twin.backends.base import Command, State
+from falcon_twin.control import drive
+from falcon_twin.control.controller import Controller, PlatformEstimator
+from falcon_twin.control.safety import SafetyLayer
+from falcon_twin.control.trajectory import Trajectory
+from falcon_twin.control.velocity_loop import VelocityLoop
+from falcon_twin.params import FalconParams
+
+__all__ = ["PositionLoop", "gravity_duty"]
+
+
+def gravity_duty(params: FalconParams, xyz) -> np.ndarray:
+    """Duty that holds the gravity torques ``G`` (eq 42) at standstill (thesis 5.2 inverted)."""
+    return drive.torque_to_duty(params, dynamics.gravity(params, xyz=xyz), np.zeros(3))
+
+
+class PositionLoop(Controller):
+    """Fig 20 position loop.
+
+    Parameters
+    ----------
+    params, dt : the robot and the control period (s).
+    trajectory : ``trajectory(t) -> (x*, x*_dot)``, ``t`` from reset.
+    k_position : 1/s, joint-angle error to velocity-reference gain.
+    velocity_loop : the inner loop (default :class:`VelocityLoop` with its default gains).
+    gravity_feedforward : add :func:`gravity_duty` at the measured position.
+    safety : the safety layer.
+    """
+
+    def __init__(
+        self,
+        params: FalconParams,
+        dt: float,
+        trajectory: Trajectory,
+        *,
+        k_position: float = 20.0,
+        velocity_loop: VelocityLoop | None = None,
+        gravity_feedforward: bool = True,
+        safety: SafetyLayer | None = None,
+    ) -> None:
+        super().__init__()
+        if not k_position >= 0:
+            raise ValueError(f"k_position must be non-negative, got {k_position!r}")
+        self.params = params
+        self.dt = float(dt)
+        self.trajectory = trajectory
+        self.k_position = float(k_position)
+        self.velocity_loop = velocity_loop or VelocityLoop(params, dt)
+        self.gravity_feedforward = bool(gravity_feedforward)
+        self.safety = safety or SafetyLayer(params)
+        self.platform = PlatformEstimator(params)
+        self._t0 = 0.0
+        self._theta_ref = np.zeros(3)
+        self._target = np.zeros(3)
+
+    def reset(self, state: State) -> None:
+        self._t0 = state.time
+        self.velocity_loop.reset()
+        self.platform = PlatformEstimator(self.params)
+        self._target = self.platform.update(state.theta1)
+        self._theta_ref = np.asarray(state.theta1, dtype=float).copy()
+
+    def update(self, state: State) -> Command:
+        t = state.time - self._t0
+        x_ref, v_ref = self.trajectory(t)
+        accepted = self.safety.target(x_ref, time=t)
+        if accepted is not None and not np.array_equal(accepted, x_ref):
+            v_ref = np.zeros(3)
+        ik = kinematics.inverse(self.params, accepted) if accepted is not None else None
+        if ik is None or not ik.within_limits:
+            if ik is not None:
+                self.safety.report(t, "ik_target", "refused",
+                                   "target unreachable within the joint limits (IGM)")
+            x_ref, v_ref = self._target, np.zeros(3)
+            theta_ref = self._theta_ref
+        else:
+            x_ref, theta_ref = accepted, ik.theta1  # IGM, eqs 8-13
+        J_ref = kinematics.jacobian(self.params, xyz=x_ref)
+        w_ff = np.linalg.solve(J_ref, v_ref)  # theta_dot = J^-1 p_dot (eq 21)
+        theta = np.asarray(state.theta1, dtype=float)
+        w_ref = w_ff + self.k_position * (theta_ref - theta)
+        x = self.platform.update(theta)
+        ff = gravity_duty(self.params, x) if self.gravity_feedforward else 0.0
+        duty = self.velocity_loop.update(state.counts, w_ref, feedforward=ff)
+        w = self.velocity_loop.velocity
+        fixture = self.safety.config.fixture
+        J = kinematics.jacobian(self.params, xyz=x) if fixture is not None else None
+        xyz = x if self.platform.ok else np.full(3, np.nan)
+        duty = self.safety.duty(duty, w, xyz=xyz, jacobian=J, time=t)
+        self._target, self._theta_ref = x_ref, theta_ref
+        self.telemetry = {
+            "x_ref": x_ref, "v_ref": v_ref, "x_est": x, "theta_ref": theta_ref,
+            "w_ref": w_ref, "theta1_dot_est": w,
+        }
+        return Command.pwm(duty)

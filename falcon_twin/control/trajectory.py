@@ -1,0 +1,179 @@
+"""Cartesian reference trajectories: position and velocity of the platform point, metres.
+
+Each trajectory is a callable ``traj(t) -> (x, x_dot)`` with ``t`` a scalar or an array
+``(n,)`` and ``x, x_dot`` of shape ``(3,)`` or ``(n, 3)`` (m, m/s), plus a ``duration``
+(``inf`` when it runs forever).
+
+:func:`thesis_ellipse` is the reference of thesis 6.2 / Fig 19,
+``X* = 40 cos(0.5 t), Y* = 40 sin(0.5 t), Z* = 0.05 sin(0.5 t)`` mm about the workspace centre.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from falcon_twin import workspace
+from falcon_twin.params import FalconParams
+
+__all__ = [
+    "Trajectory",
+    "Hold",
+    "Ellipse",
+    "MinimumJerk",
+    "Sequence",
+    "thesis_ellipse",
+    "with_lead_in",
+]
+
+
+class Trajectory:
+    """Base class: subclasses implement :meth:`_eval` over a 1-D array of times."""
+
+    duration: float = math.inf
+
+    def __call__(self, t):
+        arr = np.asarray(t, dtype=float)
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"t must be finite, got {t!r}")
+        x, v = self._eval(np.atleast_1d(arr))
+        if arr.ndim == 0:
+            return x[0], v[0]
+        return x, v
+
+    def _eval(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+        raise NotImplementedError
+
+
+def _point(name: str, value) -> np.ndarray:
+    v = np.asarray(value, dtype=float)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be a finite point of shape (3,), got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class Hold(Trajectory):
+    """Stay at ``point`` (m)."""
+
+    point: np.ndarray
+    duration: float = math.inf
+
+    def __post_init__(self):
+        object.__setattr__(self, "point", _point("point", self.point))
+
+    def _eval(self, t):
+        return np.tile(self.point, (len(t), 1)), np.zeros((len(t), 3))
+
+
+@dataclass(frozen=True)
+class Ellipse(Trajectory):
+    """``x = c + (ax cos(w t + ph), ay sin(w t + ph), az sin(w t + ph))`` (thesis 6.2).
+
+    ``center`` m, semi-axes ``ax, ay, az`` m, angular rate ``omega`` rad/s, phase ``phase``
+    rad; ``duration`` defaults to ``periods`` full turns."""
+
+    center: np.ndarray
+    ax: float = 0.040
+    ay: float = 0.040
+    az: float = 0.05e-3
+    omega: float = 0.5
+    phase: float = 0.0
+    periods: float = 1.0
+    duration: float = field(default=math.nan)
+
+    def __post_init__(self):
+        object.__setattr__(self, "center", _point("center", self.center))
+        for name in ("ax", "ay", "az", "omega", "phase", "periods"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
+        if not self.omega > 0:
+            raise ValueError(f"omega must be positive, got {self.omega!r}")
+        if not self.periods > 0:
+            raise ValueError(f"periods must be positive, got {self.periods!r}")
+        if math.isnan(self.duration):
+            object.__setattr__(self, "duration", self.periods * 2 * math.pi / self.omega)
+
+    @property
+    def period(self) -> float:
+        return 2 * math.pi / self.omega
+
+    def _eval(self, t):
+        a = self.omega * t + self.phase
+        c, s = np.cos(a), np.sin(a)
+        x = self.center + np.stack([self.ax * c, self.ay * s, self.az * s], axis=-1)  # 6.2
+        v = self.omega * np.stack([-self.ax * s, self.ay * c, self.az * c], axis=-1)
+        return x, v
+
+
+@dataclass(frozen=True)
+class MinimumJerk(Trajectory):
+    """Rest-to-rest minimum-jerk move from ``start`` to ``end`` (m) in ``duration`` s, then
+    holding ``end``: ``x = x0 + (x1 - x0)(10 s^3 - 15 s^4 + 6 s^5)``, ``s = t / T``."""
+
+    start: np.ndarray
+    end: np.ndarray
+    duration: float = 1.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "start", _point("start", self.start))
+        object.__setattr__(self, "end", _point("end", self.end))
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"duration must be positive and finite, got {self.duration!r}")
+
+    def _eval(self, t):
+        s = np.clip(t / self.duration, 0.0, 1.0)[:, None]
+        shape = 10 * s**3 - 15 * s**4 + 6 * s**5
+        rate = (30 * s**2 - 60 * s**3 + 30 * s**4) / self.duration
+        d = self.end - self.start
+        return self.start + d * shape, d * rate
+
+
+@dataclass(frozen=True)
+class Sequence(Trajectory):
+    """Trajectories one after the other, each for its ``duration`` (the last may be
+    infinite); ``t`` of each piece restarts at 0."""
+
+    pieces: tuple
+
+    def __post_init__(self):
+        if not self.pieces:
+            raise ValueError("pieces must hold at least one trajectory")
+        for i, p in enumerate(self.pieces[:-1]):
+            if not math.isfinite(p.duration):
+                raise ValueError(f"piece {i} has an infinite duration but is not the last")
+        object.__setattr__(self, "pieces", tuple(self.pieces))
+
+    @property
+    def starts(self) -> np.ndarray:
+        return np.concatenate([[0.0], np.cumsum([p.duration for p in self.pieces[:-1]])])
+
+    @property
+    def duration(self) -> float:  # type: ignore[override]
+        return float(sum(p.duration for p in self.pieces))
+
+    def _eval(self, t):
+        starts = self.starts
+        idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.pieces) - 1)
+        x = np.empty((len(t), 3))
+        v = np.empty((len(t), 3))
+        for i, piece in enumerate(self.pieces):
+            sel = idx == i
+            if np.any(sel):
+                x[sel], v[sel] = piece._eval(t[sel] - starts[i])
+        return x, v
+
+
+def with_lead_in(traj: Trajectory, start, duration: float = 2.0) -> Sequence:
+    """``traj`` preceded by a minimum-jerk move from ``start`` to ``traj(0)`` (m)."""
+    x0, _ = traj(0.0)
+    return Sequence((MinimumJerk(np.asarray(start, dtype=float), x0, duration), traj))
+
+
+def thesis_ellipse(params: FalconParams, *, periods: float = 1.0, **changes) -> Ellipse:
+    """The Fig 19 reference about ``workspace.home_position(params)``: semi-axes 40 mm, 40 mm
+    and 0.05 mm, 0.5 rad/s (thesis 6.2); ``changes`` override any :class:`Ellipse` field."""
+    center = changes.pop("center", workspace.home_position(params))
+    return Ellipse(center=center, periods=periods, **changes)
