@@ -1,0 +1,89 @@
+// The firmware application, portable: protocol handling, modes, on-board velocity loops,
+// homing, the link watchdog, telemetry and error counters. Talks to the board through
+// hal.h only and takes the time as an argument, so the native tests drive it directly.
+#pragma once
+
+#include <stdint.h>
+
+#include "encoder.h"
+#include "pid.h"
+#include "protocol.h"
+
+struct Counters {
+  uint16_t bad_length;    // valid CRC, wrong LEN for the type
+  uint16_t unknown_type;  // valid CRC, unknown TYPE
+  uint16_t rejected;      // well-formed but refused (mode, range, fault): ACK result != OK
+  uint16_t seq_gaps;      // PC sequence numbers skipped
+  uint16_t tx_dropped;    // frames not sent because the TX buffer was full
+  uint16_t watchdog_trips;
+  uint16_t loop_overruns;  // control ticks that came more than one period late
+  uint32_t tx_frames;
+  uint16_t max_loop_gap_us;  // longest time between two poll() calls
+};
+
+class Controller {
+ public:
+  Controller();
+  // Call once after reset; reset_flags is MCUSR (bit 3 = hardware watchdog reset).
+  void begin(uint32_t now_us, uint8_t reset_flags);
+  void on_byte(uint8_t byte, uint32_t now_us);
+  // Call as often as possible: control tick, telemetry, watchdog, parser timeout.
+  void poll(uint32_t now_us);
+
+  // -- read access for tests ----------------------------------------------------------
+  uint8_t mode() const { return mode_; }
+  uint8_t faults() const { return faults_; }
+  uint16_t status() const;
+  int32_t position(uint8_t i) const { return hal_counts_cache_[i] - offset_[i]; }
+  int16_t output(uint8_t i) const { return out_[i]; }
+  float velocity(uint8_t i) const { return vel_[i].value(); }
+  const Counters& counters() const { return ctr_; }
+  const proto::ParserCounters& parser_counters() const { return parser_.counters(); }
+  uint16_t watchdog_ms() const { return watchdog_ms_; }
+
+ private:
+  static void on_frame_cb(const proto::Frame& f, void* ctx);
+  void on_frame(const proto::Frame& f, uint32_t now_us);
+  uint8_t handle(const proto::Frame& f, uint32_t now_us);  // returns an ACK result
+  void control_tick(uint32_t now_us, float dt);
+  void stop_all();
+  void enter_mode(uint8_t mode, uint32_t now_us);
+  void send(uint8_t type, const uint8_t* payload, uint8_t len);
+  void send_hello();
+  void send_telemetry(uint32_t now_us);
+  void send_counters(uint32_t now_us);
+  void send_ack(uint8_t seq, uint8_t type, uint8_t result);
+  uint16_t rx_errors() const;
+
+  proto::Parser parser_;
+  uint32_t now_us_;  // time of the byte being parsed (set by on_byte)
+  uint8_t mode_;
+  uint8_t faults_;
+  uint8_t homed_;     // bit per motor
+  uint8_t home_mask_;
+  uint8_t reset_flags_;
+  uint8_t tx_seq_;
+  uint8_t last_rx_seq_;
+  bool have_rx_seq_;
+  uint8_t last_cmd_seq_;
+  uint32_t last_valid_us_;
+  uint32_t last_tick_us_;
+  uint32_t last_telemetry_us_;
+  uint32_t last_poll_us_;
+  uint32_t home_start_us_;
+  uint32_t boot_us_;
+  uint16_t watchdog_ms_;
+  uint16_t telemetry_ms_;
+  uint16_t rest_ms_;
+  uint16_t home_timeout_ms_;
+  float home_speed_;
+  float setpoint_[PROTO_N_MOTORS];  // counts/s (velocity, homing)
+  int16_t pwm_cmd_[PROTO_N_MOTORS];  // raw pwm (pwm mode)
+  int16_t out_[PROTO_N_MOTORS];      // applied, after the direction latch
+  int32_t offset_[PROTO_N_MOTORS];
+  int32_t hal_counts_cache_[PROTO_N_MOTORS];
+  enc::DirectionLatch latch_[PROTO_N_MOTORS];
+  enc::VelocityEstimator vel_[PROTO_N_MOTORS];
+  ctl::Pid pid_[PROTO_N_MOTORS];
+  Counters ctr_;
+};

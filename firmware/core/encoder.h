@@ -1,0 +1,100 @@
+// Single-channel encoder logic: rising-edge counting, the direction latch, velocity estimate.
+// Portable: the AVR interrupt calls count_rising_edges(); the control tick calls the rest.
+#pragma once
+
+#include <stdint.h>
+
+namespace enc {
+
+// Adds dir[i] to counts[i] for every encoder bit i (mask bit0 -> encoder 0, ...) that went
+// from low to high between two samples of the port. Inline: it runs in the pin-change ISR.
+static inline void count_rising_edges(uint8_t prev, uint8_t now, const volatile int8_t* dir,
+                                      volatile int32_t* counts) {
+  uint8_t rising = (uint8_t)(now & (uint8_t)~prev);
+  if (rising & 0x01) counts[0] += dir[0];
+  if (rising & 0x02) counts[1] += dir[1];
+  if (rising & 0x04) counts[2] += dir[2];
+}
+
+// A single-channel encoder cannot see the direction of motion, so each edge is counted in
+// the direction latched here. The latch follows the commanded direction only while the
+// motor is at rest: a command that reverses a moving (or just driven) motor is held at zero
+// output until no edge has come for rest_us and the output has been zero for rest_us.
+// With dry friction decelerating the coasting motor, any further edge would have come
+// sooner than rest_us (see PROTOCOL.md), so no edge is ever counted the wrong way.
+class DirectionLatch {
+ public:
+  DirectionLatch() : dir_(1), last_counts_(0), last_move_us_(0), zero_since_us_(0),
+                     out_zero_(true), holding_(false) {}
+  // Returns the pwm to apply this tick (wanted, or 0 while a reversal waits).
+  int16_t apply(int16_t wanted, int32_t counts, uint32_t now_us, uint32_t rest_us) {
+    if (counts != last_counts_) {
+      last_counts_ = counts;
+      last_move_us_ = now_us;
+    }
+    int8_t want_dir = wanted > 0 ? 1 : (wanted < 0 ? -1 : 0);
+    int16_t out = wanted;
+    holding_ = false;
+    if (want_dir != 0 && want_dir != dir_) {
+      bool rest = out_zero_ && (uint32_t)(now_us - last_move_us_) >= rest_us &&
+                  (uint32_t)(now_us - zero_since_us_) >= rest_us;
+      if (rest) {
+        dir_ = want_dir;
+      } else {
+        out = 0;
+        holding_ = true;
+      }
+    }
+    if (out == 0 && !out_zero_) zero_since_us_ = now_us;
+    out_zero_ = (out == 0);
+    return out;
+  }
+  void reset(int32_t counts, uint32_t now_us) {
+    last_counts_ = counts;
+    last_move_us_ = now_us;
+    zero_since_us_ = now_us;
+    out_zero_ = true;
+    holding_ = false;
+  }
+  int8_t dir() const { return dir_; }
+  bool holding() const { return holding_; }
+
+ private:
+  int8_t dir_;
+  int32_t last_counts_;
+  uint32_t last_move_us_;
+  uint32_t zero_since_us_;
+  bool out_zero_;
+  bool holding_;
+};
+
+// Velocity from counts over a sliding window of control ticks, counts/s.
+class VelocityEstimator {
+ public:
+  enum { WINDOW = 10 };
+  VelocityEstimator() { reset(0, 0); }
+  void reset(int32_t counts, uint32_t now_us) {
+    for (uint8_t k = 0; k < WINDOW; ++k) { c_[k] = counts; t_[k] = now_us; }
+    head_ = 0;
+    v_ = 0.0f;
+  }
+  float update(int32_t counts, uint32_t now_us) {
+    // oldest sample sits at head_; replace it with the newest.
+    int32_t dc = counts - c_[head_];
+    uint32_t dt = now_us - t_[head_];
+    c_[head_] = counts;
+    t_[head_] = now_us;
+    head_ = (uint8_t)((head_ + 1) % WINDOW);
+    v_ = dt ? (float)dc * 1e6f / (float)dt : 0.0f;
+    return v_;
+  }
+  float value() const { return v_; }
+
+ private:
+  int32_t c_[WINDOW];
+  uint32_t t_[WINDOW];
+  uint8_t head_;
+  float v_;
+};
+
+}  // namespace enc

@@ -1,0 +1,445 @@
+// falcon_sim: the emulated board. Runs the firmware ELF in simavr (ATmega328P, 16 MHz),
+// bridges its UART to a pseudo-terminal and emulates the plant: it reads the PWM duty and
+// direction pins of the three motors, integrates a DC motor model per motor and drives the
+// encoder and homing-sensor input pins.
+//
+//   falcon_sim FIRMWARE.elf [--link PATH] [--speed 1.0] [plant options...]
+//
+// It prints "PTY /dev/pts/N" on stdout, then answers line commands on stdin, one JSON line
+// each on stdout:  state | link 0|1 | reset | quit
+// Times in its answers are emulated (firmware) seconds: cycles / 16 MHz.
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <math.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <termios.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <avr_ioport.h>
+#include <avr_uart.h>
+#include <sim_avr.h>
+#include <sim_elf.h>
+#include <sim_io.h>
+#include <sim_irq.h>
+#include <sim_cycle_timers.h>
+
+#define F_CPU 16000000u
+#define N_MOTORS 3
+
+// ATmega328P data-space addresses of the registers the plant reads.
+#define R_PORTB 0x25
+#define R_PORTD 0x2B
+#define R_TCCR0A 0x44
+#define R_OCR0A 0x47
+#define R_OCR0B 0x48
+#define R_TCCR1A 0x80
+#define R_OCR1AL 0x88
+
+typedef struct {
+  // parameters (motor shaft unless said otherwise)
+  double supply, kt, R, imax, J, damping, coulomb, slots, ratio, home_angle;
+  // state
+  double theta_m, omega_m;  // rad, rad/s at the motor shaft
+  int level;                // encoder output pin level
+  int home;                 // homing sensor pin level
+  long long edges;          // signed rising edges: +1 moving forward, -1 backward
+  long long rising;         // all rising edges
+  long long edges_at_home;  // edges when the sensor last became active
+  double duty;              // signed applied duty, -1..1
+} motor_t;
+
+static avr_t* avr;
+static motor_t motor[N_MOTORS];
+static avr_irq_t* uart_in;
+static int uart_xoff;
+static int pty_master = -1, pty_slave = -1;
+static int link_up = 1;
+static uint8_t inbuf[4096];
+static size_t in_len;
+static uint8_t outbuf[8192];
+static size_t out_len;
+static unsigned long long rx_bytes, tx_bytes, dropped_out;
+static double rx_last_t = -1, pwm_zero_t = -1, pwm_nonzero_t = -1;
+static int resets;
+static double plant_dt = 4e-6;
+static avr_cycle_count_t plant_cycles;
+static avr_irq_t* enc_irq[N_MOTORS];
+static avr_irq_t* home_irq[N_MOTORS];
+static uint8_t portc_external;
+
+static double emu_time(void) { return (double)avr->cycle / (double)F_CPU; }
+
+static void set_external(void) {
+  // Keep simavr's notion of the externally driven port-C levels in sync with the pins we
+  // drive, so its pull-up handling never overwrites them.
+  avr_ioport_external_t e;
+  e.name = 'C';
+  e.mask = 0x3F;
+  e.value = portc_external;
+  avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL('C'), &e);
+}
+
+static void drive_pin(int bit, avr_irq_t* irq, int level) {
+  uint8_t m = (uint8_t)(1u << bit);
+  portc_external = level ? (uint8_t)(portc_external | m) : (uint8_t)(portc_external & ~m);
+  set_external();
+  avr_raise_irq(irq, level);
+}
+
+static double read_duty(int i) {
+  const uint8_t* d = avr->data;
+  int connected, ocr, out, dir;
+  switch (i) {
+    case 0:  // D5 = PD5, OC0B; direction D4 = PD4
+      connected = d[R_TCCR0A] & 0x20; ocr = d[R_OCR0B]; out = (d[R_PORTD] >> 5) & 1;
+      dir = (d[R_PORTD] >> 4) & 1; break;
+    case 1:  // D6 = PD6, OC0A; direction D7 = PD7
+      connected = d[R_TCCR0A] & 0x80; ocr = d[R_OCR0A]; out = (d[R_PORTD] >> 6) & 1;
+      dir = (d[R_PORTD] >> 7) & 1; break;
+    default:  // D9 = PB1, OC1A; direction D8 = PB0
+      connected = d[R_TCCR1A] & 0x80; ocr = d[R_OCR1AL]; out = (d[R_PORTB] >> 1) & 1;
+      dir = d[R_PORTB] & 1; break;
+  }
+  // fast PWM: duty (OCR + 1) / 256 while the compare output is connected, else the pin level
+  double duty = connected ? (ocr + 1) / 256.0 : (double)out;
+  return dir ? duty : -duty;
+}
+
+static void plant_step(double dt) {
+  int any = 0;
+  for (int i = 0; i < N_MOTORS; ++i) {
+    motor_t* m = &motor[i];
+    m->duty = read_duty(i);
+    if (m->duty != 0.0) any = 1;
+    // Averaged H-bridge: enable low leaves the motor open (coasting, no current).
+    double cur = 0.0;
+    if (m->duty != 0.0) {
+      cur = (m->duty * m->supply - m->kt * m->omega_m) / m->R;
+      if (cur > m->imax) cur = m->imax;
+      if (cur < -m->imax) cur = -m->imax;
+    }
+    double tau = m->kt * cur - m->damping * m->omega_m;
+    // dry friction with stiction: it stops the shaft instead of reversing it
+    double w_new;
+    if (m->omega_m != 0.0) {
+      tau -= m->coulomb * (m->omega_m > 0 ? 1.0 : -1.0);
+      w_new = m->omega_m + tau / m->J * dt;
+      if ((w_new > 0) != (m->omega_m > 0)) w_new = 0.0;
+    } else if (fabs(tau) > m->coulomb) {
+      tau -= m->coulomb * (tau > 0 ? 1.0 : -1.0);
+      w_new = tau / m->J * dt;
+    } else {
+      w_new = 0.0;
+    }
+    double w_mid = 0.5 * (m->omega_m + w_new);
+    m->omega_m = w_new;
+    m->theta_m += w_mid * dt;
+    // Encoder: slots per motor turn, the output is high over the first half of each slot.
+    double phase = m->theta_m * m->slots / (2.0 * M_PI);
+    int level = (phase - floor(phase)) < 0.5;
+    if (level != m->level) {
+      m->level = level;
+      if (level) {
+        ++m->rising;
+        m->edges += (w_mid >= 0) ? 1 : -1;
+      }
+      drive_pin(i, enc_irq[i], level);
+    }
+    int home = (m->theta_m / m->ratio) <= m->home_angle;
+    if (home != m->home) {
+      m->home = home;
+      if (home) m->edges_at_home = m->edges;
+      drive_pin(3 + i, home_irq[i], home);
+    }
+  }
+  double t = emu_time();
+  if (any) {
+    if (pwm_nonzero_t < 0 || pwm_zero_t >= 0) pwm_nonzero_t = t;
+    pwm_zero_t = -1;
+  } else if (pwm_zero_t < 0) {
+    pwm_zero_t = t;
+  }
+}
+
+static avr_cycle_count_t plant_timer(avr_t* a, avr_cycle_count_t when, void* param) {
+  (void)a; (void)param;
+  plant_step(plant_dt);
+  return when + plant_cycles;
+}
+
+static void uart_out_cb(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq; (void)param;
+  ++tx_bytes;
+  if (!link_up) { ++dropped_out; return; }
+  if (out_len < sizeof outbuf) outbuf[out_len++] = (uint8_t)value; else ++dropped_out;
+}
+static void uart_xon_cb(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq; (void)value; (void)param; uart_xoff = 0;
+}
+static void uart_xoff_cb(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq; (void)value; (void)param; uart_xoff = 1;
+}
+
+static void feed_uart(void) {
+  size_t k = 0;
+  while (k < in_len && !uart_xoff) {
+    avr_raise_irq(uart_in, inbuf[k++]);
+    ++rx_bytes;
+    rx_last_t = emu_time();
+  }
+  memmove(inbuf, inbuf + k, in_len - k);
+  in_len -= k;
+}
+
+static void pump_pty(void) {
+  if (in_len < sizeof inbuf) {
+    ssize_t n = read(pty_master, inbuf + in_len, sizeof inbuf - in_len);
+    if (n > 0) {
+      if (link_up) in_len += (size_t)n;  // a cut link loses what the PC sends
+    }
+  }
+  if (out_len) {
+    ssize_t n = write(pty_master, outbuf, out_len);
+    if (n > 0) {
+      memmove(outbuf, outbuf + n, out_len - (size_t)n);
+      out_len -= (size_t)n;
+    } else if (n < 0 && errno != EAGAIN) {
+      out_len = 0;
+    }
+    if (out_len > sizeof outbuf / 2) out_len = 0;  // nobody reads: drop, like a cable
+  }
+}
+
+static void print_state(void) {
+  printf("{\"t\": %.9f, \"cycle\": %llu, \"link\": %d, \"resets\": %d, \"rx_bytes\": %llu, "
+         "\"tx_bytes\": %llu, \"rx_last_t\": %.9f, \"pwm_zero_t\": %.9f, "
+         "\"pwm_nonzero_t\": %.9f, \"motors\": [",
+         emu_time(), (unsigned long long)avr->cycle, link_up, resets, rx_bytes, tx_bytes,
+         rx_last_t, pwm_zero_t, pwm_nonzero_t);
+  for (int i = 0; i < N_MOTORS; ++i) {
+    motor_t* m = &motor[i];
+    printf("%s{\"theta\": %.9g, \"omega\": %.9g, \"edges\": %lld, \"rising\": %lld, "
+           "\"edges_at_home\": %lld, \"duty\": %.6f, \"home\": %d}",
+           i ? ", " : "", m->theta_m / m->ratio, m->omega_m / m->ratio, m->edges, m->rising,
+           m->edges_at_home, m->duty, m->home);
+  }
+  printf("]}\n");
+  fflush(stdout);
+}
+
+static int handle_command(char* line) {
+  char* nl = strchr(line, '\n');
+  if (nl) *nl = 0;
+  if (!strcmp(line, "state")) {
+    print_state();
+  } else if (!strncmp(line, "link ", 5)) {
+    link_up = atoi(line + 5) != 0;
+    in_len = 0;
+    out_len = 0;
+    printf("{\"ok\": true, \"link\": %d, \"t\": %.9f}\n", link_up, emu_time());
+    fflush(stdout);
+  } else if (!strcmp(line, "reset")) {
+    // What the Uno's auto-reset does when the port opens: the MCU restarts, the plant stays.
+    avr_reset(avr);
+    ++resets;
+    in_len = 0;
+    out_len = 0;
+    uart_xoff = 0;
+    set_external();
+    for (int i = 0; i < N_MOTORS; ++i) {
+      avr_raise_irq(enc_irq[i], motor[i].level);
+      avr_raise_irq(home_irq[i], motor[i].home);
+    }
+    printf("{\"ok\": true, \"reset\": %d, \"t\": %.9f}\n", resets, emu_time());
+    fflush(stdout);
+  } else if (!strcmp(line, "quit")) {
+    printf("{\"ok\": true, \"quit\": true}\n");
+    fflush(stdout);
+    return 0;
+  } else if (line[0]) {
+    printf("{\"ok\": false, \"error\": \"unknown command: %s\"}\n", line);
+    fflush(stdout);
+  }
+  return 1;
+}
+
+static int parse3(const char* s, double out[3]) {
+  return sscanf(s, "%lf,%lf,%lf", &out[0], &out[1], &out[2]) == 3;
+}
+
+static double wall_time(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+// simavr logs to stdout by default; stdout is our control channel, so send logs to stderr.
+static void log_to_stderr(avr_t* a, const int level, const char* format, va_list ap) {
+  (void)a;
+  if (level <= LOG_WARNING) vfprintf(stderr, format, ap);
+}
+
+static void usage(void) {
+  fprintf(stderr,
+          "usage: falcon_sim FIRMWARE.elf [--link PATH] [--speed X (1 = real time, 0 = free)]\n"
+          "  [--supply V] [--kt NM_PER_A] [--R OHM] [--imax A] [--J KGM2] [--damping NMS]\n"
+          "  [--coulomb NM] [--slots N] [--ratio R] [--home-angle RAD] [--theta0 A,B,C]\n"
+          "  [--plant-dt S]\n");
+  exit(2);
+}
+
+int main(int argc, char** argv) {
+  if (argc < 2) usage();
+  const char* elf = argv[1];
+  const char* link_path = NULL;
+  double speed = 1.0;
+  double theta0[3] = {0.3, 0.2, 0.4};
+  motor_t proto = {30.0, 0.030, 8.0, 2.0, 5e-6, 2e-6, 1e-3, 320, 110.0 / 14.25, 0.0,
+                   0, 0, 0, 0, 0, 0, 0, 0};
+  for (int k = 2; k < argc; ++k) {
+    const char* a = argv[k];
+    if (k + 1 >= argc) usage();
+    const char* v = argv[++k];
+    if (!strcmp(a, "--link")) link_path = v;
+    else if (!strcmp(a, "--speed")) speed = atof(v);
+    else if (!strcmp(a, "--supply")) proto.supply = atof(v);
+    else if (!strcmp(a, "--kt")) proto.kt = atof(v);
+    else if (!strcmp(a, "--R")) proto.R = atof(v);
+    else if (!strcmp(a, "--imax")) proto.imax = atof(v);
+    else if (!strcmp(a, "--J")) proto.J = atof(v);
+    else if (!strcmp(a, "--damping")) proto.damping = atof(v);
+    else if (!strcmp(a, "--coulomb")) proto.coulomb = atof(v);
+    else if (!strcmp(a, "--slots")) proto.slots = atof(v);
+    else if (!strcmp(a, "--ratio")) proto.ratio = atof(v);
+    else if (!strcmp(a, "--home-angle")) proto.home_angle = atof(v);
+    else if (!strcmp(a, "--plant-dt")) plant_dt = atof(v);
+    else if (!strcmp(a, "--theta0")) { if (!parse3(v, theta0)) usage(); }
+    else usage();
+  }
+  if (!(proto.J > 0 && proto.R > 0 && proto.slots > 0 && proto.ratio > 0 && plant_dt > 0)) {
+    fprintf(stderr, "falcon_sim: J, R, slots, ratio and plant-dt must be positive\n");
+    return 2;
+  }
+
+  avr_global_logger_set(log_to_stderr);
+  elf_firmware_t fw;
+  memset(&fw, 0, sizeof fw);
+  if (elf_read_firmware(elf, &fw) != 0) {
+    fprintf(stderr, "falcon_sim: cannot read firmware %s\n", elf);
+    return 1;
+  }
+  avr = avr_make_mcu_by_name("atmega328p");
+  if (!avr) { fprintf(stderr, "falcon_sim: no atmega328p core in simavr\n"); return 1; }
+  avr_init(avr);
+  avr->log = LOG_WARNING;
+  fw.frequency = F_CPU;
+  avr_load_firmware(avr, &fw);
+  avr->frequency = F_CPU;
+
+  // UART bridge; no polling sleep (it throttles the core at high baud) and no console echo.
+  uint32_t flags = 0;
+  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+  flags &= ~(AVR_UART_FLAG_POLL_SLEEP | AVR_UART_FLAG_STDIO);
+  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+  uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
+                          uart_out_cb, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON),
+                          uart_xon_cb, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF),
+                          uart_xoff_cb, NULL);
+
+  // Plant: encoders on PC0-PC2 (A0-A2), homing sensors on PC3-PC5 (A3-A5).
+  for (int i = 0; i < N_MOTORS; ++i) {
+    motor[i] = proto;
+    motor[i].theta_m = theta0[i] * proto.ratio;
+    enc_irq[i] = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('C'), i);
+    home_irq[i] = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('C'), 3 + i);
+    double phase = motor[i].theta_m * proto.slots / (2.0 * M_PI);
+    motor[i].level = (phase - floor(phase)) < 0.5;
+    motor[i].home = theta0[i] <= proto.home_angle;
+    drive_pin(i, enc_irq[i], motor[i].level);
+    drive_pin(3 + i, home_irq[i], motor[i].home);
+  }
+  plant_cycles = (avr_cycle_count_t)(plant_dt * F_CPU + 0.5);
+  if (plant_cycles < 1) plant_cycles = 1;
+  avr_cycle_timer_register(avr, plant_cycles, plant_timer, NULL);
+
+  // Pseudo-terminal; we keep the slave open (raw) so the master never sees a hang-up.
+  pty_master = posix_openpt(O_RDWR | O_NOCTTY);
+  if (pty_master < 0 || grantpt(pty_master) || unlockpt(pty_master)) {
+    perror("falcon_sim: pty");
+    return 1;
+  }
+  const char* slave_name = ptsname(pty_master);
+  pty_slave = open(slave_name, O_RDWR | O_NOCTTY);
+  struct termios tio;
+  tcgetattr(pty_slave, &tio);
+  cfmakeraw(&tio);
+  tcsetattr(pty_slave, TCSANOW, &tio);
+  fcntl(pty_master, F_SETFL, fcntl(pty_master, F_GETFL) | O_NONBLOCK);
+  if (link_path) {
+    unlink(link_path);
+    if (symlink(slave_name, link_path) != 0) perror("falcon_sim: symlink");
+  }
+  signal(SIGPIPE, SIG_IGN);
+  printf("PTY %s\n", slave_name);
+  fflush(stdout);
+
+  const avr_cycle_count_t chunk = F_CPU / 10000;  // 100 us of emulated time per slice
+  double wall0 = wall_time();
+  double emu0 = emu_time();
+  char line[256];
+  size_t line_len = 0;
+  int running = 1;
+  while (running) {
+    avr_cycle_count_t target = avr->cycle + chunk;
+    while (avr->cycle < target) {
+      int st = avr_run(avr);
+      if (st == cpu_Done || st == cpu_Crashed) {
+        fprintf(stderr, "falcon_sim: firmware stopped (state %d) at t = %.6f s\n", st,
+                emu_time());
+        printf("{\"ok\": false, \"error\": \"firmware stopped\"}\n");
+        fflush(stdout);
+        running = 0;
+        break;
+      }
+    }
+    pump_pty();
+    feed_uart();
+
+    int timeout_ms = 0;
+    if (speed > 0) {
+      double ahead = (emu_time() - emu0) / speed - (wall_time() - wall0);
+      if (ahead > 0.001) timeout_ms = (int)(ahead * 1000.0);
+      if (ahead < -0.2) { wall0 = wall_time(); emu0 = emu_time(); }  // fell behind: re-anchor
+    }
+    // Sleep until real time catches up, or until the PC or the test harness sends bytes.
+    struct pollfd pfd[2] = {{0, POLLIN, 0}, {pty_master, POLLIN, 0}};
+    if (poll(pfd, 2, timeout_ms) > 0 && (pfd[0].revents & (POLLIN | POLLHUP))) {
+      ssize_t n = read(0, line + line_len, sizeof line - 1 - line_len);
+      if (n <= 0) break;  // stdin closed: the parent is gone
+      line_len += (size_t)n;
+      line[line_len] = 0;
+      char* nl;
+      while ((nl = strchr(line, '\n')) != NULL) {
+        *nl = 0;
+        if (!handle_command(line)) running = 0;
+        size_t used = (size_t)(nl - line) + 1;
+        memmove(line, nl + 1, line_len - used + 1);
+        line_len -= used;
+      }
+      if (line_len >= sizeof line - 1) line_len = 0;
+    }
+  }
+  if (link_path) unlink(link_path);
+  return 0;
+}
