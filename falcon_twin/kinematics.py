@@ -209,6 +209,7 @@ def forward(
     tol: float = 1e-13,
     max_iter: int = 60,
     max_step: float = 0.02,
+    continuation_steps: int = 12,
 ) -> FKResult:
     """Forward geometry by damped Newton on the inverse model (ERRATA, forward geometry).
 
@@ -217,27 +218,56 @@ def forward(
     theta1 : array ``(..., 3)``, actuated angles in radians.
     guess : array ``(..., 3)`` or ``(3,)``, starting positions in metres; defaults to a point on
         the axis in front of the base. The assembly mode of the guess (sign of ``det A_r``) is
-        held: a row whose iterate changes that sign is reported as not converged.
+        held: an iterate may not change that sign.
     tol : residual on theta1 (radians) for convergence.
+    continuation_steps : rows that fail from the guess are retried by continuation, walking
+        the actuated angles from the guess's angles to the target in this many Newton solves
+        (then four times as many for rows that still fail).
 
     Returns
     -------
-    FKResult: positions (NaN where not converged), the per-row ``converged`` flag, iterations.
+    FKResult: positions (NaN where not converged), the per-row ``converged`` flag, and the
+    largest number of Newton iterations used.
     """
     th = np.asarray(theta1, dtype=float)
     if th.shape[-1:] != (3,):
         raise ValueError(f"theta1 must have shape (..., 3), got {th.shape}")
     batch = th.shape[:-1]
     th = th.reshape(-1, 3)
-    p = np.empty_like(th)
-    p[:] = default_guess(params) if guess is None else np.broadcast_to(
+    p0 = np.empty_like(th)
+    p0[:] = default_guess(params) if guess is None else np.broadcast_to(
         np.asarray(guess, dtype=float), batch + (3,)
     ).reshape(-1, 3)
-    finite = np.all(np.isfinite(th), axis=-1) & np.all(np.isfinite(p), axis=-1)
-    ik = inverse(params, p)
-    A, _ = constraint_matrices(params, ik)
-    sign0 = np.sign(np.linalg.det(np.where(ik.reachable[:, None, None], A, np.eye(3))))
-    active = finite & ik.reachable
+    ik0 = inverse(params, p0)
+    A0, _ = constraint_matrices(params, ik0)
+    sign0 = np.sign(np.linalg.det(np.where(ik0.reachable[:, None, None], A0, np.eye(3))))
+    ok = np.all(np.isfinite(th), axis=-1) & ik0.reachable
+    p, converged, iters = _newton(params, th, p0, sign0, ok, tol, max_iter, max_step)
+    for n_steps in (continuation_steps, 4 * continuation_steps):
+        retry = np.flatnonzero(ok & ~converged)
+        if retry.size == 0 or n_steps <= 0:
+            break
+        th_start = ik0.theta1[retry]
+        pr = p0[retry].copy()
+        alive = np.ones(retry.size, dtype=bool)
+        for k in range(1, n_steps + 1):
+            target = th_start + _angle_diff(th[retry], th_start) * (k / n_steps)
+            pr, conv_k, it_k = _newton(
+                params, target, pr, sign0[retry], alive, tol, max_iter, max_step
+            )
+            alive &= conv_k
+            iters = max(iters, it_k)
+        p[retry] = pr
+        converged[retry] = alive
+    xyz = np.where(converged[:, None], p, np.nan)
+    return FKResult(xyz.reshape(batch + (3,)), converged.reshape(batch), iters)
+
+
+def _newton(params, th, p_start, sign0, active, tol, max_iter, max_step):
+    """Damped Newton iterations ``p <- p + J (th - th1(p))`` (eq 21) on the rows in ``active``,
+    backtracking so that every iterate is reachable and keeps the sign of det A_r."""
+    p = p_start.copy()
+    active = active.copy()
     converged = np.zeros(len(th), dtype=bool)
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007
@@ -248,33 +278,27 @@ def forward(
         res = _angle_diff(th[idx], ik.theta1)
         done = np.max(np.abs(res), axis=-1) < tol
         converged[idx[done]] = True
-        A, B = constraint_matrices(params, ik)
+        active[idx[done]] = False
         keep = ~done
-        idx, res, A, B = idx[keep], res[keep], A[keep], B[keep]
-        if idx.size == 0:
-            active[:] = False
+        if not keep.any():
             break
+        A, B = constraint_matrices(params, ik)
+        idx, res, A, B = idx[keep], res[keep], A[keep], B[keep]
         step = np.einsum("nij,nj->ni", _solve_J(A, B), res)  # dp = J dth (eq 21)
         norm = np.linalg.norm(step, axis=-1, keepdims=True)
         step *= np.minimum(1.0, max_step / np.maximum(norm, 1e-300))
-        # Backtrack until the new iterate is reachable and keeps the assembly mode.
-        trial = p[idx] + step
+        good = np.zeros(idx.size, dtype=bool)
         for _ in range(20):
-            ikt = inverse(params, trial)
+            ikt = inverse(params, p[idx] + step)
             At, _ = constraint_matrices(params, ikt)
-            good = ikt.reachable & (
-                np.sign(np.linalg.det(np.where(ikt.reachable[:, None, None], At, np.eye(3))))
-                == sign0[idx]
-            )
-            if np.all(good):
+            det = np.linalg.det(np.where(ikt.reachable[:, None, None], At, np.eye(3)))
+            good = ikt.reachable & (np.sign(det) == sign0[idx])
+            if good.all():
                 break
             step[~good] *= 0.5
-            trial = p[idx] + step
-        p[idx] = np.where(good[:, None], trial, p[idx])
-        active[idx[~good]] = False  # no admissible step: left the workspace or the mode
-        active[converged] = False
-    xyz = np.where(converged[:, None], p, np.nan)
-    return FKResult(xyz.reshape(batch + (3,)), converged.reshape(batch), it)
+        p[idx[good]] += step[good]
+        active[idx[~good]] = False  # no admissible step: it would leave the workspace or mode
+    return p, converged, it
 
 
 def default_guess(params: FalconParams) -> np.ndarray:

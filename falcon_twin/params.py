@@ -31,8 +31,7 @@ from pathlib import Path
 
 __all__ = ["FalconParams", "PRESETS"]
 
-_MM = 1e-3
-_DEG = math.pi / 180.0
+_rad = math.radians
 
 # Fields stored in millimetres / degrees in TOML files; everything else is written as is.
 _LENGTH_FIELDS = ("a", "b", "c", "d", "r", "s", "pv0", "probe_length")
@@ -74,7 +73,8 @@ class FalconParams:
     r: float = 0.037
     s: float = 0.025
     pv0: float = 0.023
-    phi: tuple[float, float, float] = (7 * math.pi / 12, -math.pi / 12, -9 * math.pi / 12)
+    # 7 pi/12, -pi/12, -9 pi/12 (Table 1), written in degrees so files round-trip bit-exactly
+    phi: tuple[float, float, float] = (_rad(105.0), _rad(-15.0), _rad(-135.0))
 
     # --- masses (not in the thesis; plausible for the Falcon's plastic links) -----------
     m_a: float = 0.030  # kg, link a (crank), uniform rod along a
@@ -100,9 +100,9 @@ class FalconParams:
     # stays between the stops of its adapter); the rods cannot fold onto the knee arm.
     # With these ranges the usable workspace of the original preset spans about +-0.1 m in x
     # and y and 0.04-0.18 m in z (Fig 12b quotes +-0.1 m and 0-0.15 m).
-    theta1_range: tuple[float, float] = (-45 * _DEG, 100 * _DEG)  # actuated crank stops
-    theta2_rel_range: tuple[float, float] = (15 * _DEG, 170 * _DEG)  # knee, passive
-    theta3_range: tuple[float, float] = (30 * _DEG, 150 * _DEG)  # parallelogram, passive
+    theta1_range: tuple[float, float] = (_rad(-45), _rad(100))  # actuated crank stops
+    theta2_rel_range: tuple[float, float] = (_rad(15), _rad(170))  # knee, passive
+    theta3_range: tuple[float, float] = (_rad(30), _rad(150))  # parallelogram, passive
 
     name: str = field(default="custom", compare=False)
 
@@ -197,7 +197,8 @@ class FalconParams:
         for section, names in _SECTIONS.items():
             lines.append(f"\n[{section}]")
             for name in names:
-                lines.append(f"{name} = {_format(_to_file_units(name, getattr(self, name)))}")
+                value = getattr(self, name)
+                lines.append(f"{name} = {_format(_readable(name, value))}")
         return "\n".join(lines) + "\n"
 
     @classmethod
@@ -258,20 +259,35 @@ def _check_keys(mapping: dict) -> None:
 
 def _to_file_units(name: str, value):
     if name in _LENGTH_FIELDS:
-        return value / _MM
+        return value * 1000.0
     if name in _ANGLE_FIELDS or name in _RANGE_FIELDS:
-        return [v / _DEG for v in value]
+        return [math.degrees(v) for v in value]
     return value
 
 
 def _from_file_units(name: str, value):
     if name in _LENGTH_FIELDS:
-        return _number(name, value) * _MM
+        return _number(name, value) / 1000.0
     if name in _ANGLE_FIELDS or name in _RANGE_FIELDS:
         if not isinstance(value, list):
             raise ValueError(f"{name} must be a list of angles in degrees, got {value!r}")
-        return tuple(_number(name, v) * _DEG for v in value)
+        return tuple(math.radians(_number(name, v)) for v in value)
     return value
+
+
+def _readable(name: str, value):
+    """File-unit value, rounded to 10 digits where that still loads back bit-identically."""
+    file_value = _to_file_units(name, value)
+    if isinstance(value, bool) or not isinstance(value, float | tuple):
+        return file_value
+    rounded = (
+        [round(v, 10) for v in file_value]
+        if isinstance(file_value, list)
+        else round(file_value, 10)
+    )
+    loaded = _from_file_units(name, rounded)
+    original = tuple(value) if isinstance(value, tuple) else value
+    return rounded if loaded == original else file_value
 
 
 def _number(name: str, value) -> float:
@@ -285,8 +301,6 @@ def _format(value) -> str:
         return "true" if value else "false"
     if isinstance(value, list):
         return "[" + ", ".join(_format(v) for v in value) + "]"
-    if isinstance(value, float):
-        return repr(round(value, 12))
     return repr(value)
 
 

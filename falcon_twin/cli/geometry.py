@@ -1,0 +1,134 @@
+"""CLI of the foundation: ``ik``, ``fk``, ``params``, ``workspace`` and the main job ``demo``.
+
+Millimetres and degrees on the command line; SI inside.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from falcon_twin import kinematics
+from falcon_twin.params import PRESETS, FalconParams
+
+
+def add_params_argument(parser: argparse.ArgumentParser, default: str = "original") -> None:
+    """``--preset NAME`` or ``--params FILE`` (shared by every command that needs a robot)."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--preset", default=None, choices=sorted(PRESETS),
+                       help=f"robot preset (default: {default})")
+    group.add_argument("--params", default=None, metavar="FILE",
+                       help="robot parameter file (TOML, mm and degrees)")
+    parser.set_defaults(_default_preset=default)
+
+
+def params_from_args(args: argparse.Namespace) -> FalconParams:
+    if getattr(args, "params", None):
+        return FalconParams.load(args.params)
+    return FalconParams.preset(args.preset or args._default_preset)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("ik", help="inverse geometry: platform position (mm) -> joint angles (deg)")
+    p.add_argument("xyz", nargs=3, type=float, metavar=("X", "Y", "Z"), help="position in mm")
+    add_params_argument(p)
+    p.add_argument("--no-limits", action="store_true", help="do not check the joint limits")
+    p.set_defaults(func=_ik)
+
+    p = sub.add_parser("fk", help="forward geometry: actuated angles (deg) -> position (mm)")
+    p.add_argument("theta1", nargs=3, type=float, metavar=("T1", "T2", "T3"),
+                   help="actuated angles in degrees")
+    add_params_argument(p)
+    p.set_defaults(func=_fk)
+
+    p = sub.add_parser("params", help="show or write a parameter set")
+    psub = p.add_subparsers(dest="params_command", metavar="ACTION", required=True)
+    q = psub.add_parser("show", help="print a preset or file as TOML (mm, deg)")
+    q.add_argument("name", help="preset name or TOML file")
+    q.set_defaults(func=_params_show)
+    q = psub.add_parser("write", help="write a preset to a TOML file (mm, deg)")
+    q.add_argument("name", help="preset name or TOML file")
+    q.add_argument("file", help="output TOML file")
+    q.set_defaults(func=_params_write)
+
+    p = sub.add_parser("workspace", help="plot and print the usable workspace of designs")
+    p.add_argument("--preset", action="append", choices=sorted(PRESETS), default=None,
+                   help="preset to include (repeat for several; default original and optimized)")
+    p.add_argument("--params", action="append", default=None, metavar="FILE",
+                   help="parameter file to include (repeatable)")
+    p.add_argument("--out", default="results/workspace/workspace.png", help="output PNG")
+    p.add_argument("--spacing", type=float, default=None, help="grid spacing in mm")
+    p.set_defaults(func=_workspace)
+
+    p = sub.add_parser("demo", help="the main headless job (README)")
+    p.add_argument("--out", default="results/demo", help="results folder")
+    p.set_defaults(func=_demo)
+
+
+def _ik(args) -> int:
+    params = params_from_args(args)
+    xyz = np.array(args.xyz) * 1e-3
+    res = kinematics.inverse_point(params, xyz, check_limits=not args.no_limits)
+    print(f"robot {params.name}, platform at ({', '.join(f'{v:g}' for v in args.xyz)}) mm")
+    for label, values in (("theta1", res.theta1), ("theta2", res.theta2), ("theta3", res.theta3)):
+        print(f"  {label} [deg]: " + "  ".join(f"{v:9.4f}" for v in np.degrees(values)))
+    return 0
+
+
+def _fk(args) -> int:
+    params = params_from_args(args)
+    xyz = kinematics.forward_point(params, np.radians(args.theta1))
+    print(f"robot {params.name}, theta1 = ({', '.join(f'{v:g}' for v in args.theta1)}) deg")
+    print("  platform [mm]: " + "  ".join(f"{v:10.5f}" for v in xyz * 1e3))
+    return 0
+
+
+def _params_show(args) -> int:
+    print(FalconParams.resolve(args.name).to_toml(), end="")
+    return 0
+
+
+def _params_write(args) -> int:
+    path = FalconParams.resolve(args.name).save(args.file)
+    print(f"wrote {path}")
+    return 0
+
+
+def _designs(args) -> list[FalconParams]:
+    designs = [FalconParams.preset(n) for n in (args.preset or [])]
+    designs += [FalconParams.load(f) for f in (args.params or [])]
+    return designs or [FalconParams.preset("original"), FalconParams.preset("optimized")]
+
+
+def workspace_report(designs: list[FalconParams], out: str | Path, spacing_mm=None) -> str:
+    """Sample, plot and describe the usable workspaces of ``designs``; returns the text."""
+    from falcon_twin import workspace
+    from falcon_twin.plots.workspace import plot_workspaces
+
+    spacing = None if spacing_mm is None else spacing_mm * 1e-3
+    sampled = [workspace.sample(p, spacing=spacing) for p in designs]
+    path = plot_workspaces(sampled, out)
+    lines = [f"usable workspace extents [mm] (plot: {path})"]
+    for ws in sampled:
+        ext = ws.extents()
+        ours = "  ".join(f"{k} [{v[0] * 1e3:7.1f}, {v[1] * 1e3:7.1f}]" for k, v in ext.items())
+        lines.append(f"  {ws.params.name:10s} ours:   {ours}   volume {ws.volume * 1e3:.2f} L, "
+                     f"home z {ws.home[2] * 1e3:.1f}")
+        thesis = workspace.THESIS_FIG12_EXTENTS.get(ws.params.name)
+        if thesis:
+            th = "  ".join(f"{k} [{v[0] * 1e3:7.1f}, {v[1] * 1e3:7.1f}]" for k, v in thesis.items())
+            lines.append(f"  {'':10s} thesis: {th}   (Fig 12b, section 4.4)")
+    return "\n".join(lines)
+
+
+def _workspace(args) -> int:
+    print(workspace_report(_designs(args), args.out, args.spacing))
+    return 0
+
+
+def _demo(args) -> int:
+    designs = [FalconParams.preset("original"), FalconParams.preset("optimized")]
+    print(workspace_report(designs, Path(args.out) / "workspace.png"))
+    return 0

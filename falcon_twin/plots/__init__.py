@@ -1,0 +1,1 @@
+"""Plotting, kept apart from the models (matplotlib, headless Agg backend)."""
