@@ -56,22 +56,22 @@ all-bauds:
 
 $(BUILD)/arduino/%.c.o: $(CORE_DIR)/%.c
 	@mkdir -p $(dir $@)
-	$(AVR_CC) $(AVR_CFLAGS) -c $< -o $@
+	@$(AVR_CC) $(AVR_CFLAGS) -c $< -o $@
 $(BUILD)/arduino/%.cpp.o: $(CORE_DIR)/%.cpp
 	@mkdir -p $(dir $@)
-	$(AVR_CXX) $(AVR_CXXFLAGS) -c $< -o $@
+	@$(AVR_CXX) $(AVR_CXXFLAGS) -c $< -o $@
 $(BUILD)/arduino/%.S.o: $(CORE_DIR)/%.S
 	@mkdir -p $(dir $@)
-	$(AVR_CC) $(AVR_CFLAGS) -x assembler-with-cpp -c $< -o $@
+	@$(AVR_CC) $(AVR_CFLAGS) -x assembler-with-cpp -c $< -o $@
 $(BUILD)/arduino/core.a: $(CORE_OBJ)
-	rm -f $@ && avr-gcc-ar rcs $@ $^
+	@rm -f $@ && avr-gcc-ar rcs $@ $^
 
 $(BUILD)/$(FW_NAME)/%.o: %.cpp $(FW_HDR)
 	@mkdir -p $(dir $@)
-	$(AVR_CXX) $(AVR_CXXFLAGS) -DFALCON_BAUD=$(BAUD) -c $< -o $@
+	@$(AVR_CXX) $(AVR_CXXFLAGS) -DFALCON_BAUD=$(BAUD) -c $< -o $@
 $(BUILD)/$(FW_NAME)/sketch.o: sketch/falcon_fw.ino $(FW_HDR)
 	@mkdir -p $(dir $@)
-	$(AVR_CXX) $(AVR_CXXFLAGS) -DFALCON_BAUD=$(BAUD) -x c++ -include Arduino.h -c $< -o $@
+	@$(AVR_CXX) $(AVR_CXXFLAGS) -DFALCON_BAUD=$(BAUD) -x c++ -include Arduino.h -c $< -o $@
 
 $(ELF): $(FW_OBJ) $(BUILD)/arduino/core.a
 	$(AVR_CC) $(AVR_LDFLAGS) -o $@ $(FW_OBJ) $(BUILD)/arduino/core.a -lm
@@ -105,12 +105,12 @@ test: $(BUILD)/test_core
 	$(BUILD)/test_core
 
 FUZZ_RUNS ?= 200000
-$(BUILD)/fuzz_parser: tests/fuzz_parser.cpp core/protocol.cpp core/protocol.h
+$(BUILD)/fuzz_parser: tests/fuzz_parser.cpp tests/fake_hal.cpp $(CORE_SRC) $(FW_HDR)
 	@mkdir -p $(BUILD)
-	clang++ -std=c++17 -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all -I. -o $@ tests/fuzz_parser.cpp core/protocol.cpp
+	clang++ -std=c++17 -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all -I. -o $@ tests/fuzz_parser.cpp tests/fake_hal.cpp $(CORE_SRC)
 fuzz: $(BUILD)/fuzz_parser
 	@mkdir -p $(BUILD)/fuzz_corpus
-	$(BUILD)/fuzz_parser -runs=$(FUZZ_RUNS) -seed=1 -max_len=512 $(BUILD)/fuzz_corpus
+	$(BUILD)/fuzz_parser -runs=$(FUZZ_RUNS) -seed=1 -max_len=512 $(BUILD)/fuzz_corpus tests/fuzz_seeds
 
 # ---- a real board ---------------------------------------------------------------------------
 upload: $(BUILD)/$(FW_NAME).hex

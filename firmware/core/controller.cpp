@@ -382,6 +382,7 @@ void Controller::send_counters(uint32_t now_us) {
   p[38] = faults_;
   p[39] = reset_flags_;
   send(PROTO_MSG_COUNTERS, p, sizeof p);
+  ctr_.max_loop_gap_us = 0;  // a maximum since the previous GET_COUNTERS
 }
 
 void Controller::send_ack(uint8_t seq, uint8_t type, uint8_t result) {

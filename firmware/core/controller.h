@@ -18,7 +18,7 @@ struct Counters {
   uint16_t watchdog_trips;
   uint16_t loop_overruns;  // control ticks that came more than one period late
   uint32_t tx_frames;
-  uint16_t max_loop_gap_us;  // longest time between two poll() calls
+  uint16_t max_loop_gap_us;  // longest time between two poll() calls since GET_COUNTERS
 };
 
 class Controller {

@@ -119,13 +119,11 @@ static void plant_step(double dt) {
     motor_t* m = &motor[i];
     m->duty = read_duty(i);
     if (m->duty != 0.0) any = 1;
-    // Averaged H-bridge: enable low leaves the motor open (coasting, no current).
-    double cur = 0.0;
-    if (m->duty != 0.0) {
-      cur = (m->duty * m->supply - m->kt * m->omega_m) / m->R;
-      if (cur > m->imax) cur = m->imax;
-      if (cur < -m->imax) cur = -m->imax;
-    }
+    // Averaged H-bridge, the model of falcon_twin/motor.py: V = duty * supply,
+    // i = clip((V - k_t omega) / R, +-i_max); duty 0 brakes through the back-EMF.
+    double cur = (m->duty * m->supply - m->kt * m->omega_m) / m->R;
+    if (cur > m->imax) cur = m->imax;
+    if (cur < -m->imax) cur = -m->imax;
     double tau = m->kt * cur - m->damping * m->omega_m;
     // dry friction with stiction: it stops the shaft instead of reversing it
     double w_new;

@@ -1,0 +1,18 @@
+#include "fake_hal.h"
+
+#include "core/hal.h"
+
+FakeBoard board;
+
+void hal_motor(uint8_t i, int16_t pwm) {
+  board.pwm[i] = pwm;
+  ++board.motor_writes;
+}
+int32_t hal_counts(uint8_t i) { return board.counts[i]; }
+void hal_set_count_dir(uint8_t i, int8_t dir) { board.dir[i] = dir; }
+bool hal_home_active(uint8_t i) { return board.home[i]; }
+bool hal_serial_write(const uint8_t* data, uint8_t n) {
+  if (board.tx.size() + n > board.tx_room) return false;
+  board.tx.insert(board.tx.end(), data, data + n);
+  return true;
+}

@@ -1,0 +1,61 @@
+// libFuzzer target (clang -fsanitize=fuzzer,address,undefined): the frame parser and the
+// controller behind it, fed arbitrary bytes with arbitrary gaps between them.
+//
+// Checked on every input: no memory error or UB (sanitizers); every frame the parser
+// delivers re-encodes to bytes that occur in the input (nothing is invented); the motors
+// never get a duty beyond PROTO_PWM_MAX.
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <algorithm>
+#include <vector>
+
+#include "core/controller.h"
+#include "core/protocol.h"
+#include "fake_hal.h"
+
+namespace {
+struct Check {
+  const uint8_t* data;
+  size_t size;
+  static void cb(const proto::Frame& f, void* ctx) {
+    Check* c = static_cast<Check*>(ctx);
+    if (f.len > PROTO_MAX_PAYLOAD) abort();
+    uint8_t enc[PROTO_OVERHEAD + PROTO_MAX_PAYLOAD];
+    size_t n = proto::encode_frame(enc, f.type, f.seq, f.payload, f.len);
+    if (std::search(c->data, c->data + c->size, enc, enc + n) == c->data + c->size) abort();
+  }
+};
+}  // namespace
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  // After a byte 0xFE the clock advances by (next byte & 0x0F) * 3 ms, so the inter-byte
+  // timeout is exercised too.
+  Check check = {data, size};
+  proto::Parser parser(&Check::cb, &check);
+  uint32_t t = 0;
+  for (size_t i = 0; i < size; ++i) {
+    if (data[i] == 0xFE && i + 1 < size) t += (uint32_t)(data[i + 1] & 0x0F) * 3000u;
+    parser.feed(data[i], t);
+  }
+  parser.poll(t + PROTO_INTERBYTE_TIMEOUT_US + 1);
+  if (!parser.idle()) abort();
+
+  board.reset();
+  Controller* ctrl = new Controller();
+  t = 1000;
+  ctrl->begin(t, 1);
+  for (size_t i = 0; i < size; ++i) {
+    ctrl->on_byte(data[i], t);
+    if ((i & 7) == 7) {
+      t += 700;
+      ctrl->poll(t);
+      for (int m = 0; m < 3; ++m)
+        if (board.pwm[m] > PROTO_PWM_MAX || board.pwm[m] < -PROTO_PWM_MAX) abort();
+    }
+    board.tx.clear();
+  }
+  delete ctrl;
+  return 0;
+}
