@@ -15,6 +15,7 @@ import sys
 # Order is the order of ``falcon-twin --help``.
 COMMAND_MODULES = [
     "falcon_twin.cli.geometry",  # ik, fk, params, workspace, demo
+    "falcon_twin.cli.control",  # ellipse, validate-dynamics, design-pid
 ]
 
 

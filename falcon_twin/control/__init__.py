@@ -26,6 +26,7 @@ from falcon_twin.control.trajectory import (
     with_lead_in,
 )
 from falcon_twin.control.velocity_loop import (
+    VelocityController,
     VelocityEstimator,
     VelocityLoop,
     angle_to_counts,
@@ -36,6 +37,7 @@ __all__ = [
     "PID",
     "VelocityEstimator",
     "VelocityLoop",
+    "VelocityController",
     "counts_to_angle",
     "angle_to_counts",
     "PositionLoop",

@@ -11,13 +11,24 @@ At 1 kHz one encoder count is a large velocity step (about 2.5 rad/s at the join
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
+from falcon_twin import dynamics
+from falcon_twin.backends.base import Command, State
+from falcon_twin.control.controller import Controller, PlatformEstimator
 from falcon_twin.control.drive import back_emf_duty
 from falcon_twin.control.pid import PID
 from falcon_twin.params import FalconParams
 
-__all__ = ["counts_to_angle", "angle_to_counts", "VelocityEstimator", "VelocityLoop"]
+__all__ = [
+    "counts_to_angle",
+    "angle_to_counts",
+    "VelocityEstimator",
+    "VelocityLoop",
+    "VelocityController",
+]
 
 
 def counts_to_angle(params: FalconParams, counts, zero_angle=0.0) -> np.ndarray:
@@ -139,3 +150,53 @@ class VelocityLoop:
     def velocity(self) -> np.ndarray:
         """The latest velocity estimate, rad/s."""
         return self.estimator.velocity.copy()
+
+
+class VelocityController(Controller):
+    """Joint-velocity references ``w_ref(t)`` (rad/s, ``(3,)``) tracked by a
+    :class:`VelocityLoop`, optionally with the gravity feed-forward duty at the measured pose
+    (eq 42 through the drive model), through the safety layer. A test-signal controller for
+    steps and sweeps, and the host-side twin of the board's velocity loops (Fig 20)."""
+
+    def __init__(
+        self,
+        params: FalconParams,
+        dt: float,
+        reference: Callable[[float], np.ndarray],
+        *,
+        loop: VelocityLoop | None = None,
+        gravity_feedforward: bool = True,
+        safety=None,
+    ) -> None:
+        from falcon_twin.control.safety import SafetyLayer
+
+        super().__init__()
+        self.params = params
+        self.dt = float(dt)
+        self.reference = reference
+        self.loop = loop or VelocityLoop(params, dt)
+        self.gravity_feedforward = bool(gravity_feedforward)
+        self.safety = safety or SafetyLayer(params)
+        self.platform = PlatformEstimator(params)
+        self._t0 = 0.0
+
+    def reset(self, state: State) -> None:
+        self._t0 = state.time
+        self.loop.reset()
+        self.platform = PlatformEstimator(self.params)
+        self.platform.update(state.theta1)
+
+    def update(self, state: State) -> Command:
+        from falcon_twin.control.drive import torque_to_duty
+
+        t = state.time - self._t0
+        w_ref = np.broadcast_to(np.asarray(self.reference(t), dtype=float), (3,))
+        ff = 0.0
+        x = self.platform.update(state.theta1)
+        if self.gravity_feedforward:
+            ff = torque_to_duty(self.params, dynamics.gravity(self.params, xyz=x), np.zeros(3))
+        duty = self.loop.update(state.counts, w_ref, feedforward=ff)
+        w = self.loop.velocity
+        duty = self.safety.duty(duty, w, time=t)
+        self.telemetry = {"w_ref": w_ref.copy(), "theta1_dot_est": w, "x_est": x}
+        return Command.pwm(duty)

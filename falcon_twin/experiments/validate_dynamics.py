@@ -33,7 +33,7 @@ from falcon_twin.experiments.results import results_dir, write_json
 from falcon_twin.model import names
 from falcon_twin.params import FalconParams
 
-__all__ = ["BOUND", "Excitation", "excite", "compare", "run", "main"]
+__all__ = ["BOUND", "Excitation", "excite", "compare", "run"]
 
 #: relative RMS bound on the lumped model (issue 4)
 BOUND = 0.01
@@ -210,21 +210,6 @@ def _arrays(ex: Excitation, res: dict) -> dict:
         "tau_model": res["tau_model"], "gravity": res["gravity"],
         "platform_xyz": ex.platform_xyz,
     }
-
-
-def main(argv: list[str] | None = None) -> int:
-    import argparse
-
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", default="original")
-    parser.add_argument("--params", default=None, help="parameter TOML file (overrides preset)")
-    parser.add_argument("--out", default=None)
-    parser.add_argument("--duration", type=float, default=3.0)
-    args = parser.parse_args(argv)
-    params = FalconParams.resolve(args.params or args.preset)
-    metrics = run(params, args.out, duration=args.duration)
-    print(format_report(metrics))
-    return 0 if metrics["lumped"]["passed"] else 1
 
 
 def format_report(metrics: dict) -> str:

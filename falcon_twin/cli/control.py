@@ -1,0 +1,97 @@
+"""CLI of the control area: ``ellipse``, ``validate-dynamics``, ``design-pid``.
+
+Each command is a thin front end over :mod:`falcon_twin.experiments`; the experiment modules
+(and their heavy imports) load only when their command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from falcon_twin.params import PRESETS
+
+
+def _robot(parser: argparse.ArgumentParser, default: str | None) -> None:
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--preset", default=default, choices=sorted(PRESETS),
+                       help=f"robot preset (default: {default or 'see above'})")
+    group.add_argument("--params", default=None, metavar="FILE",
+                       help="robot parameter file (TOML, mm and degrees)")
+
+
+def _backend(parser: argparse.ArgumentParser, choices=("sim", "serial")) -> None:
+    parser.add_argument("--backend", default="sim", choices=choices,
+                        help="sim (MuJoCo, default) or serial (the Arduino prototype)")
+    if "serial" in choices:
+        parser.add_argument("--port", default=None, help="serial port for --backend serial")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "ellipse", help="thesis Fig 19: the ellipse under P, PD and PID force control",
+        description="Without --preset/--params: the original robot under P, PD and PID, then "
+                    "the optimized robot under P and PID. With one: P, PD and PID on it.")
+    _robot(p, None)
+    p.add_argument("--out", default=None, help="results folder (default results/ellipse)")
+    _backend(p)
+    p.add_argument("--periods", type=float, default=1.0, help="ellipse turns (1 turn = 12.6 s)")
+    p.add_argument("--control-period", type=float, default=None,
+                   help="s (default 0.001 on the simulator, 0.005 over serial)")
+    p.add_argument("--progress", action="store_true", help="show a progress bar")
+    p.set_defaults(func=_ellipse)
+
+    p = sub.add_parser("validate-dynamics",
+                       help="eq 39 against the lumped (bound 1 %%) and realistic MJCF")
+    _robot(p, "original")
+    p.add_argument("--out", default=None,
+                   help="results folder (default results/validate_dynamics)")
+    _backend(p, choices=("sim",))
+    p.add_argument("--duration", type=float, default=3.0, help="s of excitation")
+    p.add_argument("--seed", type=int, default=0, help="seed of the multi-sine phases")
+    p.set_defaults(func=_validate)
+
+    p = sub.add_parser("design-pid",
+                       help="joint-velocity PI from the linear joint model, vs the simulator")
+    _robot(p, "original")
+    p.add_argument("--out", default=None, help="results folder (default results/design_pid)")
+    _backend(p)
+    p.add_argument("--phase-margin", type=float, default=60.0, help="deg (default 60)")
+    p.add_argument("--gain-margin", type=float, default=10.0, help="dB (default 10)")
+    p.set_defaults(func=_design)
+
+
+def _params(args):
+    from falcon_twin.experiments.common import resolve_params
+
+    return resolve_params(args.preset, args.params)
+
+
+def _ellipse(args) -> int:
+    from falcon_twin.experiments import ellipse
+
+    dt = args.control_period or (1e-3 if args.backend == "sim" else 5e-3)
+    metrics = ellipse.run_experiment(args.out, params=_params(args), backend=args.backend,
+                                     port=args.port, periods=args.periods, control_period=dt,
+                                     progress=args.progress)
+    print(ellipse.format_report(metrics))
+    return 1 if any(r.get("estopped") for r in metrics["cases"]) else 0
+
+
+def _validate(args) -> int:
+    from falcon_twin.experiments import validate_dynamics
+
+    metrics = validate_dynamics.run(_params(args), args.out, duration=args.duration,
+                                    seed=args.seed)
+    print(validate_dynamics.format_report(metrics))
+    return 0 if metrics["lumped"]["passed"] else 1
+
+
+def _design(args) -> int:
+    from falcon_twin.experiments import design_pid
+
+    metrics = design_pid.run_experiment(_params(args), args.out,
+                                        phase_margin=args.phase_margin,
+                                        gain_margin=args.gain_margin, backend=args.backend,
+                                        port=args.port)
+    print(design_pid.format_report(metrics))
+    return 0

@@ -1,0 +1,267 @@
+"""The ellipse experiment of thesis 6.2 / Fig 19 under the haptic force controller of Fig 18.
+
+Reference: ``X* = 40 cos(0.5 t), Y* = 40 sin(0.5 t), Z* = 0.05 sin(0.5 t)`` mm about the
+workspace centre (:func:`falcon_twin.control.trajectory.thesis_ellipse`), reached from the
+home pose by a minimum-jerk lead-in that is left out of the metrics.
+
+Cases, in the thesis's order: the original Falcon under the P force controller
+``F = K_p (x* - x)`` (Fig 18: no gravity compensation, as on the Falcon's Haptik interface),
+then PD and PID (the improvements proposed in 6.2), then the optimized robot (P and PID).
+Every case reports the RMSE per axis and the lag of the actual behind the desired motion, found
+by cross-correlation (``scipy.signal.correlate`` / ``correlation_lags``, normalised by the
+overlap, refined by a parabola through the peak).
+
+On the simulator the metrics use the true platform position; ``*_est`` repeat them on the
+position a controller measures (forward geometry of the encoder angles), which is all the
+hardware gives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import signal
+
+from falcon_twin import workspace
+from falcon_twin.control import (
+    HapticController,
+    SafetyConfig,
+    SafetyLayer,
+    default_fixture,
+    run,
+    thesis_ellipse,
+    with_lead_in,
+)
+from falcon_twin.experiments.common import make_backend
+from falcon_twin.experiments.results import results_dir, write_json
+from falcon_twin.params import FalconParams
+
+__all__ = [
+    "GAINS",
+    "Case",
+    "default_cases",
+    "lag_by_cross_correlation",
+    "tracking_metrics",
+    "run_case",
+    "run_experiment",
+    "format_report",
+    ]
+
+#: Cartesian gains of the cases (N/m, N s/m, N/(m s)); "determined experimentally" in the
+#: thesis (6.1), chosen here as a stiffness a Falcon renders comfortably.
+GAINS = {"kp": 200.0, "kd": 6.0, "ki": 2000.0}
+FORCE_LIMIT = 10.0  # N, about the Falcon's peak force
+LEAD_IN = 2.0  # s
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run: a robot and a controller."""
+
+    label: str
+    preset: str
+    kp: float
+    kd: float = 0.0
+    ki: float = 0.0
+    gravity_compensation: bool = False
+
+
+def default_cases(presets=("original", "optimized"), gains=None) -> list[Case]:
+    """P, PD, PID on the first robot; P and PID on the others (the names label the cases;
+    :func:`run_experiment` loads presets by name unless it is given ``params``)."""
+    g = {**GAINS, **(gains or {})}
+    cases = []
+    for k, preset in enumerate(presets):
+        cases.append(Case(f"{preset} P", preset, g["kp"]))
+        if k == 0:
+            cases.append(Case(f"{preset} PD", preset, g["kp"], kd=g["kd"]))
+        cases.append(Case(f"{preset} PID", preset, g["kp"], kd=g["kd"], ki=g["ki"]))
+    return cases
+
+
+def lag_by_cross_correlation(desired, actual, dt: float, max_lag: float) -> float:
+    """Delay (s, positive when ``actual`` trails ``desired``) maximising the cross-correlation
+    of the two mean-removed signals over ``|lag| <= max_lag``, with sub-sample refinement."""
+    d = np.asarray(desired, dtype=float) - np.mean(desired)
+    a = np.asarray(actual, dtype=float) - np.mean(actual)
+    n = len(d)
+    corr = signal.correlate(a, d, mode="full")
+    lags = signal.correlation_lags(len(a), len(d), mode="full")
+    corr = corr / (n - np.abs(lags))  # unbiased: divide by the overlap
+    keep = np.abs(lags) <= int(round(max_lag / dt))
+    corr, lags = corr[keep], lags[keep]
+    k = int(np.argmax(corr))
+    shift = 0.0
+    if 0 < k < len(corr) - 1:  # parabola through the peak and its neighbours
+        y0, y1, y2 = corr[k - 1], corr[k], corr[k + 1]
+        den = y0 - 2 * y1 + y2
+        if den != 0:
+            shift = 0.5 * (y0 - y2) / den
+    return float((lags[k] + shift) * dt)
+
+
+def tracking_metrics(t, x_ref, x, *, period: float) -> dict:
+    """RMSE per axis (mm), lag per axis (s) and the RMSE left once the lag is removed (mm)."""
+    t = np.asarray(t)
+    dt = float(np.median(np.diff(t)))
+    err = (x - x_ref) * 1e3
+    out = {
+        "rmse_mm": dict(zip("xyz", np.sqrt(np.mean(err**2, axis=0)), strict=True)),
+        "max_error_mm": float(np.max(np.linalg.norm(err, axis=-1))),
+        "mean_error_mm": dict(zip("xyz", np.mean(err, axis=0), strict=True)),
+    }
+    lags = {}
+    for k, axis in enumerate("xy"):  # Z* is almost null (0.05 mm): its lag means nothing
+        lags[axis] = lag_by_cross_correlation(x_ref[:, k], x[:, k], dt, period / 4)
+    out["lag_s"] = lags
+    lag = 0.5 * (lags["x"] + lags["y"])
+    out["lag_mean_s"] = lag
+    out["phase_lag_deg"] = float(np.degrees(2 * np.pi * lag / period))
+    # error once the actual path is shifted back by the lag: what is not delay
+    shift = int(round(lag / dt))
+    if 0 < shift < len(t) // 2:
+        res = (x[shift:, :2] - x_ref[:-shift, :2]) * 1e3
+        out["rmse_after_lag_removal_mm"] = dict(
+            zip("xy", np.sqrt(np.mean(res**2, axis=0)), strict=True))
+    return out
+
+
+def run_case(
+    case: Case,
+    params: FalconParams,
+    *,
+    backend: str = "sim",
+    port: str | None = None,
+    periods: float = 1.0,
+    control_period: float = 1e-3,
+    progress: bool = False,
+):
+    """Run one case; returns ``(log, metrics)``."""
+    ellipse = thesis_ellipse(params, periods=periods)
+    traj = with_lead_in(ellipse, workspace.home_position(params), LEAD_IN)
+    safety = SafetyLayer(params, SafetyConfig(fixture=default_fixture(params)))
+    ctrl = HapticController(
+        params, control_period, traj, kp=case.kp, kd=case.kd, ki=case.ki,
+        force_limit=FORCE_LIMIT, gravity_compensation=case.gravity_compensation, safety=safety,
+    )
+    with make_backend(params, backend, port=port, control_period=control_period) as robot:
+        log = run(robot, ctrl, traj.duration, progress=progress)
+    t = log["time"] - log["time"][0]
+    sel = t >= LEAD_IN
+    centre = ellipse.center
+    metrics: dict = {"case": asdict(case), "params": params.name,
+                     "wall_time_s": log.wall_time, "steps": int(len(t))}
+    x_ref = log["x_ref"][sel]
+    if "platform_xyz" in log:
+        metrics.update(tracking_metrics(t[sel], x_ref, log["platform_xyz"][sel],
+                                        period=ellipse.period))
+    est = tracking_metrics(t[sel], x_ref, log["x_est"][sel], period=ellipse.period)
+    metrics["estimated"] = {k: est[k] for k in ("rmse_mm", "lag_s", "lag_mean_s")}
+    if "platform_xyz" not in log:  # hardware: the estimate is all there is
+        metrics.update(est)
+    metrics["safety_events"] = dict(safety.counts)
+    metrics["estopped"] = safety.estopped
+    log.data["centre"] = np.broadcast_to(centre, (len(t), 3)).copy()
+    return log, metrics
+
+
+def run_experiment(
+    out: str | Path | None = None,
+    *,
+    cases: list[Case] | None = None,
+    params: FalconParams | None = None,
+    backend: str = "sim",
+    port: str | None = None,
+    periods: float = 1.0,
+    control_period: float = 1e-3,
+    plot: bool = True,
+    progress: bool = False,
+) -> dict:
+    """Run the cases (default :func:`default_cases`; with ``params``, P, PD and PID on that
+    robot), write ``metrics.json``, one ``<case>.npz`` per case and the plots into ``out``
+    (default ``results/ellipse``); returns the metrics."""
+    if cases is None:
+        cases = default_cases() if params is None else default_cases((params.name,))
+    folder = results_dir(out, "ellipse")
+    results, curves = [], {}
+    for case in cases:
+        p = params if params is not None else FalconParams.preset(case.preset)
+        log, m = run_case(case, p, backend=backend, port=port, periods=periods,
+                          control_period=control_period, progress=progress)
+        name = case.label.replace(" ", "_")
+        log.save(folder / f"{name}.npz")
+        results.append(m)
+        t = log["time"] - log["time"][0]
+        x = log["platform_xyz"] if "platform_xyz" in log else log["x_est"]
+        curves[case.label] = (t, log["x_ref"] - log["centre"], x - log["centre"])
+    metrics = {
+        "reference": "X* = 40 cos(0.5 t), Y* = 40 sin(0.5 t), Z* = 0.05 sin(0.5 t) mm about "
+                     "the workspace centre (thesis 6.2, Fig 19)",
+        "gains": GAINS, "force_limit_N": FORCE_LIMIT, "lead_in_s": LEAD_IN,
+        "backend": backend, "control_period_s": control_period, "periods": periods,
+        "cases": results,
+    }
+    metrics["comparison"] = _comparison(results)
+    if plot:
+        from falcon_twin.plots.control import plot_tracking, plot_tracking_xy
+
+        plot_tracking(curves, folder / "fig19_tracking.png",
+                      title="Fig 19: desired (dashed) and actual positions")
+        plot_tracking_xy(curves, folder / "ellipse_xy.png")
+        metrics["plots"] = ["fig19_tracking.png", "ellipse_xy.png"]
+    write_json(folder / "metrics.json", metrics)
+    metrics["folder"] = str(folder)
+    return metrics
+
+
+def _comparison(results: list[dict]) -> dict:
+    """Lag and RMSE of PD and PID relative to P on the same robot."""
+    by = {(r["params"], r["case"]["label"].split()[-1]): r for r in results}
+    out = {}
+    for (robot, kind), r in by.items():
+        base = by.get((robot, "P"))
+        if kind == "P" or base is None or "lag_mean_s" not in r:
+            continue
+        out[f"{robot} {kind} vs P"] = {
+            "lag_s": (base["lag_mean_s"], r["lag_mean_s"]),
+            "lag_reduction_percent": 100 * (1 - r["lag_mean_s"] / base["lag_mean_s"])
+            if base["lag_mean_s"] else None,
+            "rmse_xy_mm": (_rmse_xy(base), _rmse_xy(r)),
+        }
+    return out
+
+
+def _rmse_xy(r: dict) -> float:
+    return float(np.hypot(r["rmse_mm"]["x"], r["rmse_mm"]["y"]))
+
+
+def format_report(metrics: dict) -> str:
+    lines = ["ellipse (thesis 6.2, Fig 19): RMSE per axis and lag by cross-correlation",
+             f"  {'case':<16} {'RMSE x':>8} {'y':>7} {'z':>7} mm   {'lag':>7} ms "
+             f"{'phase':>7} deg"]
+    for r in metrics["cases"]:
+        e = r["rmse_mm"]
+        lines.append(
+            f"  {r['case']['label']:<16} {e['x']:8.2f} {e['y']:7.2f} {e['z']:7.2f}      "
+            f"{r['lag_mean_s'] * 1e3:7.1f}    {r['phase_lag_deg']:7.2f}"
+            + ("  E-STOP" if r.get("estopped") else ""))
+    for k, v in metrics.get("comparison", {}).items():
+        red = v["lag_reduction_percent"]
+        lines.append(f"  {k}: lag {v['lag_s'][0] * 1e3:.1f} -> {v['lag_s'][1] * 1e3:.1f} ms"
+                     + (f" ({red:.0f} % less)" if red is not None else "")
+                     + f", RMSE xy {v['rmse_xy_mm'][0]:.2f} -> {v['rmse_xy_mm'][1]:.2f} mm")
+    if "folder" in metrics:
+        lines.append(f"  plots and data in {metrics['folder']}/ "
+                     "(fig19_tracking.png, ellipse_xy.png, metrics.json)")
+    return "\n".join(lines)
+
+
+def demo(out: str | Path | None = None, *, progress: bool = False) -> int:
+    """The README's main job: the thesis sequence on the simulator, report printed, plots in
+    ``out`` (default ``results/ellipse``). Returns the exit status (1 if a run hit the
+    emergency stop)."""
+    metrics = run_experiment(out, progress=progress)
+    print(format_report(metrics))
+    return 1 if any(r.get("estopped") for r in metrics["cases"]) else 0
