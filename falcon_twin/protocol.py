@@ -13,9 +13,9 @@ CRC-16/CCITT-FALSE over LEN, TYPE, SEQ and the payload; all fields little-endian
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
-import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -298,7 +298,8 @@ class SetMode(_Message):
 
     def __post_init__(self) -> None:
         if self.mode not in (MODE_IDLE, MODE_PWM, MODE_VELOCITY):
-            raise ProtocolError(f"mode must be 0 (idle), 1 (pwm) or 2 (velocity), got {self.mode!r}")
+            raise ProtocolError(
+                f"mode must be 0 (idle), 1 (pwm) or 2 (velocity), got {self.mode!r}")
 
 
 @dataclass(frozen=True)

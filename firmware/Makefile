@@ -104,6 +104,10 @@ $(BUILD)/test_core: tests/test_core.cpp tests/fake_hal.cpp tests/fake_hal.h $(CO
 test: $(BUILD)/test_core
 	$(BUILD)/test_core
 
+$(BUILD)/parse_stream: tests/parse_stream.cpp core/protocol.cpp core/protocol.h
+	@mkdir -p $(BUILD)
+	g++ -std=c++17 -O1 $(SAN) -I. -o $@ tests/parse_stream.cpp core/protocol.cpp
+
 FUZZ_RUNS ?= 200000
 $(BUILD)/fuzz_parser: tests/fuzz_parser.cpp tests/fake_hal.cpp $(CORE_SRC) $(FW_HDR)
 	@mkdir -p $(BUILD)

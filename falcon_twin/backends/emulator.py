@@ -38,7 +38,8 @@ class EmulatorError(RuntimeError):
 def firmware_elf(baudrate: int) -> Path:
     """Path of the firmware ELF built for ``baudrate`` (see ``firmware/Makefile``)."""
     if baudrate not in BAUDRATES:
-        raise ValueError(f"baudrate must be one of {BAUDRATES} for the built firmware, got {baudrate!r}")
+        raise ValueError(
+            f"baudrate must be one of {BAUDRATES} for the built firmware, got {baudrate!r}")
     name = "falcon_fw.elf" if baudrate == 1_000_000 else f"falcon_fw_{baudrate}.elf"
     return BUILD_DIR / name
 

@@ -89,7 +89,8 @@ class SerialBackend(Backend):
         telemetry_ms = round(control_period * 1000)
         if not 1 <= telemetry_ms <= 60000 or abs(telemetry_ms - control_period * 1000) > 1e-6:
             raise ValueError(
-                f"control_period must be a whole number of ms in 1..60000 ms, got {control_period!r}")
+                f"control_period must be a whole number of ms in 1..60000 ms, "
+                f"got {control_period!r}")
         watchdog_ms = round(watchdog * 1000)
         if not 10 <= watchdog_ms <= 60000:
             raise ValueError(f"watchdog must be within 0.01..60 s, got {watchdog!r}")
