@@ -1,0 +1,311 @@
+"""One run-log format for every backend (simulator, serial hardware, emulated board).
+
+A run log is a CSV text file, written incrementally:
+
+.. code-block:: text
+
+    # falcon-twin run log v1
+    # meta: {"backend": "sim", "firmware_version": null, "code_revision": "...", ...}
+    time,mode,cmd_0,cmd_1,cmd_2,counts_0,...,status
+    0.001,0,0.12,...
+
+* Line 1 names the format and its version. Line 2 holds the metadata as one line of JSON: the
+  backend, firmware version, code revision, controller gains, anything the caller adds, and the
+  robot parameters in SI (``params``) so the log alone rebuilds the model.
+* Then one header row and one row per control period. Columns (SI units; NaN where a value
+  does not exist, e.g. the true position on hardware):
+
+  =====================  ==================================================================
+  column                 meaning
+  =====================  ==================================================================
+  ``time``               s, backend clock
+  ``mode``               command mode: 0 = PWM duty, 1 = joint velocity setpoint (rad/s)
+  ``cmd_i``              the command applied to motor i (after clipping)
+  ``counts_i``           raw encoder counts of motor i
+  ``theta1_i``           rad, actuated angle from the counts
+  ``theta1_dot_i``       rad/s, velocity estimate from the counts
+  ``x_est, y_est, z_est``  m, platform position estimated from the measured angles (FK)
+  ``x_ref, y_ref, z_ref``  m, the reference position
+  ``x_true, ...``        m, true platform position (simulator only)
+  ``theta1_true_i``      rad, true actuated angle (simulator only)
+  ``status``             fault / status bits of the backend
+  =====================  ==================================================================
+
+* Rows are buffered and flushed every ``buffer_rows`` rows (and on close), so a crash or Ctrl-C
+  loses at most the last buffer.
+
+Reading: ``RunLog.load(path)``; or directly ``numpy.genfromtxt(path, delimiter=",",
+names=True, skip_header=2)`` and ``pandas.read_csv(path, comment="#")``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from falcon_twin.params import FalconParams
+
+__all__ = ["COLUMNS", "FORMAT_LINE", "RunLog", "RunLogWriter", "code_revision"]
+
+FORMAT_LINE = "# falcon-twin run log v1"
+MODES = {"pwm": 0, "velocity": 1}
+
+
+def _legs(name: str) -> list[str]:
+    return [f"{name}_{i}" for i in range(3)]
+
+
+COLUMNS: list[str] = [
+    "time",
+    "mode",
+    *_legs("cmd"),
+    *_legs("counts"),
+    *_legs("theta1"),
+    *_legs("theta1_dot"),
+    "x_est", "y_est", "z_est",
+    "x_ref", "y_ref", "z_ref",
+    "x_true", "y_true", "z_true",
+    *_legs("theta1_true"),
+    "status",
+]
+
+
+def code_revision() -> str:
+    """The git revision of the code that wrote the log ("unknown" outside a checkout)."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short=12", "HEAD"],
+            capture_output=True, text=True, timeout=5, cwd=Path(__file__).parent,
+        )
+        rev = out.stdout.strip()
+        if out.returncode == 0 and rev:
+            dirty = subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"],
+                capture_output=True, text=True, timeout=5, cwd=Path(__file__).parent,
+            ).stdout.strip()
+            return rev + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return "unknown"
+
+
+def _params_to_json(params: FalconParams) -> dict:
+    d = asdict(params)
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+def _vec(value, n: int = 3) -> list[float]:
+    if value is None:
+        return [math.nan] * n
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.shape != (n,):
+        raise ValueError(f"expected {n} values, got shape {np.shape(value)}")
+    return arr.tolist()
+
+
+class RunLogWriter:
+    """Writes a run log row by row; use as a context manager.
+
+    Parameters
+    ----------
+    path : the CSV file to create (parent folders are created).
+    params : the robot parameters, stored in the metadata.
+    backend : "sim", "serial", "hil", ... (metadata).
+    buffer_rows : rows kept in memory before a flush to disk.
+    **meta : anything JSON-serialisable (firmware_version, gains, experiment, ...).
+    """
+
+    def __init__(self, path, params: FalconParams, *, backend: str, buffer_rows: int = 200,
+                 **meta) -> None:
+        if buffer_rows < 1:
+            raise ValueError(f"buffer_rows must be >= 1, got {buffer_rows!r}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.buffer_rows = int(buffer_rows)
+        self._rows: list[str] = []
+        self.rows_written = 0
+        header = {
+            "backend": backend,
+            "firmware_version": meta.pop("firmware_version", None),
+            "code_revision": meta.pop("code_revision", code_revision()),
+            "params": _params_to_json(params),
+            **meta,
+        }
+        self._file = self.path.open("w", encoding="utf-8")
+        self._file.write(FORMAT_LINE + "\n")
+        self._file.write("# meta: " + json.dumps(header, default=_json_default) + "\n")
+        self._file.write(",".join(COLUMNS) + "\n")
+        self._file.flush()
+
+    def append(self, *, time: float, mode: str, command, counts, theta1, theta1_dot,
+               xyz_estimate=None, reference=None, xyz_true=None, theta1_true=None,
+               status: int = 0) -> None:
+        """Add one row (SI units; None where a value does not exist)."""
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
+        values = [
+            float(time), MODES[mode], *_vec(command), *_vec(counts), *_vec(theta1),
+            *_vec(theta1_dot), *_vec(xyz_estimate), *_vec(reference), *_vec(xyz_true),
+            *_vec(theta1_true), int(status),
+        ]
+        self._rows.append(",".join(_fmt(v) for v in values))
+        if len(self._rows) >= self.buffer_rows:
+            self.flush()
+
+    def record(self, state, *, reference=None, xyz_estimate=None) -> None:
+        """Add one row from a backend :class:`~falcon_twin.backends.State`."""
+        cmd = state.command
+        self.append(
+            time=state.time,
+            mode=cmd.mode if cmd is not None else "pwm",
+            command=cmd.value if cmd is not None else np.zeros(3),
+            counts=state.counts,
+            theta1=state.theta1,
+            theta1_dot=state.theta1_dot,
+            xyz_estimate=xyz_estimate,
+            reference=reference,
+            xyz_true=state.platform_xyz,
+            theta1_true=state.true_theta1,
+            status=state.status,
+        )
+
+    def flush(self) -> None:
+        if self._rows:
+            self._file.write("\n".join(self._rows) + "\n")
+            self.rows_written += len(self._rows)
+            self._rows.clear()
+        self._file.flush()
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self.flush()
+            self._file.close()
+
+    def __enter__(self) -> RunLogWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _fmt(v) -> str:
+    if isinstance(v, int):
+        return str(v)
+    return "nan" if math.isnan(v) else repr(float(v))
+
+
+def _json_default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"run-log metadata value {obj!r} is not JSON-serialisable")
+
+
+@dataclass(frozen=True)
+class RunLog:
+    """A loaded run log: ``meta`` (dict), ``params`` and ``data`` (structured array)."""
+
+    path: Path
+    meta: dict
+    params: FalconParams
+    data: np.ndarray
+
+    @classmethod
+    def load(cls, path) -> RunLog:
+        """Read a run log; a truncated last line (crash mid-write) is dropped and counted in
+        ``meta["truncated_rows"]``; anything else malformed raises ``ValueError``."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"run log {path} does not exist")
+        with path.open(encoding="utf-8") as f:
+            first = f.readline().rstrip("\n")
+            second = f.readline().rstrip("\n")
+            header = f.readline().rstrip("\n")
+            body = f.read()
+        if first != FORMAT_LINE:
+            raise ValueError(f"{path}: not a falcon-twin run log (first line {first[:60]!r})")
+        if not second.startswith("# meta: "):
+            raise ValueError(f"{path}: line 2 must hold the metadata ('# meta: {{...}}')")
+        try:
+            meta = json.loads(second[len("# meta: "):])
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: metadata is not valid JSON: {exc}") from None
+        if header.split(",") != COLUMNS:
+            raise ValueError(f"{path}: unexpected columns {header[:80]!r}...")
+        lines = [ln for ln in body.split("\n") if ln]
+        truncated = 0
+        if lines and (len(lines[-1].split(",")) != len(COLUMNS) or not body.endswith("\n")):
+            lines.pop()
+            truncated = 1
+        rows = np.empty((len(lines), len(COLUMNS)))
+        for k, line in enumerate(lines):
+            parts = line.split(",")
+            if len(parts) != len(COLUMNS):
+                raise ValueError(f"{path}: row {k + 1} has {len(parts)} fields, "
+                                 f"expected {len(COLUMNS)}")
+            try:
+                rows[k] = [float(p) for p in parts]
+            except ValueError:
+                raise ValueError(f"{path}: row {k + 1} holds a non-number: {line[:80]!r}") from None
+        data = np.rec.fromarrays(rows.T, names=COLUMNS) if len(lines) else np.recarray(
+            0, dtype=[(c, float) for c in COLUMNS]
+        )
+        meta["truncated_rows"] = truncated
+        p = dict(meta.get("params") or {})
+        params = FalconParams(**p) if p else FalconParams.preset("original")
+        return cls(path, meta, params, data)
+
+    def _stack(self, name: str) -> np.ndarray:
+        return np.stack([self.data[f"{name}_{i}"] for i in range(3)], axis=-1)
+
+    def _xyz(self, suffix: str) -> np.ndarray:
+        return np.stack([self.data[f"{a}_{suffix}"] for a in "xyz"], axis=-1)
+
+    @property
+    def time(self) -> np.ndarray:
+        return np.asarray(self.data["time"])
+
+    @property
+    def command(self) -> np.ndarray:
+        return self._stack("cmd")
+
+    @property
+    def counts(self) -> np.ndarray:
+        return self._stack("counts")
+
+    @property
+    def theta1(self) -> np.ndarray:
+        return self._stack("theta1")
+
+    @property
+    def theta1_dot(self) -> np.ndarray:
+        return self._stack("theta1_dot")
+
+    @property
+    def theta1_true(self) -> np.ndarray:
+        return self._stack("theta1_true")
+
+    @property
+    def xyz_estimate(self) -> np.ndarray:
+        return self._xyz("est")
+
+    @property
+    def reference(self) -> np.ndarray:
+        return self._xyz("ref")
+
+    @property
+    def xyz_true(self) -> np.ndarray:
+        return self._xyz("true")
+
+    @property
+    def backend(self) -> str:
+        return str(self.meta.get("backend"))
+
+    def __len__(self) -> int:
+        return len(self.data)

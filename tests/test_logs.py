@@ -1,0 +1,88 @@
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from falcon_twin import FalconParams
+from falcon_twin.logs import COLUMNS, RunLog, RunLogWriter
+
+
+def _write(path, n, params, **kw):
+    with RunLogWriter(path, params, backend="sim", gains={"kp": [1.0, 2.0, 3.0]}, **kw) as log:
+        for k in range(n):
+            t = 0.001 * k
+            log.append(time=t, mode="pwm", command=[0.1, -0.2, 0.3], counts=[k, -k, 2 * k],
+                       theta1=[t, 2 * t, 3 * t], theta1_dot=[1.0, 2.0, 3.0],
+                       xyz_estimate=[0.0, 0.0, 0.1 + t], reference=[0.0, 0.0, 0.1],
+                       xyz_true=None if k % 2 else [0.0, 0.0, 0.1], status=k % 4)
+    return path
+
+
+def test_round_trip_with_metadata_and_params(tmp_path):
+    params = FalconParams.preset("optimized")
+    path = _write(tmp_path / "run.csv", 50, params, firmware_version="1.2")
+    log = RunLog.load(path)
+    assert len(log) == 50 and log.backend == "sim"
+    assert log.params == params and log.params.name == "optimized"
+    assert log.meta["firmware_version"] == "1.2" and log.meta["gains"]["kp"] == [1.0, 2.0, 3.0]
+    assert log.meta["code_revision"]
+    np.testing.assert_array_equal(log.counts[:, 2], 2 * np.arange(50))
+    np.testing.assert_allclose(log.theta1[:, 1], 2 * log.time)
+    assert np.isnan(log.xyz_true[1]).all() and log.xyz_true[0, 2] == 0.1
+    assert np.isnan(log.theta1_true).all()
+
+
+def test_readable_with_numpy_and_pandas(tmp_path):
+    path = _write(tmp_path / "run.csv", 20, FalconParams.preset("original"))
+    arr = np.genfromtxt(path, delimiter=",", names=True, skip_header=2)
+    assert list(arr.dtype.names) == COLUMNS and arr["counts_0"][-1] == 19
+    pd = pytest.importorskip("pandas", reason="pandas is not installed")
+    df = pd.read_csv(path, comment="#")
+    assert list(df.columns) == COLUMNS and len(df) == 20
+
+
+def test_a_crash_loses_at_most_the_last_buffer(tmp_path):
+    path = tmp_path / "crash.csv"
+    script = textwrap.dedent(f"""
+        import os
+        from falcon_twin import FalconParams
+        from falcon_twin.logs import RunLogWriter
+        log = RunLogWriter({str(path)!r}, FalconParams(), backend="sim", buffer_rows=100)
+        for k in range(1057):
+            log.append(time=k * 1e-3, mode="velocity", command=[0, 0, 0], counts=[k, 0, 0],
+                       theta1=[0, 0, 0], theta1_dot=[0, 0, 0])
+        os._exit(1)  # no close, no flush: a crash
+    """)
+    subprocess.run([sys.executable, "-c", script], check=False)
+    log = RunLog.load(path)
+    assert 1057 - 100 <= len(log) <= 1057
+    np.testing.assert_array_equal(log.counts[:, 0], np.arange(len(log)))
+
+
+def test_truncated_last_line_is_dropped_and_counted(tmp_path):
+    path = _write(tmp_path / "run.csv", 10, FalconParams())
+    text = path.read_text()
+    path.write_text(text[: text.rstrip("\n").rfind(",")])  # cut the last row mid-way
+    log = RunLog.load(path)
+    assert len(log) == 9 and log.meta["truncated_rows"] == 1
+
+
+def test_bad_logs_are_clear_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        RunLog.load(tmp_path / "missing.csv")
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,x\n1,2\n")
+    with pytest.raises(ValueError, match="not a falcon-twin run log"):
+        RunLog.load(bad)
+    path = _write(tmp_path / "run.csv", 3, FalconParams())
+    lines = path.read_text().splitlines()
+    lines[4] = lines[4].replace("0.1", "zz", 1)
+    bad.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ValueError, match="row 2 holds a non-number"):
+        RunLog.load(bad)
+    with pytest.raises(ValueError, match="mode must be one of"):
+        RunLogWriter(tmp_path / "x.csv", FalconParams(), backend="sim").append(
+            time=0, mode="torque", command=[0, 0, 0], counts=[0, 0, 0], theta1=[0, 0, 0],
+            theta1_dot=[0, 0, 0])
