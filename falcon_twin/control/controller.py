@@ -17,28 +17,39 @@ import numpy as np
 
 from falcon_twin import kinematics
 from falcon_twin.backends.base import Backend, Command, State
+from falcon_twin.control.pointkin import PointKinematics
 from falcon_twin.params import FalconParams
 
 __all__ = ["Controller", "PlatformEstimator", "RunLog", "run"]
 
 
 class PlatformEstimator:
-    """Platform position from measured angles by forward geometry (ERRATA, forward geometry),
-    warm-started with the previous solution; keeps the last good position on failure and
-    reports ``ok = False``."""
+    """Platform position and Jacobian from measured angles by forward geometry (ERRATA,
+    forward geometry), warm-started with the previous solution.
+
+    The fast scalar Newton of :class:`~falcon_twin.control.pointkin.PointKinematics` runs
+    first; if it fails the batch :func:`falcon_twin.kinematics.forward` retries from the
+    previous solution. When both fail the last good position is kept and ``ok`` is False.
+    """
 
     def __init__(self, params: FalconParams, guess=None) -> None:
         self.params = params
+        self.kin = PointKinematics(params)
         self.xyz = (
             kinematics.default_guess(params) if guess is None else np.asarray(guess, dtype=float)
         )
+        self.jacobian = kinematics.jacobian(params, xyz=self.xyz)
         self.ok = True
 
     def update(self, theta1) -> np.ndarray:
-        fk = kinematics.forward(self.params, theta1, self.xyz)
-        self.ok = bool(fk.converged)
+        res = self.kin.track(theta1, self.xyz)
+        if res is None:
+            fk = kinematics.forward(self.params, theta1, self.xyz)
+            if bool(fk.converged):
+                res = fk.xyz, kinematics.jacobian(self.params, xyz=fk.xyz)
+        self.ok = res is not None
         if self.ok:
-            self.xyz = fk.xyz
+            self.xyz, self.jacobian = res
         return self.xyz.copy()
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from falcon_twin import dynamics, kinematics
 from falcon_twin.backends.base import Command, State
 from falcon_twin.control import drive
 from falcon_twin.control.controller import Controller, PlatformEstimator
@@ -107,7 +106,7 @@ class HapticController(Controller):
         self._target = x_ref
         w = self.estimator.update(state.counts)
         x = self.platform.update(state.theta1)
-        J = kinematics.jacobian(self.params, xyz=x)
+        J = self.platform.jacobian
         v = J @ w  # eq 21
         if self.derivative_on == "error":
             d_term = self.kd * (v_ref - v)
@@ -119,7 +118,9 @@ class HapticController(Controller):
             F = F * (self.force_limit / norm)
         tau = J.T @ F  # tau = J^T F (eq 21, ERRATA E5)
         if self.gravity_compensation:
-            tau = tau + dynamics.gravity(self.params, xyz=x)  # eq 42
+            G = self.platform.kin.gravity(x)  # eq 42
+            if G is not None:
+                tau = tau + G
         tau = np.clip(tau, -self.torque_limit, self.torque_limit)
         duty = drive.torque_to_duty(self.params, tau, w)  # thesis 5.2, inverted
         if not self.platform.ok:

@@ -138,9 +138,9 @@ class PID:
     # -- the update -------------------------------------------------------------------------
     def update(self, setpoint, measurement, feedforward=0.0) -> np.ndarray:
         """One sampling period: returns the limited output ``(n,)`` and advances the state."""
-        r = _vector("setpoint", setpoint, self.n, nonnegative=False)
-        y = _vector("measurement", measurement, self.n, nonnegative=False)
-        ff = _vector("feedforward", feedforward, self.n, nonnegative=False)
+        r = self._input("setpoint", setpoint)
+        y = self._input("measurement", measurement)
+        ff = self._input("feedforward", feedforward)
         e = r - y
         p_err = self.setpoint_weight * r - y
         signal = -y if self.derivative_on == "measurement" else e
@@ -167,6 +167,14 @@ class PID:
         self._last_p_error = p_err
         self.output = u_sat
         return u_sat.copy()
+
+    def _input(self, name: str, value) -> np.ndarray:
+        v = np.asarray(value, dtype=float)
+        if v.shape != (self.n,):
+            return _vector(name, value, self.n, nonnegative=False)
+        if not np.isfinite(v).all():
+            raise ValueError(f"{name} must be finite, got {value!r}")
+        return v
 
     # -- gains ------------------------------------------------------------------------------
     def set_gains(self, kp=None, ki=None, kd=None, *, tracking_gain=None) -> None:

@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from falcon_twin import dynamics, kinematics
+from falcon_twin import dynamics
 from falcon_twin.backends.base import Command, State
 from falcon_twin.control import drive
 from falcon_twin.control.controller import Controller, PlatformEstimator
+from falcon_twin.control.pointkin import PointKinematics
 from falcon_twin.control.safety import SafetyLayer
 from falcon_twin.control.trajectory import Trajectory
 from falcon_twin.control.velocity_loop import VelocityLoop
@@ -27,9 +28,16 @@ from falcon_twin.params import FalconParams
 __all__ = ["PositionLoop", "gravity_duty"]
 
 
-def gravity_duty(params: FalconParams, xyz) -> np.ndarray:
-    """Duty that holds the gravity torques ``G`` (eq 42) at standstill (thesis 5.2 inverted)."""
-    return drive.torque_to_duty(params, dynamics.gravity(params, xyz=xyz), np.zeros(3))
+def gravity_duty(params: FalconParams, xyz, kin: PointKinematics | None = None) -> np.ndarray:
+    """Duty that holds the gravity torques ``G`` (eq 42) at standstill (thesis 5.2 inverted);
+    with ``kin`` the scalar fast path computes ``G`` (zero duty where ``xyz`` is unreachable)."""
+    if kin is None:
+        G = dynamics.gravity(params, xyz=xyz)
+    else:
+        G = kin.gravity(xyz)
+        if G is None:
+            return np.zeros(3)
+    return drive.torque_to_duty(params, G, np.zeros(3))
 
 
 class PositionLoop(Controller):
@@ -67,6 +75,7 @@ class PositionLoop(Controller):
         self.gravity_feedforward = bool(gravity_feedforward)
         self.safety = safety or SafetyLayer(params)
         self.platform = PlatformEstimator(params)
+        self.kin = PointKinematics(params)
         self._t0 = 0.0
         self._theta_ref = np.zeros(3)
         self._target = np.zeros(3)
@@ -84,25 +93,27 @@ class PositionLoop(Controller):
         accepted = self.safety.target(x_ref, time=t)
         if accepted is not None and not np.array_equal(accepted, x_ref):
             v_ref = np.zeros(3)
-        ik = kinematics.inverse(self.params, accepted) if accepted is not None else None
-        if ik is None or not ik.within_limits:
-            if ik is not None:
+        ik = self.kin.inverse(accepted) if accepted is not None else None  # IGM, eqs 8-13
+        if ik is None or not self.kin.within_limits(ik):
+            if accepted is not None:
                 self.safety.report(t, "ik_target", "refused",
                                    "target unreachable within the joint limits (IGM)")
             x_ref, v_ref = self._target, np.zeros(3)
             theta_ref = self._theta_ref
         else:
-            x_ref, theta_ref = accepted, ik.theta1  # IGM, eqs 8-13
-        J_ref = kinematics.jacobian(self.params, xyz=x_ref)
-        w_ff = np.linalg.solve(J_ref, v_ref)  # theta_dot = J^-1 p_dot (eq 21)
+            x_ref, theta_ref = accepted, np.array(ik.theta1)
+        # theta_dot = J^-1 p_dot = B^-1 A_r p_dot (eqs 20-21, ERRATA E5)
+        if ik is not None and np.any(v_ref):
+            w_ff = (np.array(ik.A) @ v_ref) / np.array(ik.B)
+        else:
+            w_ff = np.zeros(3)
         theta = np.asarray(state.theta1, dtype=float)
         w_ref = w_ff + self.k_position * (theta_ref - theta)
         x = self.platform.update(theta)
-        ff = gravity_duty(self.params, x) if self.gravity_feedforward else 0.0
+        ff = gravity_duty(self.params, x, self.kin) if self.gravity_feedforward else 0.0
         duty = self.velocity_loop.update(state.counts, w_ref, feedforward=ff)
         w = self.velocity_loop.velocity
-        fixture = self.safety.config.fixture
-        J = kinematics.jacobian(self.params, xyz=x) if fixture is not None else None
+        J = self.platform.jacobian
         xyz = x if self.platform.ok else np.full(3, np.nan)
         duty = self.safety.duty(duty, w, xyz=xyz, jacobian=J, time=t)
         self._target, self._theta_ref = x_ref, theta_ref

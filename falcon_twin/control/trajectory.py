@@ -36,9 +36,9 @@ class Trajectory:
 
     def __call__(self, t):
         arr = np.asarray(t, dtype=float)
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             raise ValueError(f"t must be finite, got {t!r}")
-        x, v = self._eval(np.atleast_1d(arr))
+        x, v = self._eval(arr.reshape(-1))
         if arr.ndim == 0:
             return x[0], v[0]
         return x, v
@@ -145,17 +145,23 @@ class Sequence(Trajectory):
             if not math.isfinite(p.duration):
                 raise ValueError(f"piece {i} has an infinite duration but is not the last")
         object.__setattr__(self, "pieces", tuple(self.pieces))
+        object.__setattr__(self, "_starts", np.concatenate(
+            [[0.0], np.cumsum([p.duration for p in self.pieces[:-1]])]))
 
     @property
     def starts(self) -> np.ndarray:
-        return np.concatenate([[0.0], np.cumsum([p.duration for p in self.pieces[:-1]])])
+        return self._starts.copy()
 
     @property
     def duration(self) -> float:  # type: ignore[override]
         return float(sum(p.duration for p in self.pieces))
 
     def _eval(self, t):
-        starts = self.starts
+        starts = self._starts
+        if len(t) == 1:  # the control loop's case: one time, one piece
+            i = max(0, min(int(np.searchsorted(starts, t[0], side="right")) - 1,
+                           len(self.pieces) - 1))
+            return self.pieces[i]._eval(t - starts[i])
         idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.pieces) - 1)
         x = np.empty((len(t), 3))
         v = np.empty((len(t), 3))

@@ -15,10 +15,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from falcon_twin import dynamics
 from falcon_twin.backends.base import Command, State
 from falcon_twin.control.controller import Controller, PlatformEstimator
-from falcon_twin.control.drive import back_emf_duty
+from falcon_twin.control.drive import back_emf_duty, torque_to_duty
 from falcon_twin.control.pid import PID
 from falcon_twin.params import FalconParams
 
@@ -187,14 +186,14 @@ class VelocityController(Controller):
         self.platform.update(state.theta1)
 
     def update(self, state: State) -> Command:
-        from falcon_twin.control.drive import torque_to_duty
-
         t = state.time - self._t0
         w_ref = np.broadcast_to(np.asarray(self.reference(t), dtype=float), (3,))
         ff = 0.0
         x = self.platform.update(state.theta1)
         if self.gravity_feedforward:
-            ff = torque_to_duty(self.params, dynamics.gravity(self.params, xyz=x), np.zeros(3))
+            G = self.platform.kin.gravity(x)
+            if G is not None:
+                ff = torque_to_duty(self.params, G, np.zeros(3))  # eq 42 through thesis 5.2
         duty = self.loop.update(state.counts, w_ref, feedforward=ff)
         w = self.loop.velocity
         duty = self.safety.duty(duty, w, time=t)

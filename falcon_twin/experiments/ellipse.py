@@ -51,7 +51,7 @@ __all__ = [
 
 #: Cartesian gains of the cases (N/m, N s/m, N/(m s)); "determined experimentally" in the
 #: thesis (6.1), chosen here as a stiffness a Falcon renders comfortably.
-GAINS = {"kp": 200.0, "kd": 6.0, "ki": 2000.0}
+GAINS = {"kp": 200.0, "kd": 20.0, "ki": 2000.0}
 FORCE_LIMIT = 10.0  # N, about the Falcon's peak force
 LEAD_IN = 2.0  # s
 
@@ -81,31 +81,44 @@ def default_cases(presets=("original", "optimized"), gains=None) -> list[Case]:
     return cases
 
 
-def lag_by_cross_correlation(desired, actual, dt: float, max_lag: float) -> float:
+def lag_by_cross_correlation(desired, actual, dt: float) -> float:
     """Delay (s, positive when ``actual`` trails ``desired``) maximising the cross-correlation
-    of the two mean-removed signals over ``|lag| <= max_lag``, with sub-sample refinement."""
-    d = np.asarray(desired, dtype=float) - np.mean(desired)
-    a = np.asarray(actual, dtype=float) - np.mean(actual)
-    n = len(d)
-    corr = signal.correlate(a, d, mode="full")
-    lags = signal.correlation_lags(len(a), len(d), mode="full")
-    corr = corr / (n - np.abs(lags))  # unbiased: divide by the overlap
-    keep = np.abs(lags) <= int(round(max_lag / dt))
-    corr, lags = corr[keep], lags[keep]
-    k = int(np.argmax(corr))
+    of ``actual`` (``n`` samples) with ``desired`` sampled on the same grid but extended by
+    ``k`` samples on both sides (``n + 2k`` samples), so that every lag in ``[-k, k]`` compares
+    full windows (no bias toward zero lag). Sub-sample refinement by a parabola."""
+    d = np.asarray(desired, dtype=float)
+    a = np.asarray(actual, dtype=float)
+    extra = len(d) - len(a)
+    if extra < 2 or extra % 2:
+        raise ValueError(
+            f"desired must be longer than actual by an even number of samples, got "
+            f"{len(d)} and {len(a)}")
+    k = extra // 2
+    a = a - a.mean()
+    d = d - d[k:k + len(a)].mean()
+    corr = signal.correlate(d, a, mode="valid")  # corr[j] = sum_n d[n + j] a[n]
+    lags = k - signal.correlation_lags(len(d), len(a), mode="valid")  # samples of delay
+    j = int(np.argmax(corr))
     shift = 0.0
-    if 0 < k < len(corr) - 1:  # parabola through the peak and its neighbours
-        y0, y1, y2 = corr[k - 1], corr[k], corr[k + 1]
+    if 0 < j < len(corr) - 1:  # parabola through the peak and its neighbours
+        y0, y1, y2 = corr[j - 1], corr[j], corr[j + 1]
         den = y0 - 2 * y1 + y2
         if den != 0:
             shift = 0.5 * (y0 - y2) / den
-    return float((lags[k] + shift) * dt)
+    return float((lags[j] - shift) * dt)
 
 
-def tracking_metrics(t, x_ref, x, *, period: float) -> dict:
-    """RMSE per axis (mm), lag per axis (s) and the RMSE left once the lag is removed (mm)."""
+def tracking_metrics(t, x_ref, x, *, reference, max_lag: float | None = None) -> dict:
+    """RMSE per axis (mm), lag per axis (s) by cross-correlation against ``reference``
+    (a trajectory, evaluated beyond the window by ``max_lag``, default a quarter period) and
+    the RMSE left once the lag is removed (mm)."""
     t = np.asarray(t)
     dt = float(np.median(np.diff(t)))
+    period = reference.period
+    max_lag = period / 4 if max_lag is None else max_lag
+    k = int(round(max_lag / dt))
+    t_ext = np.concatenate([t[0] - dt * np.arange(k, 0, -1), t, t[-1] + dt * np.arange(1, k + 1)])
+    d_ext, _ = reference(t_ext)
     err = (x - x_ref) * 1e3
     out = {
         "rmse_mm": dict(zip("xyz", np.sqrt(np.mean(err**2, axis=0)), strict=True)),
@@ -113,8 +126,8 @@ def tracking_metrics(t, x_ref, x, *, period: float) -> dict:
         "mean_error_mm": dict(zip("xyz", np.mean(err, axis=0), strict=True)),
     }
     lags = {}
-    for k, axis in enumerate("xy"):  # Z* is almost null (0.05 mm): its lag means nothing
-        lags[axis] = lag_by_cross_correlation(x_ref[:, k], x[:, k], dt, period / 4)
+    for i, axis in enumerate("xy"):  # Z* is almost null (0.05 mm): its lag means nothing
+        lags[axis] = lag_by_cross_correlation(d_ext[:, i], x[:, i], dt)
     out["lag_s"] = lags
     lag = 0.5 * (lags["x"] + lags["y"])
     out["lag_mean_s"] = lag
@@ -154,10 +167,11 @@ def run_case(
     metrics: dict = {"case": asdict(case), "params": params.name,
                      "wall_time_s": log.wall_time, "steps": int(len(t))}
     x_ref = log["x_ref"][sel]
+    # the ellipse's own clock starts after the lead-in
+    te = t[sel] - LEAD_IN
     if "platform_xyz" in log:
-        metrics.update(tracking_metrics(t[sel], x_ref, log["platform_xyz"][sel],
-                                        period=ellipse.period))
-    est = tracking_metrics(t[sel], x_ref, log["x_est"][sel], period=ellipse.period)
+        metrics.update(tracking_metrics(te, x_ref, log["platform_xyz"][sel], reference=ellipse))
+    est = tracking_metrics(te, x_ref, log["x_est"][sel], reference=ellipse)
     metrics["estimated"] = {k: est[k] for k in ("rmse_mm", "lag_s", "lag_mean_s")}
     if "platform_xyz" not in log:  # hardware: the estimate is all there is
         metrics.update(est)
