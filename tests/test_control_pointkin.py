@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from conftest import random_usable_points
+
 from falcon_twin import kinematics
 from falcon_twin.control.pointkin import PointKinematics
 
