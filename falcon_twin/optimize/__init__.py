@@ -1,0 +1,38 @@
+"""Data-based kinematic optimisation of the Falcon (thesis section 4, ERRATA E9-E12).
+
+* :func:`cost`: Algorithm 1's cost of one parameter set, ``(mean eq 44, points reached)``.
+* :mod:`~falcon_twin.optimize.grid`: grids over ``[a, b, d, r, pv0, z]`` (Tables 2 and 3).
+* :func:`grid_search`, :func:`algorithm1`: the discrete search with its refinement, on the fast
+  kernel (:mod:`~falcon_twin.optimize.kernel`, checked against
+  :mod:`~falcon_twin.optimize.reference`), locally or on a Dask cluster.
+* :mod:`~falcon_twin.optimize.wellposed`: the well-posed objective and its continuous polish.
+"""
+
+from falcon_twin.optimize.cost import CostDetails, cost, cost_details
+from falcon_twin.optimize.grid import (
+    GRID_PRESETS,
+    PARAM_NAMES,
+    TABLE2,
+    TABLE3,
+    Grid,
+    GridFormatError,
+    load_grid,
+    resolve_grid,
+)
+from falcon_twin.optimize.search import (
+    DEFAULT_COVERAGE,
+    DEFAULT_DET_MARGIN,
+    MODES,
+    SearchResult,
+    algorithm1,
+    grid_search,
+    refine_grid,
+)
+
+__all__ = [
+    "cost", "cost_details", "CostDetails",
+    "Grid", "GridFormatError", "GRID_PRESETS", "PARAM_NAMES", "TABLE2", "TABLE3", "load_grid",
+    "resolve_grid",
+    "SearchResult", "grid_search", "refine_grid", "algorithm1", "MODES", "DEFAULT_COVERAGE",
+    "DEFAULT_DET_MARGIN",
+]

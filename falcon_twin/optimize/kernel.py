@@ -1,0 +1,555 @@
+"""The fast path of Algorithm 1: a trig-free float64 numba kernel (tested against
+:mod:`falcon_twin.optimize.reference`, a plain numpy implementation on
+:mod:`falcon_twin.kinematics`).
+
+For each design ``(a, b, d, r, pv0)`` and each shift ``z`` the kernel runs, per cloud point,
+the inverse geometric model (eqs 8-13 with ERRATA E1-E3 in the closed form of E3), the joint
+limit test, the constraint matrices (eqs 24-27) and the manipulability (eq 44, ERRATA E9),
+without a single trigonometric call: the angles are carried as (cos, sin) pairs.
+
+* ``th3``: ``cos th3 = (p_v - s)/b`` (eq 9), ``sin th3 = sqrt(1 - cos^2)`` (th3 in [0, pi]).
+* ``th1 = atan2(p_w, X) - arccos(g)`` (ERRATA E3) by the angle-difference formulas.
+* ``th2 = atan2(W, U)`` (eq 13, ERRATA E2) with ``U = X - a cos th1``, ``W = p_w - a sin th1``:
+  ``hypot(U, W) = K = 2d + b sin th3`` (the triangle of E3), so ``cos th2 = U/K``.
+* ``w = sqrt(det(J J^T)) = |det J| = |B_1 B_2 B_3| / |det A_r|`` (eq 44 with ``J = A_r^-1 B``).
+* A joint range ``[lo, hi]`` inside ``[-pi, pi]`` of an angle ``t`` wrapped like the reference
+  (``th1`` to (-pi, pi], ``th2 - th1`` to [-pi, pi)) holds exactly when
+  ``cos(t - mid) >= cos(half)`` (``mid``, ``half`` the range's centre and half width): one dot
+  product of (cos, sin) pairs. For ``th3`` in [0, pi]: ``cos hi <= cos th3 <= cos lo``.
+
+Reachability is decided on the arccos arguments (``|.| <= 1``), never on NaN (ERRATA E3); the
+kernel is compiled without fast-math. The kernel and the reference evaluate the same
+mathematics with different rounding (``sqrt(1 - c^2)`` against ``sin(arccos c)``, a cosine test
+against an angle test), so a decision could differ only for a point within about 1e-15 (relative)
+of a reachability or joint-limit boundary; the tests check identical counts on whole grids.
+
+Well-posed quantities (``wellposed=True``): the sign of ``det A_r`` against the design's
+working mode, ``|det A_r| >= det_margin``, and ``1/cond(J)`` from the largest eigenvalues of
+``J^T J`` and of ``J^-1 J^-T`` (``J^-1 = B^-1 A_r``, eq 29) by the closed form for symmetric 3x3
+matrices (one ``acos`` and one ``cos`` each; this is the only trigonometry).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from falcon_twin.params import FalconParams
+
+__all__ = ["KernelConstants", "GridOutput", "kernel_constants", "evaluate_designs",
+           "mode_signs", "set_threads"]
+
+# Axis sampling that picks a design's working assembly mode; the same rule as
+# falcon_twin.workspace.home_position: the sign of det A_r at the within-limits point of the
+# largest |det A_r| among 801 points z in [1e-4, 2 (a + b + 2d)] on the axis.
+MODE_AXIS_SAMPLES = 801
+
+
+class KernelConstants(NamedTuple):
+    """The fixed part of a design (the preset's c, s, phi and joint limits), as the kernel
+    needs it: ``consts`` ``(12,)`` float64."""
+
+    consts: np.ndarray
+
+
+class GridOutput(NamedTuple):
+    """Per design and shift, arrays ``(n_designs, n_z)``.
+
+    ``reached``: points with an IGM solution inside every joint range (Algorithm 1 line 11).
+    ``sum_w``: sum of eq 44 over them. ``good``: reached points in the working assembly mode
+    with ``|det A_r| >= det_margin`` (well-posed mode only, else 0). ``sum_w_good`` and
+    ``sum_inv_cond``: sums of eq 44 and of ``1/cond(J)`` over good points. ``min_abs_det``:
+    the smallest ``|det A_r|`` over reached points (inf when none; well-posed mode only).
+    """
+
+    reached: np.ndarray
+    sum_w: np.ndarray
+    good: np.ndarray
+    sum_w_good: np.ndarray
+    sum_inv_cond: np.ndarray
+    min_abs_det: np.ndarray
+
+
+def _arc(rng: tuple[float, float], name: str) -> tuple[float, float, float, float]:
+    lo, hi = rng
+    if lo <= -math.pi and hi >= math.pi:
+        return 1.0, 0.0, -2.0, 0.0  # unlimited: cos(...) >= -2 always holds
+    if lo < -math.pi or hi > math.pi:
+        raise ValueError(
+            f"{name} = ({math.degrees(lo):.3f}, {math.degrees(hi):.3f}) deg: the fast kernel "
+            "needs a joint range inside [-180, 180] deg"
+        )
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    return math.cos(mid), math.sin(mid), math.cos(half), 1.0
+
+
+def kernel_constants(params: FalconParams) -> KernelConstants:
+    """Pack the parameters that Algorithm 1 keeps fixed (c, s, phi, joint limits)."""
+    cm1, sm1, ch1, _ = _arc(params.theta1_range, "theta1_range")
+    cm2, sm2, ch2, _ = _arc(params.theta2_rel_range, "theta2_rel_range")
+    lo3, hi3 = params.theta3_range
+    phi = np.asarray(params.phi)
+    consts = np.array([
+        params.c, params.s,
+        cm1, sm1, ch1, cm2, sm2, ch2,
+        math.cos(hi3), math.cos(lo3),
+        0.0, 0.0,
+    ])
+    return KernelConstants(np.concatenate([consts, np.cos(phi), np.sin(phi)]))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _lam_max(m00, m01, m02, m11, m12, m22):
+    # Largest eigenvalue of a symmetric 3x3 matrix (closed form, Smith 1961).
+    p1 = m01 * m01 + m02 * m02 + m12 * m12
+    q = (m00 + m11 + m22) / 3.0
+    if p1 == 0.0:
+        return max(m00, max(m11, m22))
+    d0, d1, d2 = m00 - q, m11 - q, m22 - q
+    p = math.sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * p1) / 6.0)
+    if p == 0.0:
+        return q
+    ip = 1.0 / p
+    b00, b11, b22 = d0 * ip, d1 * ip, d2 * ip
+    b01, b02, b12 = m01 * ip, m02 * ip, m12 * ip
+    det = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+           + b02 * (b01 * b12 - b11 * b02))
+    r = 0.5 * det
+    if r <= -1.0:
+        phi = math.pi / 3.0
+    elif r >= 1.0:
+        phi = 0.0
+    else:
+        phi = math.acos(r) / 3.0
+    return q + 2.0 * p * math.cos(phi)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _leg(Xl, pw, base, iK, c3, s3, cp, sp, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2):
+    # One leg's IGM (ERRATA E3 closed form, trig-free), limits, row of A_r and B_i.
+    # With rho^2 = X^2 + p_w^2 and h = rho g = (rho^2 + a^2 - K^2) / (2a) (g the arccos
+    # argument of ERRATA E3): |g| <= 1  <=>  rho^2 - h^2 >= 0 (and rho > 0), and
+    # cos th1 = (X h + p_w sqrt(rho^2 - h^2)) / rho^2, sin th1 = (p_w h - X sqrt(.)) / rho^2.
+    rho2 = Xl * Xl + pw * pw
+    h = (rho2 + base) * inv2a
+    disc = rho2 - h * h
+    ok = (disc >= 0.0) & (rho2 > 0.0)
+    sq = math.sqrt(disc if disc > 0.0 else 0.0)
+    ir2 = 1.0 / rho2
+    c1 = (Xl * h + pw * sq) * ir2
+    s1 = (pw * h - Xl * sq) * ir2
+    ok = ok & (c1 * cm1 + s1 * sm1 >= ch1)  # theta1_range as an arc test
+    c2 = (Xl - a * c1) * iK  # eq 13 with ERRATA E2: cos th2 = U / K
+    s2 = (pw - a * s1) * iK
+    cr = c2 * c1 + s2 * s1  # cos(th2 - th1)
+    sr = s2 * c1 - c2 * s1  # sin(th2 - th1)
+    ok = ok & (cr * cm2 + sr * sm2 >= ch2)  # theta2_rel_range as an arc test
+    A0 = c2 * s3 * cp - c3 * sp  # eq 24
+    A1 = c2 * s3 * sp + c3 * cp  # eq 25
+    A2 = s2 * s3  # eq 26
+    B = a * sr * s3  # eq 27
+    return ok, A0, A1, A2, B
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _prep(x, y, b, d2, r, pv0, a2, c, s, invb, c3min, c3max, cp, sp):
+    # z-independent part of one leg at one point: eq 8 (u, v), eq 9 (th3), K, X = p_u + c.
+    c3 = (-sp * x + cp * y + pv0 - s) * invb  # eq 9
+    ok = (c3 >= c3min) & (c3 <= c3max)  # theta3_range (inside [0, pi], so |c3| <= 1)
+    one = 1.0 - c3 * c3
+    s3 = math.sqrt(one if one > 0.0 else 0.0)
+    K = d2 + b * s3
+    return ok, cp * x + sp * y - r + c, c3, s3, 1.0 / K, a2 - K * K
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _sum4(buf):
+    # Deterministic sum with four accumulators (fixed order for any thread count).
+    n = buf.shape[0]
+    s0 = s1 = s2 = s3 = 0.0
+    m = n - n % 4
+    for j in range(0, m, 4):
+        s0 += buf[j]
+        s1 += buf[j + 1]
+        s2 += buf[j + 2]
+        s3 += buf[j + 3]
+    for j in range(m, n):
+        s0 += buf[j]
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _min4(buf):
+    n = buf.shape[0]
+    m0 = m1 = m2 = m3 = np.inf
+    m = n - n % 4
+    for j in range(0, m, 4):
+        m0 = min(m0, buf[j])
+        m1 = min(m1, buf[j + 1])
+        m2 = min(m2, buf[j + 2])
+        m3 = min(m3, buf[j + 3])
+    for j in range(m, n):
+        m0 = min(m0, buf[j])
+    return min(min(m0, m1), min(m2, m3))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _unpack(consts):
+    return (consts[0], consts[1], consts[2], consts[3], consts[4], consts[5], consts[6],
+            consts[7], consts[8], consts[9], consts[12], consts[13], consts[14], consts[15],
+            consts[16], consts[17])
+
+
+#: points per block: the block's leg data (15 arrays) stays in the L1/L2 cache for all z
+BLOCK = 256
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _kernel(X, Y, Z, designs, zs, consts, modes, det_margin, wellposed,
+            reached, sum_w, good, sum_w_good, min_det):
+    n_des = designs.shape[0]
+    nz = zs.shape[1]
+    npts = X.shape[0]
+    (c, s, cm1, sm1, ch1, cm2, sm2, ch2, c3min, c3max,
+     cp0, cp1, cp2, sp0, sp1, sp2) = _unpack(consts)
+    for k in prange(n_des):
+        a = designs[k, 0]
+        b = designs[k, 1]
+        d2 = 2.0 * designs[k, 2]
+        r = designs[k, 3]
+        pv0 = designs[k, 4]
+        mode = modes[k]
+        a2 = a * a
+        inv2a = 0.5 / a
+        invb = 1.0 / b
+        ok3 = np.empty(BLOCK, dtype=np.bool_)
+        P = np.empty((15, BLOCK))
+        Zc = np.empty(BLOCK)
+        bw = np.empty(BLOCK)
+        bwg = np.empty(BLOCK)
+        bdet = np.empty(BLOCK)
+        cnt = np.zeros(nz, dtype=np.int64)
+        gcnt = np.zeros(nz, dtype=np.int64)
+        sw = np.zeros(nz)
+        swg = np.zeros(nz)
+        mdet = np.full(nz, np.inf)
+        for j0 in range(0, npts, BLOCK):
+            nb = min(BLOCK, npts - j0)
+            for i in range(nb):
+                x = X[j0 + i]
+                y = Y[j0 + i]
+                o0, P[0, i], P[1, i], P[2, i], P[3, i], P[4, i] = _prep(
+                    x, y, b, d2, r, pv0, a2, c, s, invb, c3min, c3max, cp0, sp0)
+                o1, P[5, i], P[6, i], P[7, i], P[8, i], P[9, i] = _prep(
+                    x, y, b, d2, r, pv0, a2, c, s, invb, c3min, c3max, cp1, sp1)
+                o2, P[10, i], P[11, i], P[12, i], P[13, i], P[14, i] = _prep(
+                    x, y, b, d2, r, pv0, a2, c, s, invb, c3min, c3max, cp2, sp2)
+                ok3[i] = o0 & o1 & o2
+            # Keep only the points whose th3 is admissible for every leg (independent of z).
+            m = 0
+            for i in range(nb):
+                if ok3[i]:
+                    for row in range(15):
+                        P[row, m] = P[row, i]
+                    Zc[m] = Z[j0 + i]
+                    m += 1
+            if m == 0:
+                continue
+            X0, c30, s30, iK0, q0 = P[0], P[1], P[2], P[3], P[4]
+            X1, c31, s31, iK1, q1 = P[5], P[6], P[7], P[8], P[9]
+            X2, c32, s32, iK2, q2 = P[10], P[11], P[12], P[13], P[14]
+            for iz in range(nz):
+                zk = zs[k, iz]
+                cb = 0
+                gb = 0
+                if wellposed:
+                    for j in range(m):
+                        pw = Zc[j] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
+                        ok0, A00, A01, A02, B0 = _leg(X0[j], pw, q0[j], iK0[j], c30[j],
+                                                      s30[j], cp0, sp0, a, inv2a, cm1, sm1,
+                                                      ch1, cm2, sm2, ch2)
+                        ok1, A10, A11, A12, B1 = _leg(X1[j], pw, q1[j], iK1[j], c31[j],
+                                                      s31[j], cp1, sp1, a, inv2a, cm1, sm1,
+                                                      ch1, cm2, sm2, ch2)
+                        ok2, A20, A21, A22, B2 = _leg(X2[j], pw, q2[j], iK2[j], c32[j],
+                                                      s32[j], cp2, sp2, a, inv2a, cm1, sm1,
+                                                      ch1, cm2, sm2, ch2)
+                        det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
+                               + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
+                        ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
+                        w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B (eq 21)
+                        bw[j] = w if ok else 0.0
+                        cb += ok
+                        adet = abs(det)
+                        g = ok & (det * mode > 0.0) & (adet >= det_margin)
+                        gb += g
+                        bwg[j] = w if g else 0.0
+                        bdet[j] = adet if ok else np.inf
+                    gcnt[iz] += gb
+                    swg[iz] += _sum4(bwg[:m])
+                    mdet[iz] = min(mdet[iz], _min4(bdet[:m]))
+                else:
+                    for j in range(m):
+                        pw = Zc[j] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
+                        ok0, A00, A01, A02, B0 = _leg(X0[j], pw, q0[j], iK0[j], c30[j],
+                                                      s30[j], cp0, sp0, a, inv2a, cm1, sm1,
+                                                      ch1, cm2, sm2, ch2)
+                        ok1, A10, A11, A12, B1 = _leg(X1[j], pw, q1[j], iK1[j], c31[j],
+                                                      s31[j], cp1, sp1, a, inv2a, cm1, sm1,
+                                                      ch1, cm2, sm2, ch2)
+                        ok2, A20, A21, A22, B2 = _leg(X2[j], pw, q2[j], iK2[j], c32[j],
+                                                      s32[j], cp2, sp2, a, inv2a, cm1, sm1,
+                                                      ch1, cm2, sm2, ch2)
+                        det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
+                               + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
+                        ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
+                        w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B (eq 21)
+                        bw[j] = w if ok else 0.0
+                        cb += ok
+                cnt[iz] += cb
+                sw[iz] += _sum4(bw[:m])
+        for iz in range(nz):
+            reached[k, iz] = cnt[iz]
+            sum_w[k, iz] = sw[iz]
+            if wellposed:
+                good[k, iz] = gcnt[iz]
+                sum_w_good[k, iz] = swg[iz]
+                min_det[k, iz] = mdet[iz]
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _cond_kernel(X, Y, Z, designs, zs, consts, modes, det_margin, sel_k, sel_z, out_good,
+                 out_sum):
+    # Sum of 1/cond(J) over the good points of selected (design, z) pairs; scalar code on
+    # the same expressions as _kernel, so the same points are good.
+    npts = X.shape[0]
+    (c, s, cm1, sm1, ch1, cm2, sm2, ch2, c3min, c3max,
+     cp0, cp1, cp2, sp0, sp1, sp2) = _unpack(consts)
+    for m in prange(sel_k.shape[0]):
+        k = sel_k[m]
+        a = designs[k, 0]
+        b = designs[k, 1]
+        d2 = 2.0 * designs[k, 2]
+        r = designs[k, 3]
+        pv0 = designs[k, 4]
+        mode = modes[k]
+        zk = zs[k, sel_z[m]]
+        a2 = a * a
+        inv2a = 0.5 / a
+        invb = 1.0 / b
+        gcnt = 0
+        buf = np.zeros(npts)
+        for j in range(npts):
+            x = X[j]
+            y = Y[j]
+            o0, X0, c30, s30, iK0, q0 = _prep(x, y, b, d2, r, pv0, a2, c, s, invb, c3min,
+                                              c3max, cp0, sp0)
+            o1, X1, c31, s31, iK1, q1 = _prep(x, y, b, d2, r, pv0, a2, c, s, invb, c3min,
+                                              c3max, cp1, sp1)
+            o2, X2, c32, s32, iK2, q2 = _prep(x, y, b, d2, r, pv0, a2, c, s, invb, c3min,
+                                              c3max, cp2, sp2)
+            if not (o0 & o1 & o2):
+                continue
+            pw = Z[j] + zk
+            ok0, A00, A01, A02, B0 = _leg(X0, pw, q0, iK0, c30, s30, cp0, sp0, a, inv2a,
+                                          cm1, sm1, ch1, cm2, sm2, ch2)
+            ok1, A10, A11, A12, B1 = _leg(X1, pw, q1, iK1, c31, s31, cp1, sp1, a, inv2a,
+                                          cm1, sm1, ch1, cm2, sm2, ch2)
+            ok2, A20, A21, A22, B2 = _leg(X2, pw, q2, iK2, c32, s32, cp2, sp2, a, inv2a,
+                                          cm1, sm1, ch1, cm2, sm2, ch2)
+            if not (ok0 & ok1 & ok2):
+                continue
+            C00 = A11 * A22 - A12 * A21
+            C01 = A12 * A20 - A10 * A22
+            C02 = A10 * A21 - A11 * A20
+            det = A00 * C00 + A01 * C01 + A02 * C02
+            if det * mode <= 0.0 or abs(det) < det_margin:
+                continue
+            C10 = A02 * A21 - A01 * A22
+            C11 = A00 * A22 - A02 * A20
+            C12 = A01 * A20 - A00 * A21
+            C20 = A01 * A12 - A02 * A11
+            C21 = A02 * A10 - A00 * A12
+            C22 = A00 * A11 - A01 * A10
+            idet = 1.0 / det
+            # J = adj(A_r) diag(B) / det A_r (eq 21); adj(A)[row, i] = C[i, row]
+            J00, J10, J20 = C00 * B0 * idet, C01 * B0 * idet, C02 * B0 * idet
+            J01, J11, J21 = C10 * B1 * idet, C11 * B1 * idet, C12 * B1 * idet
+            J02, J12, J22 = C20 * B2 * idet, C21 * B2 * idet, C22 * B2 * idet
+            # J^T J: its largest eigenvalue is sigma_max(J)^2
+            n00 = J00 * J00 + J10 * J10 + J20 * J20
+            n01 = J00 * J01 + J10 * J11 + J20 * J21
+            n02 = J00 * J02 + J10 * J12 + J20 * J22
+            n11 = J01 * J01 + J11 * J11 + J21 * J21
+            n12 = J01 * J02 + J11 * J12 + J21 * J22
+            n22 = J02 * J02 + J12 * J12 + J22 * J22
+            # J^-1 J^-T with J^-1 = B^-1 A_r (eq 29): largest eigenvalue 1/sigma_min(J)^2
+            i0, i1, i2 = 1.0 / B0, 1.0 / B1, 1.0 / B2
+            m00 = (A00 * A00 + A01 * A01 + A02 * A02) * i0 * i0
+            m01 = (A00 * A10 + A01 * A11 + A02 * A12) * i0 * i1
+            m02 = (A00 * A20 + A01 * A21 + A02 * A22) * i0 * i2
+            m11 = (A10 * A10 + A11 * A11 + A12 * A12) * i1 * i1
+            m12 = (A10 * A20 + A11 * A21 + A12 * A22) * i1 * i2
+            m22 = (A20 * A20 + A21 * A21 + A22 * A22) * i2 * i2
+            lj = _lam_max(n00, n01, n02, n11, n12, n22)
+            li = _lam_max(m00, m01, m02, m11, m12, m22)
+            gcnt += 1
+            buf[j] = 1.0 / math.sqrt(lj * li)
+        out_good[m] = gcnt
+        out_sum[m] = _sum4(buf)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _mode_kernel(designs, consts, nsamp, out):
+    # Sign of det A_r at the within-limits axis point of largest |det A_r| (0: none).
+    (c, s, cm1, sm1, ch1, cm2, sm2, ch2, c3min, c3max,
+     cp0, cp1, cp2, sp0, sp1, sp2) = _unpack(consts)
+    for k in prange(designs.shape[0]):
+        a = designs[k, 0]
+        b = designs[k, 1]
+        d2 = 2.0 * designs[k, 2]
+        r = designs[k, 3]
+        pv0 = designs[k, 4]
+        a2 = a * a
+        inv2a = 0.5 / a
+        invb = 1.0 / b
+        zmax = 2.0 * (a + b + d2)
+        best = -1.0
+        sign = 0.0
+        o0, X0, c30, s30, iK0, q0 = _prep(0.0, 0.0, b, d2, r, pv0, a2, c, s, invb, c3min,
+                                          c3max, cp0, sp0)
+        o1, X1, c31, s31, iK1, q1 = _prep(0.0, 0.0, b, d2, r, pv0, a2, c, s, invb, c3min,
+                                          c3max, cp1, sp1)
+        o2, X2, c32, s32, iK2, q2 = _prep(0.0, 0.0, b, d2, r, pv0, a2, c, s, invb, c3min,
+                                          c3max, cp2, sp2)
+        if not (o0 & o1 & o2):
+            out[k] = 0.0
+            continue
+        for iz in range(nsamp):
+            pw = 1e-4 + (zmax - 1e-4) * iz / (nsamp - 1)
+            ok0, A00, A01, A02, B0 = _leg(X0, pw, q0, iK0, c30, s30, cp0, sp0, a, inv2a,
+                                          cm1, sm1, ch1, cm2, sm2, ch2)
+            ok1, A10, A11, A12, B1 = _leg(X1, pw, q1, iK1, c31, s31, cp1, sp1, a, inv2a,
+                                          cm1, sm1, ch1, cm2, sm2, ch2)
+            ok2, A20, A21, A22, B2 = _leg(X2, pw, q2, iK2, c32, s32, cp2, sp2, a, inv2a,
+                                          cm1, sm1, ch1, cm2, sm2, ch2)
+            if not (ok0 & ok1 & ok2):
+                continue
+            det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
+                   + A02 * (A10 * A21 - A11 * A20))
+            if abs(det) > best:
+                best = abs(det)
+                sign = 1.0 if det > 0 else (-1.0 if det < 0 else 0.0)
+        out[k] = sign
+
+
+def _check_cloud(cloud_xyz) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    xyz = np.asarray(cloud_xyz, dtype=float)
+    if xyz.ndim != 2 or xyz.shape[1] != 3 or len(xyz) == 0:
+        raise ValueError(f"cloud_xyz must have shape (N, 3) with N >= 1, got {xyz.shape}")
+    if not np.all(np.isfinite(xyz)):
+        row = int(np.flatnonzero(~np.all(np.isfinite(xyz), axis=1))[0])
+        raise ValueError(f"cloud_xyz row {row} is not finite: {xyz[row].tolist()}")
+    return (np.ascontiguousarray(xyz[:, 0]), np.ascontiguousarray(xyz[:, 1]),
+            np.ascontiguousarray(xyz[:, 2]))
+
+
+def _check_designs(designs) -> np.ndarray:
+    designs = np.ascontiguousarray(np.asarray(designs, dtype=float))
+    if designs.ndim != 2 or designs.shape[1] != 5:
+        raise ValueError(f"designs must have shape (n, 5) [a, b, d, r, pv0], got {designs.shape}")
+    if not np.all(np.isfinite(designs)):
+        raise ValueError("designs must be finite")
+    for col, name in enumerate(("a", "b", "d", "r")):
+        if np.any(designs[:, col] <= 0):
+            bad = designs[designs[:, col] <= 0][0]
+            raise ValueError(f"design {name} must be positive, got {bad.tolist()} (m)")
+    return designs
+
+
+def mode_signs(params: FalconParams, designs) -> np.ndarray:
+    """Working assembly mode (sign of ``det A_r``) of each design ``(n, 5)``; 0 where the
+    axis has no point within the joint limits."""
+    designs = _check_designs(designs)
+    out = np.zeros(len(designs))
+    _mode_kernel(designs, kernel_constants(params).consts, MODE_AXIS_SAMPLES, out)
+    return out
+
+
+def evaluate_designs(
+    params: FalconParams,
+    cloud_xyz,
+    designs,
+    zs,
+    *,
+    wellposed: bool = False,
+    det_margin: float = 0.05,
+    modes=None,
+    cond_min_good: int = 0,
+) -> GridOutput:
+    """Evaluate Algorithm 1's inner loop (lines 8-16) for many designs at once.
+
+    Parameters
+    ----------
+    params : the fixed part (c, s, phi, joint limits) comes from here.
+    cloud_xyz : ``(N, 3)`` points in the base frame, metres; never modified (ERRATA E12).
+    designs : ``(n, 5)`` rows ``[a, b, d, r, pv0]`` in metres.
+    zs : ``(n_z,)`` shifts for every design, or ``(n, n_z)`` per design, metres.
+    wellposed : also compute the well-posed quantities (see :class:`GridOutput`).
+    det_margin : singularity margin on ``|det A_r|`` (dimensionless).
+    modes : ``(n,)`` working-mode signs; default :func:`mode_signs`.
+    cond_min_good : compute ``sum_inv_cond`` (the costly part) only where at least this many
+        points are good; elsewhere it is NaN. Use it to skip designs that fail a coverage
+        constraint anyway.
+    """
+    X, Y, Z = _check_cloud(cloud_xyz)
+    designs = _check_designs(designs)
+    n = len(designs)
+    zs = np.asarray(zs, dtype=float)
+    if zs.ndim == 1:
+        zs = np.broadcast_to(zs, (n, zs.size))
+    zs = np.ascontiguousarray(zs)
+    if zs.shape[0] != n or zs.shape[1] == 0 or not np.all(np.isfinite(zs)):
+        raise ValueError(f"zs must be (n_z,) or ({n}, n_z) finite shifts, got {zs.shape}")
+    if not det_margin >= 0:
+        raise ValueError(f"det_margin must be >= 0, got {det_margin!r}")
+    consts = kernel_constants(params).consts
+    if wellposed:
+        modes = mode_signs(params, designs) if modes is None else np.asarray(modes, float)
+    else:
+        modes = np.zeros(n)
+    nz = zs.shape[1]
+    out = GridOutput(np.zeros((n, nz), np.int64), np.zeros((n, nz)),
+                     np.zeros((n, nz), np.int64), np.zeros((n, nz)), np.zeros((n, nz)),
+                     np.full((n, nz), np.inf))
+    modes = np.ascontiguousarray(modes)
+    _kernel(X, Y, Z, designs, zs, consts, modes, float(det_margin), bool(wellposed),
+            out.reached, out.sum_w, out.good, out.sum_w_good, out.min_abs_det)
+    if wellposed:
+        sel_k, sel_z = np.nonzero(out.good >= max(int(cond_min_good), 1))
+        out.sum_inv_cond[:] = np.nan
+        out.sum_inv_cond[out.good == 0] = 0.0
+        if sel_k.size:
+            g = np.zeros(sel_k.size, np.int64)
+            sums = np.zeros(sel_k.size)
+            _cond_kernel(X, Y, Z, designs, zs, consts, modes, float(det_margin),
+                         sel_k.astype(np.int64), sel_z.astype(np.int64), g, sums)
+            if not np.array_equal(g, out.good[sel_k, sel_z]):
+                raise RuntimeError("kernel passes disagree on the good points (a kernel bug)")
+            out.sum_inv_cond[sel_k, sel_z] = sums
+    return out
+
+
+def set_threads(n: int | None) -> int:
+    """Set the number of kernel threads (default: all cores); returns the number in use."""
+    if n is not None:
+        if not 1 <= int(n) <= numba.config.NUMBA_NUM_THREADS:
+            raise ValueError(
+                f"threads must be in 1..{numba.config.NUMBA_NUM_THREADS}, got {n!r}"
+            )
+        numba.set_num_threads(int(n))
+    return numba.get_num_threads()
