@@ -20,7 +20,7 @@ from falcon_twin.backends.base import Backend, Command, State
 from falcon_twin.control.pointkin import PointKinematics
 from falcon_twin.params import FalconParams
 
-__all__ = ["Controller", "PlatformEstimator", "RunLog", "run"]
+__all__ = ["Controller", "PlatformEstimator", "RunData", "run"]
 
 
 class PlatformEstimator:
@@ -74,7 +74,7 @@ class Controller(abc.ABC):
 
 
 @dataclass
-class RunLog:
+class RunData:
     """Arrays of one run, one row per control period (SI units)."""
 
     params: FalconParams
@@ -100,12 +100,17 @@ def run(
     *,
     home: bool = True,
     progress: bool = False,
-) -> RunLog:
+    log_path=None,
+    log_meta: dict | None = None,
+) -> RunData:
     """Run ``controller`` on an open ``backend`` for ``duration`` seconds of backend time.
 
     Records per period: ``time``, ``counts``, ``theta1``, ``duty`` (what the controller asked),
     ``applied`` (what the backend applied), every key of ``controller.telemetry``, and on a
     simulator the ground truth ``true_theta1``, ``true_theta1_dot``, ``platform_xyz``.
+    With ``log_path`` every period is also written to a run log in the format shared by all
+    backends (:class:`falcon_twin.logs.RunLogWriter`, CSV), with the controller's ``x_ref``
+    and ``x_est`` telemetry as reference and estimate and ``log_meta`` in its metadata.
     The motors are stopped (zero duty) when the run ends or fails.
     """
     if not duration > 0:
@@ -123,10 +128,19 @@ def run(
         from tqdm import tqdm
 
         steps = tqdm(steps, desc=type(controller).__name__, unit="step")
+    writer = None
+    if log_path is not None:
+        from falcon_twin.logs import RunLogWriter
+
+        writer = RunLogWriter(log_path, backend.params, backend=type(backend).__name__,
+                              controller=type(controller).__name__, **(log_meta or {}))
     start = _time.perf_counter()
     try:
         for _ in steps:
             cmd = controller.update(state)
+            if writer is not None:
+                writer.record(state, reference=controller.telemetry.get("x_ref"),
+                              xyz_estimate=controller.telemetry.get("x_est"))
             applied = backend.write(cmd)
             record("time", state.time)
             record("counts", state.counts)
@@ -143,6 +157,8 @@ def run(
             state = backend.step()
     finally:
         backend.write(Command.pwm(np.zeros(3)))
-    log = RunLog(backend.params, {k: np.stack(v) for k, v in rows.items()})
+        if writer is not None:
+            writer.close()
+    log = RunData(backend.params, {k: np.stack(v) for k, v in rows.items()})
     log.wall_time = _time.perf_counter() - start
     return log

@@ -150,8 +150,10 @@ def run_case(
     periods: float = 1.0,
     control_period: float = 1e-3,
     progress: bool = False,
+    log_path=None,
 ):
-    """Run one case; returns ``(log, metrics)``."""
+    """Run one case; returns ``(log, metrics)``. ``log_path``: also write the shared CSV run
+    log (:mod:`falcon_twin.logs`)."""
     ellipse = thesis_ellipse(params, periods=periods)
     traj = with_lead_in(ellipse, workspace.home_position(params), LEAD_IN)
     safety = SafetyLayer(params, SafetyConfig(fixture=default_fixture(params)))
@@ -160,7 +162,8 @@ def run_case(
         force_limit=FORCE_LIMIT, gravity_compensation=case.gravity_compensation, safety=safety,
     )
     with make_backend(params, backend, port=port, control_period=control_period) as robot:
-        log = run(robot, ctrl, traj.duration, progress=progress)
+        log = run(robot, ctrl, traj.duration, progress=progress, log_path=log_path,
+                  log_meta={"experiment": "ellipse", "case": asdict(case)})
     t = log["time"] - log["time"][0]
     sel = t >= LEAD_IN
     centre = ellipse.center
@@ -194,7 +197,8 @@ def run_experiment(
     progress: bool = False,
 ) -> dict:
     """Run the cases (default :func:`default_cases`; with ``params``, P, PD and PID on that
-    robot), write ``metrics.json``, one ``<case>.npz`` per case and the plots into ``out``
+    robot), write ``metrics.json``, per case ``<case>.csv`` (the shared run-log format) and
+    ``<case>.npz`` (every recorded array), and the plots into ``out``
     (default ``results/ellipse``); returns the metrics."""
     if cases is None:
         cases = default_cases() if params is None else default_cases((params.name,))
@@ -202,9 +206,10 @@ def run_experiment(
     results, curves = [], {}
     for case in cases:
         p = params if params is not None else FalconParams.preset(case.preset)
-        log, m = run_case(case, p, backend=backend, port=port, periods=periods,
-                          control_period=control_period, progress=progress)
         name = case.label.replace(" ", "_")
+        log, m = run_case(case, p, backend=backend, port=port, periods=periods,
+                          control_period=control_period, progress=progress,
+                          log_path=folder / f"{name}.csv")
         log.save(folder / f"{name}.npz")
         results.append(m)
         t = log["time"] - log["time"][0]
@@ -222,7 +227,8 @@ def run_experiment(
         from falcon_twin.plots.control import plot_tracking, plot_tracking_xy
 
         plot_tracking(curves, folder / "fig19_tracking.png",
-                      title="Fig 19: desired (dashed) and actual positions")
+                      title="Fig 19: desired (dashed) and actual positions; dotted line: end "
+                            "of the lead-in, metrics after it", lead_in=LEAD_IN)
         plot_tracking_xy(curves, folder / "ellipse_xy.png")
         metrics["plots"] = ["fig19_tracking.png", "ellipse_xy.png"]
     write_json(folder / "metrics.json", metrics)

@@ -47,9 +47,10 @@ def plot_torque_validation(cases: dict, path, window: float = 1.5) -> Path:
     return _save(fig, path)
 
 
-def plot_tracking(runs: dict, path, title: str = "") -> Path:
+def plot_tracking(runs: dict, path, title: str = "", lead_in: float | None = None) -> Path:
     """Fig 19 style: desired (dashed) and actual X, Y, Z against time, one column per axis,
-    one row per run. ``runs`` maps a label to ``(t, x_ref, x)`` arrays (s, m)."""
+    one row per run. ``runs`` maps a label to ``(t, x_ref, x)`` arrays (s, m); a dotted line
+    marks the end of the ``lead_in`` (s)."""
     fig, axes = plt.subplots(len(runs), 3, figsize=(15, 2.9 * len(runs)), squeeze=False,
                              constrained_layout=True)
     for row, (label, (t, x_ref, x)) in enumerate(runs.items()):
@@ -57,6 +58,8 @@ def plot_tracking(runs: dict, path, title: str = "") -> Path:
             ax = axes[row, k]
             ax.plot(t, x_ref[:, k] * 1e3, "k--", lw=1.2, label=f"{axis}*")
             ax.plot(t, x[:, k] * 1e3, color="tab:blue", lw=1.2, label=axis)
+            if lead_in:
+                ax.axvline(lead_in, color="gray", ls=":", lw=1)
             ax.set_title(f"{label}: {axis}")
             ax.set_xlabel("t [s]")
             ax.set_ylabel(f"{axis} about the centre [mm]")
