@@ -1,0 +1,110 @@
+"""Optical encoders on the three motor shafts, as the controller sees them (thesis 5.4).
+
+Two kinds, both vectorised over the motors and fed the true motor-shaft angle (rad, relative
+to the angle at homing) after every physics step:
+
+- :class:`QuadratureEncoder`: two channels in quadrature, an ideal up/down counter: the count
+  is the motor angle quantised to ``2 pi / counts_per_turn`` (the Falcon's own board,
+  1280 counts per motor turn, NOTES).
+- :class:`SingleChannelEncoder`: the thesis prototype (5.4, 5.5): one channel, a count on every
+  rising edge, the sign taken from the direction the firmware last commanded. The wheel reads
+  high on the first half of each slot pitch ``[k D, k D + D/2)``, so rising edges lie at
+  ``k D`` when turning forward and at ``k D + D/2`` when turning backward. A motor that keeps
+  coasting after the command changes sign would be counted the wrong way, so the new direction
+  is latched only once no edge has arrived for ``rest_time`` seconds (NOTES).
+
+``counts`` are integers; ``counts / counts_per_radian`` is the joint angle change since homing
+(:attr:`falcon_twin.params.FalconParams.counts_per_radian`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["Encoder", "QuadratureEncoder", "SingleChannelEncoder", "make_encoder"]
+
+
+class Encoder:
+    """Common state: counts ``(n,)`` int64, slot pitch ``pitch`` (rad of motor shaft)."""
+
+    def __init__(self, counts_per_turn: int, n: int = 3) -> None:
+        if not (isinstance(counts_per_turn, int | np.integer) and counts_per_turn > 0):
+            raise ValueError(f"counts_per_turn must be a positive integer, got {counts_per_turn!r}")
+        self.counts_per_turn = int(counts_per_turn)
+        self.pitch = 2.0 * np.pi / self.counts_per_turn
+        self.n = n
+        self.counts = np.zeros(n, dtype=np.int64)
+        self._angle = np.zeros(n)
+
+    def reset(self, time: float = 0.0) -> None:
+        """Zero the counts at the current pose (homing); later angles are relative to it."""
+        self.counts[:] = 0
+        self._angle[:] = 0.0
+
+    def update(self, motor_angle, commanded_sign, time: float) -> np.ndarray:
+        """Feed the true motor angles ``(n,)`` (rad since reset) and the sign of the command
+        in force ``(n,)``; returns the counts ``(n,)``."""
+        raise NotImplementedError
+
+
+class QuadratureEncoder(Encoder):
+    """Ideal quadrature decoding: the count follows the shaft both ways (home at the centre
+    of a count, so the quantisation error is within +-pitch/2)."""
+
+    def update(self, motor_angle, commanded_sign=None, time: float = 0.0) -> np.ndarray:
+        angle = np.asarray(motor_angle, dtype=float)
+        self._angle = angle.copy()
+        self.counts[:] = np.floor(angle / self.pitch + 0.5).astype(np.int64)
+        return self.counts.copy()
+
+
+class SingleChannelEncoder(Encoder):
+    """One channel, rising edges counted with the latched commanded direction (thesis 5.4).
+
+    ``rest_time``: seconds without an edge after which the motor counts as at rest and a
+    changed command sign is adopted as the new counting direction (NOTES). ``phase`` places
+    the home angle inside the slot pattern, as a fraction of the pitch.
+    """
+
+    def __init__(self, counts_per_turn: int, n: int = 3, *, rest_time: float = 0.02,
+                 phase: float = 0.25) -> None:
+        super().__init__(counts_per_turn, n)
+        if not rest_time >= 0:
+            raise ValueError(f"rest_time must be non-negative, got {rest_time!r}")
+        if not 0.0 <= phase < 1.0:
+            raise ValueError(f"phase must be in [0, 1), got {phase!r}")
+        self.rest_time = float(rest_time)
+        self.phase = float(phase)
+        self.direction = np.ones(n, dtype=np.int64)
+        self._last_edge = np.zeros(n)
+
+    def reset(self, time: float = 0.0) -> None:
+        super().reset(time)
+        self.direction[:] = 1
+        self._last_edge[:] = time
+
+    def update(self, motor_angle, commanded_sign, time: float) -> np.ndarray:
+        new = np.asarray(motor_angle, dtype=float)
+        sign = np.sign(np.asarray(commanded_sign, dtype=float)).astype(np.int64)
+        at_rest = time - self._last_edge >= self.rest_time
+        adopt = (sign != 0) & (sign != self.direction) & at_rest
+        self.direction[adopt] = sign[adopt]
+        D = self.pitch
+        a = self._angle / D + self.phase  # position in slot pitches
+        b = new / D + self.phase
+        fwd = np.floor(b) - np.floor(a)  # rising edges at k D, turning forward
+        bwd = np.floor(a - 0.5) - np.floor(b - 0.5)  # rising edges at k D + D/2, backward
+        edges = np.where(b > a, fwd, np.where(b < a, bwd, 0.0)).astype(np.int64)
+        self.counts += self.direction * edges
+        self._last_edge[edges > 0] = time
+        self._angle = new.copy()
+        return self.counts.copy()
+
+
+def make_encoder(kind: str, counts_per_turn: int, n: int = 3, **kwargs) -> Encoder:
+    """``"quadrature"`` or ``"single"`` (single channel, thesis 5.4)."""
+    if kind == "quadrature":
+        return QuadratureEncoder(counts_per_turn, n)
+    if kind == "single":
+        return SingleChannelEncoder(counts_per_turn, n, **kwargs)
+    raise ValueError(f"encoder must be 'quadrature' or 'single', got {kind!r}")

@@ -1,0 +1,37 @@
+"""The generated MuJoCo model of the Falcon: build it from any FalconParams, check it, write it.
+
+``build(params, mass_model="realistic", probe=False) -> mujoco.MjSpec`` is the entry point;
+element names live in :mod:`falcon_twin.model.names`.
+"""
+
+from falcon_twin.model import names
+from falcon_twin.model.analysis import (
+    ModelIndex,
+    gravity_torques,
+    loop_jacobian,
+    loop_misfit,
+    mobility,
+    motion_basis,
+    platform_rotation,
+)
+from falcon_twin.model.home import AssemblyError, HomePose, home_pose, home_position
+from falcon_twin.model.mjcf import MASS_MODELS, build, compile_model, leg_geometry
+
+__all__ = [
+    "names",
+    "build",
+    "compile_model",
+    "leg_geometry",
+    "MASS_MODELS",
+    "AssemblyError",
+    "HomePose",
+    "home_pose",
+    "home_position",
+    "ModelIndex",
+    "gravity_torques",
+    "loop_jacobian",
+    "loop_misfit",
+    "mobility",
+    "motion_basis",
+    "platform_rotation",
+]
