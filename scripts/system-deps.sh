@@ -5,6 +5,8 @@ set -euo pipefail
 PACKAGES=(python3-venv)
 # firmware (issue 6): AVR toolchain + Arduino core, simavr emulator, native tests, libFuzzer
 PACKAGES+=(gcc-avr binutils-avr avr-libc arduino-core-avr simavr libsimavr-dev libsimavrparts1 make g++ doctest-dev clang libclang-rt-14-dev)
+# digital twin (issue 8): headless browser for the meshcat replay tests
+PACKAGES+=(chromium)
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -16,6 +16,7 @@ import sys
 COMMAND_MODULES = [
     "falcon_twin.cli.geometry",  # ik, fk, params, workspace, demo
     "falcon_twin.cli.control",  # ellipse, validate-dynamics, design-pid
+    "falcon_twin.cli.twin",  # replay, compare, sysid, hil
 ]
 
 

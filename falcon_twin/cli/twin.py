@@ -1,0 +1,52 @@
+"""CLI of the digital-twin area: ``replay``, ``compare``, ``sysid``, ``hil``.
+
+Thin front ends over :mod:`falcon_twin.replay` and :mod:`falcon_twin.twin`; heavy imports
+load only when a command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "replay", help="replay one run log (and a second as a ghost) in meshcat",
+        description="Animates LOG in meshcat (geometry from the compiled MuJoCo model) with "
+                    "play and scrub; LOG2 is drawn as a translucent ghost. Without --html a "
+                    "local meshcat server is started and its URL printed (Ctrl-C stops it); "
+                    "with --html a self-contained page is written. page.html#t=1.5 opens the "
+                    "page paused at 1.5 s.")
+    p.add_argument("log", type=Path, help="run log (CSV, falcon_twin.logs)")
+    p.add_argument("log2", type=Path, nargs="?", default=None, help="second log (ghost)")
+    p.add_argument("--html", type=Path, default=None, metavar="FILE",
+                   help="write a self-contained page instead of serving")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second of log time")
+    p.add_argument("--probe", action="store_true", default=None,
+                   help="draw the TRUS probe (default: the log's metadata)")
+    p.set_defaults(func=_replay)
+
+
+def _replay(args) -> int:
+    from falcon_twin.logs import RunLog
+    from falcon_twin.replay import replay
+
+    logs = [RunLog.load(args.log)] + ([RunLog.load(args.log2)] if args.log2 else [])
+    if args.html is not None:
+        path = replay.write_html(logs, args.html, fps=args.fps, probe=args.probe)
+        print(f"wrote {path}")
+        return 0
+    vis = replay.build(logs, fps=args.fps, probe=args.probe)
+    print(f"meshcat replay at {vis.url()}  (Ctrl-C to stop)")
+    sys.stdout.flush()
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        replay.shutdown(vis)
+    return 0
