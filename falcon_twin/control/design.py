@@ -34,7 +34,12 @@ import numpy as np
 from falcon_twin import dynamics, workspace
 from falcon_twin.params import FalconParams
 
+#: settling band of the reported settling times (5 %: the encoder-quantised velocity loop
+#: dithers by a few percent, so a 2 % band is never entered for good on the simulator)
+SETTLING_BAND = 0.05
+
 __all__ = [
+    "SETTLING_BAND",
     "JointModel", "PIDesign", "joint_model", "loop_transfer", "closed_loop", "margins",
     "tune_pi", "design_pid",
 ]
@@ -125,7 +130,7 @@ def closed_loop(jm: JointModel, kp: float, ki: float) -> ct.StateSpace:
 
 
 def _step_info(t: np.ndarray, y: np.ndarray) -> dict:
-    return ct.step_info(y, T=t, yfinal=1.0, SettlingTimeThreshold=0.02)
+    return ct.step_info(y, T=t, yfinal=1.0, SettlingTimeThreshold=SETTLING_BAND)
 
 
 @dataclass(frozen=True)
@@ -140,7 +145,7 @@ class PIDesign:
     gain_margin_db: float
     phase_margin_deg: float
     rise_time: float  # s (10-90 %)
-    settling_time: float  # s (2 %)
+    settling_time: float  # s (SETTLING_BAND)
     overshoot: float  # percent
 
     def step_response(self, duration: float = 0.3, amplitude: float = 1.0):

@@ -104,7 +104,9 @@ class VelocityLoop:
     ----------
     params : the robot (encoder, cable ratio, motor).
     dt : control period, s.
-    kp, ki, kd : PID gains, duty per rad/s (``ki`` per second, ``kd`` times seconds).
+    kp, ki, kd : PID gains, duty per rad/s (``ki`` per second, ``kd`` times seconds); the
+        defaults are :func:`falcon_twin.control.design.design_pid` for the original preset at
+        1 ms (phase margin 60 deg, gain margin 19 dB); design your own for other robots.
     estimator : a :class:`VelocityEstimator` (default window 4, tau 5 ms).
     back_emf_feedforward : add ``k_t n w_ref / V`` to the output.
     duty_limit : the PID's output limit (the safety layer applies its own).
@@ -115,8 +117,8 @@ class VelocityLoop:
         params: FalconParams,
         dt: float,
         *,
-        kp=0.01,
-        ki=0.2,
+        kp=0.058,
+        ki=0.83,
         kd=0.0,
         estimator: VelocityEstimator | None = None,
         back_emf_feedforward: bool = True,

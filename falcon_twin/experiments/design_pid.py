@@ -17,7 +17,7 @@ import control as ct
 import numpy as np
 
 from falcon_twin.control import VelocityController, VelocityEstimator, VelocityLoop, run
-from falcon_twin.control.design import PIDesign, design_pid
+from falcon_twin.control.design import SETTLING_BAND, PIDesign, design_pid
 from falcon_twin.experiments.common import make_backend
 from falcon_twin.experiments.results import results_dir, write_json
 from falcon_twin.params import FalconParams
@@ -67,7 +67,7 @@ def simulate_step(
 
 
 def _info(t, y, yfinal) -> dict:
-    i = ct.step_info(y, T=t, yfinal=yfinal, SettlingTimeThreshold=0.02)
+    i = ct.step_info(y, T=t, yfinal=yfinal, SettlingTimeThreshold=SETTLING_BAND)
     return {"rise_time_s": i["RiseTime"], "settling_time_s": i["SettlingTime"],
             "overshoot_percent": i["Overshoot"]}
 
@@ -124,7 +124,7 @@ def run_experiment(
     metrics = {
         "params": params.name, "backend": backend,
         "targets": {"phase_margin_deg": phase_margin, "gain_margin_db": gain_margin},
-        "step_rad_s": STEP, "control_period_s": designs[0].model.dt,
+        "step_rad_s": STEP, "settling_band": SETTLING_BAND, "control_period_s": designs[0].model.dt,
         "estimator": {"window": designs[0].model.window,
                       "tau_filter_s": designs[0].model.tau_filter},
         "neglected_by_the_linear_model": [

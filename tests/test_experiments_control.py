@@ -1,0 +1,102 @@
+"""Closed-loop runs on the simulator: the ellipse under the haptic PID on the optimized robot
+(RMSE bound), the P-only lag the thesis saw and how PD/PID reduce it, the IGM position loop,
+and the designed velocity loop against its prediction. Short runs: 0.5 ellipse turns."""
+
+import json
+
+import numpy as np
+import pytest
+
+from falcon_twin import FalconParams
+from falcon_twin.experiments import ellipse
+
+#: Stated bound for the optimized robot under the haptic PID (Fig 18 with D and I), half a turn
+#: of the Fig 19 ellipse after the 2 s lead-in, true platform position: RMSE below 1 mm on
+#: every axis and lag below 20 ms. (Measured about 0.1 mm in x and y and 0.3 mm in z: the
+#: controller regulates the encoder-based estimate, whose resolution is about 0.25 mm here.)
+RMSE_BOUND_MM = 1.0
+LAG_BOUND_S = 0.020
+
+
+@pytest.fixture(scope="module")
+def optimized_pid():
+    p = FalconParams.preset("optimized")
+    case = ellipse.Case("optimized PID", "optimized", **{k: ellipse.GAINS[k]
+                                                          for k in ("kp", "kd", "ki")})
+    return ellipse.run_case(case, p, periods=0.5)
+
+
+def test_optimized_robot_meets_rmse_bound(optimized_pid):
+    log, m = optimized_pid
+    assert not m["estopped"]
+    for axis in "xyz":
+        assert m["rmse_mm"][axis] < RMSE_BOUND_MM, (axis, m["rmse_mm"])
+    assert abs(m["lag_mean_s"]) < LAG_BOUND_S
+    # it really went round: the platform swept most of the 80 mm diameter in x
+    x = log["platform_xyz"][:, 0] - log["centre"][:, 0]
+    assert np.ptp(x) > 0.07
+
+
+@pytest.mark.slow
+def test_p_only_lags_and_d_i_reduce_it():
+    """Thesis 6.2: P alone trails the reference; the I term removes most of the lag (the
+    simulated lag comes from dry friction, which D cannot cancel) and the gravity sag."""
+    p = FalconParams.preset("original")
+    g = ellipse.GAINS
+    res = {}
+    for case in (ellipse.Case("P", "original", g["kp"]),
+                 ellipse.Case("PD", "original", g["kp"], kd=g["kd"]),
+                 ellipse.Case("PID", "original", g["kp"], kd=g["kd"], ki=g["ki"])):
+        res[case.label] = ellipse.run_case(case, p, periods=0.5)[1]
+    assert res["P"]["lag_mean_s"] > 0.015  # a visible delay with P only
+    assert res["PD"]["lag_mean_s"] < res["P"]["lag_mean_s"]
+    assert res["PID"]["lag_mean_s"] < 0.3 * res["P"]["lag_mean_s"]
+    assert res["P"]["mean_error_mm"]["z"] < -3.0  # sag under gravity, no compensation
+    assert abs(res["PID"]["mean_error_mm"]["z"]) < 1.0
+
+
+def test_position_loop_tracks_the_ellipse():
+    """Fig 20: IGM -> joint references -> velocity PI (designed) -> PWM, gravity feed-forward."""
+    from falcon_twin import workspace
+    from falcon_twin.control import (
+        PositionLoop,
+        SafetyConfig,
+        SafetyLayer,
+        VelocityLoop,
+        default_fixture,
+        run,
+        thesis_ellipse,
+        with_lead_in,
+    )
+    from falcon_twin.control.design import design_pid
+    from falcon_twin.experiments.common import make_backend
+
+    p = FalconParams.preset("original")
+    designs = design_pid(p)
+    e = thesis_ellipse(p, periods=0.25)
+    traj = with_lead_in(e, workspace.home_position(p), 1.0)
+    loop = VelocityLoop(p, 1e-3, kp=[d.kp for d in designs], ki=[d.ki for d in designs])
+    safety = SafetyLayer(p, SafetyConfig(fixture=default_fixture(p)))
+    ctrl = PositionLoop(p, 1e-3, traj, velocity_loop=loop, safety=safety)
+    with make_backend(p, "sim") as robot:
+        log = run(robot, ctrl, traj.duration)
+    t = log["time"] - log["time"][0]
+    sel = t >= 1.0
+    err = (log["platform_xyz"][sel] - log["x_ref"][sel]) * 1e3
+    rmse = np.sqrt(np.mean(err**2, axis=0))
+    assert np.all(rmse < 0.5), rmse
+    assert not safety.estopped
+
+
+def test_ellipse_experiment_writes_results(tmp_path):
+    cases = [ellipse.Case("optimized P", "optimized", ellipse.GAINS["kp"])]
+    m = ellipse.run_experiment(tmp_path, cases=cases, periods=0.25)
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved["cases"][0]["case"]["label"] == "optimized P"
+    for name in ("fig19_tracking.png", "ellipse_xy.png", "optimized_P.npz", "optimized_P.csv"):
+        assert (tmp_path / name).stat().st_size > 1000, name
+    from falcon_twin.logs import RunLog
+
+    log = RunLog.load(tmp_path / "optimized_P.csv")
+    assert len(log) == m["cases"][0]["steps"]
+    assert "lag" in ellipse.format_report(m)
