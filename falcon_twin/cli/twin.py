@@ -11,6 +11,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -28,6 +30,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--probe", action="store_true", default=None,
                    help="draw the TRUS probe (default: the log's metadata)")
     p.set_defaults(func=_replay)
+
+    p = sub.add_parser(
+        "compare", help="simulation against reality: delay, RMSE, plots and an HTML report",
+        description="Aligns REAL_LOG on SIM_LOG with the delay estimated by cross-correlation "
+                    "and reports per-joint and Cartesian RMSE and maximum error, overlay and "
+                    "error plots (PNG) and a one-page HTML report.")
+    p.add_argument("sim_log", type=Path, help="simulated run log")
+    p.add_argument("real_log", type=Path, help="real (or co-simulated) run log")
+    p.add_argument("--out", type=Path, default=Path("results/compare"), help="report folder")
+    p.add_argument("--max-delay", type=float, default=200.0, help="ms searched (default 200)")
+    p.set_defaults(func=_compare)
 
 
 def _replay(args) -> int:
@@ -49,4 +62,18 @@ def _replay(args) -> int:
         pass
     finally:
         replay.shutdown(vis)
+    return 0
+
+
+def _compare(args) -> int:
+    from falcon_twin.logs import RunLog
+    from falcon_twin.twin.compare import compare, write_report
+
+    sim, real = RunLog.load(args.sim_log), RunLog.load(args.real_log)
+    result = compare(sim, real, max_delay=args.max_delay / 1000.0)
+    report = write_report(result, args.out, sim_meta=sim.meta, real_meta=real.meta)
+    rmse = ", ".join(f"{v:.3f}" for v in np.degrees(result.rmse_joint))
+    print(f"delay {result.delay * 1e3:.2f} ms; joint RMSE [{rmse}] deg; platform RMSE "
+          f"{result.rmse_xyz * 1e3:.3f} mm, max {result.max_xyz * 1e3:.3f} mm")
+    print(f"report: {report}")
     return 0

@@ -1,0 +1,1 @@
+"""The digital twin: comparing simulation with the real robot, identifying its parameters."""
