@@ -5,13 +5,16 @@ workspace centre (:func:`falcon_twin.control.trajectory.thesis_ellipse`), reache
 home pose by a minimum-jerk lead-in that is left out of the metrics.
 
 Cases, in the thesis's order: the original Falcon under the P force controller
-``F = K_p (x* - x)`` (Fig 18: no gravity compensation, as on the Falcon's Haptik interface),
-then PD and PID (the improvements proposed in 6.2), then the optimized robot (P and PID).
-Every case reports the RMSE per axis and the lag of the actual behind the desired motion, found
-by cross-correlation (``scipy.signal.correlate`` / ``correlation_lags``, normalised by the
-overlap, refined by a parabola through the peak).
+``F = K_p (x* - x)`` (Fig 18: no gravity compensation, as through the Falcon's Haptik interface;
+the Falcon's own 1280-count quadrature encoders, since the thesis ran this test on the
+unmodified device), then PD and PID (the improvements proposed in 6.2), then the optimized robot
+on the prototype's electronics (P and PID). Every case reports the RMSE per axis and the lag of
+the actual behind the desired motion, found by cross-correlation (``scipy.signal.correlate`` /
+``correlation_lags``) of the actual path with the reference extended by a quarter period on
+both sides (full windows at every lag, so no bias toward zero), refined by a parabola through
+the peak.
 
-On the simulator the metrics use the true platform position; ``*_est`` repeat them on the
+On the simulator the metrics use the true platform position; ``estimated`` repeats them on the
 position a controller measures (forward geometry of the encoder angles), which is all the
 hardware gives.
 """
@@ -42,6 +45,7 @@ __all__ = [
     "GAINS",
     "Case",
     "default_cases",
+    "falcon_board",
     "lag_by_cross_correlation",
     "tracking_metrics",
     "run_case",
@@ -66,18 +70,30 @@ class Case:
     kd: float = 0.0
     ki: float = 0.0
     gravity_compensation: bool = False
+    #: the unmodified Falcon's electronics: its 1280-count quadrature encoders (NOTES) instead
+    #: of the prototype's single-channel 320-count disks (thesis 5.4)
+    falcon_board: bool = False
+
+
+def falcon_board(params: FalconParams) -> FalconParams:
+    """``params`` with the Falcon's own encoders: 1280 counts per motor turn in quadrature."""
+    return params.replace(encoder_counts_per_turn=1280, encoder_quadrature=True)
 
 
 def default_cases(presets=("original", "optimized"), gains=None) -> list[Case]:
     """P, PD, PID on the first robot; P and PID on the others (the names label the cases;
-    :func:`run_experiment` loads presets by name unless it is given ``params``)."""
+    :func:`run_experiment` loads presets by name unless it is given ``params``). The
+    ``original`` robot runs on the Falcon's own electronics (:func:`falcon_board`), as in the
+    thesis's Fig 19 test; the others on the prototype's (their preset as is)."""
     g = {**GAINS, **(gains or {})}
     cases = []
     for k, preset in enumerate(presets):
-        cases.append(Case(f"{preset} P", preset, g["kp"]))
+        board = preset == "original"
+        cases.append(Case(f"{preset} P", preset, g["kp"], falcon_board=board))
         if k == 0:
-            cases.append(Case(f"{preset} PD", preset, g["kp"], kd=g["kd"]))
-        cases.append(Case(f"{preset} PID", preset, g["kp"], kd=g["kd"], ki=g["ki"]))
+            cases.append(Case(f"{preset} PD", preset, g["kp"], kd=g["kd"], falcon_board=board))
+        cases.append(Case(f"{preset} PID", preset, g["kp"], kd=g["kd"], ki=g["ki"],
+                          falcon_board=board))
     return cases
 
 
@@ -154,6 +170,8 @@ def run_case(
 ):
     """Run one case; returns ``(log, metrics)``. ``log_path``: also write the shared CSV run
     log (:mod:`falcon_twin.logs`)."""
+    if case.falcon_board:
+        params = falcon_board(params)
     ellipse = thesis_ellipse(params, periods=periods)
     traj = with_lead_in(ellipse, workspace.home_position(params), LEAD_IN)
     safety = SafetyLayer(params, SafetyConfig(fixture=default_fixture(params)))
