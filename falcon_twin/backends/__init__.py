@@ -8,5 +8,7 @@ from falcon_twin.backends.base import (
     NotConnectedError,
     State,
 )
+from falcon_twin.backends.serial import LinkLostError, SerialBackend
 
-__all__ = ["Backend", "BackendError", "Command", "CommandMode", "NotConnectedError", "State"]
+__all__ = ["Backend", "BackendError", "Command", "CommandMode", "NotConnectedError", "State",
+           "SerialBackend", "LinkLostError"]

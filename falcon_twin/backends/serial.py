@@ -313,11 +313,17 @@ class SerialBackend(Backend):
         self._wire_msg = None
         self._request(P.Home(0x07, speed, round(self.home_timeout * 1000)))
         self._board_mode = P.MODE_HOMING
+        # frames arrive in order: telemetry after the ACK reflects the homing command
+        count = self._telemetry_count
 
         def done():
             t = self._telemetry
-            if t is None:
+            if self._telemetry_count == count:
                 return False
+            if t.faults & P.FAULT_WATCHDOG:
+                raise LinkLostError(
+                    f"the board's link watchdog tripped during homing: no command reached it "
+                    f"for {self._watchdog_ms} ms")
             if t.faults & P.FAULT_HOME_TIMEOUT:
                 raise BoardRefusedError(
                     f"homing timed out after {self.home_timeout:.1f} s: a homing sensor "

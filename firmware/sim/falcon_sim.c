@@ -94,6 +94,14 @@ static void drive_pin(int bit, avr_irq_t* irq, int level) {
   avr_raise_irq(irq, level);
 }
 
+// UART bridge: no polling sleep (it throttles the core at high baud), no console echo.
+static void set_uart_flags(void) {
+  uint32_t flags = 0;
+  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+  flags &= ~(AVR_UART_FLAG_POLL_SLEEP | AVR_UART_FLAG_STDIO);
+  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+}
+
 static double read_duty(int i) {
   const uint8_t* d = avr->data;
   int connected, ocr, out, dir;
@@ -225,7 +233,7 @@ static void print_state(void) {
   for (int i = 0; i < N_MOTORS; ++i) {
     motor_t* m = &motor[i];
     printf("%s{\"theta\": %.9g, \"omega\": %.9g, \"edges\": %lld, \"rising\": %lld, "
-           "\"edges_at_home\": %lld, \"duty\": %.6f, \"home\": %d}",
+           "\"edges_at_home\": %lld, \"duty\": %.9g, \"home\": %d}",
            i ? ", " : "", m->theta_m / m->ratio, m->omega_m / m->ratio, m->edges, m->rising,
            m->edges_at_home, m->duty, m->home);
   }
@@ -246,7 +254,9 @@ static int handle_command(char* line) {
     fflush(stdout);
   } else if (!strcmp(line, "reset")) {
     // What the Uno's auto-reset does when the port opens: the MCU restarts, the plant stays.
-    avr_reset(avr);
+    avr_reset(avr);  // this also clears every cycle timer: the plant's is registered again
+    avr_cycle_timer_register(avr, plant_cycles, plant_timer, NULL);
+    set_uart_flags();
     ++resets;
     in_len = 0;
     out_len = 0;
@@ -342,11 +352,7 @@ int main(int argc, char** argv) {
   avr_load_firmware(avr, &fw);
   avr->frequency = F_CPU;
 
-  // UART bridge; no polling sleep (it throttles the core at high baud) and no console echo.
-  uint32_t flags = 0;
-  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
-  flags &= ~(AVR_UART_FLAG_POLL_SLEEP | AVR_UART_FLAG_STDIO);
-  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+  set_uart_flags();
   uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
                           uart_out_cb, NULL);
@@ -418,7 +424,9 @@ int main(int argc, char** argv) {
     if (speed > 0) {
       double ahead = (emu_time() - emu0) / speed - (wall_time() - wall0);
       if (ahead > 0.001) timeout_ms = (int)(ahead * 1000.0);
-      if (ahead < -0.2) { wall0 = wall_time(); emu0 = emu_time(); }  // fell behind: re-anchor
+      // Fell behind (the host was descheduled): re-anchor instead of catching up, so the
+      // board never sees a burst of fast emulated time between two of the PC's commands.
+      if (ahead < -0.002) { wall0 = wall_time(); emu0 = emu_time(); }
     }
     // Sleep until real time catches up, or until the PC or the test harness sends bytes.
     struct pollfd pfd[2] = {{0, POLLIN, 0}, {pty_master, POLLIN, 0}};

@@ -1,0 +1,335 @@
+"""SerialBackend against the emulated board: the real firmware ELF running in simavr, its UART
+on a pseudo-terminal, the plant (motors, encoders, homing sensors) in the emulator host.
+
+Ground truth comes from the emulator (true encoder edges, applied duties, emulated time);
+the watchdog is measured in firmware (emulated) time, never by the wall clock.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from falcon_twin import protocol as P
+from falcon_twin.backends import Command
+from falcon_twin.backends.emulator import EmulatedBoard
+from falcon_twin.backends.serial import (
+    BoardRefusedError,
+    LinkLostError,
+    ProtocolVersionError,
+    SerialBackend,
+)
+from falcon_twin.params import FalconParams
+
+PARAMS = FalconParams()
+CPR = PARAMS.counts_per_radian
+
+
+@pytest.fixture
+def board():
+    """A fresh emulated board per test (starts in about 0.1 s), legs 0.2-0.4 rad above home."""
+    with EmulatedBoard(PARAMS, theta0=(0.3, 0.2, 0.4)) as b:
+        yield b
+
+
+def true_counts(board: EmulatedBoard) -> np.ndarray:
+    """Signed rising edges of each encoder since its homing sensor last switched on."""
+    return np.array([m["edges"] - m["edges_at_home"] for m in board.state()["motors"]])
+
+
+def true_edges(board: EmulatedBoard) -> np.ndarray:
+    """Signed rising edges of each encoder since the emulator started."""
+    return np.array([m["edges"] for m in board.state()["motors"]])
+
+
+def at_rest(robot: SerialBackend, board: EmulatedBoard) -> tuple[np.ndarray, np.ndarray]:
+    """Board counts and true edges, taken together once every motor is at rest."""
+    for _ in range(100):
+        if all(m["omega"] == 0.0 for m in board.state()["motors"]):
+            break
+        robot.step()
+    else:
+        pytest.fail("motors did not come to rest")
+    return robot.step().counts, true_edges(board)
+
+
+def run(robot: SerialBackend, command: Command, steps: int):
+    robot.write(command)
+    states = [robot.step() for _ in range(steps)]
+    return states
+
+
+def stop_and_settle(robot: SerialBackend, board: EmulatedBoard, steps: int = 60):
+    run(robot, Command.velocity([0.0, 0.0, 0.0]), steps)
+    for _ in range(50):
+        s = board.state()
+        if all(m["omega"] == 0.0 for m in s["motors"]):
+            break
+        robot.step()
+    else:
+        pytest.fail(f"motors did not come to rest: {s['motors']}")
+    return robot.step()
+
+
+def test_hello_version_and_idle_board(board):
+    with SerialBackend(board.port, PARAMS) as robot:
+        assert robot.hello.protocol_version == P.VERSION
+        assert robot.hello.firmware_version == f"{P.FW_MAJOR}.{P.FW_MINOR}.{P.FW_PATCH}"
+        assert robot.hello.n_motors == 3
+        s = robot.read()
+        assert s.status == 0 and s.extra["mode"] == "idle"
+        assert all(m["duty"] == 0.0 for m in board.state()["motors"])
+
+
+def test_homing_zeroes_the_counts_at_the_sensors(board):
+    before = board.state()
+    with SerialBackend(board.port, PARAMS) as robot:
+        s = robot.home()
+        after = board.state()
+        assert s.extra["status_bits"] & 0x07 == 0x07  # all three homed
+        assert s.extra["mode"] == "idle"
+        for m0, m in zip(before["motors"], after["motors"], strict=True):
+            if m0["theta"] > 0:
+                assert m["home"] == 1  # the plant stopped on its sensor
+        s = robot.step()
+        # counts are zero where the sensor switched; the board samples it every 2 ms
+        np.testing.assert_allclose(s.counts, true_counts(board), atol=1)
+        plant = np.array([m["theta"] for m in board.state()["motors"]])
+        np.testing.assert_allclose(s.theta1, plant, atol=2.5 / CPR)
+
+
+def test_pwm_mode_sets_the_duty_pins(board):
+    with SerialBackend(board.port, PARAMS, mode="pwm") as robot:
+        applied = robot.write(Command.pwm([0.2, -0.31, 0.5]))
+        np.testing.assert_allclose(applied.value, np.round([51, -79, 128]) / 255)
+        for _ in range(50):  # a reversal waits for rest: give it time
+            s = robot.step()
+        duty = np.array([m["duty"] for m in board.state()["motors"]])
+        pwm = np.array([51, -79, 128])
+        # fast PWM on the pins: duty (OCR + 1) / 256, the sign from the direction pin
+        np.testing.assert_allclose(duty, np.sign(pwm) * (np.abs(pwm) + 1) / 256)
+        np.testing.assert_array_equal(s.extra["pwm"], pwm)
+        robot.write(Command.pwm([0.0, 0.0, 0.0]))
+        robot.step()
+
+
+def test_velocity_setpoints_reach_the_pwm_pins_and_the_loop_settles_within_5_percent(board):
+    target = np.array([3.0, -2.0, 4.0])  # rad/s at the joint
+    with SerialBackend(board.port, PARAMS) as robot:
+        robot.home()
+        run(robot, Command.velocity(target), 100)  # 1 s to settle
+        duty = np.array([m["duty"] for m in board.state()["motors"]])
+        assert np.all(np.sign(duty) == np.sign(target)) and np.all(np.abs(duty) > 0.01)
+        # true mean speed from the plant's edges over 0.5 s of emulated time
+        s0, e0 = board.state(), true_counts(board)
+        states = [robot.step() for _ in range(50)]
+        s1, e1 = board.state(), true_counts(board)
+        speed = (e1 - e0) / CPR / (s1["t"] - s0["t"])
+        np.testing.assert_allclose(speed, target, rtol=0.05)
+        estimate = np.mean([s.theta1_dot for s in states], axis=0)  # the board's own estimate
+        np.testing.assert_allclose(estimate, target, rtol=0.05)
+        stop_and_settle(robot, board)
+
+
+def test_counts_equal_the_true_edges_through_reversals(board):
+    with SerialBackend(board.port, PARAMS) as robot:
+        robot.home()
+        # compare changes from a rest state on (the legs cross their sensors on the way)
+        c0, e0 = at_rest(robot, board)
+        for v in ([4.0, -3.0, 2.0], [-4.0, 3.0, -5.0], [2.0, 2.0, 6.0], [-1.0, -6.0, -2.0]):
+            run(robot, Command.velocity(v), 40)
+        s = stop_and_settle(robot, board)
+        truth = true_edges(board) - e0
+        assert np.all(np.abs(truth) > 50)
+        np.testing.assert_array_equal(s.counts - c0, truth)
+
+
+@pytest.mark.slow
+def test_no_count_lost_at_20_khz_edges_on_all_three_encoders(board):
+    with SerialBackend(board.port, PARAMS, mode="pwm") as robot:
+        robot.home()
+        c0, e0 = at_rest(robot, board)
+        robot.write(Command.pwm([0.5, 0.5, 0.5]))
+        for _ in range(50):  # spin up
+            robot.step()
+        s0 = board.state()
+        for _ in range(100):
+            robot.step()
+        s1 = board.state()
+        rates = np.array([(b["rising"] - a["rising"]) / (s1["t"] - s0["t"])
+                          for a, b in zip(s0["motors"], s1["motors"], strict=True)])
+        assert np.all(rates > 20000), f"rising edges per second {rates}"
+        robot.write(Command.pwm([0.0, 0.0, 0.0]))
+        for _ in range(300):
+            robot.step()
+            if all(m["omega"] == 0.0 for m in board.state()["motors"]):
+                break
+        s = robot.step()
+        assert all(m["omega"] == 0.0 for m in board.state()["motors"])
+        truth = true_edges(board) - e0
+        assert np.all(truth > 20000)
+        np.testing.assert_array_equal(s.counts - c0, truth)
+        assert robot.counters().rx_errors == 0
+
+
+def test_corrupt_and_truncated_frames_are_counted_and_never_executed(board):
+    rng = np.random.default_rng(11)
+    with SerialBackend(board.port, PARAMS, mode="pwm") as robot:
+        robot.write(Command.pwm([0.0, 0.0, 0.0]))
+        robot.step()
+        c0 = robot.counters()
+        good = P.encode(P.SetPwm((200, 200, 200)), 99)
+        n_bad = 0
+        for k in range(2, len(good)):  # a flipped bit anywhere after the sync bytes
+            bad = bytearray(good)
+            bad[k] ^= 1 << int(rng.integers(0, 8))
+            robot.send_raw(bytes(bad))
+            n_bad += 1
+            time.sleep(0.03)  # longer than the inter-byte timeout
+            robot.step()
+        for cut in (3, 6, len(good) - 1):  # truncated frames
+            robot.send_raw(good[:cut])
+            n_bad += 1
+            time.sleep(0.03)
+            robot.step()
+        robot.send_raw(good[:8])  # truncated and followed at once by a good frame: resync
+        n_bad += 1
+        robot.step()
+        assert all(m["duty"] == 0.0 for m in board.state()["motors"])
+        c1 = robot.counters()
+        errors = ((c1.crc_errors - c0.crc_errors) + (c1.length_errors - c0.length_errors)
+                  + (c1.timeouts - c0.timeouts))
+        assert errors == n_bad
+        assert c1.timeouts - c0.timeouts >= 3
+        # random bytes: dropped and counted, nothing executed, the link still works after
+        for _ in range(20):
+            robot.send_raw(rng.integers(0, 256, size=100, dtype=np.uint8).tobytes())
+            robot.step()
+            assert all(m["duty"] == 0.0 for m in board.state()["motors"])
+        c2 = robot.counters()
+        assert c2.dropped_bytes - c1.dropped_bytes > 1000
+        assert c2.rejected == c0.rejected and robot.read().status == 0
+        robot.write(Command.pwm([0.1, 0.1, 0.1]))
+        robot.step()
+        robot.step()
+        assert all(m["duty"] > 0 for m in board.state()["motors"])
+        robot.write(Command.pwm([0.0, 0.0, 0.0]))
+        robot.step()
+
+
+def test_link_drop_stops_the_motors_within_the_watchdog_and_reconnect_works(board):
+    robot = SerialBackend(board.port, PARAMS, watchdog=0.1, link_timeout=0.4)
+    robot.open()
+    try:
+        robot.home()
+        run(robot, Command.velocity([3.0, 3.0, 3.0]), 50)
+        assert all(m["duty"] != 0.0 for m in board.state()["motors"])
+        board.link(False)
+        with pytest.raises(LinkLostError, match="no telemetry"):
+            for _ in range(100):
+                robot.step()
+        robot.close()
+        s = board.state()
+        assert s["pwm_zero_t"] > 0, "the motors were not stopped"
+        # in firmware (emulated) time: last byte received -> all duties zero
+        latency = s["pwm_zero_t"] - s["rx_last_t"]
+        assert 0.1 <= latency <= 0.1 + 0.004, latency
+        # reconnect: the fault is reported, cleared, and the robot runs again
+        board.link(True)
+        robot.open()
+        counters = robot.counters()
+        assert counters.watchdog_trips >= 1
+        robot.home()
+        states = run(robot, Command.velocity([1.0, 1.0, 1.0]), 30)
+        assert states[-1].status == 0
+        assert all(m["duty"] > 0 for m in board.state()["motors"])
+        stop_and_settle(robot, board)
+    finally:
+        board.link(True)
+        robot.close()
+
+
+def test_a_board_reset_mid_run_is_reported_and_reconnecting_rehomes(board):
+    robot = SerialBackend(board.port, PARAMS)
+    robot.open()
+    try:
+        robot.home()
+        run(robot, Command.velocity([1.0, 1.0, 1.0]), 10)
+        board.reset()
+        with pytest.raises(LinkLostError, match="reset"):
+            for _ in range(50):
+                robot.step()
+        robot.close()
+        robot.open()
+        assert robot.read().extra["status_bits"] & 0x07 == 0  # not homed after a reset
+        robot.home()
+        assert robot.read().extra["status_bits"] & 0x07 == 0x07
+    finally:
+        robot.close()
+
+
+def test_watchdog_fault_raises_a_clear_error_when_the_pc_stalls(board):
+    with SerialBackend(board.port, PARAMS, watchdog=0.05) as robot:
+        robot.write(Command.velocity([0.5, 0.5, 0.5]))
+        robot.step()
+        time.sleep(0.3)  # the PC stalls: no command for six watchdog periods
+        with pytest.raises(LinkLostError, match="watchdog tripped"):
+            for _ in range(20):
+                robot.step()
+
+
+def test_open_fails_clearly_on_a_wrong_port():
+    with pytest.raises(ConnectionError, match="cannot open serial port"):
+        SerialBackend("/dev/does-not-exist", PARAMS).open()
+
+
+class _FakeTransport:
+    """A pyserial-like byte pipe answering HELLO_REQ with a hello of another version."""
+
+    timeout = 0.01
+
+    def __init__(self, version: int) -> None:
+        self.version = version
+        self.rx = bytearray()
+        self.parser = P.FrameParser()
+
+    @property
+    def in_waiting(self) -> int:
+        return len(self.rx)
+
+    def read(self, n: int = 1) -> bytes:
+        out, self.rx[:] = bytes(self.rx[:n]), self.rx[n:]
+        return out
+
+    def write(self, data: bytes) -> int:
+        for f in self.parser.feed(data):
+            if f.type == P.MSG_HELLO_REQ:
+                hello = P.Hello(self.version, 9, 9, 9, 3, 1, 2000, 100, 10, 30)
+                self.rx += P.encode(hello, 0)
+        return len(data)
+
+
+def test_a_board_with_another_protocol_version_is_refused():
+    robot = SerialBackend(transport=_FakeTransport(version=P.VERSION + 1), params=PARAMS)
+    with pytest.raises(ProtocolVersionError, match="protocol version"):
+        robot.open()
+    assert not robot.connected
+
+
+def test_bad_arguments_are_rejected():
+    with pytest.raises(ValueError, match="control_period"):
+        SerialBackend("/dev/null", control_period=0.0105)
+    with pytest.raises(ValueError, match="mode"):
+        SerialBackend("/dev/null", mode="torque")
+    with pytest.raises(ValueError, match="port or a transport"):
+        SerialBackend()
+    with pytest.raises(ValueError, match="watchdog"):
+        SerialBackend("/dev/null", watchdog=0.001)
+
+
+def test_refused_command_raises(board):
+    with SerialBackend(board.port, PARAMS) as robot:
+        with pytest.raises(BoardRefusedError, match="bad value"):
+            robot._request(P.SetConfig(1, 10, 30))  # watchdog below the firmware's 10 ms
