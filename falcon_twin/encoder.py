@@ -41,6 +41,14 @@ class Encoder:
         self.counts[:] = 0
         self._angle[:] = 0.0
 
+    def set(self, motor_angle, time: float = 0.0) -> np.ndarray:
+        """Jump to ``motor_angle`` (n,) rad since reset, as if counted without error (used when
+        a simulator teleports the robot); returns the counts."""
+        angle = np.asarray(motor_angle, dtype=float)
+        self._angle = angle.copy()
+        self.counts[:] = np.floor(angle / self.pitch + 0.5).astype(np.int64)
+        return self.counts.copy()
+
     def update(self, motor_angle, commanded_sign, time: float) -> np.ndarray:
         """Feed the true motor angles ``(n,)`` (rad since reset) and the sign of the command
         in force ``(n,)``; returns the counts ``(n,)``."""

@@ -9,6 +9,7 @@ from falcon_twin.backends.base import (
     State,
 )
 from falcon_twin.backends.serial import LinkLostError, SerialBackend
+from falcon_twin.backends.sim import SimBackend
 
 __all__ = ["Backend", "BackendError", "Command", "CommandMode", "NotConnectedError", "State",
-           "SerialBackend", "LinkLostError"]
+           "SimBackend", "SerialBackend", "LinkLostError"]

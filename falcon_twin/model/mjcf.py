@@ -34,6 +34,7 @@ from falcon_twin.params import FalconParams
 
 __all__ = [
     "MASS_MODELS",
+    "INTEGRATORS",
     "LegGeometry",
     "leg_geometry",
     "build",
@@ -44,6 +45,12 @@ __all__ = [
 ]
 
 MASS_MODELS = ("realistic", "lumped")
+INTEGRATORS = {
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+}
 #: equality impedance (NOTES: at least 0.99 0.999); solref is (2 x timestep, dampratio 1)
 EQ_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
 #: mass (kg) of the bodies the lumped model (thesis 3.4) treats as massless (ERRATA: tiny, > 0)
@@ -147,6 +154,7 @@ def build(
     timestep: float = 0.001,
     loops: bool = True,
     knee_mass: float | None = None,
+    integrator: str = "implicitfast",
 ) -> mujoco.MjSpec:
     """The MJCF of ``params`` as an :class:`mujoco.MjSpec`, assembled at keyframe ``home``.
 
@@ -166,6 +174,9 @@ def build(
     timestep : physics step (s); the loops' ``solref`` is ``2 * timestep`` (NOTES).
     loops : False leaves the loops open (same tree, no equality constraints; benchmarks).
     knee_mass : mass of each knee piece in the realistic model, kg (default ``m_b / 2``).
+    integrator : one of :data:`INTEGRATORS`. ``"implicitfast"`` (NOTES) keeps the loops within
+        about 6 um up to 8 rad/s at the joints; the drift grows with speed squared, and
+        ``"rk4"`` cuts it about 50x at 3.6x the cost.
 
     Raises
     ------
@@ -175,6 +186,8 @@ def build(
     """
     if mass_model not in MASS_MODELS:
         raise ValueError(f"mass_model must be one of {MASS_MODELS}, got {mass_model!r}")
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator must be one of {tuple(INTEGRATORS)}, got {integrator!r}")
     if not (isinstance(timestep, int | float) and 0 < timestep <= 0.01):
         raise ValueError(f"timestep must be in (0, 0.01] s, got {timestep!r}")
     lumped = mass_model == "lumped"
@@ -193,7 +206,7 @@ def build(
     spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
     opt = spec.option
     opt.timestep = float(timestep)
-    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST  # NOTES
+    opt.integrator = INTEGRATORS[integrator]  # NOTES: implicitfast
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON  # NOTES: PGS hits its iteration cap
     opt.gravity = [0.0, 0.0, -9.81]  # thesis 3.4 assumption 1: gravity along -Z
     opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT  # links never collide here

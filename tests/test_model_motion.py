@@ -1,0 +1,87 @@
+"""Acceptance: 5 s of random motor commands under gravity, for every preset.
+
+The commands are random in two ways: random PWM noise (uniform +-0.1 duty, redrawn every
+20 ms) on top of a joint-space PD toward a target that travels at up to 0.25 m/s to random
+goals (a new usable point every 0.4 s, within 30 mm of home), with eq 42's gravity torques
+fed forward through the inverse motor model. The feedback keeps the platform inside its
+usable workspace (peak joint speeds about 8 rad/s). Open-loop random PWM drives the robot
+into its stops at 15-20 rad/s, where the implicitfast loop drift exceeds 1e-5 m (it grows
+with speed squared), and for the optimized design through the parallel singularity into
+another assembly mode (README, "Model and simulator").
+
+Checked at every physics step: platform rotation < 1e-4 rad, largest loop misfit < 1e-5 m;
+and the platform position within 1e-4 m of ``kinematics.forward`` of the simulated motor
+angles (every 5th step).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from falcon_twin import dynamics, kinematics, motor, workspace
+from falcon_twin.model import ModelIndex, build, home_position, names
+from falcon_twin.params import PRESETS, FalconParams
+
+
+def random_motion(params, model, seconds=5.0, seed=0, kp=0.8, kd=0.03, noise=0.1, speed=0.25):
+    """Simulate ``seconds`` of random commands; returns motor angles, platform positions,
+    loop misfit and platform rotation at every step."""
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key(names.HOME_KEY).id)
+    mujoco.mj_forward(model, data)
+    idx = ModelIndex.of(model)
+    rng = np.random.default_rng(seed)
+    home = home_position(params)
+    dt = model.opt.timestep
+    n = int(round(seconds / dt))
+    th = np.empty((n, 3))
+    xyz = np.empty((n, 3))
+    misfit = np.empty(n)
+    rotation = np.empty(n)
+    point, goal = home.copy(), home.copy()
+    u_noise = np.zeros(3)
+    s1, s2 = idx.loop_sites[:, 0], idx.loop_sites[:, 1]
+    pq = idx.platform_qpos
+    for k in range(n):
+        if k % int(round(0.4 / dt)) == 0:  # a new random usable goal every 0.4 s
+            while True:
+                goal = home + rng.uniform(-0.03, 0.03, 3)
+                if workspace.usable(params, goal):
+                    break
+        step = goal - point  # the target point moves toward the goal at <= speed m/s
+        point = point + step * min(1.0, speed * dt / max(np.linalg.norm(step), 1e-12))
+        if k % int(round(0.02 / dt)) == 0:
+            u_noise = rng.uniform(-noise, noise, 3)
+        target = kinematics.inverse(params, point).theta1
+        q = data.qpos[idx.motor_qpos]
+        qd = data.qvel[idx.motor_dof]
+        g = dynamics.gravity(params, xyz=data.qpos[pq:pq + 3])
+        duty = motor.duty_for_torque(params, g, qd) + kp * (target - q) - kd * qd + u_noise
+        data.ctrl[:] = np.clip(duty, -1.0, 1.0)
+        mujoco.mj_step(model, data)
+        # site_xpos is from the start of this step: all positions consistent at that instant
+        misfit[k] = np.max(np.linalg.norm(data.site_xpos[s1] - data.site_xpos[s2], axis=-1))
+        quat = data.qpos[pq + 3:pq + 7]
+        rotation[k] = 2.0 * np.arctan2(np.linalg.norm(quat[1:]), abs(quat[0]))
+        th[k] = data.qpos[idx.motor_qpos]
+        xyz[k] = data.qpos[pq:pq + 3]
+    return th, xyz, misfit, rotation
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mass_model", ["realistic", "lumped"])
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_random_commands_keep_the_loops_closed(preset, mass_model):
+    params = FalconParams.preset(preset)
+    model = build(params, mass_model).compile()
+    th, xyz, misfit, rotation = random_motion(params, model)
+    assert np.max(rotation) < 1e-4
+    assert np.max(misfit) < 1e-5
+    fk = kinematics.forward(params, th[::5], guess=home_position(params))
+    assert np.all(fk.converged)
+    err = np.linalg.norm(fk.xyz - xyz[::5], axis=-1)
+    assert np.max(err) < 1e-4
+    # the motion is not trivial: the platform travelled through the workspace
+    assert np.ptp(xyz, axis=0).min() > 0.01
