@@ -24,7 +24,7 @@ AVR_CC := avr-gcc
 AVR_CXX := avr-g++
 AVR_FLAGS := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10807 -DARDUINO_AVR_UNO -DARDUINO_ARCH_AVR \
   -Os -g -ffunction-sections -fdata-sections -flto -Wall \
-  -DSERIAL_RX_BUFFER_SIZE=128 -DSERIAL_TX_BUFFER_SIZE=128 \
+  -DSERIAL_RX_BUFFER_SIZE=256 -DSERIAL_TX_BUFFER_SIZE=128 \
   -I$(CORE_DIR) -I$(VARIANT_DIR)
 AVR_CFLAGS := $(AVR_FLAGS) -std=gnu11
 # gcc-avr 5.4 lacks DECIMAL_DIG in C++11 mode, which WString.cpp needs.
@@ -54,22 +54,22 @@ all-bauds:
 	$(MAKE) BAUD=1000000 firmware
 	$(MAKE) BAUD=115200 firmware
 
-$(BUILD)/arduino/%.c.o: $(CORE_DIR)/%.c
+$(BUILD)/arduino/%.c.o: $(CORE_DIR)/%.c Makefile
 	@mkdir -p $(dir $@)
 	@$(AVR_CC) $(AVR_CFLAGS) -c $< -o $@
-$(BUILD)/arduino/%.cpp.o: $(CORE_DIR)/%.cpp
+$(BUILD)/arduino/%.cpp.o: $(CORE_DIR)/%.cpp Makefile
 	@mkdir -p $(dir $@)
 	@$(AVR_CXX) $(AVR_CXXFLAGS) -c $< -o $@
-$(BUILD)/arduino/%.S.o: $(CORE_DIR)/%.S
+$(BUILD)/arduino/%.S.o: $(CORE_DIR)/%.S Makefile
 	@mkdir -p $(dir $@)
 	@$(AVR_CC) $(AVR_CFLAGS) -x assembler-with-cpp -c $< -o $@
 $(BUILD)/arduino/core.a: $(CORE_OBJ)
 	@rm -f $@ && avr-gcc-ar rcs $@ $^
 
-$(BUILD)/$(FW_NAME)/%.o: %.cpp $(FW_HDR)
+$(BUILD)/$(FW_NAME)/%.o: %.cpp $(FW_HDR) Makefile
 	@mkdir -p $(dir $@)
 	@$(AVR_CXX) $(AVR_CXXFLAGS) -DFALCON_BAUD=$(BAUD) -c $< -o $@
-$(BUILD)/$(FW_NAME)/sketch.o: sketch/falcon_fw.ino $(FW_HDR)
+$(BUILD)/$(FW_NAME)/sketch.o: sketch/falcon_fw.ino $(FW_HDR) Makefile
 	@mkdir -p $(dir $@)
 	@$(AVR_CXX) $(AVR_CXXFLAGS) -DFALCON_BAUD=$(BAUD) -x c++ -include Arduino.h -c $< -o $@
 

@@ -8,4 +8,8 @@ for tool in avr-gcc avr-g++ avr-size; do
   command -v "$tool" >/dev/null || { echo "missing $tool: run 'bash scripts/system-deps.sh' as root" >&2; exit 2; }
 done
 [ -f /usr/include/simavr/sim_avr.h ] || { echo "missing libsimavr-dev: run 'bash scripts/system-deps.sh' as root" >&2; exit 2; }
+# one build at a time: several test runs may share this tree
+mkdir -p build
+exec 9>build/.lock
+flock 9
 make -s all-bauds sim "$@"

@@ -9,17 +9,16 @@ import subprocess
 
 import pytest
 
-from falcon_twin.backends.emulator import FIRMWARE_DIR, ensure_built
+from falcon_twin.backends.emulator import FIRMWARE_DIR, ensure_built, run_make
 
 BUILD = FIRMWARE_DIR / "build"
 
 
 def make(*targets: str, check: bool = True, **variables) -> subprocess.CompletedProcess:
-    args = ["make", "-s", "-C", str(FIRMWARE_DIR), *targets]
-    args += [f"{k}={v}" for k, v in variables.items()]
-    proc = subprocess.run(args, capture_output=True, text=True)
+    proc = run_make(*targets, **variables)
     if check and proc.returncode != 0:
-        pytest.fail(f"{' '.join(args)} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+        pytest.fail(f"make {' '.join(targets)} failed ({proc.returncode}):\n{proc.stdout}\n"
+                    f"{proc.stderr}")
     return proc
 
 

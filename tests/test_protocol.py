@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from falcon_twin import protocol as P
-from falcon_twin.backends.emulator import FIRMWARE_DIR
+from falcon_twin.backends.emulator import FIRMWARE_DIR, run_make
 
 HEADER = FIRMWARE_DIR / "core" / "protocol.h"
 
@@ -159,8 +159,7 @@ def _random_streams(rng: np.random.Generator, n: int) -> list[bytes]:
 
 
 def test_python_parser_agrees_with_the_firmware_parser():
-    proc = subprocess.run(["make", "-s", "-C", str(FIRMWARE_DIR), "build/parse_stream"],
-                          capture_output=True, text=True)
+    proc = run_make("build/parse_stream")
     assert proc.returncode == 0, proc.stderr
     streams = _random_streams(np.random.default_rng(3), 400)
     blob = b"".join(struct.pack("<I", len(s)) + s for s in streams)

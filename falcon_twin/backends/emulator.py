@@ -14,6 +14,7 @@ plus the leg's lumped inertia reflected through the cable, no gravity, no coupli
 
 from __future__ import annotations
 
+import fcntl
 import json
 import math
 import select
@@ -22,7 +23,9 @@ from pathlib import Path
 
 from falcon_twin.params import FalconParams
 
-__all__ = ["EmulatedBoard", "EmulatorError", "FIRMWARE_DIR", "ensure_built", "firmware_elf"]
+__all__ = [
+    "EmulatedBoard", "EmulatorError", "FIRMWARE_DIR", "ensure_built", "firmware_elf", "run_make",
+]
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
 BUILD_DIR = FIRMWARE_DIR / "build"
@@ -51,6 +54,17 @@ def ensure_built() -> None:
         raise EmulatorError(
             f"building the firmware and emulator failed (exit {proc.returncode}):\n"
             f"{proc.stdout}\n{proc.stderr}")
+
+
+def run_make(*targets: str, **variables) -> subprocess.CompletedProcess:
+    """``make -s -C firmware TARGETS VAR=value...`` under the build lock that
+    ``scripts/build-firmware.sh`` also takes (several test runs may share the tree)."""
+    BUILD_DIR.mkdir(parents=True, exist_ok=True)
+    args = ["make", "-s", "-C", str(FIRMWARE_DIR), *targets]
+    args += [f"{k}={v}" for k, v in variables.items()]
+    with open(BUILD_DIR / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        return subprocess.run(args, capture_output=True, text=True)
 
 
 def plant_arguments(params: FalconParams) -> list[str]:

@@ -17,6 +17,7 @@ COMMAND_MODULES = [
     "falcon_twin.cli.geometry",  # ik, fk, params, workspace, demo
     "falcon_twin.cli.control",  # ellipse, validate-dynamics, design-pid
     "falcon_twin.cli.twin",  # replay, compare, sysid, hil
+    "falcon_twin.cli.hardware",  # hardware check
 ]
 
 

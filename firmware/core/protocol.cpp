@@ -5,13 +5,18 @@
 
 namespace proto {
 
+// CRC-16/CCITT-FALSE a nibble at a time: kNibble[n] is the CRC register after shifting
+// the 4 bits n through the polynomial 0x1021. 32 bytes of table, about 4x faster than the
+// bitwise loop on the AVR.
+static const uint16_t kNibble[16] = {
+    0x0000, 0x1021, 0x2042, 0x3063, 0x4084, 0x50A5, 0x60C6, 0x70E7,
+    0x8108, 0x9129, 0xA14A, 0xB16B, 0xC18C, 0xD1AD, 0xE1CE, 0xF1EF};
+
 uint16_t crc16(const uint8_t* data, size_t n, uint16_t crc) {
-  // CRC-16/CCITT-FALSE, bitwise: small flash, about 100 cycles a byte on the AVR.
   for (size_t i = 0; i < n; ++i) {
-    crc ^= (uint16_t)data[i] << 8;
-    for (uint8_t b = 0; b < 8; ++b) {
-      crc = (crc & 0x8000) ? (uint16_t)((crc << 1) ^ PROTO_CRC_POLY) : (uint16_t)(crc << 1);
-    }
+    uint8_t b = data[i];
+    crc = (uint16_t)((crc << 4) ^ kNibble[((crc >> 12) ^ (b >> 4)) & 0x0F]);
+    crc = (uint16_t)((crc << 4) ^ kNibble[((crc >> 12) ^ (b & 0x0F)) & 0x0F]);
   }
   return crc;
 }
