@@ -15,8 +15,11 @@ import sys
 # Order is the order of ``falcon-twin --help``.
 COMMAND_MODULES = [
     "falcon_twin.cli.geometry",  # ik, fk, params, workspace, demo
+    "falcon_twin.cli.model",  # model write, model show
     "falcon_twin.cli.control",  # ellipse, validate-dynamics, design-pid
     "falcon_twin.cli.twin",  # replay, compare, sysid, hil
+    "falcon_twin.cli.envs",  # tune
+    "falcon_twin.cli.optimize",  # cloud, optimize
     "falcon_twin.cli.hardware",  # hardware check
 ]
 
