@@ -183,7 +183,7 @@ def _load_csv(path: Path) -> PoseCloud:
                 body = stripped.lstrip("#").strip()
                 if body.lower().startswith("synthetic"):
                     synthetic = True
-                    description = body
+                    description = body[len("synthetic"):].lstrip(": ").strip()
                 continue
             if stripped:
                 lines.append((lineno, line))
