@@ -169,15 +169,16 @@ class SimBackend(Backend):
         if not np.all(np.isfinite(d.qpos)):
             raise BackendError(f"the simulation diverged at t = {d.time:.4f} s (non-finite qpos)")
         self._steps += 1
-        self._history = np.roll(self._history, -1, axis=0)
-        self._history[-1] = self._counts
+        self._history[self._steps % len(self._history)] = self._counts  # ring buffer
         return self._read()
 
     def _estimate_velocity(self) -> np.ndarray:
+        """Counts differentiated over the last ``velocity_window`` (fewer right after homing)."""
         w = min(self._steps, self._window)
         if w == 0:
             return np.zeros(3)
-        dc = self._history[-1] - self._history[-1 - w]
+        size = len(self._history)
+        dc = self._history[self._steps % size] - self._history[(self._steps - w) % size]
         return dc / (w * self.control_period * self.params.counts_per_radian)
 
     def _read(self) -> State:
@@ -187,10 +188,10 @@ class SimBackend(Backend):
         theta1 = self.home_theta1 + self._counts / self.params.counts_per_radian
         qd = d.qvel[idx.motor_dof].copy()
         sites = idx.loop_sites
-        misfit = float(np.max(np.linalg.norm(
-            d.site_xpos[sites[:, 0]] - d.site_xpos[sites[:, 1]], axis=-1)))
-        quat = d.qpos[idx.platform_qpos + 3:idx.platform_qpos + 7]
-        rotation = 2.0 * math.atan2(float(np.linalg.norm(quat[1:])), abs(float(quat[0])))
+        gap = d.site_xpos[sites[:, 0]] - d.site_xpos[sites[:, 1]]
+        misfit = math.sqrt(float(np.max(np.einsum("ij,ij->i", gap, gap))))
+        w, x, y, z = d.qpos[idx.platform_qpos + 3:idx.platform_qpos + 7]
+        rotation = 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
         return State(
             time=float(d.time),
             counts=self._counts.copy(),
