@@ -234,3 +234,21 @@ def test_random_link_lengths_build_or_raise():
         assert loop_misfit(model, data) < 1e-12
         built += 1
     assert built >= 10, (built, refused)
+
+
+@pytest.mark.parametrize("preset", PRESET_NAMES)
+def test_lumped_mass_matrix_equals_eq40(preset):
+    """N^T M N of the lumped tree (armature included) equals dynamics.mass_matrix (eq 40)."""
+    params = FalconParams.preset(preset)
+    model = build(params, "lumped").compile()
+    data = mujoco.MjData(model)
+    pts = usable_points(params, 20, np.random.default_rng(5))
+    M_ref = dynamics.mass_matrix(params, xyz=pts)
+    M = np.zeros((model.nv, model.nv))
+    worst = 0.0
+    for xyz, ref in zip(pts, M_ref, strict=True):
+        set_pose(model, data, params, xyz)
+        mujoco.mj_fullM(model, data, M)
+        N = motion_basis(model, data)
+        worst = max(worst, np.max(np.abs(N.T @ M @ N - ref)) / np.max(np.abs(ref)))
+    assert worst < 1e-5
