@@ -183,7 +183,9 @@ class SerialBackend(Backend):
         except OSError as exc:
             raise LinkLostError(f"reading from {self._where()} failed: {exc}") from exc
         now = self._clock()
-        for frame in self._parser.feed(data, now):
+        # No inter-byte timeout on this side: when this process was busy, the gap it sees is
+        # its own; a frame cut short is dropped by the CRC re-scan when the next one comes.
+        for frame in self._parser.feed(data):
             self._dispatch(frame, now)
 
     def _dispatch(self, frame: P.Frame, now: float) -> None:

@@ -54,6 +54,11 @@ void hal_set_count_dir(uint8_t i, int8_t dir) { g_dir[i] = dir; }
 
 bool hal_home_active(uint8_t i) { return (PINC >> (HOME_SHIFT + i)) & 1; }
 
+uint8_t hal_serial_tx_free() {
+  int n = Serial.availableForWrite();
+  return (uint8_t)(n > 255 ? 255 : n);
+}
+
 bool hal_serial_write(const uint8_t* data, uint8_t n) {
   if (Serial.availableForWrite() < n) return false;
   Serial.write(data, n);

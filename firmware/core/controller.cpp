@@ -344,6 +344,13 @@ void Controller::send_hello() {
 }
 
 void Controller::send_telemetry(uint32_t now_us) {
+  // Telemetry leaves room for the largest reply, so an ACK, PONG or COUNTERS is never lost
+  // to a TX buffer filled with telemetry on a slow link.
+  if (hal_serial_tx_free() < 2 * PROTO_OVERHEAD + PROTO_LEN_TELEMETRY + PROTO_LEN_COUNTERS) {
+    ++ctr_.tx_dropped;
+    ++tx_seq_;
+    return;
+  }
   uint8_t p[PROTO_LEN_TELEMETRY];
   proto::put_u32(p, now_us);
   for (uint8_t i = 0; i < PROTO_N_MOTORS; ++i) {

@@ -14,3 +14,5 @@ void hal_set_count_dir(uint8_t i, int8_t dir);
 bool hal_home_active(uint8_t i);
 // Queues n bytes for the serial port; false (nothing queued) when they do not fit.
 bool hal_serial_write(const uint8_t* data, uint8_t n);
+// Free bytes in the serial transmit buffer.
+uint8_t hal_serial_tx_free();

@@ -75,10 +75,10 @@ void Parser::poll(uint32_t now_us) {
 void Parser::feed(uint8_t byte, uint32_t now_us) {
   poll(now_us);
   last_us_ = now_us;
-  // Work queue: the new byte, plus any bytes a failed frame hands back for re-scanning.
   q_head_ = 0;
-  q_len_ = 1;
-  queue_[0] = byte;
+  q_len_ = 0;
+  step(byte);
+  // Bytes a failed frame handed back for re-scanning (the rare path).
   while (q_len_ > 0) {
     uint8_t b = queue_[q_head_++];
     --q_len_;

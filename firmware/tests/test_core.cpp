@@ -417,6 +417,18 @@ TEST_CASE("controller: a full TX buffer drops telemetry instead of blocking") {
   CHECK(r.ctrl.counters().tx_dropped >= 9);
 }
 
+TEST_CASE("controller: telemetry leaves room in the TX buffer for replies") {
+  Rig r;
+  sent();
+  board.tx_room = 97;  // room for a COUNTERS reply, not for it plus a telemetry frame
+  r.run(50000);
+  CHECK(board.tx.empty());
+  r.send(PROTO_MSG_GET_COUNTERS, {});
+  std::vector<proto::Frame> f = sent();
+  REQUIRE(f.size() == 1);
+  CHECK(f[0].type == PROTO_MSG_COUNTERS);
+}
+
 TEST_CASE("controller: sequence gaps are counted") {
   Rig r;
   r.send(PROTO_MSG_PING, {0, 0, 0, 0});
