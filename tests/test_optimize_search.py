@@ -199,3 +199,29 @@ def test_cli_optimize_and_cloud(tmp_path, capsys):
     assert main(["cloud", "plot", "--cloud", str(cloud), "--out", str(tmp_path / "c.png")]) == 0
     assert main(["optimize", "--grid", "nogrid", "--no-progress"]) == 2
     assert "neither a grid preset" in capsys.readouterr().err
+
+
+def test_report_rows_compare_designs(tmp_path, cloud):
+    from falcon_twin.optimize.report import (
+        THESIS_OPTIMUM_Z,
+        design_row,
+        format_rows,
+        thesis_optimum,
+        write_report,
+    )
+
+    opt = thesis_optimum(BASE)
+    assert (opt.a, opt.b, opt.d, opt.r, opt.pv0) == (0.14, 0.14, 0.03, 0.09, 0.05)
+    assert THESIS_OPTIMUM_Z == 0.1  # ERRATA E10
+    row = design_row("thesis", opt, THESIS_OPTIMUM_Z, cloud)
+    d = cost_details(opt, cloud, 0.1)
+    assert row["reached"] == d.reached and row["good"] == d.good
+    assert row["min_abs_det_Ar"] == d.min_abs_det
+    ext = row["workspace_extents_mm"]
+    assert ext["z"][0] > 0 and ext["x"][0] < 0 < ext["x"][1]
+    assert row["workspace_volume_L"] > 1.0
+    text = format_rows([row])
+    assert "points reached" in text and "workspace z [mm]" in text
+    path = write_report([row], tmp_path / "r.json", header="SYNTHETIC")
+    assert json.loads(path.read_text())["designs"][0]["label"] == "thesis"
+    assert path.with_suffix(".txt").read_text().startswith("SYNTHETIC")

@@ -6,6 +6,7 @@ Millimetres on the command line and in the files a person reads; SI inside.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -213,16 +214,19 @@ def _optimize(args) -> int:
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     print()
     print(format_rows(rows))
-    spaces = [r["_workspace"] for r in rows if "_workspace" in r]
+    spaces = []
+    for i, r in enumerate(rows):
+        if "_workspace" not in r:
+            continue
+        # Names the workspace plot knows draw the thesis's Fig 12 extents beside them.
+        name = {0: "original", 1: "optimized"}.get(i, r["label"])
+        ws = r["_workspace"]
+        spaces.append(dataclasses.replace(ws, params=ws.params.replace(name=name)))
     if spaces:
         from falcon_twin.plots.workspace import plot_workspaces
 
-        for ws, r in zip(spaces, [r for r in rows if "_workspace" in r], strict=True):
-            object.__setattr__(ws, "params", ws.params.replace(
-                name="optimized" if r["label"] == "thesis optimum" else
-                ("original" if r is rows[0] else r["label"])))
         fig12 = plot_workspaces(spaces, out / "fig12_workspaces.png")
-        print(f"wrote {fig12}")
+        print(f"wrote {fig12} (thesis Fig 12 extents dashed)")
     print(f"wrote {out / 'report.json'}, {out / 'report.txt'}, {out / 'summary.json'}")
     if client is not None:
         client.close()

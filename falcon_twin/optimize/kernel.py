@@ -3,30 +3,47 @@
 :mod:`falcon_twin.kinematics`).
 
 For each design ``(a, b, d, r, pv0)`` and each shift ``z`` the kernel runs, per cloud point,
-the inverse geometric model (eqs 8-13 with ERRATA E1-E3 in the closed form of E3), the joint
-limit test, the constraint matrices (eqs 24-27) and the manipulability (eq 44, ERRATA E9),
-without a single trigonometric call: the angles are carried as (cos, sin) pairs.
+the inverse geometric model (eqs 8-13 with ERRATA E1-E3, the closed form of E3), the joint
+limit tests, the constraint matrices (eqs 24-27) and the manipulability (eq 44, ERRATA E9),
+without a trigonometric call: angles are carried as (cos, sin) pairs.
 
 * ``th3``: ``cos th3 = (p_v - s)/b`` (eq 9), ``sin th3 = sqrt(1 - cos^2)`` (th3 in [0, pi]).
-* ``th1 = atan2(p_w, X) - arccos(g)`` (ERRATA E3) by the angle-difference formulas.
-* ``th2 = atan2(W, U)`` (eq 13, ERRATA E2) with ``U = X - a cos th1``, ``W = p_w - a sin th1``:
+* ``th1 = atan2(p_w, X) - arccos(g)`` (ERRATA E3), ``X = p_u + c``, ``rho^2 = X^2 + p_w^2``:
+  with ``h = rho g = (rho^2 + a^2 - K^2) / (2a)``, ``|g| <= 1`` exactly when
+  ``rho^2 - h^2 >= 0`` (and ``rho > 0``), and
+  ``cos th1 = (X h + p_w sqrt(rho^2 - h^2)) / rho^2``, ``sin th1 = (p_w h - X sqrt(.)) / rho^2``
+  (one square root and one division per leg).
+* ``th2 = atan2(W, U)`` (eq 13, ERRATA E2), ``U = X - a cos th1``, ``W = p_w - a sin th1``:
   ``hypot(U, W) = K = 2d + b sin th3`` (the triangle of E3), so ``cos th2 = U/K``.
-* ``w = sqrt(det(J J^T)) = |det J| = |B_1 B_2 B_3| / |det A_r|`` (eq 44 with ``J = A_r^-1 B``).
+* ``w = sqrt(det(J J^T)) = |det J| = |B_1 B_2 B_3| / |det A_r|`` (eq 44, ``J = A_r^-1 B``).
 * A joint range ``[lo, hi]`` inside ``[-pi, pi]`` of an angle ``t`` wrapped like the reference
   (``th1`` to (-pi, pi], ``th2 - th1`` to [-pi, pi)) holds exactly when
-  ``cos(t - mid) >= cos(half)`` (``mid``, ``half`` the range's centre and half width): one dot
-  product of (cos, sin) pairs. For ``th3`` in [0, pi]: ``cos hi <= cos th3 <= cos lo``.
+  ``cos(t - mid) >= cos(half)`` (``mid``, ``half``: the range's centre and half width), one
+  dot product of (cos, sin) pairs. For ``th3`` in [0, pi]: ``cos hi <= cos th3 <= cos lo``.
 
-Reachability is decided on the arccos arguments (``|.| <= 1``), never on NaN (ERRATA E3); the
-kernel is compiled without fast-math. The kernel and the reference evaluate the same
-mathematics with different rounding (``sqrt(1 - c^2)`` against ``sin(arccos c)``, a cosine test
-against an angle test), so a decision could differ only for a point within about 1e-15 (relative)
-of a reachability or joint-limit boundary; the tests check identical counts on whole grids.
+Layout: designs run in parallel (``prange``, one design per task); points are processed in
+blocks of :data:`BLOCK`, the z-independent leg quantities are computed once per block and
+reused for every ``z``, points whose ``th3`` fails for some leg are dropped before the ``z``
+loop, and the ``z`` loop body is branch-free so that LLVM vectorises it (``error_model=
+"numpy"`` removes the division-by-zero checks that would block it). Sums use four fixed
+accumulators, so a design's result does not depend on the thread count or on the machine
+that runs it (the Dask mode relies on this). No fast-math: reachability is decided on the
+arccos arguments (here ``rho^2 - h^2``), never on NaN (ERRATA E3).
+
+Agreement with the reference: the same mathematics with different rounding
+(``sqrt(1 - c^2)`` against ``sin(arccos c)``, ``rho^2 - h^2 >= 0`` against ``|g| <= 1``, a cosine
+test against an angle test), so a decision can differ only for a point within about 1e-15
+(relative) of a reachability or joint-limit boundary; the tests find identical counts on
+whole grids. Costs agree to 1e-9 relative except where a point lies almost on a parallel
+singularity: ``w`` there has a condition number near ``1 / |det A_r|`` in any implementation
+(at ``|det A_r| = 1e-5`` the two differ by ~1e-10; the faithful Table 2 winner has a point at
+4e-9, where only a few digits of its ``w`` mean anything).
 
 Well-posed quantities (``wellposed=True``): the sign of ``det A_r`` against the design's
 working mode, ``|det A_r| >= det_margin``, and ``1/cond(J)`` from the largest eigenvalues of
 ``J^T J`` and of ``J^-1 J^-T`` (``J^-1 = B^-1 A_r``, eq 29) by the closed form for symmetric 3x3
-matrices (one ``acos`` and one ``cos`` each; this is the only trigonometry).
+matrices (one ``acos`` and one ``cos`` each, the only trigonometry), in a second, scalar pass
+over the (design, z) pairs that can meet the coverage constraint.
 """
 
 from __future__ import annotations

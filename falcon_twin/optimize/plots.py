@@ -80,8 +80,11 @@ def plot_by_parameter(result: SearchResult, path: str | Path, *, by: str = "a",
     twin.plot(values[ok] * 1e3, count[k], "^--", color="tab:blue", label=clabel)
     twin.axhline(result.n_points, color="tab:blue", lw=0.8, ls=":")
     twin.set_ylabel(f"{clabel} (of {result.n_points})", color="tab:blue")
-    fig.suptitle(title or f"{result.grid.name}, {mode} selection: best set for each {by} "
-                 f"({result.cloud_label or 'cloud'})", fontsize=9)
+    if mode == "faithful" and np.all(score[k] > 0):
+        bottom.set_yscale("log")  # near-singular sets make w span decades (ERRATA)
+    cloud = (result.cloud_label or "cloud").split(" (")[0]
+    fig.suptitle(title or f"{result.grid.name}, {mode} selection: best set for each {by}\n"
+                 f"{cloud}", fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
