@@ -1,0 +1,50 @@
+"""CLI of the guidance area: ``falcon-twin guidance`` (the co-manipulation experiment) and
+``falcon-twin guidance-plan`` (write or check a biopsy plan). Millimetres on the command line."""
+
+from __future__ import annotations
+
+import argparse
+
+from falcon_twin.params import FalconParams
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from falcon_twin.guidance.experiment import add_arguments, run_from_args
+
+    p = sub.add_parser(
+        "guidance",
+        help="virtual-fixture guidance over a biopsy plan with a simulated operator",
+        description="Runs the biopsy plan under every guidance mode (transparent, guidance, "
+        "hold, forbidden) on the original and the optimized robot with the same simulated "
+        "operator; reports targeting error, time per target, forces and fixture work; writes "
+        "metrics.json, plots and run logs to the results folder.",
+    )
+    add_arguments(p)
+    p.set_defaults(func=run_from_args)
+
+    q = sub.add_parser("guidance-plan", help="write the 12-core template or check a plan file")
+    q.add_argument("--robot", default="original", metavar="PRESET_OR_FILE",
+                   help="robot preset or parameter file (default original)")
+    q.add_argument("--check", default=None, metavar="FILE",
+                   help="plan file (TOML or CSV, mm) to validate against the robot")
+    q.add_argument("--write", default=None, metavar="FILE",
+                   help="write the 12-core template about the robot's home (.toml or .csv)")
+    q.set_defaults(func=_plan)
+
+
+def _plan(args: argparse.Namespace) -> int:
+    from falcon_twin.guidance.plan import load_plan, twelve_core, validate_plan
+
+    params = FalconParams.resolve(args.robot)
+    if args.check is None and args.write is None:
+        raise ValueError("guidance-plan needs --check FILE or --write FILE")
+    if args.write is not None:
+        plan = validate_plan(twelve_core(params=params), params)
+        plan.save(args.write)
+        print(f"wrote {len(plan)} targets to {args.write}")
+    if args.check is not None:
+        plan = validate_plan(load_plan(args.check), params)
+        print(f"plan {plan.name!r}: all {len(plan)} targets usable by robot {params.name!r}")
+        for t in plan:
+            print(f"  {t.name:<14} {t.position_mm}")
+    return 0

@@ -1,0 +1,180 @@
+"""The co-manipulation controller: virtual-fixture forces rendered by the haptic pipeline.
+
+Per control period, from the backend's :class:`~falcon_twin.backends.base.State` only:
+
+1. ``x`` by forward geometry of the measured angles (warm-started), ``x_dot = J theta1_dot``
+   (eq 21) from the encoder velocity estimate;
+2. ``F = sum`` of the active :mod:`~falcon_twin.guidance.fixtures` laws: the guidance field
+   while no hold is engaged, the hold while it is, forbidden-region walls always;
+3. ``tau = J^T F`` (eq 21, ERRATA E5) plus gravity compensation ``G(theta)`` (eq 42,
+   :func:`falcon_twin.dynamics.gravity`) plus friction compensation (the drive's viscous
+   ``n^2 c_d theta1_dot`` and dry ``n f_c tanh(theta1_dot / w_s)``, thesis 5.2 / ERRATA
+   dynamics), clipped to the torque limit;
+4. PWM by the inverse drive model (:func:`falcon_twin.control.drive.torque_to_duty`, thesis 5.2),
+   then through :class:`~falcon_twin.control.safety.SafetyLayer`.
+
+The plan's current target changes only when the caller calls :meth:`GuidanceController.advance`
+(the perforation event: a foot pedal or the biopsy gun's trigger on the real system), so the same
+controller runs on the serial backend.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from falcon_twin import dynamics
+from falcon_twin.backends.base import Command, State
+from falcon_twin.control import drive
+from falcon_twin.control.controller import Controller, PlatformEstimator
+from falcon_twin.control.pointkin import PointKinematics
+from falcon_twin.control.safety import SafetyLayer
+from falcon_twin.control.velocity_loop import VelocityEstimator
+from falcon_twin.guidance.fixtures import (
+    ForbiddenWalls,
+    ForceLaw,
+    GuidanceField,
+    Hold,
+)
+from falcon_twin.params import FalconParams
+
+__all__ = ["GuidanceController", "friction_torque"]
+
+
+def friction_torque(params: FalconParams, theta1_dot, *, smoothing: float = 0.5) -> np.ndarray:
+    """Joint friction of the drive (N m): viscous ``n^2 c_d w`` plus dry ``n f_c tanh(w/w_s)``
+    (ERRATA dynamics: damping through ``n^2``, dry friction through ``n``); ``smoothing`` is
+    ``w_s`` in rad/s (the encoder velocity is too coarse for a sign function)."""
+    w = np.asarray(theta1_dot, dtype=float)
+    n = params.cable_ratio
+    return n**2 * params.c_d * w + n * params.coulomb_friction * np.tanh(w / smoothing)
+
+
+class GuidanceController(Controller):
+    """Renders virtual fixtures along a list of targets.
+
+    Parameters
+    ----------
+    params, dt : the robot and the control period (s).
+    targets : ``(n, 3)`` m, the plan's positions in order.
+    guidance : the field toward the current target (None for none).
+    hold : the lock at the target (None for none); while engaged it replaces ``guidance``.
+    walls : forbidden-region walls (None for none), always active.
+    gravity_compensation, friction_compensation : the compensations of step 3; the latter is
+        a gain in [0, 1] on :func:`friction_torque` (0 disables it).
+    torque_limit : N m per joint (default the driver's current limit).
+    safety : the safety layer (default: default limits, no workspace fixture).
+    estimator : joint-velocity estimator from the counts.
+    """
+
+    def __init__(
+        self,
+        params: FalconParams,
+        dt: float,
+        targets,
+        *,
+        guidance: GuidanceField | None = None,
+        hold: Hold | None = None,
+        walls: ForbiddenWalls | None = None,
+        gravity_compensation: bool = True,
+        friction_compensation: float = 0.8,
+        torque_limit: float | None = None,
+        safety: SafetyLayer | None = None,
+        estimator: VelocityEstimator | None = None,
+    ) -> None:
+        super().__init__()
+        t = np.asarray(targets, dtype=float)
+        if t.ndim != 2 or t.shape[1] != 3 or len(t) == 0 or not np.all(np.isfinite(t)):
+            raise ValueError(f"targets must be a non-empty finite (n, 3) array, got shape "
+                             f"{t.shape}")
+        if not 0.0 <= friction_compensation <= 1.0:
+            raise ValueError(f"friction_compensation must lie in [0, 1], got "
+                             f"{friction_compensation!r}")
+        self.params = params
+        self.dt = float(dt)
+        self.targets = t
+        self.guidance = guidance
+        self.hold = hold
+        self.walls = walls
+        self.gravity_compensation = bool(gravity_compensation)
+        self.friction_compensation = float(friction_compensation)
+        lim = drive.torque_limit(params)
+        self.torque_limit = lim if torque_limit is None else min(float(torque_limit), lim)
+        self.safety = safety or SafetyLayer(params)
+        self.estimator = estimator or VelocityEstimator(params, dt)
+        self.platform = PlatformEstimator(params)
+        self.kin = PointKinematics(params)
+        self.index = 0
+        self._t0 = 0.0
+        self._x = self.platform.xyz.copy()
+
+    @property
+    def laws(self) -> list[ForceLaw]:
+        return [f for f in (self.guidance, self.hold, self.walls) if f is not None]
+
+    @property
+    def finished(self) -> bool:
+        return self.index >= len(self.targets)
+
+    @property
+    def target(self) -> np.ndarray | None:
+        """The current target (m), None after the last one."""
+        return None if self.finished else self.targets[self.index]
+
+    def reset(self, state: State) -> None:
+        self._t0 = state.time
+        self.estimator.reset()
+        self.platform = PlatformEstimator(self.params)
+        self._x = self.platform.update(state.theta1)
+        for law in self.laws:
+            law.reset()
+        self.index = 0
+        self._set_target()
+
+    def _set_target(self) -> None:
+        for law in (self.guidance, self.hold):
+            if law is None:
+                continue
+            if self.finished:
+                law.reset()
+            else:
+                law.set_target(self.target, self._x)
+
+    def advance(self) -> None:
+        """The current target was perforated: move on to the next one."""
+        if not self.finished:
+            self.index += 1
+            self._set_target()
+
+    def update(self, state: State) -> Command:
+        t = state.time - self._t0
+        w = self.estimator.update(state.counts)
+        x = self.platform.update(state.theta1)
+        self._x = x
+        J = self.platform.jacobian
+        v = J @ w  # eq 21
+        F_target = np.zeros(3)
+        if self.hold is not None:
+            F_target = self.hold.force(x, v, self.dt)  # zero unless engaged
+        if (self.hold is None or not self.hold.engaged) and self.guidance is not None:
+            F_target = self.guidance.force(x, v, self.dt)
+        F_wall = self.walls.force(x, v, self.dt) if self.walls is not None else np.zeros(3)
+        F = F_target + F_wall
+        tau = J.T @ F  # tau = J^T F (eq 21, ERRATA E5)
+        if self.gravity_compensation:
+            G = self.kin.gravity(x)  # eq 42 (ERRATA), the fast form of dynamics.gravity
+            tau = tau + (G if G is not None else dynamics.gravity(self.params, xyz=x))
+        if self.friction_compensation > 0:
+            tau = tau + self.friction_compensation * friction_torque(self.params, w)
+        tau = np.clip(tau, -self.torque_limit, self.torque_limit)
+        duty = drive.torque_to_duty(self.params, tau, w)  # thesis 5.2, inverted
+        xyz_safe = x if self.platform.ok else np.full(3, np.nan)
+        duty = self.safety.duty(duty, w, xyz=xyz_safe, jacobian=J, time=t)
+        target = self.target if not self.finished else np.full(3, np.nan)
+        self.telemetry = {
+            "x_est": x, "v_est": v, "target": target,
+            "force": F, "force_target": F_target, "force_wall": F_wall, "tau": tau,
+            "index": np.asarray(self.index),
+            "hold_engaged": np.asarray(bool(self.hold is not None and self.hold.engaged)),
+        }
+        return Command.pwm(duty)
+

@@ -1,0 +1,309 @@
+"""The guidance experiment: the whole biopsy plan under every guidance mode, on the original and
+the optimized robot, with the same simulated operator (same seed: the same bias, scatter and
+tremor in every mode, so the modes are compared pair-wise).
+
+Reported per robot and mode (``metrics.json``): targeting error at each perforation (mean, max,
+per target, mean error vector), time per target, peak operator (interaction) and fixture
+forces, fixture work, clearance to the forbidden regions (measured in every mode, enforced only
+in ``forbidden``), safety-layer events. Reference point (quoted in issue 9): a published phantom
+study measured 9.0 mm mean targeting error freehand against 1.0 mm with robot guidance; here the
+guidance fixture must bring the operator below 1 mm while the transparent mode shows the
+operator's own bias.
+
+Encoders: the thesis prototype's single-channel encoders take the direction of rotation from
+the commanded sign (thesis 5.4). In co-manipulation the operator moves the motors whatever the
+command, so those counts go the wrong way; the experiment therefore runs with quadrature
+encoders by default (``encoder="single"`` shows what happens otherwise).
+
+Outputs in the results folder: ``metrics.json``, ``paths_<robot>.png`` (the probe path over the
+plan in two projections, one panel per mode), ``errors.png`` (error per target), ``<robot>_<mode>
+.npz`` (the series), run logs ``<robot>_<mode>.csv`` in the shared format
+(:mod:`falcon_twin.logs`; reference = the current target) and, with ``replay=True``, a meshcat
+replay page of the guidance run with the transparent run as a ghost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from falcon_twin.experiments.results import results_dir, write_json
+from falcon_twin.guidance.operator import OperatorConfig, SimulatedOperator
+from falcon_twin.guidance.plan import BiopsyPlan, load_plan, twelve_core, validate_plan
+from falcon_twin.guidance.run import (
+    MODES,
+    FixtureConfig,
+    PlanRun,
+    default_regions,
+    make_controller,
+    run_plan,
+)
+from falcon_twin.params import FalconParams
+
+__all__ = ["REFERENCE", "ENCODERS", "run_experiment", "checks", "format_report", "main",
+           "add_arguments"]
+
+#: the published phantom-study figures quoted in issue 9 (mean targeting error, mm)
+REFERENCE = {"freehand_mm": 9.0, "robot_guidance_mm": 1.0,
+             "source": "published phantom study quoted in issue 9"}
+ENCODERS = ("quadrature", "single", "auto")
+
+
+def _plan_for(params: FalconParams, plan_file: str | Path | None, n_targets: int | None
+              ) -> tuple[BiopsyPlan, list]:
+    """The validated plan (its first ``n_targets``) and the forbidden regions of the whole
+    plan."""
+    plan = load_plan(plan_file) if plan_file else twelve_core(params=params)
+    plan = validate_plan(plan, params)
+    regions = default_regions(plan)
+    return (plan.subset(n_targets) if n_targets else plan), regions
+
+
+def run_one(params: FalconParams, plan: BiopsyPlan, mode: str, *, seed: int = 0,
+            operator: OperatorConfig | None = None, fixtures: FixtureConfig | None = None,
+            encoder: str = "quadrature", log_path: str | Path | None = None,
+            regions=None) -> PlanRun:
+    """One plan under one mode on the simulator with the simulated operator."""
+    from falcon_twin.backends.sim import SimBackend
+
+    if encoder not in ENCODERS:
+        raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {encoder!r}")
+    regions = default_regions(plan) if regions is None else regions
+    writer = None
+    with SimBackend(params, encoder=encoder) as backend:
+        controller = make_controller(params, backend.control_period, plan, mode,
+                                     fixtures=fixtures, regions=regions)
+        hand = SimulatedOperator(plan.positions, np.random.default_rng(seed), operator)
+        if log_path is not None:
+            from falcon_twin.logs import RunLogWriter
+
+            writer = RunLogWriter(log_path, params, backend="sim", experiment="guidance",
+                                  mode=mode, plan=plan.name, seed=seed, encoder=encoder,
+                                  targets_mm=(plan.positions * 1e3).tolist(),
+                                  fixtures=dataclasses.asdict(fixtures or FixtureConfig()))
+        try:
+            result = run_plan(backend, controller, plan, operator=hand, mode=mode, log=writer)
+        finally:
+            if writer is not None:
+                writer.close()
+    result.regions = list(regions)
+    return result
+
+
+def run_experiment(
+    robots=("original", "optimized"),
+    modes=MODES,
+    *,
+    plan_file: str | Path | None = None,
+    n_targets: int | None = None,
+    seed: int = 0,
+    operator: OperatorConfig | None = None,
+    fixtures: FixtureConfig | None = None,
+    encoder: str = "quadrature",
+    out: str | Path | None = None,
+    run_logs: bool = True,
+    replay: bool = False,
+    plots: bool = True,
+    progress=None,
+) -> dict:
+    """Run every mode on every robot; write the results folder; return the metrics dict."""
+    for m in modes:
+        if m not in MODES:
+            raise ValueError(f"mode must be one of {', '.join(MODES)}, got {m!r}")
+    folder = results_dir(out, "guidance")
+    operator = operator or OperatorConfig()
+    fixtures = fixtures or FixtureConfig()
+    report: dict = {
+        "reference": REFERENCE,
+        "seed": seed,
+        "encoder": encoder,
+        "operator": dataclasses.asdict(operator),
+        "fixtures": dataclasses.asdict(fixtures),
+        "robots": {},
+    }
+    runs: dict[str, dict[str, PlanRun]] = {}
+    for robot in robots:
+        params = FalconParams.resolve(robot)
+        plan, regions = _plan_for(params, plan_file, n_targets)
+        runs[params.name] = {}
+        entry = {
+            "plan": {"name": plan.name, "targets": plan.names,
+                     "positions_mm": (plan.positions * 1e3).tolist(),
+                     "axes": plan.axes.tolist()},
+            "regions": [_region_json(r) for r in regions],
+            "modes": {},
+        }
+        for mode in modes:
+            if progress is not None:
+                print(f"guidance: {params.name} / {mode} ({len(plan)} targets)", file=progress,
+                      flush=True)
+            log_path = folder / f"{params.name}_{mode}.csv" if run_logs else None
+            res = run_one(params, plan, mode, seed=seed, operator=operator, fixtures=fixtures,
+                          encoder=encoder, log_path=log_path, regions=regions)
+            runs[params.name][mode] = res
+            entry["modes"][mode] = res.metrics()
+            np.savez_compressed(folder / f"{params.name}_{mode}.npz", **res.data,
+                                perforation_index=res.perforation_index,
+                                perforation_xyz=res.perforation_xyz,
+                                targets=plan.positions)
+        report["robots"][params.name] = entry
+    report["checks"] = checks(report)
+    if plots:
+        from falcon_twin.guidance.plots import plot_errors, plot_paths
+
+        for name, by_mode in runs.items():
+            plot_paths(by_mode, folder / f"paths_{name}.png")
+        plot_errors(runs, folder / "errors.png", reference=REFERENCE)
+    if replay and run_logs:
+        report["replays"] = _replays(folder, runs)
+    write_json(folder / "metrics.json", report)
+    report["folder"] = str(folder)
+    return report
+
+
+def _region_json(region) -> dict:
+    d = {"type": type(region).__name__}
+    for f in dataclasses.fields(region):
+        d[f.name + "_mm" if f.name != "normal_out" else f.name] = (
+            np.asarray(getattr(region, f.name)) * (1e3 if f.name != "normal_out" else 1.0)
+        ).tolist()
+    return d
+
+
+def _replays(folder: Path, runs: dict) -> dict:
+    """Meshcat pages: the guidance run animated, the transparent run as a ghost."""
+    from falcon_twin.logs import RunLog
+    from falcon_twin.replay import write_html
+
+    pages = {}
+    for name, by_mode in runs.items():
+        main_mode = "guidance" if "guidance" in by_mode else next(iter(by_mode))
+        logs = [RunLog.load(folder / f"{name}_{main_mode}.csv")]
+        if "transparent" in by_mode and main_mode != "transparent":
+            logs.append(RunLog.load(folder / f"{name}_transparent.csv"))
+        path = write_html(logs, folder / f"replay_{name}.html")
+        pages[name] = path.name
+    return pages
+
+
+def checks(report: dict) -> dict:
+    """The issue's acceptance checks on the metrics: guidance mean error below 1 mm; the
+    transparent mean error vector within 30 % of ``|bias|`` of the operator's bias."""
+    bias = np.asarray(report["operator"]["bias"]) * 1e3
+    out = {}
+    for name, entry in report["robots"].items():
+        modes = entry["modes"]
+        c = {}
+        if "guidance" in modes:
+            c["guidance_mean_below_1mm"] = bool(modes["guidance"]["error_mean_mm"] < 1.0)
+        if "transparent" in modes:
+            vec = np.asarray(modes["transparent"]["mean_error_vector_mm"])
+            c["transparent_bias_mm"] = float(np.linalg.norm(vec - bias))
+            c["transparent_shows_bias"] = bool(np.linalg.norm(vec - bias)
+                                               < 0.3 * np.linalg.norm(bias))
+        if "forbidden" in modes:
+            c["forbidden_regions_never_entered"] = not modes["forbidden"]["region_entered"]
+        out[name] = c
+    return out
+
+
+def format_report(report: dict) -> str:
+    lines = [f"guidance experiment (reference: freehand {REFERENCE['freehand_mm']} mm, robot "
+             f"guidance {REFERENCE['robot_guidance_mm']} mm mean targeting error)",
+             f"{'robot':<10} {'mode':<12} {'mean mm':>8} {'max mm':>8} {'s/target':>9} "
+             f"{'F_op N':>7} {'F_fix N':>8} {'W+ J':>7} {'W- J':>7} {'clear mm':>9}"]
+    for name, entry in report["robots"].items():
+        for mode, m in entry["modes"].items():
+            clear = m["region_clearance_mm"]
+            lines.append(
+                f"{name:<10} {mode:<12} {m['error_mean_mm']:8.3f} {m['error_max_mm']:8.3f} "
+                f"{m['time_per_target_mean_s']:9.2f} {m['peak_operator_force_N']:7.2f} "
+                f"{m['peak_fixture_force_N']:8.2f} {m['fixture_work_positive_J']:7.3f} "
+                f"{m['fixture_work_negative_J']:7.3f} "
+                f"{'' if clear is None else format(clear, '9.2f')}"
+                + ("" if m["completed"] else "  (plan not completed)")
+            )
+    for name, c in report.get("checks", {}).items():
+        lines.append(f"checks {name}: " + ", ".join(f"{k}={v}" for k, v in c.items()))
+    if "folder" in report:
+        lines.append(f"results in {report['folder']}")
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robot", action="append", default=None, metavar="PRESET_OR_FILE",
+                        help="robot preset or parameter file (repeatable; default original "
+                             "and optimized)")
+    parser.add_argument("--mode", action="append", choices=MODES, default=None,
+                        help="guidance mode (repeatable; default all)")
+    parser.add_argument("--plan", default=None, metavar="FILE",
+                        help="biopsy plan, TOML or CSV in mm (default: the 12-core template "
+                             "about each robot's home position)")
+    parser.add_argument("--targets", type=int, default=None, metavar="N",
+                        help="run only the first N targets of the plan")
+    parser.add_argument("--seed", type=int, default=0, help="operator seed (default 0)")
+    parser.add_argument("--bias", nargs=3, type=float, default=None, metavar=("X", "Y", "Z"),
+                        help="operator aiming bias, mm (default 6 -4 5.5)")
+    parser.add_argument("--hand-stiffness", type=float, default=None, metavar="N_PER_M",
+                        help="operator hand stiffness, N/m (default 300)")
+    parser.add_argument("--tremor", type=float, default=None, metavar="MM",
+                        help="tremor RMS per axis, mm (default 0.15)")
+    parser.add_argument("--guidance-stiffness", type=float, default=None, metavar="N_PER_M",
+                        help="guidance field stiffness, N/m (default 3000)")
+    parser.add_argument("--guidance-integral", type=float, default=None, metavar="N_PER_MS",
+                        help="guidance integral gain within the capture radius, N/(m s) "
+                             "(default 2e4; 0 = pure spring-damper)")
+    parser.add_argument("--encoder", choices=ENCODERS, default="quadrature",
+                        help="encoder model of the simulator (default quadrature; 'single' is "
+                             "the thesis prototype, unusable for co-manipulation)")
+    parser.add_argument("--out", default=None, help="results folder (default results/guidance)")
+    parser.add_argument("--no-run-logs", action="store_true",
+                        help="do not write the CSV run logs")
+    parser.add_argument("--replay", action="store_true",
+                        help="also write meshcat replay pages (guidance run, transparent ghost)")
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    op = OperatorConfig()
+    changes = {}
+    if args.bias is not None:
+        changes["bias"] = tuple(v * 1e-3 for v in args.bias)
+    if args.hand_stiffness is not None:
+        changes["stiffness"] = args.hand_stiffness
+    if args.tremor is not None:
+        changes["tremor_rms"] = args.tremor * 1e-3
+    op = op.replace(**changes) if changes else op
+    fx = FixtureConfig()
+    fchanges = {}
+    if args.guidance_stiffness is not None:
+        fchanges["guidance_stiffness"] = args.guidance_stiffness
+    if args.guidance_integral is not None:
+        fchanges["guidance_integral"] = args.guidance_integral
+    fx = dataclasses.replace(fx, **fchanges) if fchanges else fx
+    if args.targets is not None and args.targets < 1:
+        raise ValueError(f"--targets must be at least 1, got {args.targets}")
+    report = run_experiment(
+        tuple(args.robot or ("original", "optimized")), tuple(args.mode or MODES),
+        plan_file=args.plan, n_targets=args.targets, seed=args.seed, operator=op,
+        fixtures=fx, encoder=args.encoder, out=args.out, run_logs=not args.no_run_logs,
+        replay=args.replay, progress=sys.stderr,
+    )
+    print(format_report(report))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="guidance", description="Co-manipulation guidance: the biopsy plan under every "
+        "guidance mode with a simulated operator, original and optimized robot.")
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run_from_args(args)
+    except (ValueError, RuntimeError, FileNotFoundError) as exc:
+        print(f"guidance: error: {exc}", file=sys.stderr)
+        return 2
