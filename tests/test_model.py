@@ -189,6 +189,17 @@ def test_physics_settings_follow_the_notes():
     assert model.neq == 6
 
 
+def test_gravity_direction_is_a_parameter():
+    """Lying on its side (gravity along -y) the lumped torques follow dynamics.gravity too."""
+    params = FalconParams.preset("novint")
+    g = (0.0, -9.81, 0.0)
+    model = build(params, "lumped", gravity=g).compile()
+    data = _home_data(model)
+    ref = dynamics.gravity(params, xyz=home_position(params), gravity=g)
+    np.testing.assert_allclose(gravity_torques(model, data), ref, rtol=1e-4,
+                               atol=1e-4 * np.max(np.abs(ref)))
+
+
 def test_open_tree_has_no_loops():
     model = build(FalconParams(), loops=False).compile()
     assert model.neq == 0 and model.nv == 18
@@ -200,6 +211,10 @@ def test_bad_arguments_raise_value_error():
         build(params, "heavy")
     with pytest.raises(ValueError, match="timestep"):
         build(params, timestep=0.0)
+    with pytest.raises(ValueError, match="integrator"):
+        build(params, integrator="verlet")
+    with pytest.raises(ValueError, match="gravity"):
+        build(params, gravity=(0.0, -9.81))
     with pytest.raises(AssemblyError, match="home"):
         build(params, home=(0.0, 0.0, 0.5))  # beyond reach
     with pytest.raises(AssemblyError, match="joint limit|singular|unreachable"):

@@ -46,6 +46,8 @@ class SimBackend(Backend):
     velocity_window : seconds of count history the velocity estimate differentiates over.
     velocity_gains : ``(kp, ki)`` of the on-board velocity loop, duty per rad/s and
         duty per rad.
+    model_kwargs : further keywords of :func:`falcon_twin.model.build` (``gravity``,
+        ``knee_mass``, ``loops``).
     """
 
     def __init__(
@@ -61,6 +63,7 @@ class SimBackend(Backend):
         velocity_window: float = 0.01,
         velocity_gains: tuple[float, float] = (0.05, 1.0),
         integrator: str = "implicitfast",
+        model_kwargs: dict | None = None,
     ) -> None:
         super().__init__(params, control_period)
         if not timestep > 0:
@@ -93,6 +96,7 @@ class SimBackend(Backend):
         self.probe = probe
         self._home_xyz = home
         self.integrator = integrator
+        self.model_kwargs = dict(model_kwargs or {})
         self._window = max(1, int(round(velocity_window / control_period)))
         self.velocity_gains = (float(velocity_gains[0]), float(velocity_gains[1]))
         self.model: mujoco.MjModel | None = None
@@ -102,7 +106,7 @@ class SimBackend(Backend):
     # -- lifecycle ----------------------------------------------------------------------
     def _open(self) -> None:
         spec = build(self.params, self.mass_model, self.probe, home=self._home_xyz,
-                     timestep=self.timestep, integrator=self.integrator)
+                     timestep=self.timestep, integrator=self.integrator, **self.model_kwargs)
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self.index = ModelIndex.of(self.model)

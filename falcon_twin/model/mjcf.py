@@ -155,6 +155,7 @@ def build(
     loops: bool = True,
     knee_mass: float | None = None,
     integrator: str = "implicitfast",
+    gravity=(0.0, 0.0, -9.81),
 ) -> mujoco.MjSpec:
     """The MJCF of ``params`` as an :class:`mujoco.MjSpec`, assembled at keyframe ``home``.
 
@@ -177,6 +178,8 @@ def build(
     integrator : one of :data:`INTEGRATORS`. ``"implicitfast"`` (NOTES) keeps the loops within
         about 6 um up to 8 rad/s at the joints; the drift grows with speed squared, and
         ``"rk4"`` cuts it about 50x at 3.6x the cost.
+    gravity : gravity vector (3,) m/s^2 in the base frame; the thesis's mounting (3.4,
+        assumption 1) is the default ``(0, 0, -9.81)``, as in :mod:`falcon_twin.dynamics`.
 
     Raises
     ------
@@ -190,6 +193,9 @@ def build(
         raise ValueError(f"integrator must be one of {tuple(INTEGRATORS)}, got {integrator!r}")
     if not (isinstance(timestep, int | float) and 0 < timestep <= 0.01):
         raise ValueError(f"timestep must be in (0, 0.01] s, got {timestep!r}")
+    gravity = np.asarray(gravity, dtype=float)
+    if gravity.shape != (3,) or not np.all(np.isfinite(gravity)):
+        raise ValueError(f"gravity must be a finite (3,) vector in m/s^2, got {gravity!r}")
     lumped = mass_model == "lumped"
     knee_mass = 0.5 * params.m_b if knee_mass is None else float(knee_mass)
     if not knee_mass > 0:
@@ -208,7 +214,7 @@ def build(
     opt.timestep = float(timestep)
     opt.integrator = INTEGRATORS[integrator]  # NOTES: implicitfast
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON  # NOTES: PGS hits its iteration cap
-    opt.gravity = [0.0, 0.0, -9.81]  # thesis 3.4 assumption 1: gravity along -Z
+    opt.gravity = gravity  # thesis 3.4 assumption 1: gravity along -Z by default
     opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT  # links never collide here
     world = spec.worldbody
     world.add_light(pos=[0.0, 0.0, 1.0], dir=[0.0, 0.0, -1.0], diffuse=[0.7, 0.7, 0.7])
