@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from falcon_twin import protocol as P
-from falcon_twin.backends import Command
+from falcon_twin.backends import Backend, Command
 from falcon_twin.backends.emulator import EmulatedBoard
 from falcon_twin.backends.serial import (
     BoardRefusedError,
@@ -333,3 +333,41 @@ def test_refused_command_raises(board):
     with SerialBackend(board.port, PARAMS) as robot:
         with pytest.raises(BoardRefusedError, match="bad value"):
             robot._request(P.SetConfig(1, 10, 30))  # watchdog below the firmware's 10 ms
+
+
+def move_joints(robot: Backend, offset, duration: float, gain: float = 4.0, vmax: float = 1.0):
+    """A small controller that knows only the Backend interface: home, then a joint-space
+    P loop sending velocity setpoints to the on-board loops until ``duration`` has passed."""
+    s = robot.home()
+    target = s.theta1 + np.asarray(offset, dtype=float)
+    states = []
+    for _ in range(int(round(duration / robot.control_period))):
+        robot.write(Command.velocity(np.clip(gain * (target - s.theta1), -vmax, vmax)))
+        s = robot.step()
+        states.append(s)
+    robot.write(Command.velocity(np.zeros(3)))
+    robot.step()
+    return target, states
+
+
+def test_one_controller_unchanged_drives_sim_and_serial_backends(board):
+    from falcon_twin.backends import SimBackend
+
+    offset = [0.15, -0.1, 0.05]
+    # The simulated robot has gravity, the emulated plant has none: with a single-channel
+    # encoder a gravity-driven motion is counted in the latched direction (thesis 5.4), so
+    # the simulator counts in quadrature here.
+    with SimBackend(PARAMS, control_period=0.005, encoder="quadrature") as sim:
+        sim_target, sim_states = move_joints(sim, offset, 2.0)
+        home = sim.home_theta1.copy()
+        true_final = sim_states[-1].true_theta1
+    with SerialBackend(board.port, PARAMS, control_period=0.005, home_theta1=home) as robot:
+        ser_target, ser_states = move_joints(robot, offset, 2.0)
+    np.testing.assert_allclose(sim_target, ser_target, atol=3 / CPR)  # same start (homed)
+    for target, states in ((sim_target, sim_states), (ser_target, ser_states)):
+        assert states[-1].status == 0
+        np.testing.assert_allclose(states[-1].theta1, target, atol=0.01)
+    np.testing.assert_allclose(true_final, sim_target, atol=0.01)
+    # the emulated plant really is there: its angles (zero at the sensors) plus the home pose
+    plant = np.array([m["theta"] for m in board.state()["motors"]])
+    np.testing.assert_allclose(plant + home, ser_states[-1].theta1, atol=3 / CPR)
