@@ -37,5 +37,10 @@ void loop() {
     while (n-- > 0) g_ctrl.on_byte((uint8_t)Serial.read(), now);
   }
   g_ctrl.poll(micros());
-  digitalWrite(STATUS_LED_PIN, g_ctrl.faults() ? HIGH : LOW);
+  static bool led = false;
+  bool fault = g_ctrl.faults() != 0;
+  if (fault != led) {  // digitalWrite costs ~80 cycles: only on a change
+    led = fault;
+    digitalWrite(STATUS_LED_PIN, led ? HIGH : LOW);
+  }
 }
