@@ -85,3 +85,40 @@ def test_random_commands_keep_the_loops_closed(preset, mass_model):
     assert np.max(err) < 1e-4
     # the motion is not trivial: the platform travelled through the workspace
     assert np.ptp(xyz, axis=0).min() > 0.01
+
+
+@pytest.mark.slow
+def test_lumped_trajectory_matches_the_analytic_dynamics():
+    """0.2 s under constant PWM: the lumped model (RK4, 1 ms) follows eq 39 integrated by
+    scipy (forward_dynamics, motor law of falcon_twin.motor) to a few microradians; the
+    default implicitfast step is first order in the timestep (about 1.6e-3 rad here)."""
+    from scipy.integrate import solve_ivp
+
+    params = FalconParams.preset("original")
+    duty = np.array([0.12, 0.06, 0.09])
+    T = 0.2
+    model = build(params, "lumped", integrator="rk4").compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key(names.HOME_KEY).id)
+    data.ctrl[:] = duty
+    idx = ModelIndex.of(model)
+    n = int(round(T / model.opt.timestep))
+    sim = np.empty((n, 3))
+    for k in range(n):
+        mujoco.mj_step(model, data)
+        sim[k] = data.qpos[idx.motor_qpos]
+    guess = [home_position(params)]
+
+    def rhs(_t, y):
+        q, qd = y[:3], y[3:]
+        fk = kinematics.forward(params, q, guess=guess[0])
+        guess[0] = fk.xyz
+        tau = motor.joint_torque(params, duty, qd)
+        return np.concatenate([qd, dynamics.forward_dynamics(params, None, qd, tau, xyz=fk.xyz)])
+
+    t = np.arange(1, n + 1) * model.opt.timestep
+    y0 = np.concatenate([model.qpos0[idx.motor_qpos], np.zeros(3)])
+    sol = solve_ivp(rhs, (0.0, T), y0, t_eval=t, rtol=1e-10, atol=1e-12)
+    assert sol.success
+    assert np.ptp(sim, axis=0).max() > 0.5  # a real motion, about 1.1 rad
+    assert np.max(np.abs(sol.y[:3].T - sim)) < 2e-5
