@@ -82,15 +82,18 @@ def test_home_keyframe_is_the_analytic_pose(preset, mass_model):
 
 @pytest.mark.parametrize("preset", PRESET_NAMES)
 def test_geometry_matches_igm_at_many_poses(preset):
-    """Putting every joint at the IGM's angles closes all six loops exactly (eqs 5-8)."""
+    """Putting every joint at the IGM's angles closes all six loops exactly (eqs 5-8), and
+    the loops leave 3 DOF there."""
     params = FalconParams.preset(preset)
     model = build(params).compile()
     data = mujoco.MjData(model)
     rng = np.random.default_rng(3)
     worst = 0.0
-    for xyz in usable_points(params, 100, rng):
+    for k, xyz in enumerate(usable_points(params, 100, rng)):
         set_pose(model, data, params, xyz)
         worst = max(worst, loop_misfit(model, data))
+        if k % 10 == 0:  # and the loops leave 3 DOF everywhere in the usable workspace
+            assert mobility(model, data) == 3
     assert worst < 1e-12
 
 
