@@ -21,11 +21,12 @@ without a trigonometric call: angles are carried as (cos, sin) pairs.
   ``cos(t - mid) >= cos(half)`` (``mid``, ``half``: the range's centre and half width), one
   dot product of (cos, sin) pairs. For ``th3`` in [0, pi]: ``cos hi <= cos th3 <= cos lo``.
 
-Layout: designs run in parallel (``prange``, one design per task); points are processed in
-blocks of :data:`BLOCK`, the z-independent leg quantities are computed once per block and
-reused for every ``z``, points whose ``th3`` fails for some leg are dropped before the ``z``
-loop, and the ``z`` loop body is branch-free so that LLVM vectorises it (``error_model=
-"numpy"`` removes the division-by-zero checks that would block it). Sums use four fixed
+Layout: designs that differ only in ``a`` form a group, and groups run in parallel
+(``prange``); points are processed in blocks of :data:`BLOCK`, points whose ``th3`` fails for
+some leg are dropped first, the z-independent leg quantities (eqs 8-9, ``K``) are computed once
+per block and group and reused for every ``a`` and ``z``, and the ``z`` loop body is
+branch-free so that LLVM vectorises it (``error_model="numpy"`` removes the division-by-zero
+checks that would block it). Sums use four fixed
 accumulators, so a design's result does not depend on the thread count or on the machine
 that runs it (the Dask mode relies on this). No fast-math: reachability is decided on the
 arccos arguments (here ``rho^2 - h^2``), never on NaN (ERRATA E3).
@@ -173,14 +174,15 @@ def _leg(Xl, pw, base, iK, c3, s3, cp, sp, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _prep(x, y, b, d2, r, pv0, a2, c, s, invb, c3min, c3max, cp, sp):
-    # z-independent part of one leg at one point: eq 8 (u, v), eq 9 (th3), K, X = p_u + c.
+def _prep(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp, sp):
+    # z-independent part of one leg at one point: eq 8 (u, v), eq 9 (th3), X = p_u + c, 1/K
+    # and K^2 (K = 2d + b sin th3).
     c3 = (-sp * x + cp * y + pv0 - s) * invb  # eq 9
     ok = (c3 >= c3min) & (c3 <= c3max)  # theta3_range (inside [0, pi], so |c3| <= 1)
     one = 1.0 - c3 * c3
     s3 = math.sqrt(one if one > 0.0 else 0.0)
     K = d2 + b * s3
-    return ok, cp * x + sp * y - r + c, c3, s3, 1.0 / K, a2 - K * K
+    return ok, cp * x + sp * y - r + c, c3, s3, 1.0 / K, K * K
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -221,121 +223,137 @@ def _unpack(consts):
             consts[16], consts[17])
 
 
-#: points per block: the block's leg data (15 arrays) stays in the L1/L2 cache for all z
+#: points per block: the block's leg data (15 arrays) stays in the L1/L2 cache for all a, z
 BLOCK = 256
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _kernel(X, Y, Z, designs, zs, consts, modes, det_margin, wellposed,
+def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
             reached, sum_w, good, sum_w_good, min_det):
-    n_des = designs.shape[0]
+    # Designs starts[g] .. starts[g+1]-1 share b, d, r, pv0 (only a differs): their
+    # z-independent leg data is computed once per block of points.
+    n_grp = starts.shape[0] - 1
     nz = zs.shape[1]
     npts = X.shape[0]
     (c, s, cm1, sm1, ch1, cm2, sm2, ch2, c3min, c3max,
      cp0, cp1, cp2, sp0, sp1, sp2) = _unpack(consts)
-    for k in prange(n_des):
-        a = designs[k, 0]
-        b = designs[k, 1]
-        d2 = 2.0 * designs[k, 2]
-        r = designs[k, 3]
-        pv0 = designs[k, 4]
-        mode = modes[k]
-        a2 = a * a
-        inv2a = 0.5 / a
+    for g in prange(n_grp):
+        k0 = starts[g]
+        k1 = starts[g + 1]
+        nk = k1 - k0
+        b = designs[k0, 1]
+        d2 = 2.0 * designs[k0, 2]
+        r = designs[k0, 3]
+        pv0 = designs[k0, 4]
         invb = 1.0 / b
-        ok3 = np.empty(BLOCK, dtype=np.bool_)
-        P = np.empty((15, BLOCK))
+        idx = np.empty(BLOCK, dtype=np.int64)
+        X0, X1, X2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+        C0, C1, C2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+        S0, S1, S2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+        iK0, iK1, iK2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+        Q0, Q1, Q2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
         Zc = np.empty(BLOCK)
         bw = np.empty(BLOCK)
         bwg = np.empty(BLOCK)
         bdet = np.empty(BLOCK)
-        cnt = np.zeros(nz, dtype=np.int64)
-        gcnt = np.zeros(nz, dtype=np.int64)
-        sw = np.zeros(nz)
-        swg = np.zeros(nz)
-        mdet = np.full(nz, np.inf)
+        cnt = np.zeros((nk, nz), dtype=np.int64)
+        gcnt = np.zeros((nk, nz), dtype=np.int64)
+        sw = np.zeros((nk, nz))
+        swg = np.zeros((nk, nz))
+        mdet = np.full((nk, nz), np.inf)
         for j0 in range(0, npts, BLOCK):
             nb = min(BLOCK, npts - j0)
+            # Points whose th3 is admissible for every leg (eq 9 and theta3_range; z-free).
+            m = 0
             for i in range(nb):
                 x = X[j0 + i]
                 y = Y[j0 + i]
-                o0, P[0, i], P[1, i], P[2, i], P[3, i], P[4, i] = _prep(
-                    x, y, b, d2, r, pv0, a2, c, s, invb, c3min, c3max, cp0, sp0)
-                o1, P[5, i], P[6, i], P[7, i], P[8, i], P[9, i] = _prep(
-                    x, y, b, d2, r, pv0, a2, c, s, invb, c3min, c3max, cp1, sp1)
-                o2, P[10, i], P[11, i], P[12, i], P[13, i], P[14, i] = _prep(
-                    x, y, b, d2, r, pv0, a2, c, s, invb, c3min, c3max, cp2, sp2)
-                ok3[i] = o0 & o1 & o2
-            # Keep only the points whose th3 is admissible for every leg (independent of z).
-            m = 0
-            for i in range(nb):
-                if ok3[i]:
-                    for row in range(15):
-                        P[row, m] = P[row, i]
-                    Zc[m] = Z[j0 + i]
-                    m += 1
+                c30 = (-sp0 * x + cp0 * y + pv0 - s) * invb
+                c31 = (-sp1 * x + cp1 * y + pv0 - s) * invb
+                c32 = (-sp2 * x + cp2 * y + pv0 - s) * invb
+                ok = ((c30 >= c3min) & (c30 <= c3max) & (c31 >= c3min) & (c31 <= c3max)
+                      & (c32 >= c3min) & (c32 <= c3max))
+                idx[m] = j0 + i
+                m += ok
             if m == 0:
                 continue
-            X0, c30, s30, iK0, q0 = P[0], P[1], P[2], P[3], P[4]
-            X1, c31, s31, iK1, q1 = P[5], P[6], P[7], P[8], P[9]
-            X2, c32, s32, iK2, q2 = P[10], P[11], P[12], P[13], P[14]
+            for i in range(m):
+                jj = idx[i]
+                x = X[jj]
+                y = Y[jj]
+                Zc[i] = Z[jj]
+                _, X0[i], C0[i], S0[i], iK0[i], Q0[i] = _prep(
+                    x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp0, sp0)
+                _, X1[i], C1[i], S1[i], iK1[i], Q1[i] = _prep(
+                    x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp1, sp1)
+                _, X2[i], C2[i], S2[i], iK2[i], Q2[i] = _prep(
+                    x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp2, sp2)
+            for kk in range(nk):
+                k = k0 + kk
+                a = designs[k, 0]
+                mode = modes[k]
+                a2 = a * a
+                inv2a = 0.5 / a
+                for iz in range(nz):
+                    zk = zs[k, iz]
+                    cb = 0
+                    gb = 0
+                    if wellposed:
+                        for j in range(m):
+                            pw = Zc[j] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
+                            ok0, A00, A01, A02, B0 = _leg(
+                                X0[j], pw, a2 - Q0[j], iK0[j], C0[j], S0[j], cp0,
+                                sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+                            ok1, A10, A11, A12, B1 = _leg(
+                                X1[j], pw, a2 - Q1[j], iK1[j], C1[j], S1[j], cp1,
+                                sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+                            ok2, A20, A21, A22, B2 = _leg(
+                                X2[j], pw, a2 - Q2[j], iK2[j], C2[j], S2[j], cp2,
+                                sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+                            det = (A00 * (A11 * A22 - A12 * A21)
+                                   + A01 * (A12 * A20 - A10 * A22)
+                                   + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
+                            ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
+                            w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
+                            bw[j] = w if ok else 0.0
+                            cb += ok
+                            adet = abs(det)
+                            gd = ok & (det * mode > 0.0) & (adet >= det_margin)
+                            gb += gd
+                            bwg[j] = w if gd else 0.0
+                            bdet[j] = adet if ok else np.inf
+                        gcnt[kk, iz] += gb
+                        swg[kk, iz] += _sum4(bwg[:m])
+                        mdet[kk, iz] = min(mdet[kk, iz], _min4(bdet[:m]))
+                    else:
+                        for j in range(m):
+                            pw = Zc[j] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
+                            ok0, A00, A01, A02, B0 = _leg(
+                                X0[j], pw, a2 - Q0[j], iK0[j], C0[j], S0[j], cp0,
+                                sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+                            ok1, A10, A11, A12, B1 = _leg(
+                                X1[j], pw, a2 - Q1[j], iK1[j], C1[j], S1[j], cp1,
+                                sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+                            ok2, A20, A21, A22, B2 = _leg(
+                                X2[j], pw, a2 - Q2[j], iK2[j], C2[j], S2[j], cp2,
+                                sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+                            det = (A00 * (A11 * A22 - A12 * A21)
+                                   + A01 * (A12 * A20 - A10 * A22)
+                                   + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
+                            ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
+                            w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
+                            bw[j] = w if ok else 0.0
+                            cb += ok
+                    cnt[kk, iz] += cb
+                    sw[kk, iz] += _sum4(bw[:m])
+        for kk in range(nk):
             for iz in range(nz):
-                zk = zs[k, iz]
-                cb = 0
-                gb = 0
+                reached[k0 + kk, iz] = cnt[kk, iz]
+                sum_w[k0 + kk, iz] = sw[kk, iz]
                 if wellposed:
-                    for j in range(m):
-                        pw = Zc[j] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
-                        ok0, A00, A01, A02, B0 = _leg(X0[j], pw, q0[j], iK0[j], c30[j],
-                                                      s30[j], cp0, sp0, a, inv2a, cm1, sm1,
-                                                      ch1, cm2, sm2, ch2)
-                        ok1, A10, A11, A12, B1 = _leg(X1[j], pw, q1[j], iK1[j], c31[j],
-                                                      s31[j], cp1, sp1, a, inv2a, cm1, sm1,
-                                                      ch1, cm2, sm2, ch2)
-                        ok2, A20, A21, A22, B2 = _leg(X2[j], pw, q2[j], iK2[j], c32[j],
-                                                      s32[j], cp2, sp2, a, inv2a, cm1, sm1,
-                                                      ch1, cm2, sm2, ch2)
-                        det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
-                               + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
-                        ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
-                        w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B (eq 21)
-                        bw[j] = w if ok else 0.0
-                        cb += ok
-                        adet = abs(det)
-                        g = ok & (det * mode > 0.0) & (adet >= det_margin)
-                        gb += g
-                        bwg[j] = w if g else 0.0
-                        bdet[j] = adet if ok else np.inf
-                    gcnt[iz] += gb
-                    swg[iz] += _sum4(bwg[:m])
-                    mdet[iz] = min(mdet[iz], _min4(bdet[:m]))
-                else:
-                    for j in range(m):
-                        pw = Zc[j] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
-                        ok0, A00, A01, A02, B0 = _leg(X0[j], pw, q0[j], iK0[j], c30[j],
-                                                      s30[j], cp0, sp0, a, inv2a, cm1, sm1,
-                                                      ch1, cm2, sm2, ch2)
-                        ok1, A10, A11, A12, B1 = _leg(X1[j], pw, q1[j], iK1[j], c31[j],
-                                                      s31[j], cp1, sp1, a, inv2a, cm1, sm1,
-                                                      ch1, cm2, sm2, ch2)
-                        ok2, A20, A21, A22, B2 = _leg(X2[j], pw, q2[j], iK2[j], c32[j],
-                                                      s32[j], cp2, sp2, a, inv2a, cm1, sm1,
-                                                      ch1, cm2, sm2, ch2)
-                        det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
-                               + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
-                        ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
-                        w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B (eq 21)
-                        bw[j] = w if ok else 0.0
-                        cb += ok
-                cnt[iz] += cb
-                sw[iz] += _sum4(bw[:m])
-        for iz in range(nz):
-            reached[k, iz] = cnt[iz]
-            sum_w[k, iz] = sw[iz]
-            if wellposed:
-                good[k, iz] = gcnt[iz]
-                sum_w_good[k, iz] = swg[iz]
-                min_det[k, iz] = mdet[iz]
+                    good[k0 + kk, iz] = gcnt[kk, iz]
+                    sum_w_good[k0 + kk, iz] = swg[kk, iz]
+                    min_det[k0 + kk, iz] = mdet[kk, iz]
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -363,20 +381,20 @@ def _cond_kernel(X, Y, Z, designs, zs, consts, modes, det_margin, sel_k, sel_z, 
         for j in range(npts):
             x = X[j]
             y = Y[j]
-            o0, X0, c30, s30, iK0, q0 = _prep(x, y, b, d2, r, pv0, a2, c, s, invb, c3min,
+            o0, X0, c30, s30, iK0, q0 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
                                               c3max, cp0, sp0)
-            o1, X1, c31, s31, iK1, q1 = _prep(x, y, b, d2, r, pv0, a2, c, s, invb, c3min,
+            o1, X1, c31, s31, iK1, q1 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
                                               c3max, cp1, sp1)
-            o2, X2, c32, s32, iK2, q2 = _prep(x, y, b, d2, r, pv0, a2, c, s, invb, c3min,
+            o2, X2, c32, s32, iK2, q2 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
                                               c3max, cp2, sp2)
             if not (o0 & o1 & o2):
                 continue
             pw = Z[j] + zk
-            ok0, A00, A01, A02, B0 = _leg(X0, pw, q0, iK0, c30, s30, cp0, sp0, a, inv2a,
+            ok0, A00, A01, A02, B0 = _leg(X0, pw, a2 - q0, iK0, c30, s30, cp0, sp0, a, inv2a,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
-            ok1, A10, A11, A12, B1 = _leg(X1, pw, q1, iK1, c31, s31, cp1, sp1, a, inv2a,
+            ok1, A10, A11, A12, B1 = _leg(X1, pw, a2 - q1, iK1, c31, s31, cp1, sp1, a, inv2a,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
-            ok2, A20, A21, A22, B2 = _leg(X2, pw, q2, iK2, c32, s32, cp2, sp2, a, inv2a,
+            ok2, A20, A21, A22, B2 = _leg(X2, pw, a2 - q2, iK2, c32, s32, cp2, sp2, a, inv2a,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
             if not (ok0 & ok1 & ok2):
                 continue
@@ -437,22 +455,22 @@ def _mode_kernel(designs, consts, nsamp, out):
         zmax = 2.0 * (a + b + d2)
         best = -1.0
         sign = 0.0
-        o0, X0, c30, s30, iK0, q0 = _prep(0.0, 0.0, b, d2, r, pv0, a2, c, s, invb, c3min,
+        o0, X0, c30, s30, iK0, q0 = _prep(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
                                           c3max, cp0, sp0)
-        o1, X1, c31, s31, iK1, q1 = _prep(0.0, 0.0, b, d2, r, pv0, a2, c, s, invb, c3min,
+        o1, X1, c31, s31, iK1, q1 = _prep(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
                                           c3max, cp1, sp1)
-        o2, X2, c32, s32, iK2, q2 = _prep(0.0, 0.0, b, d2, r, pv0, a2, c, s, invb, c3min,
+        o2, X2, c32, s32, iK2, q2 = _prep(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
                                           c3max, cp2, sp2)
         if not (o0 & o1 & o2):
             out[k] = 0.0
             continue
         for iz in range(nsamp):
             pw = 1e-4 + (zmax - 1e-4) * iz / (nsamp - 1)
-            ok0, A00, A01, A02, B0 = _leg(X0, pw, q0, iK0, c30, s30, cp0, sp0, a, inv2a,
+            ok0, A00, A01, A02, B0 = _leg(X0, pw, a2 - q0, iK0, c30, s30, cp0, sp0, a, inv2a,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
-            ok1, A10, A11, A12, B1 = _leg(X1, pw, q1, iK1, c31, s31, cp1, sp1, a, inv2a,
+            ok1, A10, A11, A12, B1 = _leg(X1, pw, a2 - q1, iK1, c31, s31, cp1, sp1, a, inv2a,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
-            ok2, A20, A21, A22, B2 = _leg(X2, pw, q2, iK2, c32, s32, cp2, sp2, a, inv2a,
+            ok2, A20, A21, A22, B2 = _leg(X2, pw, a2 - q2, iK2, c32, s32, cp2, sp2, a, inv2a,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
             if not (ok0 & ok1 & ok2):
                 continue
@@ -544,8 +562,21 @@ def evaluate_designs(
                      np.zeros((n, nz), np.int64), np.zeros((n, nz)), np.zeros((n, nz)),
                      np.full((n, nz), np.inf))
     modes = np.ascontiguousarray(modes)
-    _kernel(X, Y, Z, designs, zs, consts, modes, float(det_margin), bool(wellposed),
-            out.reached, out.sum_w, out.good, out.sum_w_good, out.min_abs_det)
+    # Group designs that differ only in a (their leg data is shared); results go back in the
+    # caller's order. The grouping does not change any design's arithmetic.
+    order = np.lexsort((designs[:, 0], designs[:, 4], designs[:, 3], designs[:, 2],
+                        designs[:, 1]))
+    ds = np.ascontiguousarray(designs[order])
+    same = np.all(ds[1:, 1:5] == ds[:-1, 1:5], axis=1)
+    starts = np.concatenate([[0], np.flatnonzero(~same) + 1, [n]]).astype(np.int64)
+    part = GridOutput(np.zeros((n, nz), np.int64), np.zeros((n, nz)),
+                      np.zeros((n, nz), np.int64), np.zeros((n, nz)), np.zeros((n, nz)),
+                      np.full((n, nz), np.inf))
+    _kernel(X, Y, Z, ds, starts, np.ascontiguousarray(zs[order]), consts,
+            np.ascontiguousarray(modes[order]), float(det_margin), bool(wellposed),
+            part.reached, part.sum_w, part.good, part.sum_w_good, part.min_abs_det)
+    for f in range(6):
+        out[f][order] = part[f]
     if wellposed:
         sel_k, sel_z = np.nonzero(out.good >= max(int(cond_min_good), 1))
         out.sum_inv_cond[:] = np.nan

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from falcon_twin.optimize.grid import PARAM_NAMES, Grid, resolve_grid
-from falcon_twin.optimize.kernel import GridOutput, evaluate_designs, mode_signs
+from falcon_twin.optimize.kernel import GridOutput, evaluate_designs
 from falcon_twin.params import FalconParams
 
 __all__ = ["SearchResult", "grid_search", "refine_grid", "algorithm1", "MODES",
@@ -144,8 +144,16 @@ class SearchResult:
 
 
 def _designs(grid: Grid) -> np.ndarray:
-    mesh = np.meshgrid(grid.a, grid.b, grid.d, grid.r, grid.pv0, indexing="ij")
-    return np.stack([m.ravel() for m in mesh], axis=-1)
+    # Evaluation order: a innermost, so that a chunk holds designs that share b, d, r, pv0
+    # (the kernel reuses their leg data); results are put back in Algorithm 1's order.
+    b, d, r, pv0, a = np.meshgrid(grid.b, grid.d, grid.r, grid.pv0, grid.a, indexing="ij")
+    return np.stack([m.ravel() for m in (a, b, d, r, pv0)], axis=-1)
+
+
+def _to_grid_order(arr: np.ndarray, grid: Grid) -> np.ndarray:
+    na, nb, nd, nr, npv, nz = grid.shape
+    return np.ascontiguousarray(arr.reshape(nb, nd, nr, npv, na, nz)
+                                .transpose(4, 0, 1, 2, 3, 5))
 
 
 def _evaluate_chunk(base, cloud_xyz, designs, z, wellposed, det_margin, cond_min_good):
@@ -223,7 +231,8 @@ def grid_search(
                 bar.update(len(designs[starts[i]:starts[i] + chunk]) * grid.z.size)
     if bar is not None:
         bar.close()
-    out = GridOutput(*(np.concatenate([p[f] for p in pieces]) for f in range(6)))
+    out = GridOutput(*(_to_grid_order(np.concatenate([p[f] for p in pieces]), grid)
+                       for f in range(6)))
     shape = grid.shape
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_w = np.where(out.reached > 0, out.sum_w / out.reached, np.nan)
@@ -272,5 +281,3 @@ def algorithm1(base, cloud_xyz, grid="table2", *, refinements: int = 1, mode="fa
     return results
 
 
-def _mode_signs(base, grid):  # re-exported helper for reports
-    return mode_signs(base, _designs(grid))
