@@ -107,7 +107,7 @@ def test_walls_push_out_of_regions_and_respect_cap():
     rng = np.random.default_rng(RNG_SEED)
     regions = [SphereRegion([0.0, 0.0, 0.12], 0.01), HalfSpaceRegion([0, 0, 0.15], [0, 0, -1])]
     walls = ForbiddenWalls(regions, stiffness=4000.0, thickness=0.003, damping=20.0,
-                           force_limit=9.0)
+                           lookahead=0.0, force_limit=9.0)
     for x in np.array([0.0, 0.0, 0.13]) + rng.uniform(-0.03, 0.03, (2000, 3)):
         v = rng.normal(0, 0.2, 3)
         F = walls.force(x, v, DT)
@@ -120,13 +120,22 @@ def test_walls_push_out_of_regions_and_respect_cap():
             if s < walls.thickness and all(c >= walls.thickness for c in clear if c != s):
                 assert F0 @ r.normal(x) > 0  # the one touched wall pushes outwards
     # deeper into the layer, stronger; damping only against the approach
-    sphere = ForbiddenWalls([regions[0]], stiffness=4000.0, thickness=0.003, damping=20.0)
+    sphere = ForbiddenWalls([regions[0]], stiffness=4000.0, thickness=0.003, damping=20.0,
+                            lookahead=0.0)
     n = np.array([1.0, 0.0, 0.0])
     x1, x2 = regions[0].center + 0.012 * n, regions[0].center + 0.011 * n
     assert np.linalg.norm(sphere.force(x2, 0 * n, DT)) > np.linalg.norm(sphere.force(x1, 0 * n,
                                                                                      DT))
     approaching, leaving = sphere.force(x1, -0.1 * n, DT), sphere.force(x1, 0.1 * n, DT)
     assert approaching[0] == pytest.approx(4.0 + 2.0) and leaving[0] == pytest.approx(4.0)
+    # lookahead: a fast approach meets the wall earlier (predicted distance s + T v_in)
+    ahead = ForbiddenWalls([regions[0]], stiffness=4000.0, thickness=0.003, damping=20.0,
+                           lookahead=0.03, force_limit=100.0)
+    x0 = regions[0].center + 0.014 * n  # 4 mm from the sphere: outside the 3 mm layer
+    assert np.array_equal(ahead.force(x0, np.zeros(3), DT), np.zeros(3))
+    assert np.array_equal(ahead.force(x0, 0.1 * n, DT), np.zeros(3))  # leaving
+    F = ahead.force(x0, -0.1 * n, DT)  # approaching at 0.1 m/s: predicted 1 mm into the layer
+    assert F[0] == pytest.approx(4000.0 * 0.002 + 20.0 * 0.1)
 
 
 def test_hold_engages_holds_and_releases():

@@ -9,7 +9,7 @@ pipeline and safety layer using only the Backend interface;
 :mod:`~falcon_twin.guidance.run` runs a plan and measures it.
 """
 
-from falcon_twin.guidance.controller import GuidanceController, friction_torque
+from falcon_twin.guidance.controller import GuidanceController, force_capacity, friction_torque
 from falcon_twin.guidance.fixtures import (
     BoxRegion,
     ForbiddenWalls,
@@ -68,6 +68,7 @@ __all__ = [
     "cap",
     "GuidanceController",
     "friction_torque",
+    "force_capacity",
     "OperatorConfig",
     "SimulatedOperator",
     "Perforation",

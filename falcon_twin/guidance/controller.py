@@ -9,7 +9,8 @@ Per control period, from the backend's :class:`~falcon_twin.backends.base.State`
 3. ``tau = J^T F`` (eq 21, ERRATA E5) plus gravity compensation ``G(theta)`` (eq 42,
    :func:`falcon_twin.dynamics.gravity`) plus friction compensation (the drive's viscous
    ``n^2 c_d theta1_dot`` and dry ``n f_c tanh(theta1_dot / w_s)``, thesis 5.2 / ERRATA
-   dynamics), clipped to the torque limit;
+   dynamics); the compensation is clipped to the torque limit and the fixture torque scaled as
+   a whole into the remaining headroom, so the rendered force keeps its direction;
 4. PWM by the inverse drive model (:func:`falcon_twin.control.drive.torque_to_duty`, thesis 5.2),
    then through :class:`~falcon_twin.control.safety.SafetyLayer`.
 
@@ -22,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from falcon_twin import dynamics
+from falcon_twin import dynamics, kinematics
 from falcon_twin.backends.base import Command, State
 from falcon_twin.control import drive
 from falcon_twin.control.controller import Controller, PlatformEstimator
@@ -37,7 +38,7 @@ from falcon_twin.guidance.fixtures import (
 )
 from falcon_twin.params import FalconParams
 
-__all__ = ["GuidanceController", "friction_torque"]
+__all__ = ["GuidanceController", "friction_torque", "force_capacity"]
 
 
 def friction_torque(params: FalconParams, theta1_dot, *, smoothing: float = 0.5) -> np.ndarray:
@@ -47,6 +48,32 @@ def friction_torque(params: FalconParams, theta1_dot, *, smoothing: float = 0.5)
     w = np.asarray(theta1_dot, dtype=float)
     n = params.cable_ratio
     return n**2 * params.c_d * w + n * params.coulomb_friction * np.tanh(w / smoothing)
+
+
+def _headroom(tau_comp: np.ndarray, tau_fix: np.ndarray, limit: float) -> float:
+    """Largest ``s`` in [0, 1] with ``|tau_comp + s tau_fix| <= limit`` on every joint: the
+    fixture torque is scaled as a whole, so the rendered force keeps its direction (clipping
+    joint by joint would turn a wall's push sideways)."""
+    s = 1.0
+    for c, f in zip(tau_comp, tau_fix, strict=True):
+        if f > 0:
+            s = min(s, (limit - c) / f)
+        elif f < 0:
+            s = min(s, (-limit - c) / f)
+    return float(min(max(s, 0.0), 1.0))
+
+
+def force_capacity(params: FalconParams, xyz, *, torque_limit: float | None = None,
+                   gravity_compensation: bool = True) -> float:
+    """The largest Cartesian force (N) the motors can render at ``xyz`` in every direction:
+    with ``tau = J^T F`` (eq 21) and ``|tau_i| <= limit - |G_i|`` (eq 42 held first), a unit
+    direction ``u`` allows ``min_i (limit - |G_i|) / |J_i . u|``, whose worst case over ``u`` is
+    ``min_i (limit - |G_i|) / |J_i|`` with ``J_i`` the i-th column of J. A fixture (a wall,
+    a hold) cannot resist an operator push beyond it."""
+    lim = drive.torque_limit(params) if torque_limit is None else float(torque_limit)
+    J = kinematics.jacobian(params, xyz=np.asarray(xyz, dtype=float))
+    G = np.abs(dynamics.gravity(params, xyz=xyz)) if gravity_compensation else np.zeros(3)
+    return float(np.min((lim - G) / np.linalg.norm(J, axis=0)))
 
 
 class GuidanceController(Controller):
@@ -159,13 +186,16 @@ class GuidanceController(Controller):
             F_target = self.guidance.force(x, v, self.dt)
         F_wall = self.walls.force(x, v, self.dt) if self.walls is not None else np.zeros(3)
         F = F_target + F_wall
-        tau = J.T @ F  # tau = J^T F (eq 21, ERRATA E5)
+        tau_comp = np.zeros(3)
         if self.gravity_compensation:
             G = self.kin.gravity(x)  # eq 42 (ERRATA), the fast form of dynamics.gravity
-            tau = tau + (G if G is not None else dynamics.gravity(self.params, xyz=x))
+            tau_comp = tau_comp + (G if G is not None else dynamics.gravity(self.params, xyz=x))
         if self.friction_compensation > 0:
-            tau = tau + self.friction_compensation * friction_torque(self.params, w)
-        tau = np.clip(tau, -self.torque_limit, self.torque_limit)
+            tau_comp = tau_comp + self.friction_compensation * friction_torque(self.params, w)
+        tau_comp = np.clip(tau_comp, -self.torque_limit, self.torque_limit)
+        tau_fix = J.T @ F  # tau = J^T F (eq 21, ERRATA E5)
+        scale = _headroom(tau_comp, tau_fix, self.torque_limit)
+        tau = tau_comp + scale * tau_fix
         duty = drive.torque_to_duty(self.params, tau, w)  # thesis 5.2, inverted
         xyz_safe = x if self.platform.ok else np.full(3, np.nan)
         duty = self.safety.duty(duty, w, xyz=xyz_safe, jacobian=J, time=t)
@@ -173,6 +203,7 @@ class GuidanceController(Controller):
         self.telemetry = {
             "x_est": x, "v_est": v, "target": target,
             "force": F, "force_target": F_target, "force_wall": F_wall, "tau": tau,
+            "force_rendered": scale * F,
             "index": np.asarray(self.index),
             "hold_engaged": np.asarray(bool(self.hold is not None and self.hold.engaged)),
         }

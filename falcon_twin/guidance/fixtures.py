@@ -14,9 +14,9 @@ law                    force
 :class:`GuidanceField` ``k (e.d) d + k_perp (e - (e.d) d) + k_i int e - b v``, ``e = x* - x``,
                        ``d`` the unit direction of the straight path from the start to the
                        target ``x*``; the integral acts only within ``capture_radius``
-:class:`ForbiddenWalls` per region, ``k (delta - s) n - b min(v.n, 0) n`` where the signed
-                       distance ``s`` to the region is below the wall thickness ``delta``,
-                       ``n`` the outward normal of the region
+:class:`ForbiddenWalls` per region, ``(k (delta - s - T v_in) - b v_in) n`` with ``s`` the
+                       signed distance to the region, ``n`` its outward normal,
+                       ``v_in = min(v.n, 0)``, ``delta`` the wall thickness, ``T`` a lookahead
 :class:`Hold`          once reached (within ``capture_radius`` for ``capture_time``):
                        ``k (x* - x) + k_i int (x* - x) - b v``; released when the holding force
                        (the estimate of the operator's push, there being no force sensor)
@@ -251,15 +251,19 @@ class HalfSpaceRegion(Region):
 class ForbiddenWalls(ForceLaw):
     """Stiff walls keeping the probe out of ``regions``.
 
-    The wall is a layer of thickness ``thickness`` (m) outside each region's surface: inside the
-    layer the force ``stiffness * (thickness - s)`` pushes along the region's outward normal, plus
-    ``damping`` against the approach velocity only (no sticking when leaving). With
-    ``stiffness * thickness`` above the largest force the operator can apply, the wall stops the
-    probe before the region itself.
+    The wall is a layer of thickness ``thickness`` (m) outside each region's surface. With
+    ``s`` the signed distance to the region, ``n`` its outward normal and ``v_in = min(v.n, 0)``
+    the approach speed, the wall acts on the predicted distance ``s + lookahead * v_in`` (a
+    fast approach meets the wall earlier, so its energy is absorbed before the region):
+    ``F = (stiffness (thickness - s - lookahead v_in) - damping v_in) n`` where that depth is
+    positive; no damping when leaving (no sticking). The wall stops the probe before the region
+    as long as the operator pushes less than the robot can render
+    (:func:`~falcon_twin.guidance.controller.force_capacity`) - no fixture can do more.
     """
 
     def __init__(self, regions, *, stiffness: float = 4000.0, thickness: float = 0.003,
-                 damping: float = 20.0, force_limit: float = 12.0) -> None:
+                 damping: float = 20.0, lookahead: float = 0.03,
+                 force_limit: float = 12.0) -> None:
         self.regions = tuple(regions)
         for r in self.regions:
             if not isinstance(r, Region):
@@ -267,16 +271,20 @@ class ForbiddenWalls(ForceLaw):
         self.stiffness = _positive("stiffness", stiffness)
         self.thickness = _positive("thickness", thickness)
         self.damping = _positive("damping", damping, zero_ok=True)
+        self.lookahead = _positive("lookahead", lookahead, zero_ok=True)
         self.force_limit = _positive("force_limit", force_limit)
 
     def force(self, x, v, dt):
         F = np.zeros(3)
         for r in self.regions:
             s = r.signed_distance(x)
-            if s < self.thickness:
-                n = r.normal(x)
-                depth = self.thickness - s
-                F = F + self.stiffness * depth * n - self.damping * min(float(v @ n), 0.0) * n
+            if s >= self.thickness + self.lookahead * float(np.linalg.norm(v)):
+                continue  # cannot reach the layer within the lookahead
+            n = r.normal(x)
+            v_in = min(float(v @ n), 0.0)  # approach speed (negative), m/s
+            depth = self.thickness - (s + self.lookahead * v_in)
+            if depth > 0:
+                F = F + (self.stiffness * depth - self.damping * v_in) * n
         return cap(F, self.force_limit)
 
     def clearance(self, x) -> float:

@@ -77,6 +77,7 @@ class FixtureConfig:
     wall_stiffness: float = 4000.0
     wall_thickness: float = 0.003
     wall_damping: float = 20.0
+    wall_lookahead: float = 0.03
     wall_force_limit: float = 12.0
     friction_compensation: float = 0.8
 
@@ -99,7 +100,8 @@ class FixtureConfig:
     def walls(self, regions) -> ForbiddenWalls:
         return ForbiddenWalls(
             regions, stiffness=self.wall_stiffness, thickness=self.wall_thickness,
-            damping=self.wall_damping, force_limit=self.wall_force_limit,
+            damping=self.wall_damping, lookahead=self.wall_lookahead,
+            force_limit=self.wall_force_limit,
         )
 
 
