@@ -55,6 +55,13 @@ def at_rest(robot: SerialBackend, board: EmulatedBoard) -> tuple[np.ndarray, np.
     return robot.step().counts, true_edges(board)
 
 
+def pause(board: EmulatedBoard, seconds: float) -> None:
+    """Wait until ``seconds`` of emulated (firmware) time have passed."""
+    t0 = board.state()["t"]
+    while board.state()["t"] - t0 < seconds:
+        time.sleep(0.005)
+
+
 def run(robot: SerialBackend, command: Command, steps: int):
     robot.write(command)
     states = [robot.step() for _ in range(steps)]
@@ -187,12 +194,12 @@ def test_corrupt_and_truncated_frames_are_counted_and_never_executed(board):
             bad[k] ^= 1 << int(rng.integers(0, 8))
             robot.send_raw(bytes(bad))
             n_bad += 1
-            time.sleep(0.03)  # longer than the inter-byte timeout
+            pause(board, 0.03)  # longer than the inter-byte timeout, in firmware time
             robot.step()
         for cut in (3, 6, len(good) - 1):  # truncated frames
             robot.send_raw(good[:cut])
             n_bad += 1
-            time.sleep(0.03)
+            pause(board, 0.03)
             robot.step()
         robot.send_raw(good[:8])  # truncated and followed at once by a good frame: resync
         n_bad += 1
@@ -231,6 +238,7 @@ def test_link_drop_stops_the_motors_within_the_watchdog_and_reconnect_works(boar
             for _ in range(100):
                 robot.step()
         robot.close()
+        pause(board, 0.2)  # firmware time: twice the watchdog since the cut at the latest
         s = board.state()
         assert s["pwm_zero_t"] > 0, "the motors were not stopped"
         # in firmware (emulated) time: last byte received -> all duties zero
