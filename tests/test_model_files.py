@@ -42,6 +42,8 @@ def test_compare_models_sees_a_small_change():
     b = build(params.replace(b=params.b + 1e-4)).compile()
     assert compare_models(a, b)
     assert not compare_models(a, mujoco.MjModel.from_xml_string(preset_xml("original")))
+    rk4 = build(params, integrator="rk4").compile()
+    assert any("integrator" in p for p in compare_models(a, rk4))
 
 
 def test_cli_write_and_show(tmp_path, capsys):

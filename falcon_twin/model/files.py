@@ -69,6 +69,11 @@ def compare_models(a: mujoco.MjModel, b: mujoco.MjModel, rtol: float = XML_RTOL,
             problems.append(f"{size}: {getattr(a, size)} != {getattr(b, size)}")
     if problems:
         return problems
+    for name in ("timestep", "integrator", "solver", "disableflags", "enableflags"):
+        if getattr(a.opt, name) != getattr(b.opt, name):
+            problems.append(f"opt.{name}: {getattr(a.opt, name)} != {getattr(b.opt, name)}")
+    if not np.allclose(a.opt.gravity, b.opt.gravity, rtol=rtol, atol=atol):
+        problems.append(f"opt.gravity: {a.opt.gravity} != {b.opt.gravity}")
     for name in _FIELDS:
         x, y = np.asarray(getattr(a, name), float), np.asarray(getattr(b, name), float)
         if name.endswith("quat"):  # q and -q are one rotation
