@@ -22,8 +22,8 @@ from typing import ClassVar
 __all__ = [
     "Frame", "FrameParser", "ParserCounters", "ProtocolError", "crc16", "encode_frame",
     "encode", "decode", "HelloReq", "SetMode", "SetVelocity", "SetPwm", "SetGains", "Home",
-    "SetConfig", "ClearFaults", "Ping", "GetCounters", "Hello", "Telemetry", "Ack", "Pong",
-    "Counters", "MESSAGES",
+    "SetConfig", "ClearFaults", "Ping", "GetCounters", "HangForTest", "Hello", "Telemetry",
+    "Ack", "Pong", "Counters", "MESSAGES",
 ]
 
 # ---- constants mirrored from firmware/core/protocol.h ------------------------------------
@@ -51,6 +51,7 @@ MSG_SET_CONFIG = 0x07
 MSG_CLEAR_FAULTS = 0x08
 MSG_PING = 0x09
 MSG_GET_COUNTERS = 0x0A
+MSG_HANG_FOR_TEST = 0x7E  # only in the firmware's test build (FALCON_TEST_HOOKS)
 MSG_HELLO = 0x81
 MSG_TELEMETRY = 0x82
 MSG_ACK = 0x83
@@ -67,6 +68,7 @@ LEN_SET_CONFIG = 6
 LEN_CLEAR_FAULTS = 0
 LEN_PING = 4
 LEN_GET_COUNTERS = 0
+LEN_HANG_FOR_TEST = 0
 LEN_HELLO = 14
 LEN_TELEMETRY = 44
 LEN_ACK = 3
@@ -401,6 +403,14 @@ class GetCounters(_Message):
 
 
 @dataclass(frozen=True)
+class HangForTest(_Message):
+    """Test builds only: the board's loop hangs until its hardware watchdog resets it."""
+
+    TYPE: ClassVar[int] = MSG_HANG_FOR_TEST
+    FORMAT: ClassVar[str] = "<"
+
+
+@dataclass(frozen=True)
 class Hello(_Message):
     TYPE: ClassVar[int] = MSG_HELLO
     FORMAT: ClassVar[str] = "<BBBBBBHHHH"
@@ -496,7 +506,8 @@ class Counters(_Message):
 
 MESSAGES: dict[int, type[_Message]] = {
     m.TYPE: m for m in (HelloReq, SetMode, SetVelocity, SetPwm, SetGains, Home, SetConfig,
-                        ClearFaults, Ping, GetCounters, Hello, Telemetry, Ack, Pong, Counters)
+                        ClearFaults, Ping, GetCounters, HangForTest, Hello, Telemetry, Ack, Pong,
+                        Counters)
 }
 
 

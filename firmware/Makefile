@@ -3,7 +3,7 @@
 #
 #   make                 firmware ELF/HEX for the Uno at 1 Mbaud; prints flash and RAM use
 #   make BAUD=115200     the same at another baud rate (build/falcon_fw_115200.elf)
-#   make all-bauds       both variants the tests and the benchmark use
+#   make all-bauds       both variants the tests and the benchmark use, and the test build
 #   make sim             the emulator host build/falcon_sim (simavr)
 #   make test            native unit tests of the core under ASan + UBSan (doctest)
 #   make fuzz FUZZ_RUNS=200000   libFuzzer on the parser (clang), bounded
@@ -44,6 +44,11 @@ FW_NAME := falcon_fw
 else
 FW_NAME := falcon_fw_$(BAUD)
 endif
+# TEST_HOOKS=1: the emulator-test build (adds HANG_FOR_TEST, for the hardware-watchdog test)
+ifeq ($(TEST_HOOKS),1)
+FW_NAME := $(FW_NAME)_test
+AVR_CXXFLAGS += -DFALCON_TEST_HOOKS
+endif
 FW_OBJ := $(patsubst %.cpp,$(BUILD)/$(FW_NAME)/%.o,$(FW_SRC)) $(BUILD)/$(FW_NAME)/sketch.o
 ELF := $(BUILD)/$(FW_NAME).elf
 
@@ -53,6 +58,7 @@ firmware: $(ELF) $(BUILD)/$(FW_NAME).hex size
 all-bauds:
 	$(MAKE) BAUD=1000000 firmware
 	$(MAKE) BAUD=115200 firmware
+	$(MAKE) BAUD=1000000 TEST_HOOKS=1 firmware
 
 $(BUILD)/arduino/%.c.o: $(CORE_DIR)/%.c Makefile
 	@mkdir -p $(dir $@)

@@ -379,3 +379,27 @@ def test_one_controller_unchanged_drives_sim_and_serial_backends(board):
     # the emulated plant really is there: its angles (zero at the sensors) plus the home pose
     plant = np.array([m["theta"] for m in board.state()["motors"]])
     np.testing.assert_allclose(plant + home, ser_states[-1].theta1, atol=3 / CPR)
+
+
+def test_the_hardware_watchdog_resets_a_hung_board():
+    # the test build of the same firmware understands HANG_FOR_TEST: its loop spins forever
+    with EmulatedBoard(PARAMS, test_hooks=True) as board:
+        robot = SerialBackend(board.port, PARAMS)
+        robot.open()
+        try:
+            run(robot, Command.velocity([1.0, 1.0, 1.0]), 20)
+            robot._send(P.HangForTest())
+            with pytest.raises(LinkLostError, match=r"reset .*flags 0x08"):
+                for _ in range(100):
+                    robot.step()
+            s = board.state()
+            assert s["resets"] == 1
+            # motors off once the watchdog (250 ms) reset the MCU: firmware time from the hang
+            assert 0.24 <= s["pwm_zero_t"] - s["rx_last_t"] <= 0.3
+            robot.close()
+            with pytest.warns(RuntimeWarning, match="hardware watchdog"):
+                robot.open()
+            assert robot.hello.reset_flags & 0x08
+            assert robot.read().status == 0  # cleared on open
+        finally:
+            robot.close()

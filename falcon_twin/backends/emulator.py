@@ -38,11 +38,16 @@ class EmulatorError(RuntimeError):
     """The emulator could not be built, started or queried."""
 
 
-def firmware_elf(baudrate: int) -> Path:
-    """Path of the firmware ELF built for ``baudrate`` (see ``firmware/Makefile``)."""
+def firmware_elf(baudrate: int, test_hooks: bool = False) -> Path:
+    """Path of the firmware ELF built for ``baudrate`` (see ``firmware/Makefile``);
+    ``test_hooks``: the test build (1 Mbaud only), which also understands HANG_FOR_TEST."""
     if baudrate not in BAUDRATES:
         raise ValueError(
             f"baudrate must be one of {BAUDRATES} for the built firmware, got {baudrate!r}")
+    if test_hooks:
+        if baudrate != 1_000_000:
+            raise ValueError(f"the test build runs at 1000000 baud, got {baudrate!r}")
+        return BUILD_DIR / "falcon_fw_test.elf"
     name = "falcon_fw.elf" if baudrate == 1_000_000 else f"falcon_fw_{baudrate}.elf"
     return BUILD_DIR / name
 
@@ -90,10 +95,10 @@ class EmulatedBoard:
 
     def __init__(self, params: FalconParams | None = None, *, baudrate: int = 1_000_000,
                  speed: float = 1.0, theta0=(0.3, 0.2, 0.4), home_angle: float = 0.0,
-                 build: bool = True) -> None:
+                 build: bool = True, test_hooks: bool = False) -> None:
         self.params = params if params is not None else FalconParams()
         self.baudrate = baudrate
-        elf = firmware_elf(baudrate)
+        elf = firmware_elf(baudrate, test_hooks)
         if build:
             ensure_built()
         if not elf.exists() or not SIM_BINARY.exists():

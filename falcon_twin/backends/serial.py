@@ -20,6 +20,7 @@ reset, or the board reporting its watchdog tripped) raises :class:`LinkLostError
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -284,12 +285,18 @@ class SerialBackend(Backend):
         if self.hello.n_motors != 3:
             raise ProtocolVersionError(f"the board drives {self.hello.n_motors} motors, expected 3")
         self._hello_seen = 0
+        if self.hello.reset_flags & 0x08:
+            warnings.warn(
+                f"the board on {self._where()} was reset by its hardware watchdog (its loop "
+                f"hung); the fault is cleared and the board restarted idle", RuntimeWarning,
+                stacklevel=3)
         self._request(P.SetMode(P.MODE_IDLE))
         self._request(P.ClearFaults())
         self._request(P.SetConfig(self._watchdog_ms, self._telemetry_ms, P.DEFAULT_REST_MS))
         if self.gains is not None:
             self._request(P.SetGains(0x07, *self.gains))
-        self._wait_for("telemetry", lambda: self._telemetry is not None, self.link_timeout)
+        count = self._telemetry_count  # frames come in order: the next one is configured
+        self._wait_for("telemetry", lambda: self._telemetry_count > count, self.link_timeout)
 
     def _release(self) -> None:
         if self._io is not None and self._external is None:

@@ -54,6 +54,13 @@ void hal_set_count_dir(uint8_t i, int8_t dir) { g_dir[i] = dir; }
 
 bool hal_home_active(uint8_t i) { return (PINC >> (HOME_SHIFT + i)) & 1; }
 
+#ifdef FALCON_TEST_HOOKS
+void hal_hang_for_test() {
+  for (;;) {
+  }
+}
+#endif
+
 uint8_t hal_serial_tx_free() {
   int n = Serial.availableForWrite();
   return (uint8_t)(n > 255 ? 255 : n);

@@ -21,6 +21,9 @@ int expected_length(uint8_t type) {
     case PROTO_MSG_CLEAR_FAULTS: return PROTO_LEN_CLEAR_FAULTS;
     case PROTO_MSG_PING: return PROTO_LEN_PING;
     case PROTO_MSG_GET_COUNTERS: return PROTO_LEN_GET_COUNTERS;
+#ifdef FALCON_TEST_HOOKS
+    case PROTO_MSG_HANG_FOR_TEST: return PROTO_LEN_HANG_FOR_TEST;
+#endif
     default: return -1;
   }
 }
@@ -214,6 +217,11 @@ uint8_t Controller::handle(const proto::Frame& f, uint32_t now_us) {
     case PROTO_MSG_GET_COUNTERS:
       send_counters(now_us);
       return PROTO_ACK_OK;
+#ifdef FALCON_TEST_HOOKS
+    case PROTO_MSG_HANG_FOR_TEST:
+      hal_hang_for_test();
+      return PROTO_ACK_OK;
+#endif
   }
   return PROTO_ACK_UNKNOWN;  // not reached: expected_length() knows every type above
 }

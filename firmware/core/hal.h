@@ -16,3 +16,7 @@ bool hal_home_active(uint8_t i);
 bool hal_serial_write(const uint8_t* data, uint8_t n);
 // Free bytes in the serial transmit buffer.
 uint8_t hal_serial_tx_free();
+#ifdef FALCON_TEST_HOOKS
+// Never returns: the main loop hangs until the hardware watchdog resets the board.
+void hal_hang_for_test();
+#endif

@@ -36,6 +36,7 @@
 #define PROTO_MSG_CLEAR_FAULTS 0x08  // empty
 #define PROTO_MSG_PING 0x09          // u32 token; board answers PONG
 #define PROTO_MSG_GET_COUNTERS 0x0A  // empty; board answers COUNTERS
+#define PROTO_MSG_HANG_FOR_TEST 0x7E  // test builds only (FALCON_TEST_HOOKS): hang the loop
 
 // ---- messages, board -> PC (0x81..0xFF) ---------------------------------------------------
 #define PROTO_MSG_HELLO 0x81
@@ -55,6 +56,7 @@
 #define PROTO_LEN_CLEAR_FAULTS 0
 #define PROTO_LEN_PING 4
 #define PROTO_LEN_GET_COUNTERS 0
+#define PROTO_LEN_HANG_FOR_TEST 0
 #define PROTO_LEN_HELLO 14
 #define PROTO_LEN_TELEMETRY 44
 #define PROTO_LEN_ACK 3

@@ -175,10 +175,28 @@ static void plant_step(double dt) {
   }
 }
 
+static avr_cycle_count_t last_plant_cycle;
+
 static avr_cycle_count_t plant_timer(avr_t* a, avr_cycle_count_t when, void* param) {
   (void)a; (void)param;
   plant_step(plant_dt);
+  last_plant_cycle = when;
   return when + plant_cycles;
+}
+
+// After any MCU reset (ours, or the AVR hardware watchdog's): avr_reset() clears every cycle
+// timer and the port state, so register the plant again and drive the input pins again.
+static void after_reset(void) {
+  avr_cycle_timer_register(avr, plant_cycles, plant_timer, NULL);
+  last_plant_cycle = avr->cycle;
+  set_uart_flags();
+  uart_xoff = 0;
+  set_external();
+  for (int i = 0; i < N_MOTORS; ++i) {
+    avr_raise_irq(enc_irq[i], motor[i].level);
+    avr_raise_irq(home_irq[i], motor[i].home);
+  }
+  ++resets;
 }
 
 static void uart_out_cb(struct avr_irq_t* irq, uint32_t value, void* param) {
@@ -254,18 +272,10 @@ static int handle_command(char* line) {
     fflush(stdout);
   } else if (!strcmp(line, "reset")) {
     // What the Uno's auto-reset does when the port opens: the MCU restarts, the plant stays.
-    avr_reset(avr);  // this also clears every cycle timer: the plant's is registered again
-    avr_cycle_timer_register(avr, plant_cycles, plant_timer, NULL);
-    set_uart_flags();
-    ++resets;
+    avr_reset(avr);
+    after_reset();
     in_len = 0;
     out_len = 0;
-    uart_xoff = 0;
-    set_external();
-    for (int i = 0; i < N_MOTORS; ++i) {
-      avr_raise_irq(enc_irq[i], motor[i].level);
-      avr_raise_irq(home_irq[i], motor[i].home);
-    }
     printf("{\"ok\": true, \"reset\": %d, \"t\": %.9f}\n", resets, emu_time());
     fflush(stdout);
   } else if (!strcmp(line, "quit")) {
@@ -376,6 +386,7 @@ int main(int argc, char** argv) {
   plant_cycles = (avr_cycle_count_t)(plant_dt * F_CPU + 0.5);
   if (plant_cycles < 1) plant_cycles = 1;
   avr_cycle_timer_register(avr, plant_cycles, plant_timer, NULL);
+  last_plant_cycle = avr->cycle;
 
   // Pseudo-terminal; we keep the slave open (raw) so the master never sees a hang-up.
   pty_master = posix_openpt(O_RDWR | O_NOCTTY);
@@ -417,6 +428,8 @@ int main(int argc, char** argv) {
         break;
       }
     }
+    // the plant timer is gone after a reset the firmware caused (hardware watchdog)
+    if (avr->cycle - last_plant_cycle > 4 * plant_cycles + chunk) after_reset();
     pump_pty();
     feed_uart();
 
