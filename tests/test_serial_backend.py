@@ -403,3 +403,15 @@ def test_the_hardware_watchdog_resets_a_hung_board():
             assert robot.read().status == 0  # cleared on open
         finally:
             robot.close()
+
+
+def test_opening_the_port_resets_the_board_like_an_uno():
+    with EmulatedBoard(PARAMS, reset_on_open=True) as board:
+        assert board.state()["resets"] == 0
+        with SerialBackend(board.port, PARAMS) as robot:  # the hello comes after the reset
+            assert board.state()["resets"] == 1
+            assert robot.hello.protocol_version == P.VERSION
+            assert robot.home().extra["status_bits"] & 0x07 == 0x07
+        with SerialBackend(board.port, PARAMS) as robot:  # reopening resets it again
+            assert board.state()["resets"] == 2
+            assert robot.read().extra["status_bits"] & 0x07 == 0  # homing is lost

@@ -90,12 +90,14 @@ class EmulatedBoard:
     """A running ``falcon_sim``; a context manager. ``speed`` 1.0 is real time, 0 free-running.
 
     ``theta0`` are the initial joint angles (rad); the homing sensors are active at angles
-    at or below ``home_angle`` (rad).
+    at or below ``home_angle`` (rad). ``reset_on_open``: the MCU resets whenever a program
+    opens the port, like a real Uno (DTR auto-reset).
     """
 
     def __init__(self, params: FalconParams | None = None, *, baudrate: int = 1_000_000,
                  speed: float = 1.0, theta0=(0.3, 0.2, 0.4), home_angle: float = 0.0,
-                 build: bool = True, test_hooks: bool = False) -> None:
+                 build: bool = True, test_hooks: bool = False,
+                 reset_on_open: bool = False) -> None:
         self.params = params if params is not None else FalconParams()
         self.baudrate = baudrate
         elf = firmware_elf(baudrate, test_hooks)
@@ -108,7 +110,8 @@ class EmulatedBoard:
             raise ValueError(f"theta0 must be three finite angles, got {theta0!r}")
         args = [str(SIM_BINARY), str(elf), "--speed", repr(float(speed)),
                 "--theta0", ",".join(repr(t) for t in theta0),
-                "--home-angle", repr(float(home_angle)), *plant_arguments(self.params)]
+                "--home-angle", repr(float(home_angle)),
+                "--reset-on-open", "1" if reset_on_open else "0", *plant_arguments(self.params)]
         self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       stderr=subprocess.PIPE, text=True, bufsize=1)
         line = self._readline(10.0)

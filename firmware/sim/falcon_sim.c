@@ -62,6 +62,8 @@ static avr_irq_t* uart_in;
 static int uart_xoff;
 static int pty_master = -1, pty_slave = -1;
 static int link_up = 1;
+static int reset_on_open = 0;  // emulate the Uno's auto-reset when a program opens the port
+static int client = 1;         // with reset_on_open: someone has the pty slave open
 static uint8_t inbuf[4096];
 static size_t in_len;
 static uint8_t outbuf[8192];
@@ -310,7 +312,7 @@ static void usage(void) {
           "usage: falcon_sim FIRMWARE.elf [--link PATH] [--speed X (1 = real time, 0 = free)]\n"
           "  [--supply V] [--kt NM_PER_A] [--R OHM] [--imax A] [--J KGM2] [--damping NMS]\n"
           "  [--coulomb NM] [--slots N] [--ratio R] [--home-angle RAD] [--theta0 A,B,C]\n"
-          "  [--plant-dt S]\n");
+          "  [--plant-dt S] [--reset-on-open 0|1]\n");
   exit(2);
 }
 
@@ -339,6 +341,7 @@ int main(int argc, char** argv) {
     else if (!strcmp(a, "--ratio")) proto.ratio = atof(v);
     else if (!strcmp(a, "--home-angle")) proto.home_angle = atof(v);
     else if (!strcmp(a, "--plant-dt")) plant_dt = atof(v);
+    else if (!strcmp(a, "--reset-on-open")) reset_on_open = atoi(v) != 0;
     else if (!strcmp(a, "--theta0")) { if (!parse3(v, theta0)) usage(); }
     else usage();
   }
@@ -388,7 +391,9 @@ int main(int argc, char** argv) {
   avr_cycle_timer_register(avr, plant_cycles, plant_timer, NULL);
   last_plant_cycle = avr->cycle;
 
-  // Pseudo-terminal; we keep the slave open (raw) so the master never sees a hang-up.
+  // Pseudo-terminal, raw. Normally we keep the slave open so the master never sees a
+  // hang-up; with --reset-on-open we close it and watch the master's POLLHUP to see a program
+  // open the port, and reset the MCU then, as the Uno's DTR auto-reset does.
   pty_master = posix_openpt(O_RDWR | O_NOCTTY);
   if (pty_master < 0 || grantpt(pty_master) || unlockpt(pty_master)) {
     perror("falcon_sim: pty");
@@ -400,6 +405,11 @@ int main(int argc, char** argv) {
   tcgetattr(pty_slave, &tio);
   cfmakeraw(&tio);
   tcsetattr(pty_slave, TCSANOW, &tio);
+  if (reset_on_open) {
+    close(pty_slave);
+    pty_slave = -1;
+    client = 0;
+  }
   fcntl(pty_master, F_SETFL, fcntl(pty_master, F_GETFL) | O_NONBLOCK);
   if (link_path) {
     unlink(link_path);
@@ -430,7 +440,23 @@ int main(int argc, char** argv) {
     }
     // the plant timer is gone after a reset the firmware caused (hardware watchdog)
     if (avr->cycle - last_plant_cycle > 4 * plant_cycles + chunk) after_reset();
-    pump_pty();
+    if (reset_on_open) {
+      struct pollfd hp = {pty_master, 0, 0};
+      poll(&hp, 1, 0);
+      int present = !(hp.revents & POLLHUP);
+      if (present && !client) {  // the port was opened: the Uno resets
+        avr_reset(avr);
+        after_reset();
+        in_len = 0;
+        out_len = 0;
+      }
+      client = present;
+    }
+    if (client) {
+      pump_pty();
+    } else {
+      out_len = 0;  // nobody listens: what the board sends is lost, as on a closed port
+    }
     feed_uart();
 
     int timeout_ms = 0;
@@ -443,7 +469,8 @@ int main(int argc, char** argv) {
     }
     // Sleep until real time catches up, or until the PC or the test harness sends bytes.
     struct pollfd pfd[2] = {{0, POLLIN, 0}, {pty_master, POLLIN, 0}};
-    if (poll(pfd, 2, timeout_ms) > 0 && (pfd[0].revents & (POLLIN | POLLHUP))) {
+    if (!client && timeout_ms > 2) timeout_ms = 2;  // look for a client every 2 ms
+    if (poll(pfd, client ? 2 : 1, timeout_ms) > 0 && (pfd[0].revents & (POLLIN | POLLHUP))) {
       ssize_t n = read(0, line + line_len, sizeof line - 1 - line_len);
       if (n <= 0) break;  // stdin closed: the parent is gone
       line_len += (size_t)n;
