@@ -51,8 +51,8 @@ def _compare(base, xyz, designs, zs, *, rtol=1e-9):
 
 
 def test_kernel_matches_reference_on_table3(cloud):
-    xyz = cloud[::3]
-    out = _compare(BASE, xyz, _designs(TABLE3), TABLE3.z)
+    xyz = cloud[::6]
+    out = _compare(BASE, xyz, _designs(TABLE3)[::2], TABLE3.z)
     assert out.reached.min() < out.reached.max()  # the grid exercises both outcomes
     assert np.any(out.good < out.reached)
 

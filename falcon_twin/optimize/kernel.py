@@ -27,8 +27,8 @@ some leg are dropped first, the z-independent leg quantities (eqs 8-9, ``K``) ar
 per block and group and reused for every ``a`` and ``z``, and the ``z`` loop body is
 branch-free so that LLVM vectorises it (``error_model="numpy"`` removes the division-by-zero
 checks that would block it). Sums use four fixed
-accumulators, so a design's result does not depend on the thread count or on the machine
-that runs it (the Dask mode relies on this). No fast-math: reachability is decided on the
+accumulators, so a design's result does not depend on the thread count, on the chunking or on
+the worker that runs it (the Dask mode relies on this). No fast-math: reachability is decided on the
 arccos arguments (here ``rho^2 - h^2``), never on NaN (ERRATA E3).
 
 Agreement with the reference: the same mathematics with different rounding
