@@ -1,0 +1,74 @@
+"""CLI of the environments area: ``tune``.
+
+``falcon-twin tune`` tunes the gains of the Fig 18 force controller through
+``FalconTwin/GainTuning-v0`` (:mod:`falcon_twin.envs.tuning`), writes one gains file per robot
+(``gains_<robot>.toml``, loaded by :func:`falcon_twin.envs.gains.load_gains`) and a
+``metrics.json``, and prints the held-out RMSE of the hand-tuned and the tuned gains.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from falcon_twin.params import PRESETS
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "tune", help="tune the PID force-control gains through GainTuning-v0 (scipy)",
+        description="Bounded Nelder-Mead over the log-scaled gains (kp, ki, kd) from the "
+                    "hand-tuned defaults, on random smooth paths and point-to-point moves; "
+                    "checked on the held-out Fig 19 ellipse.")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--preset", nargs="+", default=None, choices=sorted(PRESETS),
+                       help="robots to tune (default: original optimized)")
+    group.add_argument("--params", default=None, metavar="FILE",
+                       help="robot parameter file (TOML, mm and degrees)")
+    p.add_argument("--out", default=None, help="results folder (default results/tune)")
+    p.add_argument("--maxfev", type=int, default=40,
+                   help="evaluations per robot (default 40)")
+    p.add_argument("--segments", type=int, default=3,
+                   help="training segments per evaluation (default 3)")
+    p.add_argument("--segment-duration", type=float, default=2.0,
+                   help="s per training segment (default 2)")
+    p.add_argument("--heldout-duration", type=float, default=2 * math.pi / 0.5,
+                   help="s of the held-out Fig 19 ellipse after its lead-in (default one "
+                        "turn, 12.6 s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the training segments")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=_tune)
+
+
+def _tune(args) -> int:
+    from falcon_twin.envs.tuning import tune_robot
+    from falcon_twin.experiments.results import results_dir, write_json
+
+    robots = [args.params] if args.params else (args.preset or ["original", "optimized"])
+    folder = results_dir(args.out, "tune")
+    results = []
+    for robot in robots:
+        r = tune_robot(robot, folder, heldout_duration=args.heldout_duration,
+                       maxfev=args.maxfev, segments=args.segments,
+                       segment_duration=args.segment_duration, seed=args.seed,
+                       progress=not args.no_progress)
+        results.append(r)
+        print(_report(r))
+    write_json(folder / "metrics.json", {"robots": results})
+    print(f"gains files and metrics.json in {folder}/")
+    return 0
+
+
+def _report(r: dict) -> str:
+    g, d = r["gains"], r["default_gains"]
+    before, after = r["heldout_default"], r["heldout_tuned"]
+    return "\n".join([
+        f"{r['robot']}: {r['evaluations']} evaluations ({r['optimiser_status']})",
+        f"  hand-tuned kp {d['kp']:.1f} N/m, ki {d['ki']:.1f} N/(m s), kd {d['kd']:.2f} N s/m",
+        f"  tuned      kp {g['kp']:.1f} N/m, ki {g['ki']:.1f} N/(m s), kd {g['kd']:.2f} N s/m",
+        f"  training cost {r['default_training_cost_mm']:.3f} -> {r['training_cost_mm']:.3f} mm",
+        f"  held-out Fig 19 ellipse RMSE {before['rmse_norm_mm']:.3f} -> "
+        f"{after['rmse_norm_mm']:.3f} mm ({r['heldout_rmse_cut_percent']:.0f} % less)"
+        + ("  UNSTABLE" if after["unstable"] else ""),
+        f"  gains file {r['gains_file']}",
+    ])

@@ -1,0 +1,239 @@
+"""``FalconTwin/GainTuning-v0``: choose the gains of the Cartesian PID force controller, one
+trajectory segment per step.
+
+An action is a set of gains of :class:`~falcon_twin.control.haptic.HapticController`
+(thesis Fig 18 with the D and I terms of 6.2), normalised in a log-scaled box
+(:mod:`falcon_twin.envs.gains`). One step homes the simulated robot
+(:class:`~falcon_twin.backends.sim.SimBackend`), draws a reference segment from
+:mod:`falcon_twin.envs.references` with the env's ``np_random``, runs the controller along it
+with the safety layer and workspace fixture of the ellipse experiment, and returns the
+tracking-error summary. An episode is ``segments`` steps.
+
+Action space ``Box(-1, 1, (3,), float32)``, ``g = exp(log lo + (a + 1)/2 (log hi - log lo))``:
+
+=====  ==============================  ========  =========================  ========
+index  gain                            range     box ``[lo, hi]``           unit
+=====  ==============================  ========  =========================  ========
+0      K_p, proportional               [-1, 1]   [20, 20000]                N/m
+1      K_i, integral                   [-1, 1]   [10, 100000]               N/(m s)
+2      K_d, derivative                 [-1, 1]   [0.2, 200]                 N s/m
+=====  ==============================  ========  =========================  ========
+
+Observation space ``Box((7,), float32)``, the summary of the last segment (zeros after reset):
+
+=====  =============================================================  ===========  ====
+index  observation                                                    range        unit
+=====  =============================================================  ===========  ====
+0-2    RMSE of the true platform position per axis x, y, z            [0, 1000]    mm
+3      largest distance from the reference                           [0, 1000]    mm
+4      distance from the reference at the end of the segment         [0, 1000]    mm
+5      fraction of periods with the force or a duty saturated        [0, 1]       1
+6      unstable: 1 if the run blew up, e-stopped or left             {0, 1}       1
+       ``max_error`` from the reference
+=====  =============================================================  ===========  ====
+
+Reward: ``-(RMSE + saturation_weight * saturation + instability_penalty * unstable)`` with RMSE
+the root mean square of the distance to the reference (mm); an unstable segment counts its
+errors as ``max_error``. Never terminates; truncated after ``segments`` steps.
+
+Arguments: ``preset`` or ``params_file`` (wins), ``families`` (tuple of reference families),
+``segment_duration`` (s), ``segments`` (steps per episode), ``control_period`` (s),
+``force_limit`` (N, default the ellipse experiment's), ``gravity_compensation``,
+``saturation_weight`` (mm), ``instability_penalty`` (mm), ``max_error`` (m),
+``backend_kwargs``. ``step`` puts the segment's figures in ``info``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from falcon_twin.backends.base import BackendError
+from falcon_twin.control import (
+    HapticController,
+    PlatformEstimator,
+    SafetyConfig,
+    SafetyLayer,
+    default_fixture,
+    run,
+)
+from falcon_twin.control.trajectory import Trajectory
+from falcon_twin.envs import gains as gain_box
+from falcon_twin.envs.base import make_sim, resolve_robot
+from falcon_twin.envs.references import FAMILIES, make_reference
+from falcon_twin.params import FalconParams
+
+__all__ = ["GainTuningEnv", "run_segment", "summary_vector"]
+
+_ERROR_CAP_MM = 1000.0
+
+
+def _default_force_limit() -> float:
+    from falcon_twin.experiments.ellipse import FORCE_LIMIT
+
+    return float(FORCE_LIMIT)
+
+
+def run_segment(
+    backend,
+    params: FalconParams,
+    trajectory: Trajectory,
+    gains: dict,
+    *,
+    duration: float,
+    skip: float = 0.0,
+    force_limit: float,
+    gravity_compensation: bool = False,
+    max_error: float = 0.05,
+) -> dict:
+    """Run the Fig 18 controller with ``gains`` along ``trajectory`` for ``duration`` s on an
+    open, homed ``backend``; the figures leave out the first ``skip`` s (a lead-in).
+
+    Returns ``rmse_mm`` (3,), ``rmse_norm_mm``, ``max_error_mm``, ``final_error_mm``,
+    ``saturation`` (fraction of periods with ``|F|`` at the force limit or a duty at +-1),
+    ``unstable`` (bool) and ``reason``."""
+    safety = SafetyLayer(params, SafetyConfig(fixture=default_fixture(params)))
+    ctrl = HapticController(
+        params, backend.control_period, trajectory, kp=gains["kp"], ki=gains["ki"],
+        kd=gains["kd"], force_limit=force_limit, gravity_compensation=gravity_compensation,
+        safety=safety,
+    )
+    reason = ""
+    try:
+        log = run(backend, ctrl, duration, home=False)
+    except BackendError as exc:
+        log, reason = None, f"simulation failed: {exc}"
+    if log is None:
+        return _unstable(max_error, reason)
+    t = log["time"] - log["time"][0]
+    sel = t >= skip
+    x_ref, _ = trajectory(t[sel])
+    x = log["platform_xyz"][sel]
+    err = (x - x_ref) * 1e3
+    dist = np.linalg.norm(err, axis=-1)
+    force = np.linalg.norm(log["force"][sel], axis=-1)
+    saturated = (force >= 0.999 * force_limit) | np.any(np.abs(log["applied"][sel]) >= 0.999,
+                                                         axis=-1)
+    if not np.all(np.isfinite(dist)):
+        return _unstable(max_error, "non-finite platform position")
+    if safety.estopped:
+        reason = "emergency stop of the safety layer"
+    elif dist.max() > max_error * 1e3:
+        reason = f"left the reference by {dist.max():.1f} mm > {max_error * 1e3:.0f} mm"
+    out = {
+        "rmse_mm": np.sqrt(np.mean(err**2, axis=0)),
+        "rmse_norm_mm": float(np.sqrt(np.mean(dist**2))),
+        "max_error_mm": float(dist.max()),
+        "final_error_mm": float(dist[-1]),
+        "saturation": float(np.mean(saturated)),
+        "unstable": bool(reason),
+        "reason": reason,
+    }
+    if reason:  # an unstable run counts as if it sat at max_error
+        out = {**_unstable(max_error, reason), "saturation": out["saturation"]}
+    return out
+
+
+def _unstable(max_error: float, reason: str) -> dict:
+    e = max_error * 1e3
+    return {"rmse_mm": np.full(3, e / math.sqrt(3)), "rmse_norm_mm": e, "max_error_mm": e,
+            "final_error_mm": e, "saturation": 1.0, "unstable": True, "reason": reason}
+
+
+def summary_vector(figures: dict) -> np.ndarray:
+    """The observation ``(7,)`` float32 of a segment's figures (see the module docstring)."""
+    mm = np.concatenate([figures["rmse_mm"], [figures["max_error_mm"],
+                                              figures["final_error_mm"]]])
+    vec = np.concatenate([np.clip(mm, 0.0, _ERROR_CAP_MM),
+                          [figures["saturation"], float(figures["unstable"])]])
+    return vec.astype(np.float32)
+
+
+class GainTuningEnv(gym.Env):
+    """One step = one trajectory segment under the chosen gains; see the module docstring."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        preset: str = "original",
+        params_file: str | None = None,
+        *,
+        families: tuple[str, ...] = ("random", "point_to_point"),
+        segment_duration: float = 2.0,
+        segments: int = 4,
+        control_period: float = 1e-3,
+        force_limit: float | None = None,
+        gravity_compensation: bool = False,
+        saturation_weight: float = 5.0,
+        instability_penalty: float = 100.0,
+        max_error: float = 0.05,
+        backend_kwargs: dict | None = None,
+        params=None,
+    ) -> None:
+        families = tuple(families)
+        bad = [f for f in families if f not in FAMILIES]
+        if not families or bad:
+            raise ValueError(f"families must be a non-empty tuple of {', '.join(FAMILIES)}, "
+                             f"got {families!r}")
+        for name, value in (("segment_duration", segment_duration),
+                            ("control_period", control_period), ("max_error", max_error)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value!r}")
+        if not (isinstance(segments, int) and segments >= 1):
+            raise ValueError(f"segments must be a positive integer, got {segments!r}")
+        for name, value in (("saturation_weight", saturation_weight),
+                            ("instability_penalty", instability_penalty)):
+            if not value >= 0:
+                raise ValueError(f"{name} must be non-negative, got {value!r}")
+        self.params = resolve_robot(preset, params_file, params)
+        self.families = families
+        self.segment_duration = float(segment_duration)
+        self.segments = int(segments)
+        self.control_period = float(control_period)
+        self.force_limit = _default_force_limit() if force_limit is None else float(force_limit)
+        if not self.force_limit > 0:
+            raise ValueError(f"force_limit must be positive, got {force_limit!r}")
+        self.gravity_compensation = bool(gravity_compensation)
+        self.saturation_weight = float(saturation_weight)
+        self.instability_penalty = float(instability_penalty)
+        self.max_error = float(max_error)
+        n = len(gain_box.GAIN_NAMES)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
+        high = np.array([_ERROR_CAP_MM] * 5 + [1.0, 1.0], dtype=np.float32)
+        self.observation_space = spaces.Box(np.zeros(7, dtype=np.float32), high,
+                                            dtype=np.float32)
+        self.backend = make_sim(self.params, self.control_period, **(backend_kwargs or {}))
+        self._k: int | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._k = 0
+        return np.zeros(7, dtype=np.float32), {}
+
+    def step(self, action):
+        if self._k is None:
+            raise RuntimeError("call reset() before step()")
+        gains = gain_box.from_action(np.asarray(action, dtype=float).reshape(-1))
+        family = self.families[int(self.np_random.integers(len(self.families)))]
+        state = self.backend.home()
+        start = PlatformEstimator(self.params).update(state.theta1)
+        traj = make_reference(family, self.params, self.np_random, self.segment_duration,
+                              start=start)
+        fig = run_segment(
+            self.backend, self.params, traj, gains, duration=self.segment_duration,
+            force_limit=self.force_limit, gravity_compensation=self.gravity_compensation,
+            max_error=self.max_error,
+        )
+        reward = -(fig["rmse_norm_mm"] + self.saturation_weight * fig["saturation"]
+                   + self.instability_penalty * float(fig["unstable"]))
+        self._k += 1
+        info = {"gains": gains, "family": family, **fig}
+        return summary_vector(fig), float(reward), False, self._k >= self.segments, info
+
+    def close(self):
+        if getattr(self, "backend", None) is not None:
+            self.backend.close()

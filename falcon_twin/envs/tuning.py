@@ -1,0 +1,196 @@
+"""Tune the gains of the Fig 18 force controller through ``FalconTwin/GainTuning-v0`` and check
+them on a held-out trajectory.
+
+The optimiser is SciPy's bounded Nelder-Mead simplex (``scipy.optimize.minimize``,
+``method="Nelder-Mead"`` with ``bounds``), started at the hand-tuned defaults, because:
+
+* the cost is a simulation with quantised encoders, saturation and a safety layer: it has no
+  gradient and finite differences of it are noise, so a derivative-free method is needed;
+* there are three gains in a box, in log-scaled coordinates where a step is a ratio of the
+  gain: a small, bounded problem, which is what a simplex handles well;
+* each evaluation costs seconds of simulation, so a local search from a sensible start (the
+  hand-tuned gains) spends the budget better than population methods
+  (``differential_evolution`` needs tens of evaluations per generation) or surrogate
+  optimisers (optuna's TPE, which would add a dependency for no gain at this size).
+
+The cost is made deterministic by common random numbers: every evaluation resets the env with
+the same seed, so all gains are compared on the same segments. The best gains seen are kept
+(Nelder-Mead's last simplex may hold a worse point).
+
+The held-out trajectory is the thesis's Fig 19 ellipse (6.2) entered by the ellipse
+experiment's 2 s lead-in, a family the tuning never sees (it trains on random smooth paths and
+point-to-point moves between biopsy targets).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import optimize
+
+from falcon_twin import workspace
+from falcon_twin.control.trajectory import thesis_ellipse, with_lead_in
+from falcon_twin.envs import gains as gain_box
+from falcon_twin.envs.base import make_sim, resolve_robot
+from falcon_twin.envs.gain_tuning_v0 import run_segment
+from falcon_twin.params import FalconParams
+
+__all__ = ["TuneResult", "tune", "heldout_rmse", "tune_robot", "ENV_ID"]
+
+ENV_ID = "FalconTwin/GainTuning-v0"
+HELDOUT_LEAD_IN = 2.0  # s, the ellipse experiment's LEAD_IN
+
+
+@dataclass
+class TuneResult:
+    """What :func:`tune` found: gains (SI), costs (mm, minus the env's reward per segment)."""
+
+    robot: str
+    gains: dict
+    cost: float
+    default_gains: dict
+    default_cost: float
+    evaluations: int
+    history: list = field(default_factory=list)  # (gains, cost) per evaluation
+    status: str = ""
+
+
+def tune(
+    params: FalconParams,
+    *,
+    segments: int = 3,
+    segment_duration: float = 2.0,
+    seed: int = 0,
+    maxfev: int = 40,
+    progress: bool = True,
+    env_kwargs: dict | None = None,
+) -> TuneResult:
+    """Minimise the mean cost of ``segments`` segments of GainTuning-v0 over the gains with
+    bounded Nelder-Mead from the hand-tuned defaults, at most ``maxfev`` evaluations (each
+    runs ``segments`` segments of ``segment_duration`` s)."""
+    import gymnasium as gym
+
+    import falcon_twin.envs  # noqa: F401  (registers the ids)
+
+    if not (isinstance(maxfev, int) and maxfev >= 2):
+        raise ValueError(f"maxfev must be an integer >= 2, got {maxfev!r}")
+    env = gym.make(ENV_ID, params=params, segments=segments,
+                   segment_duration=segment_duration, **(env_kwargs or {}))
+    cache: dict[tuple, float] = {}
+    history: list = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=maxfev, desc=f"tune {params.name}", unit="eval")
+
+    def cost(a: np.ndarray) -> float:
+        a = np.clip(np.asarray(a, dtype=float), -1.0, 1.0)
+        key = tuple(np.round(a, 12))
+        if key in cache:
+            return cache[key]
+        env.reset(seed=seed)
+        total = 0.0
+        for _ in range(segments):
+            _, reward, _, _, _ = env.step(a.astype(np.float32))
+            total -= reward
+        c = total / segments
+        cache[key] = c
+        history.append((gain_box.from_action(a.astype(np.float32)), c))
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(best=f"{min(cache.values()):.2f} mm")
+        return c
+
+    try:
+        x0 = gain_box.to_action(gain_box.hand_tuned())
+        c0 = cost(x0)
+        simplex = np.vstack([x0] + [x0 + 0.3 * e for e in np.eye(len(x0))])
+        res = optimize.minimize(
+            cost, x0, method="Nelder-Mead", bounds=[(-1.0, 1.0)] * len(x0),
+            options={"maxfev": maxfev - 1, "initial_simplex": np.clip(simplex, -1, 1),
+                     "xatol": 1e-3, "fatol": 1e-2},
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+        env.close()
+    best_gains, best_cost = min(history, key=lambda h: h[1])
+    return TuneResult(params.name, best_gains, float(best_cost),
+                      gain_box.from_action(x0.astype(np.float32)), float(c0), len(history),
+                      history, str(res.message))
+
+
+def heldout_rmse(
+    params: FalconParams,
+    gains: dict,
+    *,
+    duration: float = 2 * math.pi / 0.5,
+    control_period: float = 1e-3,
+    force_limit: float | None = None,
+    backend_kwargs: dict | None = None,
+) -> dict:
+    """Figures of ``gains`` on the held-out trajectory: the Fig 19 ellipse (thesis 6.2) for
+    ``duration`` s (default one turn, 12.6 s) after a 2 s minimum-jerk lead-in from home,
+    which is left out of the figures (as in the ellipse experiment)."""
+    from falcon_twin.envs.gain_tuning_v0 import _default_force_limit
+
+    ellipse = thesis_ellipse(params, periods=duration * 0.5 / (2 * math.pi))
+    traj = with_lead_in(ellipse, workspace.home_position(params), HELDOUT_LEAD_IN)
+    backend = make_sim(params, control_period, **(backend_kwargs or {}))
+    try:
+        backend.home()
+        return run_segment(
+            backend, params, traj, gains, duration=HELDOUT_LEAD_IN + duration,
+            skip=HELDOUT_LEAD_IN,
+            force_limit=_default_force_limit() if force_limit is None else force_limit,
+        )
+    finally:
+        backend.close()
+
+
+def tune_robot(
+    robot: str | Path | FalconParams,
+    out: str | Path,
+    *,
+    heldout_duration: float = 2 * math.pi / 0.5,
+    **tune_kwargs,
+) -> dict:
+    """Tune one robot (a preset name, a parameter file or a FalconParams), write
+    ``<out>/gains_<robot>.toml`` (:func:`falcon_twin.envs.gains.save_gains`) and return the
+    figures: tuning costs and the held-out RMSE of the defaults and of the tuned gains."""
+    if isinstance(robot, FalconParams):
+        params = robot
+    elif str(robot).endswith(".toml") or Path(str(robot)).is_file():
+        params = resolve_robot(None, robot)
+    else:
+        params = resolve_robot(str(robot))
+    res = tune(params, **tune_kwargs)
+    before = heldout_rmse(params, res.default_gains, duration=heldout_duration)
+    after = heldout_rmse(params, res.gains, duration=heldout_duration)
+    cut = 100.0 * (1.0 - after["rmse_norm_mm"] / before["rmse_norm_mm"])
+    out = Path(out)
+    path = gain_box.save_gains(
+        out / f"gains_{params.name}.toml", res.gains, robot=params.name,
+        tuning={
+            "optimiser": "scipy.optimize.minimize Nelder-Mead (bounded)",
+            "evaluations": res.evaluations,
+            "training_cost_mm": round(res.cost, 4),
+            "default_training_cost_mm": round(res.default_cost, 4),
+            "heldout": "Fig 19 ellipse after a 2 s lead-in",
+            "heldout_duration_s": float(heldout_duration),
+            "heldout_rmse_mm": round(after["rmse_norm_mm"], 4),
+            "default_heldout_rmse_mm": round(before["rmse_norm_mm"], 4),
+            "heldout_rmse_cut_percent": round(cut, 2),
+        },
+    )
+    return {
+        "robot": params.name, "gains": res.gains, "default_gains": res.default_gains,
+        "units": dict(gain_box.UNITS), "training_cost_mm": res.cost,
+        "default_training_cost_mm": res.default_cost, "evaluations": res.evaluations,
+        "optimiser_status": res.status, "heldout_default": before, "heldout_tuned": after,
+        "heldout_rmse_cut_percent": cut, "gains_file": str(path),
+    }
