@@ -21,6 +21,7 @@
 #include <string.h>
 #include <termios.h>
 #include <time.h>
+#include <sys/inotify.h>
 #include <unistd.h>
 
 #include <avr_ioport.h>
@@ -64,6 +65,7 @@ static int pty_master = -1, pty_slave = -1;
 static int link_up = 1;
 static int reset_on_open = 0;  // emulate the Uno's auto-reset when a program opens the port
 static int client = 1;         // with reset_on_open: someone has the pty slave open
+static int open_watch = -1;    // inotify on the slave: every open() of the port
 static uint8_t inbuf[4096];
 static size_t in_len;
 static uint8_t outbuf[8192];
@@ -409,6 +411,11 @@ int main(int argc, char** argv) {
     close(pty_slave);
     pty_slave = -1;
     client = 0;
+    open_watch = inotify_init1(IN_NONBLOCK);
+    if (open_watch < 0 || inotify_add_watch(open_watch, slave_name, IN_OPEN) < 0) {
+      perror("falcon_sim: inotify on the pty");
+      return 1;
+    }
   }
   fcntl(pty_master, F_SETFL, fcntl(pty_master, F_GETFL) | O_NONBLOCK);
   if (link_path) {
@@ -441,16 +448,18 @@ int main(int argc, char** argv) {
     // the plant timer is gone after a reset the firmware caused (hardware watchdog)
     if (avr->cycle - last_plant_cycle > 4 * plant_cycles + chunk) after_reset();
     if (reset_on_open) {
-      struct pollfd hp = {pty_master, 0, 0};
-      poll(&hp, 1, 0);
-      int present = !(hp.revents & POLLHUP);
-      if (present && !client) {  // the port was opened: the Uno resets
+      char ev[256];
+      int opened = 0;
+      while (read(open_watch, ev, sizeof ev) > 0) opened = 1;
+      if (opened) {  // the port was opened: the Uno resets (DTR)
         avr_reset(avr);
         after_reset();
         in_len = 0;
         out_len = 0;
       }
-      client = present;
+      struct pollfd hp = {pty_master, 0, 0};
+      poll(&hp, 1, 0);
+      client = opened || !(hp.revents & POLLHUP);
     }
     if (client) {
       pump_pty();
