@@ -137,3 +137,17 @@ def test_bad_paths_and_targets(tmp_path):
         BiopsyPlan(())
     with pytest.raises(PlanError, match="lateral"):
         twelve_core([0, 0, 0.1], medial=0.02, lateral=0.01)
+
+
+def test_template_about_the_pose_cloud_is_usable():
+    from falcon_twin.data import default_cloud_xyz
+    from falcon_twin.guidance.experiment import _plan_for, template_center
+
+    p = FalconParams.preset("original")
+    c = template_center(p, "cloud", cloud_z=0.1)
+    assert np.allclose(c, default_cloud_xyz().mean(axis=0) + [0, 0, 0.1])  # eq 45 shift
+    plan, regions = _plan_for(p, None, 4, "cloud", 0.1)
+    assert len(plan) == 4 and np.all(workspace.usable(p, plan.positions))
+    assert all(r.signed_distance(t.position) > 0 for r in regions for t in plan)
+    with pytest.raises(ValueError, match="center"):
+        template_center(p, "moon")

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from falcon_twin.experiments.results import results_dir, write_json
+from falcon_twin.guidance.controller import force_capacity
 from falcon_twin.guidance.operator import OperatorConfig, SimulatedOperator
 from falcon_twin.guidance.plan import BiopsyPlan, load_plan, twelve_core, validate_plan
 from falcon_twin.guidance.run import (
@@ -44,8 +45,8 @@ from falcon_twin.guidance.run import (
 )
 from falcon_twin.params import FalconParams
 
-__all__ = ["REFERENCE", "ENCODERS", "run_experiment", "checks", "format_report", "main",
-           "add_arguments"]
+__all__ = ["REFERENCE", "ENCODERS", "CENTERS", "template_center", "run_one", "run_experiment",
+           "checks", "format_report", "main", "add_arguments"]
 
 #: the published phantom-study figures quoted in issue 9 (mean targeting error, mm)
 REFERENCE = {"freehand_mm": 9.0, "robot_guidance_mm": 1.0,
@@ -53,11 +54,34 @@ REFERENCE = {"freehand_mm": 9.0, "robot_guidance_mm": 1.0,
 ENCODERS = ("quadrature", "single", "auto")
 
 
-def _plan_for(params: FalconParams, plan_file: str | Path | None, n_targets: int | None
-              ) -> tuple[BiopsyPlan, list]:
+CENTERS = ("home", "cloud")
+
+
+def template_center(params: FalconParams, center: str = "home", cloud_z: float = 0.1
+                    ) -> np.ndarray:
+    """Where the 12-core template goes (m): ``"home"``, the robot's home position
+    (:func:`falcon_twin.workspace.home_position`), or ``"cloud"``, the centroid of the biopsy
+    pose cloud in the robot base frame (:func:`falcon_twin.data.default_cloud_xyz`, the
+    SYNTHETIC stand-in unless real data replace it) shifted by the optimisation parameter ``z``
+    (eq 45, Fig 9; ERRATA E10: 100 mm)."""
+    if center == "home":
+        from falcon_twin import workspace
+
+        return workspace.home_position(params)
+    if center == "cloud":
+        from falcon_twin.data import default_cloud_xyz
+
+        return default_cloud_xyz().mean(axis=0) + np.array([0.0, 0.0, cloud_z])  # eq 45
+    raise ValueError(f"center must be one of {', '.join(CENTERS)}, got {center!r}")
+
+
+def _plan_for(params: FalconParams, plan_file: str | Path | None, n_targets: int | None,
+              center: str = "home", cloud_z: float = 0.1) -> tuple[BiopsyPlan, list]:
     """The validated plan (its first ``n_targets``) and the forbidden regions of the whole
     plan."""
-    plan = load_plan(plan_file) if plan_file else twelve_core(params=params)
+    plan = (load_plan(plan_file) if plan_file
+            else twelve_core(template_center(params, center, cloud_z),
+                             name=f"12-core about the {center}"))
     plan = validate_plan(plan, params)
     regions = default_regions(plan)
     return (plan.subset(n_targets) if n_targets else plan), regions
@@ -100,6 +124,8 @@ def run_experiment(
     *,
     plan_file: str | Path | None = None,
     n_targets: int | None = None,
+    center: str = "home",
+    cloud_z: float = 0.1,
     seed: int = 0,
     operator: OperatorConfig | None = None,
     fixtures: FixtureConfig | None = None,
@@ -128,13 +154,18 @@ def run_experiment(
     runs: dict[str, dict[str, PlanRun]] = {}
     for robot in robots:
         params = FalconParams.resolve(robot)
-        plan, regions = _plan_for(params, plan_file, n_targets)
+        plan, regions = _plan_for(params, plan_file, n_targets, center, cloud_z)
         runs[params.name] = {}
         entry = {
             "plan": {"name": plan.name, "targets": plan.names,
                      "positions_mm": (plan.positions * 1e3).tolist(),
                      "axes": plan.axes.tolist()},
             "regions": [_region_json(r) for r in regions],
+            "force_capacity_N": {
+                "min_over_targets": min(force_capacity(params, t.position) for t in plan),
+                "note": "largest force the motors render in every direction (tau = J^T F, "
+                        "eq 21, after gravity compensation); no fixture resists more",
+            },
             "modes": {},
         }
         for mode in modes:
@@ -243,6 +274,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plan", default=None, metavar="FILE",
                         help="biopsy plan, TOML or CSV in mm (default: the 12-core template "
                              "about each robot's home position)")
+    parser.add_argument("--center", choices=CENTERS, default="home",
+                        help="where the 12-core template goes: the robot's home position, or "
+                             "the centroid of the (synthetic) biopsy pose cloud in the base "
+                             "frame shifted by --cloud-z (default home)")
+    parser.add_argument("--cloud-z", type=float, default=100.0, metavar="MM",
+                        help="the optimisation's z shift of the cloud, mm (eq 45; default 100)")
     parser.add_argument("--targets", type=int, default=None, metavar="N",
                         help="run only the first N targets of the plan")
     parser.add_argument("--seed", type=int, default=0, help="operator seed (default 0)")
@@ -288,7 +325,8 @@ def run_from_args(args: argparse.Namespace) -> int:
         raise ValueError(f"--targets must be at least 1, got {args.targets}")
     report = run_experiment(
         tuple(args.robot or ("original", "optimized")), tuple(args.mode or MODES),
-        plan_file=args.plan, n_targets=args.targets, seed=args.seed, operator=op,
+        plan_file=args.plan, n_targets=args.targets, center=args.center,
+        cloud_z=args.cloud_z * 1e-3, seed=args.seed, operator=op,
         fixtures=fx, encoder=args.encoder, out=args.out, run_logs=not args.no_run_logs,
         replay=args.replay, progress=sys.stderr,
     )
