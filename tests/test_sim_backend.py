@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from falcon_twin import kinematics, motor
-from falcon_twin.backends import Backend, Command, NotConnectedError, SimBackend
+from falcon_twin.backends import Backend, BackendError, Command, NotConnectedError, SimBackend
 from falcon_twin.encoder import QuadratureEncoder, SingleChannelEncoder, make_encoder
 from falcon_twin.model import home_position
 from falcon_twin.params import FalconParams
@@ -42,6 +42,17 @@ def test_bad_configuration_raises(original):
         SimBackend(original, encoder="optical")
     with pytest.raises(ValueError, match="control_period"):
         SimBackend(original, control_period=0.0)
+    with pytest.raises(ValueError, match="mass_model"):
+        SimBackend(original, mass_model="heavy")
+
+
+def test_divergence_raises_backend_error(original):
+    with SimBackend(original) as sim:
+        sim.step()
+        sim.data.qvel[:] = 1e12  # blow the physics up
+        with pytest.raises(BackendError, match="diverged"):
+            sim.step()
+        assert np.all(np.isfinite(sim.home().true_theta1))
 
 
 def test_write_clips_and_step_advances_one_period(original):

@@ -27,7 +27,7 @@ import numpy as np
 from falcon_twin import kinematics, motor
 from falcon_twin.backends.base import Backend, BackendError, Command, State
 from falcon_twin.encoder import Encoder, make_encoder
-from falcon_twin.model import ModelIndex, build, names
+from falcon_twin.model import MASS_MODELS, ModelIndex, build, names
 from falcon_twin.params import FalconParams
 
 __all__ = ["SimBackend"]
@@ -68,6 +68,8 @@ class SimBackend(Backend):
         super().__init__(params, control_period)
         if not timestep > 0:
             raise ValueError(f"timestep must be positive, got {timestep!r}")
+        if mass_model not in MASS_MODELS:
+            raise ValueError(f"mass_model must be one of {MASS_MODELS}, got {mass_model!r}")
         ratio = control_period / timestep
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(
@@ -128,6 +130,7 @@ class SimBackend(Backend):
         self._duty = np.zeros(3)
         self._integral = np.zeros(3)
         self._counts = np.zeros(3, dtype=np.int64)
+        self._bad_qacc = _bad_state_warnings(d)
 
     def _home(self) -> State:
         """Reset the physics to keyframe ``home`` at rest and zero the encoders."""
@@ -170,8 +173,13 @@ class SimBackend(Backend):
             mujoco.mj_step(m, d)
             motor_angle = n * (d.qpos[self.index.motor_qpos] - self.home_theta1)
             self._counts = self._encoder.update(motor_angle, sign, d.time)
-        if not np.all(np.isfinite(d.qpos)):
-            raise BackendError(f"the simulation diverged at t = {d.time:.4f} s (non-finite qpos)")
+        bad = _bad_state_warnings(d)
+        if bad > self._bad_qacc or not np.all(np.isfinite(d.qpos)):
+            self._bad_qacc = bad
+            raise BackendError(
+                f"the simulation diverged near t = {self._steps * self.control_period:.4f} s "
+                "(MuJoCo found a non-finite or huge state and reset it); home() to restart"
+            )
         self._steps += 1
         self._history[self._steps % len(self._history)] = self._counts  # ring buffer
         return self._read()
@@ -249,6 +257,13 @@ class SimBackend(Backend):
         self._counts = self._encoder.set(motor_angle, d.time)
         self._history[:] = self._counts
         return self._read()
+
+
+def _bad_state_warnings(data: mujoco.MjData) -> int:
+    """How often MuJoCo found a bad qpos/qvel/qacc (it then resets the state by itself)."""
+    w = mujoco.mjtWarning
+    return sum(int(data.warning[k].number) for k in (w.mjWARN_BADQPOS, w.mjWARN_BADQVEL,
+                                                      w.mjWARN_BADQACC))
 
 
 def _wrap(angle):
