@@ -151,3 +151,16 @@ def test_template_about_the_pose_cloud_is_usable():
     assert all(r.signed_distance(t.position) > 0 for r in regions for t in plan)
     with pytest.raises(ValueError, match="center"):
         template_center(p, "moon")
+
+
+def test_guidance_plan_cli(tmp_path, capsys):
+    from falcon_twin.cli import main
+
+    path = tmp_path / "plan.csv"
+    assert main(["guidance-plan", "--robot", "optimized", "--write", str(path)]) == 0
+    assert main(["guidance-plan", "--robot", "optimized", "--check", str(path)]) == 0
+    assert "all 12 targets usable" in capsys.readouterr().out
+    # the optimized robot's template is out of the original robot's reach
+    assert main(["guidance-plan", "--robot", "original", "--check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "cannot be used with robot 'original'" in err and "R-base-med" in err

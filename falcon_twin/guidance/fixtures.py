@@ -7,21 +7,21 @@ to joint torques with ``tau = J^T F`` (eq 21, ERRATA E5), adds gravity and frict
 compensation, and passes the PWM through the control package's safety layer. The laws never
 touch a backend: they see numbers, so the same fixture runs on the simulator and the hardware.
 
-=====================  =======================================================================
-law                    force
-=====================  =======================================================================
-:class:`Transparent`   none (the controller's gravity and friction compensation only)
-:class:`GuidanceField` ``k (e.d) d + k_perp (e - (e.d) d) + k_i int e - b v``, ``e = x* - x``,
-                       ``d`` the unit direction of the straight path from the start to the
-                       target ``x*``; the integral acts only within ``capture_radius``
-:class:`ForbiddenWalls` per region, ``(k (delta - s - T v_in) - b v_in) n`` with ``s`` the
-                       signed distance to the region, ``n`` its outward normal,
-                       ``v_in = min(v.n, 0)``, ``delta`` the wall thickness, ``T`` a lookahead
-:class:`Hold`          once reached (within ``capture_radius`` for ``capture_time``):
-                       ``k (x* - x) + k_i int (x* - x) - b v``; released when the holding force
-                       (the estimate of the operator's push, there being no force sensor)
-                       exceeds ``release_force`` for ``release_time``
-=====================  =======================================================================
+========================  ========================================================================
+law                       force
+========================  ========================================================================
+:class:`Transparent`      none (the controller's gravity and friction compensation only)
+:class:`GuidanceField`    ``k (e.d) d + k_perp (e - (e.d) d) + k_i int e - b v``, ``e = x* - x``,
+                          ``d`` the unit direction of the straight path from the start to the
+                          target ``x*``; the integral acts only within ``capture_radius``
+:class:`ForbiddenWalls`   per region, ``(k (delta - s - T v_in) - b v_in) n`` with ``s`` the
+                          signed distance to the region, ``n`` its outward normal,
+                          ``v_in = min(v.n, 0)``, ``delta`` the wall thickness, ``T`` a lookahead
+:class:`Hold`             once reached (within ``capture_radius`` for ``capture_time``):
+                          ``k (x* - x) + k_i int (x* - x) - b v``; released when the holding force
+                          (the estimate of the operator's push, there being no force sensor)
+                          exceeds ``release_force`` for ``release_time``
+========================  ========================================================================
 
 Forbidden regions: :class:`SphereRegion`, :class:`BoxRegion`, :class:`HalfSpaceRegion`, each
 with ``signed_distance(x)`` (m; negative inside the region) and ``normal(x)`` (unit, pointing

@@ -156,7 +156,8 @@ class PlanRun:
     """One plan under one mode: per-perforation results and the recorded series (SI).
 
     ``data`` holds one row per control period: ``time``, ``x_true`` (sim only, else NaN),
-    ``x_est``, ``target``, ``force`` (the fixture force), ``force_operator`` (sim only),
+    ``x_est``, ``target``, ``force`` (the fixture force the laws asked for),
+    ``force_rendered`` (after scaling into the torque headroom), ``force_operator`` (sim only),
     ``hold_engaged``, ``index``.
     """
 
@@ -183,10 +184,10 @@ class PlanRun:
         return np.linalg.norm(self.errors, axis=1)
 
     def fixture_work(self) -> tuple[float, float]:
-        """Work of the fixture force on the probe, J: ``(positive, negative)`` parts of
-        ``sum F_k . (x_{k+1} - x_k)`` (positive: the fixture drove the probe)."""
+        """Work of the rendered fixture force on the probe, J: ``(positive, negative)`` parts
+        of ``sum F_k . (x_{k+1} - x_k)`` (positive: the fixture drove the probe)."""
         x = self._x()
-        dw = np.einsum("ij,ij->i", self.data["force"][:-1], np.diff(x, axis=0))
+        dw = np.einsum("ij,ij->i", self.data["force_rendered"][:-1], np.diff(x, axis=0))
         dw = dw[np.isfinite(dw)]
         return float(dw[dw > 0].sum()), float(dw[dw < 0].sum())
 
@@ -224,7 +225,10 @@ class PlanRun:
             "time_per_target_s": self.reach_time.tolist(),
             "time_per_target_mean_s": float(self.reach_time.mean()) if len(err) else None,
             "peak_operator_force_N": peak_op,
-            "peak_fixture_force_N": float(np.linalg.norm(self.data["force"], axis=1).max()),
+            "peak_fixture_force_N": float(
+                np.linalg.norm(self.data["force_rendered"], axis=1).max()),
+            "peak_fixture_force_commanded_N": float(
+                np.linalg.norm(self.data["force"], axis=1).max()),
             "fixture_work_positive_J": pos,
             "fixture_work_negative_J": neg,
             "region_clearance_mm": None if math.isinf(clearance) else clearance * 1e3,
@@ -302,7 +306,8 @@ def run_plan(
                 event_xyz = tel["x_est"]
             for key, value in (("time", state.time - t0), ("x_true", x_true),
                                ("x_est", tel["x_est"]), ("target", tel["target"]),
-                               ("force", tel["force"]), ("force_operator", f_op),
+                               ("force", tel["force"]), ("force_rendered", tel["force_rendered"]),
+                               ("force_operator", f_op),
                                ("hold_engaged", tel["hold_engaged"]), ("index", tel["index"])):
                 rows.setdefault(key, []).append(np.asarray(value, dtype=float))
             if log is not None:
