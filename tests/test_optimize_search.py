@@ -114,6 +114,10 @@ def test_result_save_load_and_winner_file(tmp_path, cloud):
     assert back.best_index() == res.best_index()
     path = res.params().save(tmp_path / "w.toml")
     assert FalconParams.load(path) == res.params()
+    from falcon_twin.model import compile_model
+
+    model = compile_model(FalconParams.load(path))  # the MJCF generator accepts the winner
+    assert model.neq > 0
 
 
 def test_wellposed_selection_respects_coverage_and_margin(cloud):

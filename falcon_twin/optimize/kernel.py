@@ -489,12 +489,13 @@ def _check_cloud(cloud_xyz) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if not np.all(np.isfinite(xyz)):
         row = int(np.flatnonzero(~np.all(np.isfinite(xyz), axis=1))[0])
         raise ValueError(f"cloud_xyz row {row} is not finite: {xyz[row].tolist()}")
-    return (np.ascontiguousarray(xyz[:, 0]), np.ascontiguousarray(xyz[:, 1]),
-            np.ascontiguousarray(xyz[:, 2]))
+    # Fresh writable C arrays: numba compiles (and caches) one specialisation only.
+    return (np.array(xyz[:, 0], order="C"), np.array(xyz[:, 1], order="C"),
+            np.array(xyz[:, 2], order="C"))
 
 
 def _check_designs(designs) -> np.ndarray:
-    designs = np.ascontiguousarray(np.asarray(designs, dtype=float))
+    designs = np.array(designs, dtype=float, order="C")
     if designs.ndim != 2 or designs.shape[1] != 5:
         raise ValueError(f"designs must have shape (n, 5) [a, b, d, r, pv0], got {designs.shape}")
     if not np.all(np.isfinite(designs)):
@@ -547,7 +548,7 @@ def evaluate_designs(
     zs = np.asarray(zs, dtype=float)
     if zs.ndim == 1:
         zs = np.broadcast_to(zs, (n, zs.size))
-    zs = np.ascontiguousarray(zs)
+    zs = np.array(zs, order="C")
     if zs.shape[0] != n or zs.shape[1] == 0 or not np.all(np.isfinite(zs)):
         raise ValueError(f"zs must be (n_z,) or ({n}, n_z) finite shifts, got {zs.shape}")
     if not det_margin >= 0:
@@ -561,7 +562,7 @@ def evaluate_designs(
     out = GridOutput(np.zeros((n, nz), np.int64), np.zeros((n, nz)),
                      np.zeros((n, nz), np.int64), np.zeros((n, nz)), np.zeros((n, nz)),
                      np.full((n, nz), np.inf))
-    modes = np.ascontiguousarray(modes)
+    modes = np.array(modes, dtype=float, order="C")
     # Group designs that differ only in a (their leg data is shared); results go back in the
     # caller's order. The grouping does not change any design's arithmetic.
     order = np.lexsort((designs[:, 0], designs[:, 4], designs[:, 3], designs[:, 2],

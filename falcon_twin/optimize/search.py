@@ -12,7 +12,8 @@ cluster), and keeps the whole result arrays, so both selection rules can be appl
   scale-free dexterity in (0, 1]).
 
 When a grid varies ``a, b, d, r, pv0``, every other field of the parameters (``c``, ``s``,
-``phi``, the joint ranges) keeps the value of the base parameter set.
+``phi``, the joint ranges, and also the masses and drive constants of a saved winner) keeps
+the value of the base parameter set.
 """
 
 from __future__ import annotations
