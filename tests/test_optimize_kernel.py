@@ -180,3 +180,13 @@ def test_bad_inputs_give_clear_errors(cloud):
         evaluate_designs(p, cloud, [[-0.1, 0.1, 0.01, 0.05, 0.02]], [0.1])
     with pytest.raises(ValueError, match="zs must be"):
         evaluate_designs(p, cloud, [[0.1, 0.1, 0.01, 0.05, 0.02]], [np.inf])
+
+
+def test_working_mode_of_the_presets_is_negative_and_matches_the_workspace_module():
+    from falcon_twin import kinematics, workspace
+
+    for name in ("original", "novint", "optimized"):
+        p = FalconParams.preset(name)
+        sign = mode_signs(p, [[p.a, p.b, p.d, p.r, p.pv0]])[0]
+        home = workspace.home_position(p)
+        assert sign == -1.0 == np.sign(kinematics.det_Ar(p, home)), name

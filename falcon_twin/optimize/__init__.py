@@ -19,6 +19,7 @@ from falcon_twin.optimize.grid import (
     load_grid,
     resolve_grid,
 )
+from falcon_twin.optimize.report import design_row, thesis_optimum
 from falcon_twin.optimize.search import (
     DEFAULT_COVERAGE,
     DEFAULT_DET_MARGIN,
@@ -28,6 +29,12 @@ from falcon_twin.optimize.search import (
     grid_search,
     refine_grid,
 )
+from falcon_twin.optimize.wellposed import (
+    PolishResult,
+    WellPosedResult,
+    polish,
+    wellposed_optimize,
+)
 
 __all__ = [
     "cost", "cost_details", "CostDetails",
@@ -35,4 +42,6 @@ __all__ = [
     "resolve_grid",
     "SearchResult", "grid_search", "refine_grid", "algorithm1", "MODES", "DEFAULT_COVERAGE",
     "DEFAULT_DET_MARGIN",
+    "wellposed_optimize", "polish", "PolishResult", "WellPosedResult",
+    "design_row", "thesis_optimum",
 ]
