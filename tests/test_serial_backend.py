@@ -415,3 +415,13 @@ def test_opening_the_port_resets_the_board_like_an_uno():
         with SerialBackend(board.port, PARAMS) as robot:  # reopening resets it again
             assert board.state()["resets"] == 2
             assert robot.read().extra["status_bits"] & 0x07 == 0  # homing is lost
+
+
+def test_a_refused_setpoint_raises_with_the_reason(board):
+    with SerialBackend(board.port, PARAMS) as robot:
+        robot.write(Command.velocity([0.1, 0.1, 0.1]))
+        robot.step()
+        robot._request(P.SetMode(P.MODE_PWM))  # behind the backend's back
+        with pytest.raises(BoardRefusedError, match="refused the SetVelocity command: bad mode"):
+            for _ in range(10):
+                robot.step()

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
@@ -58,8 +59,9 @@ class SerialBackend(Backend):
         is given.
     params : robot parameters (counts per radian, limits); default ``FalconParams()``.
     baudrate : must match the firmware build (1,000,000 by default, or 115200).
-    transport : an open pyserial-like object (``read``, ``write``, ``in_waiting``); when
-        given it is used instead of opening ``port`` and is not closed by :meth:`close`.
+    transport : an open pyserial-like object (``read``, ``write``, ``in_waiting`` and a
+        settable ``timeout``); when given it is used instead of opening ``port`` and is not
+        closed by :meth:`close`.
     mode : ``"velocity"`` (on-board PID tracks joint-velocity setpoints) or ``"pwm"``; the
         mode of the first command written wins if it differs.
     control_period : seconds between steps; the board's telemetry period (whole ms).
@@ -144,6 +146,7 @@ class SerialBackend(Backend):
         self._board_mode = P.MODE_IDLE
         self._command: Command | None = None
         self._wire_msg: P._Message | None = None
+        self._stream_seqs: deque[int] = deque(maxlen=16)  # recent setpoint frames
         self.rx_gaps = 0  # board frames lost (sequence gaps)
         self._rx_seq: int | None = None
 
@@ -365,15 +368,30 @@ class SerialBackend(Backend):
             self._board_mode = mode
         self._command = applied
         self._wire_msg = msg
-        self._send(msg)
+        self._stream_seqs.append(self._send(msg))
         return applied
 
     def _step(self) -> State:
         if self._wire_msg is not None:
-            self._send(self._wire_msg)  # keeps the board's watchdog fed
+            self._stream_seqs.append(self._send(self._wire_msg))  # feeds the board's watchdog
         count = self._telemetry_count
         self._wait_for("telemetry", lambda: self._telemetry_count > count, self.link_timeout)
-        return self._state()
+        state = self._state()  # a reset or a watchdog trip explains a refusal: reported first
+        self._check_refusals()
+        return state
+
+    def _check_refusals(self) -> None:
+        # setpoints are acknowledged only when refused
+        for seq in self._stream_seqs:
+            ack = self._acks.pop(seq, None)
+            if ack is not None and ack.result != P.ACK_OK:
+                self._stream_seqs.clear()
+                t = self._telemetry
+                raise BoardRefusedError(
+                    f"the board refused the {type(self._wire_msg).__name__} command: "
+                    f"{P.ACK_NAMES.get(ack.result, ack.result)} (board mode "
+                    f"{P.MODE_NAMES.get(t.mode, t.mode) if t else '?'}, faults: "
+                    f"{_fault_names(t.faults if t else 0)})")
 
     # -- state ---------------------------------------------------------------------------
     def _state(self) -> State:
