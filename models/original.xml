@@ -2,7 +2,7 @@
   <compiler angle="radian" inertiafromgeom="false"/>
 
   <option timestep="0.001" integrator="implicitfast">
-    <flag contact="disable"/>
+    <flag contact="disable" island="disable"/>
   </option>
 
   <size nkey="1"/>

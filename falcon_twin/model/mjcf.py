@@ -216,6 +216,7 @@ def build(
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON  # NOTES: PGS hits its iteration cap
     opt.gravity = gravity  # thesis 3.4 assumption 1: gravity along -Z by default
     opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT  # links never collide here
+    opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_ISLAND  # one island anyway: ~10% faster
     world = spec.worldbody
     world.add_light(pos=[0.0, 0.0, 1.0], dir=[0.0, 0.0, -1.0], diffuse=[0.7, 0.7, 0.7])
     world.add_geom(
