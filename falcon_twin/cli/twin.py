@@ -42,6 +42,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-delay", type=float, default=200.0, help="ms searched (default 200)")
     p.set_defaults(func=_compare)
 
+    p = sub.add_parser(
+        "hil", help="co-simulation: the real firmware (simavr) driving the MuJoCo plant",
+        description="Runs the firmware ELF on an emulated ATmega328P in lockstep with the "
+                    "MuJoCo model (1 ms slices: PWM and direction pins into the motors, joint "
+                    "angles out as encoder edges and homing-sensor levels) behind a "
+                    "pseudo-terminal, paced to real time. Prints 'PTY /dev/pts/N'; connect "
+                    "with --backend serial --port /dev/pts/N, or use --backend hil in "
+                    "Python (falcon_twin.backends.hil.HilBackend).")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--preset", default="original", help="robot preset of the plant")
+    group.add_argument("--params", default=None, metavar="FILE", help="plant parameter file")
+    p.add_argument("--link-delay", type=float, default=0.0, help="ms from host to MCU")
+    p.add_argument("--baud", type=int, default=1_000_000, choices=(115200, 1_000_000))
+    p.add_argument("--speed", type=float, default=1.0, help="1 = real time, 0 = free-running")
+    p.add_argument("--duration", type=float, default=None, help="emulated s (default: forever)")
+    p.set_defaults(func=_hil)
+
 
 def _replay(args) -> int:
     from falcon_twin.logs import RunLog
@@ -76,4 +93,21 @@ def _compare(args) -> int:
     print(f"delay {result.delay * 1e3:.2f} ms; joint RMSE [{rmse}] deg; platform RMSE "
           f"{result.rmse_xyz * 1e3:.3f} mm, max {result.max_xyz * 1e3:.3f} mm")
     print(f"report: {report}")
+    return 0
+
+
+def _hil(args) -> int:
+    from falcon_twin.backends.hil import CoSimulation, serve_pty
+    from falcon_twin.params import FalconParams
+
+    params = FalconParams.resolve(args.params or args.preset)
+    cosim = CoSimulation(params, baudrate=args.baud, link_delay=args.link_delay / 1000.0)
+
+    def ready(path: str) -> None:
+        print(f"PTY {path}", flush=True)
+
+    try:
+        serve_pty(cosim, speed=args.speed, duration=args.duration, on_ready=ready)
+    except KeyboardInterrupt:
+        pass
     return 0
