@@ -11,11 +11,15 @@ without a trigonometric call: angles are carried as (cos, sin) pairs.
 * ``th1 = atan2(p_w, X) - arccos(g)`` (ERRATA E3), ``X = p_u + c``, ``rho^2 = X^2 + p_w^2``:
   with ``h = rho g = (rho^2 + a^2 - K^2) / (2a)``, ``|g| <= 1`` exactly when
   ``rho^2 - h^2 >= 0`` (and ``rho > 0``), and
-  ``cos th1 = (X h + p_w sqrt(rho^2 - h^2)) / rho^2``, ``sin th1 = (p_w h - X sqrt(.)) / rho^2``
-  (one square root and one division per leg).
+  ``rho^2 cos th1 = X h + p_w sqrt(rho^2 - h^2)``, ``rho^2 sin th1 = p_w h - X sqrt(.)``
+  (one square root per leg, no division).
 * ``th2 = atan2(W, U)`` (eq 13, ERRATA E2), ``U = X - a cos th1``, ``W = p_w - a sin th1``:
   ``hypot(U, W) = K = 2d + b sin th3`` (the triangle of E3), so ``cos th2 = U/K``.
-* ``w = sqrt(det(J J^T)) = |det J| = |B_1 B_2 B_3| / |det A_r|`` (eq 44, ``J = A_r^-1 B``).
+* Row ``i`` of ``A_r`` and ``B_i`` are formed multiplied by ``lam_i = K rho^4 > 0``, which
+  removes every division from the leg: ``J = A_r^-1 B``, ``w`` and the sign of ``det A_r`` do not
+  change, and ``|det A_r| = |det(scaled)| / (lam_1 lam_2 lam_3)``.
+* ``w = sqrt(det(J J^T)) = |det J| = |B_1 B_2 B_3| / |det A_r|`` (eq 44, ``J = A_r^-1 B``): one
+  division per point and shift.
 * A joint range ``[lo, hi]`` inside ``[-pi, pi]`` of an angle ``t`` wrapped like the reference
   (``th1`` to (-pi, pi], ``th2 - th1`` to [-pi, pi)) holds exactly when
   ``cos(t - mid) >= cos(half)`` (``mid``, ``half``: the range's centre and half width), one
@@ -147,42 +151,48 @@ def _lam_max(m00, m01, m02, m11, m12, m22):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _leg(Xl, pw, base, iK, c3, s3, cp, sp, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2):
-    # One leg's IGM (ERRATA E3 closed form, trig-free), limits, row of A_r and B_i.
+def _leg(Xl, pw, base, K, c3, s3, cp, sp, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2):
+    # One leg's IGM (ERRATA E3 closed form, trig-free, division-free), its joint limits, and
+    # its row of A_r and B_i both multiplied by lam = K rho^4 > 0.
     # With rho^2 = X^2 + p_w^2 and h = rho g = (rho^2 + a^2 - K^2) / (2a) (g the arccos
     # argument of ERRATA E3): |g| <= 1  <=>  rho^2 - h^2 >= 0 (and rho > 0), and
-    # cos th1 = (X h + p_w sqrt(rho^2 - h^2)) / rho^2, sin th1 = (p_w h - X sqrt(.)) / rho^2.
+    # Cc = rho^2 cos th1 = X h + p_w sqrt(rho^2 - h^2), Ss = rho^2 sin th1 = p_w h - X sqrt(.);
+    # U = rho^2 (X - a cos th1) = rho^2 K cos th2, W = rho^2 K sin th2 (eq 13, ERRATA E2);
+    # P = K rho^4 cos(th2 - th1), Q = K rho^4 sin(th2 - th1).
+    # Scaling row i of A_r and B_i by the same lam_i > 0 leaves J = A_r^-1 B, w (eq 44) and
+    # the sign of det A_r unchanged; det A_r itself is det(scaled) / (lam_1 lam_2 lam_3).
     rho2 = Xl * Xl + pw * pw
     h = (rho2 + base) * inv2a
     disc = rho2 - h * h
     ok = (disc >= 0.0) & (rho2 > 0.0)
     sq = math.sqrt(disc if disc > 0.0 else 0.0)
-    ir2 = 1.0 / rho2
-    c1 = (Xl * h + pw * sq) * ir2
-    s1 = (pw * h - Xl * sq) * ir2
-    ok = ok & (c1 * cm1 + s1 * sm1 >= ch1)  # theta1_range as an arc test
-    c2 = (Xl - a * c1) * iK  # eq 13 with ERRATA E2: cos th2 = U / K
-    s2 = (pw - a * s1) * iK
-    cr = c2 * c1 + s2 * s1  # cos(th2 - th1)
-    sr = s2 * c1 - c2 * s1  # sin(th2 - th1)
-    ok = ok & (cr * cm2 + sr * sm2 >= ch2)  # theta2_rel_range as an arc test
-    A0 = c2 * s3 * cp - c3 * sp  # eq 24
-    A1 = c2 * s3 * sp + c3 * cp  # eq 25
-    A2 = s2 * s3  # eq 26
-    B = a * sr * s3  # eq 27
-    return ok, A0, A1, A2, B
+    Cc = Xl * h + pw * sq
+    Ss = pw * h - Xl * sq
+    ok = ok & (Cc * cm1 + Ss * sm1 >= ch1 * rho2)  # theta1_range as an arc test
+    U = Xl * rho2 - a * Cc
+    W = pw * rho2 - a * Ss
+    P = U * Cc + W * Ss
+    Q = W * Cc - U * Ss
+    lam = K * rho2 * rho2
+    ok = ok & (P * cm2 + Q * sm2 >= ch2 * lam)  # theta2_rel_range as an arc test
+    Ur = U * rho2  # lam cos th2
+    A0 = Ur * s3 * cp - lam * c3 * sp  # eq 24, times lam
+    A1 = Ur * s3 * sp + lam * c3 * cp  # eq 25, times lam
+    A2 = W * rho2 * s3  # eq 26, times lam
+    B = a * Q * s3  # eq 27, times lam
+    return ok, A0, A1, A2, B, lam
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _prep(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp, sp):
-    # z-independent part of one leg at one point: eq 8 (u, v), eq 9 (th3), X = p_u + c, 1/K
+    # z-independent part of one leg at one point: eq 8 (u, v), eq 9 (th3), X = p_u + c, K
     # and K^2 (K = 2d + b sin th3).
     c3 = (-sp * x + cp * y + pv0 - s) * invb  # eq 9
     ok = (c3 >= c3min) & (c3 <= c3max)  # theta3_range (inside [0, pi], so |c3| <= 1)
     one = 1.0 - c3 * c3
     s3 = math.sqrt(one if one > 0.0 else 0.0)
     K = d2 + b * s3
-    return ok, cp * x + sp * y - r + c, c3, s3, 1.0 / K, K * K
+    return ok, cp * x + sp * y - r + c, c3, s3, K, K * K
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -250,7 +260,7 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
         X0, X1, X2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
         C0, C1, C2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
         S0, S1, S2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
-        iK0, iK1, iK2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+        Kl0, Kl1, Kl2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
         Q0, Q1, Q2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
         Zc = np.empty(BLOCK)
         bw = np.empty(BLOCK)
@@ -282,11 +292,11 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                 x = X[jj]
                 y = Y[jj]
                 Zc[i] = Z[jj]
-                _, X0[i], C0[i], S0[i], iK0[i], Q0[i] = _prep(
+                _, X0[i], C0[i], S0[i], Kl0[i], Q0[i] = _prep(
                     x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp0, sp0)
-                _, X1[i], C1[i], S1[i], iK1[i], Q1[i] = _prep(
+                _, X1[i], C1[i], S1[i], Kl1[i], Q1[i] = _prep(
                     x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp1, sp1)
-                _, X2[i], C2[i], S2[i], iK2[i], Q2[i] = _prep(
+                _, X2[i], C2[i], S2[i], Kl2[i], Q2[i] = _prep(
                     x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp2, sp2)
             for kk in range(nk):
                 k = k0 + kk
@@ -301,14 +311,14 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                     if wellposed:
                         for j in range(m):
                             pw = Zc[j] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
-                            ok0, A00, A01, A02, B0 = _leg(
-                                X0[j], pw, a2 - Q0[j], iK0[j], C0[j], S0[j], cp0,
+                            ok0, A00, A01, A02, B0, L0 = _leg(
+                                X0[j], pw, a2 - Q0[j], Kl0[j], C0[j], S0[j], cp0,
                                 sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-                            ok1, A10, A11, A12, B1 = _leg(
-                                X1[j], pw, a2 - Q1[j], iK1[j], C1[j], S1[j], cp1,
+                            ok1, A10, A11, A12, B1, L1 = _leg(
+                                X1[j], pw, a2 - Q1[j], Kl1[j], C1[j], S1[j], cp1,
                                 sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-                            ok2, A20, A21, A22, B2 = _leg(
-                                X2[j], pw, a2 - Q2[j], iK2[j], C2[j], S2[j], cp2,
+                            ok2, A20, A21, A22, B2, L2 = _leg(
+                                X2[j], pw, a2 - Q2[j], Kl2[j], C2[j], S2[j], cp2,
                                 sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
                             det = (A00 * (A11 * A22 - A12 * A21)
                                    + A01 * (A12 * A20 - A10 * A22)
@@ -317,25 +327,26 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                             w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
                             bw[j] = w if ok else 0.0
                             cb += ok
-                            adet = abs(det)
-                            gd = ok & (det * mode > 0.0) & (adet >= det_margin)
+                            adet = abs(det)  # |det A_r| times lam_0 lam_1 lam_2
+                            sc = L0 * L1 * L2
+                            gd = ok & (det * mode > 0.0) & (adet >= det_margin * sc)
                             gb += gd
                             bwg[j] = w if gd else 0.0
-                            bdet[j] = adet if ok else np.inf
+                            bdet[j] = adet / sc if ok else np.inf
                         gcnt[kk, iz] += gb
                         swg[kk, iz] += _sum4(bwg[:m])
                         mdet[kk, iz] = min(mdet[kk, iz], _min4(bdet[:m]))
                     else:
                         for j in range(m):
                             pw = Zc[j] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
-                            ok0, A00, A01, A02, B0 = _leg(
-                                X0[j], pw, a2 - Q0[j], iK0[j], C0[j], S0[j], cp0,
+                            ok0, A00, A01, A02, B0, L0 = _leg(
+                                X0[j], pw, a2 - Q0[j], Kl0[j], C0[j], S0[j], cp0,
                                 sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-                            ok1, A10, A11, A12, B1 = _leg(
-                                X1[j], pw, a2 - Q1[j], iK1[j], C1[j], S1[j], cp1,
+                            ok1, A10, A11, A12, B1, L1 = _leg(
+                                X1[j], pw, a2 - Q1[j], Kl1[j], C1[j], S1[j], cp1,
                                 sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-                            ok2, A20, A21, A22, B2 = _leg(
-                                X2[j], pw, a2 - Q2[j], iK2[j], C2[j], S2[j], cp2,
+                            ok2, A20, A21, A22, B2, L2 = _leg(
+                                X2[j], pw, a2 - Q2[j], Kl2[j], C2[j], S2[j], cp2,
                                 sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
                             det = (A00 * (A11 * A22 - A12 * A21)
                                    + A01 * (A12 * A20 - A10 * A22)
@@ -381,20 +392,20 @@ def _cond_kernel(X, Y, Z, designs, zs, consts, modes, det_margin, sel_k, sel_z, 
         for j in range(npts):
             x = X[j]
             y = Y[j]
-            o0, X0, c30, s30, iK0, q0 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
+            o0, X0, c30, s30, Kl0, q0 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
                                               c3max, cp0, sp0)
-            o1, X1, c31, s31, iK1, q1 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
+            o1, X1, c31, s31, Kl1, q1 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
                                               c3max, cp1, sp1)
-            o2, X2, c32, s32, iK2, q2 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
+            o2, X2, c32, s32, Kl2, q2 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
                                               c3max, cp2, sp2)
             if not (o0 & o1 & o2):
                 continue
             pw = Z[j] + zk
-            ok0, A00, A01, A02, B0 = _leg(X0, pw, a2 - q0, iK0, c30, s30, cp0, sp0, a, inv2a,
+            ok0, A00, A01, A02, B0, L0 = _leg(X0, pw, a2 - q0, Kl0, c30, s30, cp0, sp0, a, inv2a,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
-            ok1, A10, A11, A12, B1 = _leg(X1, pw, a2 - q1, iK1, c31, s31, cp1, sp1, a, inv2a,
+            ok1, A10, A11, A12, B1, L1 = _leg(X1, pw, a2 - q1, Kl1, c31, s31, cp1, sp1, a, inv2a,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
-            ok2, A20, A21, A22, B2 = _leg(X2, pw, a2 - q2, iK2, c32, s32, cp2, sp2, a, inv2a,
+            ok2, A20, A21, A22, B2, L2 = _leg(X2, pw, a2 - q2, Kl2, c32, s32, cp2, sp2, a, inv2a,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
             if not (ok0 & ok1 & ok2):
                 continue
@@ -402,7 +413,7 @@ def _cond_kernel(X, Y, Z, designs, zs, consts, modes, det_margin, sel_k, sel_z, 
             C01 = A12 * A20 - A10 * A22
             C02 = A10 * A21 - A11 * A20
             det = A00 * C00 + A01 * C01 + A02 * C02
-            if det * mode <= 0.0 or abs(det) < det_margin:
+            if det * mode <= 0.0 or abs(det) < det_margin * (L0 * L1 * L2):
                 continue
             C10 = A02 * A21 - A01 * A22
             C11 = A00 * A22 - A02 * A20
@@ -455,29 +466,30 @@ def _mode_kernel(designs, consts, nsamp, out):
         zmax = 2.0 * (a + b + d2)
         best = -1.0
         sign = 0.0
-        o0, X0, c30, s30, iK0, q0 = _prep(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
+        o0, X0, c30, s30, Kl0, q0 = _prep(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
                                           c3max, cp0, sp0)
-        o1, X1, c31, s31, iK1, q1 = _prep(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
+        o1, X1, c31, s31, Kl1, q1 = _prep(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
                                           c3max, cp1, sp1)
-        o2, X2, c32, s32, iK2, q2 = _prep(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
+        o2, X2, c32, s32, Kl2, q2 = _prep(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
                                           c3max, cp2, sp2)
         if not (o0 & o1 & o2):
             out[k] = 0.0
             continue
         for iz in range(nsamp):
             pw = 1e-4 + (zmax - 1e-4) * iz / (nsamp - 1)
-            ok0, A00, A01, A02, B0 = _leg(X0, pw, a2 - q0, iK0, c30, s30, cp0, sp0, a, inv2a,
+            ok0, A00, A01, A02, B0, L0 = _leg(X0, pw, a2 - q0, Kl0, c30, s30, cp0, sp0, a, inv2a,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
-            ok1, A10, A11, A12, B1 = _leg(X1, pw, a2 - q1, iK1, c31, s31, cp1, sp1, a, inv2a,
+            ok1, A10, A11, A12, B1, L1 = _leg(X1, pw, a2 - q1, Kl1, c31, s31, cp1, sp1, a, inv2a,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
-            ok2, A20, A21, A22, B2 = _leg(X2, pw, a2 - q2, iK2, c32, s32, cp2, sp2, a, inv2a,
+            ok2, A20, A21, A22, B2, L2 = _leg(X2, pw, a2 - q2, Kl2, c32, s32, cp2, sp2, a, inv2a,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
             if not (ok0 & ok1 & ok2):
                 continue
             det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
                    + A02 * (A10 * A21 - A11 * A20))
-            if abs(det) > best:
-                best = abs(det)
+            adet = abs(det) / (L0 * L1 * L2)  # rows were scaled by lam_i (see _leg)
+            if adet > best:
+                best = adet
                 sign = 1.0 if det > 0 else (-1.0 if det < 0 else 0.0)
         out[k] = sign
 
