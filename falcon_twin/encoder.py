@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["Encoder", "QuadratureEncoder", "SingleChannelEncoder", "make_encoder"]
+__all__ = [
+    "Encoder", "QuadratureEncoder", "SingleChannelEncoder", "DirectionLatch", "make_encoder",
+]
 
 
 class Encoder:
@@ -107,6 +109,51 @@ class SingleChannelEncoder(Encoder):
         self._last_edge[edges > 0] = time
         self._angle = new.copy()
         return self.counts.copy()
+
+
+class DirectionLatch:
+    """The firmware's direction latch (``enc::DirectionLatch`` of ``firmware/core/encoder.h``),
+    vectorised over the motors: a command that reverses a moving (or just driven) motor is held
+    at zero output until no count has changed for ``rest_time`` and the output has been zero
+    for ``rest_time``; only then does the counting direction follow the command. So a
+    single-channel encoder never counts a coasting motor the wrong way (NOTES)."""
+
+    def __init__(self, n: int = 3, rest_time: float = 0.030) -> None:
+        if not rest_time >= 0:
+            raise ValueError(f"rest_time must be non-negative, got {rest_time!r}")
+        self.n = n
+        self.rest_time = float(rest_time)
+        self.dir = np.ones(n, dtype=np.int64)
+        self.holding = np.zeros(n, dtype=bool)
+        self.reset(np.zeros(n, dtype=np.int64), 0.0)
+
+    def reset(self, counts, now: float) -> None:
+        """Counts at rest now (homing): keeps the direction, clears the timers."""
+        self._last_counts = np.array(counts, dtype=np.int64)
+        self._last_move = np.full(self.n, float(now))
+        self._zero_since = np.full(self.n, float(now))
+        self._out_zero = np.ones(self.n, dtype=bool)
+        self.holding[:] = False
+
+    def apply(self, wanted, counts, now: float) -> np.ndarray:
+        """The output (n,) to apply this tick: ``wanted``, or 0 where a reversal waits."""
+        wanted = np.asarray(wanted, dtype=float)
+        counts = np.asarray(counts, dtype=np.int64)
+        moved = counts != self._last_counts
+        self._last_counts = counts.copy()
+        self._last_move[moved] = now
+        want_dir = np.sign(wanted).astype(np.int64)
+        reverse = (want_dir != 0) & (want_dir != self.dir)
+        rest = (self._out_zero & (now - self._last_move >= self.rest_time)
+                & (now - self._zero_since >= self.rest_time))
+        adopt = reverse & rest
+        self.dir[adopt] = want_dir[adopt]
+        self.holding = reverse & ~rest
+        out = np.where(self.holding, 0.0, wanted)
+        became_zero = (out == 0) & ~self._out_zero
+        self._zero_since[became_zero] = now
+        self._out_zero = out == 0
+        return out
 
 
 def make_encoder(kind: str, counts_per_turn: int, n: int = 3, **kwargs) -> Encoder:

@@ -7,7 +7,12 @@ import pytest
 
 from falcon_twin import kinematics, motor
 from falcon_twin.backends import Backend, BackendError, Command, NotConnectedError, SimBackend
-from falcon_twin.encoder import QuadratureEncoder, SingleChannelEncoder, make_encoder
+from falcon_twin.encoder import (
+    DirectionLatch,
+    QuadratureEncoder,
+    SingleChannelEncoder,
+    make_encoder,
+)
 from falcon_twin.model import home_position
 from falcon_twin.params import FalconParams
 
@@ -56,7 +61,8 @@ def test_divergence_raises_backend_error(original):
 
 
 def test_write_clips_and_step_advances_one_period(original):
-    with SimBackend(original, timestep=0.001, control_period=0.004) as sim:
+    # quadrature: no direction latch, so the negative duty is applied at once
+    with SimBackend(original, timestep=0.001, control_period=0.004, encoder="quadrature") as sim:
         applied = sim.write(Command.pwm([2.0, -3.0, 0.25]))
         np.testing.assert_allclose(applied.value, [1.0, -1.0, 0.25])
         state = sim.step()
@@ -191,3 +197,42 @@ def test_encoder_arguments_are_checked():
         QuadratureEncoder(0)
     with pytest.raises(ValueError, match="encoder"):
         make_encoder("magnetic", 320)
+
+
+def _reversal_count_error(params, **kwargs):
+    """Drive all three motors up for 60 ms, then command the reverse for 300 ms (no gravity,
+    so the motors coast to rest); returns the largest |counts - true| and the held periods."""
+    with SimBackend(params, model_kwargs={"gravity": (0.0, 0.0, 0.0)}, **kwargs) as sim:
+        sim.write(Command.pwm([0.2, 0.2, 0.2]))
+        for _ in range(60):
+            sim.step()
+        sim.write(Command.pwm([-0.2, -0.2, -0.2]))
+        errors, held = [], 0
+        for _ in range(300):
+            s = sim.step()
+            errors.append(np.abs(s.theta1 - s.true_theta1) * params.counts_per_radian)
+            held += int(s.extra["holding"][0])
+            if s.extra["holding"][0]:
+                assert np.all(s.extra["duty"] == 0.0)  # a waiting reversal is held at zero
+        return np.max(errors), held
+
+
+def test_firmware_direction_latch_keeps_single_channel_counts_right(original):
+    err, held = _reversal_count_error(original, encoder="single")  # latch on by default
+    assert 30 < held < 300  # it waited for the coasting motor to rest, then reversed
+    naive_encoder = SingleChannelEncoder(original.encoder_counts_per_turn, rest_time=0.0)
+    err_naive, held_naive = _reversal_count_error(
+        original, encoder=naive_encoder, direction_latch=False)
+    assert held_naive == 0
+    assert err < 20 < 100 < err_naive  # without the latch the coasting edges count backwards
+
+
+def test_direction_latch_mirrors_the_firmware_rules():
+    latch = DirectionLatch(n=1, rest_time=0.03)
+    latch.reset([0], 0.0)
+    assert latch.apply([0.5], [0], 0.0)[0] == 0.5  # same direction: passes
+    assert latch.apply([-0.5], [5], 0.010)[0] == 0.0  # reversal while moving: held
+    assert latch.holding[0]
+    assert latch.apply([-0.5], [5], 0.030)[0] == 0.0  # no count for 20 ms only: still held
+    out = latch.apply([-0.5], [5], 0.045)  # 35 ms without counts and 35 ms at zero output
+    assert out[0] == -0.5 and latch.dir[0] == -1 and not latch.holding[0]

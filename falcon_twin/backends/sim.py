@@ -14,7 +14,13 @@ plus the simulator's ground truth (true angles and rates, platform position, loo
 
 Encoders: ``"quadrature"`` (ideal up/down counter) or ``"single"`` (one channel, direction
 latched from the commanded sign until the motor rests, thesis 5.4); ``"auto"`` follows
-``params.encoder_quadrature``.
+``params.encoder_quadrature``. With a single-channel encoder the backend also runs the
+firmware's direction latch (:class:`falcon_twin.encoder.DirectionLatch`, ``rest_time``
+default ``DEFAULT_REST_MS`` of the protocol): a reversing command is held at zero duty until
+the motor has rested, as the board does; ``extra["holding"]`` tells which motors wait. After
+:meth:`home` the counting direction is positive, so a first negative command waits
+``rest_time``. Under gravity, or moved by the other legs, an unpowered axis may never rest:
+its reversal then waits until it lands on a stop (a property of the latch, not of the model).
 """
 
 from __future__ import annotations
@@ -26,9 +32,10 @@ import numpy as np
 
 from falcon_twin import kinematics, motor
 from falcon_twin.backends.base import Backend, BackendError, Command, State
-from falcon_twin.encoder import Encoder, make_encoder
+from falcon_twin.encoder import DirectionLatch, Encoder, SingleChannelEncoder, make_encoder
 from falcon_twin.model import MASS_MODELS, ModelIndex, build, names
 from falcon_twin.params import FalconParams
+from falcon_twin.protocol import DEFAULT_REST_MS
 
 __all__ = ["SimBackend"]
 
@@ -48,6 +55,9 @@ class SimBackend(Backend):
         duty per rad.
     model_kwargs : further keywords of :func:`falcon_twin.model.build` (``gravity``,
         ``knee_mass``, ``loops``).
+    direction_latch : hold reversing commands until the motor rests (the firmware's latch);
+        default: on with a single-channel encoder, off with quadrature.
+    rest_time : seconds without counts (and at zero output) that count as "at rest".
     """
 
     def __init__(
@@ -64,6 +74,8 @@ class SimBackend(Backend):
         velocity_gains: tuple[float, float] = (0.05, 1.0),
         integrator: str = "implicitfast",
         model_kwargs: dict | None = None,
+        direction_latch: bool | None = None,
+        rest_time: float = DEFAULT_REST_MS * 1e-3,
     ) -> None:
         super().__init__(params, control_period)
         if not timestep > 0:
@@ -92,6 +104,9 @@ class SimBackend(Backend):
             raise ValueError(
                 f"encoder must be 'auto', 'quadrature', 'single' or an Encoder, got {encoder!r}"
             )
+        if direction_latch is None:
+            direction_latch = isinstance(self._encoder, SingleChannelEncoder)
+        self._latch = DirectionLatch(3, rest_time) if direction_latch else None
         self.timestep = float(timestep)
         self.substeps = int(round(ratio))
         self.mass_model = mass_model
@@ -131,6 +146,8 @@ class SimBackend(Backend):
         self._integral = np.zeros(3)
         self._counts = np.zeros(3, dtype=np.int64)
         self._bad_qacc = _bad_state_warnings(d)
+        if self._latch is not None:
+            self._latch.reset(self._counts, d.time)
 
     def _home(self) -> State:
         """Reset the physics to keyframe ``home`` at rest and zero the encoders."""
@@ -165,6 +182,10 @@ class SimBackend(Backend):
             duty = self._command.value
         else:
             duty = self._velocity_loop(self._estimate_velocity())
+        if self._latch is not None:
+            duty = self._latch.apply(duty, self._counts, d.time)
+            if self._command.mode == "velocity":
+                self._integral[self._latch.holding] = 0.0  # a held output must not wind up
         self._duty = duty
         d.ctrl[:] = duty
         sign = np.sign(duty)
@@ -219,6 +240,8 @@ class SimBackend(Backend):
                 "current": motor.current(self.params, self._duty, qd),
                 "loop_misfit": misfit,
                 "platform_rotation": rotation,
+                "holding": (np.zeros(3, dtype=bool) if self._latch is None
+                            else self._latch.holding.copy()),
             },
         )
 
