@@ -164,3 +164,42 @@ def test_guidance_plan_cli(tmp_path, capsys):
     assert main(["guidance-plan", "--robot", "original", "--check", str(path)]) == 2
     err = capsys.readouterr().err
     assert "cannot be used with robot 'original'" in err and "R-base-med" in err
+
+
+def test_forbidden_regions_in_plan_files(tmp_path, original):
+    from falcon_twin.guidance import BoxRegion, HalfSpaceRegion, SphereRegion
+
+    base = twelve_core(params=original)
+    c = base.positions.mean(axis=0)
+    regions = (SphereRegion(c + [0, 0, 0.006], 0.002), BoxRegion(c - 0.05, c - 0.04),
+               HalfSpaceRegion(c + [0, 0, 0.02], [0.0, 0.0, -2.0]))
+    plan = BiopsyPlan(base.targets, "with regions", regions=regions)
+    back = load_plan(plan.save(tmp_path / "p.toml"))
+    assert [type(r) for r in back.regions] == [type(r) for r in regions]
+    assert np.allclose(back.regions[0].center, regions[0].center)
+    assert back.regions[0].radius == pytest.approx(0.002)
+    assert np.allclose(back.regions[1].high, regions[1].high)
+    assert np.allclose(back.regions[2].normal_out, [0, 0, -1])
+    assert back.subset(3).regions == back.regions
+    with pytest.raises(PlanError, match="CSV cannot"):
+        plan.save(tmp_path / "p.csv")
+    # a target inside a region is an error naming the target and the region
+    inside = BiopsyPlan(base.targets, regions=(SphereRegion(base[4].position, 0.001),))
+    problems = check_plan(inside, original)
+    assert [p.name for p in problems] == [base[4].name]
+    assert "inside forbidden region 1 (SphereRegion" in problems[0].reason
+
+
+@pytest.mark.parametrize("region, match", [
+    ("type = 'cone'\n", "type must be one of"),
+    ("type = 'sphere'\ncenter = [0, 0, 100]\n", "missing 'radius'"),
+    ("type = 'sphere'\ncenter = [0, 0, 100]\nradius = -1\n", "radius must be positive"),
+    ("type = 'box'\nlow = [0, 0, 0]\nhigh = [1, 1, 0]\n", "low < high"),
+    ("type = 'halfspace'\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\nside = 1\n", "unknown key"),
+])
+def test_bad_regions_in_plan_files(tmp_path, region, match):
+    path = tmp_path / "p.toml"
+    path.write_text("[[target]]\nname = 'a'\nposition = [0, 0, 120]\n\n[[region]]\n" + region)
+    with pytest.raises(PlanError, match=match) as exc:
+        load_plan(path)
+    assert "region 1" in str(exc.value)

@@ -83,7 +83,7 @@ def _plan_for(params: FalconParams, plan_file: str | Path | None, n_targets: int
             else twelve_core(template_center(params, center, cloud_z),
                              name=f"12-core about the {center}"))
     plan = validate_plan(plan, params)
-    regions = default_regions(plan)
+    regions = list(plan.regions) or default_regions(plan)  # the file's own, else the default
     return (plan.subset(n_targets) if n_targets else plan), regions
 
 

@@ -26,7 +26,12 @@ TOML::
     position = [18.0, 3.0, 138.3]   # mm, robot base frame
     axis = [0.17, 0.0, 0.98]        # optional, default [0, 0, 1]; normalised on load
 
-CSV (header required; the axis columns are optional)::
+    [[region]]                      # optional forbidden regions (fixtures.py), any number
+    type = "sphere"                 # "sphere": center, radius | "box": low, high |
+    center = [0.0, 1.5, 132.8]      # "halfspace": point, normal (forbidden where
+    radius = 2.5                    #  (x - point) . normal < 0)
+
+CSV (header required; the axis columns are optional; no regions)::
 
     name,x,y,z,ax,ay,az
     R-base-lat,18.0,3.0,138.3,0.17,0.0,0.98
@@ -44,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from falcon_twin import kinematics, workspace
+from falcon_twin.guidance.fixtures import BoxRegion, HalfSpaceRegion, Region, SphereRegion
 from falcon_twin.params import FalconParams
 
 __all__ = [
@@ -107,8 +113,14 @@ class BiopsyPlan:
 
     targets: tuple[Target, ...]
     name: str = "plan"
+    regions: tuple[Region, ...] = ()  # forbidden regions of this plan (may be empty)
 
     def __post_init__(self):
+        regions = tuple(self.regions)
+        for r in regions:
+            if not isinstance(r, Region):
+                raise PlanError(f"plan {self.name!r}: regions must be Region objects, got {r!r}")
+        object.__setattr__(self, "regions", regions)
         targets = tuple(self.targets)
         if not targets:
             raise PlanError(f"plan {self.name!r} holds no target")
@@ -149,7 +161,7 @@ class BiopsyPlan:
         """The first ``n`` targets (short runs, tests)."""
         if not 1 <= n <= len(self):
             raise PlanError(f"subset size must be in [1, {len(self)}], got {n!r}")
-        return BiopsyPlan(self.targets[:n], name=f"{self.name}[:{n}]")
+        return BiopsyPlan(self.targets[:n], name=f"{self.name}[:{n}]", regions=self.regions)
 
     # -- files ------------------------------------------------------------------------------
     def to_toml(self) -> str:
@@ -162,6 +174,8 @@ class BiopsyPlan:
                 + ", ".join(repr(round(float(v) * 1e3, 6)) for v in t.position) + "]",
                 "axis = [" + ", ".join(repr(round(float(v), 9)) for v in t.axis) + "]",
             ]
+        for r in self.regions:
+            lines += ["", "[[region]]"] + [f"{k} = {v}" for k, v in _region_to_toml(r)]
         return "\n".join(lines) + "\n"
 
     def to_csv(self) -> str:
@@ -179,6 +193,9 @@ class BiopsyPlan:
         if path.suffix.lower() == ".toml":
             path.write_text(self.to_toml())
         elif path.suffix.lower() == ".csv":
+            if self.regions:
+                raise PlanError(f"plan {self.name!r} has forbidden regions, which CSV cannot "
+                                "hold: save it as .toml")
             path.write_text(self.to_csv())
         else:
             raise PlanError(f"plan file must end in .toml or .csv, got {str(path)!r}")
@@ -263,9 +280,9 @@ def _from_toml(text: str, default_name: str) -> BiopsyPlan:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise PlanError(f"not valid TOML: {exc}") from None
-    unknown = sorted(set(data) - {"name", "target"})
+    unknown = sorted(set(data) - {"name", "target", "region"})
     if unknown:
-        raise PlanError(f"unknown key {unknown[0]!r}; valid keys: name, target")
+        raise PlanError(f"unknown key {unknown[0]!r}; valid keys: name, target, region")
     rows = data.get("target")
     if not isinstance(rows, list) or not rows:
         raise PlanError("no [[target]] tables")
@@ -280,7 +297,64 @@ def _from_toml(text: str, default_name: str) -> BiopsyPlan:
         pos = _mm_vector(f"{label} position", row["position"]) * 1e-3
         axis = _mm_vector(f"{label} axis", row["axis"]) if "axis" in row else _Z.copy()
         targets.append(Target(str(row.get("name", f"T{k + 1}")), pos, axis))
-    return BiopsyPlan(tuple(targets), name=str(data.get("name", default_name)))
+    region_rows = data.get("region", [])
+    if not isinstance(region_rows, list):
+        raise PlanError("'region' must be [[region]] tables")
+    regions = tuple(_region_from_toml(k, row) for k, row in enumerate(region_rows))
+    return BiopsyPlan(tuple(targets), name=str(data.get("name", default_name)), regions=regions)
+
+
+_REGION_KEYS = {
+    "sphere": ("center", "radius"),
+    "box": ("low", "high"),
+    "halfspace": ("point", "normal"),
+}
+
+
+def _region_from_toml(k: int, row: dict) -> Region:
+    label = f"region {k + 1}"
+    kind = row.get("type")
+    if kind not in _REGION_KEYS:
+        raise PlanError(f"{label}: type must be one of {', '.join(_REGION_KEYS)}, got {kind!r}")
+    keys = _REGION_KEYS[kind]
+    extra = sorted(set(row) - {"type", *keys})
+    if extra:
+        raise PlanError(f"{label} ({kind}): unknown key {extra[0]!r}; valid keys: type, "
+                        f"{', '.join(keys)}")
+    for key in keys:
+        if key not in row:
+            raise PlanError(f"{label} ({kind}): missing {key!r}")
+    try:
+        if kind == "sphere":
+            r = row["radius"]
+            if isinstance(r, bool) or not isinstance(r, int | float):
+                raise PlanError(f"{label} (sphere): radius must be a number (mm), got {r!r}")
+            return SphereRegion(_mm_vector(f"{label} center", row["center"]) * 1e-3, r * 1e-3)
+        if kind == "box":
+            return BoxRegion(_mm_vector(f"{label} low", row["low"]) * 1e-3,
+                             _mm_vector(f"{label} high", row["high"]) * 1e-3)
+        return HalfSpaceRegion(_mm_vector(f"{label} point", row["point"]) * 1e-3,
+                               _mm_vector(f"{label} normal", row["normal"]))
+    except PlanError:
+        raise
+    except ValueError as exc:
+        raise PlanError(f"{label} ({kind}): {exc}") from None
+
+
+def _region_to_toml(r: Region) -> list[tuple[str, str]]:
+    def mm(v):
+        return "[" + ", ".join(repr(round(float(x) * 1e3, 6)) for x in v) + "]"
+
+    if isinstance(r, SphereRegion):
+        return [("type", '"sphere"'), ("center", mm(r.center)),
+                ("radius", repr(round(r.radius * 1e3, 6)))]
+    if isinstance(r, BoxRegion):
+        return [("type", '"box"'), ("low", mm(r.low)), ("high", mm(r.high))]
+    if isinstance(r, HalfSpaceRegion):
+        return [("type", '"halfspace"'), ("point", mm(r.point)),
+                ("normal", "[" + ", ".join(repr(round(float(x), 9)) for x in r.normal_out)
+                 + "]")]
+    raise PlanError(f"cannot write region {r!r} to TOML")
 
 
 def _from_csv(text: str, default_name: str) -> BiopsyPlan:
@@ -359,7 +433,8 @@ def check_plan(
 
     A target is usable when it and the 26 points at ``clearance`` (m) around it are usable
     workspace (:func:`falcon_twin.workspace.usable`: reachable within the joint limits, in
-    front of the base, in the working assembly mode) with ``|det A_r| >= det_margin``."""
+    front of the base, in the working assembly mode) with ``|det A_r| >= det_margin``, and it
+    lies outside the plan's forbidden regions."""
     if not (math.isfinite(det_margin) and det_margin >= workspace.DET_MARGIN):
         raise ValueError(f"det_margin must be >= workspace.DET_MARGIN = "
                          f"{workspace.DET_MARGIN}, got {det_margin!r}")
@@ -370,6 +445,10 @@ def check_plan(
     dirs = _ball()
     for k, t in enumerate(plan):
         reason = _reason(params, t.position, det_margin, sign, z_min)
+        for j, r in enumerate(plan.regions):
+            if reason is None and r.contains(t.position):
+                reason = (f"inside forbidden region {j + 1} ({type(r).__name__}, "
+                          f"{-r.signed_distance(t.position) * 1e3:.2f} mm deep)")
         if reason is None and clearance > 0:
             pts = t.position + clearance * dirs
             ok = workspace.usable(params, pts, z_min=z_min, det_margin=det_margin,
