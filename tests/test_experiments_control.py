@@ -69,9 +69,9 @@ def test_position_loop_tracks_the_ellipse():
         with_lead_in,
     )
     from falcon_twin.control.design import design_pid
-    from falcon_twin.experiments.common import make_backend
+    from falcon_twin.experiments.common import make_backend, quadrature_encoders
 
-    p = FalconParams.preset("original")
+    p = quadrature_encoders(FalconParams.preset("original"))
     designs = design_pid(p)
     e = thesis_ellipse(p, periods=0.25)
     traj = with_lead_in(e, workspace.home_position(p), 1.0)
@@ -89,7 +89,9 @@ def test_position_loop_tracks_the_ellipse():
 
 
 def test_ellipse_experiment_writes_results(tmp_path):
-    cases = [ellipse.Case("optimized P", "optimized", ellipse.GAINS["kp"])]
+    cases = [ellipse.Case("optimized P", "optimized", ellipse.GAINS["kp"]),
+             ellipse.Case("optimized PID single-channel", "optimized", ellipse.GAINS["kp"],
+                          encoders="preset")]
     m = ellipse.run_experiment(tmp_path, cases=cases, periods=0.25)
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["cases"][0]["case"]["label"] == "optimized P"
@@ -99,4 +101,20 @@ def test_ellipse_experiment_writes_results(tmp_path):
 
     log = RunLog.load(tmp_path / "optimized_P.csv")
     assert len(log) == m["cases"][0]["steps"]
-    assert "lag" in ellipse.format_report(m)
+    report = ellipse.format_report(m)
+    assert "lag" in report and "E-STOP" in report
+
+
+def test_single_channel_encoders_run_away_and_the_safety_layer_stops():
+    """The thesis prototype's single-channel encoders count sagging motion in the commanded
+    direction: the estimate runs off and the safety layer must stop the robot."""
+    p = FalconParams.preset("optimized")
+    assert not p.encoder_quadrature
+    case = ellipse.Case("single", "optimized", **{k: ellipse.GAINS[k]
+                                                   for k in ("kp", "kd", "ki")},
+                        encoders="preset")
+    log, m = ellipse.run_case(case, p, periods=0.5)
+    assert m["estopped"]
+    assert m["estop"]["time_s"] < 1.0
+    assert m["estop"]["max_estimate_error_mm"] > 10.0
+    np.testing.assert_array_equal(log["applied"][-1], np.zeros(3))

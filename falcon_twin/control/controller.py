@@ -44,7 +44,7 @@ class PlatformEstimator:
     def update(self, theta1) -> np.ndarray:
         res = self.kin.track(theta1, self.xyz)
         if res is None:
-            fk = kinematics.forward(self.params, theta1, self.xyz)
+            fk = kinematics.forward(self.params, theta1, self.xyz, max_iter=20)
             if bool(fk.converged):
                 res = fk.xyz, kinematics.jacobian(self.params, xyz=fk.xyz)
         self.ok = res is not None
@@ -66,6 +66,12 @@ class Controller(abc.ABC):
     def __init__(self) -> None:
         self.telemetry: dict[str, np.ndarray] = {}
 
+    @property
+    def stopped(self) -> bool:
+        """True once the controller's safety layer latched its emergency stop."""
+        safety = getattr(self, "safety", None)
+        return bool(safety is not None and safety.estopped)
+
     @abc.abstractmethod
     def reset(self, state: State) -> None: ...
 
@@ -80,6 +86,7 @@ class RunData:
     params: FalconParams
     data: dict[str, np.ndarray] = field(default_factory=dict)
     wall_time: float = 0.0
+    stopped_at: float | None = None  # s, backend time of an emergency stop that ended the run
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self.data[key]
@@ -102,6 +109,7 @@ def run(
     progress: bool = False,
     log_path=None,
     log_meta: dict | None = None,
+    stop_on_estop: bool = True,
 ) -> RunData:
     """Run ``controller`` on an open ``backend`` for ``duration`` seconds of backend time.
 
@@ -111,6 +119,8 @@ def run(
     With ``log_path`` every period is also written to a run log in the format shared by all
     backends (:class:`falcon_twin.logs.RunLogWriter`, CSV), with the controller's ``x_ref``
     and ``x_est`` telemetry as reference and estimate and ``log_meta`` in its metadata.
+    With ``stop_on_estop`` the run ends at the period where the controller's safety layer
+    latched its emergency stop (``RunData.stopped_at`` is then that time).
     The motors are stopped (zero duty) when the run ends or fails.
     """
     if not duration > 0:
@@ -129,6 +139,7 @@ def run(
 
         steps = tqdm(steps, desc=type(controller).__name__, unit="step")
     writer = None
+    stopped_at = None
     if log_path is not None:
         from falcon_twin.logs import RunLogWriter
 
@@ -154,6 +165,9 @@ def run(
                 record("true_theta1_dot", state.true_theta1_dot)
             if state.platform_xyz is not None:
                 record("platform_xyz", state.platform_xyz)
+            if stop_on_estop and controller.stopped:
+                stopped_at = state.time
+                break
             state = backend.step()
     finally:
         backend.write(Command.pwm(np.zeros(3)))
@@ -161,4 +175,5 @@ def run(
             writer.close()
     log = RunData(backend.params, {k: np.stack(v) for k, v in rows.items()})
     log.wall_time = _time.perf_counter() - start
+    log.stopped_at = stopped_at
     return log

@@ -89,6 +89,8 @@ class PositionLoop(Controller):
 
     def update(self, state: State) -> Command:
         t = state.time - self._t0
+        if self.safety.estopped:  # latched: no more work, motors off
+            return Command.pwm(np.zeros(3))
         x_ref, v_ref = self.trajectory(t)
         accepted = self.safety.target(x_ref, time=t)
         if accepted is not None and not np.array_equal(accepted, x_ref):

@@ -189,6 +189,8 @@ class VelocityController(Controller):
 
     def update(self, state: State) -> Command:
         t = state.time - self._t0
+        if self.safety.estopped:  # latched: no more work, motors off
+            return Command.pwm(np.zeros(3))
         w_ref = np.broadcast_to(np.asarray(self.reference(t), dtype=float), (3,))
         ff = 0.0
         x = self.platform.update(state.theta1)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from falcon_twin.backends.base import Backend
 from falcon_twin.params import FalconParams
 
-__all__ = ["BACKENDS", "make_backend", "resolve_params"]
+__all__ = ["BACKENDS", "make_backend", "resolve_params", "quadrature_encoders", "with_encoders"]
 
 BACKENDS = ("sim", "serial")
 
@@ -44,3 +44,20 @@ def resolve_params(preset: str | None, params_file: str | None) -> FalconParams 
     if preset:
         return FalconParams.preset(preset)
     return None
+
+
+def quadrature_encoders(params: FalconParams) -> FalconParams:
+    """``params`` with the encoder wheels read in quadrature: 1280 counts per motor turn, as
+    on the Falcon's own board (NOTES). The thesis prototype's single-channel reading (thesis
+    5.4) cannot hold the arm against gravity in closed loop: while it sags against the
+    commanded direction every edge is counted the wrong way and the estimate runs off."""
+    return params.replace(encoder_counts_per_turn=1280, encoder_quadrature=True)
+
+
+def with_encoders(params: FalconParams, encoders: str) -> FalconParams:
+    """``"quadrature"`` (:func:`quadrature_encoders`) or ``"preset"`` (as given)."""
+    if encoders == "quadrature":
+        return quadrature_encoders(params)
+    if encoders == "preset":
+        return params
+    raise ValueError(f"encoders must be 'quadrature' or 'preset', got {encoders!r}")

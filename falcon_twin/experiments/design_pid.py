@@ -18,7 +18,7 @@ import numpy as np
 
 from falcon_twin.control import VelocityController, VelocityEstimator, VelocityLoop, run
 from falcon_twin.control.design import SETTLING_BAND, PIDesign, design_pid
-from falcon_twin.experiments.common import make_backend
+from falcon_twin.experiments.common import make_backend, with_encoders
 from falcon_twin.experiments.results import results_dir, write_json
 from falcon_twin.params import FalconParams
 
@@ -44,6 +44,7 @@ def simulate_step(
     step: float = STEP,
     backend: str = "sim",
     port: str | None = None,
+    **backend_options,
 ) -> dict:
     """Velocity step of ``step`` rad/s on ``joint`` after ``SETTLE`` s; returns the time from
     the step, the estimated and (on a simulator) true velocity of that joint."""
@@ -56,7 +57,7 @@ def simulate_step(
         return w
 
     ctrl = VelocityController(params, dt, reference, loop=_loop(params, designs, dt))
-    with make_backend(params, backend, port=port, control_period=dt) as robot:
+    with make_backend(params, backend, port=port, control_period=dt, **backend_options) as robot:
         log = run(robot, ctrl, SETTLE + DURATION)
     t = log["time"] - log["time"][0]
     sel = t >= SETTLE - 1e-9
@@ -82,16 +83,23 @@ def run_experiment(
     port: str | None = None,
     plot: bool = True,
     joints=(0, 1, 2),
+    encoders: str = "quadrature",
+    mass_model: str = "realistic",
 ) -> dict:
     """Design, predict, simulate; writes ``metrics.json``, ``steps.npz`` and
-    ``step_responses.png`` into ``out`` (default ``results/design_pid``)."""
+    ``step_responses.png`` into ``out`` (default ``results/design_pid``). ``encoders``:
+    ``"quadrature"`` (default; see :func:`~falcon_twin.experiments.common.quadrature_encoders`)
+    or ``"preset"``; ``mass_model`` of the simulated robot (``"lumped"`` has no dry friction
+    and matches the linear model's assumptions)."""
     folder = results_dir(out, "design_pid")
+    params = with_encoders(params, encoders)
     designs = design_pid(params, phase_margin=phase_margin, gain_margin=gain_margin)
     rows, curves, arrays = [], [], {}
     for j in joints:
         d = designs[j]
         t_pred, w_pred, _ = d.step_response(DURATION, STEP)
-        sim = simulate_step(params, designs, j, backend=backend, port=port)
+        sim = simulate_step(params, designs, j, backend=backend, port=port,
+                            **({"mass_model": mass_model} if backend == "sim" else {}))
         y_sim = sim.get("w_true", sim["w_est"])
         row = {
             "joint": j + 1,
@@ -122,7 +130,8 @@ def run_experiment(
             arrays[f"joint{j + 1}_w_true"] = sim["w_true"]
     np.savez_compressed(folder / "steps.npz", **arrays)
     metrics = {
-        "params": params.name, "backend": backend,
+        "params": params.name, "backend": backend, "mass_model": mass_model,
+        "encoders": encoders,
         "targets": {"phase_margin_deg": phase_margin, "gain_margin_db": gain_margin},
         "step_rad_s": STEP, "settling_band": SETTLING_BAND, "control_period_s": designs[0].model.dt,
         "estimator": {"window": designs[0].model.window,
