@@ -29,7 +29,7 @@ def telemetry_rate(board: EmulatedBoard, baud: int, seconds: float) -> tuple[flo
         robot.read()
         n0, t0, e0 = robot._telemetry_count, time.monotonic(), board.state()["t"]
         while time.monotonic() - t0 < seconds:
-            robot._pump(0.01)
+            robot._pump(True)
         n1, e1 = robot._telemetry_count, board.state()["t"]
         dropped = robot.counters().tx_dropped
     return (n1 - n0) / (e1 - e0), dropped
@@ -52,7 +52,8 @@ def command_rate(board: EmulatedBoard, baud: int, rate: float | None,
             if due > sent:
                 robot.send_raw(frame * (due - sent))
                 sent = due
-            robot._pump(0.002)
+            robot._pump(False)
+            time.sleep(0.0005)
         for k in range(20):  # every command is in once a ping comes back; an overrun
             try:              # board may lose a ping, so try again
                 robot.ping(1000 + k)

@@ -167,18 +167,15 @@ class SerialBackend(Backend):
     def _where(self) -> str:
         return self.port if self.port is not None else "the transport"
 
-    def _pump(self, wait: float) -> None:
-        """Reads what has arrived (waiting up to ``wait`` s for the first byte), dispatches."""
+    def _pump(self, wait: bool) -> None:
+        """Reads what has arrived and dispatches it; with ``wait``, first waits for one byte
+        up to the transport's own timeout (20 ms for the port this backend opens; changing a
+        pyserial timeout rewrites the termios, so it is set once)."""
         io = self._io
         try:
             n = io.in_waiting
-            if n == 0 and wait > 0:
-                old = io.timeout
-                io.timeout = wait
-                try:
-                    data = io.read(1)
-                finally:
-                    io.timeout = old
+            if n == 0 and wait:
+                data = io.read(1)
                 n = io.in_waiting
                 if n:
                     data += io.read(n)
@@ -232,7 +229,7 @@ class SerialBackend(Backend):
             if keepalive and now >= next_keepalive:
                 self._send(P.Ping(0))
                 next_keepalive = now + self.watchdog / 3
-            self._pump(min(0.02, deadline - now))
+            self._pump(True)
 
     def _request(self, message: P._Message, timeout: float | None = None) -> P.Ack:
         """Sends a command and waits for its ACK; refusals raise :class:`BoardRefusedError`."""
@@ -255,7 +252,7 @@ class SerialBackend(Backend):
             import serial  # pyserial; imported here so the package imports without it
 
             try:
-                self._io = serial.Serial(self.port, self.baudrate, timeout=0.01)
+                self._io = serial.Serial(self.port, self.baudrate, timeout=0.02)
             except (serial.SerialException, OSError) as exc:
                 raise LinkLostError(f"cannot open serial port {self.port!r}: {exc}") from exc
         try:
@@ -279,7 +276,7 @@ class SerialBackend(Backend):
             if now >= next_request:
                 self._send(P.HelloReq())
                 next_request = now + 0.25
-            self._pump(0.02)
+            self._pump(True)
         if self.hello.protocol_version != P.VERSION:
             raise ProtocolVersionError(
                 f"the board speaks protocol version {self.hello.protocol_version} "
@@ -313,7 +310,7 @@ class SerialBackend(Backend):
         try:
             self._send(P.SetMode(P.MODE_IDLE))  # stop the motors
             self._send(P.SetMode(P.MODE_IDLE))  # twice: one may be lost on a bad line
-            self._pump(0.02)
+            self._pump(True)
         except LinkLostError:
             pass  # the board's watchdog stops the motors anyway
         finally:
@@ -347,7 +344,7 @@ class SerialBackend(Backend):
         return self._state()
 
     def _read(self) -> State:
-        self._pump(0.0)
+        self._pump(False)
         if self._telemetry is None:
             self._wait_for("telemetry", lambda: self._telemetry is not None, self.link_timeout)
         return self._state()
