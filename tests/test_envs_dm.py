@@ -54,14 +54,18 @@ def test_observation_keys_and_failure_discount():
     assert env.task.error(env.physics) > 0.002
 
 
-@pytest.mark.parametrize("preset", ["original", "optimized"])
-def test_same_physics_as_simbackend(preset):
+@pytest.mark.parametrize(("preset", "encoder"), [("original", "quadrature"),
+                                                 ("optimized", "single")])
+def test_same_physics_as_simbackend(preset, encoder):
     """The same duties give the same motion and counts as SimBackend: no second physics."""
     p = FalconParams.preset(preset)
-    env = dm_tracking.load(preset, duration=0.3, random=0, max_error=1.0)  # no early end
+    env = dm_tracking.load(preset, duration=0.3, random=0, max_error=1.0,  # no early end
+                           encoder=encoder)
     env.reset()
     duties = np.random.default_rng(1).uniform(-0.3, 0.3, size=(40, 3))
-    with sim.SimBackend(p, control_period=0.005) as robot:
+    # the dm task writes the duty as is: SimBackend's firmware direction latch stays off
+    with sim.SimBackend(p, control_period=0.005, encoder=encoder,
+                        direction_latch=False) as robot:
         robot.home()
         for u in duties:
             robot.write(Command.pwm(u))

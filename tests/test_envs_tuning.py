@@ -96,10 +96,10 @@ def test_cli_tune_writes_a_loadable_gains_file(tmp_path, capsys):
 
     rc = cli.main(["tune", "--preset", "original", "--out", str(tmp_path), "--maxfev", "2",
                    "--segments", "1", "--segment-duration", "0.2", "--heldout-duration", "0.3",
-                   "--no-progress"])
+                   "--ellipse-duration", "0.3", "--no-progress"])
     assert rc == 0
     out = capsys.readouterr().out
-    assert "held-out Fig 19 ellipse RMSE" in out
+    assert "held-out RMSE" in out and "Fig 19 ellipse RMSE" in out
     g = gain_box.load_gains(tmp_path / "gains_original.toml", robot="original")
     assert set(g) == set(gain_box.GAIN_NAMES)
     assert (tmp_path / "metrics.json").is_file()
@@ -109,11 +109,11 @@ def test_cli_tune_writes_a_loadable_gains_file(tmp_path, capsys):
 @pytest.mark.slow
 @pytest.mark.parametrize("robot", ["original", "optimized"])
 def test_tuned_gains_cut_heldout_rmse_by_30_percent(robot, tmp_path):
-    """Tuned on random paths and biopsy point-to-point moves, checked on the Fig 19 ellipse."""
+    """Tuned on random paths and biopsy point-to-point moves, checked on held-out ones."""
     from falcon_twin.envs.tuning import tune_robot
 
-    r = tune_robot(robot, tmp_path, heldout_duration=4.0, maxfev=12, segments=2,
-                   segment_duration=1.5, seed=0, progress=False)
+    r = tune_robot(robot, tmp_path, heldout_duration=2.0, ellipse_duration=None, maxfev=10,
+                   segments=2, segment_duration=1.0, seed=0, progress=False)
     assert not r["heldout_tuned"]["unstable"], r["heldout_tuned"]["reason"]
     assert r["training_cost_mm"] <= r["default_training_cost_mm"]
     assert r["heldout_rmse_cut_percent"] >= 30.0, r

@@ -18,8 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "tune", help="tune the PID force-control gains through GainTuning-v0 (scipy)",
         description="Bounded Nelder-Mead over the log-scaled gains (kp, ki, kd) from the "
-                    "hand-tuned defaults, on random smooth paths and point-to-point moves; "
-                    "checked on the held-out Fig 19 ellipse.")
+                    "hand-tuned defaults, on random smooth paths and point-to-point moves "
+                    "between biopsy targets; checked on held-out ones, and on the Fig 19 "
+                    "ellipse.")
     group = p.add_mutually_exclusive_group()
     group.add_argument("--preset", nargs="+", default=None, choices=sorted(PRESETS),
                        help="robots to tune (default: original optimized)")
@@ -32,9 +33,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="training segments per evaluation (default 3)")
     p.add_argument("--segment-duration", type=float, default=2.0,
                    help="s per training segment (default 2)")
-    p.add_argument("--heldout-duration", type=float, default=2 * math.pi / 0.5,
-                   help="s of the held-out Fig 19 ellipse after its lead-in (default one "
-                        "turn, 12.6 s)")
+    p.add_argument("--heldout-duration", type=float, default=4.0,
+                   help="s of each held-out reference (default 4)")
+    p.add_argument("--ellipse-duration", type=float, default=2 * math.pi / 0.5,
+                   help="s of the Fig 19 ellipse reported after its lead-in (default one "
+                        "turn, 12.6 s; 0 skips it)")
     p.add_argument("--seed", type=int, default=0, help="seed of the training segments")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_tune)
@@ -49,6 +52,7 @@ def _tune(args) -> int:
     results = []
     for robot in robots:
         r = tune_robot(robot, folder, heldout_duration=args.heldout_duration,
+                       ellipse_duration=args.ellipse_duration or None,
                        maxfev=args.maxfev, segments=args.segments,
                        segment_duration=args.segment_duration, seed=args.seed,
                        progress=not args.no_progress)
@@ -67,8 +71,10 @@ def _report(r: dict) -> str:
         f"  hand-tuned kp {d['kp']:.1f} N/m, ki {d['ki']:.1f} N/(m s), kd {d['kd']:.2f} N s/m",
         f"  tuned      kp {g['kp']:.1f} N/m, ki {g['ki']:.1f} N/(m s), kd {g['kd']:.2f} N s/m",
         f"  training cost {r['default_training_cost_mm']:.3f} -> {r['training_cost_mm']:.3f} mm",
-        f"  held-out Fig 19 ellipse RMSE {before['rmse_norm_mm']:.3f} -> "
-        f"{after['rmse_norm_mm']:.3f} mm ({r['heldout_rmse_cut_percent']:.0f} % less)"
+        f"  held-out RMSE (biopsy point-to-point, random path) {before['rmse_norm_mm']:.3f} "
+        f"-> {after['rmse_norm_mm']:.3f} mm ({r['heldout_rmse_cut_percent']:.0f} % less)"
         + ("  UNSTABLE" if after["unstable"] else ""),
+        *([f"  Fig 19 ellipse RMSE {r['ellipse_default']['rmse_norm_mm']:.3f} -> "
+           f"{r['ellipse_tuned']['rmse_norm_mm']:.3f} mm"] if "ellipse_tuned" in r else []),
         f"  gains file {r['gains_file']}",
     ])

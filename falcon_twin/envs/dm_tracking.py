@@ -5,8 +5,10 @@
 same model, with the DC motor law of :mod:`falcon_twin.motor` in its actuators, that
 :class:`~falcon_twin.backends.sim.SimBackend` steps), and :class:`TrackingTask`. The task
 writes the PWM duty into the actuators; after every physics step the physics feeds the motor
-shaft angles to the encoder model SimBackend uses (:mod:`falcon_twin.encoder`: single channel
-with the latched commanded direction, thesis 5.4, or quadrature, as ``params`` says); the task
+shaft angles to the encoder model SimBackend uses (:mod:`falcon_twin.encoder`: quadrature by
+default as in Track-v0, or the single channel with the latched commanded direction of thesis
+5.4; the task writes the duty as is, without the firmware's direction latch that SimBackend
+runs with a single-channel encoder); the task
 turns the counts into angles (Fig 20, ``encodersToAngles``), estimates the joint velocity from
 them (:class:`~falcon_twin.control.velocity_loop.VelocityEstimator`) and the platform position
 by forward geometry, and draws the references of :mod:`falcon_twin.envs.references` from its
@@ -65,14 +67,14 @@ class Physics(dm_mujoco.Physics):
     encoder = None
 
     @classmethod
-    def from_params(cls, params: FalconParams, **build_kwargs) -> Physics:
-        """Physics of ``model.build(params, **build_kwargs)`` (an MjSpec, compiled), with the
-        encoder kind of ``params`` (quadrature or single channel)."""
+    def from_params(cls, params: FalconParams, encoder: str = "quadrature",
+                    **build_kwargs) -> Physics:
+        """Physics of ``model.build(params, **build_kwargs)`` (an MjSpec, compiled), with an
+        encoder model of :mod:`falcon_twin.encoder` (``"quadrature"`` or ``"single"``)."""
         mj = model.build(params, **build_kwargs).compile()
         physics = cls.from_model(wrapper.MjModel(mj))
         physics.params = params
-        kind = "quadrature" if params.encoder_quadrature else "single"
-        physics.encoder = make_encoder(kind, params.encoder_counts_per_turn)
+        physics.encoder = make_encoder(encoder, params.encoder_counts_per_turn)
         return physics
 
     def reset_to_home(self) -> None:
@@ -218,6 +220,7 @@ def load(
     duration: float = 2.0,
     control_period: float = 0.005,
     random=None,
+    encoder: str = "quadrature",
     environment_kwargs: dict | None = None,
     params: FalconParams | None = None,
     **task_kwargs,
@@ -226,7 +229,7 @@ def load(
     :class:`dm_control.rl.control.Environment`; ``random`` seeds the task (an int or a
     ``numpy.random.RandomState``), ``task_kwargs`` go to :class:`TrackingTask`."""
     p = resolve_robot(preset, params_file, params)
-    physics = Physics.from_params(p)
+    physics = Physics.from_params(p, encoder=encoder)
     steps = control_period / physics.timestep()
     if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
         raise ValueError(f"control_period {control_period} s must be a whole number of physics "

@@ -39,8 +39,11 @@ errors as ``max_error``. Never terminates; truncated after ``segments`` steps.
 Arguments: ``preset`` or ``params_file`` (wins), ``families`` (tuple of reference families),
 ``segment_duration`` (s), ``segments`` (steps per episode), ``control_period`` (s),
 ``force_limit`` (N, default the ellipse experiment's), ``gravity_compensation``,
-``saturation_weight`` (mm), ``instability_penalty`` (mm), ``max_error`` (m),
-``backend_kwargs``. ``step`` puts the segment's figures in ``info``.
+``saturation_weight`` (mm), ``instability_penalty`` (mm), ``max_error`` (m), ``encoder``
+(SimBackend's encoder model, default ``"quadrature"``: the Fig 18 controller ran on the
+original Falcon's board, which reads its encoders in quadrature, thesis 6.1 and NOTES;
+``"single"`` is the prototype's single-channel encoder of thesis 5.4), ``backend_kwargs``.
+``step`` puts the segment's figures in ``info``.
 """
 
 from __future__ import annotations
@@ -51,14 +54,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from falcon_twin.backends.base import BackendError
+from falcon_twin.backends.base import BackendError, Command
 from falcon_twin.control import (
     HapticController,
     PlatformEstimator,
     SafetyConfig,
     SafetyLayer,
     default_fixture,
-    run,
 )
 from falcon_twin.control.trajectory import Trajectory
 from falcon_twin.envs import gains as gain_box
@@ -94,35 +96,50 @@ def run_segment(
 
     Returns ``rmse_mm`` (3,), ``rmse_norm_mm``, ``max_error_mm``, ``final_error_mm``,
     ``saturation`` (fraction of periods with ``|F|`` at the force limit or a duty at +-1),
-    ``unstable`` (bool) and ``reason``."""
+    ``unstable`` (bool) and ``reason``. A run that e-stops, blows up or leaves the reference by
+    more than ``max_error`` is stopped there and counted as unstable."""
     safety = SafetyLayer(params, SafetyConfig(fixture=default_fixture(params)))
     ctrl = HapticController(
         params, backend.control_period, trajectory, kp=gains["kp"], ki=gains["ki"],
         kd=gains["kd"], force_limit=force_limit, gravity_compensation=gravity_compensation,
         safety=safety,
     )
+    n = int(round(duration / backend.control_period))
+    x = np.empty((n, 3))
+    t = np.empty(n)
+    force = np.empty(n)
+    duty = np.empty(n)
     reason = ""
-    try:
-        log = run(backend, ctrl, duration, home=False)
+    state = backend.read()
+    t0 = state.time
+    ctrl.reset(state)
+    try:  # the loop of falcon_twin.control.run, stopped early once the run has failed
+        for k in range(n):
+            cmd = ctrl.update(state)
+            applied = backend.write(cmd)
+            t[k], x[k] = state.time - t0, state.platform_xyz
+            force[k] = np.linalg.norm(ctrl.telemetry["force"])
+            duty[k] = np.max(np.abs(applied.value))
+            if safety.estopped:
+                reason = "emergency stop of the safety layer"
+            elif not np.all(np.isfinite(x[k])):
+                reason = "non-finite platform position"
+            elif np.linalg.norm(x[k] - trajectory(t[k])[0]) > max_error:
+                reason = f"left the reference by more than {max_error * 1e3:.0f} mm"
+            if reason:
+                break
+            state = backend.step()
     except BackendError as exc:
-        log, reason = None, f"simulation failed: {exc}"
-    if log is None:
+        reason = f"simulation failed: {exc}"
+    finally:
+        backend.write(Command.pwm(np.zeros(3)))
+    if reason:  # an unstable run counts as if it sat at max_error all along
         return _unstable(max_error, reason)
-    t = log["time"] - log["time"][0]
     sel = t >= skip
     x_ref, _ = trajectory(t[sel])
-    x = log["platform_xyz"][sel]
-    err = (x - x_ref) * 1e3
+    err = (x[sel] - x_ref) * 1e3
     dist = np.linalg.norm(err, axis=-1)
-    force = np.linalg.norm(log["force"][sel], axis=-1)
-    saturated = (force >= 0.999 * force_limit) | np.any(np.abs(log["applied"][sel]) >= 0.999,
-                                                         axis=-1)
-    if not np.all(np.isfinite(dist)):
-        return _unstable(max_error, "non-finite platform position")
-    if safety.estopped:
-        reason = "emergency stop of the safety layer"
-    elif dist.max() > max_error * 1e3:
-        reason = f"left the reference by {dist.max():.1f} mm > {max_error * 1e3:.0f} mm"
+    saturated = (force[sel] >= 0.999 * force_limit) | (duty[sel] >= 0.999)
     out = {
         "rmse_mm": np.sqrt(np.mean(err**2, axis=0)),
         "rmse_norm_mm": float(np.sqrt(np.mean(dist**2))),
@@ -132,8 +149,6 @@ def run_segment(
         "unstable": bool(reason),
         "reason": reason,
     }
-    if reason:  # an unstable run counts as if it sat at max_error
-        out = {**_unstable(max_error, reason), "saturation": out["saturation"]}
     return out
 
 
@@ -171,6 +186,7 @@ class GainTuningEnv(gym.Env):
         saturation_weight: float = 5.0,
         instability_penalty: float = 100.0,
         max_error: float = 0.05,
+        encoder: str = "quadrature",
         backend_kwargs: dict | None = None,
         params=None,
     ) -> None:
@@ -206,7 +222,8 @@ class GainTuningEnv(gym.Env):
         high = np.array([_ERROR_CAP_MM] * 5 + [1.0, 1.0], dtype=np.float32)
         self.observation_space = spaces.Box(np.zeros(7, dtype=np.float32), high,
                                             dtype=np.float32)
-        self.backend = make_sim(self.params, self.control_period, **(backend_kwargs or {}))
+        self.backend = make_sim(self.params, self.control_period,
+                                **{"encoder": encoder, **(backend_kwargs or {})})
         self._k: int | None = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -42,7 +42,10 @@ Arguments: ``preset`` (robot preset) or ``params_file`` (TOML parameter file, wi
 (one of ``ellipse``, ``random``, ``point_to_point`` or ``mixed``: drawn per episode),
 ``duration`` (s), ``control_period`` (s), ``duty_limit``, ``error_scale`` (m),
 ``effort_weight``, ``max_error`` (m), ``render_mode`` (None or ``"rgb_array"``), ``width``,
-``height``, ``backend_kwargs`` (passed to SimBackend). ``reset(options={"family": ...})``
+``height``, ``encoder`` (SimBackend's encoder model: ``"quadrature"``, the default, an ideal
+up/down counter at the robot's counts per turn, or ``"single"``, the prototype's single-channel
+encoder whose direction follows the commanded sign, thesis 5.4), ``backend_kwargs`` (passed to
+SimBackend). ``reset(options={"family": ...})``
 picks the family of one episode.
 """
 
@@ -85,6 +88,7 @@ class TrackEnv(gym.Env):
         render_mode: str | None = None,
         width: int = 320,
         height: int = 240,
+        encoder: str = "quadrature",
         backend_kwargs: dict | None = None,
         params=None,
     ) -> None:
@@ -127,7 +131,8 @@ class TrackEnv(gym.Env):
         self._obs_low, self._obs_high = low, high
         self._worst = self.max_error / self.error_scale + self.effort_weight
 
-        self.backend = make_sim(p, self.control_period, **(backend_kwargs or {}))
+        self.backend = make_sim(p, self.control_period,
+                                **{"encoder": encoder, **(backend_kwargs or {})})
         self.estimator = PlatformEstimator(p)
         self.reference = None
         self.episode_family: str | None = None

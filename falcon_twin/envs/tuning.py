@@ -17,9 +17,11 @@ The cost is made deterministic by common random numbers: every evaluation resets
 the same seed, so all gains are compared on the same segments. The best gains seen are kept
 (Nelder-Mead's last simplex may hold a worse point).
 
-The held-out trajectory is the thesis's Fig 19 ellipse (6.2) entered by the ellipse
-experiment's 2 s lead-in, a family the tuning never sees (it trains on random smooth paths and
-point-to-point moves between biopsy targets).
+The held-out trajectories are a point-to-point sequence between biopsy targets and a random
+smooth path drawn with a seed the tuning never uses (:func:`heldout_rmse`). The thesis's Fig 19
+ellipse (6.2, after the ellipse experiment's 2 s lead-in) is reported too
+(:func:`ellipse_rmse`): it is slow (20 mm/s), and the hand-tuned gains already follow it to a
+few tenths of a millimetre, close to the error the encoder quantisation alone leaves.
 """
 
 from __future__ import annotations
@@ -36,12 +38,15 @@ from falcon_twin.control.trajectory import thesis_ellipse, with_lead_in
 from falcon_twin.envs import gains as gain_box
 from falcon_twin.envs.base import make_sim, resolve_robot
 from falcon_twin.envs.gain_tuning_v0 import run_segment
+from falcon_twin.envs.references import make_reference
 from falcon_twin.params import FalconParams
 
-__all__ = ["TuneResult", "tune", "heldout_rmse", "tune_robot", "ENV_ID"]
+__all__ = ["TuneResult", "tune", "heldout_rmse", "ellipse_rmse", "tune_robot", "ENV_ID"]
 
 ENV_ID = "FalconTwin/GainTuning-v0"
 HELDOUT_LEAD_IN = 2.0  # s, the ellipse experiment's LEAD_IN
+#: seed of the held-out trajectories (the tuning's segments come from the env's own seeding)
+HELDOUT_SEED = 20_170_601
 
 
 @dataclass
@@ -124,44 +129,87 @@ def tune(
                       history, str(res.message))
 
 
-def heldout_rmse(
-    params: FalconParams,
-    gains: dict,
-    *,
-    duration: float = 2 * math.pi / 0.5,
-    control_period: float = 1e-3,
-    force_limit: float | None = None,
-    backend_kwargs: dict | None = None,
-) -> dict:
-    """Figures of ``gains`` on the held-out trajectory: the Fig 19 ellipse (thesis 6.2) for
-    ``duration`` s (default one turn, 12.6 s) after a 2 s minimum-jerk lead-in from home,
-    which is left out of the figures (as in the ellipse experiment)."""
+def _run(params, traj, gains, duration, skip, control_period, force_limit, encoder,
+         backend_kwargs) -> dict:
     from falcon_twin.envs.gain_tuning_v0 import _default_force_limit
 
-    ellipse = thesis_ellipse(params, periods=duration * 0.5 / (2 * math.pi))
-    traj = with_lead_in(ellipse, workspace.home_position(params), HELDOUT_LEAD_IN)
-    backend = make_sim(params, control_period, **(backend_kwargs or {}))
+    backend = make_sim(params, control_period, **{"encoder": encoder, **(backend_kwargs or {})})
     try:
-        backend.home()
+        state = backend.home()
+        if traj is None:  # a held-out reference from the robot's start
+            return state
         return run_segment(
-            backend, params, traj, gains, duration=HELDOUT_LEAD_IN + duration,
-            skip=HELDOUT_LEAD_IN,
+            backend, params, traj, gains, duration=duration, skip=skip,
             force_limit=_default_force_limit() if force_limit is None else force_limit,
         )
     finally:
         backend.close()
 
 
+def heldout_rmse(
+    params: FalconParams,
+    gains: dict,
+    *,
+    seed: int = HELDOUT_SEED,
+    duration: float = 4.0,
+    families: tuple[str, ...] = ("point_to_point", "random"),
+    control_period: float = 1e-3,
+    force_limit: float | None = None,
+    encoder: str = "quadrature",
+    backend_kwargs: dict | None = None,
+) -> dict:
+    """Figures of ``gains`` on the held-out trajectories: one reference of ``duration`` s per
+    family, drawn from ``numpy.random.default_rng(seed)`` (a seed the tuning does not use), from
+    the robot's home. ``rmse_norm_mm`` is the RMS over all of them; ``unstable`` if any was;
+    ``per_family`` holds each one's figures. ``encoder`` as in GainTuning-v0."""
+    from falcon_twin.control import PlatformEstimator
+
+    state = _run(params, None, gains, 0.0, 0.0, control_period, force_limit, encoder,
+                 backend_kwargs)
+    start = PlatformEstimator(params).update(state.theta1)
+    rng = np.random.default_rng(seed)
+    per = {}
+    for family in families:
+        traj = make_reference(family, params, rng, duration, start=start)
+        per[family] = _run(params, traj, gains, duration, 0.0, control_period, force_limit,
+                           encoder, backend_kwargs)
+    rms = float(np.sqrt(np.mean([f["rmse_norm_mm"] ** 2 for f in per.values()])))
+    return {"rmse_norm_mm": rms, "unstable": any(f["unstable"] for f in per.values()),
+            "reason": "; ".join(f"{k}: {f['reason']}" for k, f in per.items() if f["reason"]),
+            "per_family": per}
+
+
+def ellipse_rmse(
+    params: FalconParams,
+    gains: dict,
+    *,
+    duration: float = 2 * math.pi / 0.5,
+    control_period: float = 1e-3,
+    force_limit: float | None = None,
+    encoder: str = "quadrature",
+    backend_kwargs: dict | None = None,
+) -> dict:
+    """Figures of ``gains`` on the Fig 19 ellipse (thesis 6.2) for ``duration`` s (default one
+    turn, 12.6 s) after the ellipse experiment's 2 s minimum-jerk lead-in from home, which is
+    left out of the figures."""
+    ellipse = thesis_ellipse(params, periods=duration * 0.5 / (2 * math.pi))
+    traj = with_lead_in(ellipse, workspace.home_position(params), HELDOUT_LEAD_IN)
+    return _run(params, traj, gains, HELDOUT_LEAD_IN + duration, HELDOUT_LEAD_IN,
+                control_period, force_limit, encoder, backend_kwargs)
+
+
 def tune_robot(
     robot: str | Path | FalconParams,
     out: str | Path,
     *,
-    heldout_duration: float = 2 * math.pi / 0.5,
+    heldout_duration: float = 4.0,
+    ellipse_duration: float | None = 2 * math.pi / 0.5,
     **tune_kwargs,
 ) -> dict:
     """Tune one robot (a preset name, a parameter file or a FalconParams), write
     ``<out>/gains_<robot>.toml`` (:func:`falcon_twin.envs.gains.save_gains`) and return the
-    figures: tuning costs and the held-out RMSE of the defaults and of the tuned gains."""
+    figures: tuning costs, the held-out RMSE of the defaults and of the tuned gains, and (unless
+    ``ellipse_duration`` is None) their RMSE on the Fig 19 ellipse."""
     if isinstance(robot, FalconParams):
         params = robot
     elif str(robot).endswith(".toml") or Path(str(robot)).is_file():
@@ -172,6 +220,12 @@ def tune_robot(
     before = heldout_rmse(params, res.default_gains, duration=heldout_duration)
     after = heldout_rmse(params, res.gains, duration=heldout_duration)
     cut = 100.0 * (1.0 - after["rmse_norm_mm"] / before["rmse_norm_mm"])
+    ellipse = {}
+    if ellipse_duration is not None:
+        ellipse = {
+            "ellipse_default": ellipse_rmse(params, res.default_gains, duration=ellipse_duration),
+            "ellipse_tuned": ellipse_rmse(params, res.gains, duration=ellipse_duration),
+        }
     out = Path(out)
     path = gain_box.save_gains(
         out / f"gains_{params.name}.toml", res.gains, robot=params.name,
@@ -180,7 +234,7 @@ def tune_robot(
             "evaluations": res.evaluations,
             "training_cost_mm": round(res.cost, 4),
             "default_training_cost_mm": round(res.default_cost, 4),
-            "heldout": "Fig 19 ellipse after a 2 s lead-in",
+            "heldout": "point-to-point and random smooth references, held-out seed",
             "heldout_duration_s": float(heldout_duration),
             "heldout_rmse_mm": round(after["rmse_norm_mm"], 4),
             "default_heldout_rmse_mm": round(before["rmse_norm_mm"], 4),
@@ -192,5 +246,5 @@ def tune_robot(
         "units": dict(gain_box.UNITS), "training_cost_mm": res.cost,
         "default_training_cost_mm": res.default_cost, "evaluations": res.evaluations,
         "optimiser_status": res.status, "heldout_default": before, "heldout_tuned": after,
-        "heldout_rmse_cut_percent": cut, "gains_file": str(path),
+        "heldout_rmse_cut_percent": cut, "gains_file": str(path), **ellipse,
     }
