@@ -68,7 +68,7 @@ static int client = 1;         // with reset_on_open: someone has the pty slave 
 static int open_watch = -1;    // inotify on the slave: every open() of the port
 static uint8_t inbuf[4096];
 static size_t in_len;
-static uint8_t outbuf[8192];
+static uint8_t outbuf[1 << 16];  // what the pty cannot take yet (the PC reads late)
 static size_t out_len;
 static unsigned long long rx_bytes, tx_bytes, dropped_out;
 static double rx_last_t = -1, pwm_zero_t = -1, pwm_nonzero_t = -1;
@@ -242,7 +242,6 @@ static void pump_pty(void) {
     } else if (n < 0 && errno != EAGAIN) {
       out_len = 0;
     }
-    if (out_len > sizeof outbuf / 2) out_len = 0;  // nobody reads: drop, like a cable
   }
 }
 
