@@ -253,8 +253,10 @@ def grid_search(
 def refine_grid(grid: Grid, point: dict[str, float], *, name: str | None = None) -> Grid:
     """The refinement step of section 4.4: around the winner, each parameter takes the
     winner and the winner +- half of its old step (steps halved; Table 3 around the Table 2
-    winner is this rule, except its wider ``d`` range and its ``z`` step). A parameter with
-    one value keeps it; lengths stay positive."""
+    winner is this rule, except its wider ``d`` range and its ``z`` step). The refined grid may
+    leave the old one's range, so a winner on a bound (the thesis's ``z = 100`` mm on the lower
+    bound of Tables 2 and 3, ERRATA E11) is tested beyond it. A parameter with one value keeps
+    it; lengths stay positive."""
     vals = {}
     for n in PARAM_NAMES:
         v = getattr(grid, n)
