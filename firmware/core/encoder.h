@@ -1,4 +1,6 @@
 // Single-channel encoder logic: rising-edge counting, the direction latch, velocity estimate.
+// Thesis 5.5: each RISING edge of a slit counts +1 or -1 by the motor's direction; the
+// direction latch until rest is ours (NOTES: a coasting motor otherwise counts backwards).
 // Portable: the AVR interrupt calls count_rising_edges(); the control tick calls the rest.
 #pragma once
 

@@ -1,4 +1,5 @@
 // Discrete velocity PID with feed-forward and anti-windup; time step passed in, no clock.
+// Thesis 6.3 (Fig 20): one PID per motor on the joint velocity estimated from the counts.
 #pragma once
 
 namespace ctl {

@@ -131,7 +131,8 @@ static void plant_step(double dt) {
     motor_t* m = &motor[i];
     m->duty = read_duty(i);
     if (m->duty != 0.0) any = 1;
-    // Averaged H-bridge, the model of falcon_twin/motor.py: V = duty * supply,
+    // Averaged H-bridge (thesis 5.2: PWM of the 30 V supply), the model of
+    // falcon_twin/motor.py: V = duty * supply,
     // i = clip((V - k_t omega) / R, +-i_max); duty 0 brakes through the back-EMF.
     double cur = (m->duty * m->supply - m->kt * m->omega_m) / m->R;
     if (cur > m->imax) cur = m->imax;
