@@ -22,6 +22,7 @@ family             what it is
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -46,6 +47,7 @@ __all__ = [
     "random_smooth",
     "point_to_point",
     "make_reference",
+    "home_position",
     "ReferenceError",
 ]
 
@@ -100,9 +102,24 @@ class RandomSmooth(Trajectory):
         return self.center + r[:, None] * f, r_dot[:, None] * f + r[:, None] * f_dot
 
 
+@functools.lru_cache(maxsize=32)
+def _home_and_sign(params: FalconParams) -> tuple[np.ndarray, float]:
+    """The workspace home and the sign of det A_r there (the working assembly mode)."""
+    from falcon_twin import kinematics
+
+    home = workspace.home_position(params)
+    home.setflags(write=False)
+    return home, float(np.sign(kinematics.det_Ar(params, home)))
+
+
+def home_position(params: FalconParams) -> np.ndarray:
+    """:func:`falcon_twin.workspace.home_position`, computed once per parameter set."""
+    return _home_and_sign(params)[0].copy()
+
+
 def _start(params: FalconParams, start) -> np.ndarray:
     if start is None:
-        return workspace.home_position(params)
+        return home_position(params)
     x = np.asarray(start, dtype=float)
     if x.shape != (3,) or not np.all(np.isfinite(x)):
         raise ValueError(f"start must be a finite point of shape (3,), got {start!r}")
@@ -135,7 +152,7 @@ def biopsy_targets(
         d *= (radius * rng.uniform(size=(64, 1)) ** (1 / 3)) / np.linalg.norm(d, axis=1,
                                                                               keepdims=True)
         cand = home + d
-        ok = workspace.usable(params, cand)
+        ok = workspace.usable(params, cand, mode_sign=_home_and_sign(params)[1])
         for p in cand[ok]:
             if np.linalg.norm(p - last) >= min_separation:
                 out.append(p)
@@ -155,7 +172,7 @@ def ellipse_reference(
     """Fig 19 ellipse about the workspace home (thesis 6.2) at a random start phase, entered
     from ``start`` by a minimum-jerk lead-in of ``lead_in`` s."""
     phase = float(rng.uniform(0.0, 2 * math.pi))
-    ellipse = thesis_ellipse(params, phase=phase, periods=1.0)
+    ellipse = thesis_ellipse(params, phase=phase, periods=1.0, center=home_position(params))
     return with_lead_in(ellipse, _start(params, start), lead_in)
 
 
@@ -219,7 +236,7 @@ def make_reference(
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be positive and finite, got {duration!r}")
     t = np.linspace(0.0, duration, max(2, int(duration * _CHECK_RATE) + 1))
-    sign = float(np.sign(_mode_sign(params)))
+    sign = _home_and_sign(params)[1]
     for _ in range(_MAX_DRAWS):
         traj = _MAKERS[family](params, rng, duration, **kwargs)
         x, _ = traj(t)
@@ -229,9 +246,3 @@ def make_reference(
         f"no {family!r} reference of {duration} s stayed in the usable workspace of "
         f"{params.name!r} in {_MAX_DRAWS} draws"
     )
-
-
-def _mode_sign(params: FalconParams) -> float:
-    from falcon_twin import kinematics
-
-    return float(np.sign(kinematics.det_Ar(params, workspace.home_position(params))))

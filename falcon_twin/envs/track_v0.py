@@ -61,7 +61,7 @@ from falcon_twin import motor
 from falcon_twin.backends.base import BackendError, Command
 from falcon_twin.control.controller import PlatformEstimator
 from falcon_twin.envs.base import OffscreenRenderer, make_sim, resolve_robot
-from falcon_twin.envs.references import FAMILIES, make_reference
+from falcon_twin.envs.references import FAMILIES, home_position, make_reference
 
 __all__ = ["TrackEnv"]
 
@@ -156,7 +156,8 @@ class TrackEnv(gym.Env):
                                         start=start)
         self.episode_family = family
         self._state, self._k, self._t0 = state, 0, state.time
-        return self._observation(state, start), self._info(state, start)
+        ref = self.reference(0.0)
+        return self._observation(state, start, ref), self._info(state, start, ref)
 
     def step(self, action):
         if self.reference is None:
@@ -172,7 +173,8 @@ class TrackEnv(gym.Env):
             state, failed = self._state, True
         self._state = state
         x_est = self.estimator.update(state.theta1) if not failed else self.estimator.xyz
-        info = self._info(state, x_est)
+        ref = self.reference(self._time(state))
+        info = self._info(state, x_est, ref)
         error = info["error"] if not failed else math.inf
         reward = -min(error, self.max_error) / self.error_scale
         reward -= self.effort_weight * float(np.mean(a**2))
@@ -180,7 +182,7 @@ class TrackEnv(gym.Env):
         if terminated:
             reward -= self._worst * (self.n_steps - self._k)  # the rest at the worst rate
         truncated = bool(self._k >= self.n_steps and not terminated)
-        return self._observation(state, x_est), float(reward), terminated, truncated, info
+        return self._observation(state, x_est, ref), float(reward), terminated, truncated, info
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -202,20 +204,18 @@ class TrackEnv(gym.Env):
 
     # -- helpers ------------------------------------------------------------------------
     def _start_guess(self, state) -> np.ndarray:
-        from falcon_twin import workspace
-
-        return workspace.home_position(self.params)
+        return home_position(self.params)
 
     def _time(self, state) -> float:
         return self._k * self.control_period
 
-    def _observation(self, state, x_est) -> np.ndarray:
-        x_ref, v_ref = self.reference(self._time(state))
+    def _observation(self, state, x_est, ref) -> np.ndarray:
+        x_ref, v_ref = ref
         obs = np.concatenate([state.theta1, state.theta1_dot, x_est, x_ref, v_ref])
         return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
 
-    def _info(self, state, x_est) -> dict:
-        x_ref, _ = self.reference(self._time(state))
+    def _info(self, state, x_est, ref) -> dict:
+        x_ref, _ = ref
         x_true = np.asarray(state.platform_xyz, dtype=float)
         return {
             "time": self._time(state),
