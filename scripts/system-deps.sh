@@ -7,6 +7,8 @@ PACKAGES=(python3-venv)
 PACKAGES+=(gcc-avr binutils-avr avr-libc arduino-core-avr simavr libsimavr-dev libsimavrparts1 make g++ doctest-dev clang libclang-rt-14-dev)
 # digital twin (issue 8): headless browser for the meshcat replay tests
 PACKAGES+=(chromium)
+# envs (issue 5): headless GL for MuJoCo's offscreen renderer (MUJOCO_GL=egl, Mesa)
+PACKAGES+=(libegl1 libegl-mesa0 libgl1-mesa-dri)
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
