@@ -69,3 +69,13 @@ def test_size_gate_fails_the_build_above_its_limit():
     proc = make("size", check=False, LIMIT_PCT=5)
     assert proc.returncode != 0
     assert "above 5%" in proc.stdout + proc.stderr
+
+
+def test_upload_target_runs_avrdude_for_an_uno_and_needs_a_port():
+    # no board here: check the command it would run, and the refusal without PORT
+    ensure_built()
+    dry = make("-n", "upload", PORT="/dev/ttyACM0")
+    assert ("avrdude -p atmega328p -c arduino -P /dev/ttyACM0 -b 115200 -D "
+            "-U flash:w:build/falcon_fw.hex:i") in dry.stdout
+    proc = make("upload", check=False)
+    assert proc.returncode != 0 and "usage: make upload PORT=" in proc.stdout
