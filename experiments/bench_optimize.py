@@ -91,8 +91,11 @@ def main(argv: list[str] | None = None) -> dict:
         wall, cpu = time.perf_counter() - t, time.process_time() - c0
         result.update({"table2_wall_s": wall, "table2_cpu_s": cpu,
                        "table2_evals_per_s": TABLE2.size * n / wall})
+        result["table2_cpu_per_thread_s"] = cpu / threads
         print(f"full Table 2 ({TABLE2.size:,} sets x {n:,} points = {TABLE2.size * n:.3g}): "
               f"{wall:.2f} s wall, {cpu:.2f} s CPU ({TABLE2.size * n / wall:.3g} evaluations/s)")
+        print(f"  CPU / threads = {cpu / threads:.2f} s: the wall time to expect when nothing "
+              "else runs on the machine")
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2))
