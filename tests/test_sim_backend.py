@@ -61,7 +61,7 @@ def test_divergence_raises_backend_error(original):
 
 
 def test_write_clips_and_step_advances_one_period(original):
-    # quadrature: no direction latch, so the negative duty is applied at once
+    # no direction latch (the default), so the negative duty is applied at once
     with SimBackend(original, timestep=0.001, control_period=0.004, encoder="quadrature") as sim:
         applied = sim.write(Command.pwm([2.0, -3.0, 0.25]))
         np.testing.assert_allclose(applied.value, [1.0, -1.0, 0.25])
@@ -218,7 +218,7 @@ def _reversal_count_error(params, **kwargs):
 
 
 def test_firmware_direction_latch_keeps_single_channel_counts_right(original):
-    err, held = _reversal_count_error(original, encoder="single")  # latch on by default
+    err, held = _reversal_count_error(original, encoder="single", direction_latch=True)
     assert 30 < held < 300  # it waited for the coasting motor to rest, then reversed
     naive_encoder = SingleChannelEncoder(original.encoder_counts_per_turn, rest_time=0.0)
     err_naive, held_naive = _reversal_count_error(

@@ -14,7 +14,7 @@ plus the simulator's ground truth (true angles and rates, platform position, loo
 
 Encoders: ``"quadrature"`` (ideal up/down counter) or ``"single"`` (one channel, direction
 latched from the commanded sign until the motor rests, thesis 5.4); ``"auto"`` follows
-``params.encoder_quadrature``. With a single-channel encoder the backend also runs the
+``params.encoder_quadrature``. With ``direction_latch=True`` the backend also runs the
 firmware's direction latch (:class:`falcon_twin.encoder.DirectionLatch`, ``rest_time``
 default ``DEFAULT_REST_MS`` of the protocol): a reversing command is held at zero duty until
 the motor has rested, as the board does; ``extra["holding"]`` tells which motors wait. After
@@ -32,7 +32,7 @@ import numpy as np
 
 from falcon_twin import kinematics, motor
 from falcon_twin.backends.base import Backend, BackendError, Command, State
-from falcon_twin.encoder import DirectionLatch, Encoder, SingleChannelEncoder, make_encoder
+from falcon_twin.encoder import DirectionLatch, Encoder, make_encoder
 from falcon_twin.model import MASS_MODELS, ModelIndex, build, names
 from falcon_twin.params import FalconParams
 from falcon_twin.protocol import DEFAULT_REST_MS
@@ -55,8 +55,8 @@ class SimBackend(Backend):
         duty per rad.
     model_kwargs : further keywords of :func:`falcon_twin.model.build` (``gravity``,
         ``knee_mass``, ``loops``).
-    direction_latch : hold reversing commands until the motor rests (the firmware's latch);
-        default: on with a single-channel encoder, off with quadrature.
+    direction_latch : hold reversing commands until the motor rests, as the firmware does
+        (opt-in: controllers written for an unlatched drive stall on held reversals).
     rest_time : seconds without counts (and at zero output) that count as "at rest".
     """
 
@@ -74,7 +74,7 @@ class SimBackend(Backend):
         velocity_gains: tuple[float, float] = (0.05, 1.0),
         integrator: str = "implicitfast",
         model_kwargs: dict | None = None,
-        direction_latch: bool | None = None,
+        direction_latch: bool = False,
         rest_time: float = DEFAULT_REST_MS * 1e-3,
     ) -> None:
         super().__init__(params, control_period)
@@ -104,8 +104,6 @@ class SimBackend(Backend):
             raise ValueError(
                 f"encoder must be 'auto', 'quadrature', 'single' or an Encoder, got {encoder!r}"
             )
-        if direction_latch is None:
-            direction_latch = isinstance(self._encoder, SingleChannelEncoder)
         self._latch = DirectionLatch(3, rest_time) if direction_latch else None
         self.timestep = float(timestep)
         self.substeps = int(round(ratio))
