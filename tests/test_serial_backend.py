@@ -103,8 +103,9 @@ def test_homing_zeroes_the_counts_at_the_sensors(board):
         s = robot.step()
         # counts are zero where the sensor switched; the board samples it every 2 ms
         np.testing.assert_allclose(s.counts, true_counts(board), atol=1)
+        # the plant's angles are zero at its sensors; the backend's are home_theta1 there
         plant = np.array([m["theta"] for m in board.state()["motors"]])
-        np.testing.assert_allclose(s.theta1, plant, atol=2.5 / CPR)
+        np.testing.assert_allclose(s.theta1 - robot.home_theta1, plant, atol=2.5 / CPR)
 
 
 def test_pwm_mode_sets_the_duty_pins(board):
@@ -369,7 +370,8 @@ def test_one_controller_unchanged_drives_sim_and_serial_backends(board):
         sim_target, sim_states = move_joints(sim, offset, 2.0)
         home = sim.home_theta1.copy()
         true_final = sim_states[-1].true_theta1
-    with SerialBackend(board.port, PARAMS, control_period=0.005, home_theta1=home) as robot:
+    with SerialBackend(board.port, PARAMS, control_period=0.005) as robot:
+        np.testing.assert_allclose(robot.home_theta1, home)  # both home to the model's pose
         ser_target, ser_states = move_joints(robot, offset, 2.0)
     np.testing.assert_allclose(sim_target, ser_target, atol=3 / CPR)  # same start (homed)
     for target, states in ((sim_target, sim_states), (ser_target, ser_states)):

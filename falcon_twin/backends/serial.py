@@ -10,7 +10,8 @@ and returns the next telemetry frame, so the loop is paced by the board's clock.
 
 Units on the wire are encoder counts; here they are radians at the joint through
 ``params.counts_per_radian``. ``theta1 = home_theta1 + counts / counts_per_radian``, counts
-being zero where the homing sensor switched on.
+being zero where the homing sensor switched on; by default the sensors sit at the model's
+home pose, the pose :class:`~falcon_twin.backends.sim.SimBackend` homes to.
 
 A lost link (no telemetry for ``link_timeout``, the port gone, an unexpected hello after a
 reset, or the board reporting its watchdog tripped) raises :class:`LinkLostError`, a
@@ -70,7 +71,9 @@ class SerialBackend(Backend):
     hello_timeout : seconds to wait for the board's hello on open.
     home_velocity : joint rad/s of the homing move (negative: toward the sensors).
     home_timeout : seconds the board allows for homing.
-    home_theta1 : joint angles (rad) at the homing sensors' switching points.
+    home_theta1 : joint angles (rad) at the homing sensors' switching points; None (the
+        default) takes the model's home pose (:func:`falcon_twin.model.home_pose`), where
+        :class:`SimBackend` homes too, so both report the same angles after homing.
     max_velocity : joint rad/s; setpoints are clipped to it.
     gains : optional ``(kp, ki, kd, kff)`` for the on-board loops, pwm per count units
         (``firmware/PROTOCOL.md``); None keeps the firmware's defaults.
@@ -82,7 +85,7 @@ class SerialBackend(Backend):
                  control_period: float = 0.01, watchdog: float = 0.1,
                  link_timeout: float = 0.5, hello_timeout: float = 5.0,
                  home_velocity: float = -0.5, home_timeout: float = 20.0,
-                 home_theta1=(0.0, 0.0, 0.0), max_velocity: float = 20.0, gains=None,
+                 home_theta1=None, max_velocity: float = 20.0, gains=None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         super().__init__(params if params is not None else FalconParams(), control_period)
         if port is None and transport is None:
@@ -105,6 +108,10 @@ class SerialBackend(Backend):
             raise ValueError(f"home_timeout must be within 0..65.535 s, got {home_timeout!r}")
         if home_velocity == 0 or not np.isfinite(home_velocity):
             raise ValueError(f"home_velocity must be finite and non-zero, got {home_velocity!r}")
+        if home_theta1 is None:
+            from falcon_twin.model import home_pose  # analytic IGM at the workspace's home
+
+            home_theta1 = home_pose(self.params).theta1
         home_theta1 = np.asarray(home_theta1, dtype=float)
         if home_theta1.shape != (3,) or not np.all(np.isfinite(home_theta1)):
             raise ValueError(f"home_theta1 must be three finite angles, got {home_theta1!r}")
