@@ -272,6 +272,7 @@ class SerialBackend(Backend):
         if hasattr(self._io, "reset_input_buffer"):
             self._io.reset_input_buffer()
         # An Uno resets on open and says hello after its bootloader; otherwise ask for one.
+        # (A request that reaches Optiboot makes it start the sketch at once: harmless.)
         deadline = self._clock() + self.hello_timeout
         next_request = self._clock() + 0.25
         while self.hello is None:
