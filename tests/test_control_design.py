@@ -90,3 +90,16 @@ def test_trajectory_bad_input():
         trajectory.Ellipse(center=[0.0, 0.0])
     with pytest.raises(ValueError, match="infinite duration"):
         trajectory.Sequence((trajectory.Hold(np.zeros(3)), trajectory.Hold(np.zeros(3))))
+
+
+def test_open_lead_in_binds_to_the_measured_start(params):
+    e = trajectory.thesis_ellipse(params)
+    seq = trajectory.with_lead_in(e, None, duration=1.0)
+    with pytest.raises(ValueError, match="open start"):
+        seq(0.0)
+    start = workspace.home_position(params) + [0.0, 0.01, -0.02]
+    bound = seq.bind_start(start)
+    np.testing.assert_allclose(bound(0.0)[0], start)
+    np.testing.assert_allclose(bound(1.0)[0], e(0.0)[0])
+    assert bound.bind_start(start + 1.0) is not None  # already bound: unchanged
+    np.testing.assert_allclose(bound.bind_start(start + 1.0)(0.0)[0], start)

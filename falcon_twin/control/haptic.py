@@ -70,7 +70,7 @@ class HapticController(Controller):
             raise ValueError(f"force_limit must be positive, got {force_limit!r}")
         self.params = params
         self.dt = float(dt)
-        self.trajectory = trajectory
+        self.trajectory = self._template = trajectory
         self.force_limit = float(force_limit)
         lim = drive.torque_limit(params)
         self.torque_limit = lim if torque_limit is None else min(float(torque_limit), lim)
@@ -92,6 +92,7 @@ class HapticController(Controller):
         self.platform = PlatformEstimator(params=self.params)
         self.platform.update(state.theta1)
         self._target = self.platform.xyz.copy()
+        self.trajectory = self._template.bind_start(self._target)  # open lead-in starts here
 
     def update(self, state: State) -> Command:
         t = state.time - self._t0

@@ -69,7 +69,7 @@ class PositionLoop(Controller):
             raise ValueError(f"k_position must be non-negative, got {k_position!r}")
         self.params = params
         self.dt = float(dt)
-        self.trajectory = trajectory
+        self.trajectory = self._template = trajectory
         self.k_position = float(k_position)
         self.velocity_loop = velocity_loop or VelocityLoop(params, dt)
         self.gravity_feedforward = bool(gravity_feedforward)
@@ -85,6 +85,7 @@ class PositionLoop(Controller):
         self.velocity_loop.reset()
         self.platform = PlatformEstimator(self.params)
         self._target = self.platform.update(state.theta1)
+        self.trajectory = self._template.bind_start(self._target)  # open lead-in starts here
         self._theta_ref = np.asarray(state.theta1, dtype=float).copy()
 
     def update(self, state: State) -> Command:

@@ -46,6 +46,11 @@ class Trajectory:
     def _eval(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
         raise NotImplementedError
 
+    def bind_start(self, xyz) -> Trajectory:
+        """This trajectory with an open start (see :func:`with_lead_in`) bound to ``xyz``;
+        controllers call it at reset with the measured position. Default: unchanged."""
+        return self
+
 
 def _point(name: str, value) -> np.ndarray:
     v = np.asarray(value, dtype=float)
@@ -111,19 +116,28 @@ class Ellipse(Trajectory):
 @dataclass(frozen=True)
 class MinimumJerk(Trajectory):
     """Rest-to-rest minimum-jerk move from ``start`` to ``end`` (m) in ``duration`` s, then
-    holding ``end``: ``x = x0 + (x1 - x0)(10 s^3 - 15 s^4 + 6 s^5)``, ``s = t / T``."""
+    holding ``end``: ``x = x0 + (x1 - x0)(10 s^3 - 15 s^4 + 6 s^5)``, ``s = t / T``.
+    ``start=None`` leaves the start open until :meth:`bind_start`."""
 
-    start: np.ndarray
+    start: np.ndarray | None
     end: np.ndarray
     duration: float = 1.0
 
     def __post_init__(self):
-        object.__setattr__(self, "start", _point("start", self.start))
+        if self.start is not None:
+            object.__setattr__(self, "start", _point("start", self.start))
         object.__setattr__(self, "end", _point("end", self.end))
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"duration must be positive and finite, got {self.duration!r}")
 
+    def bind_start(self, xyz) -> MinimumJerk:
+        if self.start is not None:
+            return self
+        return MinimumJerk(np.asarray(xyz, dtype=float), self.end, self.duration)
+
     def _eval(self, t):
+        if self.start is None:
+            raise ValueError("this minimum-jerk move has an open start: call bind_start(xyz)")
         s = np.clip(t / self.duration, 0.0, 1.0)[:, None]
         shape = 10 * s**3 - 15 * s**4 + 6 * s**5
         rate = (30 * s**2 - 60 * s**3 + 30 * s**4) / self.duration
@@ -152,6 +166,9 @@ class Sequence(Trajectory):
     def starts(self) -> np.ndarray:
         return self._starts.copy()
 
+    def bind_start(self, xyz) -> Sequence:
+        return Sequence((self.pieces[0].bind_start(xyz), *self.pieces[1:]))
+
     @property
     def duration(self) -> float:  # type: ignore[override]
         return float(sum(p.duration for p in self.pieces))
@@ -172,10 +189,13 @@ class Sequence(Trajectory):
         return x, v
 
 
-def with_lead_in(traj: Trajectory, start, duration: float = 2.0) -> Sequence:
-    """``traj`` preceded by a minimum-jerk move from ``start`` to ``traj(0)`` (m)."""
+def with_lead_in(traj: Trajectory, start=None, duration: float = 2.0) -> Sequence:
+    """``traj`` preceded by a minimum-jerk move from ``start`` to ``traj(0)`` (m); with
+    ``start=None`` the move starts wherever the robot is when the controller resets (on
+    hardware the homed pose is not the workspace centre)."""
     x0, _ = traj(0.0)
-    return Sequence((MinimumJerk(np.asarray(start, dtype=float), x0, duration), traj))
+    start = None if start is None else np.asarray(start, dtype=float)
+    return Sequence((MinimumJerk(start, x0, duration), traj))
 
 
 def thesis_ellipse(params: FalconParams, *, periods: float = 1.0, **changes) -> Ellipse:

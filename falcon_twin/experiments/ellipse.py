@@ -2,7 +2,7 @@
 
 Reference: ``X* = 40 cos(0.5 t), Y* = 40 sin(0.5 t), Z* = 0.05 sin(0.5 t)`` mm about the
 workspace centre (:func:`falcon_twin.control.trajectory.thesis_ellipse`), reached from the
-home pose by a minimum-jerk lead-in that is left out of the metrics.
+homed pose by a minimum-jerk lead-in that is left out of the metrics.
 
 Cases, in the thesis's order: the original Falcon under the P force controller
 ``F = K_p (x* - x)`` (Fig 18: no gravity compensation, as through the Falcon's Haptik
@@ -34,7 +34,6 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
-from falcon_twin import workspace
 from falcon_twin.control import (
     HapticController,
     SafetyConfig,
@@ -189,7 +188,7 @@ def run_case(
     log (:mod:`falcon_twin.logs`)."""
     params = with_encoders(params, case.encoders)
     ellipse = thesis_ellipse(params, periods=periods)
-    traj = with_lead_in(ellipse, workspace.home_position(params), LEAD_IN)
+    traj = with_lead_in(ellipse, None, LEAD_IN)  # from wherever the robot is after homing
     safety = SafetyLayer(params, SafetyConfig(fixture=default_fixture(params)))
     ctrl = HapticController(
         params, control_period, traj, kp=case.kp, kd=case.kd, ki=case.ki,
