@@ -67,6 +67,7 @@ messages = st.one_of(
 )
 
 
+@settings(deadline=None)
 @given(messages, u8)
 def test_encode_decode_round_trip(msg, seq):
     frames = P.FrameParser().feed(P.encode(msg, seq))
@@ -74,6 +75,7 @@ def test_encode_decode_round_trip(msg, seq):
     assert P.decode(frames[0]) == msg
 
 
+@settings(deadline=None)
 @given(st.lists(messages, min_size=1, max_size=5), st.binary(max_size=60), st.data())
 def test_frames_behind_garbage_are_all_found(msgs, garbage, data):
     # garbage between frames must not hide them (it may contain SYNC bytes)
@@ -87,6 +89,7 @@ def test_frames_behind_garbage_are_all_found(msgs, garbage, data):
     assert all(any(m == f for f in it) for m in msgs)
 
 
+@settings(deadline=None)
 @given(messages, u8, st.data())
 def test_any_single_bit_flip_is_rejected(msg, seq, data):
     frame = bytearray(P.encode(msg, seq))
@@ -100,6 +103,7 @@ def test_any_single_bit_flip_is_rejected(msg, seq, data):
     assert c.crc_errors + c.length_errors + c.timeouts + c.dropped_bytes > 0
 
 
+@settings(deadline=None)
 @given(messages, u8, st.data())
 def test_truncated_frame_is_counted_and_the_next_frame_survives(msg, seq, data):
     whole = P.encode(msg, seq)
@@ -114,7 +118,7 @@ def test_truncated_frame_is_counted_and_the_next_frame_survives(msg, seq, data):
     assert [P.decode(f) for f in parser.feed(cut + whole)] == [msg]
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)  # no timing: the machine is shared
 @given(st.binary(max_size=300))
 def test_random_bytes_never_crash_and_every_byte_is_accounted(data):
     parser = P.FrameParser()
