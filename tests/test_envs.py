@@ -93,16 +93,23 @@ def test_different_seeds_draw_different_references():
     assert np.linalg.norm(ref[0] - ref[1]) > 1e-4
 
 
-def test_track_zero_action_falls_and_pushing_up_tracks_better():
-    """Gravity pulls the unpowered platform off a resting reference; reward follows the error."""
+def test_track_zero_action_falls_and_reward_is_minus_the_error():
+    """Unpowered motors let gravity pull the platform off a resting reference; the reward is
+    minus the scaled true error (no effort at zero duty) and grows with the error."""
     env = gym.make(TRACK, family="point_to_point", duration=0.3)
     try:
         env.reset(seed=0)
-        ret0 = sum(env.step(np.zeros(3, dtype=np.float32))[1] for _ in range(5))
-        _, r, *_ , info = env.step(np.zeros(3, dtype=np.float32))
-        assert info["error"] > 0
-        assert r <= -info["error"] / env.unwrapped.error_scale + 1e-9
-        assert ret0 < 0
+        u = env.unwrapped
+        errors, rewards = [], []
+        for _ in range(20):
+            _, r, term, _, info = env.step(np.zeros(3, dtype=np.float32))
+            errors.append(info["error"])
+            rewards.append(r)
+            assert r == pytest.approx(-min(info["error"], u.max_error) / u.error_scale)
+            if term:
+                break
+        assert errors[-1] > errors[0] + 1e-3  # fell by more than a millimetre
+        assert rewards[-1] < rewards[0]
     finally:
         env.close()
 
