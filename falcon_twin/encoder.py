@@ -99,12 +99,11 @@ class SingleChannelEncoder(Encoder):
         at_rest = time - self._last_edge >= self.rest_time
         adopt = (sign != 0) & (sign != self.direction) & at_rest
         self.direction[adopt] = sign[adopt]
-        D = self.pitch
-        a = self._angle / D + self.phase  # position in slot pitches
-        b = new / D + self.phase
+        a = self._angle * (1.0 / self.pitch) + self.phase  # position in slot pitches
+        b = new * (1.0 / self.pitch) + self.phase
         fwd = np.floor(b) - np.floor(a)  # rising edges at k D, turning forward
         bwd = np.floor(a - 0.5) - np.floor(b - 0.5)  # rising edges at k D + D/2, backward
-        edges = np.where(b > a, fwd, np.where(b < a, bwd, 0.0)).astype(np.int64)
+        edges = np.where(b > a, fwd, bwd).astype(np.int64)  # both 0 when b == a
         self.counts += self.direction * edges
         self._last_edge[edges > 0] = time
         self._angle = new.copy()

@@ -58,6 +58,9 @@ def test_divergence_raises_backend_error(original):
         with pytest.raises(BackendError, match="diverged"):
             sim.step()
         assert np.all(np.isfinite(sim.home().true_theta1))
+        sim.data.qvel[:] = 1e12  # right after homing too
+        with pytest.raises(BackendError, match="diverged"):
+            sim.step()
 
 
 def test_write_clips_and_step_advances_one_period(original):

@@ -188,13 +188,15 @@ class SimBackend(Backend):
         d.ctrl[:] = duty
         sign = np.sign(duty)
         n = self.params.cable_ratio
+        t_end = d.time + self.substeps * self.timestep
         for _ in range(self.substeps):
             mujoco.mj_step(m, d)
             motor_angle = n * (d.qpos[self.index.motor_qpos] - self.home_theta1)
             self._counts = self._encoder.update(motor_angle, sign, d.time)
-        bad = _bad_state_warnings(d)
-        if bad > self._bad_qacc or not np.all(np.isfinite(d.qpos)):
-            self._bad_qacc = bad
+        # MuJoCo resets a diverged state by itself (time restarts): detect that cheaply
+        suspect = abs(d.time - t_end) > 0.5 * self.timestep or self._steps == 0
+        if suspect and _bad_state_warnings(d) > self._bad_qacc:
+            self._bad_qacc = _bad_state_warnings(d)
             raise BackendError(
                 f"the simulation diverged near t = {self._steps * self.control_period:.4f} s "
                 "(MuJoCo found a non-finite or huge state and reset it); home() to restart"
@@ -220,7 +222,7 @@ class SimBackend(Backend):
         qd = d.qvel[idx.motor_dof].copy()
         sites = idx.loop_sites
         gap = d.site_xpos[sites[:, 0]] - d.site_xpos[sites[:, 1]]
-        misfit = math.sqrt(float(np.max(np.einsum("ij,ij->i", gap, gap))))
+        misfit = math.sqrt(float((gap * gap).sum(axis=1).max()))
         w, x, y, z = d.qpos[idx.platform_qpos + 3:idx.platform_qpos + 7]
         rotation = 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
         return State(
