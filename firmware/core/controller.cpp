@@ -60,6 +60,8 @@ Controller::Controller() : parser_(&Controller::on_frame_cb, this) {
   home_start_us_ = boot_us_ = 0;
   watchdog_ms_ = PROTO_DEFAULT_WATCHDOG_MS;
   telemetry_ms_ = PROTO_DEFAULT_TELEMETRY_MS;
+  watchdog_us_ = (uint32_t)watchdog_ms_ * 1000u;
+  telemetry_us_ = (uint32_t)telemetry_ms_ * 1000u;
   rest_ms_ = PROTO_DEFAULT_REST_MS;
   home_timeout_ms_ = 0;
   home_speed_ = 0.0f;
@@ -201,6 +203,8 @@ uint8_t Controller::handle(const proto::Frame& f, uint32_t now_us) {
         return PROTO_ACK_BAD_VALUE;
       watchdog_ms_ = wd;
       telemetry_ms_ = tm;
+      watchdog_us_ = (uint32_t)wd * 1000u;
+      telemetry_us_ = (uint32_t)tm * 1000u;
       rest_ms_ = rest;
       return PROTO_ACK_OK;
     }
@@ -253,7 +257,7 @@ void Controller::poll(uint32_t now_us) {
   last_poll_us_ = now_us;
   parser_.poll(now_us);
 
-  if (is_driving(mode_) && (uint32_t)(now_us - last_valid_us_) > (uint32_t)watchdog_ms_ * 1000u) {
+  if (is_driving(mode_) && (uint32_t)(now_us - last_valid_us_) > watchdog_us_) {
     faults_ |= PROTO_FAULT_WATCHDOG;
     ++ctr_.watchdog_trips;
     mode_ = PROTO_MODE_IDLE;
@@ -268,9 +272,9 @@ void Controller::poll(uint32_t now_us) {
     control_tick(now_us, (float)since * 1e-6f);
   }
 
-  if (telemetry_ms_ && (uint32_t)(now_us - last_telemetry_us_) >= (uint32_t)telemetry_ms_ * 1000u) {
-    last_telemetry_us_ += (uint32_t)telemetry_ms_ * 1000u;
-    if ((uint32_t)(now_us - last_telemetry_us_) >= (uint32_t)telemetry_ms_ * 1000u)
+  if (telemetry_us_ && (uint32_t)(now_us - last_telemetry_us_) >= telemetry_us_) {
+    last_telemetry_us_ += telemetry_us_;
+    if ((uint32_t)(now_us - last_telemetry_us_) >= telemetry_us_)
       last_telemetry_us_ = now_us;  // fell behind: do not burst
     send_telemetry(now_us);
   }

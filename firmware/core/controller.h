@@ -74,6 +74,8 @@ class Controller {
   uint32_t boot_us_;
   uint16_t watchdog_ms_;
   uint16_t telemetry_ms_;
+  uint32_t watchdog_us_;   // the two above in us, kept in step (no multiply in poll())
+  uint32_t telemetry_us_;
   uint16_t rest_ms_;
   uint16_t home_timeout_ms_;
   float home_speed_;

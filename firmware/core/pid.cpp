@@ -5,7 +5,7 @@ namespace ctl {
 float Pid::update(float setpoint, float measured, float dt) {
   float e = setpoint - measured;
   float d = 0.0f;
-  if (!first_ && dt > 0.0f) d = (measured - prev_meas_) / dt;
+  if (g_.kd != 0.0f && !first_ && dt > 0.0f) d = (measured - prev_meas_) / dt;  // ~700 cycles
   prev_meas_ = measured;
   first_ = false;
   float base = g_.kff * setpoint + g_.kp * e - g_.kd * d;

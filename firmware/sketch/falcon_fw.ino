@@ -31,10 +31,11 @@ void setup() {
 
 void loop() {
   wdt_reset();
-  int n = Serial.available();
-  if (n > 0) {
+  if (Serial.available() > 0) {
     uint32_t now = micros();
-    while (n-- > 0) g_ctrl.on_byte((uint8_t)Serial.read(), now);
+    int b;
+    // what is there and what comes meanwhile, at most 64 bytes: the loop below must run
+    for (uint8_t k = 0; k < 64 && (b = Serial.read()) >= 0; ++k) g_ctrl.on_byte((uint8_t)b, now);
   }
   g_ctrl.poll(micros());
   static bool led = false;
