@@ -200,6 +200,7 @@ class VelocityController(Controller):
                 ff = torque_to_duty(self.params, G, np.zeros(3))  # eq 42 through thesis 5.2
         duty = self.loop.update(state.counts, w_ref, feedforward=ff)
         w = self.loop.velocity
-        duty = self.safety.duty(duty, w, time=t)
+        xyz = x if self.platform.ok else np.full(3, np.nan)
+        duty = self.safety.duty(duty, w, xyz=xyz, jacobian=self.platform.jacobian, time=t)
         self.telemetry = {"w_ref": w_ref.copy(), "theta1_dot_est": w, "x_est": x}
         return Command.pwm(duty)
