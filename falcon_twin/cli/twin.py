@@ -59,6 +59,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=None, help="emulated s (default: forever)")
     p.set_defaults(func=_hil)
 
+    p = sub.add_parser(
+        "sysid", help="identify rotor inertia, damping, dry friction and link delay",
+        description="Fits I_m, c_d, coulomb_friction (motor side, shared by the motors) and "
+                    "the command delay to an excitation run log (falcon_twin.twin.excite) with "
+                    "mujoco.sysid, writes identified.toml (FalconParams), sysid.json, "
+                    "report.md, the open-loop replays before and after (sim_before.csv, "
+                    "sim_after.csv) and their compare reports.")
+    p.add_argument("real_log", type=Path, help="excitation run log (PWM commands)")
+    p.add_argument("--out", type=Path, default=Path("results/sysid"), help="output folder")
+    p.add_argument("--params", default=None, metavar="FILE|PRESET",
+                   help="nominal robot (default: the log's parameters)")
+    p.add_argument("--max-iters", type=int, default=20, help="optimizer iterations")
+    p.add_argument("--initial", choices=("stops", "measured"), default="stops",
+                   help="initial pose of every episode (default: on the lower stops)")
+    p.set_defaults(func=_sysid)
+
 
 def _replay(args) -> int:
     from falcon_twin.logs import RunLog
@@ -110,4 +126,24 @@ def _hil(args) -> int:
         serve_pty(cosim, speed=args.speed, duration=args.duration, on_ready=ready)
     except KeyboardInterrupt:
         pass
+    return 0
+
+
+def _sysid(args) -> int:
+    from falcon_twin.logs import RunLog
+    from falcon_twin.params import FalconParams
+    from falcon_twin.twin import sysid
+
+    log = RunLog.load(args.real_log)
+    nominal = FalconParams.resolve(args.params) if args.params else None
+    result = sysid.identify(log, params=nominal, max_iters=args.max_iters,
+                            initial=args.initial)
+    summary = sysid.before_after(log, result, args.out)
+    report = sysid.write_report(result, args.out, comparison=summary)
+    f = result.factors
+    print(f"I_m x{f['armature']:.3f}, c_d x{f['damping']:.3f}, coulomb_friction "
+          f"x{f['frictionloss']:.3f}, delay {result.delay * 1e3:.2f} ms")
+    print(f"open-loop replay RMSE {summary['rmse_before_deg']:.3f} deg nominal -> "
+          f"{summary['rmse_after_deg']:.3f} deg identified "
+          f"({summary['improvement']:.1f}x); report: {report}")
     return 0

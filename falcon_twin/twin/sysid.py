@@ -1,0 +1,468 @@
+"""System identification of the drive from a run log, with ``mujoco.sysid``.
+
+Identified (shared by the three motors, motor-side SI as in :class:`FalconParams`):
+
+=====================  ===========================================  =====================
+FalconParams field     joint-side MJCF value (falcon_twin.motor)     identified as
+=====================  ===========================================  =====================
+``I_m``                ``armature = I_m n^2``                        factor of the nominal
+``c_d``                ``damping = c_d n^2``                         factor of the nominal
+``coulomb_friction``   ``frictionloss = coulomb_friction n``         factor of the nominal
+(link delay)           the commands reach the plant ``delay`` later  ms
+=====================  ===========================================  =====================
+
+``n`` is ``cable_ratio`` (ERRATA, dynamics). The data are an excitation run in PWM mode
+(:mod:`falcon_twin.twin.excite`): the logged commands are replayed open-loop in the generated
+MuJoCo model (``mujoco.sysid`` rollouts), and the simulated encoder readings are fitted to the
+logged ones by nonlinear least squares (``mujoco.sysid.optimize``).
+
+The model of the path from a logged command to the encoder counts:
+
+- a row's command is the one in force during the period that ends at the row's time (how
+  every backend logs, ``falcon_twin.logs``); it reaches the motors ``delay`` later
+  (fractional delays interpolate linearly between control samples);
+- the firmware writes the duty with Arduino's ``analogWrite``: 8-bit count ``k = round(255 u)``,
+  fast PWM duty ``(k + 1) / 256`` for ``0 < k < 255`` (:func:`firmware_duty`);
+- single-channel encoders with a fixed counting direction (positive-only excitation): the
+  measured angle grows by ``|d theta1|`` (:func:`measured_angles`); quadrature encoders
+  (``encoder_quadrature``) read ``theta1`` itself.
+
+The initial pose is the robot at rest on its lower crank stops (``initial="stops"``: after
+homing with the motors off, gravity lays the legs on them) or the measured angles at the start
+(``initial="measured"``, quadrature encoders).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from mujoco import sysid
+
+from falcon_twin.logs import RunLog, RunLogWriter
+from falcon_twin.model import build, names
+from falcon_twin.params import FalconParams
+from falcon_twin.replay.pose import poses_from_theta1
+
+__all__ = ["SysidResult", "identify", "firmware_duty", "measured_angles", "simulate_log",
+           "fitted_rows", "episodes", "write_report", "before_after", "ENCODER_SENSORS"]
+
+ENCODER_SENSORS = tuple(f"encoder{i}" for i in names.LEGS)
+_FACTORS = {"armature": "I_m", "damping": "c_d", "frictionloss": "coulomb_friction"}
+
+
+def firmware_duty(command) -> np.ndarray:
+    """Duty the firmware applies for a commanded duty in [-1, 1]: Arduino ``analogWrite`` of
+    ``k = round(255 |u|)``, fast PWM ``(k + 1) / 256`` for ``0 < k < 255``, 0 and 1 at the ends."""
+    u = np.clip(np.asarray(command, dtype=float), -1.0, 1.0)
+    k = np.round(np.abs(u) * 255.0)
+    duty = np.where(k <= 0, 0.0, np.where(k >= 255, 1.0, (k + 1.0) / 256.0))
+    return np.sign(u) * duty
+
+
+def measured_angles(theta1, start, quadrature: bool) -> np.ndarray:
+    """What the encoders read ``(N, 3)`` for true angles ``(N, 3)``: ``theta1`` itself
+    (quadrature) or ``start + cumulative |d theta1|`` (one channel, direction fixed at +1)."""
+    theta1 = np.asarray(theta1, dtype=float)
+    if quadrature:
+        return theta1 - theta1[0] + np.asarray(start)
+    steps = np.abs(np.diff(theta1, axis=0))
+    return np.asarray(start) + np.concatenate([np.zeros((1, 3)), np.cumsum(steps, axis=0)])
+
+
+def episodes(log: RunLog) -> list[tuple[float, float]]:
+    """The ``(start, end)`` log times to fit: ``meta["episodes"]`` of an excitation run
+    (:mod:`falcon_twin.twin.excite`), else one stretch from ``meta["excitation_start"]`` (or
+    the first non-zero command) to the end. Every fitted row must be a PWM command."""
+    if len(log) < 10:
+        raise ValueError(f"run log {log.path} has {len(log)} rows; sysid needs at least 10")
+    spans = log.meta.get("episodes")
+    if not spans:
+        start = log.meta.get("excitation_start")
+        if start is None:
+            nz = np.flatnonzero(np.any(log.command != 0, axis=1))
+            if nz.size == 0:
+                raise ValueError(f"run log {log.path} never commands the motors")
+            start = log.time[max(nz[0] - 1, 0)]
+        spans = [(float(start), float(log.time[-1]))]
+    mode = np.asarray(log.data["mode"])
+    for a, b in spans:
+        rows = (log.time >= a) & (log.time <= b)
+        if rows.sum() < 10:
+            raise ValueError(f"run log {log.path}: episode {a:.3f}..{b:.3f} s has fewer than "
+                             f"10 rows")
+        if np.any(mode[rows] != 0):
+            raise ValueError(f"run log {log.path}: sysid needs PWM commands (mode 0), found "
+                             f"velocity setpoints; record an excitation with "
+                             f"falcon_twin.twin.excite.run_excitation")
+    return [(float(a), float(b)) for a, b in spans]
+
+
+class _Data:
+    """One episode of the log on the model's time grid."""
+
+    def __init__(self, log: RunLog, span: tuple[float, float], dt: float) -> None:
+        a, b = span
+        rows = np.flatnonzero((log.time >= a) & (log.time <= b))
+        t = log.time[rows]
+        self.rows = rows
+        self.t0 = float(t[0])
+        self.times = t
+        self.measured = log.theta1[rows]
+        grid = np.arange(self.t0, t[-1] + 0.5 * dt, dt)
+        # the command of row k is in force on (t_{k-1}, t_k]; before the episode: row k0's
+        cmd = log.command[rows]
+        idx = np.clip(np.searchsorted(t, grid, side="left"), 0, len(t) - 1)
+        self.grid = grid
+        self.control = firmware_duty(cmd[idx])
+        self.control[0] = firmware_duty(log.command[rows[0]])
+
+
+def _delayed(control: np.ndarray, delay_steps: float) -> np.ndarray:
+    """``control`` ``(N, k)`` delayed by a fractional number of steps (linear blend; the
+    first sample is held before the start)."""
+    n = control.shape[0]
+    src = np.arange(n) - delay_steps
+    lo = np.clip(np.floor(src).astype(int), 0, n - 1)
+    hi = np.clip(lo + 1, 0, n - 1)
+    a = np.clip(src - np.floor(src), 0.0, 1.0)[:, None]
+    out = (1.0 - a) * control[lo] + a * control[hi]
+    out[src < 0] = control[0]
+    return out
+
+
+def _spec(params: FalconParams, mass_model: str) -> mujoco.MjSpec:
+    spec = build(params, mass_model)
+    for i, sname in zip(names.LEGS, ENCODER_SENSORS, strict=True):
+        spec.add_sensor(name=sname, type=mujoco.mjtSensor.mjSENS_JOINTPOS,
+                        objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=names.motor_joint(i))
+    return spec
+
+
+def _modifier(kind: str, base: float):
+    def apply(spec: mujoco.MjSpec, p: sysid.Parameter) -> None:
+        value = float(p.value[0]) * base
+        for i in names.LEGS:
+            joint = spec.joint(names.motor_joint(i))
+            if kind == "damping":  # MuJoCo 4: damping is a polynomial in the velocity
+                joint.damping = [value, 0.0, 0.0]
+            else:
+                setattr(joint, kind, value)
+    return apply
+
+
+@dataclass
+class SysidResult:
+    """Identified drive: ``params`` (FalconParams with I_m, c_d, coulomb_friction), ``delay``
+    (s), the factors over the nominal, the cost before and after, and the residual RMS (rad)."""
+
+    params: FalconParams
+    nominal: FalconParams
+    delay: float
+    factors: dict
+    rms_before: float
+    rms_after: float
+    initial: str
+    iterations: int = 0
+    extra: dict = field(default_factory=dict, repr=False)
+
+    def summary(self) -> dict:
+        return {
+            "delay_ms": self.delay * 1e3,
+            "I_m": self.params.I_m, "c_d": self.params.c_d,
+            "coulomb_friction": self.params.coulomb_friction,
+            "nominal": {"I_m": self.nominal.I_m, "c_d": self.nominal.c_d,
+                        "coulomb_friction": self.nominal.coulomb_friction},
+            "factors": self.factors, "residual_rms_rad": {"before": self.rms_before,
+                                                          "after": self.rms_after},
+            "initial": self.initial,
+            "interval95_half_width": self.extra.get("interval95"),
+            "episodes_fitted": self.extra.get("fitted"),
+            "episodes_rejected": self.extra.get("rejected"),
+        }
+
+
+class _Problem:
+    def __init__(self, log: RunLog, nominal: FalconParams, mass_model: str, initial: str,
+                 delay0: float, max_delay: float, identify_delay: bool = True,
+                 spans: list | None = None, start: dict | None = None) -> None:
+        if initial not in ("stops", "measured"):
+            raise ValueError(f"initial must be 'stops' or 'measured', got {initial!r}")
+        self.nominal = nominal
+        self.spec = _spec(nominal, mass_model)
+        model = self.spec.compile()
+        self.dt = model.opt.timestep
+        self.spans = episodes(log) if spans is None else list(spans)
+        self.episodes = [_Data(log, span, self.dt) for span in self.spans]
+        self.quadrature = bool(nominal.encoder_quadrature)
+        states = []
+        for ep in self.episodes:
+            th0 = (np.full(3, nominal.theta1_range[0]) if initial == "stops"
+                   else ep.measured[0])
+            qpos = poses_from_theta1(model, nominal, th0[None]).qpos[0]
+            state = sysid.create_initial_state(model, qpos, np.zeros(model.nv))
+            state[0] = ep.t0  # mjSTATE_FULLPHYSICS starts with the time
+            states.append(state)
+        self.initial = initial
+        n = nominal.cable_ratio
+        base = {"armature": nominal.I_m * n**2, "damping": nominal.c_d * n**2,
+                "frictionloss": nominal.coulomb_friction * n}
+        self.params = sysid.ParameterDict()
+        for kind in _FACTORS:
+            self.params.add(sysid.Parameter(kind, nominal=1.0, min_value=0.2, max_value=5.0,
+                                            modifier=_modifier(kind, base[kind])))
+            if start:
+                self.params[kind].value[:] = start[kind]
+        self.params.add(sysid.Parameter("delay_ms", nominal=delay0 * 1e3, min_value=0.0,
+                                        max_value=max_delay * 1e3,
+                                        frozen=not identify_delay))
+        if start:
+            self.params["delay_ms"].value[:] = start["delay_ms"]
+        controls = [sysid.TimeSeries.from_control_names(ep.grid, ep.control, model)
+                    for ep in self.episodes]
+        sensors = [sysid.TimeSeries.from_names(ep.times, ep.measured, model,
+                                               names=list(ENCODER_SENSORS))
+                   for ep in self.episodes]
+        self.ms = sysid.ModelSequences(
+            "falcon", self.spec, [f"episode{k}" for k in range(len(self.episodes))], states,
+            controls, sensors)
+        self.scale = 1.0 / np.sqrt(sum(len(ep.times) for ep in self.episodes) * 3)
+        self.residual_fn = sysid.build_residual_fn(
+            models_sequences=[self.ms], custom_rollout=self._rollout,
+            modify_residual=self._modify, n_threads=2)
+
+    def _rollout(self, *, models, datas, control_signal, initial_states, param_dicts,
+                 rollout_signal_mapping, rollout_state_mapping, ctrl_mapping):
+        delayed = []
+        for ts, pd in zip(control_signal, param_dicts, strict=True):
+            steps = float(pd["delay_ms"].value[0]) * 1e-3 / self.dt
+            delayed.append(sysid.TimeSeries(ts.times, _delayed(ts.data, steps),
+                                            ts.signal_mapping))
+        return sysid.sysid_rollout(models, datas, delayed, initial_states,
+                                   rollout_signal_mapping, rollout_state_mapping, ctrl_mapping)
+
+    def _modify(self, params, pred, measured, model, return_pred_all, state=None, **kw):
+        start = measured.data[0]
+        times = np.concatenate([[measured.times[0]], pred.times])
+        theta = np.concatenate([pred.data[:1], pred.data])  # no motion in the first step
+        seen = measured_angles(theta, start, self.quadrature)
+        pred_at = np.stack([np.interp(measured.times, times, seen[:, k]) for k in range(3)], -1)
+        res = ((pred_at - measured.data) * self.scale).ravel()
+        out = sysid.TimeSeries(measured.times, pred_at, measured.signal_mapping)
+        return res, out, measured
+
+    def episode_rms(self, x) -> np.ndarray:
+        """RMS (rad) of the fit residual of every episode at parameter vector ``x``."""
+        p = self.params.copy()
+        p.update_from_vector(np.asarray(x, dtype=float))
+        values = {k: float(p[k].value[0]) for k in _FACTORS}
+        preds = self.rollout_angles(values, float(p["delay_ms"].value[0]) * 1e-3)
+        return np.array([np.sqrt(np.mean((pr - ep.measured) ** 2))
+                         for pr, ep in zip(preds, self.episodes, strict=True)])
+
+    def rms(self, x) -> float:
+        res, _, _ = self.residual_fn(np.asarray(x, dtype=float), self.params.copy())
+        r = np.concatenate(res)
+        return float(np.sqrt(np.sum(r**2)))  # scale makes this the RMS over rows and joints
+
+    def rollout_angles(self, factors: dict, delay: float) -> list:
+        """Predicted encoder angles ``(N_e, 3)`` of every episode at its rows."""
+        p = self.params.copy()
+        for k, v in factors.items():
+            p[k].value[:] = v
+        p["delay_ms"].value[:] = delay * 1e3
+        _, preds, _ = self.residual_fn(p.as_vector(), p, return_pred_all=True)
+        return [p[0].data for p in preds]  # one list per episode
+
+
+def identify(log: RunLog, *, params: FalconParams | None = None, mass_model: str | None = None,
+             initial: str = "stops", max_iters: int = 30, delay0: float | None = None,
+             max_delay: float = 0.04, verbose: bool = False, reject_outliers: bool = True,
+             reject_factor: float = 3.0) -> SysidResult:
+    """Identifies rotor inertia, viscous damping, dry friction and the link delay from an
+    excitation log (see the module docstring). ``params`` is the nominal robot (default: the
+    log's); the result's ``params`` is it with ``I_m``, ``c_d`` and ``coulomb_friction``
+    replaced."""
+    nominal = params if params is not None else log.params
+    mass_model = mass_model or log.meta.get("mass_model", "realistic")
+    prob = _Problem(log, nominal, mass_model, initial, delay0 or 0.0, max_delay)
+    rms0 = prob.rms(prob.params.as_vector())
+    if delay0 is None:  # start the fit at the best delay of a coarse scan (nominal drive)
+        scan = np.arange(0.0, max_delay * 1e3 + 1e-9, 2.0)
+        cost = [prob.rms(np.array([1.0, 1.0, 1.0, d])) for d in scan]
+        prob.params["delay_ms"].value[:] = scan[int(np.argmin(cost))]
+    opt, result = _fit(prob, max_iters, verbose)
+    rejected: list = []
+    if reject_outliers and len(prob.episodes) >= 4:
+        # An episode the model cannot follow (a leg left resting away from its stop, so the
+        # next start is not the assumed pose) is dropped once and the fit repeated.
+        per = prob.episode_rms(opt.as_vector())
+        keep = per <= reject_factor * np.median(per)
+        if not keep.all():
+            rejected = [prob.spans[k] for k in np.flatnonzero(~keep)]
+            start = {k: float(opt[k].value[0]) for k in (*_FACTORS, "delay_ms")}
+            prob = _Problem(log, nominal, mass_model, initial, delay0 or 0.0, max_delay,
+                            spans=[sp for sp, ok in zip(prob.spans, keep, strict=True) if ok],
+                            start=start)
+            rms0 = prob.rms(np.array([1.0, 1.0, 1.0, (delay0 or 0.0) * 1e3]))
+            opt, result = _fit(prob, max_iters, verbose)
+    factors = {k: float(opt[k].value[0]) for k in _FACTORS}
+    delay = float(opt["delay_ms"].value[0]) * 1e-3
+    identified = nominal.replace(**{field_: getattr(nominal, field_) * factors[k]
+                                    for k, field_ in _FACTORS.items()},
+                                 name=f"{nominal.name}-identified")
+    res, _, _ = prob.residual_fn(opt.as_vector(), opt.copy())
+    rms1 = float(np.sqrt(np.sum(np.concatenate(res) ** 2)))
+    # 95 % half-widths from the Jacobian at the optimum (white-noise assumption: the
+    # residuals here are correlated in time, so these are lower bounds)
+    _, half = sysid.calculate_intervals(res, result.jac)
+    names_ = [*_FACTORS, "delay_ms"]
+    intervals = {k: float(v) for k, v in zip(names_, np.atleast_1d(half), strict=False)}
+    return SysidResult(identified, nominal, delay, factors, rms0, rms1, initial,
+                       iterations=len(result.extras.get("objective", [])),
+                       extra={"problem": prob, "opt_params": opt, "opt_result": result,
+                              "rejected": rejected, "fitted": prob.spans,
+                              "interval95": intervals})
+
+
+def _fit(prob: _Problem, max_iters: int, verbose: bool):
+    root = logging.getLogger()
+    level = root.level
+    if not verbose:
+        root.setLevel(logging.WARNING)
+    try:
+        return sysid.optimize(initial_params=prob.params, residual_fn=prob.residual_fn,
+                              optimizer="mujoco", verbose=verbose, max_iters=max_iters)
+    finally:
+        root.setLevel(level)
+
+
+def simulate_log(log: RunLog, params: FalconParams, delay: float, path, *,
+                 initial: str = "stops", mass_model: str | None = None) -> RunLog:
+    """Replays ``log``'s episodes open-loop in the model of ``params`` with the commands
+    ``delay`` s late and writes what its encoders would read as a run log (backend
+    ``"sim-replay"``, the fitted rows only) for :func:`falcon_twin.twin.compare.compare`."""
+    mass_model = mass_model or log.meta.get("mass_model", "realistic")
+    prob = _Problem(log, params, mass_model, initial, delay, max(delay, 1e-3) * 2 + 0.01)
+    preds = prob.rollout_angles({k: 1.0 for k in _FACTORS}, delay)
+    with RunLogWriter(path, params, backend="sim-replay", source_log=str(log.path),
+                      delay=delay, episodes=log.meta.get("episodes")) as out:
+        for ep, pred in zip(prob.episodes, preds, strict=True):
+            true = _true_angles(prob, ep, delay)
+            for j, k in enumerate(ep.rows):
+                out.append(time=log.time[k], mode="pwm", command=log.command[k],
+                           counts=np.zeros(3), theta1=pred[j], theta1_dot=np.zeros(3),
+                           theta1_true=true[j])
+    return RunLog.load(path)
+
+
+def fitted_rows(log: RunLog, path) -> RunLog:
+    """The rows of ``log`` that sysid fits (its episodes), as a run log at ``path``."""
+    keep = np.zeros(len(log), dtype=bool)
+    for a, b in episodes(log):
+        keep |= (log.time >= a) & (log.time <= b)
+    with RunLogWriter(path, log.params, backend=log.backend, source_log=str(log.path),
+                      episodes=log.meta.get("episodes")) as out:
+        for k in np.flatnonzero(keep):
+            out.append(time=log.time[k], mode="pwm", command=log.command[k],
+                       counts=log.counts[k], theta1=log.theta1[k],
+                       theta1_dot=log.theta1_dot[k], xyz_true=log.xyz_true[k],
+                       theta1_true=log.theta1_true[k], status=int(log.data["status"][k]))
+    return RunLog.load(path)
+
+
+def _true_angles(prob: _Problem, ep: _Data, delay: float) -> np.ndarray:
+    from mujoco import rollout
+
+    model = prob.ms.gt_model
+    data = mujoco.MjData(model)
+    ctrl = _delayed(ep.control, delay / prob.dt)
+    k = prob.episodes.index(ep)
+    state = prob.ms.measured_rollout[k].initial_state
+    st, _ = rollout.rollout(model, data, state[None], ctrl[None, :-1])
+    st = st[0]
+    qadr = np.array([model.joint(names.motor_joint(i)).qposadr[0] for i in names.LEGS])
+    th = st[:, 1 + qadr]
+    times = np.concatenate([[ep.t0], st[:, 0]])
+    th = np.concatenate([th[:1], th])
+    return np.stack([np.interp(ep.times, times, th[:, j]) for j in range(3)], -1)
+
+
+def before_after(log: RunLog, result: SysidResult, out) -> dict:
+    """Replays the episodes open-loop with the nominal drive (no delay) and with the
+    identified one, and compares both with the log (:mod:`falcon_twin.twin.compare`);
+    writes ``sim_before.csv``, ``sim_after.csv``, ``real_fitted.csv`` and the two compare
+    reports into ``out``. Returns the RMSE (deg, mean over the joints) before and after."""
+    from falcon_twin.twin.compare import compare
+    from falcon_twin.twin.compare import write_report as compare_report
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    spans = result.extra.get("fitted")
+    sub = _restricted(log, spans)
+    real = fitted_rows(sub, out / "real_fitted.csv")
+    before = simulate_log(sub, result.nominal, 0.0, out / "sim_before.csv",
+                          initial=result.initial)
+    after = simulate_log(sub, result.params, result.delay, out / "sim_after.csv",
+                         initial=result.initial)
+    rmse = {}
+    for name, sim in (("before", before), ("after", after)):
+        c = compare(sim, real, max_delay=0.04)
+        compare_report(c, out / f"compare_{name}", title=f"sysid: replay {name} "
+                       f"identification vs log", sim_meta=sim.meta, real_meta=log.meta)
+        rmse[name] = float(np.degrees(np.mean(c.rmse_joint)))
+    return {"rmse_before_deg": rmse["before"], "rmse_after_deg": rmse["after"],
+            "improvement": rmse["before"] / max(rmse["after"], 1e-12)}
+
+
+def _restricted(log: RunLog, spans) -> RunLog:
+    if not spans:
+        return log
+    meta = dict(log.meta, episodes=[list(s) for s in spans])
+    return RunLog(log.path, meta, log.params, log.data)
+
+
+def write_report(result: SysidResult, out, *, truth: dict | None = None,
+                 comparison: dict | None = None) -> Path:
+    """Writes ``identified.toml`` (FalconParams), ``sysid.json``, ``report.md`` and
+    ``mujoco_sysid/`` (``mujoco.sysid.save_results``: parameter files, confidence data, the
+    identified MJCF)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    result.params.save(out / "identified.toml")
+    prob = result.extra.get("problem")
+    if prob is not None:  # mujoco.sysid's own record: parameters (yaml), intervals, the MJCF
+        sysid.save_results(out / "mujoco_sysid", [prob.ms], prob.params,
+                           result.extra["opt_params"], result.extra["opt_result"],
+                           prob.residual_fn)
+    summary = result.summary()
+    if truth:
+        summary["truth"] = truth
+    if comparison:
+        summary["comparison"] = comparison
+    (out / "sysid.json").write_text(json.dumps(summary, indent=2) + "\n")
+    lines = ["# falcon-twin sysid", "",
+             "| parameter | nominal | identified | factor |", "|---|---|---|---|"]
+    for kind, field_ in _FACTORS.items():
+        lines.append(f"| {field_} | {getattr(result.nominal, field_):.4g} | "
+                     f"{getattr(result.params, field_):.4g} | {result.factors[kind]:.3f} |")
+    lines += [f"| link delay | - | {result.delay * 1e3:.2f} ms | |", "",
+              f"Residual RMS of the encoder angles: {result.rms_before * 1e3:.3f} mrad at the "
+              f"nominal parameters, {result.rms_after * 1e3:.3f} mrad identified.", ""]
+    if comparison:
+        lines += [f"Open-loop replay of the fitted episodes against the log (compare, mean "
+                  f"joint RMSE): {comparison['rmse_before_deg']:.3f} deg with the nominal drive, "
+                  f"{comparison['rmse_after_deg']:.3f} deg identified "
+                  f"({comparison['improvement']:.1f}x smaller); reports in compare_before/ "
+                  f"and compare_after/.", ""]
+    rejected = result.extra.get("rejected")
+    if rejected:
+        lines += [f"Episodes left out (fit residual over 3x the median): "
+                  f"{', '.join(f'{a:.2f}-{b:.2f} s' for a, b in rejected)}.", ""]
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+    return out / "report.md"
+
