@@ -87,7 +87,7 @@ class FalconParams:
     I_m: float = 3.0e-6  # kg m^2, rotor inertia at the motor shaft
     c_d: float = 2.0e-6  # N m s/rad, viscous damping at the motor shaft
     coulomb_friction: float = 1.0e-3  # N m, dry friction at the motor shaft
-    cable_ratio: float = 110.0 / 14.25  # joint turns per motor turn (capstan 7.72)
+    cable_ratio: float = 110.0 / 14.25  # motor turns per joint turn (capstan 7.72)
     encoder_counts_per_turn: int = 320  # counts per motor turn (single channel, rising edges)
     encoder_quadrature: bool = False  # True: direction from the second channel
     k_t: float = 0.030  # N m/A torque constant (= back-EMF constant, V s/rad)
@@ -329,5 +329,10 @@ PRESETS: dict[str, dict] = {
         "pv0": 0.050,
         "m_a": 0.060,
         "m_b": 0.020,
+        # With the longer links a knee folded past about 152 deg crosses the parallel
+        # singularity on the axis (z about 65 mm): unpowered under gravity the platform fell
+        # into the other assembly mode. A 150 deg knee stop leaves no configuration of the other
+        # mode (det A_r > 0) within the joint ranges (2e6 random points checked).
+        "theta2_rel_range": (_rad(15), _rad(150)),
     },
 }

@@ -1,4 +1,4 @@
-"""CLI of the foundation: ``ik``, ``fk``, ``params``, ``workspace`` and the main job ``demo``.
+"""CLI of the foundation: ``ik``, ``fk``, ``params``, ``workspace``, and the main job ``demo``.
 
 Millimetres and degrees on the command line; SI inside.
 """
@@ -62,8 +62,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--spacing", type=float, default=None, help="grid spacing in mm")
     p.set_defaults(func=_workspace)
 
-    p = sub.add_parser("demo", help="the main headless job (README)")
-    p.add_argument("--out", default="results/demo", help="results folder")
+    p = sub.add_parser(
+        "demo", help="the main headless job (README): the thesis's Fig 19 ellipse experiment",
+        description="The original Falcon under P, PD and PID force control, then the optimized "
+                    "robot, on the MuJoCo simulator; prints RMSE and lag, writes plots and data.")
+    p.add_argument("--out", default="results/ellipse", help="results folder")
+    p.add_argument("--progress", action="store_true", help="show a progress bar")
     p.set_defaults(func=_demo)
 
 
@@ -129,6 +133,6 @@ def _workspace(args) -> int:
 
 
 def _demo(args) -> int:
-    designs = [FalconParams.preset("original"), FalconParams.preset("optimized")]
-    print(workspace_report(designs, Path(args.out) / "workspace.png"))
-    return 0
+    from falcon_twin.experiments.ellipse import demo
+
+    return demo(args.out, progress=args.progress)
