@@ -19,6 +19,8 @@ to the angle at homing) after every physics step:
 
 from __future__ import annotations
 
+import abc
+
 import numpy as np
 
 __all__ = [
@@ -26,7 +28,7 @@ __all__ = [
 ]
 
 
-class Encoder:
+class Encoder(abc.ABC):
     """Common state: counts ``(n,)`` int64, slot pitch ``pitch`` (rad of motor shaft)."""
 
     def __init__(self, counts_per_turn: int, n: int = 3) -> None:
@@ -51,10 +53,10 @@ class Encoder:
         self.counts[:] = np.floor(angle / self.pitch + 0.5).astype(np.int64)
         return self.counts.copy()
 
+    @abc.abstractmethod
     def update(self, motor_angle, commanded_sign, time: float) -> np.ndarray:
         """Feed the true motor angles ``(n,)`` (rad since reset) and the sign of the command
         in force ``(n,)``; returns the counts ``(n,)``."""
-        raise NotImplementedError
 
 
 class QuadratureEncoder(Encoder):

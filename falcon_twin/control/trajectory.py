@@ -10,6 +10,7 @@ Each trajectory is a callable ``traj(t) -> (x, x_dot)`` with ``t`` a scalar or a
 
 from __future__ import annotations
 
+import abc
 import math
 from dataclasses import dataclass, field
 
@@ -29,7 +30,7 @@ __all__ = [
 ]
 
 
-class Trajectory:
+class Trajectory(abc.ABC):
     """Base class: subclasses implement :meth:`_eval` over a 1-D array of times."""
 
     duration: float = math.inf
@@ -43,8 +44,9 @@ class Trajectory:
             return x[0], v[0]
         return x, v
 
-    def _eval(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _eval(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities ``(n, 3)`` at times ``t`` ``(n,)``."""
 
     def bind_start(self, xyz) -> Trajectory:
         """This trajectory with an open start (see :func:`with_lead_in`) bound to ``xyz``;
