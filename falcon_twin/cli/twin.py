@@ -60,6 +60,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_hil)
 
     p = sub.add_parser(
+        "excite", help="record a sysid excitation run (open-loop PWM episodes)",
+        description="Homes the robot and runs open-loop PWM episodes from rest on the lower "
+                    "stops (falcon_twin.twin.excite), writing the run log for falcon-twin "
+                    "sysid. --backend hil co-simulates the firmware with a plant that may "
+                    "differ from --preset/--params (--plant-params, --link-delay).")
+    p.add_argument("out", type=Path, help="run log to write (CSV)")
+    p.add_argument("--backend", choices=("hil", "serial"), default="hil")
+    p.add_argument("--port", default=None, help="serial port for --backend serial")
+    p.add_argument("--preset", default="original", help="robot preset (the nominal robot)")
+    p.add_argument("--params", default=None, metavar="FILE", help="robot parameter file")
+    p.add_argument("--plant-params", default=None, metavar="FILE|PRESET",
+                   help="co-simulated plant (default: the nominal robot)")
+    p.add_argument("--link-delay", type=float, default=0.0, help="ms, --backend hil")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--control-period", type=float, default=5.0, help="ms (default 5)")
+    p.set_defaults(func=_excite)
+
+    p = sub.add_parser(
         "sysid", help="identify rotor inertia, damping, dry friction and link delay",
         description="Fits I_m, c_d, coulomb_friction (motor side, shared by the motors) and "
                     "the command delay to an excitation run log (falcon_twin.twin.excite) with "
@@ -146,4 +165,29 @@ def _sysid(args) -> int:
     print(f"open-loop replay RMSE {summary['rmse_before_deg']:.3f} deg nominal -> "
           f"{summary['rmse_after_deg']:.3f} deg identified "
           f"({summary['improvement']:.1f}x); report: {report}")
+    return 0
+
+
+def _excite(args) -> int:
+    from falcon_twin.params import FalconParams
+    from falcon_twin.twin.excite import run_excitation
+
+    params = FalconParams.resolve(args.params or args.preset)
+    period = args.control_period / 1000.0
+    if args.backend == "hil":
+        from falcon_twin.backends.hil import HilBackend
+
+        plant = FalconParams.resolve(args.plant_params) if args.plant_params else params
+        robot = HilBackend(params, plant_params=plant, link_delay=args.link_delay / 1000.0,
+                           mode="pwm", control_period=period)
+    else:
+        from falcon_twin.backends.serial import SerialBackend
+
+        if args.port is None:
+            raise ValueError("--backend serial needs --port (for example /dev/ttyACM0)")
+        robot = SerialBackend(args.port, params, mode="pwm", control_period=period)
+    with robot:
+        path = run_excitation(robot, args.out, episodes=args.episodes, seed=args.seed,
+                              base=0.068, amplitude=0.035, backend=args.backend)
+    print(f"wrote {path}")
     return 0

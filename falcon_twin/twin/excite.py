@@ -49,8 +49,8 @@ def episode_duties(n: int, dt: float, rng: np.random.Generator, *, base: float,
     return np.clip(base + amplitude * 0.5 * (common[:, None] + own * legs), 0.0, 1.0)
 
 
-def run_excitation(robot: Backend, path, *, episodes: int = 8, seed: int = 0,
-                   base: float = 0.07, amplitude: float = 0.04, own: float = 0.3,
+def run_excitation(robot: Backend, path, *, episodes: int = 10, seed: int = 1,
+                   base: float = 0.068, amplitude: float = 0.035, own: float = 0.3,
                    lift: float = 0.45, drop: float = 0.5, reset: float = 0.35,
                    reset_duty: float = 0.15, settle: float = 0.25, **meta) -> Path:
     """Homes ``robot`` (an open backend, PWM commands), runs ``episodes`` episodes (see the module

@@ -189,7 +189,8 @@ class SysidResult:
 class _Problem:
     def __init__(self, log: RunLog, nominal: FalconParams, mass_model: str, initial: str,
                  delay0: float, max_delay: float, identify_delay: bool = True,
-                 spans: list | None = None, start: dict | None = None) -> None:
+                 spans: list | None = None, start: dict | None = None,
+                 frozen: tuple[str, ...] = ()) -> None:
         if initial not in ("stops", "measured"):
             raise ValueError(f"initial must be 'stops' or 'measured', got {initial!r}")
         self.nominal = nominal
@@ -214,7 +215,8 @@ class _Problem:
         self.params = sysid.ParameterDict()
         for kind in _FACTORS:
             self.params.add(sysid.Parameter(kind, nominal=1.0, min_value=0.2, max_value=5.0,
-                                            modifier=_modifier(kind, base[kind])))
+                                            modifier=_modifier(kind, base[kind]),
+                                            frozen=kind in frozen))
             if start:
                 self.params[kind].value[:] = start[kind]
         self.params.add(sysid.Parameter("delay_ms", nominal=delay0 * 1e3, min_value=0.0,
@@ -289,27 +291,44 @@ def identify(log: RunLog, *, params: FalconParams | None = None, mass_model: str
     replaced."""
     nominal = params if params is not None else log.params
     mass_model = mass_model or log.meta.get("mass_model", "realistic")
-    prob = _Problem(log, nominal, mass_model, initial, delay0 or 0.0, max_delay)
-    rms0 = prob.rms(prob.params.as_vector())
-    if delay0 is None:  # start the fit at the best delay of a coarse scan (nominal drive)
-        scan = np.arange(0.0, max_delay * 1e3 + 1e-9, 2.0)
-        cost = [prob.rms(np.array([1.0, 1.0, 1.0, d])) for d in scan]
-        prob.params["delay_ms"].value[:] = scan[int(np.argmin(cost))]
-    opt, result = _fit(prob, max_iters, verbose)
+    # Stage 1: dry friction and delay only (the dominant, well-conditioned pair), inertia and
+    # damping at their nominal values; stage 2: all four from there. Fitting all four at once
+    # from the nominal point can slide along the inertia-damping-delay valley.
+    spans = episodes(log)
     rejected: list = []
+    if reject_outliers and len(spans) >= 4:
+        # An episode the model cannot follow even roughly (a leg left resting away from its
+        # stop, so the episode does not start at the assumed pose) is dropped before fitting.
+        probe = _Problem(log, nominal, mass_model, initial, delay0 or 0.0, max_delay)
+        per = probe.episode_rms(probe.params.as_vector())
+        keep = per <= reject_factor * np.median(per)
+        rejected = [sp for sp, ok in zip(spans, keep, strict=True) if not ok]
+        spans = [sp for sp, ok in zip(spans, keep, strict=True) if ok]
+    stage1 = _Problem(log, nominal, mass_model, initial, delay0 or 0.0, max_delay,
+                      frozen=("armature", "damping"), spans=spans)
+    rms0 = stage1.rms(stage1.params.as_vector())
+    if delay0 is None:  # start at the best delay of a coarse scan (nominal drive)
+        scan = np.arange(0.0, max_delay * 1e3 + 1e-9, 2.0)
+        cost = [stage1.rms(np.array([1.0, d])) for d in scan]
+        stage1.params["delay_ms"].value[:] = scan[int(np.argmin(cost))]
+    opt1, _ = _fit(stage1, max(3, max_iters // 2), verbose)
+    start = {k: float(opt1[k].value[0]) for k in (*_FACTORS, "delay_ms")}
+    prob = _Problem(log, nominal, mass_model, initial, delay0 or 0.0, max_delay, start=start,
+                    spans=spans)
+    opt, result = _fit(prob, max_iters, verbose)
     if reject_outliers and len(prob.episodes) >= 4:
         # An episode the model cannot follow (a leg left resting away from its stop, so the
         # next start is not the assumed pose) is dropped once and the fit repeated.
         per = prob.episode_rms(opt.as_vector())
         keep = per <= reject_factor * np.median(per)
         if not keep.all():
-            rejected = [prob.spans[k] for k in np.flatnonzero(~keep)]
+            rejected += [prob.spans[k] for k in np.flatnonzero(~keep)]
             start = {k: float(opt[k].value[0]) for k in (*_FACTORS, "delay_ms")}
             prob = _Problem(log, nominal, mass_model, initial, delay0 or 0.0, max_delay,
                             spans=[sp for sp, ok in zip(prob.spans, keep, strict=True) if ok],
                             start=start)
             rms0 = prob.rms(np.array([1.0, 1.0, 1.0, (delay0 or 0.0) * 1e3]))
-            opt, result = _fit(prob, max_iters, verbose)
+            opt, result = _fit(prob, max(3, max_iters // 2), verbose)  # starts near the optimum
     factors = {k: float(opt[k].value[0]) for k in _FACTORS}
     delay = float(opt["delay_ms"].value[0]) * 1e-3
     identified = nominal.replace(**{field_: getattr(nominal, field_) * factors[k]
