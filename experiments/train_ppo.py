@@ -42,9 +42,12 @@ def episode_returns(policy, env_kwargs: dict, seeds, obs_filter=None) -> np.ndar
 
 def train(timesteps: int, env_kwargs: dict, seed: int = 0, n_envs: int = 2):
     """PPO on ``n_envs`` synchronous copies of Track-v0; returns ``(model, vecnormalize)``."""
+    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(1)  # a small MLP: more threads only contend with the simulation
 
     venv = make_vec_env(ENV_ID, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs)
     venv = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0)
