@@ -1,8 +1,11 @@
-"""Smoke test of experiments/train_ppo.py (optional extra ``rl``: stable-baselines3)."""
+"""Smoke test of experiments/train_ppo.py (optional extra ``rl``: stable-baselines3).
+
+The script runs in its own interpreter, as a user runs it: importing PyTorch (and its Triton)
+into a test process that has already loaded other native libraries can crash the process."""
 
 from __future__ import annotations
 
-import importlib.util
+import subprocess
 import sys
 from pathlib import Path
 
@@ -13,18 +16,14 @@ pytest.importorskip("stable_baselines3",
                            "-e '.[rl]')")
 pytest.importorskip("falcon_twin.backends.sim", reason="the simulator backend is not built yet")
 
-
-def _script():
-    path = Path(__file__).resolve().parents[1] / "experiments" / "train_ppo.py"
-    spec = importlib.util.spec_from_file_location("train_ppo", path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["train_ppo"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "train_ppo.py"
 
 
-def test_short_ppo_run_prints_learned_and_zero_action_returns(capsys):
-    rc = _script().main(["--timesteps", "1024", "--episodes", "2", "--duration", "0.2"])
-    assert rc == 0
-    out = capsys.readouterr().out
-    assert "learned policy return" in out and "zero-action return" in out
+def test_short_ppo_run_prints_learned_and_zero_action_returns():
+    r = subprocess.run(
+        [sys.executable, str(SCRIPT), "--timesteps", "1024", "--episodes", "2",
+         "--duration", "0.2"],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "learned policy return" in r.stdout and "zero-action return" in r.stdout
