@@ -135,9 +135,7 @@ def _run(params, traj, gains, duration, skip, control_period, force_limit, encod
 
     backend = make_sim(params, control_period, **{"encoder": encoder, **(backend_kwargs or {})})
     try:
-        state = backend.home()
-        if traj is None:  # a held-out reference from the robot's start
-            return state
+        backend.home()
         return run_segment(
             backend, params, traj, gains, duration=duration, skip=skip,
             force_limit=_default_force_limit() if force_limit is None else force_limit,
@@ -164,9 +162,11 @@ def heldout_rmse(
     ``per_family`` holds each one's figures. ``encoder`` as in GainTuning-v0."""
     from falcon_twin.control import PlatformEstimator
 
-    state = _run(params, None, gains, 0.0, 0.0, control_period, force_limit, encoder,
-                 backend_kwargs)
-    start = PlatformEstimator(params).update(state.theta1)
+    backend = make_sim(params, control_period, **{"encoder": encoder, **(backend_kwargs or {})})
+    try:  # the robot's start, as the controller measures it
+        start = PlatformEstimator(params).update(backend.home().theta1)
+    finally:
+        backend.close()
     rng = np.random.default_rng(seed)
     per = {}
     for family in families:
