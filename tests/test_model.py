@@ -270,3 +270,17 @@ def test_lumped_mass_matrix_equals_eq40(preset):
         N = motion_basis(model, data)
         worst = max(worst, np.max(np.abs(N.T @ M @ N - ref)) / np.max(np.abs(ref)))
     assert worst < 1e-5
+
+
+def test_qpos_from_angles_reproduces_the_home_keyframe(preset):
+    """The one mapping from thesis angles to model joints (used by SimBackend.set_pose and the
+    replay) gives exactly the generator's keyframe at home."""
+    from falcon_twin import kinematics
+    from falcon_twin.model import compile_model, home_position, qpos_from_angles
+
+    for probe in (False, True):
+        model = compile_model(preset, probe=probe)
+        home = home_position(preset)
+        ik = kinematics.inverse(preset, home)
+        q = qpos_from_angles(model, home, ik.theta1, ik.theta2, ik.theta3)[0]
+        np.testing.assert_allclose(q, model.key("home").qpos, rtol=0, atol=1e-12)

@@ -33,7 +33,7 @@ import numpy as np
 from falcon_twin import kinematics, motor
 from falcon_twin.backends.base import Backend, BackendError, Command, State
 from falcon_twin.encoder import DirectionLatch, Encoder, make_encoder
-from falcon_twin.model import MASS_MODELS, ModelIndex, build, names
+from falcon_twin.model import MASS_MODELS, ModelIndex, build, names, qpos_from_angles
 from falcon_twin.params import FalconParams
 from falcon_twin.protocol import DEFAULT_REST_MS
 
@@ -264,15 +264,7 @@ class SimBackend(Backend):
         self._require()
         ik = kinematics.inverse_point(self.params, np.asarray(xyz, dtype=float))
         m, d = self.model, self.data
-        q = d.qpos.copy()
-        for i in names.LEGS:
-            k = i - 1
-            q[m.joint(names.motor_joint(i)).qposadr[0]] = ik.theta1[k]
-            q[m.joint(names.knee_joint(i)).qposadr[0]] = _wrap(ik.theta2[k] - ik.theta1[k])
-            for w in names.RODS:
-                q[m.joint(names.rod_joint(i, w)).qposadr[0]] = ik.theta3[k]
-        q[self.index.platform_qpos:self.index.platform_qpos + 3] = xyz
-        q[self.index.platform_qpos + 3:self.index.platform_qpos + 7] = [1.0, 0.0, 0.0, 0.0]
+        q = qpos_from_angles(m, xyz, ik.theta1, ik.theta2, ik.theta3)[0]
         d.qpos[:] = q
         d.qvel[:] = 0.0
         mujoco.mj_forward(m, d)
@@ -287,7 +279,3 @@ def _bad_state_warnings(data: mujoco.MjData) -> int:
     w = mujoco.mjtWarning
     return sum(int(data.warning[k].number) for k in (w.mjWARN_BADQPOS, w.mjWARN_BADQVEL,
                                                       w.mjWARN_BADQACC))
-
-
-def _wrap(angle):
-    return np.remainder(angle + np.pi, 2.0 * np.pi) - np.pi

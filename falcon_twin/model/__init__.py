@@ -16,6 +16,7 @@ from falcon_twin.model.analysis import (
 )
 from falcon_twin.model.home import AssemblyError, HomePose, home_pose, home_position
 from falcon_twin.model.mjcf import MASS_MODELS, build, compile_model, leg_geometry
+from falcon_twin.model.pose import qpos_from_angles
 
 __all__ = [
     "names",
@@ -27,6 +28,7 @@ __all__ = [
     "HomePose",
     "home_pose",
     "home_position",
+    "qpos_from_angles",
     "ModelIndex",
     "gravity_torques",
     "loop_jacobian",

@@ -3,8 +3,8 @@
 A run log stores only the three actuated angles ``theta1``. The whole closed-loop pose follows
 from them analytically: the forward geometry (``kinematics.forward``) gives the platform point,
 the inverse geometry (eqs 8-13 with ERRATA E1-E3) gives ``theta1, theta2, theta3`` of every leg,
-and these map onto the model's joints as in its ``home`` keyframe
-(:mod:`falcon_twin.model.mjcf`): motor hinge ``theta1``, knee hinge ``theta2 - theta1``, both
+and :func:`falcon_twin.model.qpos_from_angles` maps these onto the model's joints as in its
+``home`` keyframe: motor hinge ``theta1``, knee hinge ``theta2 - theta1``, both
 rod hinges ``theta3``, the platform's free joint at the point with identity orientation, the
 probe's passive joints at zero.
 """
@@ -17,10 +17,10 @@ import mujoco
 import numpy as np
 
 from falcon_twin import kinematics
-from falcon_twin.model import home_position, names
+from falcon_twin.model import home_position, qpos_from_angles
 from falcon_twin.params import FalconParams
 
-__all__ = ["PoseFrames", "poses_from_theta1", "qpos_from_angles"]
+__all__ = ["PoseFrames", "poses_from_theta1", "qpos_from_angles"]  # qpos_from_angles: re-export
 
 
 class PoseFrames(NamedTuple):
@@ -31,31 +31,6 @@ class PoseFrames(NamedTuple):
     qpos: np.ndarray
     xyz: np.ndarray
     ok: np.ndarray
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    return np.remainder(angle + np.pi, 2.0 * np.pi) - np.pi
-
-
-def qpos_from_angles(model: mujoco.MjModel, xyz, theta1, theta2, theta3) -> np.ndarray:
-    """``qpos`` ``(N, nq)`` of ``model`` from platform points ``(N, 3)`` m and the thesis
-    angles ``(N, 3)`` rad of every leg (theta2 absolute), joint by joint by name."""
-    xyz = np.atleast_2d(np.asarray(xyz, dtype=float))
-    th1, th2, th3 = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (theta1, theta2, theta3))
-    qpos = np.tile(model.qpos0, (xyz.shape[0], 1))
-    for k, leg in enumerate(names.LEGS):
-        qpos[:, model.joint(names.motor_joint(leg)).qposadr[0]] = th1[:, k]
-        qpos[:, model.joint(names.knee_joint(leg)).qposadr[0]] = _wrap(th2[:, k] - th1[:, k])
-        for which in names.RODS:
-            qpos[:, model.joint(names.rod_joint(leg, which)).qposadr[0]] = th3[:, k]
-    adr = model.joint(names.PLATFORM_JOINT).qposadr[0]
-    qpos[:, adr:adr + 3] = xyz
-    qpos[:, adr + 3:adr + 7] = [1.0, 0.0, 0.0, 0.0]
-    for jname in names.PROBE_JOINTS:
-        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, jname)
-        if jid >= 0:
-            qpos[:, model.jnt_qposadr[jid]] = 0.0
-    return qpos
 
 
 def poses_from_theta1(model: mujoco.MjModel, params: FalconParams, theta1) -> PoseFrames:
