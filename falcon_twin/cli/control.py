@@ -19,9 +19,10 @@ def _robot(parser: argparse.ArgumentParser, default: str | None) -> None:
                        help="robot parameter file (TOML, mm and degrees)")
 
 
-def _backend(parser: argparse.ArgumentParser, choices=("sim", "serial")) -> None:
+def _backend(parser: argparse.ArgumentParser, choices=("sim", "serial", "hil")) -> None:
     parser.add_argument("--backend", default="sim", choices=choices,
-                        help="sim (MuJoCo, default) or serial (the Arduino prototype)")
+                        help="sim (MuJoCo, default), serial (the Arduino prototype) or hil "
+                             "(the real firmware emulated, driving the MuJoCo plant)")
     if "serial" in choices:
         parser.add_argument("--port", default=None, help="serial port for --backend serial")
 
@@ -38,6 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--control-period", type=float, default=None,
                    help="s (default 0.001 on the simulator, 0.005 over serial)")
     p.add_argument("--progress", action="store_true", help="show a progress bar")
+    p.add_argument("--gains", default=None, metavar="FILE",
+                   help="PID gains file written by 'falcon-twin tune' (default: hand-tuned)")
     p.set_defaults(func=_ellipse)
 
     p = sub.add_parser("validate-dynamics",
@@ -75,7 +78,15 @@ def _ellipse(args) -> int:
     from falcon_twin.experiments import ellipse
 
     dt = args.control_period or (1e-3 if args.backend == "sim" else 5e-3)
-    metrics = ellipse.run_experiment(args.out, params=_params(args), backend=args.backend,
+    params = _params(args)
+    cases = None
+    if args.gains:
+        from falcon_twin.envs.gains import load_gains
+
+        robot = params.name if params is not None else None
+        presets = (robot,) if robot is not None else ("original", "optimized")
+        cases = ellipse.default_cases(presets, gains=load_gains(args.gains, robot=robot))
+    metrics = ellipse.run_experiment(args.out, cases=cases, params=params, backend=args.backend,
                                      port=args.port, periods=args.periods, control_period=dt,
                                      progress=args.progress)
     print(ellipse.format_report(metrics))

@@ -7,7 +7,7 @@ from falcon_twin.params import FalconParams
 
 __all__ = ["BACKENDS", "make_backend", "resolve_params", "quadrature_encoders", "with_encoders"]
 
-BACKENDS = ("sim", "serial")
+BACKENDS = ("sim", "serial", "hil")
 
 
 def make_backend(
@@ -18,8 +18,10 @@ def make_backend(
     control_period: float = 1e-3,
     **kwargs,
 ) -> Backend:
-    """A closed backend of kind ``backend``: ``"sim"`` (MuJoCo, :mod:`falcon_twin.backends.sim`)
-    or ``"serial"`` (the Arduino prototype on ``port``, :mod:`falcon_twin.backends.serial`).
+    """A closed backend of kind ``backend``: ``"sim"`` (MuJoCo, :mod:`falcon_twin.backends.sim`),
+    ``"serial"`` (the Arduino prototype on ``port``, :mod:`falcon_twin.backends.serial`) or
+    ``"hil"`` (the real firmware under simavr driving the MuJoCo plant in lockstep,
+    :mod:`falcon_twin.backends.hil`; ``control_period`` a whole number of milliseconds).
     Extra keywords go to the backend's constructor. Over USB serial a PC-in-the-loop cycle tops
     out near 250 Hz (NOTES): pass a ``control_period`` of 4 ms or more for ``"serial"``."""
     if backend not in BACKENDS:
@@ -28,6 +30,11 @@ def make_backend(
         from falcon_twin.backends.sim import SimBackend
 
         return SimBackend(params, control_period=control_period, **kwargs)
+    if backend == "hil":
+        from falcon_twin.backends.hil import HilBackend
+
+        kwargs.setdefault("mode", "pwm")
+        return HilBackend(params, control_period=control_period, **kwargs)
     if port is None:
         raise ValueError("backend 'serial' needs a port (for example --port /dev/ttyACM0)")
     from falcon_twin.backends.serial import SerialBackend
