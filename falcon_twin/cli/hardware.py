@@ -57,9 +57,11 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def check(port: str, params: FalconParams, baudrate: int, speed: float, duration: float,
-          motors: bool = True, out=sys.stdout) -> int:
-    """The ``hardware check`` report; ``speed`` rad/s, ``duration`` s. Returns the exit code
-    (0 all fine, 1 a motor did not follow)."""
+          motors: bool = True, out=None) -> int:
+    """The ``hardware check`` report to ``out`` (default: the current ``sys.stdout``);
+    ``speed`` rad/s, ``duration`` s. Returns the exit code (0 all fine, 1 a motor did not
+    follow)."""
+    out = sys.stdout if out is None else out
     with SerialBackend(port, params, baudrate=baudrate) as robot:
         h = robot.hello
         print(f"firmware {h.firmware_version}, protocol {h.protocol_version}, {h.n_motors} "
