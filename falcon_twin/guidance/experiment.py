@@ -118,6 +118,70 @@ def run_one(params: FalconParams, plan: BiopsyPlan, mode: str, *, seed: int = 0,
     return result
 
 
+def enter_pedal(stream=None):
+    """A pedal for the real robot: a perforation is marked when the operator presses Enter
+    (a line arrives on ``stream``, default stdin), checked without blocking each period."""
+    import select
+
+    stream = sys.stdin if stream is None else stream
+
+    def pedal(_state) -> bool:
+        ready, _, _ = select.select([stream], [], [], 0.0)
+        return bool(ready) and stream.readline() != ""
+
+    return pedal
+
+
+def timed_pedal(period: float):
+    """A pedal pressed every ``period`` seconds of backend time from its first use
+    (unattended runs, the emulated board)."""
+    if not period > 0:
+        raise ValueError(f"pedal period must be positive, got {period!r}")
+    start, count = [], [0]
+
+    def pedal(state) -> bool:
+        if not start:
+            start.append(state.time)
+        if state.time - start[0] >= period * (count[0] + 1) - 1e-9:
+            count[0] += 1
+            return True
+        return False
+
+    return pedal
+
+
+def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: str, *,
+                   port: str | None = None, pedal=None, control_period: float = 5e-3,
+                   max_duration: float | None = None, fixtures: FixtureConfig | None = None,
+                   regions=None, log_path: str | Path | None = None) -> PlanRun:
+    """One plan under one mode on the hardware (``"serial"``, the prototype on ``port``) or the
+    emulated board driving the MuJoCo plant (``"hil"``), with the same controller and fixtures
+    as on the simulator. The operator is the person at the robot (or nobody, on the emulated
+    board); ``pedal(state) -> bool`` marks each perforation (default: Enter on stdin)."""
+    from falcon_twin.experiments.common import make_backend
+
+    regions = default_regions(plan) if regions is None else regions
+    pedal = enter_pedal() if pedal is None else pedal
+    writer = None
+    with make_backend(params, backend, port=port, control_period=control_period) as robot:
+        controller = make_controller(params, robot.control_period, plan, mode,
+                                     fixtures=fixtures, regions=regions)
+        if log_path is not None:
+            from falcon_twin.logs import RunLogWriter
+
+            writer = RunLogWriter(log_path, params, backend=backend, experiment="guidance",
+                                  mode=mode, plan=plan.name,
+                                  targets_mm=(plan.positions * 1e3).tolist())
+        try:
+            result = run_plan(robot, controller, plan, trigger=pedal, mode=mode, log=writer,
+                              max_duration=max_duration)
+        finally:
+            if writer is not None:
+                writer.close()
+    result.regions = list(regions)
+    return result
+
+
 def run_experiment(
     robots=("original", "optimized"),
     modes=MODES,
@@ -302,6 +366,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="do not write the CSV run logs")
     parser.add_argument("--replay", action="store_true",
                         help="also write meshcat replay pages (guidance run, transparent ghost)")
+    parser.add_argument("--backend", default="sim", choices=("sim", "serial", "hil"),
+                        help="sim (default: the simulated operator, every mode) or serial / hil "
+                             "(the same controller on the prototype or the emulated board, one "
+                             "robot and mode, a person at the robot; Enter marks a perforation)")
+    parser.add_argument("--port", default=None, help="serial port for --backend serial")
+    parser.add_argument("--pedal-period", type=float, default=None, metavar="S",
+                        help="with serial/hil: press the pedal every S seconds instead of Enter")
 
 
 def run_from_args(args: argparse.Namespace) -> int:
@@ -323,6 +394,8 @@ def run_from_args(args: argparse.Namespace) -> int:
     fx = dataclasses.replace(fx, **fchanges) if fchanges else fx
     if args.targets is not None and args.targets < 1:
         raise ValueError(f"--targets must be at least 1, got {args.targets}")
+    if args.backend != "sim":
+        return _run_on_hardware(args, fx)
     report = run_experiment(
         tuple(args.robot or ("original", "optimized")), tuple(args.mode or MODES),
         plan_file=args.plan, n_targets=args.targets, center=args.center,
@@ -331,6 +404,26 @@ def run_from_args(args: argparse.Namespace) -> int:
         replay=args.replay, progress=sys.stderr,
     )
     print(format_report(report))
+    return 0
+
+
+def _run_on_hardware(args: argparse.Namespace, fixtures: FixtureConfig) -> int:
+    robots, modes = args.robot or ["original"], args.mode or ["guidance"]
+    if len(robots) != 1 or len(modes) != 1:
+        raise ValueError(f"--backend {args.backend} runs one --robot and one --mode at a time")
+    params = FalconParams.resolve(robots[0])
+    plan, regions = _plan_for(params, args.plan, args.targets, args.center, args.cloud_z * 1e-3)
+    pedal = timed_pedal(args.pedal_period) if args.pedal_period else None
+    if pedal is None:
+        print(f"{len(plan)} targets; press Enter at each perforation", file=sys.stderr)
+    folder = results_dir(args.out, "guidance")
+    log = None if args.no_run_logs else folder / f"{params.name}_{modes[0]}_{args.backend}.csv"
+    run = run_on_backend(params, plan, modes[0], args.backend, port=args.port, pedal=pedal,
+                         fixtures=fixtures, regions=regions, log_path=log)
+    metrics = run.metrics()
+    write_json(folder / f"metrics_{args.backend}.json", metrics)
+    print(f"{params.name} {modes[0]} on {args.backend}: {len(run.perforation_index)} of "
+          f"{len(plan)} targets perforated; results in {folder}/")
     return 0
 
 
