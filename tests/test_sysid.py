@@ -70,8 +70,7 @@ def cosimulated_log(tmp_path_factory):
                        control_period=0.005)
     robot.cosim.record = True
     with robot:
-        run_excitation(robot, path, episodes=10, seed=1, base=0.068, amplitude=0.035,
-                       backend="hil")
+        run_excitation(robot, path, seed=1, backend="hil")  # 16 common-mode episodes
         latency = _pipeline_latency(RunLog.load(path), robot.cosim.history)
     return RunLog.load(path), latency
 
@@ -85,12 +84,10 @@ def test_sysid_recovers_the_perturbed_plant(cosimulated_log, tmp_path, capsys):
     f = result.factors
     print("SYSID", f, result.delay, latency, result.rms_before, result.rms_after,
           result.extra["rejected"], result.extra["interval95"])
-    assert f["frictionloss"] == pytest.approx(1.3, rel=0.10)  # the issue's 10 %
-    # Rotor inertia, viscous damping and delay trade off along one valley of the cost (the
-    # viscous damping is 1.7 % of the back-EMF's electrical damping at every speed): they come
-    # back within 25 %, not the 10 % the issue asks (README, digital twin).
-    assert f["armature"] == pytest.approx(0.8, rel=0.25)
-    assert f["damping"] == pytest.approx(1.4, rel=0.25)
+    # the issue's 10 %, for all three (truth: 0.8, 1.4, 1.3 times the nominal)
+    assert f["frictionloss"] == pytest.approx(1.3, rel=0.10)
+    assert f["armature"] == pytest.approx(0.8, rel=0.10)
+    assert f["damping"] == pytest.approx(1.4, rel=0.10)
     # The fitted delay is an effective one: at least the injected link delay, at most the
     # whole measured command-to-plant pipeline (+10 %).
     assert LINK_DELAY <= result.delay <= 1.1 * latency
@@ -119,3 +116,19 @@ def test_sysid_rejects_a_velocity_log(tmp_path):
     with pytest.raises(ValueError, match="needs PWM commands"):
         sysid.identify(RunLog.load(path))
     assert main(["sysid", str(path), "--out", str(tmp_path / "o")]) == 2
+
+
+def test_delayed_command_is_averaged_over_the_step(tmp_path):
+    from falcon_twin.logs import RunLogWriter
+
+    path = tmp_path / "step.csv"
+    with RunLogWriter(path, NOMINAL, backend="sim") as w:
+        for k in range(20):  # rows every 5 ms; the command of row 4 is in force from 15 ms on
+            w.append(time=0.005 * k, mode="pwm", command=[0.5 if k >= 4 else 0.0, 0, 0],
+                     counts=[0, 0, 0], theta1=[0, 0, 0], theta1_dot=[0, 0, 0])
+    log = RunLog.load(path)
+    ep = sysid._Data(log, (0.0, 0.095), 0.001)
+    u = ep.control_at(0.0025, 0.001)[:, 0]  # switch at 15 + 2.5 = 17.5 ms
+    duty = sysid.firmware_duty(0.5)
+    np.testing.assert_allclose(u[[16, 17, 18]], [0.0, 0.5 * duty, duty])
+    np.testing.assert_allclose(ep.control_at([0.0, 0.001, 0.002], 0.001)[16], [duty, 0, 0])

@@ -73,7 +73,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plant-params", default=None, metavar="FILE|PRESET",
                    help="co-simulated plant (default: the nominal robot)")
     p.add_argument("--link-delay", type=float, default=0.0, help="ms, --backend hil")
-    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--episodes", type=int, default=16)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--control-period", type=float, default=5.0, help="ms (default 5)")
     p.set_defaults(func=_excite)
@@ -188,6 +188,6 @@ def _excite(args) -> int:
         robot = SerialBackend(args.port, params, mode="pwm", control_period=period)
     with robot:
         path = run_excitation(robot, args.out, episodes=args.episodes, seed=args.seed,
-                              base=0.068, amplitude=0.035, backend=args.backend)
+                              backend=args.backend)
     print(f"wrote {path}")
     return 0

@@ -12,7 +12,10 @@ So the excitation is a train of open-loop episodes, each from a known pose, the 
 on its lower crank stops (where gravity lays it with the motors off):
 
 1. ``lift``: non-negative duties, a common multi-sine (the platform moves along the axis) plus
-   a smaller one per leg, around ``base``; the counting direction is +1 throughout;
+   ``own`` times one per leg (default 0: the same duty on every leg), around ``base``; the
+   counting direction is +1 throughout. The default (``base`` 0.085, 0.35 s, 16 episodes)
+   reaches joint speeds near 10 rad/s, where the viscous damping shows most, without running
+   into the upper crank stops;
 2. ``drop``: zero duty, the legs fall back (braked by the back-EMF);
 3. ``reset``: ``-reset_duty`` on every leg (a reversal, accepted once the leg is at rest),
    which brings a leg that stayed up down onto its stop;
@@ -32,7 +35,7 @@ import numpy as np
 from falcon_twin.backends.base import Backend, Command
 from falcon_twin.logs import RunLogWriter
 
-__all__ = ["episode_duties", "run_excitation"]
+__all__ = ["episode_duties", "step_duties", "run_excitation"]
 
 _FREQS = np.array([1.0, 2.3, 4.1])  # Hz
 _WEIGHTS = np.array([1.0, 0.6, 0.4])
@@ -49,12 +52,36 @@ def episode_duties(n: int, dt: float, rng: np.random.Generator, *, base: float,
     return np.clip(base + amplitude * 0.5 * (common[:, None] + own * legs), 0.0, 1.0)
 
 
-def run_excitation(robot: Backend, path, *, episodes: int = 10, seed: int = 1,
-                   base: float = 0.068, amplitude: float = 0.035, own: float = 0.3,
-                   lift: float = 0.45, drop: float = 0.5, reset: float = 0.35,
-                   reset_duty: float = 0.15, settle: float = 0.25, **meta) -> Path:
+def step_duties(n: int, dt: float, rng: np.random.Generator, *, base: float,
+                amplitude: float, own: float, segments: int = 3) -> np.ndarray:
+    """Lift-phase duties ``(n, 3)`` (>= 0): ``segments`` constant levels, each a common level
+    drawn in ``base +- amplitude`` plus ``own * amplitude`` times a per-leg one in [-1, 1].
+    Every switch is a step (the first one from rest): onset, acceleration and the approach
+    to each speed separate the delay, the rotor inertia and the damping."""
+    if segments < 1:
+        raise ValueError(f"segments must be at least 1, got {segments!r}")
+    edges = np.linspace(0, n, segments + 1).round().astype(int)
+    common = base + amplitude * rng.uniform(-1.0, 1.0, segments)
+    legs = own * amplitude * rng.uniform(-1.0, 1.0, (segments, 3))
+    levels = common[:, None] + legs
+    seg = np.searchsorted(edges[1:], np.arange(n), side="right")
+    return np.clip(levels[seg], 0.0, 1.0)
+
+
+def run_excitation(robot: Backend, path, *, episodes: int = 16, seed: int = 1,
+                   base: float = 0.085, amplitude: float = 0.035, own: float = 0.0,
+                   lift: float = 0.35, drop: float = 0.5, reset: float = 0.35,
+                   reset_duty: float = 0.15, settle: float = 0.25, shape: str = "multisine",
+                   segments: int = 3, fit_tail: float | None = None, **meta) -> Path:
     """Homes ``robot`` (an open backend, PWM commands), runs ``episodes`` episodes (see the module
-    docstring) and writes the run log to ``path``; returns the path."""
+    docstring) and writes the run log to ``path``; returns the path. ``shape`` is the lift's
+    duty: ``"multisine"`` (:func:`episode_duties`) or ``"steps"`` (:func:`step_duties`,
+    ``segments`` levels). ``fit_tail`` (s): the fitted span ends this long into the drop (None:
+    the whole drop; the fall onto the stops is sensitive to the pose it starts from)."""
+    if shape not in ("multisine", "steps"):
+        raise ValueError(f"shape must be 'multisine' or 'steps', got {shape!r}")
+    if fit_tail is not None and not 0 < fit_tail <= drop:
+        raise ValueError(f"fit_tail must be in (0, drop] s, got {fit_tail!r}")
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes!r}")
     for name, value in (("lift", lift), ("drop", drop), ("reset", reset), ("settle", settle)):
@@ -68,7 +95,8 @@ def run_excitation(robot: Backend, path, *, episodes: int = 10, seed: int = 1,
     backend.home()
     spans: list[list[float]] = []
     settings = dict(episodes=episodes, seed=seed, base=base, amplitude=amplitude, own=own,
-                    lift=lift, drop=drop, reset=reset, reset_duty=reset_duty, settle=settle)
+                    lift=lift, drop=drop, reset=reset, reset_duty=reset_duty, settle=settle,
+                    shape=shape, segments=segments, fit_tail=fit_tail)
     with RunLogWriter(path, backend.params, backend=meta.pop("backend", type(backend).__name__),
                       experiment="sysid-excitation", excitation=settings, **meta) as log:
 
@@ -82,12 +110,16 @@ def run_excitation(robot: Backend, path, *, episodes: int = 10, seed: int = 1,
 
         t = run(np.zeros((steps["reset"] + steps["settle"], 3)))  # at rest on the stops
         for _ in range(episodes):
-            lift_u = episode_duties(steps["lift"], dt, rng, base=base, amplitude=amplitude,
-                                    own=own)
+            if shape == "steps":
+                lift_u = step_duties(steps["lift"], dt, rng, base=base, amplitude=amplitude,
+                                     own=own, segments=segments)
+            else:
+                lift_u = episode_duties(steps["lift"], dt, rng, base=base, amplitude=amplitude,
+                                        own=own)
             start = t
-            run(lift_u)
+            t_lift = run(lift_u)
             t = run(np.zeros((steps["drop"], 3)))
-            spans.append([start, t])
+            spans.append([start, t if fit_tail is None else t_lift + fit_tail])
             run(np.full((steps["reset"], 3), -abs(reset_duty)))
             t = run(np.zeros((steps["settle"], 3)))
     _set_meta(path, episodes=spans, excitation_start=spans[0][0])

@@ -19,8 +19,10 @@ logged ones by nonlinear least squares (``mujoco.sysid.optimize``).
 The model of the path from a logged command to the encoder counts:
 
 - a row's command is the one in force during the period that ends at the row's time (how
-  every backend logs, ``falcon_twin.logs``); it reaches the motors ``delay`` later
-  (fractional delays interpolate linearly between control samples);
+  every backend logs, ``falcon_twin.logs``); it reaches the motors ``delay`` later, at the
+  exact continuous time: a model step gets the mean of the delayed command over the step
+  (:meth:`_Data.control_at`), so the cost is smooth in the delay and sub-step switch times are
+  kept;
 - the firmware writes the duty with Arduino's ``analogWrite``: 8-bit count ``k = round(255 u)``,
   fast PWM duty ``(k + 1) / 256`` for ``0 < k < 255`` (:func:`firmware_duty`);
 - single-channel encoders with a fixed counting direction (positive-only excitation): the
@@ -28,8 +30,15 @@ The model of the path from a logged command to the encoder counts:
   (``encoder_quadrature``) read ``theta1`` itself.
 
 The initial pose is the robot at rest on its lower crank stops (``initial="stops"``: after
-homing with the motors off, gravity lays the legs on them) or the measured angles at the start
-(``initial="measured"``, quadrature encoders).
+homing with the motors off, gravity lays the legs on them; the model is settled there with the
+motors off, so it starts pressed into the stops like the robot) or the measured angles at the
+start (``initial="measured"``, quadrature encoders).
+
+The residual is, by default (``common_mode=True``), the mean of the three encoder angles. The
+three motors share the identified parameters, so the common motion carries all of them, while
+the differences between the legs are dominated by a mode of the parallel mechanism that grows
+from tiny per-leg timing differences (a leg's duty reaching its motor one 1 ms tick after the
+others, which the log cannot show): fitted leg by leg, that mode biases inertia and delay.
 """
 
 from __future__ import annotations
@@ -53,6 +62,23 @@ __all__ = ["SysidResult", "identify", "firmware_duty", "measured_angles", "simul
 
 ENCODER_SENSORS = tuple(f"encoder{i}" for i in names.LEGS)
 _FACTORS = {"armature": "I_m", "damping": "c_d", "frictionloss": "coulomb_friction"}
+_SKEWS = ("skew2_ms", "skew3_ms")
+
+
+def channel_delays(pd) -> np.ndarray:
+    """Delays (s) of the three motors from a parameter dict: ``delay_ms`` plus each skew."""
+    d = float(pd["delay_ms"].value[0])
+    return 1e-3 * np.array([d] + [d + float(pd[k].value[0]) for k in _SKEWS])
+
+
+def _settled(model: mujoco.MjModel, state: np.ndarray, duration: float) -> np.ndarray:
+    """``state`` after ``duration`` s with the motors off (the pose the robot rests in)."""
+    from mujoco import rollout
+
+    n = max(1, int(round(duration / model.opt.timestep)))
+    st, _ = rollout.rollout(model, mujoco.MjData(model), state[None],
+                            np.zeros((1, n, model.nu)))
+    return st[0, -1].copy()
 
 
 def firmware_duty(command) -> np.ndarray:
@@ -120,18 +146,40 @@ class _Data:
         self.grid = grid
         self.control = firmware_duty(cmd[idx])
         self.control[0] = firmware_duty(log.command[rows[0]])
+        # the applied duty as a function of time, integrated: U(t) = int_{t0}^t u, piecewise
+        # linear with knots at the row times (row 0's duty before t0, the last one after)
+        duty = firmware_duty(cmd)
+        far = 1e3
+        cum = np.concatenate([np.zeros((1, 3)), np.cumsum(duty[1:] * np.diff(t)[:, None], 0)])
+        self._knots = np.concatenate([[t[0] - far], t, [t[-1] + far]])
+        self._cum = np.concatenate([-far * duty[:1], cum, cum[-1:] + far * duty[-1:]])
+
+    def control_at(self, delays, dt: float, times=None) -> np.ndarray:
+        """The duty of every model step ``(N_grid, 3)`` with the commands ``delays`` (s, one per
+        motor) late: the mean of the delayed piecewise-constant command over the step (exact
+        for switch times between the grid points, smooth in the delay). ``times``: the step
+        start times (default the episode's grid)."""
+        grid = self.grid if times is None else times
+        out = np.empty((len(grid), 3))
+        for j, d in enumerate(np.broadcast_to(np.asarray(delays, dtype=float), (3,))):
+            u0 = np.interp(grid - d, self._knots, self._cum[:, j])
+            u1 = np.interp(grid + dt - d, self._knots, self._cum[:, j])
+            out[:, j] = (u1 - u0) / dt
+        return out
 
 
-def _delayed(control: np.ndarray, delay_steps: float) -> np.ndarray:
-    """``control`` ``(N, k)`` delayed by a fractional number of steps (linear blend; the
-    first sample is held before the start)."""
+def _delayed(control: np.ndarray, delay_steps) -> np.ndarray:
+    """``control`` ``(N, k)`` delayed by a fractional number of steps, one for all columns or
+    one per column (linear blend; the first sample is held before the start)."""
     n = control.shape[0]
-    src = np.arange(n) - delay_steps
+    steps = np.broadcast_to(np.asarray(delay_steps, dtype=float), (control.shape[1],))
+    src = np.arange(n)[:, None] - steps[None, :]
     lo = np.clip(np.floor(src).astype(int), 0, n - 1)
     hi = np.clip(lo + 1, 0, n - 1)
-    a = np.clip(src - np.floor(src), 0.0, 1.0)[:, None]
-    out = (1.0 - a) * control[lo] + a * control[hi]
-    out[src < 0] = control[0]
+    a = np.clip(src - np.floor(src), 0.0, 1.0)
+    cols = np.arange(control.shape[1])[None, :]
+    out = (1.0 - a) * control[lo, cols] + a * control[hi, cols]
+    out = np.where(src < 0, control[0][None, :], out)
     return out
 
 
@@ -190,7 +238,8 @@ class _Problem:
     def __init__(self, log: RunLog, nominal: FalconParams, mass_model: str, initial: str,
                  delay0: float, max_delay: float, identify_delay: bool = True,
                  spans: list | None = None, start: dict | None = None,
-                 frozen: tuple[str, ...] = ()) -> None:
+                 frozen: tuple[str, ...] = (), settle: float = 0.3,
+                 max_skew: float = 0.003, common_mode: bool = False) -> None:
         if initial not in ("stops", "measured"):
             raise ValueError(f"initial must be 'stops' or 'measured', got {initial!r}")
         self.nominal = nominal
@@ -206,9 +255,12 @@ class _Problem:
                    else ep.measured[0])
             qpos = poses_from_theta1(model, nominal, th0[None]).qpos[0]
             state = sysid.create_initial_state(model, qpos, np.zeros(model.nv))
+            if initial == "stops":  # settled: gravity presses the cranks into their stops
+                state = _settled(model, state, settle)
             state[0] = ep.t0  # mjSTATE_FULLPHYSICS starts with the time
             states.append(state)
         self.initial = initial
+        self.common_mode = common_mode
         n = nominal.cable_ratio
         base = {"armature": nominal.I_m * n**2, "damping": nominal.c_d * n**2,
                 "frictionloss": nominal.coulomb_friction * n}
@@ -222,8 +274,15 @@ class _Problem:
         self.params.add(sysid.Parameter("delay_ms", nominal=delay0 * 1e3, min_value=0.0,
                                         max_value=max_delay * 1e3,
                                         frozen=not identify_delay))
+        # The firmware writes the three duties one after another, so a tick can put one motor
+        # a 1 ms slice ahead of the others: legs 2 and 3 get their own offset to leg 1's delay.
+        for name in _SKEWS:
+            self.params.add(sysid.Parameter(name, nominal=0.0, min_value=-max_skew * 1e3,
+                                            max_value=max_skew * 1e3,
+                                            frozen=not identify_delay or max_skew <= 0))
         if start:
-            self.params["delay_ms"].value[:] = start["delay_ms"]
+            for name in ("delay_ms", *_SKEWS):
+                self.params[name].value[:] = start[name]
         controls = [sysid.TimeSeries.from_control_names(ep.grid, ep.control, model)
                     for ep in self.episodes]
         sensors = [sysid.TimeSeries.from_names(ep.times, ep.measured, model,
@@ -241,11 +300,19 @@ class _Problem:
                  rollout_signal_mapping, rollout_state_mapping, ctrl_mapping):
         delayed = []
         for ts, pd in zip(control_signal, param_dicts, strict=True):
-            steps = float(pd["delay_ms"].value[0]) * 1e-3 / self.dt
-            delayed.append(sysid.TimeSeries(ts.times, _delayed(ts.data, steps),
-                                            ts.signal_mapping))
+            ep = self._episode_of(ts)
+            ctrl = ep.control_at(channel_delays(pd), self.dt, np.asarray(ts.times))
+            delayed.append(sysid.TimeSeries(ts.times, ctrl, ts.signal_mapping))
         return sysid.sysid_rollout(models, datas, delayed, initial_states,
                                    rollout_signal_mapping, rollout_state_mapping, ctrl_mapping)
+
+    def _episode_of(self, ts) -> _Data:
+        """The episode a control series of the rollout belongs to (by its time grid)."""
+        for ep in self.episodes:
+            if abs(len(ts.times) - len(ep.grid)) <= 1 and abs(ts.times[0] - ep.grid[0]) < 1e-9:
+                return ep
+        raise RuntimeError(f"sysid: no episode has the control grid starting at "
+                           f"{ts.times[0]!r} s ({len(ts.times)} samples)")
 
     def _modify(self, params, pred, measured, model, return_pred_all, state=None, **kw):
         start = measured.data[0]
@@ -253,7 +320,10 @@ class _Problem:
         theta = np.concatenate([pred.data[:1], pred.data])  # no motion in the first step
         seen = measured_angles(theta, start, self.quadrature)
         pred_at = np.stack([np.interp(measured.times, times, seen[:, k]) for k in range(3)], -1)
-        res = ((pred_at - measured.data) * self.scale).ravel()
+        err = pred_at - measured.data
+        if self.common_mode:  # the mean over the legs (see _Problem)
+            err = np.repeat(err.mean(axis=1, keepdims=True), 3, axis=1)
+        res = (err * self.scale).ravel()
         out = sysid.TimeSeries(measured.times, pred_at, measured.signal_mapping)
         return res, out, measured
 
@@ -262,7 +332,8 @@ class _Problem:
         p = self.params.copy()
         p.update_from_vector(np.asarray(x, dtype=float))
         values = {k: float(p[k].value[0]) for k in _FACTORS}
-        preds = self.rollout_angles(values, float(p["delay_ms"].value[0]) * 1e-3)
+        preds = self.rollout_angles(values, float(p["delay_ms"].value[0]) * 1e-3,
+                                    [float(p[k].value[0]) * 1e-3 for k in _SKEWS])
         return np.array([np.sqrt(np.mean((pr - ep.measured) ** 2))
                          for pr, ep in zip(preds, self.episodes, strict=True)])
 
@@ -271,12 +342,15 @@ class _Problem:
         r = np.concatenate(res)
         return float(np.sqrt(np.sum(r**2)))  # scale makes this the RMS over rows and joints
 
-    def rollout_angles(self, factors: dict, delay: float) -> list:
-        """Predicted encoder angles ``(N_e, 3)`` of every episode at its rows."""
+    def rollout_angles(self, factors: dict, delay: float, skew=(0.0, 0.0)) -> list:
+        """Predicted encoder angles ``(N_e, 3)`` of every episode at its rows (``skew``: s,
+        legs 2 and 3 later than leg 1)."""
         p = self.params.copy()
         for k, v in factors.items():
             p[k].value[:] = v
         p["delay_ms"].value[:] = delay * 1e3
+        for k, v in zip(_SKEWS, skew, strict=True):
+            p[k].value[:] = v * 1e3
         _, preds, _ = self.residual_fn(p.as_vector(), p, return_pred_all=True)
         return [p[0].data for p in preds]  # one list per episode
 
@@ -284,17 +358,20 @@ class _Problem:
 def identify(log: RunLog, *, params: FalconParams | None = None, mass_model: str | None = None,
              initial: str = "stops", max_iters: int = 30, delay0: float | None = None,
              max_delay: float = 0.04, verbose: bool = False, reject_outliers: bool = True,
-             reject_factor: float = 3.0) -> SysidResult:
+             reject_factor: float = 3.0, common_mode: bool = True,
+             max_skew: float = 0.003) -> SysidResult:
     """Identifies rotor inertia, viscous damping, dry friction and the link delay from an
     excitation log (see the module docstring). ``params`` is the nominal robot (default: the
     log's); the result's ``params`` is it with ``I_m``, ``c_d`` and ``coulomb_friction``
-    replaced."""
+    replaced. ``common_mode`` fits the mean of the three encoder angles (module docstring);
+    otherwise every leg, with legs 2 and 3 allowed ``max_skew`` s of extra delay."""
     nominal = params if params is not None else log.params
     mass_model = mass_model or log.meta.get("mass_model", "realistic")
     # Stage 1: dry friction and delay only (the dominant, well-conditioned pair), inertia and
     # damping at their nominal values; stage 2: all four from there. Fitting all four at once
     # from the nominal point can slide along the inertia-damping-delay valley.
     spans = episodes(log)
+    opts = dict(common_mode=common_mode, max_skew=0.0 if common_mode else max_skew)
     rejected: list = []
     if reject_outliers and len(spans) >= 4:
         # An episode the model cannot follow even roughly (a leg left resting away from its
@@ -305,16 +382,16 @@ def identify(log: RunLog, *, params: FalconParams | None = None, mass_model: str
         rejected = [sp for sp, ok in zip(spans, keep, strict=True) if not ok]
         spans = [sp for sp, ok in zip(spans, keep, strict=True) if ok]
     stage1 = _Problem(log, nominal, mass_model, initial, delay0 or 0.0, max_delay,
-                      frozen=("armature", "damping"), spans=spans)
+                      frozen=("armature", "damping"), spans=spans, **opts)
     rms0 = stage1.rms(stage1.params.as_vector())
     if delay0 is None:  # start at the best delay of a coarse scan (nominal drive)
         scan = np.arange(0.0, max_delay * 1e3 + 1e-9, 2.0)
-        cost = [stage1.rms(np.array([1.0, d])) for d in scan]
+        cost = [stage1.rms(_vector(stage1, delay_ms=d)) for d in scan]
         stage1.params["delay_ms"].value[:] = scan[int(np.argmin(cost))]
     opt1, _ = _fit(stage1, max(3, max_iters // 2), verbose)
-    start = {k: float(opt1[k].value[0]) for k in (*_FACTORS, "delay_ms")}
+    start = {k: float(opt1[k].value[0]) for k in (*_FACTORS, "delay_ms", *_SKEWS)}
     prob = _Problem(log, nominal, mass_model, initial, delay0 or 0.0, max_delay, start=start,
-                    spans=spans)
+                    spans=spans, **opts)
     opt, result = _fit(prob, max_iters, verbose)
     if reject_outliers and len(prob.episodes) >= 4:
         # An episode the model cannot follow (a leg left resting away from its stop, so the
@@ -323,14 +400,16 @@ def identify(log: RunLog, *, params: FalconParams | None = None, mass_model: str
         keep = per <= reject_factor * np.median(per)
         if not keep.all():
             rejected += [prob.spans[k] for k in np.flatnonzero(~keep)]
-            start = {k: float(opt[k].value[0]) for k in (*_FACTORS, "delay_ms")}
+            start = {k: float(opt[k].value[0]) for k in (*_FACTORS, "delay_ms", *_SKEWS)}
             prob = _Problem(log, nominal, mass_model, initial, delay0 or 0.0, max_delay,
                             spans=[sp for sp, ok in zip(prob.spans, keep, strict=True) if ok],
-                            start=start)
-            rms0 = prob.rms(np.array([1.0, 1.0, 1.0, (delay0 or 0.0) * 1e3]))
+                            start=start, **opts)
+            rms0 = prob.rms(_vector(prob, armature=1.0, damping=1.0, frictionloss=1.0,
+                                    delay_ms=(delay0 or 0.0) * 1e3, skew2_ms=0.0, skew3_ms=0.0))
             opt, result = _fit(prob, max(3, max_iters // 2), verbose)  # starts near the optimum
     factors = {k: float(opt[k].value[0]) for k in _FACTORS}
-    delay = float(opt["delay_ms"].value[0]) * 1e-3
+    delays = channel_delays(opt)
+    delay = float(np.mean(delays))  # the link delay: the mean over the three motors
     identified = nominal.replace(**{field_: getattr(nominal, field_) * factors[k]
                                     for k, field_ in _FACTORS.items()},
                                  name=f"{nominal.name}-identified")
@@ -339,13 +418,22 @@ def identify(log: RunLog, *, params: FalconParams | None = None, mass_model: str
     # 95 % half-widths from the Jacobian at the optimum (white-noise assumption: the
     # residuals here are correlated in time, so these are lower bounds)
     _, half = sysid.calculate_intervals(res, result.jac)
-    names_ = [*_FACTORS, "delay_ms"]
+    names_ = [k for k in (*_FACTORS, "delay_ms", *_SKEWS) if not opt[k].frozen]
     intervals = {k: float(v) for k, v in zip(names_, np.atleast_1d(half), strict=False)}
     return SysidResult(identified, nominal, delay, factors, rms0, rms1, initial,
                        iterations=len(result.extras.get("objective", [])),
                        extra={"problem": prob, "opt_params": opt, "opt_result": result,
                               "rejected": rejected, "fitted": prob.spans,
-                              "interval95": intervals})
+                              "interval95": intervals,
+                              "channel_delays": [float(d) for d in delays]})
+
+
+def _vector(prob: _Problem, **values) -> np.ndarray:
+    """The free-parameter vector of ``prob`` with ``values`` set (the rest as they are)."""
+    p = prob.params.copy()
+    for k, v in values.items():
+        p[k].value[:] = v
+    return p.as_vector()
 
 
 def _fit(prob: _Problem, max_iters: int, verbose: bool):
@@ -361,13 +449,15 @@ def _fit(prob: _Problem, max_iters: int, verbose: bool):
 
 
 def simulate_log(log: RunLog, params: FalconParams, delay: float, path, *,
-                 initial: str = "stops", mass_model: str | None = None) -> RunLog:
+                 initial: str = "stops", mass_model: str | None = None,
+                 skew=(0.0, 0.0)) -> RunLog:
     """Replays ``log``'s episodes open-loop in the model of ``params`` with the commands
-    ``delay`` s late and writes what its encoders would read as a run log (backend
-    ``"sim-replay"``, the fitted rows only) for :func:`falcon_twin.twin.compare.compare`."""
+    ``delay`` s late (legs 2 and 3 ``skew`` s later still) and writes what its encoders would
+    read as a run log (backend ``"sim-replay"``, the fitted rows only) for
+    :func:`falcon_twin.twin.compare.compare`."""
     mass_model = mass_model or log.meta.get("mass_model", "realistic")
     prob = _Problem(log, params, mass_model, initial, delay, max(delay, 1e-3) * 2 + 0.01)
-    preds = prob.rollout_angles({k: 1.0 for k in _FACTORS}, delay)
+    preds = prob.rollout_angles({k: 1.0 for k in _FACTORS}, delay, skew)
     with RunLogWriter(path, params, backend="sim-replay", source_log=str(log.path),
                       delay=delay, episodes=log.meta.get("episodes")) as out:
         for ep, pred in zip(prob.episodes, preds, strict=True):
@@ -399,7 +489,7 @@ def _true_angles(prob: _Problem, ep: _Data, delay: float) -> np.ndarray:
 
     model = prob.ms.gt_model
     data = mujoco.MjData(model)
-    ctrl = _delayed(ep.control, delay / prob.dt)
+    ctrl = ep.control_at(delay, prob.dt)
     k = prob.episodes.index(ep)
     state = prob.ms.measured_rollout[k].initial_state
     st, _ = rollout.rollout(model, data, state[None], ctrl[None, :-1])
@@ -426,8 +516,9 @@ def before_after(log: RunLog, result: SysidResult, out) -> dict:
     real = fitted_rows(sub, out / "real_fitted.csv")
     before = simulate_log(sub, result.nominal, 0.0, out / "sim_before.csv",
                           initial=result.initial)
-    after = simulate_log(sub, result.params, result.delay, out / "sim_after.csv",
-                         initial=result.initial)
+    ch = result.extra.get("channel_delays") or [result.delay] * 3
+    after = simulate_log(sub, result.params, ch[0], out / "sim_after.csv",
+                         initial=result.initial, skew=(ch[1] - ch[0], ch[2] - ch[0]))
     rmse = {}
     for name, sim in (("before", before), ("after", after)):
         c = compare(sim, real, max_delay=0.04)
