@@ -32,13 +32,6 @@ def test_firmware_duty_and_sensor_model():
     assert u.shape == (200, 3) and u.min() >= 0.0
 
 
-def test_delay_interpolation_is_a_shift():
-    u = np.zeros((20, 3))
-    u[5:] = 1.0
-    np.testing.assert_allclose(sysid._delayed(u, 3.0)[:, 0], np.r_[np.zeros(8), np.ones(12)])
-    np.testing.assert_allclose(sysid._delayed(u, 2.5)[7, 0], 0.5)
-
-
 def _pipeline_latency(log, history) -> float:
     """Measured command-to-plant delay (s) of the co-simulation: for every command change,
     from the start of the period the log assigns it to (the previous row's time) to the slice

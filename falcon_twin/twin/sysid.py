@@ -168,21 +168,6 @@ class _Data:
         return out
 
 
-def _delayed(control: np.ndarray, delay_steps) -> np.ndarray:
-    """``control`` ``(N, k)`` delayed by a fractional number of steps, one for all columns or
-    one per column (linear blend; the first sample is held before the start)."""
-    n = control.shape[0]
-    steps = np.broadcast_to(np.asarray(delay_steps, dtype=float), (control.shape[1],))
-    src = np.arange(n)[:, None] - steps[None, :]
-    lo = np.clip(np.floor(src).astype(int), 0, n - 1)
-    hi = np.clip(lo + 1, 0, n - 1)
-    a = np.clip(src - np.floor(src), 0.0, 1.0)
-    cols = np.arange(control.shape[1])[None, :]
-    out = (1.0 - a) * control[lo, cols] + a * control[hi, cols]
-    out = np.where(src < 0, control[0][None, :], out)
-    return out
-
-
 def _spec(params: FalconParams, mass_model: str) -> mujoco.MjSpec:
     spec = build(params, mass_model)
     for i, sname in zip(names.LEGS, ENCODER_SENSORS, strict=True):
