@@ -17,8 +17,6 @@ import falcon_twin.envs
 from falcon_twin import FalconParams, workspace
 from falcon_twin.envs import references
 
-pytest.importorskip("falcon_twin.backends.sim", reason="the simulator backend is not built yet")
-
 TRACK = "FalconTwin/Track-v0"
 TUNE = "FalconTwin/GainTuning-v0"
 SHORT = {

@@ -10,11 +10,9 @@ import pytest
 from dm_env import test_utils
 
 from falcon_twin import FalconParams
+from falcon_twin.backends import sim
 from falcon_twin.backends.base import Command
 from falcon_twin.envs import dm_tracking
-
-sim = pytest.importorskip("falcon_twin.backends.sim",
-                          reason="the simulator backend is not built yet")
 
 
 class DmEnvContract(test_utils.EnvironmentTestMixin, unittest.TestCase):

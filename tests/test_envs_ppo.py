@@ -14,7 +14,6 @@ import pytest
 pytest.importorskip("stable_baselines3",
                     reason="stable-baselines3 is not installed (optional extra: pip install "
                            "-e '.[rl]')")
-pytest.importorskip("falcon_twin.backends.sim", reason="the simulator backend is not built yet")
 
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "train_ppo.py"
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 
@@ -65,11 +63,6 @@ def test_loaded_gains_feed_the_ellipse_experiment(tmp_path):
     assert (pid.kp, pid.ki, pid.kd) == (g["kp"], g["ki"], g["kd"])
 
 
-needs_sim = pytest.mark.skipif(importlib.util.find_spec("falcon_twin.backends.sim") is None,
-                               reason="the simulator backend is not built yet")
-
-
-@needs_sim
 def test_gain_tuning_rewards_rank_gains():
     """Much stiffer gains track a segment better than very soft ones (same seed, same segment)."""
     import gymnasium as gym
@@ -90,7 +83,6 @@ def test_gain_tuning_rewards_rank_gains():
         env.close()
 
 
-@needs_sim
 def test_cli_tune_writes_a_loadable_gains_file(tmp_path, capsys):
     from falcon_twin import cli
 
@@ -105,7 +97,6 @@ def test_cli_tune_writes_a_loadable_gains_file(tmp_path, capsys):
     assert (tmp_path / "metrics.json").is_file()
 
 
-@needs_sim
 @pytest.mark.slow
 @pytest.mark.parametrize("robot", ["original", "optimized"])
 def test_tuned_gains_cut_heldout_rmse_by_30_percent(robot, tmp_path):

@@ -21,8 +21,9 @@ PARAMS = FalconParams.preset("original")
 def _toolchain():
     try:
         build_cosim()
-    except Exception as exc:  # missing Debian packages: say which, do not pass silently
-        pytest.skip(f"firmware/co-simulation build unavailable: {exc}")
+    except Exception as exc:  # missing Debian packages: say which, never pass silently
+        pytest.fail(f"firmware/co-simulation build failed (make test installs the toolchain): "
+                    f"{exc}")
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -13,9 +13,12 @@ from falcon_twin.logs import RunLog, RunLogWriter
 from falcon_twin.model import home_position
 from falcon_twin.replay import write_html
 
-pytestmark = pytest.mark.skipif(
-    shutil.which("chromium") is None,
-    reason="Debian's chromium is not installed (scripts/system-deps.sh installs it)")
+
+@pytest.fixture(autouse=True)
+def _chromium():
+    if shutil.which("chromium") is None:
+        pytest.fail("Debian's chromium is not installed (make test installs it through "
+                    "scripts/system-deps.sh)")
 
 ROD_RGB = np.array([0.85, 0.55, 0.15])  # falcon_twin.model.mjcf rods
 

@@ -57,7 +57,8 @@ def cosimulated_log(tmp_path_factory):
     try:
         build_cosim()
     except Exception as exc:
-        pytest.skip(f"firmware/co-simulation build unavailable: {exc}")
+        pytest.fail(f"firmware/co-simulation build failed (make test installs the "
+                    f"toolchain): {exc}")
     path = tmp_path_factory.mktemp("sysid") / "real.csv"
     robot = HilBackend(NOMINAL, plant_params=TRUTH, link_delay=LINK_DELAY, mode="pwm",
                        control_period=0.005)
