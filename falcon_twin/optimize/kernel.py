@@ -308,6 +308,9 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                     zk = zs[k, iz]
                     cb = 0
                     gb = 0
+                    # Two copies of the point loop on purpose: a `wellposed` test inside
+                    # one loop was measured 5x slower for the whole Table 2 grid (30 s
+                    # against 6 s), numba/LLVM does not unswitch it.
                     if wellposed:
                         for j in range(m):
                             pw = Zc[j] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
