@@ -97,7 +97,7 @@ size: $(ELF)
 
 # ---- emulator host ------------------------------------------------------------------------
 sim: $(BUILD)/falcon_sim
-$(BUILD)/falcon_sim: sim/falcon_sim.c
+$(BUILD)/falcon_sim: sim/falcon_sim.c sim/board_pins.h
 	@mkdir -p $(BUILD)
 	cc -O2 -Wall -Wextra -std=gnu11 -I/usr/include/simavr -o $@ $< -lsimavr -lm
 

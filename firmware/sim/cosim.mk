@@ -3,6 +3,6 @@
 COSIM_DIR := $(dir $(lastword $(MAKEFILE_LIST)))
 BUILD := $(COSIM_DIR)../build
 
-$(BUILD)/falcon_cosim: $(COSIM_DIR)falcon_cosim.c
+$(BUILD)/falcon_cosim: $(COSIM_DIR)falcon_cosim.c $(COSIM_DIR)board_pins.h
 	@mkdir -p $(BUILD)
 	cc -O2 -Wall -Wextra -std=gnu11 -I/usr/include/simavr -o $@ $< -lsimavr -lm

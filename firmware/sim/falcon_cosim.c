@@ -35,16 +35,8 @@
 #include <sim_irq.h>
 #include <sim_cycle_timers.h>
 
-#define F_CPU 16000000u
-#define N_MOTORS 3
+#include "board_pins.h"
 
-#define R_PORTB 0x25
-#define R_PORTD 0x2B
-#define R_TCCR0A 0x44
-#define R_OCR0A 0x47
-#define R_OCR0B 0x48
-#define R_TCCR1A 0x80
-#define R_OCR1AL 0x88
 
 static avr_t* avr;
 static avr_irq_t* uart_in;
@@ -116,24 +108,6 @@ static void uart_xon_cb(struct avr_irq_t* irq, uint32_t value, void* param) {
 }
 static void uart_xoff_cb(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq; (void)value; (void)param; uart_xoff = 1;
-}
-
-static double read_duty(int i) {
-  const uint8_t* d = avr->data;
-  int connected, ocr, out, dir;
-  switch (i) {
-    case 0:  // D5 = PD5, OC0B; direction D4 = PD4
-      connected = d[R_TCCR0A] & 0x20; ocr = d[R_OCR0B]; out = (d[R_PORTD] >> 5) & 1;
-      dir = (d[R_PORTD] >> 4) & 1; break;
-    case 1:  // D6 = PD6, OC0A; direction D7 = PD7
-      connected = d[R_TCCR0A] & 0x80; ocr = d[R_OCR0A]; out = (d[R_PORTD] >> 6) & 1;
-      dir = (d[R_PORTD] >> 7) & 1; break;
-    default:  // D9 = PB1, OC1A; direction D8 = PB0
-      connected = d[R_TCCR1A] & 0x80; ocr = d[R_OCR1AL]; out = (d[R_PORTB] >> 1) & 1;
-      dir = d[R_PORTB] & 1; break;
-  }
-  double duty = connected ? (ocr + 1) / 256.0 : (double)out;
-  return dir ? duty : -duty;
 }
 
 static int read_all(void* buf, size_t n) {
@@ -274,7 +248,7 @@ int main(int argc, char** argv) {
     update_pins(1.0);
     uint64_t cyc = avr->cycle;
     double duty[3];
-    for (int i = 0; i < N_MOTORS; ++i) duty[i] = read_duty(i);
+    for (int i = 0; i < N_MOTORS; ++i) duty[i] = read_duty(avr->data, i);
     uint32_t status = stopped ? 1u : 0u;
     uint32_t nout = (uint32_t)out_len;
     if (!write_all(&cyc, 8) || !write_all(duty, sizeof duty) || !write_all(&status, 4) ||

@@ -32,17 +32,7 @@
 #include <sim_irq.h>
 #include <sim_cycle_timers.h>
 
-#define F_CPU 16000000u
-#define N_MOTORS 3
-
-// ATmega328P data-space addresses of the registers the plant reads.
-#define R_PORTB 0x25
-#define R_PORTD 0x2B
-#define R_TCCR0A 0x44
-#define R_OCR0A 0x47
-#define R_OCR0B 0x48
-#define R_TCCR1A 0x80
-#define R_OCR1AL 0x88
+#include "board_pins.h"
 
 typedef struct {
   // parameters (motor shaft unless said otherwise)
@@ -106,30 +96,11 @@ static void set_uart_flags(void) {
   avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
 }
 
-static double read_duty(int i) {
-  const uint8_t* d = avr->data;
-  int connected, ocr, out, dir;
-  switch (i) {
-    case 0:  // D5 = PD5, OC0B; direction D4 = PD4
-      connected = d[R_TCCR0A] & 0x20; ocr = d[R_OCR0B]; out = (d[R_PORTD] >> 5) & 1;
-      dir = (d[R_PORTD] >> 4) & 1; break;
-    case 1:  // D6 = PD6, OC0A; direction D7 = PD7
-      connected = d[R_TCCR0A] & 0x80; ocr = d[R_OCR0A]; out = (d[R_PORTD] >> 6) & 1;
-      dir = (d[R_PORTD] >> 7) & 1; break;
-    default:  // D9 = PB1, OC1A; direction D8 = PB0
-      connected = d[R_TCCR1A] & 0x80; ocr = d[R_OCR1AL]; out = (d[R_PORTB] >> 1) & 1;
-      dir = d[R_PORTB] & 1; break;
-  }
-  // fast PWM: duty (OCR + 1) / 256 while the compare output is connected, else the pin level
-  double duty = connected ? (ocr + 1) / 256.0 : (double)out;
-  return dir ? duty : -duty;
-}
-
 static void plant_step(double dt) {
   int any = 0;
   for (int i = 0; i < N_MOTORS; ++i) {
     motor_t* m = &motor[i];
-    m->duty = read_duty(i);
+    m->duty = read_duty(avr->data, i);
     if (m->duty != 0.0) any = 1;
     // Averaged H-bridge (thesis 5.2: PWM of the 30 V supply), the model of
     // falcon_twin/motor.py: V = duty * supply,
