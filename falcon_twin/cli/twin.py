@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from falcon_twin.cli.common import add_params_argument, params_from_args
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -50,9 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "pseudo-terminal, paced to real time. Prints 'PTY /dev/pts/N'; connect "
                     "with --backend serial --port /dev/pts/N, or use --backend hil in "
                     "Python (falcon_twin.backends.hil.HilBackend).")
-    group = p.add_mutually_exclusive_group()
-    group.add_argument("--preset", default="original", help="robot preset of the plant")
-    group.add_argument("--params", default=None, metavar="FILE", help="plant parameter file")
+    add_params_argument(p)  # the plant
     p.add_argument("--link-delay", type=float, default=0.0, help="ms from host to MCU")
     p.add_argument("--baud", type=int, default=1_000_000, choices=(115200, 1_000_000))
     p.add_argument("--speed", type=float, default=1.0, help="1 = real time, 0 = free-running")
@@ -68,8 +68,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("out", type=Path, help="run log to write (CSV)")
     p.add_argument("--backend", choices=("hil", "serial"), default="hil")
     p.add_argument("--port", default=None, help="serial port for --backend serial")
-    p.add_argument("--preset", default="original", help="robot preset (the nominal robot)")
-    p.add_argument("--params", default=None, metavar="FILE", help="robot parameter file")
+    add_params_argument(p)  # the nominal robot
     p.add_argument("--plant-params", default=None, metavar="FILE|PRESET",
                    help="co-simulated plant (default: the nominal robot)")
     p.add_argument("--link-delay", type=float, default=0.0, help="ms, --backend hil")
@@ -133,9 +132,8 @@ def _compare(args) -> int:
 
 def _hil(args) -> int:
     from falcon_twin.backends.hil import CoSimulation, serve_pty
-    from falcon_twin.params import FalconParams
 
-    params = FalconParams.resolve(args.params or args.preset)
+    params = params_from_args(args)
     cosim = CoSimulation(params, baudrate=args.baud, link_delay=args.link_delay / 1000.0)
 
     def ready(path: str) -> None:
@@ -172,7 +170,7 @@ def _excite(args) -> int:
     from falcon_twin.params import FalconParams
     from falcon_twin.twin.excite import run_excitation
 
-    params = FalconParams.resolve(args.params or args.preset)
+    params = params_from_args(args)
     period = args.control_period / 1000.0
     if args.backend == "hil":
         from falcon_twin.backends.hil import HilBackend
