@@ -7,7 +7,8 @@ from falcon_twin import FalconParams, kinematics
 from falcon_twin.cli import main
 from falcon_twin.logs import RunLog, RunLogWriter
 from falcon_twin.model import home_position
-from falcon_twin.twin.compare import compare, estimate_delay, write_report
+from falcon_twin.twin.compare import compare, delay_between, write_report
+from falcon_twin.twin.delay import estimate_delay
 
 PARAMS = FalconParams.preset("original")
 
@@ -35,17 +36,21 @@ def test_delay_is_found_below_one_sample():
         x = np.stack([np.sin(3 * t), np.sin(5.3 * t + 1), np.cos(7 * t)], -1)
         y = np.stack([np.sin(3 * (t - true)), np.sin(5.3 * (t - true) + 1),
                       np.cos(7 * (t - true))], -1) + 1e-4 * rng.standard_normal(x.shape)
-        assert estimate_delay(t, x, t, y, max_delay=0.05) == pytest.approx(true, abs=2e-4)
+        est = delay_between(t, x, t, y, max_delay=0.05)
+        assert est.delay == pytest.approx(true, abs=2e-4)
+        assert est.confidence == 1.0 and not est.warnings
 
 
 def test_bad_input_is_a_clear_error():
     t = np.arange(10.0)
     with pytest.raises(ValueError, match="increase strictly"):
-        estimate_delay(t[::-1], t, t, t)
+        delay_between(t[::-1], t, t, t)
     with pytest.raises(ValueError, match="at least 4 samples"):
-        estimate_delay(t[:2], t[:2], t, t)
+        delay_between(t[:2], t[:2], t, t)
     with pytest.raises(ValueError, match="max_delay must be positive"):
-        estimate_delay(t, t, t, t, max_delay=0)
+        delay_between(t, t, t, t, max_delay=0)
+    with pytest.raises(ValueError, match="same shape"):
+        estimate_delay(np.zeros((10, 2)), np.zeros((10, 3)), 0.01, max_delay=0.02)
 
 
 def test_aligned_errors_and_report(tmp_path, capsys):
@@ -59,6 +64,8 @@ def test_aligned_errors_and_report(tmp_path, capsys):
     real = _log(tmp_path / "real.csv", t, th_late + offset)
     r = compare(sim, real)
     assert r.delay == pytest.approx(delay, abs=3e-4)
+    assert r.confidence == 1.0 and not r.warnings and r.clock == "absolute"
+    assert r.rmse_xyz <= r.rmse_xyz_unaligned
     np.testing.assert_allclose(r.rmse_joint, offset, atol=2e-4)
     np.testing.assert_allclose(r.max_joint, offset, atol=5e-4)
     assert 0 < r.rmse_xyz < 0.003 and r.max_xyz >= r.rmse_xyz
@@ -73,4 +80,68 @@ def test_aligned_errors_and_report(tmp_path, capsys):
 
     assert main(["compare", str(sim.path), str(real.path), "--out", str(tmp_path / "cli")]) == 0
     out = capsys.readouterr().out
-    assert "delay 8.4" in out and (tmp_path / "cli" / "report.html").exists()
+    assert "delay 8.4" in out and "confidence 100%" in out
+    assert (tmp_path / "cli" / "report.html").exists()
+
+
+def _ellipse_like(t, lead_in=2.0):
+    """Rest, a minimum-jerk lead-in to the start of a 40 mm circle, then the circle (m)."""
+    u = np.clip(t / lead_in, 0, 1)
+    s = 10 * u**3 - 15 * u**4 + 6 * u**5
+    tc = np.maximum(t - lead_in, 0.0)
+    x = 0.04 * s * np.cos(0.5 * tc)
+    y = 0.04 * s * np.sin(0.5 * tc)
+    return np.stack([x, y, 0.0005 * np.sin(0.5 * tc)], -1)
+
+
+def test_known_delay_despite_a_lead_in_transient_and_an_offset():
+    """One signal trails the other by a known delay and also sags 10 mm on z during the lead-in
+    (a controller without gravity compensation), with a constant offset: the delay is found,
+    the sagging axis left out; at the old estimator's weak spots (the lead-in's velocity, an
+    offset) nothing leaks in."""
+    rng = np.random.default_rng(3)
+    dt = 0.001
+    t = np.arange(0.0, 9.0, dt)
+    for true in (0.036, 0.0047, -0.012):
+        a = _ellipse_like(t)
+        b = _ellipse_like(t - true) + np.array([0.0005, -0.0003, 0.0])
+        b[:, 2] -= 0.010 * (1 - np.exp(-np.maximum(t - 0.3, 0) / 0.2))  # the sag
+        b += 2e-5 * rng.standard_normal(b.shape)  # encoder-like noise
+        est = estimate_delay(a, b, dt, max_delay=0.2)
+        assert est.delay == pytest.approx(true, abs=3e-4), est
+        assert est.columns == [0, 1]
+        assert est.confidence == 1.0
+
+
+def test_estimate_reports_low_confidence_when_the_delay_changes():
+    dt = 0.001
+    t = np.arange(0.0, 9.0, dt)
+    a = _ellipse_like(t)
+    d = np.where(t < 4.5, 0.01, 0.06)  # the delay jumps half-way
+    b = _ellipse_like(t - d)
+    est = estimate_delay(a, b, dt, max_delay=0.2)
+    assert est.confidence < 1.0 and any("changes along the run" in w for w in est.warnings)
+
+
+def test_p_behind_pid_on_the_simulator(tmp_path, capsys):
+    """Two real SimBackend ellipse runs, P and PID on the original robot (half a turn): the
+    positions show P trailing PID by the difference of their lags behind the reference. The
+    old estimator (joint velocities over the whole log, lead-in included) said -105 ms."""
+    from falcon_twin.experiments import ellipse
+
+    g = ellipse.GAINS
+    lags = {}
+    for case in (ellipse.Case("P", "original", g["kp"]),
+                 ellipse.Case("PID", "original", g["kp"], kd=g["kd"], ki=g["ki"])):
+        _, m = ellipse.run_case(case, PARAMS, periods=0.5, log_path=tmp_path / f"{case.label}.csv")
+        lags[case.label] = m["lag_s"]
+    expect = [lags["P"][a] - lags["PID"][a] for a in "xy"]  # about 33 and 35 ms
+    r = compare(RunLog.load(tmp_path / "PID.csv"), RunLog.load(tmp_path / "P.csv"))
+    assert r.clock == "start"
+    assert min(expect) - 3e-3 < r.delay < max(expect) + 3e-3, (r.delay, expect)
+    assert r.rmse_xyz <= r.rmse_xyz_unaligned
+    assert not any("larger" in w for w in r.warnings)
+    # a wrong delay forced on the same logs: the alignment makes things worse, and says so
+    bad = compare(RunLog.load(tmp_path / "PID.csv"), RunLog.load(tmp_path / "P.csv"),
+                  delay=-0.105)
+    assert any("makes the platform RMSE larger" in w for w in bad.warnings)

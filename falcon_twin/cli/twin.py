@@ -36,12 +36,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "compare", help="simulation against reality: delay, RMSE, plots and an HTML report",
         description="Aligns REAL_LOG on SIM_LOG with the delay estimated by cross-correlation "
+                    "(median over windows, with its confidence and a velocity check; warns "
+                    "when the alignment makes the error larger) "
                     "and reports per-joint and Cartesian RMSE and maximum error, overlay and "
                     "error plots (PNG) and a one-page HTML report.")
     p.add_argument("sim_log", type=Path, help="simulated run log")
     p.add_argument("real_log", type=Path, help="real (or co-simulated) run log")
     p.add_argument("--out", type=Path, default=Path("results/compare"), help="report folder")
     p.add_argument("--max-delay", type=float, default=200.0, help="ms searched (default 200)")
+    p.add_argument("--clock", choices=("auto", "absolute", "start"), default="auto",
+                   help="absolute: the logs' time stamps as they are; start: each log from its "
+                        "first row (two runs of one reference); auto (default): start when "
+                        "both logs carry a reference")
     p.set_defaults(func=_compare)
 
     p = sub.add_parser(
@@ -121,11 +127,16 @@ def _compare(args) -> int:
     from falcon_twin.twin.compare import compare, write_report
 
     sim, real = RunLog.load(args.sim_log), RunLog.load(args.real_log)
-    result = compare(sim, real, max_delay=args.max_delay / 1000.0)
+    result = compare(sim, real, max_delay=args.max_delay / 1000.0, clock=args.clock)
     report = write_report(result, args.out, sim_meta=sim.meta, real_meta=real.meta)
     rmse = ", ".join(f"{v:.3f}" for v in np.degrees(result.rmse_joint))
-    print(f"delay {result.delay * 1e3:.2f} ms; joint RMSE [{rmse}] deg; platform RMSE "
-          f"{result.rmse_xyz * 1e3:.3f} mm, max {result.max_xyz * 1e3:.3f} mm")
+    est = result.delay_estimate
+    print(f"delay {result.delay * 1e3:.2f} ms (confidence {result.confidence:.0%}, velocity "
+          f"check {est['velocity_delay_s'] * 1e3:.2f} ms, clock {result.clock}); joint RMSE "
+          f"[{rmse}] deg; platform RMSE {result.rmse_xyz * 1e3:.3f} mm (unaligned "
+          f"{result.rmse_xyz_unaligned * 1e3:.3f} mm), max {result.max_xyz * 1e3:.3f} mm")
+    for w in result.warnings:
+        print(f"warning: {w}")
     print(f"report: {report}")
     return 0
 

@@ -32,7 +32,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy import signal
 
 from falcon_twin.control import (
     HapticController,
@@ -46,6 +45,7 @@ from falcon_twin.control import (
 from falcon_twin.experiments.common import make_backend, quadrature_encoders, with_encoders
 from falcon_twin.experiments.results import results_dir, write_json
 from falcon_twin.params import FalconParams
+from falcon_twin.twin.delay import delay_in_window
 
 __all__ = [
     "GAINS",
@@ -105,39 +105,12 @@ def default_cases(presets=("original", "optimized"), gains=None, *,
 
 
 def lag_by_cross_correlation(desired, actual, dt: float) -> float:
-    """Delay (s, positive when ``actual`` trails ``desired``) maximising the cross-correlation
-    of ``actual`` (``n`` samples) with ``desired`` sampled on the same grid but extended by
-    ``k`` samples on both sides (``n + 2k`` samples), so that every lag in ``[-k, k]`` compares
-    full windows (no bias toward zero lag); each window's correlation is normalised by its
-    energy, so the peak is the delay even over part of a period. Sub-sample refinement by a
-    parabola."""
-    d = np.asarray(desired, dtype=float)
-    a = np.asarray(actual, dtype=float)
-    extra = len(d) - len(a)
-    if extra < 2 or extra % 2:
-        raise ValueError(
-            f"desired must be longer than actual by an even number of samples, got "
-            f"{len(d)} and {len(a)}")
-    k = extra // 2
-    n = len(a)
-    a = a - a.mean()
-    corr = signal.correlate(d, a, mode="valid")  # corr[j] = sum_i d[i + j] a[i]
-    # normalise by the energy of each mean-removed window of d (Cauchy-Schwarz: the peak is at
-    # the true delay even over a fraction of a period)
-    c1 = np.concatenate([[0.0], np.cumsum(d)])
-    c2 = np.concatenate([[0.0], np.cumsum(d * d)])
-    s1 = c1[n:] - c1[:-n]
-    energy = np.maximum(c2[n:] - c2[:-n] - s1 * s1 / n, 1e-300)
-    corr = corr / np.sqrt(energy)
-    lags = k - signal.correlation_lags(len(d), len(a), mode="valid")  # samples of delay
-    j = int(np.argmax(corr))
-    shift = 0.0
-    if 0 < j < len(corr) - 1:  # parabola through the peak and its neighbours
-        y0, y1, y2 = corr[j - 1], corr[j], corr[j + 1]
-        den = y0 - 2 * y1 + y2
-        if den != 0:
-            shift = 0.5 * (y0 - y2) / den
-    return float((lags[j] - shift) * dt)
+    """Delay (s, positive when ``actual`` trails ``desired``) of ``actual`` (``n`` samples)
+    behind ``desired`` sampled on the same grid but extended by ``k`` samples on both sides
+    (``n + 2k`` samples), so that every lag in ``[-k, k]`` compares full windows: the project's
+    delay estimator (:func:`falcon_twin.twin.delay.delay_in_window`, normalised
+    cross-correlation, sub-sample parabola)."""
+    return delay_in_window(desired, actual, dt)[0]
 
 
 def tracking_metrics(t, x_ref, x, *, reference, max_lag: float | None = None) -> dict:

@@ -2,14 +2,18 @@
 
 ``compare(sim, real)``
 
-1. resamples both logs' measured actuated angles onto one uniform grid;
-2. estimates the delay of ``real`` behind ``sim`` by cross-correlating the joint velocities
-   (the angles' time derivatives, so slow drifts do not dominate), summed over the joints
-   (``scipy.signal.correlate`` / ``correlation_lags``), refined below one sample by a
-   parabola through the peak and its two neighbours;
+1. puts both logs on one clock (their own time stamps, or, for two runs of the same
+   reference, each log's time from its first row) and resamples their measured actuated
+   angles onto one uniform grid;
+2. estimates the delay of ``real`` behind ``sim`` with the project's one delay estimator
+   (:func:`falcon_twin.twin.delay.estimate_delay`: normalised cross-correlation of the
+   platform positions, forward geometry of the measured angles, over the overlap of motion and
+   the axes both logs move on; the run's parts and the velocities as checks), with its
+   confidence;
 3. shifts ``real`` by that delay and evaluates, over the overlap, per-joint RMSE and maximum
    error of theta1 and the Cartesian RMSE and maximum of the platform position (forward
-   geometry of each log's measured angles, so both sides are "what the encoders saw").
+   geometry of each log's measured angles, so both sides are "what the encoders saw"); the
+   same at zero delay, with a warning when the alignment makes the error larger.
 
 ``write_report(result, out)`` draws the overlay and error plots (PNG, matplotlib Agg) and a
 one-page self-contained HTML report (the PNGs embedded), plus ``compare.json``.
@@ -24,12 +28,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy import signal
 
 from falcon_twin import kinematics
 from falcon_twin.logs import RunLog
+from falcon_twin.twin.delay import DelayEstimate, estimate_delay
 
-__all__ = ["CompareResult", "estimate_delay", "compare", "write_report"]
+__all__ = ["CompareResult", "delay_between", "compare", "write_report"]
 
 
 def _uniform(t: np.ndarray, x: np.ndarray, dt: float, t0: float, t1: float) -> tuple:
@@ -53,14 +57,15 @@ def _check(name: str, t, x) -> tuple[np.ndarray, np.ndarray]:
     return t[ok], x[ok]
 
 
-def estimate_delay(t_sim, x_sim, t_real, x_real, *, max_delay: float = 0.2,
-                   dt: float | None = None) -> float:
-    """Delay (s) of ``x_real`` behind ``x_sim``: ``x_real(t) ~ x_sim(t - delay)``.
+def delay_between(t_sim, x_sim, t_real, x_real, *, max_delay: float = 0.2,
+                  dt: float | None = None) -> DelayEstimate:
+    """Delay (s) of ``x_real`` behind ``x_sim``: ``x_real(t) ~ x_sim(t - delay)``, with its
+    confidence (:func:`falcon_twin.twin.delay.estimate_delay`: windows over the overlap, the
+    positions' median, the velocities as a check).
 
-    ``x_*`` are ``(N,)`` or ``(N, k)`` samples at times ``t_*`` (s); the velocities of all
-    columns are cross-correlated (summed) on a uniform grid of step ``dt`` (default: the
-    finer median step of the two), within ``+-max_delay``; sub-sample by parabolic
-    interpolation of the correlation peak.
+    ``x_*`` are ``(N,)`` or ``(N, k)`` samples at times ``t_*`` (s), resampled on a uniform
+    grid of step ``dt`` (default: the finer median step of the two) over their overlap;
+    searched within ``+-max_delay``.
     """
     t_sim, x_sim = _check("sim", t_sim, x_sim)
     t_real, x_real = _check("real", t_real, x_real)
@@ -75,34 +80,7 @@ def estimate_delay(t_sim, x_sim, t_real, x_real, *, max_delay: float = 0.2,
         raise ValueError(f"the logs overlap for only {max(t1 - t0, 0.0):.3g} s")
     _, a = _uniform(t_sim, x_sim, dt, t0, t1)
     _, b = _uniform(t_real, x_real, dt, t0, t1)
-    a = np.gradient(a, dt, axis=0)
-    b = np.gradient(b, dt, axis=0)
-    a -= a.mean(axis=0)
-    b -= b.mean(axis=0)
-    m = int(np.ceil(max_delay / dt))
-    n = len(a)
-    if n - 2 * m < 4:
-        raise ValueError(f"the logs overlap for {n * dt:.3g} s, too short for max_delay "
-                         f"{max_delay:.3g} s (need more than 2 * max_delay)")
-    # Normalised cross-correlation: a fixed window of real against sim shifted by every lag
-    # in +-m samples (mode "valid"), each lag divided by the norms of the samples it uses, so
-    # few-period signals do not bias the peak.
-    win = b[m:n - m]
-    corr = sum(signal.correlate(a[:, k], win[:, k], mode="valid") for k in range(a.shape[1]))
-    lags = signal.correlation_lags(n, len(win), mode="valid")  # start of sim's segment
-    energy = np.concatenate([[0.0], np.cumsum(np.sum(a**2, axis=1))])
-    seg = energy[lags + len(win)] - energy[lags]
-    corr = corr / np.sqrt(np.maximum(seg, 1e-300) * np.sum(win**2))
-    delays = m - lags  # real's sample n + m matches sim's sample n + lag
-    i = int(np.argmax(corr))
-    shift = 0.0
-    if 0 < i < len(corr) - 1:
-        y0, y1, y2 = corr[i - 1], corr[i], corr[i + 1]
-        den = y0 - 2.0 * y1 + y2
-        if den < 0:
-            shift = 0.5 * (y0 - y2) / den  # vertex of the parabola through three points
-    # lags ascend, so delays descend: a step of +1 in i is a step of -1 in delay
-    return float((delays[i] - shift) * dt)
+    return estimate_delay(a, b, dt, max_delay=max_delay)
 
 
 @dataclass
@@ -118,6 +96,14 @@ class CompareResult:
     rmse_xyz: float  # m, RMS of the Cartesian error norm
     max_xyz: float  # m, largest Cartesian error norm
     rmse_axis: list[float]  # m, per axis x, y, z
+    #: "absolute" (both logs' own time stamps) or "start" (each log's time from its first row:
+    #: two runs of the same reference, each on its controller's clock)
+    clock: str = "absolute"
+    confidence: float | None = None  # of the delay estimate, [0, 1] (None: delay given)
+    delay_estimate: dict = field(default_factory=dict)  # DelayEstimate.to_dict()
+    rmse_xyz_unaligned: float = float("nan")  # m, the same at zero delay
+    rmse_joint_unaligned: list[float] = field(default_factory=list)  # rad
+    warnings: list[str] = field(default_factory=list)
     series: dict = field(default_factory=dict, repr=False)  # aligned arrays, for the plots
 
     def to_dict(self) -> dict:
@@ -132,17 +118,13 @@ def _fk(log: RunLog, theta1: np.ndarray) -> np.ndarray:
     return kinematics.forward(log.params, theta1, guess=home_position(log.params)).xyz
 
 
-def compare(sim: RunLog, real: RunLog, *, max_delay: float = 0.2,
-            delay: float | None = None) -> CompareResult:
-    """Aligns ``real`` on ``sim`` (delay estimated unless given) and measures the errors of the
-    measured actuated angles and of the platform position (see the module docstring)."""
-    for name, log in (("sim", sim), ("real", real)):
-        if len(log) < 4:
-            raise ValueError(f"{name} log {log.path} has {len(log)} rows; need at least 4")
-    ts, xs = _check("sim", sim.time, sim.theta1)
-    tr, xr = _check("real", real.time, real.theta1)
-    if delay is None:
-        delay = estimate_delay(ts, xs, tr, xr, max_delay=max_delay)
+def _has_reference(log: RunLog) -> bool:
+    ref = log.reference
+    ok = np.all(np.isfinite(ref), axis=1)
+    return bool(ok.mean() > 0.5 and np.ptp(ref[ok], axis=0).max() > 1e-6)
+
+
+def _aligned(sim: RunLog, real: RunLog, ts, xs, tr, xr, delay: float) -> dict:
     t_al = tr - delay  # real's samples on sim's clock
     keep = (t_al >= ts[0]) & (t_al <= ts[-1])
     if keep.sum() < 4:
@@ -155,16 +137,79 @@ def compare(sim: RunLog, real: RunLog, *, max_delay: float = 0.2,
     exyz = real_xyz - sim_xyz
     ok = np.all(np.isfinite(exyz), axis=1)
     norm = np.linalg.norm(exyz[ok], axis=1)
+    return {
+        "overlap": float(t[-1] - t[0]),
+        "rmse_joint": np.sqrt(np.mean(err**2, axis=0)).tolist(),
+        "max_joint": np.max(np.abs(err), axis=0).tolist(),
+        "rmse_xyz": float(np.sqrt(np.mean(norm**2))) if norm.size else float("nan"),
+        "max_xyz": float(norm.max()) if norm.size else float("nan"),
+        "rmse_axis": np.sqrt(np.mean(exyz[ok] ** 2, axis=0)).tolist(),
+        "series": {"t": t, "sim_theta1": sim_th, "real_theta1": real_th, "sim_xyz": sim_xyz,
+                   "real_xyz": real_xyz},
+    }
+
+
+def compare(sim: RunLog, real: RunLog, *, max_delay: float = 0.2,
+            delay: float | None = None, clock: str = "auto") -> CompareResult:
+    """Aligns ``real`` on ``sim`` (delay estimated unless given) and measures the errors of the
+    measured actuated angles and of the platform position (see the module docstring).
+
+    ``clock``: ``"absolute"`` compares the logs' time stamps as they are (a replay of a log on
+    its own times); ``"start"`` puts each log on the clock of its first row (two runs of the
+    same reference: on hardware the board's clock starts at its reset, on the simulator at
+    zero); ``"auto"``: ``"start"`` when both logs carry a reference, else ``"absolute"``.
+    Warnings (``result.warnings``) say when the estimate is not to be trusted: windows that
+    disagree, velocities that disagree with the positions, references on different clocks, or
+    an alignment that makes the error larger than no alignment at all.
+    """
+    if clock not in ("auto", "absolute", "start"):
+        raise ValueError(f"clock must be 'auto', 'absolute' or 'start', got {clock!r}")
+    for name, log in (("sim", sim), ("real", real)):
+        if len(log) < 4:
+            raise ValueError(f"{name} log {log.path} has {len(log)} rows; need at least 4")
+    if clock == "auto":
+        clock = "start" if _has_reference(sim) and _has_reference(real) else "absolute"
+    ts, xs = _check("sim", sim.time, sim.theta1)
+    tr, xr = _check("real", real.time, real.theta1)
+    warnings: list[str] = []
+    if clock == "start":
+        ts, tr = ts - sim.time[0], tr - real.time[0]
+        if _has_reference(sim) and _has_reference(real):
+            ok_s = np.all(np.isfinite(sim.reference), axis=1)
+            ok_r = np.all(np.isfinite(real.reference), axis=1)
+            try:
+                ref = delay_between(sim.time[ok_s] - sim.time[0], sim.reference[ok_s],
+                                    real.time[ok_r] - real.time[0], real.reference[ok_r],
+                                    max_delay=max_delay)
+                step = float(np.median(np.diff(ts)))
+                if abs(ref.delay) > 1.5 * step:
+                    warnings.append(f"the logs' references are {ref.delay * 1e3:.1f} ms apart on "
+                                    "their start clocks: they are not the same reference run "
+                                    "from the first row")
+            except ValueError:
+                pass
+    est = None
+    if delay is None:
+        # on the platform positions (forward geometry of the measured angles): an offset that
+        # depends on the pose (a sag under gravity) shifts joint angles differently along
+        # the path, but stays on one axis in Cartesian space, which the estimator leaves out
+        est = delay_between(ts, _fk(sim, xs), tr, _fk(real, xr), max_delay=max_delay)
+        delay = est.delay
+        warnings += est.warnings
+    al = _aligned(sim, real, ts, xs, tr, xr, float(delay))
+    raw = _aligned(sim, real, ts, xs, tr, xr, 0.0)
+    if al["rmse_xyz"] > raw["rmse_xyz"]:
+        warnings.append(f"aligning by {delay * 1e3:.2f} ms makes the platform RMSE larger "
+                        f"({raw['rmse_xyz'] * 1e3:.3f} mm unaligned, {al['rmse_xyz'] * 1e3:.3f} "
+                        "mm aligned): the delay does not describe these logs")
     return CompareResult(
         sim_path=str(sim.path), real_path=str(real.path), delay=float(delay),
-        overlap=float(t[-1] - t[0]),
-        rmse_joint=np.sqrt(np.mean(err**2, axis=0)).tolist(),
-        max_joint=np.max(np.abs(err), axis=0).tolist(),
-        rmse_xyz=float(np.sqrt(np.mean(norm**2))) if norm.size else float("nan"),
-        max_xyz=float(norm.max()) if norm.size else float("nan"),
-        rmse_axis=np.sqrt(np.mean(exyz[ok] ** 2, axis=0)).tolist(),
-        series={"t": t, "sim_theta1": sim_th, "real_theta1": real_th, "sim_xyz": sim_xyz,
-                "real_xyz": real_xyz},
+        overlap=al["overlap"], rmse_joint=al["rmse_joint"], max_joint=al["max_joint"],
+        rmse_xyz=al["rmse_xyz"], max_xyz=al["max_xyz"], rmse_axis=al["rmse_axis"],
+        clock=clock, confidence=None if est is None else est.confidence,
+        delay_estimate={} if est is None else est.to_dict(),
+        rmse_xyz_unaligned=raw["rmse_xyz"], rmse_joint_unaligned=raw["rmse_joint"],
+        warnings=warnings, series=al["series"],
     )
 
 
@@ -227,6 +272,10 @@ def write_report(result: CompareResult, out, *, title: str = "falcon-twin compar
             keep = {k: meta.get(k) for k in ("backend", "firmware_version", "code_revision",
                                              "experiment", "gains") if k in meta}
             metas += f"<p><b>{name}</b>: <code>{html.escape(json.dumps(keep))}</code></p>"
+    conf = ("" if result.confidence is None else
+            f" (confidence {result.confidence:.0%}, velocity check "
+            f"{result.delay_estimate['velocity_delay_s'] * 1e3:.2f} ms)")
+    warn = "".join(f"<p><b>warning</b>: {html.escape(w)}</p>" for w in result.warnings)
     imgs = "".join(
         f'<img alt="{p.stem}" src="data:image/png;base64,'
         f'{base64.b64encode(p.read_bytes()).decode()}" style="max-width:100%">' for p in pngs)
@@ -237,8 +286,11 @@ td,th{{border:1px solid #aaa;padding:2px 8px}}table{{border-collapse:collapse}}<
 <body><h1>{html.escape(title)}</h1>
 <p>sim: <code>{html.escape(result.sim_path)}</code><br>
 real: <code>{html.escape(result.real_path)}</code></p>{metas}
-<p>Estimated delay of real behind sim (velocity cross-correlation):
-<b>{result.delay * 1e3:.2f} ms</b>; compared over {result.overlap:.2f} s.</p>
+<p>Delay of real behind sim (normalised cross-correlation of the platform positions over
+the overlap of motion; clock: {result.clock}): <b>{result.delay * 1e3:.2f} ms</b>{conf};
+compared over {result.overlap:.2f} s. Platform RMSE unaligned
+{result.rmse_xyz_unaligned * 1e3:.3f} mm.</p>
+{warn}
 <table><tr><th></th><th>RMSE (deg)</th><th>max |error| (deg)</th></tr>{rows}
 <tr><td>platform</td><td>{result.rmse_xyz * 1e3:.3f} mm</td>
 <td>{result.max_xyz * 1e3:.3f} mm</td></tr></table>
