@@ -22,6 +22,7 @@ import numpy as np
 from falcon_twin.backends.base import Command, State
 from falcon_twin.control import drive
 from falcon_twin.control.controller import Controller, PlatformEstimator
+from falcon_twin.control.direction_observer import DirectionObserver
 from falcon_twin.control.pid import PID
 from falcon_twin.control.safety import SafetyLayer
 from falcon_twin.control.trajectory import Trajectory
@@ -44,6 +45,9 @@ class HapticController(Controller):
     gravity_compensation : add ``G(theta)`` (eq 42) to the torques.
     safety : the safety layer (default: one with default limits and no fixture).
     estimator : joint-velocity estimator from the counts.
+    observer : a :class:`~falcon_twin.control.direction_observer.DirectionObserver` for
+        single-channel encoders: its angles and rates replace ``state.theta1`` and the count
+        velocity (the board's counts run the wrong way while a leg is back-driven).
     """
 
     def __init__(
@@ -61,6 +65,7 @@ class HapticController(Controller):
         derivative_on: str = "error",
         safety: SafetyLayer | None = None,
         estimator: VelocityEstimator | None = None,
+        observer: DirectionObserver | None = None,
     ) -> None:
         super().__init__()
         if derivative_on not in ("error", "measurement"):
@@ -82,6 +87,7 @@ class HapticController(Controller):
         self.safety = safety or SafetyLayer(params)
         self.estimator = estimator or VelocityEstimator(params, dt)
         self.platform = PlatformEstimator(params)
+        self.observer = observer
         self._t0 = 0.0
         self._target = None
 
@@ -90,7 +96,7 @@ class HapticController(Controller):
         self.pid.reset()
         self.estimator.reset()
         self.platform = PlatformEstimator(params=self.params)
-        self.platform.update(state.theta1)
+        self.platform.update(state.theta1 if self.observer is None else self.observer.reset(state))
         self._target = self.platform.xyz.copy()
         self.trajectory = self._template.bind_start(self._target)  # open lead-in starts here
 
@@ -107,8 +113,12 @@ class HapticController(Controller):
                 v_ref = np.zeros(3)
             x_ref = accepted
         self._target = x_ref
-        w = self.estimator.update(state.counts)
-        x = self.platform.update(state.theta1)
+        if self.observer is None:
+            w = self.estimator.update(state.counts)
+            x = self.platform.update(state.theta1)
+        else:  # single-channel encoders: the model decides each edge's direction
+            x = self.platform.update(self.observer.update(state))
+            w = self.observer.theta1_dot
         J = self.platform.jacobian
         v = J @ w  # eq 21
         if self.derivative_on == "error":
