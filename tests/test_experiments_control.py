@@ -91,7 +91,7 @@ def test_position_loop_tracks_the_ellipse():
 def test_ellipse_experiment_writes_results(tmp_path):
     cases = [ellipse.Case("optimized P", "optimized", ellipse.GAINS["kp"]),
              ellipse.Case("optimized PID single-channel", "optimized", ellipse.GAINS["kp"],
-                          encoders="preset")]
+                          encoders="preset", expected_failure=ellipse.SINGLE_CHANNEL_LIMIT)]
     m = ellipse.run_experiment(tmp_path, cases=cases, periods=0.25)
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["cases"][0]["case"]["label"] == "optimized P"
@@ -102,7 +102,13 @@ def test_ellipse_experiment_writes_results(tmp_path):
     log = RunLog.load(tmp_path / "optimized_P.csv")
     assert len(log) == m["cases"][0]["steps"]
     report = ellipse.format_report(m)
-    assert "lag" in report and "E-STOP" in report
+    assert "lag" in report and "FAILED at t = " in report and "(expected)" in report
+    assert saved["status"] == "ok"  # the only failure was the expected one
+    assert saved["cases"][0]["status"] == "ok" and saved["cases"][0]["encoder_mode"] == \
+        "quadrature"
+    single = saved["cases"][1]
+    assert single["status"] == "failed" and single["encoder_mode"] == "single"
+    assert "rmse_mm" not in single and "lag_mean_s" not in single
 
 
 def test_single_channel_encoders_run_away_and_the_safety_layer_stops():
@@ -114,7 +120,44 @@ def test_single_channel_encoders_run_away_and_the_safety_layer_stops():
                                                    for k in ("kp", "kd", "ki")},
                         encoders="preset")
     log, m = ellipse.run_case(case, p, periods=0.5)
-    assert m["estopped"]
-    assert m["estop"]["time_s"] < 1.0
-    assert m["estop"]["max_estimate_error_mm"] > 10.0
+    assert m["estopped"] and m["status"] == "failed"
+    assert m["reason"].startswith("emergency stop: ")
+    assert m["time_s"] < 1.0
+    assert m["max_estimate_error_mm"] > 10.0
+    assert "rmse_mm" not in m and "lag_mean_s" not in m  # no figures as if it had succeeded
     np.testing.assert_array_equal(log["applied"][-1], np.zeros(3))
+
+
+def test_an_ellipse_that_e_stops_fails_and_the_cli_exits_non_zero(tmp_path, capsys):
+    """Every case on the prototype's own single-channel encoders (the real SimBackend, gravity
+    on): each run e-stops, the report says FAILED with reason and time and prints no RMSE,
+    metrics.json records it, and the command exits 1."""
+    from falcon_twin.cli import main
+
+    rc = main(["ellipse", "--preset", "optimized", "--encoders", "preset", "--periods", "0.05",
+               "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert rc == 1
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved["status"] == "failed" and len(saved["failed_cases"]) == 3
+    for case in saved["cases"]:
+        assert case["status"] == "failed" and case["time_s"] < 2.0
+        assert case["reason"].startswith("emergency stop")
+        assert "rmse_mm" not in case and case["encoder_mode"] == "single"
+    lines = [ln for ln in out.splitlines() if ln.strip().startswith("optimized P")]
+    assert len(lines) == 3 and all(" FAILED at t = " in ln for ln in lines), out
+    assert "FAILED: optimized P, optimized PD, optimized PID" in out
+
+
+def test_run_outcome_catches_a_lost_estimate_without_an_e_stop():
+    """The check on the estimate against the plant's truth, on a real simulated run: the same
+    run is ok at the default limit and failed at a limit tighter than its encoder resolution."""
+    from falcon_twin.experiments.common import run_outcome
+
+    p = FalconParams.preset("optimized")
+    case = ellipse.Case("P", "optimized", ellipse.GAINS["kp"])
+    log, m = ellipse.run_case(case, p, periods=0.05)
+    assert m["status"] == "ok" and m["max_estimate_error_mm"] < 1.0
+    tight = run_outcome(log, estimate_limit=1e-5)
+    assert tight["status"] == "failed" and tight["reason"].startswith("estimate lost: ")
+    assert 0.0 <= tight["time_s"] < log["time"][-1] - log["time"][0] + 1e-9

@@ -41,6 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--progress", action="store_true", help="show a progress bar")
     p.add_argument("--gains", default=None, metavar="FILE",
                    help="PID gains file written by 'falcon-twin tune' (default: hand-tuned)")
+    p.add_argument("--encoders", default="quadrature", choices=("quadrature", "preset"),
+                   help="quadrature (1280 counts/turn, default; plus one single-channel case "
+                        "expected to stop) or every case on the preset's own encoders")
     p.set_defaults(func=_ellipse)
 
     p = sub.add_parser("validate-dynamics",
@@ -79,18 +82,19 @@ def _ellipse(args) -> int:
 
     dt = args.control_period or (1e-3 if args.backend == "sim" else 5e-3)
     params = _params(args)
-    cases = None
+    robot = params.name if params is not None else None
+    presets = (robot,) if robot is not None else ("original", "optimized")
+    gains = None
     if args.gains:
         from falcon_twin.envs.gains import load_gains
 
-        robot = params.name if params is not None else None
-        presets = (robot,) if robot is not None else ("original", "optimized")
-        cases = ellipse.default_cases(presets, gains=load_gains(args.gains, robot=robot))
+        gains = load_gains(args.gains, robot=robot)
+    cases = ellipse.default_cases(presets, gains=gains, encoders=args.encoders)
     metrics = ellipse.run_experiment(args.out, cases=cases, params=params, backend=args.backend,
                                      port=args.port, periods=args.periods, control_period=dt,
                                      progress=args.progress)
     print(ellipse.format_report(metrics))
-    return 0
+    return 1 if metrics["status"] == "failed" else 0
 
 
 def _validate(args) -> int:

@@ -1,11 +1,15 @@
-"""Pieces the control experiments share: choosing a backend, resolving parameters."""
+"""Pieces the control experiments share: choosing a backend, resolving parameters, what the
+encoders really were, and whether a run succeeded."""
 
 from __future__ import annotations
+
+import numpy as np
 
 from falcon_twin.backends.base import Backend
 from falcon_twin.params import FalconParams
 
-__all__ = ["BACKENDS", "make_backend", "resolve_params", "quadrature_encoders", "with_encoders"]
+__all__ = ["BACKENDS", "make_backend", "resolve_params", "quadrature_encoders", "with_encoders",
+           "encoder_mode", "failed", "run_outcome", "ESTIMATE_LOST", "DIVERGED"]
 
 BACKENDS = ("sim", "serial", "hil")
 
@@ -68,3 +72,79 @@ def with_encoders(params: FalconParams, encoders: str) -> FalconParams:
     if encoders == "preset":
         return params
     raise ValueError(f"encoders must be 'quadrature' or 'preset', got {encoders!r}")
+
+
+def encoder_mode(backend: Backend) -> str:
+    """How the encoders were really read on ``backend``, for the metrics: on the board
+    (serial, hil) what its HELLO reported (``board_encoder``), on the simulator the encoder
+    model it ran; never the parameter file's setting, which may disagree with both.
+    ``"not reported"`` for a board whose firmware does not say."""
+    board = getattr(backend, "board_encoder", None)
+    if board is not None:
+        return str(board)
+    hello = getattr(backend, "hello", None)
+    for name in ("encoder_mode", "encoder"):
+        value = getattr(hello, name, None)
+        if value is not None:
+            return str(value)
+    from falcon_twin.encoder import QuadratureEncoder, SingleChannelEncoder
+
+    model = getattr(backend, "_encoder", None)  # SimBackend's encoder model
+    if isinstance(model, QuadratureEncoder):
+        return "quadrature"
+    if isinstance(model, SingleChannelEncoder):
+        return "single"
+    return "not reported"
+
+
+#: m: an estimate this far from the plant's true position is lost (simulator, co-simulation)
+ESTIMATE_LOST = 0.005
+#: m: a tracking error this large (measured by the estimate, after the lead-in) is a run
+#: that diverged, e-stop or not
+DIVERGED = 0.020
+
+
+def failed(reason: str, time: float | None = None, **details) -> dict:
+    """The record of a failed run: ``{"status": "failed", "reason", "time_s", ...}``;
+    ``time_s`` from the start of the run (None when unknown)."""
+    return {"status": "failed", "reason": reason,
+            "time_s": None if time is None else float(time), **details}
+
+
+def run_outcome(log, safety=None, *, after: float = 0.0, estimate_limit: float = ESTIMATE_LOST,
+                divergence_limit: float | None = DIVERGED) -> dict:
+    """``{"status": "ok"}`` or :func:`failed` for one run of :func:`falcon_twin.control.run`
+    (``log``, a ``RunData``): in this order, an emergency stop of ``safety``; a non-finite
+    estimate; an estimate farther than ``estimate_limit`` (m) from the plant's truth (where the
+    backend has one); a tracking error of the estimate beyond ``divergence_limit`` (m) after
+    ``after`` s (None: not checked). Times in s from the start of the run."""
+    t = log["time"] - log["time"][0]
+    details: dict = {}
+    if "x_est" in log and "platform_xyz" in log:
+        err = np.linalg.norm(log["x_est"] - log["platform_xyz"], axis=-1)
+        details["max_estimate_error_mm"] = float(np.nanmax(err) * 1e3)
+    if "x_est" in log and "x_ref" in log:
+        dev = np.linalg.norm(log["x_est"] - log["x_ref"], axis=-1)
+        details["max_deviation_mm"] = float(np.nanmax(dev) * 1e3)
+    if safety is not None and safety.estopped:
+        when = (log.stopped_at - log["time"][0]) if log.stopped_at is not None else None
+        return failed(f"emergency stop: {safety.estop_reason}", when, **details)
+    if "x_est" in log:
+        bad = ~np.all(np.isfinite(log["x_est"]), axis=-1)
+        if bad.any():
+            return failed("the position estimate became non-finite (forward geometry failed)",
+                          t[np.argmax(bad)], **details)
+        if "platform_xyz" in log:
+            err = np.linalg.norm(log["x_est"] - log["platform_xyz"], axis=-1)
+            if np.any(err > estimate_limit):
+                k = int(np.argmax(err > estimate_limit))
+                return failed(f"estimate lost: {err[k] * 1e3:.1f} mm off the plant's true "
+                              f"position (limit {estimate_limit * 1e3:.1f} mm)", t[k], **details)
+        if divergence_limit is not None and "x_ref" in log:
+            dev = np.linalg.norm(log["x_est"] - log["x_ref"], axis=-1)
+            over = (dev > divergence_limit) & (t >= after)
+            if over.any():
+                k = int(np.argmax(over))
+                return failed(f"diverged: {dev[k] * 1e3:.1f} mm from the reference (limit "
+                              f"{divergence_limit * 1e3:.0f} mm)", t[k], **details)
+    return {"status": "ok", **details}

@@ -12,8 +12,14 @@ board; the thesis ran Fig 19 on the unmodified device). A last case runs the opt
 PID on the thesis prototype's single-channel encoders (thesis 5.4: rising edges counted in the
 commanded direction): holding the arm against gravity, the commanded direction is "up" while
 the arm sags, every edge is counted the wrong way, the estimate runs off and the safety layer
-stops the robot within a fraction of a second. That case is expected to stop; it is reported,
-not failed: the prototype needs its second encoder channel for closed-loop control.
+stops the robot within a fraction of a second. That case is expected to stop: it is reported
+FAILED with its reason and time, marked as expected (the prototype needs its second encoder
+channel for closed-loop control), and only an unexpected failure fails the experiment.
+
+A case that e-stopped, diverged or lost its estimate (:func:`~falcon_twin.experiments.common.
+run_outcome`) has ``status: "failed"``, ``reason`` and ``time_s`` in ``metrics.json`` and no
+RMSE or lag; the experiment's ``status`` is ``"failed"`` when any case failed unexpectedly,
+and the CLI then exits 1.
 
 Every case reports the RMSE per axis and the lag of
 the actual behind the desired motion, found by cross-correlation (``scipy.signal.correlate`` /
@@ -33,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from falcon_twin.backends.base import BackendError
 from falcon_twin.control import (
     HapticController,
     SafetyConfig,
@@ -42,7 +49,14 @@ from falcon_twin.control import (
     thesis_ellipse,
     with_lead_in,
 )
-from falcon_twin.experiments.common import make_backend, quadrature_encoders, with_encoders
+from falcon_twin.experiments.common import (
+    encoder_mode,
+    failed,
+    make_backend,
+    quadrature_encoders,
+    run_outcome,
+    with_encoders,
+)
 from falcon_twin.experiments.results import results_dir, write_json
 from falcon_twin.params import FalconParams
 from falcon_twin.twin.delay import delay_in_window
@@ -63,6 +77,8 @@ __all__ = [
 #: thesis (6.1), chosen here as a stiffness a Falcon renders comfortably.
 GAINS = {"kp": 200.0, "kd": 20.0, "ki": 2000.0}
 FORCE_LIMIT = 10.0  # N, about the Falcon's peak force
+SINGLE_CHANNEL_LIMIT = ("the prototype's single-channel encoders count a sagging arm in the "
+                        "commanded direction (thesis 5.4): the estimate runs off")
 LEAD_IN = 2.0  # s
 
 
@@ -80,27 +96,36 @@ class Case:
     #: on the Falcon's own board (NOTES); ``"preset"``: the encoders of the preset (for the
     #: thesis prototype, one channel with the direction taken from the command, thesis 5.4)
     encoders: str = "quadrature"
+    #: why this case is expected to fail (None: it must succeed). An expected failure is still
+    #: reported FAILED, but does not fail the experiment; it must not hide a regression, so
+    #: only a case that demonstrates a known limit carries one.
+    expected_failure: str | None = None
 
 
 def default_cases(presets=("original", "optimized"), gains=None, *,
-                  single_channel: bool = True) -> list[Case]:
+                  single_channel: bool = True, encoders: str = "quadrature") -> list[Case]:
     """P, PD, PID on the first robot; P and PID on the others, all with quadrature encoders
     (:func:`quadrature_encoders`; the thesis ran Fig 19 on the unmodified Falcon). With
     ``single_channel``, one more PID case on the last robot with its preset's encoders: the
     thesis prototype's single-channel disks (thesis 5.4), which cannot hold the arm against
-    gravity (see the module docstring). The names label the cases; :func:`run_experiment`
-    loads presets by name unless it is given ``params``."""
+    gravity (see the module docstring); it is expected to fail. ``encoders="preset"`` runs every
+    case on the presets' own encoders instead (and adds no extra case): a failure is then a
+    failure. The names label the cases; :func:`run_experiment` loads presets by name unless it
+    is given ``params``."""
+    if encoders not in ("quadrature", "preset"):
+        raise ValueError(f"encoders must be 'quadrature' or 'preset', got {encoders!r}")
     g = {**GAINS, **(gains or {})}
     cases = []
     for k, preset in enumerate(presets):
-        cases.append(Case(f"{preset} P", preset, g["kp"]))
+        cases.append(Case(f"{preset} P", preset, g["kp"], encoders=encoders))
         if k == 0:
-            cases.append(Case(f"{preset} PD", preset, g["kp"], kd=g["kd"]))
-        cases.append(Case(f"{preset} PID", preset, g["kp"], kd=g["kd"], ki=g["ki"]))
-    if single_channel:
+            cases.append(Case(f"{preset} PD", preset, g["kp"], kd=g["kd"], encoders=encoders))
+        cases.append(Case(f"{preset} PID", preset, g["kp"], kd=g["kd"], ki=g["ki"],
+                          encoders=encoders))
+    if single_channel and encoders == "quadrature":
         last = presets[-1]
         cases.append(Case(f"{last} PID single-channel", last, g["kp"], kd=g["kd"], ki=g["ki"],
-                          encoders="preset"))
+                          encoders="preset", expected_failure=SINGLE_CHANNEL_LIMIT))
     return cases
 
 
@@ -156,9 +181,12 @@ def run_case(
     control_period: float = 1e-3,
     progress: bool = False,
     log_path=None,
+    **backend_options,
 ):
-    """Run one case; returns ``(log, metrics)``. ``log_path``: also write the shared CSV run
-    log (:mod:`falcon_twin.logs`)."""
+    """Run one case; returns ``(log, metrics)`` (``log`` None when the backend failed before
+    the run ended). ``metrics["status"]`` is ``"ok"`` or ``"failed"`` (then ``reason`` and
+    ``time_s``, and no RMSE or lag: :func:`~falcon_twin.experiments.common.run_outcome`).
+    ``log_path``: also write the shared CSV run log (:mod:`falcon_twin.logs`)."""
     params = with_encoders(params, case.encoders)
     ellipse = thesis_ellipse(params, periods=periods)
     traj = with_lead_in(ellipse, None, LEAD_IN)  # from wherever the robot is after homing
@@ -167,25 +195,29 @@ def run_case(
         params, control_period, traj, kp=case.kp, kd=case.kd, ki=case.ki,
         force_limit=FORCE_LIMIT, gravity_compensation=case.gravity_compensation, safety=safety,
     )
-    with make_backend(params, backend, port=port, control_period=control_period) as robot:
-        log = run(robot, ctrl, traj.duration, progress=progress, log_path=log_path,
-                  log_meta={"experiment": "ellipse", "case": asdict(case)})
+    metrics: dict = {"case": asdict(case), "params": params.name, "backend": backend}
+    try:
+        with make_backend(params, backend, port=port, control_period=control_period,
+                          **backend_options) as robot:
+            metrics["encoder_mode"] = encoder_mode(robot)
+            log = run(robot, ctrl, traj.duration, progress=progress, log_path=log_path,
+                      log_meta={"experiment": "ellipse", "case": asdict(case),
+                                "encoder_mode": metrics["encoder_mode"]})
+    except (BackendError, RuntimeError) as exc:  # diverged plant, lost link, emulator stop
+        metrics.update(failed(f"the backend failed: {exc}"))
+        metrics["safety_events"] = dict(safety.counts)
+        return None, metrics
     t = log["time"] - log["time"][0]
     sel = t >= LEAD_IN
     centre = ellipse.center
-    metrics: dict = {"case": asdict(case), "params": params.name,
-                     "wall_time_s": log.wall_time, "steps": int(len(t))}
+    metrics.update({"wall_time_s": log.wall_time, "steps": int(len(t))})
     metrics["safety_events"] = dict(safety.counts)
     metrics["estopped"] = safety.estopped
-    if safety.estopped:
-        metrics["estop"] = {"time_s": log.stopped_at, "reason": safety.estop_reason}
-        if "platform_xyz" in log:
-            dev = np.linalg.norm(log["platform_xyz"] - log["x_ref"], axis=-1)
-            metrics["estop"]["max_deviation_mm"] = float(dev.max() * 1e3)
-            metrics["estop"]["max_estimate_error_mm"] = float(
-                np.linalg.norm(log["x_est"] - log["platform_xyz"], axis=-1).max() * 1e3)
-    # the ellipse's own clock starts after the lead-in
-    if np.count_nonzero(sel) > 10:
+    metrics.update(run_outcome(log, safety, after=LEAD_IN))
+    if metrics["status"] == "ok" and np.count_nonzero(sel) <= 10:
+        metrics.update(failed("the run ended before the ellipse began", float(t[-1])))
+    # the ellipse's own clock starts after the lead-in; a failed run has no tracking figures
+    if metrics["status"] == "ok":
         x_ref = log["x_ref"][sel]
         te = t[sel] - LEAD_IN
         if "platform_xyz" in log:
@@ -225,8 +257,12 @@ def run_experiment(
         log, m = run_case(case, p, backend=backend, port=port, periods=periods,
                           control_period=control_period, progress=progress,
                           log_path=folder / f"{name}.csv")
-        log.save(folder / f"{name}.npz")
+        if case.expected_failure is not None:
+            m["expected_failure"] = case.expected_failure
         results.append(m)
+        if log is None:
+            continue
+        log.save(folder / f"{name}.npz")
         t = log["time"] - log["time"][0]
         x = log["platform_xyz"] if "platform_xyz" in log else log["x_est"]
         curves[case.label] = (t, log["x_ref"] - log["centre"], x - log["centre"])
@@ -237,8 +273,13 @@ def run_experiment(
         "backend": backend, "control_period_s": control_period, "periods": periods,
         "cases": results,
     }
+    unexpected = [r for r in results
+                  if r["status"] == "failed" and r["case"].get("expected_failure") is None]
+    metrics["status"] = "failed" if unexpected else "ok"
+    if unexpected:
+        metrics["failed_cases"] = [r["case"]["label"] for r in unexpected]
     metrics["comparison"] = _comparison(results)
-    if plot:
+    if plot and curves:
         from falcon_twin.plots.control import plot_tracking, plot_tracking_xy
 
         plot_tracking(curves, folder / "fig19_tracking.png",
@@ -254,7 +295,7 @@ def run_experiment(
 def _comparison(results: list[dict]) -> dict:
     """Lag and RMSE of PD and PID relative to P on the same robot."""
     by = {(r["params"], r["case"]["label"].split()[-1]): r for r in results
-          if r["case"]["encoders"] == "quadrature"}
+          if r["case"]["encoders"] == "quadrature" and r["status"] == "ok"}
     out = {}
     for (robot, kind), r in by.items():
         base = by.get((robot, "P"))
@@ -279,24 +320,31 @@ def format_report(metrics: dict) -> str:
              f"{'phase':>7} deg"]
     for r in metrics["cases"]:
         label = r["case"]["label"]
-        if "rmse_mm" not in r:
-            es = r.get("estop", {})
-            lines.append(f"  {label:<16} E-STOP at t = {es.get('time_s', float('nan')):.3f} s: "
-                         f"{es.get('reason', '')}")
-            if "max_estimate_error_mm" in es:
-                lines.append(f"  {'':<16} (encoder estimate {es['max_estimate_error_mm']:.1f} mm "
-                             "off the true position by then)")
+        if r["status"] == "failed":
+            when = "" if r.get("time_s") is None else f" at t = {r['time_s']:.3f} s"
+            expected = r["case"].get("expected_failure")
+            lines.append(f"  {label:<16} FAILED{when}: {r['reason']}"
+                         + (" (expected)" if expected else ""))
+            if "max_estimate_error_mm" in r:
+                lines.append(f"  {'':<16} (encoder estimate up to {r['max_estimate_error_mm']:.1f} "
+                             "mm off the true position)")
             continue
         e = r["rmse_mm"]
         lines.append(
             f"  {label:<16} {e['x']:8.2f} {e['y']:7.2f} {e['z']:7.2f}      "
             f"{r['lag_mean_s'] * 1e3:7.1f}    {r['phase_lag_deg']:7.2f}"
-            + ("  E-STOP" if r.get("estopped") else ""))
+            + (f"  (estimate within {r['max_estimate_error_mm']:.2f} mm of the truth)"
+               if "max_estimate_error_mm" in r else ""))
     for k, v in metrics.get("comparison", {}).items():
         red = v["lag_reduction_percent"]
         lines.append(f"  {k}: lag {v['lag_s'][0] * 1e3:.1f} -> {v['lag_s'][1] * 1e3:.1f} ms"
                      + (f" ({red:.0f} % less)" if red is not None else "")
                      + f", RMSE xy {v['rmse_xy_mm'][0]:.2f} -> {v['rmse_xy_mm'][1]:.2f} mm")
+    modes = sorted({r.get("encoder_mode", "?") for r in metrics["cases"]})
+    lines.append(f"  encoders as the {metrics.get('backend', 'sim')} backend reported them: "
+                 + ", ".join(modes))
+    if metrics.get("status") == "failed":
+        lines.append(f"  FAILED: {', '.join(metrics['failed_cases'])}")
     if "folder" in metrics:
         lines.append(f"  plots and data in {metrics['folder']}/ "
                      "(fig19_tracking.png, ellipse_xy.png, metrics.json)")
@@ -305,8 +353,8 @@ def format_report(metrics: dict) -> str:
 
 def demo(out: str | Path | None = None, *, progress: bool = False) -> int:
     """The README's main job: the thesis sequence on the simulator, report printed, plots in
-    ``out`` (default ``results/ellipse``). Returns 0: emergency stops are results, reported in
-    the metrics (the single-channel case is expected to stop)."""
+    ``out`` (default ``results/ellipse``). Returns 1 when a case failed unexpectedly (the
+    single-channel case is expected to stop), else 0."""
     metrics = run_experiment(out, progress=progress)
     print(format_report(metrics))
-    return 0
+    return 1 if metrics["status"] == "failed" else 0
