@@ -213,6 +213,21 @@ class CoSimulation:
         q = self.index.platform_qpos
         return self.data.qpos[q:q + 3].copy()
 
+    def apply_force(self, force, torque=None) -> None:
+        """An external force (3,) N (and torque (3,) N m) on the plant's platform, at its
+        origin, base frame: ``xfrc_applied`` of the platform body, as
+        :meth:`~falcon_twin.backends.sim.SimBackend.apply_force` (a hand pushing the robot;
+        the firmware only sees its effect on the encoders). Stays until changed."""
+        if self.data is None:
+            raise CoSimulationError("the co-simulation is not started")
+        f = np.asarray(force, dtype=float)
+        t = np.zeros(3) if torque is None else np.asarray(torque, dtype=float)
+        if f.shape != (3,) or t.shape != (3,) or not (np.all(np.isfinite(f))
+                                                        and np.all(np.isfinite(t))):
+            raise ValueError(f"force and torque must be finite (3,) vectors, got {force!r}, "
+                             f"{torque!r}")
+        self.data.xfrc_applied[self.index.platform_body] = np.concatenate([f, t])
+
     # -- link -----------------------------------------------------------------------------
     def write(self, data: bytes) -> None:
         """Queue bytes for the MCU; they arrive ``link_delay`` s (emulated) from now."""
@@ -358,6 +373,11 @@ class HilBackend(SerialBackend):
             super()._close()
         finally:
             self.cosim.stop()
+
+    def apply_force(self, force, torque=None) -> None:
+        """The plant's external force on the platform (:meth:`CoSimulation.apply_force`):
+        the simulated operator's hand, as on the simulator backend."""
+        self.cosim.apply_force(force, torque)
 
     def _state(self):
         s = super()._state()
