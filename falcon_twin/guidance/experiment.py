@@ -46,7 +46,8 @@ from falcon_twin.guidance.run import (
 from falcon_twin.params import FalconParams
 
 __all__ = ["REFERENCE", "ENCODERS", "CENTERS", "template_center", "run_one", "run_experiment",
-           "checks", "format_report", "main", "add_arguments"]
+           "run_on_backend", "backend_params", "hardware_report", "checks", "format_report",
+           "main", "add_arguments"]
 
 #: the published phantom-study figures quoted in issue 9 (mean targeting error, mm)
 REFERENCE = {"freehand_mm": 9.0, "robot_guidance_mm": 1.0,
@@ -99,6 +100,8 @@ def run_one(params: FalconParams, plan: BiopsyPlan, mode: str, *, seed: int = 0,
     regions = default_regions(plan) if regions is None else regions
     writer = None
     with SimBackend(params, encoder=encoder) as backend:
+        from falcon_twin.experiments.common import encoder_mode
+
         controller = make_controller(params, backend.control_period, plan, mode,
                                      fixtures=fixtures, regions=regions)
         hand = SimulatedOperator(plan.positions, np.random.default_rng(seed), operator)
@@ -114,6 +117,7 @@ def run_one(params: FalconParams, plan: BiopsyPlan, mode: str, *, seed: int = 0,
         finally:
             if writer is not None:
                 writer.close()
+        result.encoder_mode = encoder_mode(backend)
     result.regions = list(regions)
     return result
 
@@ -150,34 +154,71 @@ def timed_pedal(period: float):
     return pedal
 
 
+def backend_params(params: FalconParams, backend: str, encoder: str = "auto") -> FalconParams:
+    """``params`` with the encoder fields of the firmware build the board runs (serial, hil:
+    :func:`falcon_twin.backends.emulator.board_params`; the backends refuse a board whose
+    HELLO differs); ``encoder`` ``"quadrature"``, ``"single"`` or ``"auto"`` (as ``params``
+    say). The simulator keeps ``params``."""
+    if encoder not in ENCODERS:
+        raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {encoder!r}")
+    if backend == "sim":
+        return params
+    from falcon_twin.backends.emulator import board_params
+
+    if encoder == "auto":
+        encoder = "quadrature" if params.encoder_quadrature else "single"
+    return board_params(params, encoder)
+
+
 def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: str, *,
-                   port: str | None = None, pedal=None, control_period: float = 5e-3,
+                   port: str | None = None, pedal=None, control_period: float | None = None,
                    max_duration: float | None = None, fixtures: FixtureConfig | None = None,
-                   regions=None, log_path: str | Path | None = None) -> PlanRun:
+                   regions=None, log_path: str | Path | None = None,
+                   operator: OperatorConfig | None = None, seed: int = 0,
+                   encoder: str = "auto", **backend_options) -> PlanRun:
     """One plan under one mode on the hardware (``"serial"``, the prototype on ``port``) or the
     emulated board driving the MuJoCo plant (``"hil"``), with the same controller and fixtures
-    as on the simulator. The operator is the person at the robot (or nobody, on the emulated
-    board); ``pedal(state) -> bool`` marks each perforation (default: Enter on stdin)."""
-    from falcon_twin.experiments.common import make_backend
+    as on the simulator.
 
+    On ``"hil"`` without a ``pedal`` the simulated operator of the simulator runs (same
+    ``operator`` configuration and ``seed``): its hand is the plant's external force
+    (:meth:`falcon_twin.backends.hil.HilBackend.apply_force`, ``xfrc_applied`` on the MuJoCo
+    platform, as on the simulator), sensing the plant's true position; the firmware and the
+    controller see only the encoders. Otherwise the operator is the person at the robot and
+    ``pedal(state) -> bool`` marks each perforation (default: Enter on stdin). ``encoder``:
+    the firmware build (:func:`backend_params`). ``control_period`` default: 2 ms on the
+    co-simulation, 5 ms over a real serial link."""
+    from falcon_twin.experiments.common import encoder_mode, make_backend
+
+    params = backend_params(params, backend, encoder)
     regions = default_regions(plan) if regions is None else regions
-    pedal = enter_pedal() if pedal is None else pedal
+    simulated = backend == "hil" and pedal is None
+    if not simulated and pedal is None:
+        pedal = enter_pedal()
+    if control_period is None:
+        control_period = 2e-3 if backend == "hil" else 5e-3
     writer = None
-    with make_backend(params, backend, port=port, control_period=control_period) as robot:
+    with make_backend(params, backend, port=port, control_period=control_period,
+                      **backend_options) as robot:
         controller = make_controller(params, robot.control_period, plan, mode,
                                      fixtures=fixtures, regions=regions)
         if log_path is not None:
             from falcon_twin.logs import RunLogWriter
 
             writer = RunLogWriter(log_path, params, backend=backend, experiment="guidance",
-                                  mode=mode, plan=plan.name,
+                                  mode=mode, plan=plan.name, encoder_mode=encoder_mode(robot),
+                                  operator="simulated" if simulated else "person",
                                   targets_mm=(plan.positions * 1e3).tolist())
+        hand = (SimulatedOperator(plan.positions, np.random.default_rng(seed), operator)
+                if simulated else None)
         try:
-            result = run_plan(robot, controller, plan, trigger=pedal, mode=mode, log=writer,
+            result = run_plan(robot, controller, plan, operator=hand,
+                              trigger=None if simulated else pedal, mode=mode, log=writer,
                               max_duration=max_duration)
         finally:
             if writer is not None:
                 writer.close()
+        result.encoder_mode = encoder_mode(robot)
     result.regions = list(regions)
     return result
 
@@ -247,6 +288,10 @@ def run_experiment(
                                 targets=plan.positions)
         report["robots"][params.name] = entry
     report["checks"] = checks(report)
+    failures = [f"{name} {mode}: {m['reason']}" for name, entry in report["robots"].items()
+                for mode, m in entry["modes"].items() if m["status"] == "failed"]
+    report["status"] = "failed" if failures else "ok"
+    report["failures"] = failures
     if plots:
         from falcon_twin.guidance.plots import plot_errors, plot_paths
 
@@ -314,6 +359,10 @@ def format_report(report: dict) -> str:
     for name, entry in report["robots"].items():
         for mode, m in entry["modes"].items():
             clear = m["region_clearance_mm"]
+            if m["status"] == "failed" and m["error_mean_mm"] is None:
+                lines.append(f"{name:<10} {mode:<12} FAILED at t = {m['time_s']:.2f} s: "
+                             f"{m['reason']}")
+                continue
             lines.append(
                 f"{name:<10} {mode:<12} {m['error_mean_mm']:8.3f} {m['error_max_mm']:8.3f} "
                 f"{m['time_per_target_mean_s']:9.2f} {m['peak_operator_force_N']:7.2f} "
@@ -322,8 +371,13 @@ def format_report(report: dict) -> str:
                 f"{'' if clear is None else format(clear, '9.2f')}"
                 + ("" if m["completed"] else "  (plan not completed)")
             )
+            if m["status"] == "failed":
+                lines.append(f"{'':<10} {mode:<12} FAILED at t = {m['time_s']:.2f} s: "
+                             f"{m['reason']}")
     for name, c in report.get("checks", {}).items():
         lines.append(f"checks {name}: " + ", ".join(f"{k}={v}" for k, v in c.items()))
+    if report.get("status") == "failed":
+        lines.append(f"FAILED: {len(report['failures'])} run(s)")
     if "folder" in report:
         lines.append(f"results in {report['folder']}")
     return "\n".join(lines)
@@ -367,12 +421,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--replay", action="store_true",
                         help="also write meshcat replay pages (guidance run, transparent ghost)")
     parser.add_argument("--backend", default="sim", choices=("sim", "serial", "hil"),
-                        help="sim (default: the simulated operator, every mode) or serial / hil "
-                             "(the same controller on the prototype or the emulated board, one "
-                             "robot and mode, a person at the robot; Enter marks a perforation)")
+                        help="sim (default: the simulated operator, every mode), serial (the "
+                             "same controller on the prototype, one robot and mode, a person at "
+                             "the robot; Enter marks a perforation) or hil (the emulated board "
+                             "driving the MuJoCo plant, one robot and mode, the simulated "
+                             "operator pushing the plant)")
     parser.add_argument("--port", default=None, help="serial port for --backend serial")
     parser.add_argument("--pedal-period", type=float, default=None, metavar="S",
-                        help="with serial/hil: press the pedal every S seconds instead of Enter")
+                        help="with serial: press the pedal every S seconds instead of Enter; "
+                             "with hil: a timed pedal instead of the simulated operator")
 
 
 def run_from_args(args: argparse.Namespace) -> int:
@@ -395,7 +452,7 @@ def run_from_args(args: argparse.Namespace) -> int:
     if args.targets is not None and args.targets < 1:
         raise ValueError(f"--targets must be at least 1, got {args.targets}")
     if args.backend != "sim":
-        return _run_on_hardware(args, fx)
+        return _run_on_hardware(args, fx, op)
     report = run_experiment(
         tuple(args.robot or ("original", "optimized")), tuple(args.mode or MODES),
         plan_file=args.plan, n_targets=args.targets, center=args.center,
@@ -404,27 +461,55 @@ def run_from_args(args: argparse.Namespace) -> int:
         replay=args.replay, progress=sys.stderr,
     )
     print(format_report(report))
-    return 0
+    return 1 if report["status"] == "failed" else 0
 
 
-def _run_on_hardware(args: argparse.Namespace, fixtures: FixtureConfig) -> int:
+def hardware_report(run: PlanRun, backend: str) -> str:
+    """What a guidance run on serial/hil measured: targeting error per perforation and region
+    clearance (on the plant's truth on the co-simulation, on the estimate on hardware), and
+    OK or FAILED with the reason and time."""
+    m = run.metrics()
+    src = "true position" if run.truth else "encoder estimate"
+    lines = [f"{run.params.name} {run.mode} on {backend} (encoders: {m['encoder_mode']}): "
+             f"{m['perforations']} of {m['targets']} targets perforated"]
+    if m["perforations"]:
+        per = ", ".join(f"{e:.2f}" for e in m["error_per_target_mm"])
+        lines.append(f"  targeting error ({src}): mean {m['error_mean_mm']:.2f} mm, max "
+                     f"{m['error_max_mm']:.2f} mm; per target [{per}] mm")
+    if "estimate_error_at_perforation_max_mm" in m:
+        lines.append(f"  estimate vs truth at the perforations: up to "
+                     f"{m['estimate_error_at_perforation_max_mm']:.2f} mm")
+    if m["region_clearance_mm"] is not None:
+        lines.append(f"  forbidden regions: clearance {m['region_clearance_mm']:.2f} mm ({src})"
+                     + (" ENTERED" if m["region_entered"] else ""))
+    if m["status"] == "failed":
+        when = "" if m.get("time_s") is None else f" at t = {m['time_s']:.2f} s"
+        lines.append(f"  FAILED{when}: {m['reason']}")
+    else:
+        lines.append("  OK")
+    return "\n".join(lines)
+
+
+def _run_on_hardware(args: argparse.Namespace, fixtures: FixtureConfig,
+                     operator: OperatorConfig | None = None) -> int:
     robots, modes = args.robot or ["original"], args.mode or ["guidance"]
     if len(robots) != 1 or len(modes) != 1:
         raise ValueError(f"--backend {args.backend} runs one --robot and one --mode at a time")
     params = FalconParams.resolve(robots[0])
     plan, regions = _plan_for(params, args.plan, args.targets, args.center, args.cloud_z * 1e-3)
     pedal = timed_pedal(args.pedal_period) if args.pedal_period else None
-    if pedal is None:
+    if pedal is None and args.backend != "hil":
         print(f"{len(plan)} targets; press Enter at each perforation", file=sys.stderr)
     folder = results_dir(args.out, "guidance")
     log = None if args.no_run_logs else folder / f"{params.name}_{modes[0]}_{args.backend}.csv"
     run = run_on_backend(params, plan, modes[0], args.backend, port=args.port, pedal=pedal,
-                         fixtures=fixtures, regions=regions, log_path=log)
+                         fixtures=fixtures, regions=regions, log_path=log, operator=operator,
+                         seed=args.seed, encoder=args.encoder)
     metrics = run.metrics()
     write_json(folder / f"metrics_{args.backend}.json", metrics)
-    print(f"{params.name} {modes[0]} on {args.backend}: {len(run.perforation_index)} of "
-          f"{len(plan)} targets perforated; results in {folder}/")
-    return 0
+    print(hardware_report(run, args.backend))
+    print(f"results in {folder}/")
+    return 1 if metrics["status"] == "failed" else 0
 
 
 def main(argv: list[str] | None = None) -> int:

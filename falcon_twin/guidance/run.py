@@ -46,6 +46,7 @@ from falcon_twin.params import FalconParams
 
 __all__ = [
     "MODES",
+    "REACH_TOLERANCE",
     "FixtureConfig",
     "PlanRun",
     "default_regions",
@@ -54,6 +55,9 @@ __all__ = [
 ]
 
 MODES = ("transparent", "guidance", "hold", "forbidden")
+#: m: a perforation farther than this from its target (in the modes that lead to the
+#: targets) did not reach it; the guidance field's capture radius, within which it pulls in
+REACH_TOLERANCE = 0.003
 
 
 @dataclass(frozen=True)
@@ -173,6 +177,21 @@ class PlanRun:
     wall_time: float = 0.0
     safety_counts: dict = field(default_factory=dict)
     regions: list[Region] = field(default_factory=list)
+    #: ``(k, 3)`` m, the controller's estimate (forward geometry of the encoders) at each
+    #: perforation; ``perforation_xyz`` is the truth where the backend has it
+    perforation_est: np.ndarray | None = None
+    #: ``{"time_s", "reason"}`` of an emergency stop of the controller's safety layer
+    estop: dict | None = None
+    #: the encoder mode the backend reported (:func:`~falcon_twin.experiments.common.
+    #: encoder_mode`)
+    encoder_mode: str | None = None
+
+    @property
+    def truth(self) -> bool:
+        """True when the backend reported the plant's true position (simulator,
+        co-simulation): errors and clearances are then measured on it, else on the
+        estimate (hardware)."""
+        return bool(np.all(np.isfinite(self.data["x_true"])))
 
     @property
     def errors(self) -> np.ndarray:
@@ -211,9 +230,11 @@ class PlanRun:
         peak_op = (float(np.nanmax(np.linalg.norm(f_op, axis=1)))
                    if f_op is not None and np.isfinite(f_op).any() else None)
         clearance = self.region_clearance()
-        return {
+        out = {
             "mode": self.mode,
             "robot": self.params.name,
+            "measured_on": "truth" if self.truth else "estimate",
+            "encoder_mode": self.encoder_mode,
             "completed": self.completed,
             "perforations": int(len(err)),
             "targets": len(self.plan),
@@ -237,6 +258,48 @@ class PlanRun:
             "duration_s": float(self.data["time"][-1] - self.data["time"][0]),
             "wall_time_s": self.wall_time,
         }
+        if self.truth and self.perforation_est is not None and len(err):
+            est = np.linalg.norm(self.perforation_est - self.perforation_xyz, axis=1) * 1e3
+            out["estimate_error_at_perforation_max_mm"] = float(est.max())
+        out.update(self.outcome())
+        return out
+
+    def outcome(self, reach_tolerance: float = REACH_TOLERANCE) -> dict:
+        """``{"status": "ok"}`` or ``{"status": "failed", "reason", "time_s"}``: an emergency
+        stop; the plan not completed; in the modes that lead to the targets (``guidance``,
+        ``hold``) a perforation farther than ``reach_tolerance`` (m) from its target; in
+        ``forbidden`` a region entered. Measured on the truth where the backend has it, else on
+        the estimate (:attr:`truth`)."""
+        where = "true position" if self.truth else "estimate"
+        if self.estop is not None:
+            return {"status": "failed", "reason": f"emergency stop: {self.estop['reason']}",
+                    "time_s": self.estop["time_s"]}
+        if self.mode in ("guidance", "hold") and len(self.perforation_index):
+            err = self.error_norms
+            bad = np.flatnonzero(err > reach_tolerance)
+            if bad.size:
+                k = int(bad[0])
+                name = self.plan.names[self.perforation_index[k]]
+                return {"status": "failed",
+                        "reason": f"target {name!r} not reached: perforated {err[k] * 1e3:.1f} "
+                                  f"mm from it ({where}; tolerance {reach_tolerance * 1e3:.1f} "
+                                  "mm)",
+                        "time_s": float(self.perforation_time[k])}
+        if self.mode == "forbidden" and self.regions:
+            x = self._x()
+            depth = np.array([min(r.signed_distance(p) for r in self.regions) for p in x])
+            if np.any(depth < 0):
+                k = int(np.argmax(depth < 0))
+                return {"status": "failed",
+                        "reason": f"a forbidden region was entered, by "
+                                  f"{-depth.min() * 1e3:.1f} mm ({where})",
+                        "time_s": float(self.data["time"][k])}
+        if not self.completed:
+            return {"status": "failed",
+                    "reason": f"the plan was not completed: {len(self.perforation_index)} of "
+                              f"{len(self.plan)} targets perforated",
+                    "time_s": float(self.data["time"][-1])}
+        return {"status": "ok"}
 
 
 def run_plan(
@@ -278,7 +341,7 @@ def run_plan(
                              "platform_xyz is None)")
         operator.reset(state.time, state.platform_xyz)
     rows: dict[str, list] = {}
-    perf_idx, perf_t, perf_x, perf_reach = [], [], [], []
+    perf_idx, perf_t, perf_x, perf_est, perf_reach = [], [], [], [], []
     reach_start = state.time
     n_max = int(round(max_duration / dt))
     start = _time.perf_counter()
@@ -303,7 +366,9 @@ def run_plan(
                 if event is not None:
                     event_xyz, reach_start = event.position, event.reach_start
             elif trigger(state):
-                event_xyz = tel["x_est"]
+                # where the probe is: the plant's truth where the backend has it
+                event_xyz = (tel["x_est"] if state.platform_xyz is None
+                             else state.platform_xyz)
             for key, value in (("time", state.time - t0), ("x_true", x_true),
                                ("x_est", tel["x_est"]), ("target", tel["target"]),
                                ("force", tel["force"]), ("force_rendered", tel["force_rendered"]),
@@ -316,6 +381,7 @@ def run_plan(
                 perf_idx.append(controller.index)
                 perf_t.append(state.time - t0)
                 perf_x.append(np.asarray(event_xyz, dtype=float))
+                perf_est.append(np.asarray(tel["x_est"], dtype=float))
                 perf_reach.append(state.time - reach_start)
                 reach_start = state.time
                 if operator is None:
@@ -330,6 +396,11 @@ def run_plan(
         backend.write(Command.pwm(np.zeros(3)))
         if hand is not None:
             hand.clear()
+    safety = controller.safety
+    estop = None
+    if safety.estopped:
+        when = next((e.time for e in safety.events if e.kind == "estop"), None)
+        estop = {"time_s": when, "reason": safety.estop_reason}
     return PlanRun(
         mode=mode,
         params=controller.params,
@@ -343,4 +414,6 @@ def run_plan(
         wall_time=_time.perf_counter() - start,
         safety_counts=dict(controller.safety.counts),
         regions=list(controller.walls.regions) if controller.walls is not None else [],
+        perforation_est=np.asarray(perf_est).reshape(-1, 3),
+        estop=estop,
     )
