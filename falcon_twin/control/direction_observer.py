@@ -97,8 +97,9 @@ class DirectionObserver:
     """
 
     def __init__(self, params: FalconParams, *, slot_phase: float = 0.5,
-                 velocity_gain: float = 0.3, substeps: int = 2, home_sensors: bool = True,
-                 gravity=dynamics.GRAVITY, refresh: float = 0.002) -> None:
+                 velocity_gain: float = 0.1, substeps: int = 2, home_sensors: bool = True,
+                 gravity=dynamics.GRAVITY, refresh: float = 0.002,
+                 rest_rate: float = 0.02) -> None:
         if not 0.0 <= slot_phase < 1.0:
             raise ValueError(f"slot_phase must be in [0, 1) pitches, got {slot_phase!r}")
         if not 0.0 <= velocity_gain <= 1.0:
@@ -114,6 +115,7 @@ class DirectionObserver:
         self.home_sensors = bool(home_sensors)
         self.gravity = tuple(float(g) for g in gravity)
         self.refresh = float(refresh)
+        self.rest_rate = float(rest_rate)
         self.pitch = 1.0 / params.counts_per_radian  # rad at the joint per slot
         self.friction = motor.joint_frictionloss(params)  # n f_c, N m at the joint
         self._kin = PointKinematics(params)
@@ -222,10 +224,10 @@ class DirectionObserver:
         need_b = self.lo - (n - 1) * P
         miss_f = np.maximum(need_f - swept_hi, 0.0)
         miss_b = np.maximum(swept_lo - need_b, 0.0)
-        still = (np.abs(w) < 1e-9) & (np.abs(self.theta1_dot) < 1e-9)  # stuck in the model
-        s = np.where(miss_f < miss_b, 1, -1)
-        s = np.where(miss_f == miss_b, np.where(net >= 0, 1, -1), s)
-        s = np.where(still & (net != 0), np.sign(net).astype(int), s)  # friction band
+        v = 0.5 * (w + self.theta1_dot)  # the model's mean rate over the frame
+        s = np.where(miss_f < miss_b, 1, -1)  # nearest target: the last resort
+        s = np.where(net > 0, 1, np.where(net < 0, -1, s))  # at rest: the acceleration's sign
+        s = np.where(np.abs(v) > self.rest_rate, np.sign(v), s)  # moving: its direction
         s = np.where(n > 0, s, 0).astype(np.int64)
         # 4. the measured set: an edge's position, or the bracket
         edge = np.where(s > 0, need_f, need_b)

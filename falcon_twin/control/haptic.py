@@ -115,10 +115,11 @@ class HapticController(Controller):
         self._target = x_ref
         if self.observer is None:
             w = self.estimator.update(state.counts)
-            x = self.platform.update(state.theta1)
+            self.platform_angles = np.asarray(state.theta1, dtype=float)
         else:  # single-channel encoders: the model decides each edge's direction
-            x = self.platform.update(self.observer.update(state))
+            self.platform_angles = self.observer.update(state)
             w = self.observer.theta1_dot
+        x = self.platform.update(self.platform_angles)
         J = self.platform.jacobian
         v = J @ w  # eq 21
         if self.derivative_on == "error":
@@ -143,6 +144,6 @@ class HapticController(Controller):
         duty = self.safety.duty(duty, w, xyz=xyz_for_safety, jacobian=J, time=t)
         self.telemetry = {
             "x_ref": x_ref, "v_ref": v_ref, "x_est": x, "force": F, "tau": tau,
-            "theta1_dot_est": w,
+            "theta1_dot_est": w, "theta1_est": self.platform_angles,
         }
         return Command.pwm(duty)
