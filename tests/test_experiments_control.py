@@ -161,3 +161,19 @@ def test_run_outcome_catches_a_lost_estimate_without_an_e_stop():
     tight = run_outcome(log, estimate_limit=1e-5)
     assert tight["status"] == "failed" and tight["reason"].startswith("estimate lost: ")
     assert 0.0 <= tight["time_s"] < log["time"][-1] - log["time"][0] + 1e-9
+
+
+def test_design_pid_on_single_channel_encoders_fails_and_exits_non_zero(tmp_path, capsys):
+    """The velocity step on the prototype's own encoders under gravity (real SimBackend): the
+    estimate runs off, the safety layer stops the run; no step figures are reported."""
+    from falcon_twin.cli import main
+
+    rc = main(["design-pid", "--encoders", "preset", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert rc == 1
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved["status"] == "failed"
+    for row in saved["joints"]:
+        assert row["status"] == "failed" and row["reason"].startswith("emergency stop")
+        assert "simulated" not in row
+    assert out.count("FAILED at t = ") == 3

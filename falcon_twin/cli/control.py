@@ -115,4 +115,4 @@ def _design(args) -> int:
                                         port=args.port, encoders=args.encoders,
                                         mass_model=args.mass_model)
     print(design_pid.format_report(metrics))
-    return 0
+    return 1 if metrics["status"] == "failed" else 0

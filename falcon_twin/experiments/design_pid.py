@@ -16,9 +16,16 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
+from falcon_twin.backends.base import BackendError
 from falcon_twin.control import VelocityController, VelocityEstimator, VelocityLoop, run
 from falcon_twin.control.design import SETTLING_BAND, PIDesign, design_pid
-from falcon_twin.experiments.common import make_backend, with_encoders
+from falcon_twin.experiments.common import (
+    encoder_mode,
+    failed,
+    make_backend,
+    run_outcome,
+    with_encoders,
+)
 from falcon_twin.experiments.results import results_dir, write_json
 from falcon_twin.params import FalconParams
 
@@ -57,11 +64,20 @@ def simulate_step(
         return w
 
     ctrl = VelocityController(params, dt, reference, loop=_loop(params, designs, dt))
-    with make_backend(params, backend, port=port, control_period=dt, **backend_options) as robot:
-        log = run(robot, ctrl, SETTLE + DURATION)
+    try:
+        with make_backend(params, backend, port=port, control_period=dt,
+                          **backend_options) as robot:
+            mode = encoder_mode(robot)
+            log = run(robot, ctrl, SETTLE + DURATION)
+    except (BackendError, RuntimeError) as exc:  # diverged plant, lost link
+        return {"outcome": failed(f"the backend failed: {exc}")}
     t = log["time"] - log["time"][0]
     sel = t >= SETTLE - 1e-9
-    out = {"t": t[sel] - SETTLE, "w_est": log["theta1_dot_est"][sel, joint]}
+    outcome = run_outcome(log, ctrl.safety, divergence_limit=None)
+    if outcome["status"] == "ok" and np.count_nonzero(sel) < 4:
+        outcome = failed("the run ended before the step", float(t[-1]))
+    out = {"t": t[sel] - SETTLE, "w_est": log["theta1_dot_est"][sel, joint],
+           "outcome": outcome, "encoder_mode": mode}
     if "true_theta1_dot" in log:
         out["w_true"] = log["true_theta1_dot"][sel, joint]
     return out
@@ -100,8 +116,13 @@ def run_experiment(
         t_pred, w_pred, _ = d.step_response(DURATION, STEP)
         sim = simulate_step(params, designs, j, backend=backend, port=port,
                             **({"mass_model": mass_model} if backend == "sim" else {}))
+        if sim["outcome"]["status"] == "failed":  # no step figures as if it had succeeded
+            rows.append({"joint": j + 1, "gains": {"kp": d.kp, "ki": d.ki, "kd": d.kd},
+                         **sim["outcome"]})
+            continue
         y_sim = sim.get("w_true", sim["w_est"])
         row = {
+            "status": "ok", "encoder_mode": sim["encoder_mode"],
             "joint": j + 1,
             "model": {"inertia_kg_m2": d.model.inertia, "damping_N_m_s": d.model.damping,
                       "gain_rad_s_per_duty": d.model.gain,
@@ -128,6 +149,7 @@ def run_experiment(
                        f"joint{j + 1}_t_sim": sim["t"], f"joint{j + 1}_w_est": sim["w_est"]})
         if "w_true" in sim:
             arrays[f"joint{j + 1}_w_true"] = sim["w_true"]
+    failures = [r for r in rows if r["status"] == "failed"]
     np.savez_compressed(folder / "steps.npz", **arrays)
     metrics = {
         "params": params.name, "backend": backend, "mass_model": mass_model,
@@ -140,8 +162,9 @@ def run_experiment(
             "coupling between joints (off-diagonal M)", "gravity variation",
             "dry friction", "current limit", "encoder quantisation"],
         "joints": rows,
+        "status": "failed" if failures else "ok",
     }
-    if plot:
+    if plot and curves:
         from falcon_twin.plots.control import plot_step_responses
 
         plot_step_responses(curves, folder / "step_responses.png")
@@ -158,6 +181,10 @@ def format_report(metrics: dict) -> str:
              f"  {'joint':<6}{'kp':>9}{'ki':>8}{'GM dB':>7}{'PM':>6}{'wc':>7}   "
              f"{'rise ms pred/sim':>17} {'settle ms pred/sim':>19} {'overshoot % pred/sim':>21}"]
     for r in metrics["joints"]:
+        if r["status"] == "failed":
+            when = "" if r.get("time_s") is None else f" at t = {r['time_s']:.3f} s"
+            lines.append(f"  {r['joint']:<6}FAILED{when}: {r['reason']}")
+            continue
         p, s, g, m = r["predicted"], r["simulated"], r["gains"], r["margins"]
         lines.append(
             f"  {r['joint']:<6}{g['kp']:9.4f}{g['ki']:8.3f}{m['gain_margin_db']:7.1f}"
