@@ -58,8 +58,14 @@ def _tune(args) -> int:
                        progress=not args.no_progress)
         results.append(r)
         print(_report(r))
-    write_json(folder / "metrics.json", {"robots": results})
+    unstable = [r["robot"] for r in results if r["heldout_tuned"]["unstable"]]
+    write_json(folder / "metrics.json", {"robots": results,
+                                         "status": "failed" if unstable else "ok"})
     print(f"gains files and metrics.json in {folder}/")
+    if unstable:  # a tuned controller that e-stops or runs off on a held-out reference
+        print(f"FAILED: the tuned gains of {', '.join(unstable)} are unstable on a held-out "
+              "reference")
+        return 1
     return 0
 
 
