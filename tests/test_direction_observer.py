@@ -1,0 +1,105 @@
+"""The direction observer for single-channel encoders (issue 12, section 2): on the simulator
+with single-channel encoders, and on the co-simulation (the firmware ELF in simavr, MuJoCo plant
+with gravity)."""
+
+import numpy as np
+import pytest
+
+from falcon_twin import FalconParams, kinematics
+from falcon_twin.backends.base import Command, State
+from falcon_twin.backends.sim import SimBackend
+from falcon_twin.control import (
+    DirectionObserver,
+    HapticController,
+    Hold,
+    SafetyConfig,
+    SafetyLayer,
+    default_fixture,
+    run,
+)
+from falcon_twin.control.direction_observer import applied_duty
+
+PARAMS = FalconParams.preset("original")
+PITCH = 1.0 / PARAMS.counts_per_radian  # rad at the joint per slot
+
+
+def test_bad_arguments_are_value_errors():
+    for kwargs, word in (({"slot_phase": 1.0}, "slot_phase"), ({"velocity_gain": 2.0},
+                         "velocity_gain"), ({"substeps": 0}, "substeps"),
+                         ({"refresh": 0.0}, "refresh")):
+        with pytest.raises(ValueError, match=word):
+            DirectionObserver(PARAMS, **kwargs)
+    with pytest.raises(RuntimeError, match="reset"):
+        DirectionObserver(PARAMS).update(State(0.0, np.zeros(3, int), np.zeros(3), np.zeros(3)))
+
+
+def test_applied_duty_reads_the_board_output_through_analog_write():
+    s = State(0.0, np.zeros(3, int), np.zeros(3), np.zeros(3), extra={"pwm": [0, 255, -127]})
+    np.testing.assert_allclose(applied_duty(s), [0.0, 1.0, -128 / 256])
+    s = State(0.0, np.zeros(3, int), np.zeros(3), np.zeros(3), command=Command.pwm([0.1] * 3))
+    np.testing.assert_allclose(applied_duty(s), [0.1] * 3)
+
+
+def test_a_back_driven_leg_is_counted_the_way_it_moves():
+    """Too little duty to carry the arm: every leg sags while its command points up, so the
+    board counts up; the observer counts the edges down, as the legs move."""
+    obs = DirectionObserver(PARAMS)
+    with SimBackend(PARAMS, encoder="single") as robot:
+        state = robot.home()
+        obs.reset(state)
+        start = state.true_theta1
+        for _ in range(150):
+            robot.write(Command.pwm([0.02, 0.02, 0.02]))
+            state = robot.step()
+            obs.update(state)
+    sag = state.true_theta1 - start
+    assert np.all(sag < -40 * PITCH)  # it really sagged, by more than 40 slots
+    assert np.all(state.counts > 0)  # counted up by the latched command direction
+    assert np.all(obs.counts < 0)
+    latch_error = np.abs(state.theta1 - state.true_theta1)
+    obs_error = np.abs(obs.theta1 - state.true_theta1)
+    assert np.all(latch_error > 80 * PITCH)
+    assert np.all(obs_error < 3 * PITCH), obs_error / PITCH
+
+
+def _hold(robot, observer, duration):
+    """Haptic PID hold (the ellipse experiment's gains) at the pose of count zero."""
+    state = robot.home()
+    x0 = kinematics.forward(PARAMS, state.theta1 - state.counts * PITCH).xyz
+    safety = SafetyLayer(PARAMS, SafetyConfig(fixture=default_fixture(PARAMS)))
+    ctrl = HapticController(PARAMS, robot.control_period, Hold(x0), kp=200.0, kd=20.0,
+                            ki=2000.0, force_limit=10.0, safety=safety, observer=observer)
+    log = run(robot, ctrl, duration, home=False)
+    t = log["time"] - log["time"][0]
+    est = np.linalg.norm(log["x_est"] - log["platform_xyz"], axis=1) * 1e3
+    track = np.linalg.norm(log["platform_xyz"] - log["x_ref"], axis=1) * 1e3
+    return safety, t, est, track
+
+
+def test_hold_against_gravity_on_single_channel_simulator():
+    """The board's direction latch alone loses the arm (it sags counted as rising); with the
+    observer the estimate stays within a millimetre and the hold settles."""
+    with SimBackend(PARAMS, encoder="single", control_period=0.002,
+                    direction_latch=True) as robot:
+        safety, t, est, track = _hold(robot, DirectionObserver(PARAMS), 1.5)
+        assert not safety.estopped
+        assert est.max() < 1.0
+        assert track[t >= 1.0].max() < 2.0
+        _, _, est_latch, _ = _hold(robot, None, 1.5)
+    assert est_latch.max() > 50.0
+
+
+def test_hold_for_ten_seconds_on_the_cosimulation():
+    """The README's hold figure (experiments/observer.py): the single-channel firmware in
+    simavr with its default direction latch, the observer on the host: the platform held for
+    10 s of board time against gravity within 3 mm once settled, the estimate within 2 mm."""
+    from falcon_twin.backends.emulator import board_params
+    from falcon_twin.backends.hil import HilBackend
+
+    p = board_params(PARAMS, "single")
+    with HilBackend(p, mode="pwm", control_period=0.002) as robot:
+        safety, t, est, track = _hold(robot, DirectionObserver(p), 10.0)
+    assert not safety.estopped
+    assert t[-1] > 9.9
+    assert est.max() < 2.0
+    assert track[t >= 1.0].max() < 3.0
