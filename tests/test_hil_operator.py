@@ -53,3 +53,41 @@ def test_external_force_is_the_plants_xfrc_applied():
     # and the force matters: without it the legs end elsewhere
     free = _replay(cosim.history, np.zeros(3))
     assert np.abs(free[-1] - pushed[-1]).max() > 0.01  # rad
+
+
+@pytest.mark.slow
+def test_guidance_on_the_cosimulation_reaches_the_first_four_targets():
+    """Issue 12 acceptance: quadrature build, the simulated operator pushing the MuJoCo plant,
+    mean targeting error below 1 mm on the first four targets of the 12-core plan (measured on
+    the plant's truth; 0.54 mm when written)."""
+    from falcon_twin.guidance.experiment import _plan_for, run_on_backend
+
+    plan, regions = _plan_for(PARAMS, None, 4)
+    run = run_on_backend(PARAMS, plan, "guidance", "hil", encoder="quadrature", regions=regions)
+    m = run.metrics()
+    assert m["encoder_mode"] == "quadrature" and m["measured_on"] == "truth"
+    assert m["status"] == "ok", m.get("reason")
+    assert m["perforations"] == 4 and m["error_mean_mm"] < 1.0
+    assert m["peak_operator_force_N"] > 1.0  # the hand really pushed the plant
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="not met yet: on the co-simulation P e-stops (loop "
+                   "oscillation, joint speeds over 10 rad/s) and PID's RMSE is about 2.5 mm "
+                   "against 0.08 mm on the simulator, the estimate up to 1.1 mm off")
+def test_ellipse_on_the_cosimulation_meets_the_acceptance():
+    """Issue 12 acceptance: quadrature build, P, PD and PID on the original robot without
+    e-stop; PID's RMSE within 2x of the simulator's; the estimate within 0.5 mm of the truth."""
+    from falcon_twin.experiments import ellipse
+
+    g = ellipse.GAINS
+    cases = [ellipse.Case("P", "original", g["kp"]),
+             ellipse.Case("PD", "original", g["kp"], kd=g["kd"]),
+             ellipse.Case("PID", "original", g["kp"], kd=g["kd"], ki=g["ki"])]
+    hil = {c.label: ellipse.run_case(c, PARAMS, backend="hil", periods=0.5)[1] for c in cases}
+    for label, m in hil.items():
+        assert m["status"] == "ok", (label, m.get("reason"))
+        assert m["max_estimate_error_mm"] <= 0.5, label
+    sim = ellipse.run_case(cases[2], PARAMS, periods=0.5)[1]
+    for axis in "xyz":
+        assert hil["PID"]["rmse_mm"][axis] <= 2 * max(sim["rmse_mm"][axis], 0.05), axis

@@ -65,13 +65,19 @@ def quadrature_encoders(params: FalconParams) -> FalconParams:
     return params.replace(encoder_counts_per_turn=1280, encoder_quadrature=True)
 
 
-def with_encoders(params: FalconParams, encoders: str) -> FalconParams:
-    """``"quadrature"`` (:func:`quadrature_encoders`) or ``"preset"`` (as given)."""
-    if encoders == "quadrature":
-        return quadrature_encoders(params)
-    if encoders == "preset":
-        return params
-    raise ValueError(f"encoders must be 'quadrature' or 'preset', got {encoders!r}")
+def with_encoders(params: FalconParams, encoders: str, backend: str = "sim") -> FalconParams:
+    """``"quadrature"`` (:func:`quadrature_encoders`) or ``"preset"`` (as given). On the board
+    (``backend`` ``"serial"`` or ``"hil"``) the encoder fields are those of the firmware build
+    (:func:`falcon_twin.backends.emulator.board_params`: quadrature x2, 640 counts per motor
+    turn; single, 320), which the backends check against the board's HELLO."""
+    if encoders not in ("quadrature", "preset"):
+        raise ValueError(f"encoders must be 'quadrature' or 'preset', got {encoders!r}")
+    if backend in ("serial", "hil"):
+        from falcon_twin.backends.emulator import board_params
+
+        quad = encoders == "quadrature" or params.encoder_quadrature
+        return board_params(params, "quadrature" if quad else "single")
+    return quadrature_encoders(params) if encoders == "quadrature" else params
 
 
 def encoder_mode(backend: Backend) -> str:

@@ -108,7 +108,7 @@ def run_experiment(
     or ``"preset"``; ``mass_model`` of the simulated robot (``"lumped"`` has no dry friction
     and matches the linear model's assumptions)."""
     folder = results_dir(out, "design_pid")
-    params = with_encoders(params, encoders)
+    params = with_encoders(params, encoders, backend)
     designs = design_pid(params, phase_margin=phase_margin, gain_margin=gain_margin)
     rows, curves, arrays = [], [], {}
     for j in joints:

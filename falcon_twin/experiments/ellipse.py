@@ -187,7 +187,7 @@ def run_case(
     the run ended). ``metrics["status"]`` is ``"ok"`` or ``"failed"`` (then ``reason`` and
     ``time_s``, and no RMSE or lag: :func:`~falcon_twin.experiments.common.run_outcome`).
     ``log_path``: also write the shared CSV run log (:mod:`falcon_twin.logs`)."""
-    params = with_encoders(params, case.encoders)
+    params = with_encoders(params, case.encoders, backend)
     ellipse = thesis_ellipse(params, periods=periods)
     traj = with_lead_in(ellipse, None, LEAD_IN)  # from wherever the robot is after homing
     safety = SafetyLayer(params, SafetyConfig(fixture=default_fixture(params)))

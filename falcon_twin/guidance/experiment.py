@@ -186,8 +186,8 @@ def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: s
     platform, as on the simulator), sensing the plant's true position; the firmware and the
     controller see only the encoders. Otherwise the operator is the person at the robot and
     ``pedal(state) -> bool`` marks each perforation (default: Enter on stdin). ``encoder``:
-    the firmware build (:func:`backend_params`). ``control_period`` default: 2 ms on the
-    co-simulation, 5 ms over a real serial link."""
+    the firmware build (:func:`backend_params`). ``control_period`` default: 1 ms on the
+    co-simulation (as on the simulator), 5 ms over a real USB serial link."""
     from falcon_twin.experiments.common import encoder_mode, make_backend
 
     params = backend_params(params, backend, encoder)
@@ -196,7 +196,7 @@ def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: s
     if not simulated and pedal is None:
         pedal = enter_pedal()
     if control_period is None:
-        control_period = 2e-3 if backend == "hil" else 5e-3
+        control_period = 1e-3 if backend == "hil" else 5e-3
     writer = None
     with make_backend(params, backend, port=port, control_period=control_period,
                       **backend_options) as robot:
