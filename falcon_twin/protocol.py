@@ -69,7 +69,7 @@ LEN_CLEAR_FAULTS = 0
 LEN_PING = 4
 LEN_GET_COUNTERS = 0
 LEN_HANG_FOR_TEST = 0
-LEN_HELLO = 14
+LEN_HELLO = 17
 LEN_TELEMETRY = 44
 LEN_ACK = 3
 LEN_PONG = 8
@@ -102,7 +102,12 @@ FAULT_WATCHDOG = 0x01
 FAULT_HOME_TIMEOUT = 0x02
 FAULT_WDT_RESET = 0x04
 
+ENCODER_SINGLE = 0  # HELLO encoder mode: one channel, rising edges, latched direction
+ENCODER_QUADRATURE = 1  # channels A and B in quadrature (x2 decoding on the board)
+
 DEFAULT_WATCHDOG_MS = 100
+MIN_WATCHDOG_MS = 10
+MAX_WATCHDOG_MS = 500  # the board refuses a longer link watchdog
 DEFAULT_TELEMETRY_MS = 10
 DEFAULT_REST_MS = 30
 CONTROL_PERIOD_US = 2000
@@ -113,6 +118,7 @@ MODE_NAMES = {MODE_IDLE: "idle", MODE_PWM: "pwm", MODE_VELOCITY: "velocity",
               MODE_HOMING: "homing"}
 ACK_NAMES = {ACK_OK: "ok", ACK_BAD_MODE: "bad mode", ACK_BAD_VALUE: "bad value",
              ACK_FAULTED: "faulted", ACK_BAD_LENGTH: "bad length", ACK_UNKNOWN: "unknown type"}
+ENCODER_NAMES = {ENCODER_SINGLE: "single", ENCODER_QUADRATURE: "quadrature"}
 FAULT_NAMES = {FAULT_WATCHDOG: "link watchdog", FAULT_HOME_TIMEOUT: "homing timeout",
                FAULT_WDT_RESET: "hardware watchdog reset"}
 
@@ -413,7 +419,7 @@ class HangForTest(_Message):
 @dataclass(frozen=True)
 class Hello(_Message):
     TYPE: ClassVar[int] = MSG_HELLO
-    FORMAT: ClassVar[str] = "<BBBBBBHHHH"
+    FORMAT: ClassVar[str] = "<BBBBBBHHHHBH"
     protocol_version: int
     fw_major: int
     fw_minor: int
@@ -424,10 +430,17 @@ class Hello(_Message):
     watchdog_ms: int
     telemetry_ms: int
     rest_ms: int
+    encoder_mode: int  # ENCODER_SINGLE or ENCODER_QUADRATURE (the firmware build)
+    counts_per_turn: int  # encoder counts per motor turn as the board counts them
 
     @property
     def firmware_version(self) -> str:
         return f"{self.fw_major}.{self.fw_minor}.{self.fw_patch}"
+
+    @property
+    def encoder(self) -> str:
+        """``"single"`` or ``"quadrature"`` (another value: ``"unknown (N)"``)."""
+        return ENCODER_NAMES.get(self.encoder_mode, f"unknown ({self.encoder_mode})")
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,9 @@
 #
 #   make                 firmware ELF/HEX for the Uno at 1 Mbaud; prints flash and RAM use
 #   make BAUD=115200     the same at another baud rate (build/falcon_fw_115200.elf)
-#   make all-bauds       both variants the tests and the benchmark use, and the test build
+#   make ENCODER=quadrature   channel B on D10-D12, x2 decoding (build/falcon_fw_quad.elf)
+#   make all-bauds       every variant the tests and the benchmark use (both baud rates, both
+#                        encoder modes, the test builds)
 #   make sim             the emulator host build/falcon_sim (simavr)
 #   make test            native unit tests of the core under ASan + UBSan (doctest)
 #   make fuzz FUZZ_RUNS=200000   libFuzzer on the parser (clang), bounded
@@ -11,6 +13,7 @@
 SHELL := /bin/bash
 BUILD ?= build
 BAUD ?= 1000000
+ENCODER ?= single
 ARDUINO_DIR ?= /usr/share/arduino/hardware/arduino/avr
 CORE_DIR := $(ARDUINO_DIR)/cores/arduino
 VARIANT_DIR := $(ARDUINO_DIR)/variants/standard
@@ -44,6 +47,13 @@ FW_NAME := falcon_fw
 else
 FW_NAME := falcon_fw_$(BAUD)
 endif
+# ENCODER=quadrature: two channels per encoder, x2 decoding, no direction latch (_quad)
+ifeq ($(ENCODER),quadrature)
+FW_NAME := $(FW_NAME)_quad
+AVR_CXXFLAGS += -DFALCON_ENCODER_QUADRATURE=1
+else ifneq ($(ENCODER),single)
+$(error ENCODER must be single or quadrature, got '$(ENCODER)')
+endif
 # TEST_HOOKS=1: the emulator-test build (adds HANG_FOR_TEST, for the hardware-watchdog test)
 ifeq ($(TEST_HOOKS),1)
 FW_NAME := $(FW_NAME)_test
@@ -59,6 +69,9 @@ all-bauds:
 	$(MAKE) BAUD=1000000 firmware
 	$(MAKE) BAUD=115200 firmware
 	$(MAKE) BAUD=1000000 TEST_HOOKS=1 firmware
+	$(MAKE) BAUD=1000000 ENCODER=quadrature firmware
+	$(MAKE) BAUD=115200 ENCODER=quadrature firmware
+	$(MAKE) BAUD=1000000 ENCODER=quadrature TEST_HOOKS=1 firmware
 
 $(BUILD)/arduino/%.c.o: $(CORE_DIR)/%.c Makefile
 	@mkdir -p $(dir $@)
@@ -107,8 +120,13 @@ SAN := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-po
 $(BUILD)/test_core: tests/test_core.cpp tests/fake_hal.cpp tests/fake_hal.h $(CORE_SRC) $(FW_HDR)
 	@mkdir -p $(BUILD)
 	g++ -std=c++17 -g -O1 -Wall -Wextra $(SAN) -I. -o $@ tests/test_core.cpp tests/fake_hal.cpp $(CORE_SRC)
-test: $(BUILD)/test_core
+# the same tests on the quadrature build of the core (FALCON_ENCODER_QUADRATURE)
+$(BUILD)/test_core_quad: tests/test_core.cpp tests/fake_hal.cpp tests/fake_hal.h $(CORE_SRC) $(FW_HDR)
+	@mkdir -p $(BUILD)
+	g++ -std=c++17 -g -O1 -Wall -Wextra $(SAN) -DFALCON_ENCODER_QUADRATURE=1 -I. -o $@ tests/test_core.cpp tests/fake_hal.cpp $(CORE_SRC)
+test: $(BUILD)/test_core $(BUILD)/test_core_quad
 	$(BUILD)/test_core
+	$(BUILD)/test_core_quad
 
 $(BUILD)/parse_stream: tests/parse_stream.cpp core/protocol.cpp core/protocol.h
 	@mkdir -p $(BUILD)

@@ -58,7 +58,7 @@ messages = st.one_of(
     st.builds(P.SetGains, u8, f32, f32, f32, f32), st.builds(P.Home, u8, f32, u16),
     st.builds(P.SetConfig, u16, u16, u16), st.builds(P.ClearFaults), st.builds(P.Ping, u32),
     st.builds(P.GetCounters),
-    st.builds(P.Hello, u8, u8, u8, u8, u8, u8, u16, u16, u16, u16),
+    st.builds(P.Hello, u8, u8, u8, u8, u8, u8, u16, u16, u16, u16, u8, u16),
     st.builds(P.Telemetry, u32, st.tuples(*[st.integers(-2**31, 2**31 - 1)] * 3),
               st.tuples(f32, f32, f32), st.tuples(*[st.integers(-255, 255)] * 3), u8, u16, u8,
               u8, u16, u16, u8),

@@ -315,7 +315,8 @@ class _FakeTransport:
     def write(self, data: bytes) -> int:
         for f in self.parser.feed(data):
             if f.type == P.MSG_HELLO_REQ:
-                hello = P.Hello(self.version, 9, 9, 9, 3, 1, 2000, 100, 10, 30)
+                hello = P.Hello(self.version, 9, 9, 9, 3, 1, 2000, 100, 10, 30,
+                                P.ENCODER_SINGLE, 320)
                 self.rx += P.encode(hello, 0)
         return len(data)
 

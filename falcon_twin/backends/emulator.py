@@ -9,7 +9,15 @@ angles and speeds, true encoder edges, applied duties, the time of the last byte
 received and of the moment all motors stopped.
 
 The plant integrates each motor alone (the averaged model of :mod:`falcon_twin.motor`, rotor
-plus the leg's lumped inertia reflected through the cable, no gravity, no coupling).
+plus the leg's lumped inertia reflected through the cable, no gravity, no coupling; an external
+joint torque per leg can be applied with :meth:`EmulatedBoard.load`).
+
+Two encoder builds of the firmware (``firmware/Makefile`` ``ENCODER=``): ``"single"`` (the
+thesis prototype: one channel, rising edges, 320 counts per motor turn, direction latched from
+the command) and ``"quadrature"`` (channel B on D10-D12, x2 decoding: 640 counts per motor
+turn). :func:`firmware_elf` names the ELF of each; :func:`board_params` gives the
+:class:`~falcon_twin.params.FalconParams` encoder fields that match a build. Both emulator
+hosts drive channel B (a quarter slot pitch after A) in either build.
 """
 
 from __future__ import annotations
@@ -21,10 +29,14 @@ import select
 import subprocess
 from pathlib import Path
 
+import numpy as np
+
 from falcon_twin.params import FalconParams
 
 __all__ = [
-    "EmulatedBoard", "EmulatorError", "FIRMWARE_DIR", "ensure_built", "firmware_elf", "run_make",
+    "EmulatedBoard", "EmulatorError", "FIRMWARE_DIR", "ENCODERS", "FIRMWARE_COUNTS_PER_TURN",
+    "SLOTS_PER_TURN", "board_params", "edge_rate_sweep", "encoder_of", "encoder_slots",
+    "ensure_built", "firmware_elf", "run_make",
 ]
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
@@ -32,24 +44,66 @@ BUILD_DIR = FIRMWARE_DIR / "build"
 SIM_BINARY = BUILD_DIR / "falcon_sim"
 BUILD_SCRIPT = FIRMWARE_DIR.parent / "scripts" / "build-firmware.sh"
 BAUDRATES = (115200, 1_000_000)
+ENCODERS = ("single", "quadrature")
+#: slots per motor turn of the prototype's encoder disks (``enc::kSlotsPerTurn``)
+SLOTS_PER_TURN = 320
+#: counts per motor turn of each firmware build, as its HELLO reports them: one per rising
+#: edge (single), one per edge of channel A (quadrature, x2 decoding; firmware/README.md)
+FIRMWARE_COUNTS_PER_TURN = {"single": SLOTS_PER_TURN, "quadrature": 2 * SLOTS_PER_TURN}
 
 
 class EmulatorError(RuntimeError):
     """The emulator could not be built, started or queried."""
 
 
-def firmware_elf(baudrate: int, test_hooks: bool = False) -> Path:
-    """Path of the firmware ELF built for ``baudrate`` (see ``firmware/Makefile``);
+def _check_encoder(encoder: str) -> str:
+    if encoder not in ENCODERS:
+        raise ValueError(f"encoder must be one of {ENCODERS}, got {encoder!r}")
+    return encoder
+
+
+def firmware_elf(baudrate: int, test_hooks: bool = False, encoder: str = "single") -> Path:
+    """Path of the firmware ELF built for ``baudrate`` and ``encoder`` (``"single"`` or
+    ``"quadrature"``; see ``firmware/Makefile``): ``falcon_fw[_115200][_quad][_test].elf``.
     ``test_hooks``: the test build (1 Mbaud only), which also understands HANG_FOR_TEST."""
     if baudrate not in BAUDRATES:
         raise ValueError(
             f"baudrate must be one of {BAUDRATES} for the built firmware, got {baudrate!r}")
+    _check_encoder(encoder)
+    name = "falcon_fw" if baudrate == 1_000_000 else f"falcon_fw_{baudrate}"
+    if encoder == "quadrature":
+        name += "_quad"
     if test_hooks:
         if baudrate != 1_000_000:
             raise ValueError(f"the test build runs at 1000000 baud, got {baudrate!r}")
-        return BUILD_DIR / "falcon_fw_test.elf"
-    name = "falcon_fw.elf" if baudrate == 1_000_000 else f"falcon_fw_{baudrate}.elf"
-    return BUILD_DIR / name
+        name += "_test"
+    return BUILD_DIR / f"{name}.elf"
+
+
+def encoder_of(params: FalconParams) -> str:
+    """The firmware build ``params`` describe: ``"quadrature"`` if ``encoder_quadrature``."""
+    return "quadrature" if params.encoder_quadrature else "single"
+
+
+def board_params(params: FalconParams, encoder: str) -> FalconParams:
+    """``params`` with the encoder fields of the firmware build ``encoder``: single 320 counts
+    per motor turn, ``encoder_quadrature`` False; quadrature (x2) 640, True. Use these with
+    :class:`~falcon_twin.backends.serial.SerialBackend` and
+    :class:`~falcon_twin.backends.hil.HilBackend`, which refuse a board whose HELLO differs."""
+    return params.replace(encoder_quadrature=_check_encoder(encoder) == "quadrature",
+                          encoder_counts_per_turn=FIRMWARE_COUNTS_PER_TURN[encoder])
+
+
+def encoder_slots(params: FalconParams) -> int:
+    """Slots per motor turn of the emulated disk for ``params``: ``encoder_counts_per_turn``
+    over the firmware's counts per slot (1 single, 2 quadrature x2)."""
+    per_slot = 2 if params.encoder_quadrature else 1
+    slots, rest = divmod(params.encoder_counts_per_turn, per_slot)
+    if rest or slots < 1:
+        raise ValueError(
+            f"encoder_counts_per_turn {params.encoder_counts_per_turn} is not a whole number "
+            f"of slots for the quadrature firmware (x2: 2 counts per slot)")
+    return slots
 
 
 def ensure_built() -> None:
@@ -82,7 +136,7 @@ def plant_arguments(params: FalconParams) -> list[str]:
         "--supply", repr(params.supply_voltage), "--kt", repr(params.k_t),
         "--R", repr(params.R_m), "--imax", repr(params.i_max), "--J", repr(inertia),
         "--damping", repr(params.c_d), "--coulomb", repr(params.coulomb_friction),
-        "--slots", str(params.encoder_counts_per_turn), "--ratio", repr(params.cable_ratio),
+        "--slots", str(encoder_slots(params)), "--ratio", repr(params.cable_ratio),
     ]
 
 
@@ -91,16 +145,25 @@ class EmulatedBoard:
 
     ``theta0`` are the initial joint angles (rad); the homing sensors are active at angles
     at or below ``home_angle`` (rad). ``reset_on_open``: the MCU resets whenever a program
-    opens the port, like a real Uno (DTR auto-reset).
+    opens the port, like a real Uno (DTR auto-reset). ``encoder``: the firmware build,
+    ``"single"`` or ``"quadrature"``; None (default) takes it from ``params``
+    (:func:`encoder_of`); the disk's slots come from ``params`` (:func:`encoder_slots`), so
+    forcing the other build makes a mismatch the backends must refuse. ``plant_dt``: seconds
+    per plant step, the time resolution of the encoder edges.
     """
 
     def __init__(self, params: FalconParams | None = None, *, baudrate: int = 1_000_000,
                  speed: float = 1.0, theta0=(0.3, 0.2, 0.4), home_angle: float = 0.0,
                  build: bool = True, test_hooks: bool = False,
-                 reset_on_open: bool = False) -> None:
+                 reset_on_open: bool = False, encoder: str | None = None,
+                 plant_dt: float = 4e-6) -> None:
         self.params = params if params is not None else FalconParams()
         self.baudrate = baudrate
-        elf = firmware_elf(baudrate, test_hooks)
+        self.encoder = encoder_of(self.params) if encoder is None else _check_encoder(encoder)
+        if not (math.isfinite(plant_dt) and 0 < plant_dt <= 1e-4):
+            raise ValueError(f"plant_dt must be within (0, 1e-4] s, got {plant_dt!r}")
+        elf = firmware_elf(baudrate, test_hooks, self.encoder)
+        self.elf = elf
         if build:
             ensure_built()
         if not elf.exists() or not SIM_BINARY.exists():
@@ -111,7 +174,8 @@ class EmulatedBoard:
         args = [str(SIM_BINARY), str(elf), "--speed", repr(float(speed)),
                 "--theta0", ",".join(repr(t) for t in theta0),
                 "--home-angle", repr(float(home_angle)),
-                "--reset-on-open", "1" if reset_on_open else "0", *plant_arguments(self.params)]
+                "--reset-on-open", "1" if reset_on_open else "0", "--plant-dt", repr(plant_dt),
+                *plant_arguments(self.params)]
         self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       stderr=subprocess.PIPE, text=True, bufsize=1)
         line = self._readline(10.0)
@@ -148,6 +212,14 @@ class EmulatedBoard:
         """Cut (``False``) or restore the serial line, both directions, like a cable."""
         return self._command(f"link {1 if up else 0}")
 
+    def load(self, torque) -> dict:
+        """Apply an external torque (3,) N m at each joint (positive toward larger angles:
+        gravity, a hand back-driving a leg) until changed; ``[0, 0, 0]`` removes it."""
+        t = [float(x) for x in torque]
+        if len(t) != 3 or not all(math.isfinite(x) for x in t):
+            raise ValueError(f"torque must be three finite joint torques in N m, got {torque!r}")
+        return self._command("load " + ",".join(repr(x) for x in t))
+
     def reset(self) -> dict:
         """Reset the MCU (what opening the port does to a real Uno); the plant keeps moving."""
         return self._command("reset")
@@ -172,3 +244,86 @@ class EmulatedBoard:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def edge_rate_sweep(encoder: str, duties, *, motors=(0, 1, 2), params: FalconParams | None = None,
+                    settle: float = 0.3, measure: float = 0.1, plant_dt: float = 1e-6,
+                    speed: float = 1.0, stop_at_first_loss: bool = True) -> list[dict]:
+    """Counting accuracy of the ``encoder`` build against the encoder edge rate, on the
+    emulated board: for each duty (the ``motors`` driven, PWM mode, gravity-free plant) spin up
+    for ``settle`` s, measure the edge rate and the encoder interrupt over ``measure`` s, stop,
+    and compare the board's counts with the plant's true edges once every motor is at rest.
+    The motors run at duty x 1, 0.97, 0.94, so their edges drift through every relative phase.
+
+    Returns one dict per duty: ``duty``; ``slots_per_s`` (3,) slot pitches per second per
+    encoder (= rising edges of channel A); ``joint_speed`` (3,) rad/s; ``count_error`` (3,)
+    board counts minus the true count (signed rising edges for single, signed A edges for
+    quadrature); ``isr_cycles`` mean and ``isr_max`` cycles per encoder interrupt (vector
+    entry to ``reti``), ``isr_load`` the CPU fraction it took; ``loop_overruns`` control ticks
+    more than one period late and ``max_loop_gap_us`` during the level; ``link_lost``: the
+    board stopped answering or its link watchdog (0.5 s) tripped, its loop starved by the
+    interrupt (the sweep ends there). All times are emulated. Stops after the first level that
+    lost a count when ``stop_at_first_loss``."""
+    from falcon_twin.backends.base import Command
+    from falcon_twin.backends.serial import LinkLostError, SerialBackend
+
+    p = board_params(params if params is not None else FalconParams(), encoder)
+    truth_key = "a_edges" if encoder == "quadrature" else "edges"
+    scale = np.zeros(3)
+    scale[list(motors)] = (1.0, 0.97, 0.94)[:len(motors)]
+    rows = []
+    with EmulatedBoard(p, speed=speed, plant_dt=plant_dt) as board, \
+            SerialBackend(board.port, p, mode="pwm", control_period=0.01,
+                          watchdog=0.5) as robot:
+
+        def at_rest():
+            for _ in range(400):
+                st = board.state()
+                if all(m["omega"] == 0.0 for m in st["motors"]):
+                    return robot.step().counts, np.array([m[truth_key] for m in st["motors"]])
+                robot.step()
+            raise EmulatorError("the motors did not come to rest within 4 s")
+
+        def run_for(seconds):
+            t0 = board.state()["t"]
+            while board.state()["t"] - t0 < seconds:
+                robot.step()
+
+        robot.write(Command.pwm([0.0, 0.0, 0.0]))
+        for duty in duties:
+            c0, e0 = at_rest()
+            k0 = robot.counters()
+            row = {"duty": float(duty), "link_lost": None}
+            try:
+                robot.write(Command.pwm(duty * scale))
+                run_for(settle)
+                s0 = board.state()
+                run_for(measure)
+                s1 = board.state()
+                robot.write(Command.pwm([0.0, 0.0, 0.0]))
+                c1, e1 = at_rest()
+                k1 = robot.counters()
+            except LinkLostError as exc:
+                s1 = board.state()
+                row.update(link_lost=str(exc), joint_speed=np.array(
+                    [m["omega"] for m in s1["motors"]]))
+                rows.append(row)
+                break
+            dt = s1["t"] - s0["t"]
+            n_isr = s1["isr_n"] - s0["isr_n"]
+            cyc = s1["isr_cycles"] - s0["isr_cycles"]
+            row.update({
+                "slots_per_s": np.array([(b["rising"] - a["rising"]) / dt for a, b in
+                                         zip(s0["motors"], s1["motors"], strict=True)]),
+                "joint_speed": np.array([m["omega"] for m in s1["motors"]]),
+                "count_error": (c1 - c0) - (e1 - e0),
+                "isr_cycles": cyc / n_isr if n_isr else 0.0,
+                "isr_max": s1["isr_max"],
+                "isr_load": cyc / (dt * 16e6),
+                "loop_overruns": k1.loop_overruns - k0.loop_overruns,
+                "max_loop_gap_us": k1.max_loop_gap_us,
+            })
+            rows.append(row)
+            if stop_at_first_loss and np.any(row["count_error"] != 0):
+                break
+    return rows

@@ -42,7 +42,13 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from falcon_twin.backends.emulator import FIRMWARE_DIR, ensure_built, firmware_elf
+from falcon_twin.backends.emulator import (
+    FIRMWARE_DIR,
+    encoder_of,
+    encoder_slots,
+    ensure_built,
+    firmware_elf,
+)
 from falcon_twin.backends.serial import SerialBackend
 from falcon_twin.model import ModelIndex, build, home_pose, names
 from falcon_twin.params import FalconParams
@@ -92,14 +98,17 @@ class CoSimulation:
     home_angles : joint angles (3,) rad of the homing sensors' switching points.
     mass_model : of the plant, see :func:`falcon_twin.model.build`.
     build : build the firmware and the host first (make; a no-op when up to date).
-    pin_update : s between updates of the encoder and homing pins inside a slice (and of
-        the UART receive feed): the time resolution of the encoder edges.
+    pin_update : s between updates of the homing pins inside a slice (and of the UART
+        receive feed); encoder edges (channels A and B) switch at their own cycle.
+    encoder : firmware build, ``"single"`` or ``"quadrature"``; None takes it from
+        ``params.encoder_quadrature``. The disk's slots come from ``params``
+        (:func:`~falcon_twin.backends.emulator.encoder_slots`).
     """
 
     def __init__(self, params: FalconParams, *, baudrate: int = 1_000_000,
                  slice: float = 0.001, timestep: float = 0.001, link_delay: float = 0.0,
                  home_angles=None, mass_model: str = "realistic", build: bool = True,
-                 pin_update: float = 16e-6) -> None:
+                 pin_update: float = 16e-6, encoder: str | None = None) -> None:
         ratio = slice / timestep
         if not slice > 0 or abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f"slice ({slice!r} s) must be a positive whole multiple of the "
@@ -119,7 +128,9 @@ class CoSimulation:
                             else np.asarray(home_angles, dtype=float))
         if self.home_angles.shape != (3,) or not np.all(np.isfinite(self.home_angles)):
             raise ValueError(f"home_angles must be three finite angles, got {home_angles!r}")
-        self.elf = firmware_elf(baudrate)
+        self.encoder = encoder_of(params) if encoder is None else encoder
+        self.elf = firmware_elf(baudrate, encoder=self.encoder)
+        self.slots = encoder_slots(params)
         self.mass_model = mass_model
         self._build = build
         self._proc: subprocess.Popen | None = None
@@ -155,7 +166,7 @@ class CoSimulation:
         self.index = ModelIndex.of(self.model)
         theta0 = self.theta1
         args = [str(COSIM_BINARY), str(self.elf),
-                "--slots", str(self.params.encoder_counts_per_turn),
+                "--slots", str(self.slots),
                 "--ratio", repr(self.params.cable_ratio),
                 "--home-angle", ",".join(repr(float(a)) for a in self.home_angles),
                 "--theta0", ",".join(repr(float(a)) for a in theta0),
@@ -337,6 +348,9 @@ class HilBackend(SerialBackend):
     link_delay : s from the PC writing a byte to the MCU receiving it (emulated).
     slice, timestep, mass_model : of the co-simulation (:class:`CoSimulation`).
     home_offset : homing sensors this far (rad) below the model's home pose.
+    encoder : firmware build to run, ``"single"`` or ``"quadrature"``; None (default) picks
+        the one ``params`` describe (``encoder_quadrature``). Forcing the other makes the
+        handshake fail with :class:`~falcon_twin.backends.serial.EncoderMismatchError`.
     **kwargs : :class:`SerialBackend` options (mode, control_period, watchdog, gains, ...).
     """
 
@@ -344,13 +358,14 @@ class HilBackend(SerialBackend):
                  plant_params: FalconParams | None = None, link_delay: float = 0.0,
                  slice: float = 0.001, timestep: float = 0.001, mass_model: str = "realistic",
                  home_offset: float = 0.15, baudrate: int = 1_000_000, build: bool = True,
-                 **kwargs) -> None:
+                 encoder: str | None = None, **kwargs) -> None:
         params = params if params is not None else FalconParams()
         plant = plant_params if plant_params is not None else params
         home = default_home_angles(params, home_offset)
         self.cosim = CoSimulation(plant, baudrate=baudrate, slice=slice, timestep=timestep,
                                   link_delay=link_delay, home_angles=home,
-                                  mass_model=mass_model, build=build)
+                                  mass_model=mass_model, build=build,
+                                  encoder=encoder_of(params) if encoder is None else encoder)
         for key in ("port", "transport", "clock", "home_theta1"):
             if key in kwargs:
                 raise ValueError(f"HilBackend sets {key!r} itself")

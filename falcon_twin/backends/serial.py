@@ -31,7 +31,8 @@ from falcon_twin import protocol as P
 from falcon_twin.backends.base import Backend, BackendError, Command, State
 from falcon_twin.params import FalconParams
 
-__all__ = ["SerialBackend", "LinkLostError", "ProtocolVersionError", "BoardRefusedError"]
+__all__ = ["SerialBackend", "LinkLostError", "ProtocolVersionError", "BoardRefusedError",
+           "EncoderMismatchError"]
 
 
 class LinkLostError(ConnectionError):
@@ -40,6 +41,11 @@ class LinkLostError(ConnectionError):
 
 class ProtocolVersionError(ConnectionError):
     """The board speaks another protocol version than this package."""
+
+
+class EncoderMismatchError(ConnectionError):
+    """The board's encoder build (HELLO: mode, counts per motor turn) is not the one the
+    parameters describe (``FalconParams.encoder_quadrature``, ``encoder_counts_per_turn``)."""
 
 
 class BoardRefusedError(BackendError):
@@ -141,6 +147,8 @@ class SerialBackend(Backend):
         self._parser = P.FrameParser()
         self._seq = 0
         self.hello: P.Hello | None = None
+        #: the encoder build the board reported in its HELLO ("single" or "quadrature")
+        self.board_encoder: str | None = None
         self._hello_seen = 0
         self._acks: dict[int, P.Ack] = {}
         self._pongs: dict[int, tuple[P.Pong, float]] = {}
@@ -292,6 +300,7 @@ class SerialBackend(Backend):
                 f"flash the firmware of this checkout (make -C firmware upload PORT=...)")
         if self.hello.n_motors != 3:
             raise ProtocolVersionError(f"the board drives {self.hello.n_motors} motors, expected 3")
+        self._check_encoder(self.hello)
         self._hello_seen = 0
         if self.hello.reset_flags & 0x08:
             warnings.warn(
@@ -305,6 +314,20 @@ class SerialBackend(Backend):
             self._request(P.SetGains(0x07, *self.gains))
         count = self._telemetry_count  # frames come in order: the next one is configured
         self._wait_for("telemetry", lambda: self._telemetry_count > count, self.link_timeout)
+
+    def _check_encoder(self, hello: P.Hello) -> None:
+        want = "quadrature" if self.params.encoder_quadrature else "single"
+        cpt = self.params.encoder_counts_per_turn
+        if hello.encoder != want or hello.counts_per_turn != cpt:
+            raise EncoderMismatchError(
+                f"the board on {self._where()} runs the {hello.encoder} encoder firmware "
+                f"({hello.counts_per_turn} counts per motor turn), the parameters describe "
+                f"{want} encoders with {cpt} counts per motor turn: flash the matching build "
+                f"(make -C firmware ENCODER={want} upload PORT=...) or use parameters with "
+                f"encoder_quadrature={hello.encoder == 'quadrature'} and "
+                f"encoder_counts_per_turn={hello.counts_per_turn} "
+                f"(falcon_twin.backends.emulator.board_params)")
+        self.board_encoder = hello.encoder
 
     def _release(self) -> None:
         if self._io is not None and self._external is None:
@@ -423,6 +446,7 @@ class SerialBackend(Backend):
                 "pwm": np.array(t.pwm, dtype=int), "time_us": t.time_us,
                 "rx_ok": t.rx_ok, "rx_errors": t.rx_errors, "rejected": t.rejected,
                 "last_cmd_seq": t.last_cmd_seq, "rx_gaps": self.rx_gaps,
+                "encoder": self.board_encoder,
             },
         )
 

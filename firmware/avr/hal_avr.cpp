@@ -12,11 +12,23 @@ static volatile uint8_t g_prev;
 
 #include "../core/encoder.h"
 
+#if FALCON_ENCODER_QUADRATURE
+// x2: every change of channel A counts, in the direction A xor B. Both ports are read first
+// thing (B must be sampled within a quarter slot of the A edge).
+ISR(PCINT1_vect) {
+  uint8_t now = ENC_PORT_PIN;
+  uint8_t b = ENC_B_PORT_PIN;
+  now &= ENC_MASK;
+  enc::count_x2(g_prev, now, (uint8_t)((b >> ENC_B_SHIFT) & ENC_MASK), g_counts);
+  g_prev = now;
+}
+#else
 ISR(PCINT1_vect) {
   uint8_t now = ENC_PORT_PIN & ENC_MASK;
   enc::count_rising_edges(g_prev, now, g_dir, g_counts);
   g_prev = now;
 }
+#endif
 
 void hal_init() {
   for (uint8_t i = 0; i < 3; ++i) {
@@ -31,6 +43,10 @@ void hal_init() {
   // Encoder and homing inputs, no pull-ups (the AD620 amplifiers drive the lines).
   DDRC &= (uint8_t)~(ENC_MASK | (ENC_MASK << HOME_SHIFT));
   PORTC &= (uint8_t)~(ENC_MASK | (ENC_MASK << HOME_SHIFT));
+#if FALCON_ENCODER_QUADRATURE
+  DDRB &= (uint8_t)~ENC_B_MASK;  // channel B inputs, no pull-ups, no pin-change interrupt
+  PORTB &= (uint8_t)~ENC_B_MASK;
+#endif
   g_prev = ENC_PORT_PIN & ENC_MASK;
   PCMSK1 = ENC_MASK;
   PCIFR = _BV(PCIF1);
@@ -50,6 +66,7 @@ int32_t hal_counts(uint8_t i) {
   return c;
 }
 
+// The direction of a single-channel count; the quadrature build takes it from channel B.
 void hal_set_count_dir(uint8_t i, int8_t dir) { g_dir[i] = dir; }
 
 bool hal_home_active(uint8_t i) { return (PINC >> (HOME_SHIFT + i)) & 1; }

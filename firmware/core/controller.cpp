@@ -82,7 +82,9 @@ void Controller::begin(uint32_t now_us, uint8_t reset_flags) {
     hal_counts_cache_[i] = hal_counts(i);
     latch_[i].reset(hal_counts_cache_[i], now_us);
     vel_[i].reset(hal_counts_cache_[i], now_us);
+#if !FALCON_ENCODER_QUADRATURE
     hal_set_count_dir(i, latch_[i].dir());
+#endif
   }
   stop_all();
   send_hello();
@@ -298,9 +300,13 @@ void Controller::control_tick(uint32_t now_us, float dt) {
     } else if (mode_ == PROTO_MODE_PWM) {
       wanted = pwm_cmd_[i];
     }
+#if FALCON_ENCODER_QUADRATURE
+    int16_t out = wanted;  // the channels give the direction: no latch, no held reversal
+#else
     int16_t out = latch_[i].apply(wanted, c, now_us, (uint32_t)rest_ms_ * 1000u);
     if (latch_[i].holding()) pid_[i].reset();  // a held output must not wind the loop up
     hal_set_count_dir(i, latch_[i].dir());
+#endif
     out_[i] = out;
     hal_motor(i, out);
   }
@@ -352,6 +358,8 @@ void Controller::send_hello() {
   proto::put_u16(p + 8, watchdog_ms_);
   proto::put_u16(p + 10, telemetry_ms_);
   proto::put_u16(p + 12, rest_ms_);
+  p[14] = FALCON_ENCODER_QUADRATURE ? PROTO_ENCODER_QUADRATURE : PROTO_ENCODER_SINGLE;
+  proto::put_u16(p + 15, enc::kCountsPerTurn);
   send(PROTO_MSG_HELLO, p, sizeof p);
 }
 

@@ -1,10 +1,20 @@
-// Single-channel encoder logic: rising-edge counting, the direction latch, velocity estimate.
+// Encoder logic: the build-time encoder mode, single-channel rising-edge counting with the
+// direction latch, x2 quadrature decoding, velocity estimate.
 // Thesis 5.5: each RISING edge of a slit counts +1 or -1 by the motor's direction; the
 // direction latch until rest is ours (NOTES: a coasting motor otherwise counts backwards).
-// Portable: the AVR interrupt calls count_rising_edges(); the control tick calls the rest.
+// Quadrature (a second channel B a quarter slot pitch from A): x2 decoding, one count per
+// edge of A, the direction from A xor B (firmware/README.md says why x2 and not x4).
+// Portable: the AVR interrupt calls count_rising_edges() or count_x2(); the control tick
+// calls the rest.
 #pragma once
 
 #include <stdint.h>
+
+// Build-time encoder mode (firmware/Makefile ENCODER=single|quadrature): 0 one channel per
+// encoder, rising edges, latched direction; 1 two channels in quadrature, x2 decoding.
+#ifndef FALCON_ENCODER_QUADRATURE
+#define FALCON_ENCODER_QUADRATURE 0
+#endif
 
 namespace enc {
 
@@ -16,6 +26,28 @@ static inline void count_rising_edges(uint8_t prev, uint8_t now, const volatile 
   if (rising & 0x01) counts[0] += dir[0];
   if (rising & 0x02) counts[1] += dir[1];
   if (rising & 0x04) counts[2] += dir[2];
+}
+
+// Slots per motor turn of the prototype's encoder disks, and counts per motor turn as the
+// firmware reads them: one per rising edge (single) or one per edge of channel A (x2).
+enum {
+  kSlotsPerTurn = 320,
+  kCountsPerTurn = FALCON_ENCODER_QUADRATURE ? 2 * kSlotsPerTurn : kSlotsPerTurn,
+};
+
+// x2 quadrature: call on any change of channel A. prev_a, a: channel-A bits before and now
+// (bit i = encoder i), b: channel-B bits read together with a. Channel B is high over
+// [1/4, 3/4) of each slot pitch, A over [0, 1/2): turning forward A rises while B is low and
+// falls while B is high, so after an A edge A xor B is 1 forward and 0 backward. B must be
+// read within a quarter slot of the A edge (the limit firmware/README.md measures).
+static inline void count_x2(uint8_t prev_a, uint8_t a, uint8_t b, volatile int32_t* counts) {
+  uint8_t changed = (uint8_t)(prev_a ^ a);
+  uint8_t fwd = (uint8_t)(a ^ b);
+  // ++/-- rather than += +-1: a 32-bit increment needs no constant registers (fewer pushes,
+  // so the ISR reaches its port reads sooner)
+  if (changed & 0x01) { if (fwd & 0x01) ++counts[0]; else --counts[0]; }
+  if (changed & 0x02) { if (fwd & 0x02) ++counts[1]; else --counts[1]; }
+  if (changed & 0x04) { if (fwd & 0x04) ++counts[2]; else --counts[2]; }
 }
 
 // A single-channel encoder cannot see the direction of motion, so each edge is counted in

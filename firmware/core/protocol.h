@@ -57,7 +57,7 @@
 #define PROTO_LEN_PING 4
 #define PROTO_LEN_GET_COUNTERS 0
 #define PROTO_LEN_HANG_FOR_TEST 0
-#define PROTO_LEN_HELLO 14
+#define PROTO_LEN_HELLO 17
 #define PROTO_LEN_TELEMETRY 44
 #define PROTO_LEN_ACK 3
 #define PROTO_LEN_PONG 8
@@ -94,8 +94,14 @@
 #define PROTO_FAULT_HOME_TIMEOUT 0x02  // a homing sensor was not reached in time
 #define PROTO_FAULT_WDT_RESET 0x04     // the last reset was the AVR hardware watchdog
 
+// ---- encoder modes (HELLO offset 14; offset 15 carries the counts per motor turn) ----------
+#define PROTO_ENCODER_SINGLE 0      // one channel, rising edges, direction latched (320/turn)
+#define PROTO_ENCODER_QUADRATURE 1  // channels A and B, x2 decoding (640/turn)
+
 // ---- defaults ---------------------------------------------------------------------------
 #define PROTO_DEFAULT_WATCHDOG_MS 100
+#define PROTO_MIN_WATCHDOG_MS 10
+#define PROTO_MAX_WATCHDOG_MS 500  // SET_CONFIG refuses a longer link watchdog (BAD_VALUE)
 #define PROTO_DEFAULT_TELEMETRY_MS 10
 #define PROTO_DEFAULT_REST_MS 30
 #define PROTO_CONTROL_PERIOD_US 2000

@@ -5,10 +5,31 @@
 #ifndef FALCON_SIM_BOARD_PINS_H
 #define FALCON_SIM_BOARD_PINS_H
 
+#include <math.h>
 #include <stdint.h>
 
 #define F_CPU 16000000u
 #define N_MOTORS 3
+
+// Input pins the plant drives (firmware/avr/pins.h): encoder channel A of motor i on PC<i>
+// (A0-A2), its homing sensor on PC<3+i> (A3-A5), channel B on PB<2+i> (D10-D12, read by the
+// quadrature build only; a single-channel build leaves those pins unconnected inputs).
+#define ENC_A_PORT 'C'
+#define HOME_PORT 'C'
+#define HOME_BIT0 3
+#define ENC_B_PORT 'B'
+#define ENC_B_BIT0 2
+#define PORTC_DRIVEN 0x3F  // PC0-PC5
+#define PORTB_DRIVEN 0x1C  // PB2-PB4
+
+// Encoder levels at a motor-shaft position of `phase` slot pitches: channel A high over the
+// first half of each pitch, channel B a quarter pitch later (high over [1/4, 3/4)), so turning
+// forward A rises while B is low (the firmware's x2 decoder: direction = A xor B).
+static inline int enc_level_a(double phase) { return (phase - floor(phase)) < 0.5; }
+static inline int enc_level_b(double phase) {
+  double q = phase - 0.25;
+  return (q - floor(q)) < 0.5;
+}
 
 // ATmega328P data-space addresses of the registers the plant reads.
 #define R_PORTB 0x25

@@ -15,9 +15,13 @@
 //            timer registers and direction pins (fast PWM: (OCR + 1) / 256 while the compare
 //            output is connected, else the pin level); bytes: what the MCU transmitted.
 //            status bit 0: the firmware stopped (crash or sleep with interrupts off).
-// Encoder pins: PC0-PC2 (A0-A2), one channel, high over the first half of each slot pitch,
-// slots per motor turn at motor angle = ratio * joint angle. Homing sensors PC3-PC5: active
-// (high) while the joint angle is at or below its home angle. The pin map is the firmware's
+// Encoder pins: channel A on PC0-PC2 (A0-A2), high over the first half of each slot pitch;
+// channel B on PB2-PB4 (D10-D12), a quarter slot pitch later (board_pins.h); `slots` per
+// motor turn at motor angle = ratio * joint angle. Each encoder pin switches at the cycle its
+// quarter-pitch boundary is crossed (the joint angle moving linearly through the slice), not
+// on the pin-update grid, so A and B never switch together however fast the plant turns.
+// Homing sensors PC3-PC5: active (high) while the joint angle is at or below its home angle,
+// updated every --sub-cycles, like the UART receive feed. The pin map is the firmware's
 // (firmware/avr/pins.h); see also firmware/sim/falcon_sim.c, the free-running emulator.
 #define _GNU_SOURCE
 #include <math.h>
@@ -41,45 +45,82 @@
 static avr_t* avr;
 static avr_irq_t* uart_in;
 static int uart_xoff;
-static avr_irq_t* pin_irq[2 * N_MOTORS];
-static uint8_t portc_external;
-static int level[N_MOTORS], home[N_MOTORS];
+static avr_irq_t* pin_irq[2 * N_MOTORS];  // PC0-PC5: channel A, homing sensors
+static avr_irq_t* pin_b_irq[N_MOTORS];     // PB2-PB4: channel B
+static uint8_t portc_external, portb_external;
+static int level[N_MOTORS], level_b[N_MOTORS], home[N_MOTORS];
 static double slots = 320, ratio = 110.0 / 14.25, home_angle[N_MOTORS] = {0, 0, 0};
 static double theta_start[N_MOTORS], theta_end[N_MOTORS];
 static avr_cycle_count_t slice_start, slice_cycles = 1, sub_cycles = 64;
+static avr_cycle_count_t next_feed;  // next UART feed and homing-pin update
 static uint8_t inq[1 << 16];
 static size_t in_head, in_len;
 static uint8_t outq[1 << 16];
 static size_t out_len;
 
 static void set_external(void) {
+  // simavr's notion of the externally driven levels (PC0-PC5, PB2-PB4), kept in sync with
+  // the pins driven here so its pull-up handling never overwrites them
   avr_ioport_external_t e;
-  e.name = 'C';
-  e.mask = 0x3F;
+  e.name = ENC_A_PORT;
+  e.mask = PORTC_DRIVEN;
   e.value = portc_external;
-  avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL('C'), &e);
+  avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL(ENC_A_PORT), &e);
+  e.name = ENC_B_PORT;
+  e.mask = PORTB_DRIVEN;
+  e.value = portb_external;
+  avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL(ENC_B_PORT), &e);
 }
 
-static void drive_pin(int bit, int lvl) {
+static void drive_pin(int bit, int lvl) {  // port C
   uint8_t m = (uint8_t)(1u << bit);
   portc_external = lvl ? (uint8_t)(portc_external | m) : (uint8_t)(portc_external & ~m);
   set_external();
   avr_raise_irq(pin_irq[bit], lvl);
 }
 
-static int encoder_level(double theta_joint) {
-  double phase = theta_joint * ratio * slots / (2.0 * M_PI);
-  return (phase - floor(phase)) < 0.5;
+static void drive_pin_b(int i, int lvl) {  // channel B of encoder i, PB<2+i>
+  uint8_t m = (uint8_t)(1u << (ENC_B_BIT0 + i));
+  portb_external = lvl ? (uint8_t)(portb_external | m) : (uint8_t)(portb_external & ~m);
+  set_external();
+  avr_raise_irq(pin_b_irq[i], lvl);
 }
+
+// Encoder position in slot pitches at joint angle theta (motor angle = ratio * theta).
+static double slot_phase(double theta_joint) { return theta_joint * ratio * slots / (2.0 * M_PI); }
 
 static void update_pins(double frac) {
   for (int i = 0; i < N_MOTORS; ++i) {
     double th = theta_start[i] + (theta_end[i] - theta_start[i]) * frac;
-    int l = encoder_level(th);
+    double phase = slot_phase(th);
+    int l = enc_level_a(phase);
     if (l != level[i]) { level[i] = l; drive_pin(i, l); }
+    int lb = enc_level_b(phase);
+    if (lb != level_b[i]) { level_b[i] = lb; drive_pin_b(i, lb); }
     int h = th <= home_angle[i];
     if (h != home[i]) { home[i] = h; drive_pin(3 + i, h); }
   }
+}
+
+// The cycle after `when` at which the next encoder pin of any motor switches within this
+// slice (a quarter-pitch boundary, the joint angle linear in time), or 0 if none does.
+static avr_cycle_count_t next_edge_cycle(avr_cycle_count_t when) {
+  avr_cycle_count_t best = 0;
+  double frac = (double)(when - slice_start) / (double)slice_cycles;
+  if (frac >= 1.0) return 0;
+  for (int i = 0; i < N_MOTORS; ++i) {
+    double q0 = 4.0 * slot_phase(theta_start[i]);
+    double dq = 4.0 * slot_phase(theta_end[i]) - q0;
+    if (dq == 0.0) continue;
+    double q = q0 + dq * frac;
+    double target = dq > 0 ? floor(q) + 1.0 : ceil(q) - 1.0;
+    double f = (target - q0) / dq;
+    if (!(f <= 1.0)) continue;
+    avr_cycle_count_t c = slice_start + (avr_cycle_count_t)ceil(f * (double)slice_cycles);
+    if (c <= when) c = when + 1;
+    if (!best || c < best) best = c;
+  }
+  return best;
 }
 
 static void feed_uart(void) {
@@ -95,8 +136,24 @@ static avr_cycle_count_t sub_timer(avr_t* a, avr_cycle_count_t when, void* param
   double frac = (double)(when - slice_start) / (double)slice_cycles;
   if (frac > 1.0) frac = 1.0;
   update_pins(frac);
-  feed_uart();
-  return when + sub_cycles;
+  if (when >= next_feed) {
+    feed_uart();
+    next_feed = when + sub_cycles;
+  }
+  avr_cycle_count_t next = next_feed;
+  avr_cycle_count_t edge = next_edge_cycle(when);
+  if (edge && edge < next) next = edge;
+  return next;
+}
+
+// (Re)arms the pin timer at the start of a slice: avr_reset() drops every cycle timer, and
+// a timer left from the previous slice would miss the first edges of this one.
+static void arm_pins(void) {
+  avr_cycle_timer_cancel(avr, sub_timer, NULL);
+  next_feed = avr->cycle + sub_cycles;
+  avr_cycle_count_t edge = next_edge_cycle(avr->cycle);
+  avr_cycle_count_t first = edge && edge < next_feed ? edge : next_feed;
+  avr_cycle_timer_register(avr, first - avr->cycle, sub_timer, NULL);
 }
 
 static void uart_out_cb(struct avr_irq_t* irq, uint32_t value, void* param) {
@@ -189,15 +246,19 @@ int main(int argc, char** argv) {
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF),
                           uart_xoff_cb, NULL);
   for (int b = 0; b < 2 * N_MOTORS; ++b)
-    pin_irq[b] = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('C'), b);
+    pin_irq[b] = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(ENC_A_PORT), b);
+  for (int i = 0; i < N_MOTORS; ++i)
+    pin_b_irq[i] = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(ENC_B_PORT), ENC_B_BIT0 + i);
   for (int i = 0; i < N_MOTORS; ++i) {
     theta_start[i] = theta_end[i] = theta0[i];
-    level[i] = encoder_level(theta0[i]);
+    level[i] = enc_level_a(slot_phase(theta0[i]));
+    level_b[i] = enc_level_b(slot_phase(theta0[i]));
     home[i] = theta0[i] <= home_angle[i];
     drive_pin(i, level[i]);
+    drive_pin_b(i, level_b[i]);
     drive_pin(3 + i, home[i]);
   }
-  avr_cycle_timer_register(avr, sub_cycles, sub_timer, NULL);
+  arm_pins();
 
   int stopped = 0;
   for (;;) {
@@ -225,6 +286,7 @@ int main(int argc, char** argv) {
       set_external();
       for (int i = 0; i < N_MOTORS; ++i) {
         avr_raise_irq(pin_irq[i], level[i]);
+        avr_raise_irq(pin_b_irq[i], level_b[i]);
         avr_raise_irq(pin_irq[3 + i], home[i]);
       }
       cycles = 0;
@@ -237,6 +299,7 @@ int main(int argc, char** argv) {
     slice_cycles = cycles ? cycles : 1;
     avr_cycle_count_t target = avr->cycle + cycles;
     feed_uart();
+    arm_pins();
     while (!stopped && avr->cycle < target) {
       int st = avr_run(avr);
       if (st == cpu_Done || st == cpu_Crashed) {

@@ -1,12 +1,12 @@
 // falcon_sim: the emulated board. Runs the firmware ELF in simavr (ATmega328P, 16 MHz),
 // bridges its UART to a pseudo-terminal and emulates the plant: it reads the PWM duty and
 // direction pins of the three motors, integrates a DC motor model per motor and drives the
-// encoder and homing-sensor input pins.
+// encoder (channels A and B) and homing-sensor input pins.
 //
 //   falcon_sim FIRMWARE.elf [--link PATH] [--speed 1.0] [plant options...]
 //
 // It prints "PTY /dev/pts/N" on stdout, then answers line commands on stdin, one JSON line
-// each on stdout:  state | link 0|1 | reset | quit
+// each on stdout:  state | link 0|1 | reset | load T1,T2,T3 | quit
 // Times in its answers are emulated (firmware) seconds: cycles / 16 MHz.
 #define _GNU_SOURCE
 #include <errno.h>
@@ -31,6 +31,7 @@
 #include <sim_io.h>
 #include <sim_irq.h>
 #include <sim_cycle_timers.h>
+#include <sim_interrupts.h>
 
 #include "board_pins.h"
 
@@ -39,12 +40,16 @@ typedef struct {
   double supply, kt, R, imax, J, damping, coulomb, slots, ratio, home_angle;
   // state
   double theta_m, omega_m;  // rad, rad/s at the motor shaft
-  int level;                // encoder output pin level
+  int level;                // encoder channel A pin level
+  int level_b;              // encoder channel B pin level (a quarter slot pitch later)
   int home;                 // homing sensor pin level
-  long long edges;          // signed rising edges: +1 moving forward, -1 backward
-  long long rising;         // all rising edges
+  long long edges;          // signed rising edges of A: +1 moving forward, -1 backward
+  long long rising;         // all rising edges of A
   long long edges_at_home;  // edges when the sensor last became active
+  long long a_edges;        // signed edges of A, both ways (what x2 decoding counts)
+  long long a_edges_at_home;
   double duty;              // signed applied duty, -1..1
+  double load;              // external torque at the joint, N m (gravity, a hand)
 } motor_t;
 
 static avr_t* avr;
@@ -66,26 +71,52 @@ static int resets;
 static double plant_dt = 4e-6;
 static avr_cycle_count_t plant_cycles;
 static avr_irq_t* enc_irq[N_MOTORS];
+static avr_irq_t* enc_b_irq[N_MOTORS];
 static avr_irq_t* home_irq[N_MOTORS];
-static uint8_t portc_external;
+static uint8_t portc_external, portb_external;
+// the encoder interrupt (PCINT1, vector 4) as the emulated core runs it
+#define PCINT1_VECTOR 4
+static avr_cycle_count_t isr_start;
+static unsigned long long isr_n, isr_cycles, isr_max;
 
 static double emu_time(void) { return (double)avr->cycle / (double)F_CPU; }
 
 static void set_external(void) {
-  // Keep simavr's notion of the externally driven port-C levels in sync with the pins we
-  // drive, so its pull-up handling never overwrites them.
+  // Keep simavr's notion of the externally driven port levels (PC0-PC5, PB2-PB4) in sync
+  // with the pins we drive, so its pull-up handling never overwrites them.
   avr_ioport_external_t e;
-  e.name = 'C';
-  e.mask = 0x3F;
+  e.name = ENC_A_PORT;
+  e.mask = PORTC_DRIVEN;
   e.value = portc_external;
-  avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL('C'), &e);
+  avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL(ENC_A_PORT), &e);
+  e.name = ENC_B_PORT;
+  e.mask = PORTB_DRIVEN;
+  e.value = portb_external;
+  avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL(ENC_B_PORT), &e);
 }
 
-static void drive_pin(int bit, avr_irq_t* irq, int level) {
+// Drives bit `bit` of port C ('C') or B ('B') through its ioport irq.
+static void drive_pin_on(char port, int bit, avr_irq_t* irq, int level) {
   uint8_t m = (uint8_t)(1u << bit);
-  portc_external = level ? (uint8_t)(portc_external | m) : (uint8_t)(portc_external & ~m);
+  uint8_t* ext = port == ENC_B_PORT ? &portb_external : &portc_external;
+  *ext = level ? (uint8_t)(*ext | m) : (uint8_t)(*ext & ~m);
   set_external();
   avr_raise_irq(irq, level);
+}
+
+static void drive_pin(int bit, avr_irq_t* irq, int level) { drive_pin_on('C', bit, irq, level); }
+
+static void isr_running_cb(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq; (void)param;
+  if (value) {
+    isr_start = avr->cycle;
+  } else if (isr_start) {
+    unsigned long long c = avr->cycle - isr_start;
+    ++isr_n;
+    isr_cycles += c;
+    if (c > isr_max) isr_max = c;
+    isr_start = 0;
+  }
 }
 
 // UART bridge: no polling sleep (it throttles the core at high baud), no console echo.
@@ -108,7 +139,8 @@ static void plant_step(double dt) {
     double cur = (m->duty * m->supply - m->kt * m->omega_m) / m->R;
     if (cur > m->imax) cur = m->imax;
     if (cur < -m->imax) cur = -m->imax;
-    double tau = m->kt * cur - m->damping * m->omega_m;
+    // + the external load at the joint, reflected through the cable (tau_m = tau_j / ratio)
+    double tau = m->kt * cur - m->damping * m->omega_m + m->load / m->ratio;
     // dry friction with stiction: it stops the shaft instead of reversing it
     double w_new;
     if (m->omega_m != 0.0) {
@@ -124,21 +156,31 @@ static void plant_step(double dt) {
     double w_mid = 0.5 * (m->omega_m + w_new);
     m->omega_m = w_new;
     m->theta_m += w_mid * dt;
-    // Encoder: slots per motor turn, the output is high over the first half of each slot.
+    // Encoder: slots per motor turn; channel A high over the first half of each slot,
+    // channel B a quarter slot later (board_pins.h).
     double phase = m->theta_m * m->slots / (2.0 * M_PI);
-    int level = (phase - floor(phase)) < 0.5;
+    int level = enc_level_a(phase);
     if (level != m->level) {
       m->level = level;
+      m->a_edges += (w_mid >= 0) ? 1 : -1;
       if (level) {
         ++m->rising;
         m->edges += (w_mid >= 0) ? 1 : -1;
       }
       drive_pin(i, enc_irq[i], level);
     }
+    int level_b = enc_level_b(phase);
+    if (level_b != m->level_b) {
+      m->level_b = level_b;
+      drive_pin_on(ENC_B_PORT, ENC_B_BIT0 + i, enc_b_irq[i], level_b);
+    }
     int home = (m->theta_m / m->ratio) <= m->home_angle;
     if (home != m->home) {
       m->home = home;
-      if (home) m->edges_at_home = m->edges;
+      if (home) {
+        m->edges_at_home = m->edges;
+        m->a_edges_at_home = m->a_edges;
+      }
       drive_pin(3 + i, home_irq[i], home);
     }
   }
@@ -170,8 +212,10 @@ static void after_reset(void) {
   set_external();
   for (int i = 0; i < N_MOTORS; ++i) {
     avr_raise_irq(enc_irq[i], motor[i].level);
+    avr_raise_irq(enc_b_irq[i], motor[i].level_b);
     avr_raise_irq(home_irq[i], motor[i].home);
   }
+  isr_start = 0;
   ++resets;
 }
 
@@ -220,15 +264,17 @@ static void pump_pty(void) {
 static void print_state(void) {
   printf("{\"t\": %.9f, \"cycle\": %llu, \"link\": %d, \"resets\": %d, \"rx_bytes\": %llu, "
          "\"tx_bytes\": %llu, \"rx_last_t\": %.9f, \"pwm_zero_t\": %.9f, "
-         "\"pwm_nonzero_t\": %.9f, \"motors\": [",
+         "\"pwm_nonzero_t\": %.9f, \"isr_n\": %llu, \"isr_cycles\": %llu, "
+         "\"isr_max\": %llu, \"motors\": [",
          emu_time(), (unsigned long long)avr->cycle, link_up, resets, rx_bytes, tx_bytes,
-         rx_last_t, pwm_zero_t, pwm_nonzero_t);
+         rx_last_t, pwm_zero_t, pwm_nonzero_t, isr_n, isr_cycles, isr_max);
   for (int i = 0; i < N_MOTORS; ++i) {
     motor_t* m = &motor[i];
     printf("%s{\"theta\": %.9g, \"omega\": %.9g, \"edges\": %lld, \"rising\": %lld, "
-           "\"edges_at_home\": %lld, \"duty\": %.9g, \"home\": %d}",
+           "\"edges_at_home\": %lld, \"a_edges\": %lld, \"a_edges_at_home\": %lld, "
+           "\"duty\": %.9g, \"home\": %d, \"load\": %.9g}",
            i ? ", " : "", m->theta_m / m->ratio, m->omega_m / m->ratio, m->edges, m->rising,
-           m->edges_at_home, m->duty, m->home);
+           m->edges_at_home, m->a_edges, m->a_edges_at_home, m->duty, m->home, m->load);
   }
   printf("]}\n");
   fflush(stdout);
@@ -252,6 +298,18 @@ static int handle_command(char* line) {
     in_len = 0;
     out_len = 0;
     printf("{\"ok\": true, \"reset\": %d, \"t\": %.9f}\n", resets, emu_time());
+    fflush(stdout);
+  } else if (!strncmp(line, "load ", 5)) {
+    // an external torque at each joint (N m, + toward larger angles), until changed
+    double t[3];
+    if (sscanf(line + 5, "%lf,%lf,%lf", &t[0], &t[1], &t[2]) != 3 || !isfinite(t[0]) ||
+        !isfinite(t[1]) || !isfinite(t[2])) {
+      printf("{\"ok\": false, \"error\": \"load needs three finite joint torques in N m\"}\n");
+    } else {
+      for (int i = 0; i < N_MOTORS; ++i) motor[i].load = t[i];
+      printf("{\"ok\": true, \"load\": [%.9g, %.9g, %.9g], \"t\": %.9f}\n", t[0], t[1], t[2],
+             emu_time());
+    }
     fflush(stdout);
   } else if (!strcmp(line, "quit")) {
     printf("{\"ok\": true, \"quit\": true}\n");
@@ -295,8 +353,10 @@ int main(int argc, char** argv) {
   const char* link_path = NULL;
   double speed = 1.0;
   double theta0[3] = {0.3, 0.2, 0.4};
-  motor_t proto = {30.0, 0.030, 8.0, 2.0, 5e-6, 2e-6, 1e-3, 320, 110.0 / 14.25, 0.0,
-                   0, 0, 0, 0, 0, 0, 0, 0};
+  motor_t proto;
+  memset(&proto, 0, sizeof proto);
+  proto.supply = 30.0; proto.kt = 0.030; proto.R = 8.0; proto.imax = 2.0; proto.J = 5e-6;
+  proto.damping = 2e-6; proto.coulomb = 1e-3; proto.slots = 320; proto.ratio = 110.0 / 14.25;
   for (int k = 2; k < argc; ++k) {
     const char* a = argv[k];
     if (k + 1 >= argc) usage();
@@ -347,18 +407,24 @@ int main(int argc, char** argv) {
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF),
                           uart_xoff_cb, NULL);
 
-  // Plant: encoders on PC0-PC2 (A0-A2), homing sensors on PC3-PC5 (A3-A5).
+  // Plant: encoder channel A on PC0-PC2 (A0-A2), channel B on PB2-PB4 (D10-D12), homing
+  // sensors on PC3-PC5 (A3-A5).
   for (int i = 0; i < N_MOTORS; ++i) {
     motor[i] = proto;
     motor[i].theta_m = theta0[i] * proto.ratio;
-    enc_irq[i] = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('C'), i);
-    home_irq[i] = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('C'), 3 + i);
+    enc_irq[i] = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(ENC_A_PORT), i);
+    enc_b_irq[i] = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(ENC_B_PORT), ENC_B_BIT0 + i);
+    home_irq[i] = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(HOME_PORT), HOME_BIT0 + i);
     double phase = motor[i].theta_m * proto.slots / (2.0 * M_PI);
-    motor[i].level = (phase - floor(phase)) < 0.5;
+    motor[i].level = enc_level_a(phase);
+    motor[i].level_b = enc_level_b(phase);
     motor[i].home = theta0[i] <= proto.home_angle;
     drive_pin(i, enc_irq[i], motor[i].level);
-    drive_pin(3 + i, home_irq[i], motor[i].home);
+    drive_pin_on(ENC_B_PORT, ENC_B_BIT0 + i, enc_b_irq[i], motor[i].level_b);
+    drive_pin(HOME_BIT0 + i, home_irq[i], motor[i].home);
   }
+  avr_irq_t* isr_irq = avr_get_interrupt_irq(avr, PCINT1_VECTOR);
+  if (isr_irq) avr_irq_register_notify(isr_irq + AVR_INT_IRQ_RUNNING, isr_running_cb, NULL);
   plant_cycles = (avr_cycle_count_t)(plant_dt * F_CPU + 0.5);
   if (plant_cycles < 1) plant_cycles = 1;
   avr_cycle_timer_register(avr, plant_cycles, plant_timer, NULL);

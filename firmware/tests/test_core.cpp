@@ -206,6 +206,59 @@ TEST_CASE("rising edges are counted in the latched direction") {
   CHECK(counts[2] == 1);
 }
 
+// Channel levels at `phase` slot pitches, the emulators' convention (firmware/sim/board_pins.h):
+// A high over [0, 1/2) of each pitch, B over [1/4, 3/4).
+static uint8_t level_a(double phase) { return (phase - std::floor(phase)) < 0.5 ? 1 : 0; }
+static uint8_t level_b(double phase) { return level_a(phase - 0.25); }
+
+TEST_CASE("x2 quadrature: every A edge counts, the direction from A xor B, through reversals") {
+  // three encoders walk a path in eighth-pitch steps (forward, reversals mid-slot, backward)
+  // and the count must equal the A edges crossed, signed, at every step.
+  volatile int32_t counts[3] = {0, 0, 0};
+  double phase[3] = {0.1, 0.3, 0.7};
+  const int path[] = {+9, -3, +1, -12, +20, -1, +1, -25};  // eighth pitches per leg
+  int32_t truth[3] = {0, 0, 0};
+  uint8_t prev = 0;
+  for (int i = 0; i < 3; ++i) prev |= (uint8_t)(level_a(phase[i]) << i);
+  for (int leg = 0; leg < 8; ++leg) {
+    for (int k = 0; k < (path[leg] > 0 ? path[leg] : -path[leg]); ++k) {
+      uint8_t a = 0, b = 0;
+      for (int i = 0; i < 3; ++i) {
+        double step = (path[leg] > 0 ? 1 : -1) * (0.125 + 0.01 * i);  // the legs out of phase
+        double before = phase[i];
+        phase[i] += step;
+        // A edges at whole and half pitches
+        truth[i] += (int32_t)(std::floor(2 * phase[i]) - std::floor(2 * before));
+        a |= (uint8_t)(level_a(phase[i]) << i);
+        b |= (uint8_t)(level_b(phase[i]) << i);
+      }
+      enc::count_x2(prev, a, b, counts);
+      prev = a;
+      for (int i = 0; i < 3; ++i) REQUIRE(counts[i] == truth[i]);
+    }
+  }
+  CHECK(truth[0] != 0);
+  // 640 counts per motor turn in the quadrature build: two per slot
+  CHECK(enc::kSlotsPerTurn == 320);
+  CHECK(enc::kCountsPerTurn == (FALCON_ENCODER_QUADRATURE ? 640 : 320));
+}
+
+TEST_CASE("x2 quadrature: B read later than a quarter pitch after the A edge miscounts") {
+  // why the budget in firmware/README.md asks for the B sample within a quarter slot
+  volatile int32_t counts[3] = {0, 0, 0};
+  // forward: A rises at phase 0 with B low -> +1
+  enc::count_x2(0x00, 0x01, 0x00, counts);
+  CHECK(counts[0] == 1);
+  // forward again, but B already rose (read at phase > 1/4): counted backward
+  enc::count_x2(0x00, 0x01, 0x01, counts);
+  CHECK(counts[0] == 0);
+  // a channel that did not change never counts, whatever B does
+  enc::count_x2(0x01, 0x01, 0x07, counts);
+  CHECK(counts[0] == 0);
+  CHECK(counts[1] == 0);
+  CHECK(counts[2] == 0);
+}
+
 TEST_CASE("the direction latch holds a reversal until the motor rests") {
   enc::DirectionLatch latch;
   const uint32_t rest = 30000;
@@ -250,6 +303,10 @@ TEST_CASE("controller: hello on boot, then idle with motors off") {
   CHECK(f[0].type == PROTO_MSG_HELLO);
   CHECK(f[0].len == PROTO_LEN_HELLO);
   CHECK(f[0].payload[0] == PROTO_VERSION);
+  // the encoder build: mode at 14, counts per motor turn at 15
+  CHECK(f[0].payload[14] ==
+        (FALCON_ENCODER_QUADRATURE ? PROTO_ENCODER_QUADRATURE : PROTO_ENCODER_SINGLE));
+  CHECK(proto::get_u16(f[0].payload + 15) == (FALCON_ENCODER_QUADRATURE ? 640 : 320));
   CHECK(r.ctrl.mode() == PROTO_MODE_IDLE);
   for (int i = 0; i < 3; ++i) CHECK(board.pwm[i] == 0);
 }
@@ -262,12 +319,19 @@ TEST_CASE("controller: pwm mode drives the motors, telemetry reports it") {
   r.send(PROTO_MSG_SET_PWM, pwm_payload(120, -80, 255));
   r.run(4000);
   CHECK(board.pwm[0] == 120);
+#if FALCON_ENCODER_QUADRATURE
+  CHECK(board.pwm[1] == -80);  // quadrature: the channels give the direction, no latch
+  CHECK((r.ctrl.status() & PROTO_STATUS_HOLD1) == 0);
+#else
   CHECK(board.pwm[1] == 0);  // reversing a motor waits for rest (latched direction +1)
+  CHECK((r.ctrl.status() & PROTO_STATUS_HOLD1) != 0);
+#endif
   r.run(40000, 500);
   r.send(PROTO_MSG_SET_PWM, pwm_payload(120, -80, 255));
   r.run(4000);
   CHECK(board.pwm[1] == -80);
-  CHECK(board.dir[1] == -1);
+  // the single build counts in the latched direction; the quadrature build never sets it
+  CHECK(board.dir[1] == (FALCON_ENCODER_QUADRATURE ? 1 : -1));
   CHECK(board.pwm[2] == 255);
   std::vector<proto::Frame> f = sent();
   int telemetry = 0;
