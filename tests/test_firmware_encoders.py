@@ -167,38 +167,117 @@ def test_hello_mismatch_is_a_connection_error_naming_both():
 
 
 def _sweep_report(encoder, rows) -> str:
-    lines = [f"  {encoder}: duty  slots/s per encoder (min)  joint rad/s  count error  "
-             f"ISR cycles mean/max  ISR load  loop overruns"]
+    lines = [f"  {encoder}: duty  slots/s (fastest)  joint rad/s  count error  "
+             f"ISR cycles mean/max  ISR load  loop overruns  longest loop gap us"]
     for r in rows:
-        lines.append(f"  {r['duty']:>12.2f}  {r['slots_per_s'].min():>12.0f}  "
-                     f"{np.abs(r['joint_speed']).min():>17.1f}  {str(r['count_error']):>12}  "
+        if r["link_lost"]:
+            lines.append(f"  {r['duty']:>12.2f}  link lost at {np.abs(r['joint_speed']).min():.1f}"
+                         f" rad/s: {r['link_lost'][:70]}")
+            continue
+        lines.append(f"  {r['duty']:>12.2f}  {r['slots_per_s'].max():>12.0f}  "
+                     f"{np.abs(r['joint_speed']).max():>17.1f}  {str(r['count_error']):>12}  "
                      f"{r['isr_cycles']:>9.0f}/{r['isr_max']:<4}  {r['isr_load']:>8.2f}  "
-                     f"{r['loop_overruns']:>6}")
+                     f"{r['loop_overruns']:>6}  {r['max_loop_gap_us']:>8}")
     return "\n".join(lines)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("encoder", ["quadrature", "single"])
-def test_edge_rate_at_which_the_first_count_is_lost(encoder, capsys):
-    """All three encoders at the same rising speed (emulated edges 1 us apart); after each
-    level the board's counts are compared with the plant's at rest. Exact up to the first
-    lost count, and that limit lies above the e-stop's joint speed."""
-    duties = [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
-    rows = edge_rate_sweep(encoder, duties)
+def test_three_encoders_count_exactly_until_the_interrupt_starves_the_loop(encoder, capsys):
+    """All three encoders at once (duty x 1, 0.97, 0.94, emulated edges 1 us apart), counts
+    compared with the plant's at rest after each level, up to the first lost count or the
+    link watchdog tripping (the interrupt starving the loop; the board stops its motors).
+    The loop misses its first ticks before any count is lost."""
+    rows = edge_rate_sweep(encoder, [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8])
     with capsys.disabled():
         print("\n" + _sweep_report(encoder, rows))
-    lost = [r for r in rows if np.any(r["count_error"] != 0)]
-    exact = rows[:-1] if lost else rows
-    assert exact, "counts were lost at the lowest edge rate"
+    exact = [r for r in rows if not r["link_lost"] and np.all(r["count_error"] == 0)]
+    assert exact and rows[:len(exact)] == exact  # exact up to the end of the sweep
+    # the control loop keeps every tick well above the e-stop's joint speed
     for r in exact:
-        assert np.all(r["count_error"] == 0)
-    # the highest rate counted exactly: slots/s of the slowest encoder at that level
-    limit_slots = exact[-1]["slots_per_s"].min()
-    limit_joint = np.abs(exact[-1]["joint_speed"]).min()
-    first_loss = (f"first loss at {lost[0]['slots_per_s'].min():.0f} slots/s "
-                  f"({np.abs(lost[0]['joint_speed']).min():.1f} rad/s at the joint)"
-                  if lost else "no loss up to full duty")
+        if np.abs(r["joint_speed"]).max() < 1.6 * ESTOP_JOINT_SPEED:
+            assert r["loop_overruns"] == 0, r
+    assert np.abs(exact[-1]["joint_speed"]).min() > 2 * ESTOP_JOINT_SPEED
+    if len(exact) < len(rows):  # it ended in a loss: the loop had slipped before
+        assert any(r["loop_overruns"] > 0 for r in exact)
+
+
+def test_edge_rate_at_which_the_first_count_is_lost(capsys):
+    """One encoder alone (no other interrupt in the way) up to full duty: x2 decoding loses its
+    first count when channel B switches before the interrupt samples it (a quarter slot after
+    the A edge); exact below that, far above the e-stop's joint speed."""
+    duties = [0.3, 0.4, 0.5, 0.52, 0.54, 0.56, 0.58, 0.6, 0.65, 0.7, 0.8, 1.0]
+    rows = edge_rate_sweep("quadrature", duties, motors=(0,))
     with capsys.disabled():
-        print(f"  {encoder}: exact up to {limit_slots:.0f} slots/s per encoder "
-              f"({limit_joint:.1f} rad/s at the joint); {first_loss}")
-    assert limit_joint > ESTOP_JOINT_SPEED
+        print("\n" + _sweep_report("quadrature, one encoder", rows))
+    assert not any(r["link_lost"] for r in rows)
+    lost = [r for r in rows if np.any(r["count_error"] != 0)]
+    assert lost, "no count lost up to full duty"
+    exact = rows[:-1]
+    assert exact and all(np.all(r["count_error"] == 0) for r in exact)
+    assert np.all(lost[0]["count_error"][1:] == 0)  # the idle encoders never counted
+    limit = exact[-1]["slots_per_s"][0]
+    speed = exact[-1]["joint_speed"][0]
+    with capsys.disabled():
+        print(f"  quadrature x2: exact up to {limit:.0f} slots/s ({2 * limit:.0f} counts/s, "
+              f"{speed:.1f} rad/s at the joint); first count lost at "
+              f"{lost[0]['slots_per_s'][0]:.0f} slots/s ({lost[0]['joint_speed'][0]:.1f} rad/s)")
+    assert speed > 2 * ESTOP_JOINT_SPEED
+
+
+# ---- the co-simulation: the firmware under simavr driving the MuJoCo plant (gravity) ------
+ORIGINAL = FalconParams.preset("original")
+
+
+def _true_at(cosim, t):
+    """Plant joint angles (3,) at emulated time ``t`` from the recorded slices."""
+    times = np.array([h[0] + cosim.slice for h in cosim.history])
+    theta = np.array([h[2] for h in cosim.history])
+    return np.array([np.interp(t, times, theta[:, k]) for k in range(3)])
+
+
+@pytest.mark.parametrize("encoder", ["single", "quadrature"])
+def test_cosimulated_legs_falling_against_their_command(encoder, capsys):
+    """Under gravity, with a positive duty too small to hold them, the legs sag against the
+    command: the quadrature build's estimate follows the plant within a count, the single
+    build counts the fall upward."""
+    from falcon_twin.backends.hil import HilBackend
+
+    p = board_params(ORIGINAL, encoder)
+    robot = HilBackend(p, mode="pwm", control_period=0.004)
+    robot.cosim.record = True
+    with robot:
+        assert robot.board_encoder == encoder and robot.cosim.elf == firmware_elf(
+            1_000_000, encoder=encoder)
+        robot.home()
+        worst, fell = 0.0, 0.0
+        start = None
+        for _ in range(75):  # 0.3 s
+            robot.write(Command.pwm([0.02, 0.02, 0.02]))
+            s = robot.step()
+            # the telemetry stamps its time about 1 ms before it samples the counts
+            true = _true_at(robot.cosim, s.time + 0.001)
+            start = true if start is None else start
+            fell = max(fell, float(np.max(start - true)))
+            worst = max(worst, float(np.max(np.abs(s.theta1 - true))))
+        assert s.extra["encoder"] == encoder
+    with capsys.disabled():
+        print(f"\n  {encoder}: legs fell {np.degrees(fell):.1f} deg against +0.02 duty, "
+              f"estimate off by up to {np.degrees(worst):.2f} deg")
+    assert fell > 0.1  # rad
+    if encoder == "quadrature":
+        assert worst < 2.5 / p.counts_per_radian
+    else:
+        assert worst > 0.1
+
+
+def test_hil_backend_refuses_the_other_firmware_build():
+    from falcon_twin.backends.hil import HilBackend
+
+    robot = HilBackend(ORIGINAL, encoder="quadrature")  # single-channel params, quad ELF
+    assert robot.cosim.elf == firmware_elf(1_000_000, encoder="quadrature")
+    with pytest.raises(EncoderMismatchError, match="runs the quadrature encoder firmware"):
+        robot.open()
+    assert not robot.cosim.running
+    # the matching pair opens
+    with HilBackend(board_params(ORIGINAL, "quadrature")) as robot:
+        assert robot.hello.counts_per_turn == 640
