@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     hil = {}
     for case in cases:
         _, hil[case.label] = ellipse.run_case(
-            case, p, backend="hil", periods=args.periods,
+            case, p, backend="hil", periods=args.periods, control_period=2e-3,
             log_path=out / f"hil_{case.label.split()[-1]}.csv")
     _, sim = ellipse.run_case(cases[2], p, periods=args.periods, log_path=out / "sim_PID.csv")
     print("ellipse on the co-simulation (quadrature build), original robot:")

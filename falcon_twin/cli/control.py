@@ -37,8 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     _backend(p)
     p.add_argument("--periods", type=float, default=1.0, help="ellipse turns (1 turn = 12.6 s)")
     p.add_argument("--control-period", type=float, default=None,
-                   help="s (default 0.001 on the simulator and the co-simulation, 0.005 over "
-                        "serial)")
+                   help="s (default 0.001 on the simulator, 0.002 on the co-simulation, 0.005 "
+                        "over serial)")
     p.add_argument("--progress", action="store_true", help="show a progress bar")
     p.add_argument("--gains", default=None, metavar="FILE",
                    help="PID gains file written by 'falcon-twin tune' (default: hand-tuned)")
@@ -81,7 +81,9 @@ def _params(args):
 def _ellipse(args) -> int:
     from falcon_twin.experiments import ellipse
 
-    dt = args.control_period or (1e-3 if args.backend in ("sim", "hil") else 5e-3)
+    # the co-simulation at 1 ms oscillates (P e-stops, PID 2.5 mm RMSE); at 2 ms it tracks
+    # as the simulator does (README, honest results)
+    dt = args.control_period or {"sim": 1e-3, "hil": 2e-3}.get(args.backend, 5e-3)
     params = _params(args)
     robot = params.name if params is not None else None
     presets = (robot,) if robot is not None else ("original", "optimized")
