@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Builds the Uno firmware (1 Mbaud and 115200 baud variants) and the simavr emulator host
+# Builds the Uno firmware (1 Mbaud and 115200 baud, single-channel and quadrature encoder
+# variants, the test builds) and the simavr emulator host
 # into firmware/build/. Called by the test suite when they are missing or stale; needs the
 # Debian packages of scripts/system-deps.sh (gcc-avr avr-libc arduino-core-avr libsimavr-dev).
 set -euo pipefail
