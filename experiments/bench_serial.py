@@ -42,7 +42,7 @@ def command_rate(board: EmulatedBoard, baud: int, rate: float | None,
     frame = P.encode(P.SetVelocity((0.0, 0.0, 0.0)), 0)
     line_rate = baud / 10 / len(frame)  # 10 bits a byte on the wire
     rate = line_rate if rate is None else min(rate, line_rate)
-    with SerialBackend(board.port, baudrate=baud, control_period=0.01, watchdog=1.0,
+    with SerialBackend(board.port, baudrate=baud, control_period=0.01, watchdog=0.5,
                        link_timeout=1.0) as robot:
         robot.write(Command.velocity([0.0, 0.0, 0.0]))
         c0, e0 = robot.counters(), board.state()["t"]

@@ -27,7 +27,7 @@ __all__ = [
 ]
 
 # ---- constants mirrored from firmware/core/protocol.h ------------------------------------
-VERSION = 1
+VERSION = 2
 FW_MAJOR = 0
 FW_MINOR = 1
 FW_PATCH = 0
@@ -39,6 +39,7 @@ MAX_PAYLOAD = 48
 CRC_INIT = 0xFFFF
 CRC_POLY = 0x1021
 INTERBYTE_TIMEOUT_US = 20000
+PARSE_BUDGET = 32  # firmware parser work units per bounded slice (PROTOCOL.md, Parser)
 N_MOTORS = 3
 
 MSG_HELLO_REQ = 0x01
@@ -73,7 +74,7 @@ LEN_HELLO = 17
 LEN_TELEMETRY = 44
 LEN_ACK = 3
 LEN_PONG = 8
-LEN_COUNTERS = 40
+LEN_COUNTERS = 48
 
 MODE_IDLE = 0
 MODE_PWM = 1
@@ -492,7 +493,7 @@ class Pong(_Message):
 @dataclass(frozen=True)
 class Counters(_Message):
     TYPE: ClassVar[int] = MSG_COUNTERS
-    FORMAT: ClassVar[str] = "<IIHHHHHHHHHHIIHBB"
+    FORMAT: ClassVar[str] = "<IIHHHHHHHHHHIIHBBIHH"
     rx_ok: int
     dropped_bytes: int
     crc_errors: int
@@ -510,11 +511,14 @@ class Counters(_Message):
     max_loop_gap_us: int
     faults: int
     reset_flags: int
+    rx_bytes: int  # bytes the parser took from the UART (received ones less the dropped)
+    rx_overflow: int  # bytes dropped: the UART receive ring was full
+    rx_hw_errors: int  # UART data-overrun and framing-error events
 
     @property
     def rx_errors(self) -> int:
         return (self.crc_errors + self.length_errors + self.timeouts + self.bad_length
-                + self.unknown_type)
+                + self.unknown_type + self.rx_overflow + self.rx_hw_errors)
 
 
 MESSAGES: dict[int, type[_Message]] = {

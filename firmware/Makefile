@@ -39,7 +39,7 @@ CORE_C := $(wildcard $(CORE_DIR)/*.c)
 CORE_CPP := $(wildcard $(CORE_DIR)/*.cpp)
 CORE_S := $(wildcard $(CORE_DIR)/*.S)
 CORE_OBJ := $(patsubst $(CORE_DIR)/%,$(BUILD)/arduino/%.o,$(CORE_C) $(CORE_CPP) $(CORE_S))
-FW_SRC := core/protocol.cpp core/pid.cpp core/controller.cpp avr/hal_avr.cpp
+FW_SRC := core/protocol.cpp core/pid.cpp core/controller.cpp avr/hal_avr.cpp avr/uart.cpp
 FW_HDR := $(wildcard core/*.h avr/*.h)
 
 ifeq ($(BAUD),1000000)

@@ -63,7 +63,7 @@ messages = st.one_of(
               st.tuples(f32, f32, f32), st.tuples(*[st.integers(-255, 255)] * 3), u8, u16, u8,
               u8, u16, u16, u8),
     st.builds(P.Ack, u8, u8, u8), st.builds(P.Pong, u32, u32),
-    st.builds(P.Counters, u32, u32, *[u16] * 10, u32, u32, u16, u8, u8),
+    st.builds(P.Counters, u32, u32, *[u16] * 10, u32, u32, u16, u8, u8, u32, u16, u16),
 )
 
 

@@ -397,8 +397,8 @@ def test_the_hardware_watchdog_resets_a_hung_board():
                     robot.step()
             s = board.state()
             assert s["resets"] == 1
-            # motors off once the watchdog (250 ms) reset the MCU: firmware time from the hang
-            assert 0.24 <= s["pwm_zero_t"] - s["rx_last_t"] <= 0.3
+            # motors off once the watchdog (120 ms) reset the MCU: firmware time from the hang
+            assert 0.1 <= s["pwm_zero_t"] - s["rx_last_t"] <= 0.15
             robot.close()
             with pytest.warns(RuntimeWarning, match="hardware watchdog"):
                 robot.open()

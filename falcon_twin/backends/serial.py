@@ -72,7 +72,8 @@ class SerialBackend(Backend):
     mode : ``"velocity"`` (on-board PID tracks joint-velocity setpoints) or ``"pwm"``; the
         mode of the first command written wins if it differs.
     control_period : seconds between steps; the board's telemetry period (whole ms).
-    watchdog : seconds without a valid command after which the board stops its motors.
+    watchdog : seconds without a motion command (a setpoint; during homing the homing
+        keep-alive) after which the board stops its motors; 0.01..0.5 s.
     link_timeout : seconds without telemetry after which :class:`LinkLostError` is raised.
     hello_timeout : seconds to wait for the board's hello on open.
     home_velocity : joint rad/s of the homing move (negative: toward the sensors).
@@ -81,6 +82,9 @@ class SerialBackend(Backend):
         default) takes the model's home pose (:func:`falcon_twin.model.home_pose`), where
         :class:`SimBackend` homes too, so both report the same angles after homing.
     max_velocity : joint rad/s; setpoints are clipped to it.
+    rest_time : seconds without counts (and at zero output) after which a single-channel
+        board adopts a reversed command's direction (its direction latch, 0.001..1 s); a host
+        that decides the direction itself (a direction observer) sets the minimum, 0.001.
     gains : optional ``(kp, ki, kd, kff)`` for the on-board loops, pwm per count units
         (``firmware/PROTOCOL.md``); None keeps the firmware's defaults.
     clock : monotonic clock in seconds (tests may pass their own).
@@ -92,6 +96,7 @@ class SerialBackend(Backend):
                  link_timeout: float = 0.5, hello_timeout: float = 5.0,
                  home_velocity: float = -0.5, home_timeout: float = 20.0,
                  home_theta1=None, max_velocity: float = 20.0, gains=None,
+                 rest_time: float = P.DEFAULT_REST_MS * 1e-3,
                  clock: Callable[[], float] = time.monotonic) -> None:
         super().__init__(params if params is not None else FalconParams(), control_period)
         if port is None and transport is None:
@@ -104,8 +109,11 @@ class SerialBackend(Backend):
                 f"control_period must be a whole number of ms in 1..60000 ms, "
                 f"got {control_period!r}")
         watchdog_ms = round(watchdog * 1000)
-        if not 10 <= watchdog_ms <= 60000:
-            raise ValueError(f"watchdog must be within 0.01..60 s, got {watchdog!r}")
+        if not P.MIN_WATCHDOG_MS <= watchdog_ms <= P.MAX_WATCHDOG_MS:
+            raise ValueError(
+                f"watchdog must be within {P.MIN_WATCHDOG_MS / 1000:g}.."
+                f"{P.MAX_WATCHDOG_MS / 1000:g} s (the board refuses a longer link watchdog: a "
+                f"lost PC must stop the motors within half a second), got {watchdog!r} s")
         for name, value in (("link_timeout", link_timeout), ("hello_timeout", hello_timeout),
                             ("home_timeout", home_timeout), ("max_velocity", max_velocity)):
             if not value > 0:
@@ -133,6 +141,9 @@ class SerialBackend(Backend):
         self.home_timeout = float(home_timeout)
         self.home_theta1 = home_theta1
         self.max_velocity = float(max_velocity)
+        self._rest_ms = round(rest_time * 1000)
+        if not 0 <= self._rest_ms <= 1000:
+            raise ValueError(f"rest_time must be within 0..1 s, got {rest_time!r}")
         self.gains = None if gains is None else tuple(float(g) for g in gains)
         self._telemetry_ms = telemetry_ms
         self._watchdog_ms = watchdog_ms
@@ -162,6 +173,7 @@ class SerialBackend(Backend):
         self._command: Command | None = None
         self._wire_msg: P._Message | None = None
         self._stream_seqs: deque[int] = deque(maxlen=16)  # recent setpoint frames
+        self._keepalive_seqs: list[int] = []  # homing keep-alives sent
         self.rx_gaps = 0  # board frames lost (sequence gaps)
         self._rx_seq: int | None = None
 
@@ -229,7 +241,10 @@ class SerialBackend(Backend):
             self.hello = msg
             self._hello_seen += 1
 
-    def _wait_for(self, what: str, predicate, timeout: float, keepalive: bool = False):
+    def _wait_for(self, what: str, predicate, timeout: float,
+                  keepalive: P._Message | None = None):
+        """Pumps until ``predicate()`` is truthy; ``keepalive`` is re-sent every third of the
+        watchdog (only motion commands feed the board's watchdog: a PING would not)."""
         deadline = self._clock() + timeout
         next_keepalive = self._clock()
         while True:
@@ -241,8 +256,8 @@ class SerialBackend(Backend):
                 raise LinkLostError(
                     f"no {what} from {self._where()} within {timeout * 1000:.0f} ms "
                     f"(link lost, wrong baud rate or board not running this firmware)")
-            if keepalive and now >= next_keepalive:
-                self._send(P.Ping(0))
+            if keepalive is not None and now >= next_keepalive:
+                self._keepalive_seqs.append(self._send(keepalive))
                 next_keepalive = now + self.watchdog / 3
             self._pump(True)
 
@@ -309,7 +324,7 @@ class SerialBackend(Backend):
                 stacklevel=3)
         self._request(P.SetMode(P.MODE_IDLE))
         self._request(P.ClearFaults())
-        self._request(P.SetConfig(self._watchdog_ms, self._telemetry_ms, P.DEFAULT_REST_MS))
+        self._request(P.SetConfig(self._watchdog_ms, self._telemetry_ms, self._rest_ms))
         if self.gains is not None:
             self._request(P.SetGains(0x07, *self.gains))
         count = self._telemetry_count  # frames come in order: the next one is configured
@@ -370,7 +385,13 @@ class SerialBackend(Backend):
                     f"never switched on (status 0x{t.status:04X})")
             return t.mode == P.MODE_IDLE and (t.status & 0x07) == 0x07
 
-        self._wait_for("end of homing", done, self.home_timeout + 1.0, keepalive=True)
+        # HOME with mask 0 keeps the homing alive (feeds the board's link watchdog); the board
+        # refuses it once homing has ended, so a late one never starts a motion
+        self._keepalive_seqs = []
+        self._wait_for("end of homing", done, self.home_timeout + 1.0,
+                       keepalive=P.Home(0, 0.0, 0))
+        for seq in self._keepalive_seqs:  # their ACKs (ok, or bad mode after the end)
+            self._acks.pop(seq, None)
         self._board_mode = P.MODE_IDLE
         return self._state()
 

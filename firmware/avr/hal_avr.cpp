@@ -78,13 +78,4 @@ void hal_hang_for_test() {
 }
 #endif
 
-uint8_t hal_serial_tx_free() {
-  int n = Serial.availableForWrite();
-  return (uint8_t)(n > 255 ? 255 : n);
-}
-
-bool hal_serial_write(const uint8_t* data, uint8_t n) {
-  if (Serial.availableForWrite() < n) return false;
-  Serial.write(data, n);
-  return true;
-}
+// hal_serial_*: in uart.cpp (the project's UART driver; the Arduino Serial is not linked).

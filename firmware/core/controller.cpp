@@ -92,7 +92,30 @@ void Controller::begin(uint32_t now_us, uint8_t reset_flags) {
 
 void Controller::on_byte(uint8_t byte, uint32_t now_us) {
   now_us_ = now_us;
+  ++ctr_.rx_bytes;
   parser_.feed(byte, now_us);
+}
+
+void Controller::rx_byte(uint8_t byte, uint32_t now_us) {
+  now_us_ = now_us;
+  ++ctr_.rx_bytes;
+  parser_.push(byte, now_us);
+  parser_.run(PROTO_PARSE_BUDGET);
+}
+
+void Controller::rx_resume(uint32_t now_us) {
+  now_us_ = now_us;
+  parser_.run(PROTO_PARSE_BUDGET);
+}
+
+uint32_t Controller::us_until_tick(uint32_t now_us) const {
+  uint32_t since = now_us - last_tick_us_;
+  return since >= PROTO_CONTROL_PERIOD_US ? 0 : PROTO_CONTROL_PERIOD_US - since;
+}
+
+void Controller::feed_watchdog(uint8_t seq, uint32_t now_us) {
+  last_valid_us_ = now_us;
+  last_cmd_seq_ = seq;
 }
 
 void Controller::on_frame_cb(const proto::Frame& f, void* ctx) {
@@ -106,8 +129,12 @@ void Controller::on_frame(const proto::Frame& f, uint32_t now_us) {
   last_rx_seq_ = f.seq;
   uint8_t result = handle(f, now_us);
   if (result == PROTO_ACK_OK) {
-    last_valid_us_ = now_us;  // feeds the link watchdog
-    last_cmd_seq_ = f.seq;
+    // Only motion commands feed the link watchdog: setpoints, and HOME (which starts homing,
+    // or with mask 0 keeps it going). PING, GET_COUNTERS, HELLO_REQ and configuration do
+    // not: a PC that still answers pings but no longer commands must not keep motors running.
+    if (f.type == PROTO_MSG_SET_PWM || f.type == PROTO_MSG_SET_VELOCITY ||
+        f.type == PROTO_MSG_HOME)
+      feed_watchdog(f.seq, now_us);
   } else if (result != PROTO_ACK_BAD_LENGTH && result != PROTO_ACK_UNKNOWN) {
     ++ctr_.rejected;
   }
@@ -185,7 +212,13 @@ uint8_t Controller::handle(const proto::Frame& f, uint32_t now_us) {
       uint8_t mask = p[0];
       float speed = proto::get_f32(p + 1);
       uint16_t timeout_ms = proto::get_u16(p + 5);
-      if (mask == 0 || (mask & ~kAllMotors)) return PROTO_ACK_BAD_VALUE;
+      if (mask == 0) {
+        // Keep-alive of a homing in progress (feeds the link watchdog, changes nothing);
+        // refused when not homing, so a late one never starts a motion.
+        if (faults_ & kLatchedFaults) return PROTO_ACK_FAULTED;
+        return mode_ == PROTO_MODE_HOMING ? PROTO_ACK_OK : PROTO_ACK_BAD_MODE;
+      }
+      if (mask & ~kAllMotors) return PROTO_ACK_BAD_VALUE;
       if (!in_range(speed, -PROTO_MAX_VELOCITY, PROTO_MAX_VELOCITY) || speed == 0.0f ||
           timeout_ms == 0)
         return PROTO_ACK_BAD_VALUE;
@@ -201,7 +234,8 @@ uint8_t Controller::handle(const proto::Frame& f, uint32_t now_us) {
     }
     case PROTO_MSG_SET_CONFIG: {
       uint16_t wd = proto::get_u16(p), tm = proto::get_u16(p + 2), rest = proto::get_u16(p + 4);
-      if (wd < 10 || wd > 60000 || tm > 60000 || rest < 1 || rest > 1000)
+      if (wd < PROTO_MIN_WATCHDOG_MS || wd > PROTO_MAX_WATCHDOG_MS || tm > 60000 ||
+          rest > 1000)  // rest 0: a reversal waits one tick at zero, not for rest
         return PROTO_ACK_BAD_VALUE;
       watchdog_ms_ = wd;
       telemetry_ms_ = tm;
@@ -332,8 +366,10 @@ uint16_t Controller::status() const {
 
 uint16_t Controller::rx_errors() const {
   const proto::ParserCounters& pc = parser_.counters();
+  uint16_t overflow, hw;
+  hal_serial_rx_lost(&overflow, &hw);
   return (uint16_t)(pc.crc_errors + pc.length_errors + pc.timeouts + ctr_.bad_length +
-                    ctr_.unknown_type);
+                    ctr_.unknown_type + overflow + hw);
 }
 
 void Controller::send(uint8_t type, const uint8_t* payload, uint8_t len) {
@@ -408,6 +444,11 @@ void Controller::send_counters(uint32_t now_us) {
   proto::put_u16(p + 36, ctr_.max_loop_gap_us);
   p[38] = faults_;
   p[39] = reset_flags_;
+  proto::put_u32(p + 40, ctr_.rx_bytes);
+  uint16_t overflow, hw;
+  hal_serial_rx_lost(&overflow, &hw);
+  proto::put_u16(p + 44, overflow);
+  proto::put_u16(p + 46, hw);
   send(PROTO_MSG_COUNTERS, p, sizeof p);
   ctr_.max_loop_gap_us = 0;  // a maximum since the previous GET_COUNTERS
 }

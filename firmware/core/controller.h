@@ -19,6 +19,7 @@ struct Counters {
   uint16_t loop_overruns;  // control ticks that came more than one period late
   uint32_t tx_frames;
   uint16_t max_loop_gap_us;  // longest time between two poll() calls since GET_COUNTERS
+  uint32_t rx_bytes;         // bytes handed to the parser (on_byte / rx_byte)
 };
 
 class Controller {
@@ -26,7 +27,15 @@ class Controller {
   Controller();
   // Call once after reset; reset_flags is MCUSR (bit 3 = hardware watchdog reset).
   void begin(uint32_t now_us, uint8_t reset_flags);
+  // One received byte, parsed to the end (native tests, fuzzing).
   void on_byte(uint8_t byte, uint32_t now_us);
+  // The firmware loop's bounded parsing: rx_byte takes a byte when !rx_pending() and does
+  // at most PROTO_PARSE_BUDGET units of parser work; rx_resume continues a pending re-scan.
+  bool rx_pending() const { return parser_.pending(); }
+  void rx_byte(uint8_t byte, uint32_t now_us);
+  void rx_resume(uint32_t now_us);
+  // Microseconds until the next control tick is due (0 when it is due now).
+  uint32_t us_until_tick(uint32_t now_us) const;
   // Call as often as possible: control tick, telemetry, watchdog, parser timeout.
   void poll(uint32_t now_us);
 
@@ -48,6 +57,7 @@ class Controller {
   void control_tick(uint32_t now_us, float dt);
   void stop_all();
   void enter_mode(uint8_t mode, uint32_t now_us);
+  void feed_watchdog(uint8_t seq, uint32_t now_us);
   void send(uint8_t type, const uint8_t* payload, uint8_t len);
   void send_hello();
   void send_telemetry(uint32_t now_us);
@@ -65,8 +75,8 @@ class Controller {
   uint8_t tx_seq_;
   uint8_t last_rx_seq_;
   bool have_rx_seq_;
-  uint8_t last_cmd_seq_;
-  uint32_t last_valid_us_;
+  uint8_t last_cmd_seq_;   // seq of the last frame that fed the link watchdog
+  uint32_t last_valid_us_;  // when the link watchdog was last fed (motion setpoints only)
   uint32_t last_tick_us_;
   uint32_t last_telemetry_us_;
   uint32_t last_poll_us_;

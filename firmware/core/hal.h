@@ -16,6 +16,9 @@ bool hal_home_active(uint8_t i);
 bool hal_serial_write(const uint8_t* data, uint8_t n);
 // Free bytes in the serial transmit buffer.
 uint8_t hal_serial_tx_free();
+// Receive losses so far: bytes dropped because the receive ring was full, and hardware
+// overrun / framing-error events (avr/uart.cpp counts both in its interrupt).
+void hal_serial_rx_lost(uint16_t* overflow, uint16_t* hw_errors);
 #ifdef FALCON_TEST_HOOKS
 // Never returns: the main loop hangs until the hardware watchdog resets the board.
 void hal_hang_for_test();

@@ -9,7 +9,7 @@
 #include <stdint.h>
 
 // ---- versions ---------------------------------------------------------------------------
-#define PROTO_VERSION 1
+#define PROTO_VERSION 2  // PROTOCOL.md, "Changes in version 2"
 #define PROTO_FW_MAJOR 0
 #define PROTO_FW_MINOR 1
 #define PROTO_FW_PATCH 0
@@ -23,6 +23,7 @@
 #define PROTO_CRC_INIT 0xFFFF  // CRC-16/CCITT-FALSE over LEN TYPE SEQ PAYLOAD
 #define PROTO_CRC_POLY 0x1021
 #define PROTO_INTERBYTE_TIMEOUT_US 20000  // a frame idle this long mid-way is dropped
+#define PROTO_PARSE_BUDGET 32  // parser work units per bounded call (a step 1, a CRC byte 1/4)
 #define PROTO_N_MOTORS 3
 
 // ---- messages, PC -> board (0x01..0x7F) ---------------------------------------------------
@@ -61,7 +62,7 @@
 #define PROTO_LEN_TELEMETRY 44
 #define PROTO_LEN_ACK 3
 #define PROTO_LEN_PONG 8
-#define PROTO_LEN_COUNTERS 40
+#define PROTO_LEN_COUNTERS 48
 
 // ---- modes ------------------------------------------------------------------------------
 #define PROTO_MODE_IDLE 0      // motors off
@@ -137,18 +138,32 @@ typedef void (*FrameHandler)(const Frame& frame, void* ctx);
 // Byte-wise frame parser. Never acts on a corrupt frame: a CRC or length error drops the
 // frame's first byte and re-scans the rest, so a valid frame hidden behind garbage or a
 // truncated frame is still found. Times are microseconds from any wrapping u32 clock.
+//
+// Bounded work: one byte can trigger a cascade of re-scans (SYNC-dense garbage: a failed
+// 48-byte candidate hands back 54 bytes, candidates nested in them fail in turn; a few
+// hundred steps and CRC bytes). `push` + `run(budget)` do that work in slices of at most
+// `budget` units (a step is 1 unit, a checked CRC byte 1/4, a re-scan hand-back 4) plus one
+// step, so the firmware's loop can stop between slices when its control tick is due; the
+// frames and counters are the same as with `feed` (the order of the bytes is kept).
 class Parser {
  public:
   Parser(FrameHandler handler, void* ctx, uint32_t timeout_us = PROTO_INTERBYTE_TIMEOUT_US);
-  void feed(uint8_t byte, uint32_t now_us);
+  void feed(uint8_t byte, uint32_t now_us);  // push + run until done
+  // Takes one new byte without working on it; only when !pending().
+  void push(uint8_t byte, uint32_t now_us);
+  // Works through pushed and re-scanned bytes, at most `budget` units (plus one step);
+  // returns true when nothing is left (!pending()).
+  bool run(uint16_t budget);
+  bool pending() const { return q_len_ != 0; }
   void poll(uint32_t now_us);  // drops a stale partial frame (counted as a timeout)
   void reset();
   const ParserCounters& counters() const { return counters_; }
-  bool idle() const { return n_ == 0; }
+  bool idle() const { return n_ == 0 && q_len_ == 0; }
+  uint16_t last_run_units() const { return last_units_; }  // work of the latest run()
 
  private:
   enum { BUF = PROTO_OVERHEAD + PROTO_MAX_PAYLOAD };
-  void step(uint8_t byte);
+  uint8_t step(uint8_t byte);  // returns its work units
   void fail();  // drop buf_[0], re-scan the rest
   FrameHandler handler_;
   void* ctx_;
@@ -158,6 +173,7 @@ class Parser {
   uint8_t n_;  // bytes in buf_
   uint8_t queue_[2 * BUF];
   uint8_t q_head_, q_len_;
+  uint16_t last_units_;
   ParserCounters counters_;
   Frame frame_;
 };

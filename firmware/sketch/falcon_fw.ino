@@ -1,8 +1,12 @@
-// falcon-twin firmware for the Arduino Uno: the portable core (../core) over the AVR HAL.
+// falcon-twin firmware for the Arduino Uno: the portable core (../core) over the AVR HAL
+// and the project's UART driver (../avr/uart.*; the Arduino core's Serial is not used).
+#include <avr/io.h>
 #include <avr/wdt.h>
 
 #include "../core/controller.h"
+#include "../core/reset_cause.h"
 #include "../avr/pins.h"
+#include "../avr/uart.h"
 
 void hal_init();
 
@@ -10,12 +14,45 @@ void hal_init();
 #define FALCON_BAUD 1000000
 #endif
 
-// MCUSR is read before anything else runs; the hardware watchdog stays armed across a
-// watchdog reset, so it is disabled here and re-armed in setup().
-uint8_t g_reset_flags __attribute__((section(".noinit")));
+// ---- the first instructions after reset (.init0, before the C runtime) --------------------
+// 1. The motor pins go low and become outputs: from reset until here the ATmega's pins are
+//    inputs (high impedance) and the shields' E (enable/PWM) and M (direction) inputs float
+//    (firmware/README.md, "Stop path"). The pins are hard-coded here (sbi/cbi need constant
+//    port bits); tests/test_core.cpp checks that pins.h still names these pins.
+// 2. The reset cause: MCUSR, and r2, where Optiboot >= 5 hands over the MCUSR it read (the
+//    C runtime does not touch r2 before main, but C code may: it is saved here, first).
+// Only sbi/cbi/in/sts: no register is assumed zero yet (r1 is cleared in .init2).
+uint8_t g_mcusr __attribute__((section(".noinit")));
+uint8_t g_r2 __attribute__((section(".noinit")));
+extern "C" void falcon_init0() __attribute__((naked, used, section(".init0")));
+extern "C" void falcon_init0() {
+  __asm__ __volatile__(
+      "cbi %[portd], 4\n\t"  // D4 M1, D5 E1, D6 E2, D7 M2: low
+      "cbi %[portd], 5\n\t"
+      "cbi %[portd], 6\n\t"
+      "cbi %[portd], 7\n\t"
+      "cbi %[portb], 0\n\t"  // D8 M (shield B), D9 E (shield B): low
+      "cbi %[portb], 1\n\t"
+      "sbi %[ddrd], 4\n\t"  // and driven
+      "sbi %[ddrd], 5\n\t"
+      "sbi %[ddrd], 6\n\t"
+      "sbi %[ddrd], 7\n\t"
+      "sbi %[ddrb], 0\n\t"
+      "sbi %[ddrb], 1\n\t"
+      "sts %[r2], r2\n\t"
+      "in r24, %[mcusr]\n\t"
+      "sts %[saved], r24\n\t"
+      : [r2] "=m"(g_r2), [saved] "=m"(g_mcusr)
+      : [portd] "I"(_SFR_IO_ADDR(PORTD)),
+      [ddrd] "I"(_SFR_IO_ADDR(DDRD)), [portb] "I"(_SFR_IO_ADDR(PORTB)),
+      [ddrb] "I"(_SFR_IO_ADDR(DDRB)), [mcusr] "I"(_SFR_IO_ADDR(MCUSR))
+      : "r24");
+}
+
+// After a watchdog reset the watchdog stays armed (WDRF forces WDE, 16 ms): clear the flags
+// and disable it before the C runtime's constructors run; setup() re-arms it.
 void early_init() __attribute__((naked, used, section(".init3")));
 void early_init() {
-  g_reset_flags = MCUSR;
   MCUSR = 0;
   wdt_disable();
 }
@@ -24,20 +61,41 @@ static Controller g_ctrl;
 
 void setup() {
   hal_init();
-  Serial.begin(FALCON_BAUD);
-  g_ctrl.begin(micros(), g_reset_flags);
-  wdt_enable(WDTO_250MS);  // a hung loop resets the board
+  uart_init(FALCON_BAUD);
+  g_ctrl.begin(micros(), rst::resolve(g_mcusr, g_r2));
+  wdt_enable(WDTO_120MS);  // a hung loop resets the board; the reset drives the motors low
 }
+
+// Parsing stops when the next control tick is due, at the latest after this long.
+static const uint16_t kMaxParseUs = 1000;
 
 void loop() {
   wdt_reset();
-  if (Serial.available() > 0) {
-    uint32_t now = micros();
-    int b;
-    // what is there and what comes meanwhile, at most 64 bytes: the loop below must run
-    for (uint8_t k = 0; k < 64 && (b = Serial.read()) >= 0; ++k) g_ctrl.on_byte((uint8_t)b, now);
+  uint32_t now = micros();
+  g_ctrl.poll(now);  // control tick when due, link watchdog, telemetry, parser timeout
+  // Then received bytes, in bounded slices (PROTO_PARSE_BUDGET units each), until the next
+  // tick is due. Timer0 (prescaler 64, 4 us a count, the clock micros() reads) times it
+  // with one register read per slice, summed in 16 bits (a slice is far below the 1 ms an
+  // 8-bit count wraps in, so no wrap is missed).
+  uint32_t left = g_ctrl.us_until_tick(now);
+  if (left > kMaxParseUs) left = kMaxParseUs;
+  uint16_t budget = (uint16_t)(left / 4);
+  uint8_t prev = TCNT0;
+  uint16_t elapsed = 0;
+  for (;;) {
+    uint8_t c = TCNT0;
+    elapsed = (uint16_t)(elapsed + (uint8_t)(c - prev));
+    prev = c;
+    if (elapsed >= budget) break;
+    uint32_t t = now + 4u * elapsed;  // the byte's time, within 4 us, without micros()
+    if (g_ctrl.rx_pending()) {
+      g_ctrl.rx_resume(t);
+      continue;
+    }
+    int16_t b = uart_read();
+    if (b < 0) break;
+    g_ctrl.rx_byte((uint8_t)b, t);
   }
-  g_ctrl.poll(micros());
   static bool led = false;
   bool fault = g_ctrl.faults() != 0;
   if (fault != led) {  // digitalWrite costs ~80 cycles: only on a change

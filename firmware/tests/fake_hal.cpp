@@ -20,3 +20,7 @@ bool hal_serial_write(const uint8_t* data, uint8_t n) {
   board.tx.insert(board.tx.end(), data, data + n);
   return true;
 }
+void hal_serial_rx_lost(uint16_t* overflow, uint16_t* hw_errors) {
+  *overflow = board.rx_overflow;
+  *hw_errors = board.rx_hw_errors;
+}

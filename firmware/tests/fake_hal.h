@@ -14,6 +14,8 @@ struct FakeBoard {
   std::vector<uint8_t> tx;
   size_t tx_room = 1 << 20;  // bytes hal_serial_write accepts before it refuses
   int motor_writes = 0;
+  uint16_t rx_overflow = 0;  // what the UART driver would report
+  uint16_t rx_hw_errors = 0;
   void reset() { *this = FakeBoard(); }
 };
 

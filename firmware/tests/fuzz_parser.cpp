@@ -2,8 +2,9 @@
 // controller behind it, fed arbitrary bytes with arbitrary gaps between them.
 //
 // Checked on every input: no memory error or UB (sanitizers); every frame the parser
-// delivers re-encodes to bytes that occur in the input (nothing is invented); the motors
-// never get a duty beyond PROTO_PWM_MAX.
+// delivers re-encodes to bytes that occur in the input (nothing is invented); the bounded
+// parser (push + run in slices) ends with the same counters and never exceeds its slice;
+// the motors never get a duty beyond PROTO_PWM_MAX.
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -32,15 +33,26 @@ struct Check {
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   // After a byte 0xFE the clock advances by (next byte & 0x0F) * 3 ms, so the inter-byte
   // timeout is exercised too.
+  // The bounded path (push + run in slices of a few units) must deliver exactly what the
+  // unbounded feed delivers.
   Check check = {data, size};
   proto::Parser parser(&Check::cb, &check);
+  Check check2 = {data, size};
+  proto::Parser sliced(&Check::cb, &check2);
+  uint16_t budget = size ? (uint16_t)(1 + data[0] % 40) : 1;
   uint32_t t = 0;
   for (size_t i = 0; i < size; ++i) {
     if (data[i] == 0xFE && i + 1 < size) t += (uint32_t)(data[i + 1] & 0x0F) * 3000u;
     parser.feed(data[i], t);
+    sliced.push(data[i], t);
+    while (!sliced.run(budget)) {
+      if (sliced.last_run_units() > budget + 18) abort();  // a slice: budget + one step
+    }
   }
   parser.poll(t + PROTO_INTERBYTE_TIMEOUT_US + 1);
-  if (!parser.idle()) abort();
+  sliced.poll(t + PROTO_INTERBYTE_TIMEOUT_US + 1);
+  if (!parser.idle() || !sliced.idle()) abort();
+  if (memcmp(&parser.counters(), &sliced.counters(), sizeof(proto::ParserCounters)) != 0) abort();
 
   board.reset();
   Controller* ctrl = new Controller();

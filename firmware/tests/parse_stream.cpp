@@ -1,4 +1,5 @@
-// Differential-test helper: runs the firmware's parser over byte streams read from stdin
+// Differential-test helper: runs the firmware's parser (its bounded push/run path, as the
+// firmware loop uses it) over byte streams read from stdin
 // (each as a little-endian u32 length then the bytes, no time gaps) and prints one line per
 // stream: the counters, then type:seq:payload-hex of every frame delivered.
 #include <stdio.h>
@@ -28,7 +29,12 @@ int main() {
     if (n && fread(data.data(), 1, n, stdin) != n) return 1;
     proto::Parser p(&on_frame, nullptr);
     out.clear();
-    for (unsigned char b : data) p.feed(b, 0);
+    // the firmware's bounded path: small slices of parser work (the results equal feed())
+    for (unsigned char b : data) {
+      p.push(b, 0);
+      while (!p.run(7)) {
+      }
+    }
     const proto::ParserCounters& c = p.counters();
     printf("%u %u %u %u %u%s\n", (unsigned)c.frames_ok, (unsigned)c.dropped_bytes,
            (unsigned)c.crc_errors, (unsigned)c.length_errors, (unsigned)c.timeouts, out.c_str());

@@ -5,12 +5,15 @@
 #include <string.h>
 
 #include <cmath>
+#include <string>
 #include <vector>
 
 #include "core/controller.h"
 #include "core/encoder.h"
 #include "core/pid.h"
 #include "core/protocol.h"
+#include "core/reset_cause.h"
+#include "avr/pins.h"
 #include "fake_hal.h"
 
 namespace {
@@ -36,6 +39,20 @@ std::vector<uint8_t> pwm_payload(int16_t a, int16_t b, int16_t c) {
   proto::put_u16(&p[0], (uint16_t)a);
   proto::put_u16(&p[2], (uint16_t)b);
   proto::put_u16(&p[4], (uint16_t)c);
+  return p;
+}
+
+// The receive-error total a telemetry frame carries.
+unsigned telemetry_rx_errors(const proto::Frame& f) { return proto::get_u16(f.payload + 41); }
+
+// HOME with mask 0: keeps a homing in progress alive (feeds the link watchdog)
+std::vector<uint8_t> home_keepalive() { return std::vector<uint8_t>(PROTO_LEN_HOME, 0); }
+
+std::vector<uint8_t> config_payload(uint16_t watchdog_ms, uint16_t telemetry, uint16_t rest_ms) {
+  std::vector<uint8_t> p(PROTO_LEN_SET_CONFIG, 0);
+  proto::put_u16(&p[0], watchdog_ms);
+  proto::put_u16(&p[2], telemetry);
+  proto::put_u16(&p[4], rest_ms);
   return p;
 }
 
@@ -353,8 +370,8 @@ TEST_CASE("controller: corrupt and truncated frames are counted and never execut
     bad[byte] ^= 0x10;
     r.send_raw(bad);
     r.run(PROTO_INTERBYTE_TIMEOUT_US + 1000);
-    // keep the watchdog fed with a valid, harmless frame
-    r.send(PROTO_MSG_PING, {0, 0, 0, 0});
+    // keep the watchdog fed with a valid, harmless setpoint
+    r.send(PROTO_MSG_SET_PWM, pwm_payload(0, 0, 0));
   }
   std::vector<uint8_t> cut = good;
   cut.resize(cut.size() - 2);
@@ -439,7 +456,7 @@ TEST_CASE("controller: homing drives toward the sensors and zeroes the counts th
   int ticks = 0;
   while (r.ctrl.mode() == PROTO_MODE_HOMING && ticks < 2000) {
     r.run(2000, 2000);
-    r.send(PROTO_MSG_PING, {0, 0, 0, 0});
+    r.send(PROTO_MSG_HOME, home_keepalive());
     for (int i = 0; i < 3; ++i) {
       if (board.pwm[i] < 0) board.counts[i] -= 1;
       board.home[i] = board.counts[i] <= 900 + 100 * i;
@@ -465,7 +482,7 @@ TEST_CASE("controller: a homing sensor never reached raises the homing-timeout f
   r.send(PROTO_MSG_HOME, home);
   for (int k = 0; k < 40; ++k) {
     r.run(2000, 2000);
-    r.send(PROTO_MSG_PING, {0, 0, 0, 0});
+    r.send(PROTO_MSG_HOME, home_keepalive());
   }
   CHECK(r.ctrl.mode() == PROTO_MODE_IDLE);
   CHECK((r.ctrl.faults() & PROTO_FAULT_HOME_TIMEOUT) != 0);
@@ -499,4 +516,242 @@ TEST_CASE("controller: sequence gaps are counted") {
   r.seq = (uint8_t)(r.seq + 3);
   r.send(PROTO_MSG_PING, {0, 0, 0, 0});
   CHECK(r.ctrl.counters().seq_gaps == 1);
+}
+
+// ---- section 3: the stop path -----------------------------------------------------------
+
+TEST_CASE("stop path: PING, GET_COUNTERS, HELLO_REQ and SET_CONFIG do not feed the link watchdog") {
+  Rig r;
+  r.send(PROTO_MSG_SET_MODE, {PROTO_MODE_PWM});
+  r.send(PROTO_MSG_SET_PWM, pwm_payload(100, 100, 100));
+  uint32_t last_setpoint = r.t;
+  // everything but a setpoint, every 5 ms, for three watchdog periods
+  while (r.t - last_setpoint < 3 * PROTO_DEFAULT_WATCHDOG_MS * 1000u) {
+    r.run(5000, 500);
+    r.send(PROTO_MSG_PING, {1, 2, 3, 4});
+    r.send(PROTO_MSG_GET_COUNTERS, {});
+    r.send(PROTO_MSG_HELLO_REQ, {});
+    r.send(PROTO_MSG_SET_CONFIG, config_payload(PROTO_DEFAULT_WATCHDOG_MS, 10, 30));
+    r.send(PROTO_MSG_CLEAR_FAULTS, {});  // not even this (it clears the latched fault)
+    if (r.ctrl.mode() == PROTO_MODE_IDLE) break;
+  }
+  CHECK(r.ctrl.mode() == PROTO_MODE_IDLE);
+  CHECK(r.ctrl.counters().watchdog_trips == 1);
+  uint32_t after = r.t - last_setpoint;
+  CHECK(after > PROTO_DEFAULT_WATCHDOG_MS * 1000u);
+  CHECK(after <= PROTO_DEFAULT_WATCHDOG_MS * 1000u + 5000u);
+  for (int i = 0; i < 3; ++i) CHECK(board.pwm[i] == 0);
+}
+
+TEST_CASE("stop path: setpoints feed the link watchdog, in pwm and velocity mode") {
+  Rig r;
+  r.send(PROTO_MSG_SET_MODE, {PROTO_MODE_PWM});
+  for (int k = 0; k < 50; ++k) {  // 1 s of setpoints every 20 ms
+    r.send(PROTO_MSG_SET_PWM, pwm_payload(50, 50, 50));
+    r.run(20000);
+  }
+  CHECK(r.ctrl.mode() == PROTO_MODE_PWM);
+  r.send(PROTO_MSG_SET_MODE, {PROTO_MODE_VELOCITY});
+  for (int k = 0; k < 50; ++k) {
+    r.send(PROTO_MSG_SET_VELOCITY, vel_payload(100, 100, 100));
+    r.run(20000);
+  }
+  CHECK(r.ctrl.mode() == PROTO_MODE_VELOCITY);
+  CHECK(r.ctrl.counters().watchdog_trips == 0);
+  r.run(PROTO_DEFAULT_WATCHDOG_MS * 1000u + 1000u);
+  CHECK(r.ctrl.mode() == PROTO_MODE_IDLE);
+}
+
+TEST_CASE("stop path: a refused setpoint does not feed the link watchdog") {
+  Rig r;
+  r.send(PROTO_MSG_SET_MODE, {PROTO_MODE_PWM});
+  for (int k = 0; k < 30; ++k) {
+    r.send(PROTO_MSG_SET_PWM, pwm_payload(300, 0, 0));  // out of range: BAD_VALUE
+    r.run(10000);
+  }
+  CHECK(r.ctrl.mode() == PROTO_MODE_IDLE);
+  CHECK((r.ctrl.faults() & PROTO_FAULT_WATCHDOG) != 0);
+}
+
+TEST_CASE("stop path: HOME with mask 0 keeps homing alive and never starts a motion") {
+  Rig r;
+  r.send(PROTO_MSG_HOME, home_keepalive());  // not homing: refused
+  std::vector<proto::Frame> f = sent();
+  REQUIRE(f.size() == 2);  // hello, ack
+  CHECK(f[1].payload[2] == PROTO_ACK_BAD_MODE);
+  CHECK(r.ctrl.mode() == PROTO_MODE_IDLE);
+  std::vector<uint8_t> home(7);
+  home[0] = 0x01;
+  proto::put_f32(&home[1], -500.0f);
+  proto::put_u16(&home[5], 5000);
+  r.send(PROTO_MSG_HOME, home);
+  for (int k = 0; k < 100; ++k) {  // 1 s, keep-alive every 20 ms, sensor never reached
+    r.send(PROTO_MSG_HOME, home_keepalive());
+    r.run(20000);
+  }
+  CHECK(r.ctrl.mode() == PROTO_MODE_HOMING);
+  CHECK(board.pwm[0] < 0);
+  r.run(PROTO_DEFAULT_WATCHDOG_MS * 1000u + 1000u);  // keep-alives stop: the watchdog trips
+  CHECK(r.ctrl.mode() == PROTO_MODE_IDLE);
+  CHECK((r.ctrl.faults() & PROTO_FAULT_WATCHDOG) != 0);
+  CHECK(board.pwm[0] == 0);
+}
+
+TEST_CASE("stop path: the link watchdog is bounded to 500 ms") {
+  Rig r;
+  r.send(PROTO_MSG_SET_CONFIG, config_payload(PROTO_MAX_WATCHDOG_MS + 1, 10, 30));
+  r.send(PROTO_MSG_SET_CONFIG, config_payload(60000, 10, 30));
+  r.send(PROTO_MSG_SET_CONFIG, config_payload(PROTO_MIN_WATCHDOG_MS - 1, 10, 30));
+  CHECK(r.ctrl.watchdog_ms() == PROTO_DEFAULT_WATCHDOG_MS);
+  r.send(PROTO_MSG_SET_CONFIG, config_payload(PROTO_MAX_WATCHDOG_MS, 10, 30));
+  CHECK(r.ctrl.watchdog_ms() == PROTO_MAX_WATCHDOG_MS);
+  std::vector<uint8_t> results;
+  for (auto& x : sent())
+    if (x.type == PROTO_MSG_ACK) results.push_back(x.payload[2]);
+  std::vector<uint8_t> want = {PROTO_ACK_BAD_VALUE, PROTO_ACK_BAD_VALUE, PROTO_ACK_BAD_VALUE,
+                               PROTO_ACK_OK};
+  CHECK(results == want);
+}
+
+TEST_CASE("reset cause: MCUSR first, then the bootloader's r2, bootloader timeouts are external") {
+  using namespace rst;
+  CHECK(resolve(kWatchdog, 0x00) == kWatchdog);           // no bootloader
+  CHECK(resolve(kWatchdog, kWatchdog) == kWatchdog);      // Optiboot 8, hung firmware
+  CHECK(resolve(kExternal, kExternal | kWatchdog) == kExternal);  // Optiboot 8, port opened
+  CHECK(resolve(0x00, kWatchdog) == kWatchdog);           // Optiboot 5-7 (MCUSR cleared)
+  CHECK(resolve(0x00, kPowerOn | kBrownOut) == (kPowerOn | kBrownOut));
+  CHECK(resolve(0x00, 0x5C) == 0);                        // 4.4: r2 is left-over data
+  CHECK(resolve(kExternal | kWatchdog, 0) == kExternal);  // the bootloader's own timeout
+  CHECK(resolve(0x00, 0x00) == 0);                        // unknown
+}
+
+TEST_CASE("the .init0 pin code in the sketch matches pins.h") {
+  // sketch/falcon_fw.ino drives PD4-PD7, PB0, PB1 low right after reset (constant bits)
+  CHECK(kPwmPin[0] == 5);
+  CHECK(kPwmPin[1] == 6);
+  CHECK(kPwmPin[2] == 9);
+  CHECK(kDirPin[0] == 4);
+  CHECK(kDirPin[1] == 7);
+  CHECK(kDirPin[2] == 8);
+}
+
+TEST_CASE("receive losses reach COUNTERS and the telemetry's error total") {
+  Rig r;
+  sent();
+  board.rx_overflow = 7;
+  board.rx_hw_errors = 2;
+  r.send(PROTO_MSG_GET_COUNTERS, {});
+  std::vector<proto::Frame> f = sent();
+  REQUIRE(f.size() == 1);
+  REQUIRE(f[0].len == PROTO_LEN_COUNTERS);
+  CHECK(proto::get_u32(f[0].payload + 40) == r.ctrl.counters().rx_bytes);
+  CHECK(r.ctrl.counters().rx_bytes == (uint32_t)(PROTO_OVERHEAD + PROTO_LEN_GET_COUNTERS));
+  CHECK(proto::get_u16(f[0].payload + 44) == 7);
+  CHECK(proto::get_u16(f[0].payload + 46) == 2);
+  r.run(PROTO_DEFAULT_TELEMETRY_MS * 1000u + 1000u);
+  f = sent();
+  REQUIRE(!f.empty());
+  CHECK(f.back().type == PROTO_MSG_TELEMETRY);
+  CHECK(telemetry_rx_errors(f.back()) == 9);
+}
+
+namespace {
+
+// SYNC-dense garbage built to make the re-scan cascade: candidate frames every 3 bytes, each
+// LEN chosen so that it completes inside the previous one's bytes and fails its CRC.
+std::vector<uint8_t> cascade(int windows) {
+  std::vector<uint8_t> out;
+  for (int w = 0; w < windows; ++w) {
+    std::vector<uint8_t> win(PROTO_OVERHEAD + PROTO_MAX_PAYLOAD, 0x00);
+    for (size_t k = 0; k + 2 < win.size(); k += 3) {
+      win[k] = PROTO_SYNC0;
+      win[k + 1] = PROTO_SYNC1;
+      int len = (int)win.size() - (int)k - PROTO_OVERHEAD;
+      win[k + 2] = (uint8_t)(len < 0 ? 0 : len);
+    }
+    out.insert(out.end(), win.begin(), win.end());
+  }
+  return out;
+}
+
+struct Run {
+  std::string log;
+  static void cb(const proto::Frame& f, void* ctx) {
+    std::string& s = static_cast<Run*>(ctx)->log;
+    s += std::to_string(f.type) + ":" + std::to_string(f.seq) + ":";
+    for (uint8_t i = 0; i < f.len; ++i) s += std::to_string(f.payload[i]) + ",";
+    s += " ";
+  }
+};
+
+std::string counters_str(const proto::ParserCounters& c) {
+  return std::to_string(c.frames_ok) + " " + std::to_string(c.dropped_bytes) + " " +
+         std::to_string(c.crc_errors) + " " + std::to_string(c.length_errors) + " " +
+         std::to_string(c.timeouts);
+}
+
+}  // namespace
+
+TEST_CASE("bounded parser: the same frames and counters as the unbounded one, in slices") {
+  // random mixes of good frames, flipped bits, truncations and SYNC-dense garbage
+  uint32_t seed = 12345;
+  auto rnd = [&seed]() { seed = seed * 1103515245u + 12345u; return (seed >> 16) & 0x7FFF; };
+  std::vector<uint8_t> garbage = cascade(2);
+  for (int trial = 0; trial < 300; ++trial) {
+    std::vector<uint8_t> stream;
+    for (int part = 0; part < 6; ++part) {
+      int kind = rnd() % 4;
+      if (kind == 3) {
+        stream.insert(stream.end(), garbage.begin(), garbage.begin() + rnd() % garbage.size());
+        continue;
+      }
+      std::vector<uint8_t> payload(rnd() % (PROTO_MAX_PAYLOAD + 1));
+      for (auto& b : payload) b = (uint8_t)(rnd() % 4 == 0 ? PROTO_SYNC0 : rnd());
+      std::vector<uint8_t> f = frame((uint8_t)rnd(), (uint8_t)rnd(), payload);
+      if (kind == 1) f[rnd() % f.size()] ^= (uint8_t)(1 << (rnd() % 8));
+      if (kind == 2) f.resize(1 + rnd() % (f.size() - 1));
+      stream.insert(stream.end(), f.begin(), f.end());
+    }
+    Run a, b;
+    proto::Parser whole(&Run::cb, &a), sliced(&Run::cb, &b);
+    uint16_t budget = (uint16_t)(1 + rnd() % 40);
+    for (uint8_t x : stream) {
+      whole.feed(x, 0);
+      sliced.push(x, 0);
+      while (!sliced.run(budget)) {
+      }
+    }
+    CAPTURE(trial);
+    REQUIRE(a.log == b.log);
+    REQUIRE(counters_str(whole.counters()) == counters_str(sliced.counters()));
+  }
+}
+
+TEST_CASE("bounded parser: one slice costs at most its budget plus one step") {
+  std::vector<uint8_t> g = cascade(20);
+  proto::Parser unbounded(nullptr, nullptr), p(nullptr, nullptr);
+  uint32_t worst_feed = 0;
+  for (uint8_t x : g) {
+    unbounded.push(x, 0);
+    uint32_t total = 0;
+    while (!unbounded.run(0xFFFF)) total += unbounded.last_run_units();
+    total += unbounded.last_run_units();
+    if (total > worst_feed) worst_feed = total;
+  }
+  // one byte of this garbage costs hundreds of units when done at once
+  MESSAGE("worst single byte, unbounded: " << worst_feed << " units");
+  CHECK(worst_feed > 10 * PROTO_PARSE_BUDGET);
+  // the largest single step: a CRC over 51 bytes (1 + 13) and the re-scan hand-back (4)
+  const uint16_t max_step = 1 + (PROTO_MAX_PAYLOAD + 3 + 3) / 4 + 4;
+  uint16_t worst_slice = 0;
+  for (uint8_t x : g) {
+    p.push(x, 0);
+    bool done;
+    do {
+      done = p.run(PROTO_PARSE_BUDGET);
+      if (p.last_run_units() > worst_slice) worst_slice = p.last_run_units();
+    } while (!done);
+  }
+  CHECK(worst_slice <= PROTO_PARSE_BUDGET + max_step);
+  CHECK(counters_str(p.counters()) == counters_str(unbounded.counters()));
 }
