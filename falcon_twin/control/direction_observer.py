@@ -30,10 +30,17 @@ Per frame (``dt`` from the backend's clock), vectorised over the three motors:
    travel); without one it stays within ``[lo, hi]``. The model's angle is clamped to that set,
    and the clamp (the innovation) corrects the model's rate with gain ``velocity_gain``
    (an alpha-beta filter whose position step is the projection on the measured set).
+   ``n >= 2`` edges one way span at least ``n - 1`` pitches, so the rate is raised to at least
+   ``(n - 1) P / dt`` in their direction (``rate_bound``): the arm leaves the board's homing
+   falling at about 4 rad/s, which the model, started at rest, would otherwise learn only
+   over some ten frames.
 5. **Re-anchor** on the homing sensors when the backend reports them (status bits
    ``0x0010 << i``, active at or below the switching angle): a sensor that switched puts the
    angle at its switching angle, the known absolute angle of homing (count zero); a steady
-   level bounds the angle from one side.
+   level bounds the angle from one side. At :meth:`reset` (after the board's homing, which
+   runs toward negative angles and ends with the homed legs' output at zero) the edges counted
+   since an active sensor switched are taken as having gone on downward, whatever sign the
+   board's latch gave them.
 
 The edge lattice's origin ``O`` is ``anchor + slot_phase * P``, ``anchor`` the angle of count
 zero (``State.theta1 - counts / counts_per_radian``, where the homing sensors switch on a board).
@@ -90,6 +97,8 @@ class DirectionObserver:
     home_sensors : use the homing-sensor status bits when the backend reports them.
     gravity : gravity vector of the base frame (m/s^2), as in :mod:`falcon_twin.dynamics`.
     refresh : rad; ``M``, ``G`` and ``C`` are re-evaluated when the angles moved this far.
+    rest_rate : rad/s; below it the model's rate does not decide an edge's direction.
+    rate_bound : raise the rate to the edges' lower bound ``(n - 1) P / dt`` (step 4).
 
     After :meth:`update`: ``theta1`` (3,) rad, ``theta1_dot`` (3,) rad/s, ``counts`` (3,) the
     signed edge count as the observer assigned it, ``edges`` (3,) the edges of the last frame
@@ -99,7 +108,7 @@ class DirectionObserver:
     def __init__(self, params: FalconParams, *, slot_phase: float = 0.5,
                  velocity_gain: float = 0.1, substeps: int = 2, home_sensors: bool = True,
                  gravity=dynamics.GRAVITY, refresh: float = 0.002,
-                 rest_rate: float = 0.02) -> None:
+                 rest_rate: float = 0.02, rate_bound: bool = True) -> None:
         if not 0.0 <= slot_phase < 1.0:
             raise ValueError(f"slot_phase must be in [0, 1) pitches, got {slot_phase!r}")
         if not 0.0 <= velocity_gain <= 1.0:
@@ -116,6 +125,7 @@ class DirectionObserver:
         self.gravity = tuple(float(g) for g in gravity)
         self.refresh = float(refresh)
         self.rest_rate = float(rest_rate)
+        self.rate_bound = bool(rate_bound)
         self.pitch = 1.0 / params.counts_per_radian  # rad at the joint per slot
         self.friction = motor.joint_frictionloss(params)  # n f_c, N m at the joint
         self._kin = PointKinematics(params)
@@ -180,8 +190,11 @@ class DirectionObserver:
         self._duty = np.zeros(3)
         self._sensor = self._sensors(state)
         if self._sensor is not None:  # a sensor's level bounds the angle from one side
-            below = self._sensor & (self.theta1 > self.anchor)
-            self.theta1[below] = self.anchor[below] - 0.25 * self.pitch
+            # homing runs toward negative angles and ends with the homed legs' output at zero:
+            # the edges counted since a sensor switched on went on down, whatever their sign
+            below = self._sensor
+            self.theta1[below] = (self.anchor[below]
+                                  - (np.abs(counts[below]) + 0.25) * self.pitch)
             above = ~self._sensor & (self.theta1 <= self.anchor)
             self.theta1[above] = self.anchor[above] + 0.25 * self.pitch
         self.lo, self.hi = self._bracket(self.theta1)
@@ -264,6 +277,9 @@ class DirectionObserver:
             self._sensor = sensor
         fused = np.clip(th, set_lo, set_hi)
         w = w + self.velocity_gain * (fused - th) / dt  # alpha-beta: the innovation feeds the rate
+        if self.rate_bound:  # n edges one way span (n - 1) pitches: |rate| >= (n - 1) P / dt
+            floor = np.where(n >= 2, (n - 1) * P / dt, 0.0)
+            w = np.where((s != 0) & (s * w < floor), s * floor, w)
         self.theta1, self.theta1_dot = fused, w
         self.lo, self.hi = lo, hi
         self.counts = self.counts + s * n

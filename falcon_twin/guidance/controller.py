@@ -91,6 +91,9 @@ class GuidanceController(Controller):
     torque_limit : N m per joint (default the driver's current limit).
     safety : the safety layer (default: default limits, no workspace fixture).
     estimator : joint-velocity estimator from the counts.
+    observer : a :class:`~falcon_twin.control.direction_observer.DirectionObserver` for
+        single-channel encoders: its angles and rates replace ``state.theta1`` and the count
+        velocity (as in :class:`~falcon_twin.control.haptic.HapticController`).
     """
 
     def __init__(
@@ -107,6 +110,7 @@ class GuidanceController(Controller):
         torque_limit: float | None = None,
         safety: SafetyLayer | None = None,
         estimator: VelocityEstimator | None = None,
+        observer=None,
     ) -> None:
         super().__init__()
         t = np.asarray(targets, dtype=float)
@@ -128,6 +132,7 @@ class GuidanceController(Controller):
         self.torque_limit = lim if torque_limit is None else min(float(torque_limit), lim)
         self.safety = safety or SafetyLayer(params)
         self.estimator = estimator or VelocityEstimator(params, dt)
+        self.observer = observer
         self.platform = PlatformEstimator(params)
         self.kin = PointKinematics(params)
         self.index = 0
@@ -151,7 +156,8 @@ class GuidanceController(Controller):
         self._t0 = state.time
         self.estimator.reset()
         self.platform = PlatformEstimator(self.params)
-        self._x = self.platform.update(state.theta1)
+        self._x = self.platform.update(
+            state.theta1 if self.observer is None else self.observer.reset(state))
         for law in self.laws:
             law.reset()
         self.index = 0
@@ -174,8 +180,13 @@ class GuidanceController(Controller):
 
     def update(self, state: State) -> Command:
         t = state.time - self._t0
-        w = self.estimator.update(state.counts)
-        x = self.platform.update(state.theta1)
+        if self.observer is None:
+            w = self.estimator.update(state.counts)
+            angles = state.theta1
+        else:  # single-channel encoders: the model decides each edge's direction
+            angles = self.observer.update(state)
+            w = self.observer.theta1_dot
+        x = self.platform.update(angles)
         self._x = x
         J = self.platform.jacobian
         v = J @ w  # eq 21
