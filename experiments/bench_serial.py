@@ -7,6 +7,9 @@ A real Uno adds the USB-serial chip's latency (about 4 ms a round trip, NOTES), 
 pseudo-terminal does not have.
 
     .venv/bin/python experiments/bench_serial.py [--pings 500] [--seconds 2]
+
+The closed-loop figures (cycles per firmware second, round trip p50/p99) are the link-rate
+goals of the firmware README: >= 250/s at 115200 and >= 1000/s at 1 Mbaud.
 """
 
 from __future__ import annotations
@@ -71,17 +74,63 @@ def round_trips(board: EmulatedBoard, baud: int, pings: int) -> np.ndarray:
         return np.array([robot.ping(k)[0] for k in range(pings)])
 
 
-def loop_rate(board: EmulatedBoard, baud: int, seconds: float, period: float) -> float:
-    """write + step cycles per second of a PC control loop at ``period``."""
-    with SerialBackend(board.port, baudrate=baud, control_period=period) as robot:
+# Telemetry periods of the closed loop: the compact frame (35 bytes; simavr times 11 bits a
+# byte, 3.3 ms at 115200, 0.39 ms at 1 Mbaud) fits the period with room for the PC's answer.
+CLOSED_LOOP_PERIOD = {115200: 0.0035, 1_000_000: 0.0005}
+GOAL_HZ = {115200: 250.0, 1_000_000: 1000.0}
+
+
+class _LoggedBackend(SerialBackend):
+    """SerialBackend that keeps (board time us, seq of the last setpoint) of every telemetry
+    frame, for the closed loop's round trips."""
+
+    def _reset_link_state(self) -> None:
+        super()._reset_link_state()
+        self.telemetry_log: list[tuple[int, int]] = []
+
+    def _dispatch(self, frame: P.Frame, now: float) -> None:
+        super()._dispatch(frame, now)
+        if frame.type == P.MSG_TELEMETRY and self._telemetry is not None:
+            self.telemetry_log.append((self._time_base + self._last_time_us,
+                                       self._telemetry.last_cmd_seq))
+
+
+def closed_loop(board: EmulatedBoard, baud: int, seconds: float) -> dict:
+    """The PC in the loop, one command outstanding: each new telemetry frame goes through a
+    controller (a joint P loop holding the start pose) into one velocity setpoint, and the
+    next cycle waits for the next frame. Rates per firmware second and per wall second; the
+    round trip of each cycle in firmware time: from the board time of the telemetry sample
+    the controller used to the board time of the first telemetry frame that reports its
+    setpoint accepted (the frame's last-setpoint seq)."""
+    period = CLOSED_LOOP_PERIOD[baud]
+    with _LoggedBackend(board.port, baudrate=baud, control_period=period) as robot:
         robot.write(Command.velocity([0.0, 0.0, 0.0]))
         robot.step()
-        k, t0 = 0, time.monotonic()
-        while time.monotonic() - t0 < seconds:
-            robot.write(Command.velocity([0.0, 0.0, 0.0]))
-            robot.step()
-            k += 1
-        return k / (time.monotonic() - t0)
+        target = robot.read().theta1.copy()
+        cycles: list[tuple[int, int]] = []  # (board us of the sample used, setpoint seq)
+        wall0 = time.monotonic()
+        while time.monotonic() - wall0 < seconds:
+            count = robot._telemetry_count
+            robot._wait_for("telemetry", lambda c=count: robot._telemetry_count > c,
+                            robot.link_timeout)
+            s = robot._state()
+            robot.write(Command.velocity(np.clip(4.0 * (target - s.theta1), -1.0, 1.0)))
+            cycles.append((robot._time_base + s.extra["time_us"], robot._stream_seqs[-1]))
+        wall = time.monotonic() - wall0
+        robot.step()
+        log = robot.telemetry_log
+        dropped = robot.counters().tx_dropped
+    times = np.array([t for t, _ in log])
+    seqs = np.array([q for _, q in log])
+    rtt = []
+    for t_k, seq in cycles:
+        later = np.nonzero((times > t_k) & (((seqs - seq) & 0xFF) < 128))[0]
+        if later.size:
+            rtt.append((times[later[0]] - t_k) * 1e-3)  # ms
+    span = (cycles[-1][0] - cycles[0][0]) * 1e-6
+    return dict(period_ms=period * 1e3, cycles=len(cycles),
+                rate_fw=(len(cycles) - 1) / span, rate_wall=len(cycles) / wall,
+                rtt_ms=np.array(rtt), telemetry_dropped=dropped)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -96,13 +145,16 @@ def main(argv: list[str] | None = None) -> dict:
             tel, dropped = telemetry_rate(board, baud, args.seconds)
             commands = {r: command_rate(board, baud, r, args.seconds)
                         for r in (500, 1000, 2000, None)}
-            loop = loop_rate(board, baud, args.seconds, 0.005)
+            loop = closed_loop(board, baud, args.seconds)
             rtt = round_trips(board, baud, args.pings) * 1e3
             rtf = (board.state()["t"] - emu0) / (time.monotonic() - wall0)
         p50, p90, p99 = np.percentile(rtt, [50, 90, 99])
         results[baud] = dict(telemetry_per_s=tel, telemetry_dropped=dropped,
                              commands={str(k): v for k, v in commands.items()},
-                             loop_per_s=loop, real_time_factor=rtf,
+                             loop_per_s=loop["rate_fw"], loop_per_wall_s=loop["rate_wall"],
+                             loop_rtt_ms=dict(zip(("p50", "p99"), np.percentile(
+                                 loop["rtt_ms"], [50, 99]), strict=True)),
+                             real_time_factor=rtf,
                              rtt_ms=dict(p50=p50, p90=p90, p99=p99, max=float(rtt.max())))
         print(f"{baud} baud (emulator at {rtf:.2f} x real time; 1.00 unless the machine is "
               f"too loaded to keep up)")
@@ -112,13 +164,24 @@ def main(argv: list[str] | None = None) -> dict:
             label = "back to back" if r is None else f"{r}/s"
             print(f"  velocity commands sent {label:>12}: {acc:6.0f}/s accepted, "
                   f"{err} bytes or frames in error")
-        print(f"  PC loop (write + step) at a 5 ms period: {loop:.0f} cycles/s")
+        lp50, lp99 = np.percentile(loop["rtt_ms"], [50, 99])
+        met = loop["rate_fw"] >= GOAL_HZ[baud]
+        print(f"  closed loop (telemetry -> controller -> setpoint, one outstanding, telemetry "
+              f"every {loop['period_ms']:.1f} ms): {loop['rate_fw']:.0f} cycles per firmware s "
+              f"({loop['rate_wall']:.0f} per wall s), round trip sample -> setpoint reported "
+              f"p50 {lp50:.2f} ms, p99 {lp99:.2f} ms (firmware time); goal "
+              f">= {GOAL_HZ[baud]:.0f}/s {'met' if met else 'NOT MET'}")
+        results[baud]["goal_met"] = met
         print(f"  round trip PING->PONG over {args.pings}: p50 {p50:.2f} ms, p90 {p90:.2f} ms, "
               f"p99 {p99:.2f} ms, max {rtt.max():.2f} ms")
-    print("rates per emulated (firmware) second, except the PC loop and the round trips "
-          "(wall clock)")
+    print("rates per emulated (firmware) second unless said; PING round trips on the wall clock")
+    failed = [b for b, r in results.items() if not r["goal_met"]]
+    if failed:
+        print(f"FAILED: closed-loop rate below the goal at {', '.join(map(str, failed))} baud "
+              f"(the board's telemetry comes late while it parses setpoints: its byte path "
+              f"costs about 400 cycles a byte, firmware/README.md)")
     return results
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(0 if all(r["goal_met"] for r in main().values()) else 1)

@@ -71,7 +71,7 @@ LEN_PING = 4
 LEN_GET_COUNTERS = 0
 LEN_HANG_FOR_TEST = 0
 LEN_HELLO = 17
-LEN_TELEMETRY = 44
+LEN_TELEMETRY = 28
 LEN_ACK = 3
 LEN_PONG = 8
 LEN_COUNTERS = 48
@@ -110,6 +110,8 @@ DEFAULT_WATCHDOG_MS = 100
 MIN_WATCHDOG_MS = 10
 MAX_WATCHDOG_MS = 500  # the board refuses a longer link watchdog
 DEFAULT_TELEMETRY_MS = 10
+TELEMETRY_UNIT_US = 100  # SET_CONFIG's telemetry period unit (0.1 ms)
+MAX_TELEMETRY_UNITS = 60000  # 6 s; the shortest period is 2 units (0.2 ms), 0 is off
 DEFAULT_REST_MS = 30
 CONTROL_PERIOD_US = 2000
 PWM_MAX = 255
@@ -218,11 +220,31 @@ class FrameParser:
         queue = bytearray(data)
         i = 0
         while i < len(queue):
+            if not self._buf and (n := self._whole_frame(queue, i, out)):
+                i += n  # fast path: a complete, valid frame at a frame boundary
+                continue
             requeue = self._step(queue[i], out)
             i += 1
             if requeue is not None:
                 queue[i:i] = requeue
         return out
+
+    def _whole_frame(self, q: bytearray, i: int, out: list[Frame]) -> int:
+        """Length of the valid frame starting at ``q[i]`` (appended to ``out``), else 0.
+        Taking it whole gives what stepping through its bytes would: one more frame, no
+        other counter touched; anything else is left to the byte-wise path."""
+        if len(q) - i < OVERHEAD or q[i] != SYNC0 or q[i + 1] != SYNC1:
+            return 0
+        n = q[i + 2]
+        end = i + OVERHEAD + n
+        if n > MAX_PAYLOAD or end > len(q):
+            return 0
+        body = bytes(q[i + 2 : end - 2])
+        if crc16(body) != q[end - 2] | (q[end - 1] << 8):
+            return 0
+        self.counters.frames_ok += 1
+        out.append(Frame(body[1], body[2], body[3:]))
+        return OVERHEAD + n
 
     def _step(self, b: int, out: list[Frame]) -> bytes | None:
         buf = self._buf
@@ -383,10 +405,12 @@ class Home(_Message):
 
 @dataclass(frozen=True)
 class SetConfig(_Message):
+    """Link watchdog (ms, 10..500), telemetry period (units of 0.1 ms, 0 = off), rest (ms)."""
+
     TYPE: ClassVar[int] = MSG_SET_CONFIG
     FORMAT: ClassVar[str] = "<HHH"
     watchdog_ms: int
-    telemetry_ms: int
+    telemetry_units: int  # TELEMETRY_UNIT_US each (protocol version 1: whole ms)
     rest_ms: int
 
 
@@ -446,28 +470,28 @@ class Hello(_Message):
 
 @dataclass(frozen=True)
 class Telemetry(_Message):
+    """The compact telemetry frame of protocol version 2 (28 bytes; no velocity: the PC
+    estimates it from the counts, ``SerialBackend``)."""
+
     TYPE: ClassVar[int] = MSG_TELEMETRY
-    FORMAT: ClassVar[str] = "<I3i3f3hBHBBHHB"
-    time_us: int  # board clock, wraps every 2**32 us
+    FORMAT: ClassVar[str] = "<I3i3hHBBBB"
+    time_us: int  # board clock, wraps every 2**32 us (71.6 min)
     counts: tuple[int, int, int]  # since homing
-    velocity: tuple[float, float, float]  # counts/s, on-board estimate
     pwm: tuple[int, int, int]  # applied, after the direction latch
-    mode: int
     status: int
+    mode: int  # MODE_IDLE, MODE_PWM, MODE_VELOCITY or MODE_HOMING (3)
     faults: int
-    last_cmd_seq: int
-    rx_ok: int  # low 16 bits
-    rx_errors: int  # low 16 bits: CRC + length + timeout + bad length + unknown type
-    rejected: int  # low 8 bits
+    last_cmd_seq: int  # seq of the last frame that fed the link watchdog (a setpoint, HOME)
+    rx_errors: int  # low 8 bits of the receive-error total (COUNTERS.rx_errors)
 
     def _fields(self) -> tuple:
-        return (self.time_us, *self.counts, *self.velocity, *self.pwm, self.mode, self.status,
-                self.faults, self.last_cmd_seq, self.rx_ok, self.rx_errors, self.rejected)
+        return (self.time_us, *self.counts, *self.pwm, self.status, self.mode, self.faults,
+                self.last_cmd_seq, self.rx_errors)
 
     @classmethod
     def unpack(cls, payload: bytes):
         v = struct.unpack(cls.FORMAT, payload)
-        return cls(v[0], tuple(v[1:4]), tuple(v[4:7]), tuple(v[7:10]), *v[10:])
+        return cls(v[0], tuple(v[1:4]), tuple(v[4:7]), *v[7:])
 
     def homed(self, i: int) -> bool:
         return bool(self.status & (STATUS_HOMED0 << i))

@@ -99,7 +99,7 @@ def duties(board: EmulatedBoard) -> np.ndarray:
 
 
 def test_ping_and_get_counters_alone_do_not_keep_the_motors_running(board, link):
-    assert link.request(P.SetConfig(100, 1, 30)).result == P.ACK_OK  # telemetry every 1 ms
+    assert link.request(P.SetConfig(100, 10, 30)).result == P.ACK_OK  # telemetry every 1 ms
     assert link.request(P.SetMode(P.MODE_PWM)).result == P.ACK_OK
     link.send(P.SetPwm((120, 120, 120)), P.Ping(1))  # the pong dates the setpoint
     t_set = link.wait(P.Pong, lambda p: p.token == 1).time_us
@@ -134,9 +134,9 @@ def test_ping_and_get_counters_alone_do_not_keep_the_motors_running(board, link)
 
 
 def test_link_watchdog_above_500_ms_is_refused(board, link):
-    assert link.request(P.SetConfig(501, 10, 30)).result == P.ACK_BAD_VALUE
-    assert link.request(P.SetConfig(60000, 10, 30)).result == P.ACK_BAD_VALUE
-    assert link.request(P.SetConfig(500, 10, 30)).result == P.ACK_OK
+    assert link.request(P.SetConfig(501, 100, 30)).result == P.ACK_BAD_VALUE
+    assert link.request(P.SetConfig(60000, 100, 30)).result == P.ACK_BAD_VALUE
+    assert link.request(P.SetConfig(500, 100, 30)).result == P.ACK_OK
     link.send(P.HelloReq())
     assert link.wait(P.Hello).watchdog_ms == 500
     with pytest.raises(ValueError, match=r"watchdog must be within 0.01..0.5 s"):
@@ -253,7 +253,7 @@ def test_rx_flood_is_counted_to_the_byte(board, link):
 
 
 def test_sync_dense_garbage_does_not_make_the_control_tick_late(board, link):
-    link.request(P.SetConfig(100, 10, 30))
+    link.request(P.SetConfig(100, 100, 30))  # telemetry every 10 ms
     garbage = _cascade(800)  # 44 kB: 0.48 s on the line at 1 Mbaud
     c0 = link.counters()  # also restarts the longest-loop-gap measurement
     s0 = board.state()

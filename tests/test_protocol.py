@@ -60,8 +60,7 @@ messages = st.one_of(
     st.builds(P.GetCounters),
     st.builds(P.Hello, u8, u8, u8, u8, u8, u8, u16, u16, u16, u16, u8, u16),
     st.builds(P.Telemetry, u32, st.tuples(*[st.integers(-2**31, 2**31 - 1)] * 3),
-              st.tuples(f32, f32, f32), st.tuples(*[st.integers(-255, 255)] * 3), u8, u16, u8,
-              u8, u16, u16, u8),
+              st.tuples(*[st.integers(-255, 255)] * 3), u16, u8, u8, u8, u8),
     st.builds(P.Ack, u8, u8, u8), st.builds(P.Pong, u32, u32),
     st.builds(P.Counters, u32, u32, *[u16] * 10, u32, u32, u16, u8, u8, u32, u16, u16),
 )

@@ -330,7 +330,7 @@ def test_a_board_with_another_protocol_version_is_refused():
 
 def test_bad_arguments_are_rejected():
     with pytest.raises(ValueError, match="control_period"):
-        SerialBackend("/dev/null", control_period=0.0105)
+        SerialBackend("/dev/null", control_period=0.01055)  # not a whole 0.1 ms
     with pytest.raises(ValueError, match="mode"):
         SerialBackend("/dev/null", mode="torque")
     with pytest.raises(ValueError, match="port or a transport"):

@@ -52,6 +52,9 @@ class BoardRefusedError(BackendError):
     """The board refused a command (ACK result other than OK) or reported a fault."""
 
 
+VELOCITY_WINDOW_US = 20_000  # the board's estimator: counts over 10 control ticks of 2 ms
+
+
 def _fault_names(faults: int) -> str:
     names = [name for bit, name in P.FAULT_NAMES.items() if faults & bit]
     return ", ".join(names) if names else "none"
@@ -71,7 +74,9 @@ class SerialBackend(Backend):
         closed by :meth:`close`.
     mode : ``"velocity"`` (on-board PID tracks joint-velocity setpoints) or ``"pwm"``; the
         mode of the first command written wins if it differs.
-    control_period : seconds between steps; the board's telemetry period (whole ms).
+    control_period : seconds between steps; the board's telemetry period (a whole number of
+        0.1 ms, 0.2 ms..6 s). State.theta1_dot is estimated here from the telemetry counts
+        over 20 ms, as the board does for its own loops.
     watchdog : seconds without a motion command (a setpoint; during homing the homing
         keep-alive) after which the board stops its motors; 0.01..0.5 s.
     link_timeout : seconds without telemetry after which :class:`LinkLostError` is raised.
@@ -103,11 +108,13 @@ class SerialBackend(Backend):
             raise ValueError("SerialBackend needs a port or a transport, got neither")
         if mode not in ("velocity", "pwm"):
             raise ValueError(f"mode must be 'velocity' or 'pwm', got {mode!r}")
-        telemetry_ms = round(control_period * 1000)
-        if not 1 <= telemetry_ms <= 60000 or abs(telemetry_ms - control_period * 1000) > 1e-6:
+        unit = P.TELEMETRY_UNIT_US * 1e-6
+        telemetry_units = round(control_period / unit)
+        if (not 2 <= telemetry_units <= P.MAX_TELEMETRY_UNITS
+                or abs(telemetry_units * unit - control_period) > 1e-9):
             raise ValueError(
-                f"control_period must be a whole number of ms in 1..60000 ms, "
-                f"got {control_period!r}")
+                f"control_period must be a whole number of 0.1 ms in 0.2 ms..6 s (the board's "
+                f"telemetry period), got {control_period!r} s")
         watchdog_ms = round(watchdog * 1000)
         if not P.MIN_WATCHDOG_MS <= watchdog_ms <= P.MAX_WATCHDOG_MS:
             raise ValueError(
@@ -145,7 +152,7 @@ class SerialBackend(Backend):
         if not 0 <= self._rest_ms <= 1000:
             raise ValueError(f"rest_time must be within 0..1 s, got {rest_time!r}")
         self.gains = None if gains is None else tuple(float(g) for g in gains)
-        self._telemetry_ms = telemetry_ms
+        self._telemetry_units = telemetry_units
         self._watchdog_ms = watchdog_ms
         self._external = transport
         self._clock = clock
@@ -169,6 +176,8 @@ class SerialBackend(Backend):
         self._last_rx = 0.0
         self._time_base = 0  # unwrapped high part of the board clock
         self._last_time_us: int | None = None
+        # (unwrapped board us, counts, homed bits) of recent telemetry: the velocity estimate
+        self._history: deque[tuple[int, tuple[int, int, int], int]] = deque()
         self._board_mode = P.MODE_IDLE
         self._command: Command | None = None
         self._wire_msg: P._Message | None = None
@@ -229,6 +238,7 @@ class SerialBackend(Backend):
             if self._last_time_us is not None and msg.time_us < self._last_time_us:
                 self._time_base += 1 << 32
             self._last_time_us = msg.time_us
+            self._remember(self._time_base + msg.time_us, msg)
             self._telemetry = msg
             self._telemetry_count += 1
         elif isinstance(msg, P.Ack):
@@ -324,7 +334,7 @@ class SerialBackend(Backend):
                 stacklevel=3)
         self._request(P.SetMode(P.MODE_IDLE))
         self._request(P.ClearFaults())
-        self._request(P.SetConfig(self._watchdog_ms, self._telemetry_ms, self._rest_ms))
+        self._request(P.SetConfig(self._watchdog_ms, self._telemetry_units, self._rest_ms))
         if self.gains is not None:
             self._request(P.SetGains(0x07, *self.gains))
         count = self._telemetry_count  # frames come in order: the next one is configured
@@ -443,6 +453,29 @@ class SerialBackend(Backend):
                     f"{_fault_names(t.faults if t else 0)})")
 
     # -- state ---------------------------------------------------------------------------
+    def _remember(self, t_us: int, msg: P.Telemetry) -> None:
+        """Keeps the telemetry counts of the last VELOCITY_WINDOW_US (and one sample older)
+        for :meth:`_estimate_velocity`; restarts when the homed bits change (the counts jump
+        to zero at the homing sensors). O(1) a frame: it runs for every frame received."""
+        h = self._history
+        homed = msg.status & 0x07
+        if h and h[-1][2] != homed:
+            h.clear()
+        h.append((t_us, msg.counts, homed))
+        while len(h) > 2 and t_us - h[1][0] >= VELOCITY_WINDOW_US:
+            h.popleft()
+
+    def _estimate_velocity(self) -> np.ndarray:
+        """Counts/s over the last VELOCITY_WINDOW_US of telemetry (from the oldest kept
+        sample, at least that old once the window has filled): the board's own estimator,
+        counts over its last 10 control ticks (20 ms), which the compact telemetry of
+        protocol version 2 no longer carries."""
+        h = self._history
+        if len(h) < 2:
+            return np.zeros(3)
+        (t0, c0, _), (t1, c1, _) = h[0], h[-1]
+        return (np.array(c1, dtype=float) - np.array(c0, dtype=float)) / ((t1 - t0) * 1e-6)
+
     def _state(self) -> State:
         t = self._telemetry
         if self._hello_seen:
@@ -459,14 +492,14 @@ class SerialBackend(Backend):
             time=(self._time_base + t.time_us) * 1e-6,
             counts=counts,
             theta1=self.home_theta1 + counts / self._cpr,
-            theta1_dot=np.array(t.velocity, dtype=float) / self._cpr,
+            theta1_dot=self._estimate_velocity() / self._cpr,
             command=self._command,
             status=t.faults,
             extra={
                 "mode": P.MODE_NAMES.get(t.mode, t.mode), "status_bits": t.status,
                 "pwm": np.array(t.pwm, dtype=int), "time_us": t.time_us,
-                "rx_ok": t.rx_ok, "rx_errors": t.rx_errors, "rejected": t.rejected,
-                "last_cmd_seq": t.last_cmd_seq, "rx_gaps": self.rx_gaps,
+                "rx_errors": t.rx_errors, "last_cmd_seq": t.last_cmd_seq,
+                "rx_gaps": self.rx_gaps,
                 "encoder": self.board_encoder,
             },
         )

@@ -61,7 +61,7 @@ Controller::Controller() : parser_(&Controller::on_frame_cb, this) {
   watchdog_ms_ = PROTO_DEFAULT_WATCHDOG_MS;
   telemetry_ms_ = PROTO_DEFAULT_TELEMETRY_MS;
   watchdog_us_ = (uint32_t)watchdog_ms_ * 1000u;
-  telemetry_us_ = (uint32_t)telemetry_ms_ * 1000u;
+  telemetry_us_ = (uint32_t)telemetry_ms_ * 1000u;  // SET_CONFIG sets it in 0.1 ms
   rest_ms_ = PROTO_DEFAULT_REST_MS;
   home_timeout_ms_ = 0;
   home_speed_ = 0.0f;
@@ -234,13 +234,15 @@ uint8_t Controller::handle(const proto::Frame& f, uint32_t now_us) {
     }
     case PROTO_MSG_SET_CONFIG: {
       uint16_t wd = proto::get_u16(p), tm = proto::get_u16(p + 2), rest = proto::get_u16(p + 4);
-      if (wd < PROTO_MIN_WATCHDOG_MS || wd > PROTO_MAX_WATCHDOG_MS || tm > 60000 ||
-          rest > 1000)  // rest 0: a reversal waits one tick at zero, not for rest
+      // tm: telemetry period in PROTO_TELEMETRY_UNIT_US (0.1 ms), 0 = off; rest 0: a
+      // reversal waits one tick at zero, not for rest
+      if (wd < PROTO_MIN_WATCHDOG_MS || wd > PROTO_MAX_WATCHDOG_MS || tm == 1 ||
+          tm > PROTO_MAX_TELEMETRY_UNITS || rest > 1000)
         return PROTO_ACK_BAD_VALUE;
       watchdog_ms_ = wd;
-      telemetry_ms_ = tm;
+      telemetry_ms_ = (uint16_t)(tm / 10);  // HELLO reports it in whole ms
       watchdog_us_ = (uint32_t)wd * 1000u;
-      telemetry_us_ = (uint32_t)tm * 1000u;
+      telemetry_us_ = (uint32_t)tm * PROTO_TELEMETRY_UNIT_US;
       rest_ms_ = rest;
       return PROTO_ACK_OK;
     }
@@ -407,20 +409,19 @@ void Controller::send_telemetry(uint32_t now_us) {
     ++tx_seq_;
     return;
   }
+  // Version 2, compact (28 bytes, 35 on the line): no velocity (the PC estimates it from
+  // the counts over the same 20 ms window), one byte of receive errors (COUNTERS has them all).
   uint8_t p[PROTO_LEN_TELEMETRY];
   proto::put_u32(p, now_us);
   for (uint8_t i = 0; i < PROTO_N_MOTORS; ++i) {
     proto::put_u32(p + 4 + 4 * i, (uint32_t)(hal_counts(i) - offset_[i]));
-    proto::put_f32(p + 16 + 4 * i, vel_[i].value());
-    proto::put_u16(p + 28 + 2 * i, (uint16_t)out_[i]);
+    proto::put_u16(p + 16 + 2 * i, (uint16_t)out_[i]);
   }
-  p[34] = mode_;
-  proto::put_u16(p + 35, status());
-  p[37] = faults_;
-  p[38] = last_cmd_seq_;
-  proto::put_u16(p + 39, (uint16_t)parser_.counters().frames_ok);
-  proto::put_u16(p + 41, rx_errors());
-  p[43] = (uint8_t)ctr_.rejected;
+  proto::put_u16(p + 22, status());
+  p[24] = mode_;
+  p[25] = faults_;
+  p[26] = last_cmd_seq_;
+  p[27] = (uint8_t)rx_errors();
   send(PROTO_MSG_TELEMETRY, p, sizeof p);
 }
 

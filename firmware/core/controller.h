@@ -34,7 +34,9 @@ class Controller {
   bool rx_pending() const { return parser_.pending(); }
   void rx_byte(uint8_t byte, uint32_t now_us);
   void rx_resume(uint32_t now_us);
-  // Microseconds until the next control tick is due (0 when it is due now).
+  // Microseconds until the next control tick is due (0 when it is due now). The loop parses
+  // until then: stopping for telemetry too starved the parser at a 0.5 ms telemetry period
+  // (measured: the setpoints fell behind and the link watchdog tripped).
   uint32_t us_until_tick(uint32_t now_us) const;
   // Call as often as possible: control tick, telemetry, watchdog, parser timeout.
   void poll(uint32_t now_us);

@@ -33,7 +33,7 @@
 #define PROTO_MSG_SET_PWM 0x04       // i16 x3, -255..255 (sign = direction)
 #define PROTO_MSG_SET_GAINS 0x05     // u8 motor mask, f32 kp ki kd kff
 #define PROTO_MSG_HOME 0x06          // u8 motor mask, f32 speed (counts/s, signed), u16 timeout ms
-#define PROTO_MSG_SET_CONFIG 0x07    // u16 watchdog ms, u16 telemetry ms, u16 rest ms
+#define PROTO_MSG_SET_CONFIG 0x07    // u16 watchdog ms, u16 telemetry 0.1 ms, u16 rest ms
 #define PROTO_MSG_CLEAR_FAULTS 0x08  // empty
 #define PROTO_MSG_PING 0x09          // u32 token; board answers PONG
 #define PROTO_MSG_GET_COUNTERS 0x0A  // empty; board answers COUNTERS
@@ -59,7 +59,7 @@
 #define PROTO_LEN_GET_COUNTERS 0
 #define PROTO_LEN_HANG_FOR_TEST 0
 #define PROTO_LEN_HELLO 17
-#define PROTO_LEN_TELEMETRY 44
+#define PROTO_LEN_TELEMETRY 28
 #define PROTO_LEN_ACK 3
 #define PROTO_LEN_PONG 8
 #define PROTO_LEN_COUNTERS 48
@@ -104,6 +104,8 @@
 #define PROTO_MIN_WATCHDOG_MS 10
 #define PROTO_MAX_WATCHDOG_MS 500  // SET_CONFIG refuses a longer link watchdog (BAD_VALUE)
 #define PROTO_DEFAULT_TELEMETRY_MS 10
+#define PROTO_TELEMETRY_UNIT_US 100  // SET_CONFIG's telemetry period unit (0.1 ms)
+#define PROTO_MAX_TELEMETRY_UNITS 60000  // 6 s; the shortest is 2 (0.2 ms), 0 is off
 #define PROTO_DEFAULT_REST_MS 30
 #define PROTO_CONTROL_PERIOD_US 2000
 #define PROTO_PWM_MAX 255

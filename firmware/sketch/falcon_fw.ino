@@ -74,7 +74,7 @@ void loop() {
   uint32_t now = micros();
   g_ctrl.poll(now);  // control tick when due, link watchdog, telemetry, parser timeout
   // Then received bytes, in bounded slices (PROTO_PARSE_BUDGET units each), until the next
-  // tick is due. Timer0 (prescaler 64, 4 us a count, the clock micros() reads) times it
+  // control tick is due. Timer0 (prescaler 64, 4 us a count, the clock micros() reads) times it
   // with one register read per slice, summed in 16 bits (a slice is far below the 1 ms an
   // 8-bit count wraps in, so no wrap is missed).
   uint32_t left = g_ctrl.us_until_tick(now);
@@ -82,11 +82,11 @@ void loop() {
   uint16_t budget = (uint16_t)(left / 4);
   uint8_t prev = TCNT0;
   uint16_t elapsed = 0;
-  for (;;) {
+  for (bool first = true;; first = false) {
     uint8_t c = TCNT0;
     elapsed = (uint16_t)(elapsed + (uint8_t)(c - prev));
     prev = c;
-    if (elapsed >= budget) break;
+    if (elapsed >= budget && !first) break;  // at least one slice a loop: parsing never starves
     uint32_t t = now + 4u * elapsed;  // the byte's time, within 4 us, without micros()
     if (g_ctrl.rx_pending()) {
       g_ctrl.rx_resume(t);

@@ -43,7 +43,7 @@ std::vector<uint8_t> pwm_payload(int16_t a, int16_t b, int16_t c) {
 }
 
 // The receive-error total a telemetry frame carries.
-unsigned telemetry_rx_errors(const proto::Frame& f) { return proto::get_u16(f.payload + 41); }
+unsigned telemetry_rx_errors(const proto::Frame& f) { return f.payload[27]; }
 
 // HOME with mask 0: keeps a homing in progress alive (feeds the link watchdog)
 std::vector<uint8_t> home_keepalive() { return std::vector<uint8_t>(PROTO_LEN_HOME, 0); }
@@ -501,7 +501,8 @@ TEST_CASE("controller: a full TX buffer drops telemetry instead of blocking") {
 TEST_CASE("controller: telemetry leaves room in the TX buffer for replies") {
   Rig r;
   sent();
-  board.tx_room = 97;  // room for a COUNTERS reply, not for it plus a telemetry frame
+  // room for a COUNTERS reply, not for it plus a telemetry frame
+  board.tx_room = 2 * PROTO_OVERHEAD + PROTO_LEN_TELEMETRY + PROTO_LEN_COUNTERS - 1;
   r.run(50000);
   CHECK(board.tx.empty());
   r.send(PROTO_MSG_GET_COUNTERS, {});
@@ -754,4 +755,23 @@ TEST_CASE("bounded parser: one slice costs at most its budget plus one step") {
   }
   CHECK(worst_slice <= PROTO_PARSE_BUDGET + max_step);
   CHECK(counters_str(p.counters()) == counters_str(unbounded.counters()));
+}
+
+TEST_CASE("telemetry: the period is set in 0.1 ms, the compact frame carries counts and pwm") {
+  Rig r;
+  r.send(PROTO_MSG_SET_CONFIG, config_payload(100, 1, 30));  // 0.1 ms: too short, refused
+  r.send(PROTO_MSG_SET_CONFIG, config_payload(100, 5, 30));  // 0.5 ms
+  board.counts[1] = -1234;
+  sent();
+  r.run(100000, 50);
+  int n = 0;
+  for (auto& f : sent()) {
+    if (f.type != PROTO_MSG_TELEMETRY) continue;
+    ++n;
+    REQUIRE(f.len == PROTO_LEN_TELEMETRY);
+    CHECK((int32_t)proto::get_u32(f.payload + 8) == -1234);
+    CHECK(f.payload[24] == PROTO_MODE_IDLE);
+  }
+  CHECK(n >= 195);
+  CHECK(n <= 201);
 }
