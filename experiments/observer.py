@@ -4,17 +4,22 @@
     .venv/bin/python experiments/observer.py --backend sim   # MuJoCo only, faster
 
 On the co-simulation (the firmware ELF in simavr driving the MuJoCo plant with gravity, the
-original robot) it runs, under the haptic PID force controller of the ellipse experiment:
+original robot) it runs:
 
-- ``hold``: the platform held for ``--hold`` s (board time) at the pose of the homing sensors;
-- ``ellipse``: the Fig 19 ellipse (thesis 6.2) after its 2 s lead-in;
+- ``hold``: the platform held for ``--hold`` s (board time) at the pose of the homing sensors,
+  from the end of the board's homing on, under the haptic PID of the ellipse experiment;
+- ``ellipse``: the Fig 19 ellipse (thesis 6.2) after its 2 s lead-in, same controller;
+- ``guidance``: the guidance plan's first ``--targets`` targets (12-core plan, guidance mode)
+  with the simulated operator pushing the plant (its hand is the plant's external force);
 
 each with the single-channel build and the board's direction latch alone (the estimate is the
-board's count), the same build with :class:`~falcon_twin.control.DirectionObserver` (once with
-the board's latch rest at its default 30 ms, once at its 1 ms minimum), and the quadrature build.
-It prints, per run, the estimate error against the plant's truth (platform mm, joint rad) and
-the tracking error; a run that e-stopped or failed prints FAILED with the reason, and the
-script exits non-zero then.
+board's count), the same build with :class:`~falcon_twin.control.DirectionObserver` at the
+board's latch rest of 30 ms (default), 1 ms and 0 (``rest_time=0``: the board applies a
+reversed command after one tick at zero instead of holding it until the motor rests; the
+observer decides each edge's direction), and the quadrature build. It prints, per run, the
+estimate error against the plant's truth (platform mm, joint rad) and the tracking or
+targeting error; a run that e-stopped or failed prints FAILED with the reason, and the script
+exits non-zero then.
 """
 
 from __future__ import annotations
@@ -40,16 +45,18 @@ from falcon_twin.control import (
 from falcon_twin.experiments.ellipse import FORCE_LIMIT, GAINS, LEAD_IN
 
 CONTROL_PERIOD = 0.002  # s: the board's control tick; at 1 ms its telemetry falls behind
-SETTLE = 1.0  # s after the start of a hold before its "settled" error is taken
+SETTLE = (0.2, 1.0)  # s after the start of a hold: its error is also given from these on
 LOST = 10.0  # mm: an estimate this far off the plant's truth is lost (the run FAILED)
 
 #: (label, encoder build, observer, board latch rest time s)
 VARIANTS = [
     ("single, latch alone", "single", False, 0.030),
-    ("single, observer", "single", True, 0.030),
+    ("single, observer, rest 30 ms", "single", True, 0.030),
     ("single, observer, rest 1 ms", "single", True, 0.001),
+    ("single, observer, rest 0", "single", True, 0.0),
     ("quadrature", "quadrature", False, 0.030),
 ]
+TASKS = ("hold", "ellipse", "guidance")
 
 
 def make_robot(params: FalconParams, backend: str, encoder: str, rest_time: float):
@@ -68,9 +75,52 @@ def make_robot(params: FalconParams, backend: str, encoder: str, rest_time: floa
                       direction_latch=encoder == "single", rest_time=rest_time), p
 
 
+def run_guidance(params: FalconParams, backend: str, encoder: str, observer: bool,
+                 rest_time: float, *, targets: int) -> dict:
+    """The guidance plan's first ``targets`` targets (guidance mode, the simulated operator
+    pushing the plant) with the controller of ``falcon-twin guidance``, the observer's angles
+    in place of the board's where asked; figures as :func:`run_variant`."""
+    from falcon_twin.guidance.experiment import _plan_for
+    from falcon_twin.guidance.operator import OperatorConfig, SimulatedOperator
+    from falcon_twin.guidance.run import make_controller, run_plan
+
+    robot, p = make_robot(params, backend, encoder, rest_time)
+    plan, regions = _plan_for(p, None, targets)
+    wall = time.perf_counter()
+    try:
+        with robot:
+            ctrl = make_controller(p, robot.control_period, plan, "guidance", regions=regions)
+            ctrl.observer = DirectionObserver(p) if observer else None
+            hand = SimulatedOperator(plan.positions, np.random.default_rng(0), OperatorConfig())
+            res = run_plan(robot, ctrl, plan, operator=hand, mode="guidance")
+    except Exception as exc:  # a lost link, a diverged plant: reported, not hidden
+        return {"failed": f"{type(exc).__name__}: {exc}", "wall_s": time.perf_counter() - wall}
+    res.regions = list(regions)
+    m = res.metrics()
+    x_true, x_est = res.data["x_true"], res.data["x_est"]
+    est = np.linalg.norm(x_est - x_true, axis=1) * 1e3
+    out = {"wall_s": time.perf_counter() - wall, "board_time_s": m["duration_s"],
+           "est_max_mm": float(est.max()), "est_rms_mm": float(np.sqrt(np.mean(est**2))),
+           "joint_max_rad": float("nan"), "perforations": m["perforations"],
+           "targets": m["targets"],
+           "target_mean_mm": m["error_mean_mm"] if m["perforations"] else float("nan"),
+           "target_max_mm": m["error_max_mm"] if m["perforations"] else float("nan")}
+    if m["status"] == "failed":
+        when = "" if m.get("time_s") is None else f" at t = {m['time_s']:.2f} s"
+        out["failed"] = f"{m['reason']}{when}"
+    elif est.max() > LOST:
+        k = int(np.argmax(est > LOST))
+        out["failed"] = (f"estimate lost: {est[k]:.1f} mm off the plant at t = "
+                         f"{res.data['time'][k]:.3f} s")
+    return out
+
+
 def run_variant(task: str, params: FalconParams, backend: str, encoder: str,
-                observer: bool, rest_time: float, *, hold: float, periods: float) -> dict:
+                observer: bool, rest_time: float, *, hold: float, periods: float,
+                targets: int = 3, gravity_compensation: bool = False) -> dict:
     """One run; returns its figures (``failed`` holds the reason when it did not complete)."""
+    if task == "guidance":
+        return run_guidance(params, backend, encoder, observer, rest_time, targets=targets)
     robot, p = make_robot(params, backend, encoder, rest_time)
     safety = SafetyLayer(p, SafetyConfig(fixture=default_fixture(p)))
     out: dict = {}
@@ -88,6 +138,7 @@ def run_variant(task: str, params: FalconParams, backend: str, encoder: str,
             ctrl = HapticController(
                 p, CONTROL_PERIOD, traj, kp=GAINS["kp"], kd=GAINS["kd"], ki=GAINS["ki"],
                 force_limit=FORCE_LIMIT, safety=safety,
+                gravity_compensation=gravity_compensation,
                 observer=DirectionObserver(p) if observer else None)
             log = run(robot, ctrl, duration, home=False)
     except Exception as exc:  # a lost link, a diverged plant: reported, not hidden
@@ -103,8 +154,10 @@ def run_variant(task: str, params: FalconParams, backend: str, encoder: str,
     err = np.linalg.norm(x_true - x_ref, axis=1) * 1e3
     if task == "hold":
         out["track_max_mm"] = float(err.max())
-        settled = t >= SETTLE
-        out["track_settled_mm"] = float(err[settled].max()) if settled.any() else float("nan")
+        out["track_at_max_s"] = float(t[np.argmax(err)])
+        for s in SETTLE:
+            sel = t >= s
+            out[f"track_after_{s:g}_mm"] = float(err[sel].max()) if sel.any() else float("nan")
     else:
         sel = t >= LEAD_IN
         out["track_rmse_mm"] = (float(np.sqrt(np.mean(err[sel] ** 2))) if sel.any()
@@ -123,8 +176,16 @@ def format_row(task: str, label: str, r: dict) -> str:
     head = f"  {task:<8} {label:<28}"
     if "est_max_mm" not in r:
         return f"{head} FAILED: {r['failed']}"
-    track = (f"{r['track_max_mm']:8.2f} {r['track_settled_mm']:9.2f}" if task == "hold"
-             else f"{r['track_rmse_mm']:8.2f} {r['track_max_mm']:9.2f}")
+    if "failed" in r:  # no tracking or targeting figure as if the run had succeeded
+        track = f"{'-':>8} {'-':>8} {'-':>8}"
+    elif task == "hold":
+        track = (f"{r['track_max_mm']:8.2f} " + " ".join(
+            f"{r[f'track_after_{s:g}_mm']:8.2f}" for s in SETTLE))
+    elif task == "ellipse":
+        track = f"{r['track_rmse_mm']:8.2f} {r['track_max_mm']:8.2f} {'':>8}"
+    else:
+        track = (f"{r['target_mean_mm']:8.2f} {r['target_max_mm']:8.2f} "
+                 f"{r['perforations']:>4}/{r['targets']:<3}")
     row = (f"{head} {r['est_max_mm']:8.2f} {r['est_rms_mm']:7.2f} {r['joint_max_rad']:8.4f} "
            f"{track} {r['board_time_s']:7.1f}")
     if "failed" in r:
@@ -138,28 +199,44 @@ def main(argv=None) -> int:
     ap.add_argument("--preset", default="original")
     ap.add_argument("--hold", type=float, default=10.0, help="hold duration, s (board time)")
     ap.add_argument("--periods", type=float, default=1.0, help="ellipse periods")
-    ap.add_argument("--tasks", default="hold,ellipse", help="comma list of hold, ellipse")
+    ap.add_argument("--targets", type=int, default=3, help="guidance: first targets of the plan")
+    ap.add_argument("--tasks", default=",".join(TASKS), help="comma list of " + ", ".join(TASKS))
+    ap.add_argument("--variants", default=None,
+                    help=f"comma list of variant numbers 1..{len(VARIANTS)} (default all)")
+    ap.add_argument("--gravity-compensation", action="store_true",
+                    help="hold and ellipse: add the model's gravity torques (eq 42)")
     args = ap.parse_args(argv)
     params = FalconParams.preset(args.preset)
     tasks = [t for t in args.tasks.split(",") if t]
     for t in tasks:
-        if t not in ("hold", "ellipse"):
-            ap.error(f"unknown task {t!r}; tasks: hold, ellipse")
+        if t not in TASKS:
+            ap.error(f"unknown task {t!r}; tasks: {', '.join(TASKS)}")
+    variants = VARIANTS
+    if args.variants:
+        try:
+            variants = [VARIANTS[int(k) - 1] for k in args.variants.split(",")]
+        except (ValueError, IndexError):
+            ap.error(f"--variants takes numbers 1..{len(VARIANTS)}, got {args.variants!r}")
     print(f"direction observer, {params.name} robot, backend {args.backend}, haptic PID "
           f"(kp {GAINS['kp']:g} N/m, kd {GAINS['kd']:g} N s/m, ki {GAINS['ki']:g} N/(m s)), "
-          f"control period {CONTROL_PERIOD * 1e3:g} ms")
+          f"control period {CONTROL_PERIOD * 1e3:g} ms"
+          + (", gravity compensation" if args.gravity_compensation else ""))
     print("  estimate: |x_est - x_true| max and RMS (mm), joint max |theta_est - theta_true| "
           "(rad);")
-    print("  hold: tracking max over the run and after 1 s (mm); ellipse: tracking RMSE and max "
-          "after the lead-in (mm)")
+    print("  hold: tracking max from the end of homing, after " + " s and after ".join(
+        f"{s:g}" for s in SETTLE) + " s (mm); ellipse: tracking RMSE and max after the lead-in "
+          "(mm);")
+    print(f"  guidance (first {args.targets} targets, guidance mode, simulated operator): "
+          "targeting error mean and max (mm), perforations")
     print(f"  {'task':<8} {'run':<28} {'est max':>8} {'rms':>7} {'joint':>8} "
-          f"{'track':>8} {'':>9} {'t (s)':>7}")
+          f"{'track':>8} {'':>8} {'':>8} {'t (s)':>7}")
     failed = False
     results: dict = {}
     for task in tasks:
-        for label, encoder, observer, rest in VARIANTS:
+        for label, encoder, observer, rest in variants:
             r = run_variant(task, params, args.backend, encoder, observer, rest,
-                            hold=args.hold, periods=args.periods)
+                            hold=args.hold, periods=args.periods, targets=args.targets,
+                            gravity_compensation=args.gravity_compensation)
             results[(task, label)] = r
             failed |= "failed" in r
             print(format_row(task, label, r), flush=True)

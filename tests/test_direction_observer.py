@@ -89,17 +89,52 @@ def test_hold_against_gravity_on_single_channel_simulator():
     assert est_latch.max() > 50.0
 
 
-def test_hold_for_ten_seconds_on_the_cosimulation():
-    """The README's hold figure (experiments/observer.py): the single-channel firmware in
-    simavr with its default direction latch, the observer on the host: the platform held for
-    10 s of board time against gravity within 3 mm once settled, the estimate within 2 mm."""
+def _cosim(rest_time):
     from falcon_twin.backends.emulator import board_params
     from falcon_twin.backends.hil import HilBackend
 
     p = board_params(PARAMS, "single")
-    with HilBackend(p, mode="pwm", control_period=0.002) as robot:
+    return HilBackend(p, mode="pwm", control_period=0.002, rest_time=rest_time), p
+
+
+def test_hold_for_ten_seconds_on_the_cosimulation():
+    """The README's hold figure (experiments/observer.py): the single-channel firmware in
+    simavr with the board's latch rest at 0 (a reversed command applied after one tick at
+    zero), the observer on the host: the platform held for 10 s of board time against gravity,
+    the estimate within 3 mm (README: 0.6-2.3 mm: a leg creeping down inside the friction band
+    while the model's net torque points up gets edges counted upward until its sensor switches);
+    the fall the board's homing leaves (about 4 rad/s at the sensors) is caught within 8 mm
+    (7.04) and the hold is within the 3 mm goal from 1 s on (0.7-2.4)."""
+    robot, p = _cosim(0.0)
+    with robot:
         safety, t, est, track = _hold(robot, DirectionObserver(p), 10.0)
     assert not safety.estopped
     assert t[-1] > 9.9
-    assert est.max() < 2.0
+    assert est.max() < 3.0
+    assert track.max() < 8.0
     assert track[t >= 1.0].max() < 3.0
+
+
+@pytest.mark.slow
+def test_ellipse_on_the_cosimulation():
+    """The README's ellipse figure: the Fig 19 ellipse under PID on the single build with the
+    board's rest 0 and the observer, RMSE after the lead-in under 2 mm (README: 0.37-0.90 mm), the
+    estimate within 3 mm (0.60-2.10 mm)."""
+    from falcon_twin.control import thesis_ellipse, with_lead_in
+    from falcon_twin.experiments.ellipse import FORCE_LIMIT, GAINS, LEAD_IN
+
+    robot, p = _cosim(0.0)
+    safety = SafetyLayer(p, SafetyConfig(fixture=default_fixture(p)))
+    with robot:
+        robot.home()
+        traj = with_lead_in(thesis_ellipse(p, periods=1.0), None, LEAD_IN)
+        ctrl = HapticController(p, robot.control_period, traj, kp=GAINS["kp"], kd=GAINS["kd"],
+                                ki=GAINS["ki"], force_limit=FORCE_LIMIT, safety=safety,
+                                observer=DirectionObserver(p))
+        log = run(robot, ctrl, traj.duration, home=False)
+    assert not safety.estopped
+    t = log["time"] - log["time"][0]
+    est = np.linalg.norm(log["x_est"] - log["platform_xyz"], axis=1) * 1e3
+    err = np.linalg.norm(log["platform_xyz"] - log["x_ref"], axis=1)[t >= LEAD_IN] * 1e3
+    assert est.max() < 3.0
+    assert np.sqrt(np.mean(err**2)) < 2.0
