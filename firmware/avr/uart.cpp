@@ -64,6 +64,15 @@ int16_t uart_read() {
   return b;
 }
 
+uint8_t uart_available() { return (uint8_t)(rx_head - rx_tail); }
+
+void uart_read_into(uint8_t* dst, uint8_t n) {
+  uint8_t t = rx_tail;
+  const volatile uint8_t* src = rx_buf;
+  for (; n; --n) *dst++ = src[t++];  // the u8 index wraps with the 256-byte ring
+  rx_tail = t;  // one byte store: the ISR sees the room all at once
+}
+
 uint8_t uart_tx_free() {
   return (uint8_t)(kTxMask - ((uint8_t)(tx_head - tx_tail) & kTxMask));
 }

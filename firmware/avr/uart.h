@@ -18,6 +18,10 @@ struct UartStats {
 void uart_init(uint32_t baud);
 // The next received byte, or -1 when the ring is empty.
 int16_t uart_read();
+// Received bytes waiting in the ring.
+uint8_t uart_available();
+// Moves n <= uart_available() received bytes to dst (the parser's fast path).
+void uart_read_into(uint8_t* dst, uint8_t n);
 // Free bytes in the transmit ring.
 uint8_t uart_tx_free();
 // Queues n bytes for sending; all or nothing (false when they do not fit).

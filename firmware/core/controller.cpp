@@ -103,6 +103,12 @@ void Controller::rx_byte(uint8_t byte, uint32_t now_us) {
   parser_.run(PROTO_PARSE_BUDGET);
 }
 
+void Controller::rx_bulk_done(uint8_t n, uint32_t now_us) {
+  now_us_ = now_us;
+  ctr_.rx_bytes += n;
+  parser_.bulk_done(n, now_us);
+}
+
 void Controller::rx_resume(uint32_t now_us) {
   now_us_ = now_us;
   parser_.run(PROTO_PARSE_BUDGET);
@@ -310,12 +316,14 @@ void Controller::poll(uint32_t now_us) {
     control_tick(now_us, (float)since * 1e-6f);
   }
 
-  if (telemetry_us_ && (uint32_t)(now_us - last_telemetry_us_) >= telemetry_us_) {
-    last_telemetry_us_ += telemetry_us_;
-    if ((uint32_t)(now_us - last_telemetry_us_) >= telemetry_us_)
-      last_telemetry_us_ = now_us;  // fell behind: do not burst
-    send_telemetry(now_us);
-  }
+  if (telemetry_due(now_us)) send_due_telemetry(now_us);
+}
+
+void Controller::send_due_telemetry(uint32_t now_us) {
+  last_telemetry_us_ += telemetry_us_;
+  if ((uint32_t)(now_us - last_telemetry_us_) >= telemetry_us_)
+    last_telemetry_us_ = now_us;  // fell behind: do not burst
+  send_telemetry(now_us);
 }
 
 void Controller::control_tick(uint32_t now_us, float dt) {

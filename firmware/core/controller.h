@@ -34,6 +34,17 @@ class Controller {
   bool rx_pending() const { return parser_.pending(); }
   void rx_byte(uint8_t byte, uint32_t now_us);
   void rx_resume(uint32_t now_us);
+  // The fast path (proto::Parser::bulk_need): up to rx_bulk_need() received bytes copied to
+  // rx_bulk_dst(), then rx_bulk_done(n) — for the body of a frame whose LEN is in.
+  uint8_t rx_bulk_need(uint32_t now_us) const { return parser_.bulk_need(now_us); }
+  uint8_t* rx_bulk_dst() { return parser_.bulk_dst(); }
+  void rx_bulk_done(uint8_t n, uint32_t now_us);
+  // Telemetry on time while the loop parses: due() is a compare, send_due() what poll()
+  // does when it is due.
+  bool telemetry_due(uint32_t now_us) const {
+    return telemetry_us_ && (uint32_t)(now_us - last_telemetry_us_) >= telemetry_us_;
+  }
+  void send_due_telemetry(uint32_t now_us);
   // Microseconds until the next control tick is due (0 when it is due now). The loop parses
   // until then: stopping for telemetry too starved the parser at a 0.5 ms telemetry period
   // (measured: the setpoints fell behind and the link watchdog tripped).

@@ -175,8 +175,21 @@ uint8_t Parser::step(uint8_t b) {
     return 5;
   }
   if (n_ < PROTO_OVERHEAD) return 1;
+  if (n_ < (uint8_t)(PROTO_OVERHEAD + buf_[2])) return 1;
+  return finish();
+}
+
+uint8_t Parser::bulk_done(uint8_t n, uint32_t now_us) {
+  // As n pushes: bulk_need() checked the partial frame is not stale at now_us, and no byte
+  // before the last is checked (n == the bytes missing completes the frame).
+  last_us_ = now_us;
+  n_ = (uint8_t)(n_ + n);
+  if (n_ < (uint8_t)(PROTO_OVERHEAD + buf_[2])) return 1;
+  return finish();
+}
+
+uint8_t Parser::finish() {
   uint8_t len = buf_[2];
-  if (n_ < (uint8_t)(PROTO_OVERHEAD + len)) return 1;
   uint16_t want = get_u16(buf_ + PROTO_HEADER_SIZE + len);
   uint8_t units = (uint8_t)(1 + ((len + 3) >> 2));
   if (crc16(buf_ + 2, (size_t)len + 3) != want) {

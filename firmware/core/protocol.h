@@ -157,6 +157,18 @@ class Parser {
   // returns true when nothing is left (!pending()).
   bool run(uint16_t budget);
   bool pending() const { return q_len_ != 0; }
+  // Fast path for the rest of a frame whose LEN is in: the number of bytes still missing
+  // (0 when no frame is partly in, a re-scan is pending, or the partial frame is stale at
+  // now_us). The caller copies up to that many received bytes to bulk_dst() and calls
+  // bulk_done(n, now_us): the same frames and counters as pushing them one by one (bytes
+  // after LEN are only stored until the last one, whose CRC check is the same `finish`).
+  // Returns its work units, as run() counts them.
+  uint8_t bulk_need(uint32_t now_us) const {
+    if (q_len_ != 0 || n_ < 3 || (uint32_t)(now_us - last_us_) > timeout_us_) return 0;
+    return (uint8_t)(PROTO_OVERHEAD + buf_[2] - n_);
+  }
+  uint8_t* bulk_dst() { return buf_ + n_; }
+  uint8_t bulk_done(uint8_t n, uint32_t now_us);
   void poll(uint32_t now_us);  // drops a stale partial frame (counted as a timeout)
   void reset();
   const ParserCounters& counters() const { return counters_; }
@@ -167,6 +179,7 @@ class Parser {
   enum { BUF = PROTO_OVERHEAD + PROTO_MAX_PAYLOAD };
   uint8_t step(uint8_t byte);  // returns its work units
   void fail();  // drop buf_[0], re-scan the rest
+  uint8_t finish();  // the frame's last byte is in: check the CRC, deliver or fail
   FrameHandler handler_;
   void* ctx_;
   uint32_t timeout_us_;

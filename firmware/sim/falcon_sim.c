@@ -505,18 +505,28 @@ int main(int argc, char** argv) {
     }
     feed_uart();
 
-    int timeout_ms = 0;
+    double sleep_s = 0.0;
     if (speed > 0) {
       double ahead = (emu_time() - emu0) / speed - (wall_time() - wall0);
-      if (ahead > 0.001) timeout_ms = (int)(ahead * 1000.0);
+      // Sleep whenever emulated time is ahead, to the microsecond (ppoll): the board then
+      // runs at a steady pace, at most one slice (100 us) ahead of the wall clock. A
+      // millisecond sleep let it run up to 2 ms ahead in bursts, so its telemetry came in
+      // bursts and the PC's answers landed up to 2 ms late in firmware time.
+      if (ahead > 0) sleep_s = ahead;
       // Fell behind (the host was descheduled): re-anchor instead of catching up, so the
       // board never sees a burst of fast emulated time between two of the PC's commands.
       if (ahead < -0.002) { wall0 = wall_time(); emu0 = emu_time(); }
     }
     // Sleep until real time catches up, or until the PC or the test harness sends bytes.
     struct pollfd pfd[2] = {{0, POLLIN, 0}, {pty_master, POLLIN, 0}};
-    if (!client && timeout_ms > 2) timeout_ms = 2;  // look for a client every 2 ms
-    if (poll(pfd, client ? 2 : 1, timeout_ms) > 0 && (pfd[0].revents & (POLLIN | POLLHUP))) {
+    if (!client && sleep_s > 0.002) sleep_s = 0.002;  // look for a client every 2 ms
+    struct timespec ts = {(time_t)sleep_s, (long)((sleep_s - (double)(time_t)sleep_s) * 1e9)};
+    int ready = ppoll(pfd, client ? 2 : 1, &ts, NULL);
+    if (ready > 0 && client && (pfd[1].revents & POLLIN)) {
+      pump_pty();  // the PC's bytes go in now, not after the next slice
+      feed_uart();
+    }
+    if (ready > 0 && (pfd[0].revents & (POLLIN | POLLHUP))) {
       ssize_t n = read(0, line + line_len, sizeof line - 1 - line_len);
       if (n <= 0) break;  // stdin closed: the parent is gone
       line_len += (size_t)n;

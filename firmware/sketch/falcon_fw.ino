@@ -88,8 +88,22 @@ void loop() {
     prev = c;
     if (elapsed >= budget && !first) break;  // at least one slice a loop: parsing never starves
     uint32_t t = now + 4u * elapsed;  // the byte's time, within 4 us, without micros()
+    // Telemetry goes out when due, from inside the parse loop (which does not stop for it:
+    // that starved the parser), so it is not late by a whole parse run.
+    if (g_ctrl.telemetry_due(t)) g_ctrl.send_due_telemetry(t);
     if (g_ctrl.rx_pending()) {
       g_ctrl.rx_resume(t);
+      continue;
+    }
+    // The fast path: the body of a frame whose LEN is in is copied from the ring as it is
+    // (no per-byte parser step); the CRC is checked once, on its last byte.
+    uint8_t need = g_ctrl.rx_bulk_need(t);
+    if (need) {
+      uint8_t avail = uart_available();
+      if (!avail) break;
+      if (avail > need) avail = need;
+      uart_read_into(g_ctrl.rx_bulk_dst(), avail);
+      g_ctrl.rx_bulk_done(avail, t);
       continue;
     }
     int16_t b = uart_read();

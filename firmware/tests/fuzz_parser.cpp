@@ -54,6 +54,44 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (!parser.idle() || !sliced.idle()) abort();
   if (memcmp(&parser.counters(), &sliced.counters(), sizeof(proto::ParserCounters)) != 0) abort();
 
+  // The firmware loop's fast path (bulk_need / bulk_done: a frame's body copied in chunks,
+  // here of 1..8 bytes from the input) must deliver the same as well, gaps included.
+  Check check3 = {data, size};
+  proto::Parser bulk(&Check::cb, &check3);
+  std::vector<uint32_t> times(size);  // each byte's time, as feed() saw it
+  t = 0;
+  for (size_t i = 0; i < size; ++i) {
+    if (data[i] == 0xFE && i + 1 < size) t += (uint32_t)(data[i + 1] & 0x0F) * 3000u;
+    times[i] = t;
+  }
+  size_t chunk = size > 1 ? data[1] : 0;
+  for (size_t i = 0; i < size;) {
+    if (bulk.pending()) {
+      bulk.run(budget);
+      continue;
+    }
+    uint8_t need = bulk.bulk_need(times[i]);
+    if (need) {
+      size_t k = 1 + (chunk++ % 8);
+      if (k > need) k = need;
+      if (k > size - i) k = size - i;
+      for (size_t j = 1; j < k; ++j)  // a chunk's bytes share one time, as in the firmware
+        if (times[i + j] != times[i]) { k = j; break; }
+      memcpy(bulk.bulk_dst(), data + i, k);
+      bulk.bulk_done((uint8_t)k, times[i]);
+      i += k;
+      continue;
+    }
+    bulk.push(data[i], times[i]);
+    ++i;
+    bulk.run(budget);
+  }
+  while (!bulk.run(budget)) {
+  }
+  bulk.poll(t + PROTO_INTERBYTE_TIMEOUT_US + 1);
+  if (!bulk.idle()) abort();
+  if (memcmp(&parser.counters(), &bulk.counters(), sizeof(proto::ParserCounters)) != 0) abort();
+
   board.reset();
   Controller* ctrl = new Controller();
   t = 1000;

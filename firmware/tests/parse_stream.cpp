@@ -1,5 +1,5 @@
-// Differential-test helper: runs the firmware's parser (its bounded push/run path, as the
-// firmware loop uses it) over byte streams read from stdin
+// Differential-test helper: runs the firmware's parser (its bounded push/run path and its
+// fast path for frame bodies, as the firmware loop uses them) over byte streams read from stdin
 // (each as a little-endian u32 length then the bytes, no time gaps) and prints one line per
 // stream: the counters, then type:seq:payload-hex of every frame delivered.
 #include <stdio.h>
@@ -29,11 +29,28 @@ int main() {
     if (n && fread(data.data(), 1, n, stdin) != n) return 1;
     proto::Parser p(&on_frame, nullptr);
     out.clear();
-    // the firmware's bounded path: small slices of parser work (the results equal feed())
-    for (unsigned char b : data) {
-      p.push(b, 0);
-      while (!p.run(7)) {
+    // the firmware loop's paths (sketch/falcon_fw.ino): small slices of parser work, and the
+    // fast path copying a frame's body in chunks of 1..5 bytes (the results equal feed())
+    size_t i = 0, chunk = 0;
+    while (i < n) {
+      if (p.pending()) {
+        p.run(7);
+        continue;
       }
+      uint8_t need = p.bulk_need(0);
+      if (need) {
+        size_t k = 1 + chunk++ % 5;
+        if (k > need) k = need;
+        if (k > n - i) k = n - i;
+        for (size_t j = 0; j < k; ++j) p.bulk_dst()[j] = data[i + j];
+        p.bulk_done((uint8_t)k, 0);
+        i += k;
+        continue;
+      }
+      p.push(data[i++], 0);
+      p.run(7);
+    }
+    while (!p.run(7)) {
     }
     const proto::ParserCounters& c = p.counters();
     printf("%u %u %u %u %u%s\n", (unsigned)c.frames_ok, (unsigned)c.dropped_bytes,
