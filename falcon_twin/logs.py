@@ -29,6 +29,10 @@ A run log is a CSV text file, written incrementally:
   ``x_true, ...``        m, true platform position (simulator only)
   ``theta1_true_i``      rad, true actuated angle (simulator only)
   ``status``             fault / status bits of the backend
+  ``host_time``          s, the clock of the host when it read the row and decided on it
+                         (the co-simulation's emulated time; NaN where the host's clock is
+                         not the plant's, e.g. hardware; the simulator decides at ``time``).
+                         Logs written before this column load with it NaN.
   =====================  ==================================================================
 
 * Rows are buffered and flushed every ``buffer_rows`` rows (and on close), so a crash or Ctrl-C
@@ -72,6 +76,7 @@ COLUMNS: list[str] = [
     "x_true", "y_true", "z_true",
     *_legs("theta1_true"),
     "status",
+    "host_time",
 ]
 
 
@@ -144,14 +149,14 @@ class RunLogWriter:
 
     def append(self, *, time: float, mode: str, command, counts, theta1, theta1_dot,
                xyz_estimate=None, reference=None, xyz_true=None, theta1_true=None,
-               status: int = 0) -> None:
+               status: int = 0, host_time: float = math.nan) -> None:
         """Add one row (SI units; None where a value does not exist)."""
         if mode not in MODES:
             raise ValueError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
         values = [
             float(time), MODES[mode], *_vec(command), *_vec(counts), *_vec(theta1),
             *_vec(theta1_dot), *_vec(xyz_estimate), *_vec(reference), *_vec(xyz_true),
-            *_vec(theta1_true), int(status),
+            *_vec(theta1_true), int(status), float(host_time),
         ]
         self._rows.append(",".join(_fmt(v) for v in values))
         if len(self._rows) >= self.buffer_rows:
@@ -172,6 +177,7 @@ class RunLogWriter:
             xyz_true=state.platform_xyz,
             theta1_true=state.true_theta1,
             status=state.status,
+            host_time=state.extra.get("host_time", math.nan),
         )
 
     def flush(self) -> None:
@@ -236,21 +242,22 @@ class RunLog:
             meta = json.loads(second[len("# meta: "):])
         except json.JSONDecodeError as exc:
             raise ValueError(f"{path}: metadata is not valid JSON: {exc}") from None
-        if header.split(",") != COLUMNS:
+        names = header.split(",")
+        if names not in (COLUMNS, COLUMNS[:-1]):  # before host_time: COLUMNS[:-1]
             raise ValueError(f"{path}: unexpected columns {header[:80]!r}...")
         lines = [ln for ln in body.split("\n") if ln]
         truncated = 0
-        if lines and (len(lines[-1].split(",")) != len(COLUMNS) or not body.endswith("\n")):
+        if lines and (len(lines[-1].split(",")) != len(names) or not body.endswith("\n")):
             lines.pop()
             truncated = 1
-        rows = np.empty((len(lines), len(COLUMNS)))
+        rows = np.full((len(lines), len(COLUMNS)), np.nan)
         for k, line in enumerate(lines):
             parts = line.split(",")
-            if len(parts) != len(COLUMNS):
+            if len(parts) != len(names):
                 raise ValueError(f"{path}: row {k + 1} has {len(parts)} fields, "
-                                 f"expected {len(COLUMNS)}")
+                                 f"expected {len(names)}")
             try:
-                rows[k] = [float(p) for p in parts]
+                rows[k, :len(names)] = [float(p) for p in parts]
             except ValueError:
                 raise ValueError(f"{path}: row {k + 1} holds a non-number: {line[:80]!r}") from None
         data = np.rec.fromarrays(rows.T, names=COLUMNS) if len(lines) else np.recarray(
@@ -286,6 +293,11 @@ class RunLog:
     @property
     def theta1_dot(self) -> np.ndarray:
         return self._stack("theta1_dot")
+
+    @property
+    def host_time(self) -> np.ndarray:
+        """s per row: when the host read it (NaN: not logged, or not the plant's clock)."""
+        return np.asarray(self.data["host_time"])
 
     @property
     def theta1_true(self) -> np.ndarray:

@@ -80,7 +80,8 @@ def test_aligned_errors_and_report(tmp_path, capsys):
 
     assert main(["compare", str(sim.path), str(real.path), "--out", str(tmp_path / "cli")]) == 0
     out = capsys.readouterr().out
-    assert "delay 8.4" in out and "confidence 100%" in out
+    assert "positions' lag 8.4" in out and "confidence 100%" in out
+    assert "pipeline delay" not in out  # no PWM commands in these logs
     assert (tmp_path / "cli" / "report.html").exists()
 
 

@@ -144,6 +144,11 @@ class CoSimulation:
         #: per slice when ``record``: (time at its start, duty applied through it (3,),
         #: joint angles (3,) at its end)
         self.history: list[tuple[float, np.ndarray, np.ndarray]] = []
+        #: the link when ``record``: (emulated time a host wrote, bytes) and (emulated time
+        #: at the end of the slice in which the MCU sent them, bytes)
+        #: (:func:`falcon_twin.twin.delay.pipeline_reference` reads them with ``history``)
+        self.sent: list[tuple[float, bytes]] = []
+        self.received: list[tuple[float, bytes]] = []
         self.record = False
 
     # -- lifecycle ------------------------------------------------------------------------
@@ -244,6 +249,8 @@ class CoSimulation:
         """Queue bytes for the MCU; they arrive ``link_delay`` s (emulated) from now."""
         if data:
             self._tx.append((self.time + self.link_delay, bytes(data)))
+            if self.record:
+                self.sent.append((self.time, bytes(data)))
 
     def _due(self) -> bytes:
         out = bytearray()
@@ -271,6 +278,8 @@ class CoSimulation:
         self.cycle = cycle
         self.duty = np.array([d0, d1, d2])
         self.rx += data
+        if self.record and data:
+            self.received.append((self.time, data))
 
     def _read_exact(self, n: int) -> bytes:
         buf = bytearray()
@@ -400,7 +409,8 @@ class HilBackend(SerialBackend):
         return dataclasses.replace(
             s, true_theta1=c.theta1, true_theta1_dot=c.theta1_dot,
             platform_xyz=c.platform_xyz,
-            extra={**s.extra, "plant_duty": c.duty.copy(), "slices": c.slices})
+            extra={**s.extra, "plant_duty": c.duty.copy(), "slices": c.slices,
+                   "host_time": c.time})  # emulated s when the host read this frame
 
 
 def serve_pty(cosim: CoSimulation, *, speed: float = 1.0, duration: float | None = None,

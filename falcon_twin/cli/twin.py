@@ -35,8 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser(
         "compare", help="simulation against reality: delay, RMSE, plots and an HTML report",
-        description="Aligns REAL_LOG on SIM_LOG with the delay estimated by cross-correlation "
-                    "(median over windows, with its confidence and a velocity check; warns "
+        description="Reports the pipeline delay of REAL_LOG relative to SIM_LOG (measurement "
+                    "sampled to its command acting on the plant, from command to response "
+                    "through the robot's model; two closed-loop PWM runs of one reference), "
+                    "aligns REAL_LOG on SIM_LOG by the positions' lag (cross-correlation over "
+                    "the overlap of motion, with its confidence and a velocity check; warns "
                     "when the alignment makes the error larger) "
                     "and reports per-joint and Cartesian RMSE and maximum error, overlay and "
                     "error plots (PNG) and a one-page HTML report.")
@@ -131,7 +134,13 @@ def _compare(args) -> int:
     report = write_report(result, args.out, sim_meta=sim.meta, real_meta=real.meta)
     rmse = ", ".join(f"{v:.3f}" for v in np.degrees(result.rmse_joint))
     est = result.delay_estimate
-    print(f"delay {result.delay * 1e3:.2f} ms (confidence {result.confidence:.0%}, velocity "
+    if result.pipeline_delay is not None:
+        pl = result.pipeline
+        print(f"pipeline delay {result.pipeline_delay * 1e3:.2f} ms, real relative to sim "
+              f"(confidence {result.pipeline_confidence:.0%}; {result.pipeline_method}: sim "
+              f"{pl['sim']['delay_s'] * 1e3:.2f} ms, real {pl['real']['delay_s'] * 1e3:.2f} ms)")
+    print(f"positions' lag {result.delay * 1e3:.2f} ms (alignment; confidence "
+          f"{result.confidence:.0%}, velocity "
           f"check {est['velocity_delay_s'] * 1e3:.2f} ms, clock {result.clock}); joint RMSE "
           f"[{rmse}] deg; platform RMSE {result.rmse_xyz * 1e3:.3f} mm (unaligned "
           f"{result.rmse_xyz_unaligned * 1e3:.3f} mm), max {result.max_xyz * 1e3:.3f} mm")

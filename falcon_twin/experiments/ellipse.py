@@ -181,12 +181,14 @@ def run_case(
     control_period: float = 1e-3,
     progress: bool = False,
     log_path=None,
+    on_backend=None,
     **backend_options,
 ):
     """Run one case; returns ``(log, metrics)`` (``log`` None when the backend failed before
     the run ended). ``metrics["status"]`` is ``"ok"`` or ``"failed"`` (then ``reason`` and
     ``time_s``, and no RMSE or lag: :func:`~falcon_twin.experiments.common.run_outcome`).
-    ``log_path``: also write the shared CSV run log (:mod:`falcon_twin.logs`)."""
+    ``log_path``: also write the shared CSV run log (:mod:`falcon_twin.logs`).
+    ``on_backend(robot)`` is called with the open backend before the run (to record it)."""
     params = with_encoders(params, case.encoders, backend)
     ellipse = thesis_ellipse(params, periods=periods)
     traj = with_lead_in(ellipse, None, LEAD_IN)  # from wherever the robot is after homing
@@ -200,6 +202,8 @@ def run_case(
         with make_backend(params, backend, port=port, control_period=control_period,
                           **backend_options) as robot:
             metrics["encoder_mode"] = encoder_mode(robot)
+            if on_backend is not None:
+                on_backend(robot)
             log = run(robot, ctrl, traj.duration, progress=progress, log_path=log_path,
                       log_meta={"experiment": "ellipse", "case": asdict(case),
                                 "encoder_mode": metrics["encoder_mode"]})

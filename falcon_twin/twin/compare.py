@@ -10,7 +10,13 @@
    platform positions, forward geometry of the measured angles, over the overlap of motion and
    the axes both logs move on; the run's parts and the velocities as checks), with its
    confidence;
-3. shifts ``real`` by that delay and evaluates, over the overlap, per-joint RMSE and maximum
+   This is the *positions' lag* (``result.delay``), what aligns the two runs; between two
+   closed-loop runs it is not the hardware's latency (a controller hides its own);
+3. the *pipeline delay* of ``real`` relative to ``sim`` (``result.pipeline_delay``):
+   :func:`falcon_twin.twin.delay.command_delay` on each log (command to response through the
+   robot's model) and their difference; computed for two runs of one reference (clock
+   ``"start"``) whose logs carry PWM commands, or when asked (``pipeline=True``);
+4. shifts ``real`` by the positions' lag and evaluates, over the overlap, per-joint RMSE and maximum
    error of theta1 and the Cartesian RMSE and maximum of the platform position (forward
    geometry of each log's measured angles, so both sides are "what the encoders saw"); the
    same at zero delay, with a warning when the alignment makes the error larger.
@@ -31,9 +37,9 @@ import numpy as np
 
 from falcon_twin import kinematics
 from falcon_twin.logs import RunLog
-from falcon_twin.twin.delay import DelayEstimate, estimate_delay
+from falcon_twin.twin.delay import DelayEstimate, command_delay, estimate_delay
 
-__all__ = ["CompareResult", "delay_between", "compare", "write_report"]
+__all__ = ["CompareResult", "delay_between", "pipeline_between", "compare", "write_report"]
 
 
 def _uniform(t: np.ndarray, x: np.ndarray, dt: float, t0: float, t1: float) -> tuple:
@@ -89,7 +95,7 @@ class CompareResult:
 
     sim_path: str
     real_path: str
-    delay: float  # s, real behind sim
+    delay: float  # s, the positions' lag of real behind sim (the alignment)
     overlap: float  # s, compared duration
     rmse_joint: list[float]  # rad, per joint
     max_joint: list[float]  # rad, per joint
@@ -104,6 +110,12 @@ class CompareResult:
     rmse_xyz_unaligned: float = float("nan")  # m, the same at zero delay
     rmse_joint_unaligned: list[float] = field(default_factory=list)  # rad
     warnings: list[str] = field(default_factory=list)
+    #: s, real's pipeline delay minus sim's (measurement sampled -> its command acting on the
+    #: plant; :func:`falcon_twin.twin.delay.command_delay`); None when not estimated
+    pipeline_delay: float | None = None
+    pipeline_confidence: float | None = None  # the smaller of the two logs' confidences
+    pipeline_method: str = ""  # how it was estimated, in words
+    pipeline: dict = field(default_factory=dict)  # {"sim": ..., "real": ...} CommandDelay dicts
     series: dict = field(default_factory=dict, repr=False)  # aligned arrays, for the plots
 
     def to_dict(self) -> dict:
@@ -149,8 +161,29 @@ def _aligned(sim: RunLog, real: RunLog, ts, xs, tr, xr, delay: float) -> dict:
     }
 
 
+def _varying_pwm(log: RunLog) -> bool:
+    cmd = log.command
+    return bool(np.all(np.isfinite(cmd)) and np.ptp(cmd, axis=0).max() > 1e-6
+                and log.data["mode"].max() == 0)
+
+
+def pipeline_between(sim: RunLog, real: RunLog, *, max_delay: float = 0.03) -> dict:
+    """The pipeline delay of ``real`` relative to ``sim`` from the logs alone:
+    :func:`~falcon_twin.twin.delay.command_delay` on each and their difference, with the
+    confidence (the smaller one) and the method."""
+    a = command_delay(sim, max_delay=max_delay)
+    b = command_delay(real, max_delay=max_delay)
+    method = (f"command to response through the robot's model (sim: {a.method}, real: "
+              f"{b.method})")
+    return {"delay": b.delay - a.delay, "confidence": min(a.confidence, b.confidence),
+            "method": method, "sim": a.to_dict(), "real": b.to_dict(),
+            "warnings": [f"pipeline, sim log: {w}" for w in a.warnings]
+            + [f"pipeline, real log: {w}" for w in b.warnings]}
+
+
 def compare(sim: RunLog, real: RunLog, *, max_delay: float = 0.2,
-            delay: float | None = None, clock: str = "auto") -> CompareResult:
+            delay: float | None = None, clock: str = "auto",
+            pipeline: bool | None = None) -> CompareResult:
     """Aligns ``real`` on ``sim`` (delay estimated unless given) and measures the errors of the
     measured actuated angles and of the platform position (see the module docstring).
 
@@ -158,6 +191,8 @@ def compare(sim: RunLog, real: RunLog, *, max_delay: float = 0.2,
     its own times); ``"start"`` puts each log on the clock of its first row (two runs of the
     same reference: on hardware the board's clock starts at its reset, on the simulator at
     zero); ``"auto"``: ``"start"`` when both logs carry a reference, else ``"absolute"``.
+    ``pipeline``: estimate the pipeline delay (None: for two runs of one reference, clock
+    ``"start"``, whose logs hold varying PWM commands).
     Warnings (``result.warnings``) say when the estimate is not to be trusted: windows that
     disagree, velocities that disagree with the positions, references on different clocks, or
     an alignment that makes the error larger than no alignment at all.
@@ -196,6 +231,12 @@ def compare(sim: RunLog, real: RunLog, *, max_delay: float = 0.2,
         est = delay_between(ts, _fk(sim, xs), tr, _fk(real, xr), max_delay=max_delay)
         delay = est.delay
         warnings += est.warnings
+    pipe = None
+    if pipeline is None:
+        pipeline = clock == "start" and _varying_pwm(sim) and _varying_pwm(real)
+    if pipeline:
+        pipe = pipeline_between(sim, real)
+        warnings += pipe["warnings"]
     al = _aligned(sim, real, ts, xs, tr, xr, float(delay))
     raw = _aligned(sim, real, ts, xs, tr, xr, 0.0)
     if al["rmse_xyz"] > raw["rmse_xyz"]:
@@ -210,6 +251,10 @@ def compare(sim: RunLog, real: RunLog, *, max_delay: float = 0.2,
         delay_estimate={} if est is None else est.to_dict(),
         rmse_xyz_unaligned=raw["rmse_xyz"], rmse_joint_unaligned=raw["rmse_joint"],
         warnings=warnings, series=al["series"],
+        pipeline_delay=None if pipe is None else pipe["delay"],
+        pipeline_confidence=None if pipe is None else pipe["confidence"],
+        pipeline_method="" if pipe is None else pipe["method"],
+        pipeline={} if pipe is None else {k: pipe[k] for k in ("sim", "real")},
     )
 
 
@@ -276,6 +321,13 @@ def write_report(result: CompareResult, out, *, title: str = "falcon-twin compar
             f" (confidence {result.confidence:.0%}, velocity check "
             f"{result.delay_estimate['velocity_delay_s'] * 1e3:.2f} ms)")
     warn = "".join(f"<p><b>warning</b>: {html.escape(w)}</p>" for w in result.warnings)
+    pipe = ("" if result.pipeline_delay is None else
+            f"<p>Pipeline delay of real relative to sim (measurement sampled to its command "
+            f"acting on the plant; {html.escape(result.pipeline_method)}): "
+            f"<b>{result.pipeline_delay * 1e3:.2f} ms</b> (confidence "
+            f"{result.pipeline_confidence:.0%}; sim "
+            f"{result.pipeline['sim']['delay_s'] * 1e3:.2f} ms, real "
+            f"{result.pipeline['real']['delay_s'] * 1e3:.2f} ms).</p>\n")
     imgs = "".join(
         f'<img alt="{p.stem}" src="data:image/png;base64,'
         f'{base64.b64encode(p.read_bytes()).decode()}" style="max-width:100%">' for p in pngs)
@@ -286,8 +338,9 @@ td,th{{border:1px solid #aaa;padding:2px 8px}}table{{border-collapse:collapse}}<
 <body><h1>{html.escape(title)}</h1>
 <p>sim: <code>{html.escape(result.sim_path)}</code><br>
 real: <code>{html.escape(result.real_path)}</code></p>{metas}
-<p>Delay of real behind sim (normalised cross-correlation of the platform positions over
-the overlap of motion; clock: {result.clock}): <b>{result.delay * 1e3:.2f} ms</b>{conf};
+{pipe}<p>Positions' lag of real behind sim (normalised cross-correlation of the platform
+positions over the overlap of motion; clock: {result.clock}; used to align):
+<b>{result.delay * 1e3:.2f} ms</b>{conf};
 compared over {result.overlap:.2f} s. Platform RMSE unaligned
 {result.rmse_xyz_unaligned * 1e3:.3f} mm.</p>
 {warn}
