@@ -6,7 +6,9 @@ driving the MuJoCo plant with gravity), quadrature build, original robot:
 2. the Fig 19 ellipse under P, PD and PID: e-stops, PID RMSE against the same case on the
    simulator (goal within 2x), the estimate's largest distance to the plant's truth (goal
    0.5 mm);
-3. compare of the simulator's and the co-simulation's PID ellipse logs: the delay it reports.
+3. compare of the simulator's and the co-simulation's PID ellipse logs: the pipeline delay it
+   reports from the logs against the one measured from the co-simulation's own records (goal
+   within 2 ms), also with 8 ms more on the link; and the positions' lag, apart.
 
 Run from the repository root: ``.venv/bin/python experiments/hil_acceptance.py [--periods P]``;
 exits 1 when a goal is missed (each figure is printed either way).
@@ -24,6 +26,7 @@ from falcon_twin.experiments import ellipse
 from falcon_twin.guidance.experiment import _plan_for, hardware_report, run_on_backend
 from falcon_twin.logs import RunLog
 from falcon_twin.twin.compare import compare
+from falcon_twin.twin.delay import pipeline_reference
 
 
 def main(argv=None) -> int:
@@ -50,10 +53,22 @@ def main(argv=None) -> int:
              ellipse.Case("original PD", "original", g["kp"], kd=g["kd"]),
              ellipse.Case("original PID", "original", g["kp"], kd=g["kd"], ki=g["ki"])]
     hil = {}
+    cosims = {}
+
+    def recorder(key):
+        def hook(robot):
+            robot.cosim.record = True
+            cosims[key] = robot.cosim
+        return hook
+
     for case in cases:
         _, hil[case.label] = ellipse.run_case(
             case, p, backend="hil", periods=args.periods, control_period=2e-3,
-            log_path=out / f"hil_{case.label.split()[-1]}.csv")
+            log_path=out / f"hil_{case.label.split()[-1]}.csv",
+            on_backend=recorder(0.0) if case is cases[2] else None)
+    _, late = ellipse.run_case(cases[2], p, backend="hil", periods=args.periods,
+                               control_period=2e-3, log_path=out / "hil_PID_link8ms.csv",
+                               on_backend=recorder(0.008), link_delay=0.008)
     _, sim = ellipse.run_case(cases[2], p, periods=args.periods, log_path=out / "sim_PID.csv")
     print("ellipse on the co-simulation (quadrature build), original robot:")
     for label, r in hil.items():
@@ -73,12 +88,23 @@ def main(argv=None) -> int:
         print(f"  PID RMSE co-simulation / simulator: {ratio:.1f} (goal <= 2) "
               f"{'PASS' if ratio <= 2 else 'FAIL'}")
         ok &= ratio <= 2
-        c = compare(RunLog.load(out / "sim_PID.csv"), RunLog.load(out / "hil_PID.csv"))
-        print(f"compare sim vs co-simulation PID: delay {c.delay * 1e3:.2f} ms (confidence "
-              f"{c.confidence:.0%}); the reference from the co-simulation's own timestamps is "
-              "not measured yet")
-        for w in c.warnings:
-            print(f"  warning: {w}")
+    for link, name, run in ((0.0, "hil_PID.csv", pid), (0.008, "hil_PID_link8ms.csv", late)):
+        if run["status"] != "ok" or sim["status"] != "ok":
+            print(f"compare, link delay {link * 1e3:.0f} ms: FAILED: a run failed "
+                  f"({run.get('reason') or sim.get('reason')})")
+            ok = False
+            continue
+        ref = pipeline_reference(cosims[link])
+        c = compare(RunLog.load(out / "sim_PID.csv"), RunLog.load(out / name))
+        err = abs(c.pipeline_delay - ref.total[0])
+        print(f"compare sim vs co-simulation PID, link delay {link * 1e3:.0f} ms: pipeline "
+              f"delay {c.pipeline_delay * 1e3:.2f} ms (confidence {c.pipeline_confidence:.0%}; "
+              f"{c.pipeline_method}); from the co-simulation's records {ref.total[0] * 1e3:.2f} "
+              f"+- {ref.total[1] * 1e3:.2f} ms (sensing {ref.sensing[0] * 1e3:.2f}, actuation "
+              f"{ref.actuation[0] * 1e3:.2f} ms, {ref.commands} setpoints); error "
+              f"{err * 1e3:.2f} ms (goal 2 ms) {'PASS' if err <= 2e-3 else 'FAIL'}; positions' "
+              f"lag {c.delay * 1e3:.2f} ms (confidence {c.confidence:.0%})")
+        ok &= err <= 2e-3
     print(f"run logs in {out}/")
     return 0 if ok else 1
 

@@ -146,3 +146,16 @@ def test_p_behind_pid_on_the_simulator(tmp_path, capsys):
     bad = compare(RunLog.load(tmp_path / "PID.csv"), RunLog.load(tmp_path / "P.csv"),
                   delay=-0.105)
     assert any("makes the platform RMSE larger" in w for w in bad.warnings)
+
+
+def test_logs_without_host_time_still_load(tmp_path):
+    """Run logs written before the ``host_time`` column load, with it NaN."""
+    t = np.arange(0, 0.02, 0.002)
+    log = _log(tmp_path / "new.csv", t, np.zeros((len(t), 3)))
+    assert np.all(np.isnan(log.host_time))
+    lines = (tmp_path / "new.csv").read_text().splitlines()
+    old = lines[:2] + [",".join(ln.split(",")[:-1]) for ln in lines[2:]]
+    (tmp_path / "old.csv").write_text("\n".join(old) + "\n")
+    back = RunLog.load(tmp_path / "old.csv")
+    assert len(back) == len(t) and np.all(np.isnan(back.host_time))
+    np.testing.assert_array_equal(back.time, log.time)

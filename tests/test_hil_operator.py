@@ -90,3 +90,43 @@ def test_ellipse_on_the_cosimulation_meets_the_acceptance():
     sim = ellipse.run_case(cases[2], PARAMS, periods=0.5)[1]
     for axis in "xyz":
         assert hil["PID"]["rmse_mm"][axis] <= 2 * max(sim["rmse_mm"][axis], 0.05), axis
+
+
+@pytest.mark.slow
+def test_compare_finds_the_pipeline_delay_of_the_cosimulation(tmp_path):
+    """Issue 12 acceptance: compare of the simulator's and the co-simulation's PID ellipse logs
+    (half a turn, quadrature build) reports the co-simulation's pipeline delay within 2 ms of
+    the one measured from the co-simulation's own records; with 8 ms more on the link too, so
+    that an estimator blind to the latency fails. (Written: reference 3.2 and 10.7 ms, compare
+    2.8 and 10.1 ms; the positions' lag -1.2 and -10.9 ms.)"""
+    from falcon_twin.experiments import ellipse
+    from falcon_twin.logs import RunLog
+    from falcon_twin.twin.compare import compare
+    from falcon_twin.twin.delay import pipeline_reference
+
+    g = ellipse.GAINS
+    case = ellipse.Case("PID", "original", g["kp"], kd=g["kd"], ki=g["ki"])
+    assert ellipse.run_case(case, PARAMS, periods=0.5, log_path=tmp_path / "sim.csv")[1][
+        "status"] == "ok"
+    sim = RunLog.load(tmp_path / "sim.csv")
+    found = []
+    for link_delay in (0.0, 0.008):
+        rec = {}
+
+        def record(robot, rec=rec):
+            robot.cosim.record = True
+            rec["cosim"] = robot.cosim
+
+        path = tmp_path / f"hil_{link_delay * 1e3:.0f}.csv"
+        m = ellipse.run_case(case, PARAMS, backend="hil", periods=0.5, control_period=2e-3,
+                             log_path=path, on_backend=record, link_delay=link_delay)[1]
+        assert m["status"] == "ok", m.get("reason")
+        ref = pipeline_reference(rec["cosim"])
+        assert ref.actuation[0] > link_delay and ref.sensing[0] > 0
+        r = compare(sim, RunLog.load(path))
+        assert r.pipeline_delay is not None and r.pipeline_method
+        found.append((r.pipeline_delay, ref.total[0], r.delay))
+        assert abs(r.pipeline_delay - ref.total[0]) <= 2e-3, (link_delay, r.pipeline_delay,
+                                                               ref.to_dict())
+    # the added link delay shows in the estimate as in the reference
+    assert abs((found[1][0] - found[0][0]) - (found[1][1] - found[0][1])) <= 2e-3, found
