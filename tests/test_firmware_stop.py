@@ -101,7 +101,9 @@ def duties(board: EmulatedBoard) -> np.ndarray:
 def test_ping_and_get_counters_alone_do_not_keep_the_motors_running(board, link):
     assert link.request(P.SetConfig(100, 10, 30)).result == P.ACK_OK  # telemetry every 1 ms
     assert link.request(P.SetMode(P.MODE_PWM)).result == P.ACK_OK
-    link.send(P.SetPwm((120, 120, 120)), P.Ping(1))  # the pong dates the setpoint
+    # the pong dates the setpoint from below: the PING is handled just before it, so the
+    # watchdog (fed by the setpoint's last byte) trips more than 100 ms after the pong
+    link.send(P.Ping(1), P.SetPwm((120, 120, 120)))
     t_set = link.wait(P.Pong, lambda p: p.token == 1).time_us
     for _ in range(20):  # the duty reaches the pins at the next 2 ms control tick
         if np.all(duties(board) > 0):

@@ -125,15 +125,28 @@ def test_pwm_mode_sets_the_duty_pins(board):
 
 def test_velocity_setpoints_reach_the_pwm_pins_and_the_loop_settles_within_5_percent(board):
     target = np.array([3.0, -2.0, 4.0])  # rad/s at the joint
-    with SerialBackend(board.port, PARAMS) as robot:
+    # The longest link watchdog: this test is about the loop, and a PC descheduled for
+    # 0.1 s by a loaded machine would trip the default one (the board runs in real time).
+    with SerialBackend(board.port, PARAMS, watchdog=0.5) as robot:
         robot.home()
-        run(robot, Command.velocity(target), 100)  # 1 s to settle
+        robot.write(Command.velocity(target))
+        # at least 1 s of firmware time to settle (a step waits for new telemetry; on a
+        # loaded machine one step may span several telemetry periods, never fewer)
+        t_settle = robot.step().time + 1.0
+        while robot.step().time < t_settle:
+            pass
         duty = np.array([m["duty"] for m in board.state()["motors"]])
         assert np.all(np.sign(duty) == np.sign(target)) and np.all(np.abs(duty) > 0.01)
-        # true mean speed from the plant's edges over 0.5 s of emulated time
-        s0, e0 = board.state(), true_counts(board)
-        states = [robot.step() for _ in range(50)]
-        s1, e1 = board.state(), true_counts(board)
+        # true mean speed from the plant's edges over 0.5 s of emulated time: time and
+        # edges from one snapshot each (two queries would be apart by the PC's wall time)
+        s0 = board.state()
+        t_end = robot.step().time + 0.5
+        states = []
+        while not states or states[-1].time < t_end:
+            states.append(robot.step())
+        s1 = board.state()
+        e0, e1 = (np.array([m["edges"] - m["edges_at_home"] for m in s["motors"]])
+                  for s in (s0, s1))
         speed = (e1 - e0) / CPR / (s1["t"] - s0["t"])
         np.testing.assert_allclose(speed, target, rtol=0.05)
         estimate = np.mean([s.theta1_dot for s in states], axis=0)  # the board's own estimate
@@ -228,7 +241,10 @@ def test_corrupt_and_truncated_frames_are_counted_and_never_executed(board):
 
 
 def test_link_drop_stops_the_motors_within_the_watchdog_and_reconnect_works(board):
-    robot = SerialBackend(board.port, PARAMS, watchdog=0.1, link_timeout=0.4)
+    # A 0.25 s watchdog: a PC descheduled for 0.1 s on a loaded machine would trip the
+    # default one before the cut (the board runs in real time); the bound is the same.
+    watchdog = 0.25
+    robot = SerialBackend(board.port, PARAMS, watchdog=watchdog, link_timeout=0.4)
     robot.open()
     try:
         robot.home()
@@ -239,12 +255,13 @@ def test_link_drop_stops_the_motors_within_the_watchdog_and_reconnect_works(boar
             for _ in range(100):
                 robot.step()
         robot.close()
-        pause(board, 0.2)  # firmware time: twice the watchdog since the cut at the latest
+        pause(board, 2 * watchdog)  # firmware time: twice the watchdog since the cut
         s = board.state()
         assert s["pwm_zero_t"] > 0, "the motors were not stopped"
-        # in firmware (emulated) time: last byte received -> all duties zero
+        # in firmware (emulated) time: last byte received -> all duties zero, at least the
+        # watchdog (a setpoint's last byte feeds it) and at most one loop pass later
         latency = s["pwm_zero_t"] - s["rx_last_t"]
-        assert 0.1 <= latency <= 0.1 + 0.004, latency
+        assert watchdog <= latency <= watchdog + 0.004, latency
         # reconnect: the fault is reported, cleared, and the robot runs again
         board.link(True)
         robot.open()

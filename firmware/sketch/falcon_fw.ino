@@ -71,8 +71,11 @@ static const uint16_t kMaxParseUs = 1000;
 
 void loop() {
   wdt_reset();
+  g_ctrl.poll(micros());  // control tick when due, link watchdog, telemetry, parser timeout
+  // The parse loop's clock starts after poll(): a control tick takes about 0.25 ms, and
+  // bytes stamped with the time before it fed the link watchdog that much too early (it
+  // tripped up to 0.14 ms before the watchdog period after the last byte, measured).
   uint32_t now = micros();
-  g_ctrl.poll(now);  // control tick when due, link watchdog, telemetry, parser timeout
   // Then received bytes, in bounded slices (PROTO_PARSE_BUDGET units each), until the next
   // control tick is due. Timer0 (prescaler 64, 4 us a count, the clock micros() reads) times it
   // with one register read per slice, summed in 16 bits (a slice is far below the 1 ms an
@@ -88,22 +91,8 @@ void loop() {
     prev = c;
     if (elapsed >= budget && !first) break;  // at least one slice a loop: parsing never starves
     uint32_t t = now + 4u * elapsed;  // the byte's time, within 4 us, without micros()
-    // Telemetry goes out when due, from inside the parse loop (which does not stop for it:
-    // that starved the parser), so it is not late by a whole parse run.
-    if (g_ctrl.telemetry_due(t)) g_ctrl.send_due_telemetry(t);
     if (g_ctrl.rx_pending()) {
       g_ctrl.rx_resume(t);
-      continue;
-    }
-    // The fast path: the body of a frame whose LEN is in is copied from the ring as it is
-    // (no per-byte parser step); the CRC is checked once, on its last byte.
-    uint8_t need = g_ctrl.rx_bulk_need(t);
-    if (need) {
-      uint8_t avail = uart_available();
-      if (!avail) break;
-      if (avail > need) avail = need;
-      uart_read_into(g_ctrl.rx_bulk_dst(), avail);
-      g_ctrl.rx_bulk_done(avail, t);
       continue;
     }
     int16_t b = uart_read();
