@@ -2,6 +2,7 @@
 (RMSE bound), the P-only lag the thesis saw and how PD/PID reduce it, the IGM position loop,
 and the designed velocity loop against its prediction. Short runs: 0.5 ellipse turns."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -177,3 +178,20 @@ def test_design_pid_on_single_channel_encoders_fails_and_exits_non_zero(tmp_path
         assert row["status"] == "failed" and row["reason"].startswith("emergency stop")
         assert "simulated" not in row
     assert out.count("FAILED at t = ") == 3
+
+
+def test_the_demo_runs_the_prototype_encoders_with_the_direction_observer():
+    """The demo's single-channel case: the original robot's PID on the prototype's own
+    single-channel encoders, angles from the host's direction observer and the board's latch
+    at rest 0 (the README's figure: RMSE 0.17/0.57/0.41 mm, estimate within 1.3 mm); the same
+    case with the latch alone e-stops."""
+    case = [c for c in ellipse.default_cases() if c.observer]
+    assert len(case) == 1 and case[0].encoders == "preset" and case[0].preset == "original"
+    p = FalconParams.preset("original")
+    _, m = ellipse.run_case(case[0], p, periods=0.5)
+    assert m["status"] == "ok" and m["encoder_mode"] == "single", m
+    assert max(m["rmse_mm"]["x"], m["rmse_mm"]["y"]) < 1.0, m["rmse_mm"]
+    assert m["max_estimate_error_mm"] < 2.5
+    latch = dataclasses.replace(case[0], observer=False)
+    _, m = ellipse.run_case(latch, p, periods=0.5)
+    assert m["status"] == "failed" and m["reason"].startswith("emergency stop")

@@ -43,8 +43,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--gains", default=None, metavar="FILE",
                    help="PID gains file written by 'falcon-twin tune' (default: hand-tuned)")
     p.add_argument("--encoders", default="quadrature", choices=("quadrature", "preset"),
-                   help="quadrature (1280 counts/turn, default; plus one single-channel case "
-                        "expected to stop) or every case on the preset's own encoders")
+                   help="quadrature (1280 counts/turn, default; plus one case on the "
+                        "prototype's single-channel encoders with the host's direction "
+                        "observer) or every case on the preset's own encoders (the board's "
+                        "latch alone)")
     p.set_defaults(func=_ellipse)
 
     p = sub.add_parser("validate-dynamics",

@@ -8,13 +8,14 @@ Cases, in the thesis's order: the original Falcon under the P force controller
 ``F = K_p (x* - x)`` (Fig 18: no gravity compensation, as through the Falcon's Haptik
 interface), then PD and PID (the improvements proposed in 6.2), then the optimized robot (P and
 PID). These read the encoder wheels in quadrature (1280 counts per motor turn, the Falcon's own
-board; the thesis ran Fig 19 on the unmodified device). A last case runs the optimized robot's
-PID on the thesis prototype's single-channel encoders (thesis 5.4: rising edges counted in the
-commanded direction): holding the arm against gravity, the commanded direction is "up" while
-the arm sags, every edge is counted the wrong way, the estimate runs off and the safety layer
-stops the robot within a fraction of a second. That case is expected to stop: it is reported
-FAILED with its reason and time, marked as expected (the prototype needs its second encoder
-channel for closed-loop control), and only an unexpected failure fails the experiment.
+board; the thesis ran Fig 19 on the unmodified device). A last case runs the original robot's
+PID on the thesis prototype's own single-channel encoders (thesis 5.4: rising edges counted in
+the commanded direction) with the host's direction observer
+(:class:`~falcon_twin.control.DirectionObserver`: the dynamic model decides which way each
+counted edge went) and the board's direction latch at rest 0. Without the observer
+(``Case(observer=False)``, the latch alone) the arm sagging against an "up" command is counted
+the wrong way, the estimate runs off and the safety layer stops the robot within a fraction of
+a second (``experiments/observer.py`` measures both).
 
 A case that e-stopped, diverged or lost its estimate (:func:`~falcon_twin.experiments.common.
 run_outcome`) has ``status: "failed"``, ``reason`` and ``time_s`` in ``metrics.json`` and no
@@ -41,6 +42,7 @@ import numpy as np
 
 from falcon_twin.backends.base import BackendError
 from falcon_twin.control import (
+    DirectionObserver,
     HapticController,
     SafetyConfig,
     SafetyLayer,
@@ -100,18 +102,22 @@ class Case:
     #: reported FAILED, but does not fail the experiment; it must not hide a regression, so
     #: only a case that demonstrates a known limit carries one.
     expected_failure: str | None = None
+    #: single-channel encoders only: estimate the angles with the host's direction observer
+    #: (:class:`~falcon_twin.control.DirectionObserver`) and set the board's direction latch
+    #: to rest 0 (a reversed command waits one tick, not until the motor rests); False: the
+    #: board's counts as they are (the latch alone)
+    observer: bool = False
 
 
 def default_cases(presets=("original", "optimized"), gains=None, *,
                   single_channel: bool = True, encoders: str = "quadrature") -> list[Case]:
     """P, PD, PID on the first robot; P and PID on the others, all with quadrature encoders
     (:func:`quadrature_encoders`; the thesis ran Fig 19 on the unmodified Falcon). With
-    ``single_channel``, one more PID case on the last robot with its preset's encoders: the
-    thesis prototype's single-channel disks (thesis 5.4), which cannot hold the arm against
-    gravity (see the module docstring); it is expected to fail. ``encoders="preset"`` runs every
-    case on the presets' own encoders instead (and adds no extra case): a failure is then a
-    failure. The names label the cases; :func:`run_experiment` loads presets by name unless it
-    is given ``params``."""
+    ``single_channel``, one more PID case on the first robot with its preset's encoders (the
+    thesis prototype's single-channel disks, thesis 5.4) and the host's direction observer;
+    it must succeed like the others. ``encoders="preset"`` runs every case on the presets' own
+    encoders instead (no extra case, no observer: the latch alone). The names label the cases;
+    :func:`run_experiment` loads presets by name unless it is given ``params``."""
     if encoders not in ("quadrature", "preset"):
         raise ValueError(f"encoders must be 'quadrature' or 'preset', got {encoders!r}")
     g = {**GAINS, **(gains or {})}
@@ -123,9 +129,9 @@ def default_cases(presets=("original", "optimized"), gains=None, *,
         cases.append(Case(f"{preset} PID", preset, g["kp"], kd=g["kd"], ki=g["ki"],
                           encoders=encoders))
     if single_channel and encoders == "quadrature":
-        last = presets[-1]
-        cases.append(Case(f"{last} PID single-channel", last, g["kp"], kd=g["kd"], ki=g["ki"],
-                          encoders="preset", expected_failure=SINGLE_CHANNEL_LIMIT))
+        first = presets[0]
+        cases.append(Case(f"{first} PID single-channel observer", first, g["kp"], kd=g["kd"],
+                          ki=g["ki"], encoders="preset", observer=True))
     return cases
 
 
@@ -190,12 +196,19 @@ def run_case(
     ``log_path``: also write the shared CSV run log (:mod:`falcon_twin.logs`).
     ``on_backend(robot)`` is called with the open backend before the run (to record it)."""
     params = with_encoders(params, case.encoders, backend)
+    observer = None
+    if case.observer and not params.encoder_quadrature:
+        observer = DirectionObserver(params)
+        backend_options = {"rest_time": 0.0, **backend_options}
+        if backend == "sim":  # the board's latch, as the firmware runs it
+            backend_options.setdefault("direction_latch", True)
     ellipse = thesis_ellipse(params, periods=periods)
     traj = with_lead_in(ellipse, None, LEAD_IN)  # from wherever the robot is after homing
     safety = SafetyLayer(params, SafetyConfig(fixture=default_fixture(params)))
     ctrl = HapticController(
         params, control_period, traj, kp=case.kp, kd=case.kd, ki=case.ki,
         force_limit=FORCE_LIMIT, gravity_compensation=case.gravity_compensation, safety=safety,
+        observer=observer,
     )
     metrics: dict = {"case": asdict(case), "params": params.name, "backend": backend}
     try:
@@ -357,8 +370,7 @@ def format_report(metrics: dict) -> str:
 
 def demo(out: str | Path | None = None, *, progress: bool = False) -> int:
     """The README's main job: the thesis sequence on the simulator, report printed, plots in
-    ``out`` (default ``results/ellipse``). Returns 1 when a case failed unexpectedly (the
-    single-channel case is expected to stop), else 0."""
+    ``out`` (default ``results/ellipse``). Returns 1 when a case failed, else 0."""
     metrics = run_experiment(out, progress=progress)
     print(format_report(metrics))
     return 1 if metrics["status"] == "failed" else 0
