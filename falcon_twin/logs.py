@@ -37,16 +37,29 @@ A run log is a CSV text file, written incrementally:
 
 * Rows are buffered and flushed every ``buffer_rows`` rows (and on close), so a crash or Ctrl-C
   loses at most the last buffer.
+* Metadata known only after rows were written (the perforations of a guidance run) follows
+  the rows as ``# meta+: {...}`` lines (:meth:`RunLogWriter.add_meta`), merged into ``meta``
+  on load; CSV readers skip them as comments.
 
-Reading: ``RunLog.load(path)``; or directly ``numpy.genfromtxt(path, delimiter=",",
-names=True, skip_header=2)`` and ``pandas.read_csv(path, comment="#")``.
+* Numbers are written with 10 significant digits (relative error at most 5e-10: 0.1 nm on a
+  position within 0.2 m, 50 ns on a clock under 100 s); integral values as integers.
+* A path ending in ``.gz`` (``run.csv.gz``) is written gzip-compressed, the same text inside
+  (about a fifth of the size); each flush is a gzip sync point, so a crash still loses at most
+  the last buffer. The experiments that keep their logs write ``.csv.gz``.
+
+Reading: ``RunLog.load(path)`` (``.csv`` or ``.csv.gz``; given ``run.csv`` that is missing, it
+reads ``run.csv.gz``); or directly ``numpy.genfromtxt(path, delimiter=",", names=True,
+skip_header=2)`` and ``pandas.read_csv(path, comment="#")``, both of which read ``.gz`` too;
+on the command line ``zcat run.csv.gz | less``.
 """
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import subprocess
+import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -54,9 +67,10 @@ import numpy as np
 
 from falcon_twin.params import FalconParams
 
-__all__ = ["COLUMNS", "FORMAT_LINE", "RunLog", "RunLogWriter", "code_revision"]
+__all__ = ["COLUMNS", "FORMAT_LINE", "RunLog", "RunLogWriter", "code_revision", "read_text"]
 
 FORMAT_LINE = "# falcon-twin run log v1"
+META_AFTER = "# meta+: "  # metadata after rows (RunLogWriter.add_meta)
 MODES = {"pwm": 0, "velocity": 1}
 
 
@@ -118,7 +132,8 @@ class RunLogWriter:
 
     Parameters
     ----------
-    path : the CSV file to create (parent folders are created).
+    path : the CSV file to create (parent folders are created); ending in ``.gz``, written
+        gzip-compressed.
     params : the robot parameters, stored in the metadata.
     backend : "sim", "serial", "hil", ... (metadata).
     buffer_rows : rows kept in memory before a flush to disk.
@@ -141,7 +156,11 @@ class RunLogWriter:
             "params": _params_to_json(params),
             **meta,
         }
-        self._file = self.path.open("w", encoding="utf-8")
+        if self.path.suffix == ".gz":
+            # text mode over GzipFile: flush() is a zlib sync flush, readable up to there
+            self._file = gzip.open(self.path, "wt", encoding="utf-8", compresslevel=6)
+        else:
+            self._file = self.path.open("w", encoding="utf-8")
         self._file.write(FORMAT_LINE + "\n")
         self._file.write("# meta: " + json.dumps(header, default=_json_default) + "\n")
         self._file.write(",".join(COLUMNS) + "\n")
@@ -180,6 +199,13 @@ class RunLogWriter:
             host_time=state.extra.get("host_time", math.nan),
         )
 
+    def add_meta(self, **meta) -> None:
+        """Metadata known only now (events of the run): a ``# meta+:`` line after the rows
+        so far; :meth:`RunLog.load` merges it into ``meta``."""
+        self.flush()
+        self._file.write(META_AFTER + json.dumps(meta, default=_json_default) + "\n")
+        self._file.flush()
+
     def flush(self) -> None:
         if self._rows:
             self._file.write("\n".join(self._rows) + "\n")
@@ -202,7 +228,29 @@ class RunLogWriter:
 def _fmt(v) -> str:
     if isinstance(v, int):
         return str(v)
-    return "nan" if math.isnan(v) else repr(float(v))
+    v = float(v)
+    if math.isnan(v):
+        return "nan"
+    if v.is_integer() and abs(v) < 1e15:
+        return str(int(v))
+    return format(v, ".10g")
+
+
+def read_text(path) -> str:
+    """The text of a run log, plain or gzip-compressed (told by its first bytes, not its name).
+    A gzip stream cut short (a crash mid-write) gives the text up to its last flush."""
+    raw = Path(path).read_bytes()
+    if raw[:2] != b"\x1f\x8b":
+        return raw.decode("utf-8")
+    out, d = [], zlib.decompressobj(wbits=31)
+    while raw:
+        out.append(d.decompress(raw))
+        if not d.eof:  # ended early: what the last sync flush made readable
+            out.append(d.flush())
+            break
+        raw = d.unused_data  # several members (appended gzip streams)
+        d = zlib.decompressobj(wbits=31)
+    return b"".join(out).decode("utf-8", errors="replace")
 
 
 def _json_default(obj):
@@ -224,16 +272,16 @@ class RunLog:
 
     @classmethod
     def load(cls, path) -> RunLog:
-        """Read a run log; a truncated last line (crash mid-write) is dropped and counted in
-        ``meta["truncated_rows"]``; anything else malformed raises ``ValueError``."""
+        """Read a run log (``.csv`` or ``.csv.gz``, see the module docstring); a truncated
+        last line (crash mid-write) is dropped and counted in ``meta["truncated_rows"]``;
+        anything else malformed raises ``ValueError``."""
         path = Path(path)
+        packed = path.with_name(path.name + ".gz")
+        if not path.is_file() and path.suffix != ".gz" and packed.is_file():
+            path = packed
         if not path.is_file():
             raise FileNotFoundError(f"run log {path} does not exist")
-        with path.open(encoding="utf-8") as f:
-            first = f.readline().rstrip("\n")
-            second = f.readline().rstrip("\n")
-            header = f.readline().rstrip("\n")
-            body = f.read()
+        first, second, header, body = (read_text(path).split("\n", 3) + ["", "", ""])[:4]
         if first != FORMAT_LINE:
             raise ValueError(f"{path}: not a falcon-twin run log (first line {first[:60]!r})")
         if not second.startswith("# meta: "):
@@ -245,9 +293,17 @@ class RunLog:
         names = header.split(",")
         if names not in (COLUMNS, COLUMNS[:-1]):  # before host_time: COLUMNS[:-1]
             raise ValueError(f"{path}: unexpected columns {header[:80]!r}...")
-        lines = [ln for ln in body.split("\n") if ln]
+        raw = [ln for ln in body.split("\n") if ln]
+        lines = [ln for ln in raw if not ln.startswith("#")]
+        for ln in raw:
+            if ln.startswith(META_AFTER):
+                try:
+                    meta.update(json.loads(ln[len(META_AFTER):]))
+                except json.JSONDecodeError:
+                    pass  # cut short by a crash
+        cut = not body.endswith("\n") and raw[-1] is lines[-1] if lines else False
         truncated = 0
-        if lines and (len(lines[-1].split(",")) != len(names) or not body.endswith("\n")):
+        if lines and (len(lines[-1].split(",")) != len(names) or cut):
             lines.pop()
             truncated = 1
         rows = np.full((len(lines), len(COLUMNS)), np.nan)

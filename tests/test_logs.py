@@ -86,3 +86,54 @@ def test_bad_logs_are_clear_errors(tmp_path):
         RunLogWriter(tmp_path / "x.csv", FalconParams(), backend="sim").append(
             time=0, mode="torque", command=[0, 0, 0], counts=[0, 0, 0], theta1=[0, 0, 0],
             theta1_dot=[0, 0, 0])
+
+
+def test_gzip_log_reads_like_the_plain_one(tmp_path):
+    params = FalconParams.preset("optimized")
+    plain = RunLog.load(_write(tmp_path / "run.csv", 500, params))
+    packed_path = _write(tmp_path / "run2.csv.gz", 500, params)
+    assert packed_path.read_bytes()[:2] == b"\x1f\x8b"  # really gzip
+    packed = RunLog.load(packed_path)
+    assert packed.params == params and packed.meta["gains"]["kp"] == [1.0, 2.0, 3.0]
+    for name in COLUMNS:
+        np.testing.assert_array_equal(packed.data[name], plain.data[name])
+    assert packed_path.stat().st_size < 0.5 * (tmp_path / "run.csv").stat().st_size
+    # a missing .csv resolves to its .csv.gz (names written before the logs were compressed)
+    assert len(RunLog.load(tmp_path / "run2.csv")) == 500
+    # numpy and pandas read the compressed file directly
+    arr = np.genfromtxt(packed_path, delimiter=",", names=True, skip_header=2)
+    assert list(arr.dtype.names) == COLUMNS and arr["counts_0"][-1] == 499
+    pd = pytest.importorskip("pandas", reason="pandas is not installed")
+    assert len(pd.read_csv(packed_path, comment="#")) == 500
+
+
+def test_ten_significant_digits_and_integers_exact(tmp_path):
+    path = tmp_path / "digits.csv"
+    with RunLogWriter(path, FalconParams(), backend="sim") as w:
+        w.append(time=1234.56789012345, mode="pwm", command=[0.1, -1 / 3, 2.0],
+                 counts=[123456789, -7, 0], theta1=[np.pi, 0, 0], theta1_dot=[0, 0, 0])
+    log = RunLog.load(path)
+    np.testing.assert_array_equal(log.counts[0], [123456789, -7, 0])
+    np.testing.assert_allclose(log.time[0], 1234.56789012345, rtol=5e-10)
+    np.testing.assert_allclose(log.theta1[0, 0], np.pi, rtol=5e-10)
+    assert log.theta1[0, 0] != np.pi  # really 10 digits, not the full repr
+    row = path.read_text().splitlines()[3].split(",")
+    assert row[COLUMNS.index("counts_0")] == "123456789" and row[COLUMNS.index("cmd_2")] == "2"
+
+
+def test_a_crash_of_a_gzip_log_loses_at_most_the_last_buffer(tmp_path):
+    path = tmp_path / "crash.csv.gz"
+    script = textwrap.dedent(f"""
+        import os
+        from falcon_twin import FalconParams
+        from falcon_twin.logs import RunLogWriter
+        log = RunLogWriter({str(path)!r}, FalconParams(), backend="sim", buffer_rows=100)
+        for k in range(1057):
+            log.append(time=k * 1e-3, mode="velocity", command=[0, 0, 0], counts=[k, 0, 0],
+                       theta1=[0, 0, 0], theta1_dot=[0, 0, 0])
+        os._exit(1)  # no close: the gzip stream has no end
+    """)
+    subprocess.run([sys.executable, "-c", script], check=False)
+    log = RunLog.load(path)
+    assert 1057 - 100 <= len(log) < 1057
+    np.testing.assert_array_equal(log.counts[:, 0], np.arange(len(log)))

@@ -11,6 +11,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 
 __all__ = ["plot_torque_validation", "plot_tracking", "plot_tracking_xy", "plot_step_responses"]
 
@@ -43,47 +44,146 @@ def plot_torque_validation(cases: dict, path, window: float = 1.5) -> Path:
             ax.set_xlabel("t [s]")
             ax.set_ylabel("torque [mN m]")
             ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="best", fontsize=8)
+    _figure_legend(fig, axes)
     return _save(fig, path)
 
 
-def plot_tracking(runs: dict, path, title: str = "", lead_in: float | None = None) -> Path:
+def _split(runs: dict, failed: dict | None) -> tuple[dict, dict]:
+    failed = failed or {}
+    unknown = set(failed) - set(runs)
+    if unknown:
+        raise ValueError(f"failed names runs that are not in runs: {sorted(unknown)}")
+    ok = {k: v for k, v in runs.items() if k not in failed}
+    bad = {k: v for k, v in runs.items() if k in failed}
+    return ok, bad
+
+
+def plot_tracking(runs: dict, path, title: str = "", lead_in: float | None = None,
+                  failed: dict | None = None) -> Path:
     """Fig 19 style: desired (dashed) and actual X, Y, Z against time, one column per axis,
     one row per run. ``runs`` maps a label to ``(t, x_ref, x)`` arrays (s, m); a dotted line
-    marks the end of the ``lead_in`` (s)."""
-    fig, axes = plt.subplots(len(runs), 3, figsize=(15, 2.9 * len(runs)), squeeze=False,
-                             constrained_layout=True)
-    for row, (label, (t, x_ref, x)) in enumerate(runs.items()):
+    marks the end of the ``lead_in`` (s). ``failed`` maps the labels of failed runs to their
+    reason: their rows come last, titled FAILED in red, with the stop marked; every row shares
+    the time axis of the longest run, so a run that stopped early shows where it stopped.
+    The legend sits below the panels, outside the data."""
+    ok, bad = _split(runs, failed)
+    order = list(ok) + list(bad)
+    t_end = max(float(runs[k][0][-1]) for k in order)
+    fig, axes = plt.subplots(len(order), 3, figsize=(15, 2.9 * len(order) + 0.8),
+                             squeeze=False, constrained_layout=True, sharex=True)
+    for row, label in enumerate(order):
+        t, x_ref, x = runs[label]
+        is_bad = label in bad
         for k, axis in enumerate("XYZ"):
             ax = axes[row, k]
-            ax.plot(t, x_ref[:, k] * 1e3, "k--", lw=1.2, label=f"{axis}*")
-            ax.plot(t, x[:, k] * 1e3, color="tab:blue", lw=1.2, label=axis)
+            ax.plot(t, x_ref[:, k] * 1e3, "k--", lw=1.2, label="desired X*, Y*, Z*")
+            ax.plot(t, x[:, k] * 1e3, color="tab:red" if is_bad else "tab:blue", lw=1.2,
+                    label="actual" if not is_bad else "actual (FAILED run)")
             if lead_in:
-                ax.axvline(lead_in, color="gray", ls=":", lw=1)
-            ax.set_title(f"{label}: {axis}")
-            ax.set_xlabel("t [s]")
+                ax.axvline(lead_in, color="gray", ls=":", lw=1, label="end of the lead-in")
+            if is_bad:
+                ax.axvline(t[-1], color="tab:red", ls="-", lw=1, alpha=0.6,
+                           label="run stopped")
+                ax.set_title(f"FAILED {label}: {axis}", color="tab:red", fontsize=10)
+            else:
+                ax.set_title(f"{label}: {axis}", fontsize=10)
+            ax.set_xlim(0, t_end)
             ax.set_ylabel(f"{axis} about the centre [mm]")
             ax.grid(alpha=0.3)
-            ax.legend(loc="upper right", fontsize=8)
+        if is_bad:
+            stop = f"stopped at t = {t[-1]:.2f} s. "
+            axes[row, 0].text(0.99, 0.03, "FAILED: " + _wrap(stop + _reason(failed, label), 60),
+                              transform=axes[row, 0].transAxes, ha="right", va="bottom",
+                              fontsize=7, color="tab:red",
+                              bbox={"fc": "white", "ec": "tab:red", "alpha": 0.85})
+    for k in range(3):
+        axes[-1, k].set_xlabel("t [s]")
+    _figure_legend(fig, axes)
     if title:
         fig.suptitle(title)
     return _save(fig, path)
 
 
-def plot_tracking_xy(runs: dict, path) -> Path:
-    """The ellipse in the xOy plane: desired and actual paths of every run (mm)."""
-    fig, ax = plt.subplots(figsize=(7, 7), constrained_layout=True)
-    first = True
-    for label, (_, x_ref, x) in runs.items():
-        if first:
-            ax.plot(x_ref[:, 0] * 1e3, x_ref[:, 1] * 1e3, "k--", lw=1.5, label="desired")
-            first = False
-        ax.plot(x[:, 0] * 1e3, x[:, 1] * 1e3, lw=1.1, label=label)
-    ax.set_aspect("equal")
+def _reason(failed: dict | None, label: str) -> str:
+    return str((failed or {}).get(label) or "failed")
+
+
+def _wrap(text: str, width: int) -> str:
+    import textwrap
+
+    return "\n".join(textwrap.wrap(text, width)) or text
+
+
+def _figure_legend(fig, axes, ncols: int = 5) -> None:
+    """One legend for the figure, below the panels (outside every axes)."""
+    seen: dict = {}
+    for ax in axes.ravel():
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            seen.setdefault(lab, h)
+    if seen:
+        fig.legend(seen.values(), seen.keys(), loc="outside lower center", ncols=ncols,
+                   fontsize=9, frameon=False)
+
+
+def plot_tracking_xy(runs: dict, path, *, failed: dict | None = None,
+                     lead_in: float | None = None) -> Path:
+    """The ellipse in the xOy plane (mm): left, the desired path and the actual paths of the
+    successful runs, axes scaled to them; middle, their tracking error in the plane
+    ``|(x, y) - (x*, y*)|`` against time (after ``lead_in``); right (when ``failed`` names
+    runs, label -> reason), the failed runs on their own scale, titled FAILED. Legends below
+    the panels."""
+    ok, bad = _split(runs, failed)
+    ncols = 2 + bool(bad)
+    fig, axes = plt.subplots(1, ncols, figsize=(6.2 * ncols, 6.8), constrained_layout=True,
+                             squeeze=False)
+    axes = axes[0]
+    ax, err_ax = axes[0], axes[1]
+    ref = None
+    for label, (t, x_ref, x) in ok.items():
+        sel = t >= (lead_in or 0.0)
+        if ref is None or np.count_nonzero(sel) > len(ref):
+            ref = x_ref[sel]
+        ax.plot(x[sel, 0] * 1e3, x[sel, 1] * 1e3, lw=1.1, label=label)
+        e = np.linalg.norm((x[sel, :2] - x_ref[sel, :2]) * 1e3, axis=-1)
+        err_ax.plot(t[sel], e, lw=1.0, label=label)
+    if ref is None:  # no successful run: the longest failed run's reference
+        ref = max(runs.values(), key=lambda r: len(r[1]))[1]
+    ref_all = max(runs.values(), key=lambda r: len(r[1]))[1]
+    # the reference last, thin, on top: never hidden by the runs around it
+    ax.plot(ref[:, 0] * 1e3, ref[:, 1] * 1e3, "k--", lw=0.9, zorder=5, label="desired")
+    ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x about the centre [mm]")
     ax.set_ylabel("y about the centre [mm]")
+    what = "after the lead-in" if lead_in else "whole run"
+    ax.set_title(f"xOy path of the {len(ok)} successful runs ({what})")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncols=2, fontsize=8,
+              frameon=False)
+    err_ax.set_yscale("log")
+    err_ax.set_xlabel("t [s]")
+    err_ax.set_ylabel("tracking error in the xOy plane [mm]")
+    err_ax.set_title("distance to the desired point (log scale)")
+    err_ax.grid(alpha=0.3, which="both")
+    if ok:
+        err_ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncols=2, fontsize=8,
+                      frameon=False)
+    if bad:
+        fax = axes[2]
+        for label, (t, _, x) in bad.items():
+            fax.plot(x[:, 0] * 1e3, x[:, 1] * 1e3, lw=1.1, color="tab:red",
+                     label=f"FAILED {label} (stopped at {t[-1]:.2f} s)")
+            fax.plot(x[-1, 0] * 1e3, x[-1, 1] * 1e3, "x", color="tab:red", ms=9)
+        fax.plot(ref_all[:, 0] * 1e3, ref_all[:, 1] * 1e3, "k--", lw=0.9,
+                 label="desired (with the lead-in)")
+        fax.set_aspect("equal", adjustable="datalim")
+        fax.set_xlabel("x about the centre [mm]")
+        fax.set_ylabel("y about the centre [mm]")
+        fax.set_title("FAILED runs (own scale; x: where each stopped)", color="tab:red")
+        fax.grid(alpha=0.3)
+        reasons = "\n".join(_wrap(f"{k}: {_reason(failed, k)}", 60) for k in bad)
+        fax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, frameon=False,
+                   title=reasons, title_fontsize=7)
+    fig.suptitle("Fig 19 ellipse in the xOy plane: desired (dashed) and actual paths")
     return _save(fig, path)
 
 
@@ -104,5 +204,6 @@ def plot_step_responses(curves: list[dict], path) -> Path:
         ax.set_xlabel("t [ms]")
         ax.set_ylabel("joint velocity [rad/s]")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+    _figure_legend(fig, axes, ncols=4)
+    fig.suptitle("Closed-loop joint velocity steps: linear model against MuJoCo")
     return _save(fig, path)
