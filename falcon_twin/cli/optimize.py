@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from falcon_twin.params import PRESETS, FalconParams
 
 _MM = 1e-3
@@ -46,6 +48,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_cloud_argument(q)
     q.add_argument("--patient", type=int, default=None, help="one patient (default: all)")
     q.add_argument("--every", type=int, default=8, help="draw the axes of every k-th pose")
+    q.add_argument("--color", default="patient", choices=("patient", "exam_time"),
+                   help="colour the poses by patient (default) or by the time within each "
+                        "patient's exam")
     q.add_argument("--out", default="results/cloud/cloud.png", help="output PNG")
     q.set_defaults(func=_cloud_plot)
 
@@ -109,7 +114,8 @@ def _cloud_plot(args) -> int:
     from falcon_twin.data.plot import plot_cloud
 
     cloud = _load_cloud(args)
-    path = plot_cloud(cloud, args.out, patient=args.patient, every=args.every)
+    path = plot_cloud(cloud, args.out, patient=args.patient, every=args.every,
+                      color_by=args.color)
     print(f"wrote {path}")
     return 0
 
@@ -214,7 +220,7 @@ def _optimize(args) -> int:
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     print()
     print(format_rows(rows))
-    spaces = []
+    spaces, clouds = [], []
     for i, r in enumerate(rows):
         if "_workspace" not in r:
             continue
@@ -222,10 +228,11 @@ def _optimize(args) -> int:
         name = {0: "original", 1: "optimized"}.get(i, r["label"])
         ws = r["_workspace"]
         spaces.append(dataclasses.replace(ws, params=ws.params.replace(name=name)))
+        clouds.append(xyz + np.array([0.0, 0.0, r["z_mm"] * _MM]))  # Algorithm 1 line 9
     if spaces:
         from falcon_twin.plots.workspace import plot_workspaces
 
-        fig12 = plot_workspaces(spaces, out / "fig12_workspaces.png")
+        fig12 = plot_workspaces(spaces, out / "fig12_workspaces.png", clouds=clouds)
         print(f"wrote {fig12} (thesis Fig 12 extents dashed)")
     print(f"wrote {out / 'report.json'}, {out / 'report.txt'}, {out / 'summary.json'}")
     if client is not None:
