@@ -72,6 +72,9 @@ def _cell(value) -> str:
         inner = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
                           for k, v in value.items())
         return f"<td>{html.escape(inner)}</td>"
+    if isinstance(value, list | tuple):
+        text = ", ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in value)
+        return f"<td>{html.escape(text)}</td>"
     if value is None:
         return "<td></td>"
     text = html.escape(str(value))
@@ -86,8 +89,9 @@ def _flat(row: dict, prefix: str = "", depth: int = 0) -> dict:
         key = f"{prefix}{k}"
         if isinstance(v, dict) and depth < 1 and not _small(v):
             out.update(_flat(v, key + ".", depth + 1))
-        elif isinstance(v, list | tuple) and not all(isinstance(e, int | float | str) for e in v):
-            continue  # arrays of records: not a table cell
+        elif isinstance(v, list | tuple) and (
+                len(v) > 4 or not all(isinstance(e, int | float | str) for e in v)):
+            continue  # series and records: not a table cell (metrics.json has them)
         else:
             out[key] = v
     return out

@@ -36,15 +36,18 @@ def _draw_regions(ax, regions, i: int, j: int) -> None:
         if isinstance(r, SphereRegion):
             c = r.center * 1e3
             ax.add_patch(plt.Circle((c[i], c[j]), r.radius * 1e3, color="tab:red", alpha=0.25,
-                                    lw=0))
+                                    lw=0, label="forbidden region (sphere)"))
         elif isinstance(r, HalfSpaceRegion) and abs(r.normal_out[j]) > 0.99:
             lim = r.point[j] * 1e3
-            ax.axhline(lim, color="tab:red", alpha=0.5, lw=1, ls="--")
+            ax.axhline(lim, color="tab:red", alpha=0.5, lw=1, ls="--",
+                       label="forbidden half-space boundary")
 
 
 def plot_paths(runs: dict, path) -> Path:
     """The probe path (true position) of each mode over the plan, in the x-z and x-y planes;
-    targets as black crosses, perforations as dots, forbidden regions in red."""
+    targets as black crosses, perforations as dots, forbidden regions in red. One legend for
+    the figure, below the panels; a failed run (:meth:`PlanRun.outcome`) is titled FAILED in
+    red with its reason."""
     modes = list(runs)
     fig, axes = plt.subplots(len(modes), 2, figsize=(11, 4.2 * len(modes)), squeeze=False,
                              constrained_layout=True)
@@ -54,9 +57,12 @@ def plot_paths(runs: dict, path) -> Path:
         tg = res.plan.positions * 1e3
         perf = res.perforation_xyz * 1e3
         color = _COLORS.get(mode, "tab:purple")
+        outcome = res.outcome()
         for col, (i, j, xl, yl) in enumerate(_VIEWS):
             ax = axes[row, col]
-            ax.plot(x[:, i], x[:, j], color=color, lw=0.8, alpha=0.8, label="probe path")
+            ax.plot(x[:, i], x[:, j], color=color, lw=0.8, alpha=0.8,
+                    label=f"probe path, {mode}")
+            ax.plot(x[:1, i], x[:1, j], "o", mfc="none", mec="k", ms=7, label="start")
             ax.scatter(tg[:, i], tg[:, j], marker="x", color="k", s=40, zorder=3,
                        label="targets")
             if len(perf):
@@ -67,10 +73,26 @@ def plot_paths(runs: dict, path) -> Path:
             ax.set_ylabel(yl)
             ax.set_aspect("equal", adjustable="datalim")
             err = res.error_norms * 1e3
-            mean = f"{err.mean():.2f}" if len(err) else "n/a"
-            ax.set_title(f"{res.params.name} / {mode}: mean error {mean} mm")
-            if row == 0 and col == 0:
-                ax.legend(loc="best", fontsize=8)
+            mean = f"{err.mean():.2f} mm" if len(err) else "n/a"
+            view = "x-z" if col == 0 else "x-y"
+            if outcome["status"] == "failed":
+                ax.set_title(f"FAILED {res.params.name} / {mode} ({view})", color="tab:red",
+                             fontsize=10)
+                if col == 0:
+                    ax.text(0.01, 0.01, "FAILED: " + str(outcome.get("reason", ""))[:90],
+                            transform=ax.transAxes, fontsize=7, color="tab:red",
+                            va="bottom", bbox={"fc": "white", "ec": "tab:red", "alpha": 0.85})
+            else:
+                ax.set_title(f"{res.params.name} / {mode} ({view}): mean targeting error "
+                             f"{mean}", fontsize=10)
+    seen: dict = {}
+    for ax in axes.ravel():
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            seen.setdefault(lab, h)
+    fig.legend(seen.values(), seen.keys(), loc="outside lower center", ncols=4, fontsize=8,
+               frameon=False)
+    fig.suptitle(f"Guidance on the {runs[modes[0]].params.name} robot: probe paths (true "
+                 "position) over the plan, in mm")
     return _save(fig, path)
 
 
@@ -103,5 +125,5 @@ def plot_errors(runs: dict, path, reference: dict | None = None) -> Path:
         ax.set_ylabel("targeting error (mm)")
         ax.set_xticks(np.arange(len(names or [])), names or [], rotation=30, ha="right")
         ax.set_title(f"{robot}: error at each perforation")
-        ax.legend(fontsize=8, ncol=2)
+        ax.legend(fontsize=8, ncol=1, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _save(fig, path)
