@@ -7,6 +7,7 @@ load only when a command runs.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from pathlib import Path
@@ -21,9 +22,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "replay", help="replay one run log (and a second as a ghost) in meshcat",
         description="Animates LOG in meshcat (geometry from the compiled MuJoCo model) with "
                     "play and scrub; LOG2 is drawn as a translucent ghost. Without --html a "
-                    "local meshcat server is started and its URL printed (Ctrl-C stops it); "
-                    "with --html a self-contained page is written. page.html#t=1.5 opens the "
-                    "page paused at 1.5 s.")
+                    "local server is started on --host (default 127.0.0.1, this machine only) and "
+                    "the page's URL printed (Ctrl-C or SIGTERM stops it); with --html a "
+                    "self-contained page is written. The page shows the log time, the run "
+                    "names, play/pause, speed, front/side/top views, the path coloured by "
+                    "tracking error and, for guidance runs, the targets, forbidden regions "
+                    "and perforations; page.html#t=1.5 opens it paused at 1.5 s.")
     p.add_argument("log", type=Path, help="run log (CSV, falcon_twin.logs)")
     p.add_argument("log2", type=Path, nargs="?", default=None, help="second log (ghost)")
     p.add_argument("--html", type=Path, default=None, metavar="FILE",
@@ -31,6 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fps", type=float, default=30.0, help="frames per second of log time")
     p.add_argument("--probe", action="store_true", default=None,
                    help="draw the TRUS probe (default: the log's metadata)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address the server listens on (default 127.0.0.1: this machine "
+                        "only; 0.0.0.0 shows the run log to the whole network)")
+    p.add_argument("--port", type=int, default=None,
+                   help="web server port (default: the first free one from 7000)")
     p.set_defaults(func=_replay)
 
     p = sub.add_parser(
@@ -112,16 +121,25 @@ def _replay(args) -> int:
         path = replay.write_html(logs, args.html, fps=args.fps, probe=args.probe)
         print(f"wrote {path}")
         return 0
-    vis = replay.build(logs, fps=args.fps, probe=args.probe)
-    print(f"meshcat replay at {vis.url()}  (Ctrl-C to stop)")
-    sys.stdout.flush()
+    def interrupt(signum, _frame):  # SIGTERM (timeout, kill, systemd) stops as Ctrl-C does
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
     try:
-        while True:
-            time.sleep(1.0)
+        vis = replay.build(logs, fps=args.fps, probe=args.probe, host=args.host,
+                           port=args.port)
+        try:
+            print(f"replay at {replay.page_url(vis)}  (meshcat's own page: {vis.url()}; "
+                  "Ctrl-C to stop)")
+            sys.stdout.flush()
+            while True:
+                time.sleep(1.0)
+        finally:
+            replay.shutdown(vis)
     except KeyboardInterrupt:
         pass
     finally:
-        replay.shutdown(vis)
+        signal.signal(signal.SIGTERM, previous)
     return 0
 
 

@@ -111,9 +111,12 @@ def run_one(params: FalconParams, plan: BiopsyPlan, mode: str, *, seed: int = 0,
             writer = RunLogWriter(log_path, params, backend="sim", experiment="guidance",
                                   mode=mode, plan=plan.name, seed=seed, encoder=encoder,
                                   targets_mm=(plan.positions * 1e3).tolist(),
-                                  fixtures=dataclasses.asdict(fixtures or FixtureConfig()))
+                                  fixtures=dataclasses.asdict(fixtures or FixtureConfig()),
+                                  **_scene_meta(plan, regions, backend))
         try:
             result = run_plan(backend, controller, plan, operator=hand, mode=mode, log=writer)
+            if writer is not None:
+                writer.add_meta(perforations=_perforations_meta(result))
         finally:
             if writer is not None:
                 writer.close()
@@ -208,13 +211,16 @@ def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: s
             writer = RunLogWriter(log_path, params, backend=backend, experiment="guidance",
                                   mode=mode, plan=plan.name, encoder_mode=encoder_mode(robot),
                                   operator="simulated" if simulated else "person",
-                                  targets_mm=(plan.positions * 1e3).tolist())
+                                  targets_mm=(plan.positions * 1e3).tolist(),
+                                  **_scene_meta(plan, regions, robot))
         hand = (SimulatedOperator(plan.positions, np.random.default_rng(seed), operator)
                 if simulated else None)
         try:
             result = run_plan(robot, controller, plan, operator=hand,
                               trigger=None if simulated else pedal, mode=mode, log=writer,
                               max_duration=max_duration)
+            if writer is not None:
+                writer.add_meta(perforations=_perforations_meta(result))
         finally:
             if writer is not None:
                 writer.close()
@@ -303,6 +309,23 @@ def run_experiment(
     write_json(folder / "metrics.json", report)
     report["folder"] = str(folder)
     return report
+
+
+def _scene_meta(plan: BiopsyPlan, regions, backend) -> dict:
+    """Run-log metadata the replay draws: the targets with their probe axes, the forbidden
+    regions (:func:`_region_json`, mm) and whether the model carried the TRUS probe."""
+    return {"targets": {"names": plan.names, "positions_mm": (plan.positions * 1e3).tolist(),
+                        "axes": plan.axes.tolist()},
+            "regions": [_region_json(r) for r in regions],
+            "probe": bool(getattr(backend, "probe", False))}
+
+
+def _perforations_meta(run: PlanRun) -> dict:
+    """The perforations of a run (written after its rows): where (mm; the truth on a
+    simulator, else the estimate), when (s from the run's start) and at which target."""
+    return {"positions_mm": (run.perforation_xyz * 1e3).tolist(),
+            "time_s": run.perforation_time.tolist(),
+            "target_index": run.perforation_index.tolist()}
 
 
 def _region_json(region) -> dict:
