@@ -66,22 +66,40 @@ void setup() {
   wdt_enable(WDTO_120MS);  // a hung loop resets the board; the reset drives the motors low
 }
 
-// Parsing stops when the next control tick is due, at the latest after this long.
-static const uint16_t kMaxParseUs = 1000;
+// The longest time from one poll() to the next, less one parse step: poll() (a control tick
+// and telemetry: 0.36 ms measured, 0.68 ms under line-rate garbage at 1 Mbaud, whose receive
+// interrupts then take about 40 % of the CPU) and the parse phase share it, so a long tick
+// leaves less for parsing and the loop gap stays below the 2 ms control period. (Counting the
+// 1 ms from the end of poll() gave gaps of 2.0-2.05 ms under that garbage, measured.)
+static const uint16_t kMaxLoopUs = 1000;
+
+// Telemetry is sent from inside the parse loop only while fewer bytes than this wait in the
+// receive ring. A PC that answers every telemetry frame with a setpoint is paced by it: at a
+// 0.5 ms period the board could not parse 2000 setpoints/s besides sending 2000 frames/s, the
+// ring overflowed and the link collapsed (measured); with a backlog, telemetry waits for the
+// next poll() (once a loop), so the PC slows down with the board.
+static const uint8_t kBacklogBytes = 24;
 
 void loop() {
   wdt_reset();
-  g_ctrl.poll(micros());  // control tick when due, link watchdog, telemetry, parser timeout
+  uint32_t start = micros();
+  g_ctrl.poll(start);  // control tick when due, link watchdog, telemetry, parser timeout
   // The parse loop's clock starts after poll(): a control tick takes about 0.25 ms, and
   // bytes stamped with the time before it fed the link watchdog that much too early (it
   // tripped up to 0.14 ms before the watchdog period after the last byte, measured).
   uint32_t now = micros();
-  // Then received bytes, in bounded slices (PROTO_PARSE_BUDGET units each), until the next
-  // control tick is due. Timer0 (prescaler 64, 4 us a count, the clock micros() reads) times it
-  // with one register read per slice, summed in 16 bits (a slice is far below the 1 ms an
-  // 8-bit count wraps in, so no wrap is missed).
+  // Then received bytes, in bounded steps, until the next control tick is due or the loop
+  // has used kMaxLoopUs. Timer0 (prescaler 64, 4 us a count, the clock micros() reads) times
+  // it with one register read per step, summed in 16 bits (a step is far below the 1 ms an
+  // 8-bit count wraps in, so no wrap is missed). The deadline is checked before every step:
+  // a slice of the parser's re-scan (PROTO_PARSE_BUDGET units), one byte, one fast-path copy
+  // or one telemetry frame. The longest, a slice that ends in a failed CRC, took up to
+  // 0.58 ms under line-rate SYNC-dense garbage; the longest loop gap there was 1.36-1.54 ms
+  // (tests/test_firmware_stop.py, measured).
   uint32_t left = g_ctrl.us_until_tick(now);
-  if (left > kMaxParseUs) left = kMaxParseUs;
+  uint32_t used = now - start;
+  uint32_t cap = used < kMaxLoopUs ? kMaxLoopUs - used : 0;
+  if (left > cap) left = cap;
   uint16_t budget = (uint16_t)(left / 4);
   uint8_t prev = TCNT0;
   uint16_t elapsed = 0;
@@ -89,10 +107,30 @@ void loop() {
     uint8_t c = TCNT0;
     elapsed = (uint16_t)(elapsed + (uint8_t)(c - prev));
     prev = c;
-    if (elapsed >= budget && !first) break;  // at least one slice a loop: parsing never starves
+    if (elapsed >= budget && !first) break;  // at least one step a loop: parsing never starves
     uint32_t t = now + 4u * elapsed;  // the byte's time, within 4 us, without micros()
+    // Telemetry goes out when due from inside the parse loop too (which does not stop for
+    // it: that starved the parser), so it is not late by a whole parse phase; a step of its
+    // own, so the deadline is checked again before the parser's next step; not while a
+    // backlog waits (kBacklogBytes).
+    if (g_ctrl.telemetry_due(t) && uart_available() < kBacklogBytes) {
+      g_ctrl.send_due_telemetry(t);
+      continue;
+    }
     if (g_ctrl.rx_pending()) {
       g_ctrl.rx_resume(t);
+      continue;
+    }
+    // The fast path: the body of a frame whose LEN is in is copied from the ring as it is
+    // (no per-byte parser step); the CRC is checked once, on its last byte. Only when no
+    // re-scan is pending (bulk_need is 0 then), so the bytes keep their order.
+    uint8_t need = g_ctrl.rx_bulk_need(t);
+    if (need) {
+      uint8_t avail = uart_available();
+      if (!avail) break;
+      if (avail > need) avail = need;
+      uart_read_into(g_ctrl.rx_bulk_dst(), avail);
+      g_ctrl.rx_bulk_done(avail, t);
       continue;
     }
     int16_t b = uart_read();
