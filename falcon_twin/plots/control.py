@@ -13,7 +13,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_torque_validation", "plot_tracking", "plot_tracking_xy", "plot_step_responses"]
+__all__ = ["plot_torque_validation", "plot_tracking", "plot_tracking_xy", "plot_step_responses",
+           "tracking_figure", "tracking_xy_figure"]
 
 
 def _save(fig, path) -> Path:
@@ -60,6 +61,12 @@ def _split(runs: dict, failed: dict | None) -> tuple[dict, dict]:
 
 def plot_tracking(runs: dict, path, title: str = "", lead_in: float | None = None,
                   failed: dict | None = None) -> Path:
+    """:func:`tracking_figure` saved to ``path`` (PNG)."""
+    return _save(tracking_figure(runs, title=title, lead_in=lead_in, failed=failed), path)
+
+
+def tracking_figure(runs: dict, *, title: str = "", lead_in: float | None = None,
+                    failed: dict | None = None):
     """Fig 19 style: desired (dashed) and actual X, Y, Z against time, one column per axis,
     one row per run. ``runs`` maps a label to ``(t, x_ref, x)`` arrays (s, m); a dotted line
     marks the end of the ``lead_in`` (s). ``failed`` maps the labels of failed runs to their
@@ -101,7 +108,7 @@ def plot_tracking(runs: dict, path, title: str = "", lead_in: float | None = Non
     _figure_legend(fig, axes)
     if title:
         fig.suptitle(title)
-    return _save(fig, path)
+    return fig
 
 
 def _reason(failed: dict | None, label: str) -> str:
@@ -127,6 +134,12 @@ def _figure_legend(fig, axes, ncols: int = 5) -> None:
 
 def plot_tracking_xy(runs: dict, path, *, failed: dict | None = None,
                      lead_in: float | None = None) -> Path:
+    """:func:`tracking_xy_figure` saved to ``path`` (PNG)."""
+    return _save(tracking_xy_figure(runs, failed=failed, lead_in=lead_in), path)
+
+
+def tracking_xy_figure(runs: dict, *, failed: dict | None = None,
+                       lead_in: float | None = None):
     """The ellipse in the xOy plane (mm): left, the desired path and the actual paths of the
     successful runs, axes scaled to them; middle, their tracking error in the plane
     ``|(x, y) - (x*, y*)|`` against time (after ``lead_in``); right (when ``failed`` names
@@ -184,7 +197,7 @@ def plot_tracking_xy(runs: dict, path, *, failed: dict | None = None,
         fax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, frameon=False,
                    title=reasons, title_fontsize=7)
     fig.suptitle("Fig 19 ellipse in the xOy plane: desired (dashed) and actual paths")
-    return _save(fig, path)
+    return fig
 
 
 def plot_step_responses(curves: list[dict], path) -> Path:

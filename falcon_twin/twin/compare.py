@@ -250,7 +250,7 @@ def compare(sim: RunLog, real: RunLog, *, max_delay: float = 0.2,
         clock=clock, confidence=None if est is None else est.confidence,
         delay_estimate={} if est is None else est.to_dict(),
         rmse_xyz_unaligned=raw["rmse_xyz"], rmse_joint_unaligned=raw["rmse_joint"],
-        warnings=warnings, series=al["series"],
+        warnings=warnings, series={**al["series"], "unaligned": raw["series"]},
         pipeline_delay=None if pipe is None else pipe["delay"],
         pipeline_confidence=None if pipe is None else pipe["confidence"],
         pipeline_method="" if pipe is None else pipe["method"],
@@ -258,69 +258,167 @@ def compare(sim: RunLog, real: RunLog, *, max_delay: float = 0.2,
     )
 
 
-def _plots(result: CompareResult, out: Path) -> list[Path]:
+def _case(meta: dict | None, path: str) -> dict:
+    """What names a run in the report: its label, controller gains, backend, encoders, ..."""
+    meta = meta or {}
+    case = meta.get("case") if isinstance(meta.get("case"), dict) else {}
+    label = case.get("label") or meta.get("label") or meta.get("case") or Path(path).stem
+    gains = meta.get("gains")
+    if gains is None and case:
+        gains = {k: case[k] for k in ("kp", "kd", "ki") if k in case}
+    if isinstance(gains, dict):
+        gains = ", ".join(f"{k} {v:g}" if isinstance(v, int | float) else f"{k} {v}"
+                          for k, v in gains.items())
+    out = {"label": str(label), "backend": meta.get("backend"),
+           "experiment": meta.get("experiment"), "gains": gains,
+           "encoders": meta.get("encoder_mode"), "robot": (meta.get("params") or {}).get("name"),
+           "firmware": meta.get("firmware_version"), "code revision": meta.get("code_revision"),
+           "log": path}
+    return {k: v for k, v in out.items() if v not in (None, "", {})}
+
+
+def _names(result: CompareResult, sim_meta, real_meta) -> tuple[str, str]:
+    a = _case(sim_meta, result.sim_path)
+    b = _case(real_meta, result.real_path)
+    fmt = lambda c: c["label"] + (f" ({c['backend']})" if "backend" in c else "")  # noqa: E731
+    return fmt(a), fmt(b)
+
+
+def _unaligned_stats(result: CompareResult) -> dict:
+    u = result.series.get("unaligned")
+    if not u:
+        return {}
+    err = u["real_theta1"] - u["sim_theta1"]
+    norm = np.linalg.norm(u["real_xyz"] - u["sim_xyz"], axis=1)
+    norm = norm[np.isfinite(norm)]
+    return {"max_joint": np.max(np.abs(err), axis=0).tolist(),
+            "max_xyz": float(norm.max()) if norm.size else float("nan"),
+            "rmse_axis": np.sqrt(np.nanmean((u["real_xyz"] - u["sim_xyz"]) ** 2,
+                                            axis=0)).tolist(),
+            "overlap": float(u["t"][-1] - u["t"][0])}
+
+
+def _plots(result: CompareResult, out: Path, names: tuple[str, str] = ("sim", "real")
+           ) -> list[Path]:
+    """``joints.png`` and ``cartesian.png``: unaligned (left column) and aligned (right
+    column) side by side, the error below each, legends under the panels."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    s = result.series
-    t = s["t"]
+    sim_name, real_name = names
+    columns = [("unaligned (delay 0)", result.series.get("unaligned")),
+               (f"aligned (real shifted by {result.delay * 1e3:.2f} ms)", result.series)]
+    columns = [(t, s) for t, s in columns if s]
     paths = []
-    fig, axes = plt.subplots(3, 2, figsize=(10, 7), sharex=True)
-    for k in range(3):
-        axes[k, 0].plot(t, np.degrees(s["sim_theta1"][:, k]), label="sim")
-        axes[k, 0].plot(t, np.degrees(s["real_theta1"][:, k]), "--", label="real (aligned)")
-        axes[k, 0].set_ylabel(f"theta1_{k + 1} (deg)")
-        axes[k, 1].plot(t, np.degrees(s["real_theta1"][:, k] - s["sim_theta1"][:, k]), "C3")
-        axes[k, 1].set_ylabel("real - sim (deg)")
-    axes[0, 0].legend()
-    axes[-1, 0].set_xlabel("time (s, sim clock)")
-    axes[-1, 1].set_xlabel("time (s, sim clock)")
-    fig.suptitle(f"actuated angles, real delayed by {result.delay * 1e3:.2f} ms")
-    fig.tight_layout()
-    paths.append(out / "joints.png")
-    fig.savefig(paths[-1], dpi=90)
-    plt.close(fig)
-
-    fig, axes = plt.subplots(4, 1, figsize=(10, 8), sharex=True)
-    for k, axis in enumerate("xyz"):
-        axes[k].plot(t, 1e3 * s["sim_xyz"][:, k], label="sim")
-        axes[k].plot(t, 1e3 * s["real_xyz"][:, k], "--", label="real (aligned)")
-        axes[k].set_ylabel(f"{axis} (mm)")
-    axes[0].legend()
-    axes[3].plot(t, 1e3 * np.linalg.norm(s["real_xyz"] - s["sim_xyz"], axis=1), "C3")
-    axes[3].set_ylabel("|error| (mm)")
-    axes[3].set_xlabel("time (s, sim clock)")
-    fig.suptitle("platform position (forward geometry of the measured angles)")
-    fig.tight_layout()
-    paths.append(out / "cartesian.png")
-    fig.savefig(paths[-1], dpi=90)
-    plt.close(fig)
+    for kind in ("joints", "cartesian"):
+        rows = 4 if kind == "cartesian" else 6
+        fig, axes = plt.subplots(rows, len(columns), figsize=(6.5 * len(columns), 1.9 * rows + 1),
+                                 sharex="col", squeeze=False, constrained_layout=True)
+        for col, (title, s) in enumerate(columns):
+            t = s["t"]
+            if kind == "joints":
+                for k in range(3):
+                    ax = axes[2 * k, col]
+                    ax.plot(t, np.degrees(s["sim_theta1"][:, k]), label=f"sim: {sim_name}")
+                    ax.plot(t, np.degrees(s["real_theta1"][:, k]), "--",
+                            label=f"real: {real_name}")
+                    ax.set_ylabel(f"theta1_{k + 1} [deg]")
+                    e = axes[2 * k + 1, col]
+                    e.plot(t, np.degrees(s["real_theta1"][:, k] - s["sim_theta1"][:, k]), "C3",
+                           label="real - sim")
+                    e.set_ylabel(f"error {k + 1} [deg]")
+            else:
+                for k, axis in enumerate("xyz"):
+                    ax = axes[k, col]
+                    ax.plot(t, 1e3 * s["sim_xyz"][:, k], label=f"sim: {sim_name}")
+                    ax.plot(t, 1e3 * s["real_xyz"][:, k], "--", label=f"real: {real_name}")
+                    ax.set_ylabel(f"{axis} [mm]")
+                e = axes[3, col]
+                e.plot(t, 1e3 * np.linalg.norm(s["real_xyz"] - s["sim_xyz"], axis=1), "C3",
+                       label="|real - sim|")
+                e.set_ylabel("|error| [mm]")
+            axes[0, col].set_title(title)
+            axes[-1, col].set_xlabel("time [s, sim clock]")
+            for ax in axes[:, col]:
+                ax.grid(alpha=0.3)
+        # the error axes of both columns on one scale: the gain of aligning is seen at a glance
+        err_rows = range(1, rows, 2) if kind == "joints" else [3]
+        for r in err_rows:
+            lo = min(ax.get_ylim()[0] for ax in axes[r])
+            hi = max(ax.get_ylim()[1] for ax in axes[r])
+            for ax in axes[r]:
+                ax.set_ylim(lo, hi)
+        seen: dict = {}
+        for ax in axes.ravel():
+            for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+                seen.setdefault(lab, h)
+        fig.legend(seen.values(), seen.keys(), loc="outside lower center", ncols=4,
+                   frameon=False)
+        fig.suptitle("actuated angles (measured)" if kind == "joints" else
+                     "platform position (forward geometry of the measured angles)")
+        paths.append(out / f"{kind}.png")
+        fig.savefig(paths[-1], dpi=90)
+        plt.close(fig)
     return paths
+
+
+def _cases_table(result: CompareResult, sim_meta, real_meta) -> str:
+    a, b = _case(sim_meta, result.sim_path), _case(real_meta, result.real_path)
+    keys = [k for k in ("label", "backend", "experiment", "robot", "gains", "encoders",
+                        "firmware", "code revision", "log") if k in a or k in b]
+    cell = lambda v: "" if v is None else html.escape(str(v))  # noqa: E731
+    rows = "".join(f"<tr><th>{k}</th><td>{cell(a.get(k))}</td><td>{cell(b.get(k))}</td></tr>"
+                   for k in keys)
+    return f"<table><tr><th></th><th>sim</th><th>real</th></tr>{rows}</table>"
+
+
+def _errors_table(result: CompareResult) -> str:
+    u = _unaligned_stats(result)
+    num = lambda v, scale=1.0: "" if v is None or not np.isfinite(v) else f"{v * scale:.4g}"  # noqa: E731
+    deg = float(np.degrees(1.0))
+    rows = ""
+    for k in range(3):
+        ru = result.rmse_joint_unaligned[k] if result.rmse_joint_unaligned else None
+        mu = u["max_joint"][k] if u else None
+        rows += (f"<tr><th>joint {k + 1} [deg]</th><td>{num(ru, deg)}</td>"
+                 f"<td>{num(result.rmse_joint[k], deg)}</td><td>{num(mu, deg)}</td>"
+                 f"<td>{num(result.max_joint[k], deg)}</td></tr>")
+    rows += (f"<tr><th>platform [mm]</th><td>{num(result.rmse_xyz_unaligned, 1e3)}</td>"
+             f"<td>{num(result.rmse_xyz, 1e3)}</td>"
+             f"<td>{num(u.get('max_xyz'), 1e3)}</td><td>{num(result.max_xyz, 1e3)}</td></tr>")
+    for k, axis in enumerate("xyz"):
+        ru = u["rmse_axis"][k] if u else None
+        rows += (f"<tr><th>platform {axis} [mm]</th><td>{num(ru, 1e3)}</td>"
+                 f"<td>{num(result.rmse_axis[k], 1e3)}</td><td></td><td></td></tr>")
+    over = f"{u['overlap']:.2f} s" if u else "n/a"
+    return ("<table><tr><th></th><th>RMSE unaligned</th><th>RMSE aligned</th>"
+            "<th>max |error| unaligned</th><th>max |error| aligned</th></tr>"
+            f"{rows}</table><p>Compared over {over} unaligned, {result.overlap:.2f} s "
+            "aligned (the overlap of the two logs).</p>")
 
 
 def write_report(result: CompareResult, out, *, title: str = "falcon-twin compare",
                  sim_meta: dict | None = None, real_meta: dict | None = None) -> Path:
     """Writes ``joints.png``, ``cartesian.png``, ``compare.json`` and the one-page
-    ``report.html`` (images embedded) into folder ``out``; returns the report's path."""
+    ``report.html`` (images embedded) into folder ``out``; returns the report's path.
+    The page names both runs (label, backend, gains, encoders, robot, from the logs'
+    metadata ``sim_meta`` / ``real_meta``) and shows the errors unaligned and aligned side by
+    side, in a table and in the plots."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    pngs = _plots(result, out)
-    (out / "compare.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
-    rows = "".join(
-        f"<tr><td>joint {k + 1}</td><td>{np.degrees(result.rmse_joint[k]):.4f}</td>"
-        f"<td>{np.degrees(result.max_joint[k]):.4f}</td></tr>" for k in range(3))
-    metas = ""
-    for name, meta in (("sim", sim_meta), ("real", real_meta)):
-        if meta:
-            keep = {k: meta.get(k) for k in ("backend", "firmware_version", "code_revision",
-                                             "experiment", "gains") if k in meta}
-            metas += f"<p><b>{name}</b>: <code>{html.escape(json.dumps(keep))}</code></p>"
+    names = _names(result, sim_meta, real_meta)
+    pngs = _plots(result, out, names)
+    (out / "compare.json").write_text(json.dumps(
+        {**result.to_dict(), "sim_case": _case(sim_meta, result.sim_path),
+         "real_case": _case(real_meta, result.real_path),
+         "unaligned": _unaligned_stats(result)}, indent=2, default=float) + "\n")
     conf = ("" if result.confidence is None else
             f" (confidence {result.confidence:.0%}, velocity check "
             f"{result.delay_estimate['velocity_delay_s'] * 1e3:.2f} ms)")
-    warn = "".join(f"<p><b>warning</b>: {html.escape(w)}</p>" for w in result.warnings)
+    warn = "".join(f"<p class=warn><b>warning</b>: {html.escape(w)}</p>"
+                   for w in result.warnings)
     pipe = ("" if result.pipeline_delay is None else
             f"<p>Pipeline delay of real relative to sim (measurement sampled to its command "
             f"acting on the plant; {html.escape(result.pipeline_method)}): "
@@ -329,26 +427,23 @@ def write_report(result: CompareResult, out, *, title: str = "falcon-twin compar
             f"{result.pipeline['sim']['delay_s'] * 1e3:.2f} ms, real "
             f"{result.pipeline['real']['delay_s'] * 1e3:.2f} ms).</p>\n")
     imgs = "".join(
-        f'<img alt="{p.stem}" src="data:image/png;base64,'
-        f'{base64.b64encode(p.read_bytes()).decode()}" style="max-width:100%">' for p in pngs)
+        f'<figure><img alt="{p.stem}" src="data:image/png;base64,'
+        f'{base64.b64encode(p.read_bytes()).decode()}" style="max-width:100%">'
+        f"<figcaption>{p.name}</figcaption></figure>" for p in pngs)
     page = f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
-<style>body{{font-family:sans-serif;margin:1.5em;max-width:60em}}
-td,th{{border:1px solid #aaa;padding:2px 8px}}table{{border-collapse:collapse}}</style></head>
+<style>body{{font-family:sans-serif;margin:1.5em;max-width:75em}}
+td,th{{border:1px solid #aaa;padding:2px 8px;text-align:left}}table{{border-collapse:collapse}}
+td{{font-variant-numeric:tabular-nums}} .warn{{color:#a40}}</style></head>
 <body><h1>{html.escape(title)}</h1>
-<p>sim: <code>{html.escape(result.sim_path)}</code><br>
-real: <code>{html.escape(result.real_path)}</code></p>{metas}
+<h2>{html.escape(names[0])} (sim) against {html.escape(names[1])} (real)</h2>
+{_cases_table(result, sim_meta, real_meta)}
 {pipe}<p>Positions' lag of real behind sim (normalised cross-correlation of the platform
 positions over the overlap of motion; clock: {result.clock}; used to align):
-<b>{result.delay * 1e3:.2f} ms</b>{conf};
-compared over {result.overlap:.2f} s. Platform RMSE unaligned
-{result.rmse_xyz_unaligned * 1e3:.3f} mm.</p>
+<b>{result.delay * 1e3:.2f} ms</b>{conf}.</p>
 {warn}
-<table><tr><th></th><th>RMSE (deg)</th><th>max |error| (deg)</th></tr>{rows}
-<tr><td>platform</td><td>{result.rmse_xyz * 1e3:.3f} mm</td>
-<td>{result.max_xyz * 1e3:.3f} mm</td></tr></table>
-<p>Per axis RMSE (mm): x {result.rmse_axis[0] * 1e3:.3f}, y {result.rmse_axis[1] * 1e3:.3f},
-z {result.rmse_axis[2] * 1e3:.3f}.</p>
+<h2>Errors, unaligned and aligned</h2>
+{_errors_table(result)}
 {imgs}
 </body></html>
 """
