@@ -27,6 +27,26 @@ def _backend(parser: argparse.ArgumentParser, choices=("sim", "serial", "hil")) 
         parser.add_argument("--port", default=None, help="serial port for --backend serial")
 
 
+def add_live_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--live`` and ``--live-host``: watch the run in a browser
+    (:mod:`falcon_twin.replay.live`)."""
+    parser.add_argument("--live", action="store_true",
+                        help="stream the running robot to a meshcat page (URL printed at "
+                             "start), paced to the wall clock on sim and hil")
+    parser.add_argument("--live-host", default="127.0.0.1", metavar="ADDRESS",
+                        help="address the live page's server listens on (default 127.0.0.1: "
+                             "this machine only)")
+
+
+def live_view(args):
+    """For ``--live``: a :class:`~falcon_twin.replay.live.LiveView` (opened by ``with``), else
+    a null context yielding None."""
+    from falcon_twin.replay.live import optional
+
+    return optional(getattr(args, "live", False),
+                    host=getattr(args, "live_host", "127.0.0.1"))
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "ellipse", help="thesis Fig 19: the ellipse under P, PD and PID force control",
@@ -47,6 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "prototype's single-channel encoders with the host's direction "
                         "observer) or every case on the preset's own encoders (the board's "
                         "latch alone)")
+    add_live_arguments(p)
     p.set_defaults(func=_ellipse)
 
     p = sub.add_parser("validate-dynamics",
@@ -95,9 +116,11 @@ def _ellipse(args) -> int:
 
         gains = load_gains(args.gains, robot=robot)
     cases = ellipse.default_cases(presets, gains=gains, encoders=args.encoders)
-    metrics = ellipse.run_experiment(args.out, cases=cases, params=params, backend=args.backend,
-                                     port=args.port, periods=args.periods, control_period=dt,
-                                     progress=args.progress)
+    with live_view(args) as live:
+        metrics = ellipse.run_experiment(args.out, cases=cases, params=params,
+                                         backend=args.backend, port=args.port,
+                                         periods=args.periods, control_period=dt,
+                                         progress=args.progress, live=live)
     print(ellipse.format_report(metrics))
     return 1 if metrics["status"] == "failed" else 0
 

@@ -20,6 +20,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "metrics.json, plots and run logs to the results folder.",
     )
     add_arguments(p)
+    from falcon_twin.cli.control import add_live_arguments
+
+    add_live_arguments(p)
     p.set_defaults(func=run_from_args)
 
     q = sub.add_parser("guidance-plan", help="write the 12-core template or check a plan file")

@@ -110,6 +110,7 @@ def run(
     log_path=None,
     log_meta: dict | None = None,
     stop_on_estop: bool = True,
+    on_period=None,
 ) -> RunData:
     """Run ``controller`` on an open ``backend`` for ``duration`` seconds of backend time.
 
@@ -121,6 +122,8 @@ def run(
     and ``x_est`` telemetry as reference and estimate and ``log_meta`` in its metadata.
     With ``stop_on_estop`` the run ends at the period where the controller's safety layer
     latched its emergency stop (``RunData.stopped_at`` is then that time).
+    ``on_period(state, telemetry)`` is called once per period after it is recorded (the
+    live view, :class:`falcon_twin.replay.live.LiveView`); it must not change either.
     The motors are stopped (zero duty) when the run ends or fails.
     """
     if not duration > 0:
@@ -165,6 +168,8 @@ def run(
                 record("true_theta1_dot", state.true_theta1_dot)
             if state.platform_xyz is not None:
                 record("platform_xyz", state.platform_xyz)
+            if on_period is not None:
+                on_period(state, controller.telemetry)
             if stop_on_estop and controller.stopped:
                 stopped_at = state.time
                 break

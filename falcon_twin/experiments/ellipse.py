@@ -188,13 +188,15 @@ def run_case(
     progress: bool = False,
     log_path=None,
     on_backend=None,
+    on_period=None,
     **backend_options,
 ):
     """Run one case; returns ``(log, metrics)`` (``log`` None when the backend failed before
     the run ended). ``metrics["status"]`` is ``"ok"`` or ``"failed"`` (then ``reason`` and
     ``time_s``, and no RMSE or lag: :func:`~falcon_twin.experiments.common.run_outcome`).
     ``log_path``: also write the shared CSV run log (:mod:`falcon_twin.logs`).
-    ``on_backend(robot)`` is called with the open backend before the run (to record it)."""
+    ``on_backend(robot)`` is called with the open backend before the run (to record it);
+    ``on_period(state, telemetry)`` once per period (:func:`falcon_twin.control.run`)."""
     params = with_encoders(params, case.encoders, backend)
     observer = None
     if case.observer and not params.encoder_quadrature:
@@ -219,7 +221,8 @@ def run_case(
                 on_backend(robot)
             log = run(robot, ctrl, traj.duration, progress=progress, log_path=log_path,
                       log_meta={"experiment": "ellipse", "case": asdict(case),
-                                "encoder_mode": metrics["encoder_mode"]})
+                                "encoder_mode": metrics["encoder_mode"]},
+                      on_period=on_period)
     except (BackendError, RuntimeError) as exc:  # diverged plant, lost link, emulator stop
         metrics.update(failed(f"the backend failed: {exc}"))
         metrics["safety_events"] = dict(safety.counts)
@@ -259,11 +262,13 @@ def run_experiment(
     control_period: float = 1e-3,
     plot: bool = True,
     progress: bool = False,
+    live=None,
 ) -> dict:
     """Run the cases (default :func:`default_cases`; with ``params``, P, PD and PID on that
     robot), write ``metrics.json``, per case ``<case>.csv`` (the shared run-log format) and
     ``<case>.npz`` (every recorded array), and the plots into ``out``
-    (default ``results/ellipse``); returns the metrics."""
+    (default ``results/ellipse``); returns the metrics. ``live``: an open
+    :class:`falcon_twin.replay.live.LiveView` that shows each case as it runs."""
     if cases is None:
         cases = default_cases() if params is None else default_cases((params.name,))
     folder = results_dir(out, "ellipse")
@@ -271,9 +276,12 @@ def run_experiment(
     for case in cases:
         p = params if params is not None else FalconParams.preset(case.preset)
         name = case.label.replace(" ", "_")
+        if live is not None:
+            live.begin(p, f"{case.label} ({backend})")
         log, m = run_case(case, p, backend=backend, port=port, periods=periods,
                           control_period=control_period, progress=progress,
-                          log_path=folder / f"{name}.csv")
+                          log_path=folder / f"{name}.csv",
+                          on_period=None if live is None else live.update)
         if case.expected_failure is not None:
             m["expected_failure"] = case.expected_failure
         results.append(m)

@@ -91,8 +91,10 @@ def _plan_for(params: FalconParams, plan_file: str | Path | None, n_targets: int
 def run_one(params: FalconParams, plan: BiopsyPlan, mode: str, *, seed: int = 0,
             operator: OperatorConfig | None = None, fixtures: FixtureConfig | None = None,
             encoder: str = "quadrature", log_path: str | Path | None = None,
-            regions=None) -> PlanRun:
-    """One plan under one mode on the simulator with the simulated operator."""
+            regions=None, on_period=None) -> PlanRun:
+    """One plan under one mode on the simulator with the simulated operator;
+    ``on_period(state, telemetry)`` once per period (:func:`~falcon_twin.guidance.run.
+    run_plan`)."""
     from falcon_twin.backends.sim import SimBackend
 
     if encoder not in ENCODERS:
@@ -114,7 +116,8 @@ def run_one(params: FalconParams, plan: BiopsyPlan, mode: str, *, seed: int = 0,
                                   fixtures=dataclasses.asdict(fixtures or FixtureConfig()),
                                   **_scene_meta(plan, regions, backend))
         try:
-            result = run_plan(backend, controller, plan, operator=hand, mode=mode, log=writer)
+            result = run_plan(backend, controller, plan, operator=hand, mode=mode, log=writer,
+                              on_period=on_period)
             if writer is not None:
                 writer.add_meta(perforations=_perforations_meta(result))
         finally:
@@ -178,7 +181,7 @@ def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: s
                    max_duration: float | None = None, fixtures: FixtureConfig | None = None,
                    regions=None, log_path: str | Path | None = None,
                    operator: OperatorConfig | None = None, seed: int = 0,
-                   encoder: str = "auto", **backend_options) -> PlanRun:
+                   encoder: str = "auto", on_period=None, **backend_options) -> PlanRun:
     """One plan under one mode on the hardware (``"serial"``, the prototype on ``port``) or the
     emulated board driving the MuJoCo plant (``"hil"``), with the same controller and fixtures
     as on the simulator.
@@ -190,7 +193,9 @@ def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: s
     controller see only the encoders. Otherwise the operator is the person at the robot and
     ``pedal(state) -> bool`` marks each perforation (default: Enter on stdin). ``encoder``:
     the firmware build (:func:`backend_params`). ``control_period`` default: 1 ms on the
-    co-simulation (as on the simulator), 5 ms over a real USB serial link."""
+    co-simulation (as on the simulator), 5 ms over a real USB serial link.
+    ``on_period(state, telemetry)`` once per period (:func:`~falcon_twin.guidance.run.
+    run_plan`)."""
     from falcon_twin.experiments.common import encoder_mode, make_backend
 
     params = backend_params(params, backend, encoder)
@@ -218,7 +223,7 @@ def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: s
         try:
             result = run_plan(robot, controller, plan, operator=hand,
                               trigger=None if simulated else pedal, mode=mode, log=writer,
-                              max_duration=max_duration)
+                              max_duration=max_duration, on_period=on_period)
             if writer is not None:
                 writer.add_meta(perforations=_perforations_meta(result))
         finally:
@@ -246,8 +251,10 @@ def run_experiment(
     replay: bool = False,
     plots: bool = True,
     progress=None,
+    live=None,
 ) -> dict:
-    """Run every mode on every robot; write the results folder; return the metrics dict."""
+    """Run every mode on every robot; write the results folder; return the metrics dict.
+    ``live``: an open :class:`falcon_twin.replay.live.LiveView` that shows each run."""
     for m in modes:
         if m not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}, got {m!r}")
@@ -284,8 +291,11 @@ def run_experiment(
                 print(f"guidance: {params.name} / {mode} ({len(plan)} targets)", file=progress,
                       flush=True)
             log_path = folder / f"{params.name}_{mode}.csv" if run_logs else None
+            if live is not None:
+                live.begin(params, f"{params.name} / {mode} (sim)", targets=plan.positions)
             res = run_one(params, plan, mode, seed=seed, operator=operator, fixtures=fixtures,
-                          encoder=encoder, log_path=log_path, regions=regions)
+                          encoder=encoder, log_path=log_path, regions=regions,
+                          on_period=None if live is None else live.update)
             runs[params.name][mode] = res
             entry["modes"][mode] = res.metrics()
             np.savez_compressed(folder / f"{params.name}_{mode}.npz", **res.data,
@@ -476,13 +486,14 @@ def run_from_args(args: argparse.Namespace) -> int:
         raise ValueError(f"--targets must be at least 1, got {args.targets}")
     if args.backend != "sim":
         return _run_on_hardware(args, fx, op)
-    report = run_experiment(
-        tuple(args.robot or ("original", "optimized")), tuple(args.mode or MODES),
-        plan_file=args.plan, n_targets=args.targets, center=args.center,
-        cloud_z=args.cloud_z * 1e-3, seed=args.seed, operator=op,
-        fixtures=fx, encoder=args.encoder, out=args.out, run_logs=not args.no_run_logs,
-        replay=args.replay, progress=sys.stderr,
-    )
+    with _live_view(args) as live:
+        report = run_experiment(
+            tuple(args.robot or ("original", "optimized")), tuple(args.mode or MODES),
+            plan_file=args.plan, n_targets=args.targets, center=args.center,
+            cloud_z=args.cloud_z * 1e-3, seed=args.seed, operator=op,
+            fixtures=fx, encoder=args.encoder, out=args.out, run_logs=not args.no_run_logs,
+            replay=args.replay, progress=sys.stderr, live=live,
+        )
     print(format_report(report))
     return 1 if report["status"] == "failed" else 0
 
@@ -525,14 +536,27 @@ def _run_on_hardware(args: argparse.Namespace, fixtures: FixtureConfig,
         print(f"{len(plan)} targets; press Enter at each perforation", file=sys.stderr)
     folder = results_dir(args.out, "guidance")
     log = None if args.no_run_logs else folder / f"{params.name}_{modes[0]}_{args.backend}.csv"
-    run = run_on_backend(params, plan, modes[0], args.backend, port=args.port, pedal=pedal,
-                         fixtures=fixtures, regions=regions, log_path=log, operator=operator,
-                         seed=args.seed, encoder=args.encoder)
+    with _live_view(args) as live:
+        if live is not None:
+            live.begin(params, f"{params.name} / {modes[0]} ({args.backend})",
+                       targets=plan.positions)
+        run = run_on_backend(params, plan, modes[0], args.backend, port=args.port,
+                             pedal=pedal, fixtures=fixtures, regions=regions, log_path=log,
+                             operator=operator, seed=args.seed, encoder=args.encoder,
+                             on_period=None if live is None else live.update)
     metrics = run.metrics()
     write_json(folder / f"metrics_{args.backend}.json", metrics)
     print(hardware_report(run, args.backend))
     print(f"results in {folder}/")
     return 1 if metrics["status"] == "failed" else 0
+
+
+def _live_view(args: argparse.Namespace):
+    """The live view of ``--live`` (``falcon-twin guidance``), else a null context."""
+    from falcon_twin.replay.live import optional
+
+    return optional(getattr(args, "live", False),
+                    host=getattr(args, "live_host", "127.0.0.1"))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -313,6 +313,7 @@ def run_plan(
     mode: str = "",
     log=None,
     home: bool = True,
+    on_period=None,
 ) -> PlanRun:
     """Run the plan on an open ``backend`` until every target is perforated or
     ``max_duration`` (s; default 8 s per target) has passed.
@@ -322,7 +323,9 @@ def run_plan(
     operator does (the firing is over); otherwise ``trigger(state)`` returning True marks a
     perforation at the measured position and moves on at once (a foot pedal). ``log``, a
     :class:`falcon_twin.logs.RunLogWriter`, receives one row per period (reference = the
-    current target). The motors are stopped (zero duty) when the run ends or fails.
+    current target). ``on_period(state, telemetry)`` is called once per period after it is
+    recorded (the live view, :class:`falcon_twin.replay.live.LiveView`); it must not change
+    either. The motors are stopped (zero duty) when the run ends or fails.
     """
     if (operator is None) == (trigger is None):
         raise ValueError("run_plan needs exactly one of operator (simulator) or trigger")
@@ -377,6 +380,8 @@ def run_plan(
                 rows.setdefault(key, []).append(np.asarray(value, dtype=float))
             if log is not None:
                 log.record(state, reference=tel["target"], xyz_estimate=tel["x_est"])
+            if on_period is not None:
+                on_period(state, tel)
             if event_xyz is not None:
                 perf_idx.append(controller.index)
                 perf_t.append(state.time - t0)

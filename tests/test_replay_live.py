@@ -1,0 +1,256 @@
+"""The live view (falcon_twin.replay.live) with a real meshcat server on loopback: a short
+ellipse run on the simulator watched by real headless Chromium (the robot moves in the page, no
+console errors), the server bound to 127.0.0.1 and gone afterwards (also after SIGTERM), and the
+hook leaves the run's records unchanged (control.run and the guidance loop)."""
+
+import io
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+
+from falcon_twin import FalconParams
+from falcon_twin.backends.sim import SimBackend
+from falcon_twin.control import (
+    HapticController,
+    SafetyConfig,
+    SafetyLayer,
+    default_fixture,
+    run,
+    thesis_ellipse,
+    with_lead_in,
+)
+from falcon_twin.experiments.common import quadrature_encoders
+from falcon_twin.experiments.ellipse import LEAD_IN
+from falcon_twin.replay.live import LiveView
+
+DURATION = 0.3  # s of backend time per run (paced to the wall clock with the view)
+
+
+def _controller(params, dt=1e-3):
+    """The ellipse experiment's PID force controller (experiments/ellipse.py run_case)."""
+    traj = with_lead_in(thesis_ellipse(params, periods=1.0), None, LEAD_IN)
+    safety = SafetyLayer(params, SafetyConfig(fixture=default_fixture(params)))
+    return HapticController(params, dt, traj, kp=200.0, kd=20.0, ki=2000.0, force_limit=10.0,
+                            safety=safety)
+
+
+def _ellipse_run(params, on_period=None):
+    params = quadrature_encoders(params)  # as the ellipse experiment runs it
+    with SimBackend(params, control_period=1e-3) as robot:
+        return run(robot, _controller(params), DURATION, on_period=on_period)
+
+
+def _listening(port: int) -> list[str]:
+    """Local addresses (hex, as in /proc/net/tcp*) of the sockets listening on ``port``."""
+    found = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        if not os.path.exists(table):
+            continue
+        with open(table) as f:
+            for line in f.readlines()[1:]:
+                local, state = line.split()[1], line.split()[3]
+                addr, p = local.rsplit(":", 1)
+                if state == "0A" and int(p, 16) == port:
+                    found.append(addr)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_hook_leaves_the_run_unchanged():
+    params = FalconParams.preset("original")
+    plain = _ellipse_run(params)
+    with LiveView(stream=io.StringIO()) as live:
+        live.begin(params, "hook")
+        watched = _ellipse_run(params, on_period=live.update)
+        frames = live.frames
+    assert frames >= 2  # the hook ran and drew
+    assert plain.data.keys() == watched.data.keys()
+    for key in plain.data:
+        np.testing.assert_array_equal(plain[key], watched[key], err_msg=key)
+    assert watched.stopped_at is None  # the whole run, no e-stop
+    # paced to the wall clock: a lower bound only (sleeping guarantees it, load cannot break it)
+    assert watched.wall_time >= 0.9 * DURATION
+
+
+def test_guidance_hook_leaves_the_run_unchanged():
+    from falcon_twin.guidance.experiment import template_center
+    from falcon_twin.guidance.operator import SimulatedOperator
+    from falcon_twin.guidance.plan import twelve_core
+    from falcon_twin.guidance.run import make_controller, run_plan
+
+    params = FalconParams.preset("original")
+    plan = twelve_core(template_center(params)).subset(2)
+
+    def once(on_period=None):
+        with SimBackend(params, encoder="quadrature") as robot:
+            ctrl = make_controller(params, robot.control_period, plan, "guidance")
+            hand = SimulatedOperator(plan.positions, np.random.default_rng(0))
+            return run_plan(robot, ctrl, plan, operator=hand, max_duration=DURATION,
+                            on_period=on_period)
+
+    plain = once()
+    with LiveView(stream=io.StringIO()) as live:
+        live.begin(params, "guidance", targets=plan.positions)
+        watched = once(live.update)
+        assert live.frames >= 2
+    for key in plain.data:
+        np.testing.assert_array_equal(plain.data[key], watched.data[key], err_msg=key)
+
+
+def test_server_on_loopback_and_gone_after_close():
+    out = io.StringIO()
+    live = LiveView(FalconParams.preset("original"), stream=out)
+    with live:
+        pid = live.server_pid
+        port = int(live.url.rsplit(":", 1)[1].split("/")[0])
+        assert live.url.startswith("http://127.0.0.1:")
+        assert live.url in out.getvalue()  # the URL is printed at start
+        assert _listening(port) == ["0100007F"]  # 127.0.0.1 only, not 0.0.0.0 nor [::]
+    assert not _alive(pid)
+    assert _listening(port) == []
+
+
+def test_sigterm_stops_the_server(tmp_path):
+    script = textwrap.dedent("""
+        import sys, time
+        from falcon_twin import FalconParams
+        from falcon_twin.replay.live import LiveView
+        with LiveView(FalconParams.preset("original"), stream=sys.stderr) as live:
+            print(live.server_pid, flush=True)
+            while True:
+                time.sleep(0.05)
+    """)
+    err = tmp_path / "stderr.txt"
+    with open(err, "w") as f:
+        proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
+                                stderr=f, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.strip().isdigit(), err.read_text()
+        pid = int(line)
+        assert _alive(pid)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 128 + signal.SIGTERM
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert not _alive(pid)
+
+
+def _image(png: bytes) -> np.ndarray:
+    return mpimg.imread(io.BytesIO(png), format="png")[..., :3]
+
+
+# the world matrix of a robot body's node in the page, null until the scene has its geometry
+# (walks the tree: viewer.scene_tree.find would create missing nodes)
+_MATRIX = """(function () {
+  if (typeof viewer === "undefined") return null;
+  var n = viewer.scene_tree;
+  for (const k of ["meshcat", "robot", "{body}"]) {
+    n = n.children[k];
+    if (n === undefined) return null;
+  }
+  if (Object.keys(n.children).length === 0) return null;
+  return Array.from(n.object.matrix.elements);
+})()"""
+ROD_RGB = np.array([0.85, 0.55, 0.15])  # falcon_twin.model.mjcf rods
+
+
+def _errors(page) -> list[str]:
+    """The page's console errors and uncaught exceptions (cdp_browser.Page.errors) but the
+    browser's own request for /favicon.ico, which meshcat's server does not serve (404)."""
+    favicon = [e for e in page.events if e.get("method") == "Log.entryAdded"
+               and e["params"]["entry"].get("level") == "error"
+               and e["params"]["entry"].get("url", "").endswith("/favicon.ico")]
+    errors = list(page.errors)
+    for e in favicon:
+        errors.remove(e["params"]["entry"].get("text", "")[:500])
+    return errors
+
+
+def test_live_page_in_headless_chromium(tmp_path):
+    if shutil.which("chromium") is None:
+        pytest.fail("Debian's chromium is not installed (make test installs it through "
+                    "scripts/system-deps.sh)")
+    from cdp_browser import run as browse
+
+    params = FalconParams.preset("original")
+    result = {}
+    live = LiveView(params, stream=io.StringIO())
+    live.open()
+    pid = live.server_pid
+    try:
+        def control():
+            result["log"] = _ellipse_run(params, on_period=live.update)
+
+        async def script(page):
+            for _ in range(400):  # the page connects, then the server sends the scene
+                if await page.evaluate(_MATRIX.replace("{body}", "crank1")) is not None:
+                    break
+                await page.pump(0.05)
+            await page.pump(0.5)
+            before = {b: await page.evaluate(_MATRIX.replace("{body}", b))
+                      for b in ("crank1", "platform")}
+            shot0 = await page.screenshot()
+            worker = threading.Thread(target=control)
+            worker.start()
+            while worker.is_alive():
+                await page.pump(0.05)
+            worker.join()
+            await page.pump(0.5)  # the last updates reach the page
+            after = {b: await page.evaluate(_MATRIX.replace("{body}", b))
+                     for b in ("crank1", "platform")}
+            shot1 = await page.screenshot()
+            return before, after, shot0, shot1, _errors(page)
+
+        before, after, shot0, shot1, errors = browse(live.url, script)
+    finally:
+        live.close()
+    assert not _alive(pid)  # the server is gone
+    assert errors == []
+    assert "log" in result and len(result["log"]["time"]) == int(round(DURATION / 1e-3))
+    for body in ("crank1", "platform"):
+        assert before[body] is not None and after[body] is not None
+        assert np.max(np.abs(np.subtract(before[body], after[body]))) > 1e-4, body
+    # the page's platform is where the simulator's platform ended (three.js column-major)
+    end = result["log"]["platform_xyz"][-1]
+    np.testing.assert_allclose(np.asarray(after["platform"])[12:15], end, atol=2e-3)
+    a, b = _image(shot0), _image(shot1)
+    for img in (a, b):
+        assert img.std() > 0.02  # not blank
+        assert (np.linalg.norm(img - ROD_RGB, axis=-1) < 0.12).sum() > 200  # the rods drawn
+    assert (np.abs(a - b).max(axis=-1) > 0.1).sum() > 50  # the picture changed
+    (tmp_path / "before.png").write_bytes(shot0)
+    (tmp_path / "after.png").write_bytes(shot1)
+    print(tmp_path)
+
+
+def test_update_before_begin_raises():
+    with LiveView(stream=io.StringIO()) as live:
+        with SimBackend(FalconParams.preset("original")) as robot:
+            state = robot.home()
+        with pytest.raises(RuntimeError, match="begin"):
+            live.update(state, {})
+
+
+@pytest.mark.parametrize("kwargs", [{"fps": 0}, {"speed": -1}, {"port": 70000}])
+def test_bad_arguments(kwargs):
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
+        LiveView(**kwargs)
+
