@@ -535,13 +535,19 @@ _OVERLAY_JS = r"""
         bs[i].classList.toggle("fr-on", bs[i].getAttribute("data-view") === name);
       return true;
     },
-    togglePlay: function () {
+    pause: function () {
       if (!ready()) return;
-      var a = viewer.animator;
-      if (a.playing) {
-        a.pause();
-        history.replaceState(null, "", "#t=" + falconReplay.time().toFixed(3));
-      } else { a.play(); }
+      if (viewer.animator.playing) viewer.animator.pause();
+      history.replaceState(null, "", "#t=" + falconReplay.time().toFixed(3));
+      refresh();
+    },
+    play: function () {
+      if (!ready()) return;
+      if (!viewer.animator.playing) viewer.animator.play();
+      refresh();
+    },
+    togglePlay: function () {
+      if (ready() && viewer.animator.playing) falconReplay.pause(); else falconReplay.play();
     },
     setSpeed: function (s) { viewer.animator.mixer.timeScale = s; }
   };
@@ -552,7 +558,7 @@ _OVERLAY_JS = r"""
   for (var i = 0; i < bs.length; i++) bs[i].addEventListener("click", function (e) {
     falconReplay.setView(e.currentTarget.getAttribute("data-view")); });
   var viewSet = false;
-  setInterval(function () {
+  function refresh() {
     if (typeof viewer === "undefined") return;
     if (!viewSet && viewer.camera && viewer.controls) {
       viewSet = falconReplay.setView("default");
@@ -561,7 +567,9 @@ _OVERLAY_JS = r"""
     if (!ready()) { el("fr-time").textContent = "loading..."; return; }
     el("fr-time").textContent = "t = " + fmt(falconReplay.time());
     el("fr-play").textContent = viewer.animator.playing ? "Pause" : "Play";
-  }, 50);
+  }
+  falconReplay.refresh = refresh;
+  setInterval(refresh, 50);
 })();
 """
 
@@ -578,6 +586,7 @@ _SEEK_SCRIPT = """<script>
     if ((a.actions.length > 0) || ++tries > 200) {
       clearInterval(timer);
       a.pause(); a.seek(t - t0); a.display_progress(t - t0);
+      if (window.falconReplay) falconReplay.refresh();
       document.title = "replay ready t=" + t;
     }
   }, 25);
