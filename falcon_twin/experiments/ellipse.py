@@ -59,7 +59,7 @@ from falcon_twin.experiments.common import (
     run_outcome,
     with_encoders,
 )
-from falcon_twin.experiments.results import results_dir, write_json
+from falcon_twin.experiments.results import results_dir, write_index, write_json
 from falcon_twin.params import FalconParams
 from falcon_twin.twin.delay import delay_in_window
 
@@ -265,9 +265,9 @@ def run_experiment(
     live=None,
 ) -> dict:
     """Run the cases (default :func:`default_cases`; with ``params``, P, PD and PID on that
-    robot), write ``metrics.json``, per case ``<case>.csv`` (the shared run-log format) and
-    ``<case>.npz`` (every recorded array), and the plots into ``out``
-    (default ``results/ellipse``); returns the metrics. ``live``: an open
+    robot), write ``metrics.json``, per case ``<case>.csv.gz`` (the shared run-log format,
+    gzip-compressed: :class:`falcon_twin.logs.RunLog`), the plots and ``index.html`` into
+    ``out`` (default ``results/ellipse``); returns the metrics. ``live``: an open
     :class:`falcon_twin.replay.live.LiveView` that shows each case as it runs."""
     if cases is None:
         cases = default_cases() if params is None else default_cases((params.name,))
@@ -280,14 +280,13 @@ def run_experiment(
             live.begin(p, f"{case.label} ({backend})")
         log, m = run_case(case, p, backend=backend, port=port, periods=periods,
                           control_period=control_period, progress=progress,
-                          log_path=folder / f"{name}.csv",
+                          log_path=folder / f"{name}.csv.gz",
                           on_period=None if live is None else live.update)
         if case.expected_failure is not None:
             m["expected_failure"] = case.expected_failure
         results.append(m)
         if log is None:
             continue
-        log.save(folder / f"{name}.npz")
         t = log["time"] - log["time"][0]
         x = log["platform_xyz"] if "platform_xyz" in log else log["x_est"]
         curves[case.label] = (t, log["x_ref"] - log["centre"], x - log["centre"])
@@ -307,14 +306,44 @@ def run_experiment(
     if plot and curves:
         from falcon_twin.plots.control import plot_tracking, plot_tracking_xy
 
+        failed_runs = {r["case"]["label"]: _failure_text(r) for r in results
+                       if r["status"] == "failed" and r["case"]["label"] in curves}
         plot_tracking(curves, folder / "fig19_tracking.png",
                       title="Fig 19: desired (dashed) and actual positions; dotted line: end "
-                            "of the lead-in, metrics after it", lead_in=LEAD_IN)
-        plot_tracking_xy(curves, folder / "ellipse_xy.png")
+                            "of the lead-in, metrics after it", lead_in=LEAD_IN,
+                      failed=failed_runs)
+        plot_tracking_xy(curves, folder / "ellipse_xy.png", failed=failed_runs,
+                         lead_in=LEAD_IN)
         metrics["plots"] = ["fig19_tracking.png", "ellipse_xy.png"]
     write_json(folder / "metrics.json", metrics)
+    write_index(folder, title=f"ellipse (thesis 6.2, Fig 19) on {backend}", metrics=metrics,
+                tables={"cases": [_case_row(r) for r in results],
+                        "PD and PID against P": [{"comparison": k, **v}
+                                                 for k, v in metrics["comparison"].items()]},
+                plots=metrics.get("plots", []))
     metrics["folder"] = str(folder)
     return metrics
+
+
+def _failure_text(r: dict) -> str:
+    when = "" if r.get("time_s") is None else f" at t = {r['time_s']:.2f} s"
+    return f"{r['reason']}{when}" + (" (expected)" if r.get("expected_failure") else "")
+
+
+def _case_row(r: dict) -> dict:
+    """One row of the index page's case table."""
+    c = r["case"]
+    row = {"case": c["label"], "status": r["status"], "backend": r.get("backend"),
+           "encoders": r.get("encoder_mode"), "kp": c["kp"], "kd": c["kd"], "ki": c["ki"]}
+    if r["status"] == "failed":
+        row["reason"] = _failure_text(r)
+        return row
+    row.update({"RMSE x [mm]": r["rmse_mm"]["x"], "RMSE y [mm]": r["rmse_mm"]["y"],
+                "RMSE z [mm]": r["rmse_mm"]["z"], "lag [ms]": r["lag_mean_s"] * 1e3,
+                "phase lag [deg]": r["phase_lag_deg"]})
+    if "max_estimate_error_mm" in r:
+        row["estimate within [mm]"] = r["max_estimate_error_mm"]
+    return row
 
 
 def _comparison(results: list[dict]) -> dict:
@@ -372,7 +401,7 @@ def format_report(metrics: dict) -> str:
         lines.append(f"  FAILED: {', '.join(metrics['failed_cases'])}")
     if "folder" in metrics:
         lines.append(f"  plots and data in {metrics['folder']}/ "
-                     "(fig19_tracking.png, ellipse_xy.png, metrics.json)")
+                     "(index.html, fig19_tracking.png, ellipse_xy.png, metrics.json)")
     return "\n".join(lines)
 
 
