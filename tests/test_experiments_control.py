@@ -96,11 +96,12 @@ def test_ellipse_experiment_writes_results(tmp_path):
     m = ellipse.run_experiment(tmp_path, cases=cases, periods=0.25)
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["cases"][0]["case"]["label"] == "optimized P"
-    for name in ("fig19_tracking.png", "ellipse_xy.png", "optimized_P.npz", "optimized_P.csv"):
+    for name in ("fig19_tracking.png", "ellipse_xy.png", "optimized_P.csv.gz", "index.html"):
         assert (tmp_path / name).stat().st_size > 1000, name
+    assert not list(tmp_path.glob("*.npz")) and not list(tmp_path.glob("*.csv"))  # logs once
     from falcon_twin.logs import RunLog
 
-    log = RunLog.load(tmp_path / "optimized_P.csv")
+    log = RunLog.load(tmp_path / "optimized_P.csv")  # the old name finds the .csv.gz
     assert len(log) == m["cases"][0]["steps"]
     report = ellipse.format_report(m)
     assert "lag" in report and "FAILED at t = " in report and "(expected)" in report

@@ -211,7 +211,8 @@ def test_cli_experiment_writes_metrics_plots_and_run_logs(tmp_path):
     assert set(modes) == {"transparent", "hold"}
     assert modes["hold"]["error_mean_mm"] < 1.0 < modes["transparent"]["error_mean_mm"]
     assert report["checks"]["optimized"]["transparent_shows_bias"]
-    for name in ("paths_optimized.png", "errors.png", "optimized_hold.npz"):
+    for name in ("paths_optimized.png", "errors.png", "optimized_hold.npz", "index.html",
+                 "optimized_hold.csv.gz"):
         assert (out / name).stat().st_size > 0
     log = RunLog.load(out / "optimized_hold.csv")
     assert log.meta["mode"] == "hold" and len(log) > 100

@@ -79,6 +79,7 @@ def test_index_page_lists_plots_and_metrics(tmp_path):
     fig.savefig(tmp_path / "a.png")
     plt.close(fig)
     (tmp_path / "run.csv.gz").write_bytes(b"x")
+    (tmp_path / "metrics.json").write_text("{}")
     page = write_index(tmp_path, title="demo <test>",
                        metrics={"status": "failed", "backend": "sim", "gains": {"kp": 200.0}},
                        tables={"cases": [{"case": "ok one", "status": "ok", "rmse": 0.123456},

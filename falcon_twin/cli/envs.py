@@ -45,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _tune(args) -> int:
     from falcon_twin.envs.tuning import tune_robot
-    from falcon_twin.experiments.results import results_dir, write_json
+    from falcon_twin.experiments.results import results_dir, write_index, write_json
 
     robots = [args.params] if args.params else (args.preset or ["original", "optimized"])
     folder = results_dir(args.out, "tune")
@@ -59,8 +59,10 @@ def _tune(args) -> int:
         results.append(r)
         print(_report(r))
     unstable = [r["robot"] for r in results if r["heldout_tuned"]["unstable"]]
-    write_json(folder / "metrics.json", {"robots": results,
-                                         "status": "failed" if unstable else "ok"})
+    metrics = {"robots": results, "status": "failed" if unstable else "ok"}
+    write_json(folder / "metrics.json", metrics)
+    write_index(folder, title="tune: PID gains tuned on the gym env, checked on held-out "
+                              "references", metrics=metrics, tables={"robots": results})
     print(f"gains files and metrics.json in {folder}/")
     if unstable:  # a tuned controller that e-stops or runs off on a held-out reference
         print(f"FAILED: the tuned gains of {', '.join(unstable)} are unstable on a held-out "

@@ -234,7 +234,13 @@ def _optimize(args) -> int:
 
         fig12 = plot_workspaces(spaces, out / "fig12_workspaces.png", clouds=clouds)
         print(f"wrote {fig12} (thesis Fig 12 extents dashed)")
-    print(f"wrote {out / 'report.json'}, {out / 'report.txt'}, {out / 'summary.json'}")
+    from falcon_twin.experiments.results import write_index
+
+    write_index(out, title=f"optimize: {grid.describe()}", metrics=summary,
+                tables={"designs": [{k: v for k, v in r.items() if not k.startswith("_")}
+                                    for r in rows]})
+    print(f"wrote {out / 'report.json'}, {out / 'report.txt'}, {out / 'summary.json'}, "
+          f"{out / 'index.html'}")
     if client is not None:
         client.close()
     sys.stdout.flush()

@@ -26,7 +26,7 @@ from falcon_twin.experiments.common import (
     run_outcome,
     with_encoders,
 )
-from falcon_twin.experiments.results import results_dir, write_json
+from falcon_twin.experiments.results import results_dir, write_index, write_json
 from falcon_twin.params import FalconParams
 
 __all__ = ["simulate_step", "run_experiment", "format_report"]
@@ -170,6 +170,9 @@ def run_experiment(
         plot_step_responses(curves, folder / "step_responses.png")
         metrics["plots"] = ["step_responses.png"]
     write_json(folder / "metrics.json", metrics)
+    write_index(folder, title=f"design-pid ({params.name}, {backend}): PI per joint, "
+                              "predicted and simulated steps", metrics=metrics,
+                tables={"joints": rows}, plots=metrics.get("plots", []))
     metrics["folder"] = str(folder)
     return metrics
 

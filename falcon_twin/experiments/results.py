@@ -54,8 +54,7 @@ figure{{margin:1em 0}} figure img{{max-width:100%;border:1px solid #ddd}}
 code{{background:#f4f4f4}}
 </style></head><body>
 <h1>{title}</h1>
-<p>{status}folder <code>{folder}</code>; metrics in
-<a href="metrics.json">metrics.json</a>{files}</p>
+<p>{status}folder <code>{folder}</code>{metrics_link}{files}</p>
 {tables}
 <h2>Plots</h2>
 {plots}
@@ -153,7 +152,9 @@ def write_index(folder: str | Path, *, title: str, metrics: dict | None = None,
     status = metrics.get("status")
     badge = "" if status is None else (
         '<span class="failed">FAILED</span>; ' if status == "failed" else f"status {status}; ")
-    page = _PAGE.format(title=html.escape(title), status=badge,
+    metrics_link = ('; metrics in <a href="metrics.json">metrics.json</a>'
+                    if (folder / "metrics.json").is_file() else "")
+    page = _PAGE.format(title=html.escape(title), status=badge, metrics_link=metrics_link,
                         folder=html.escape(str(folder)), files=files,
                         tables="\n".join(parts), plots=figs or "<p>(no plots)</p>")
     path = folder / "index.html"

@@ -29,7 +29,7 @@ import numpy as np
 
 from falcon_twin import dynamics, kinematics, model
 from falcon_twin.control import drive
-from falcon_twin.experiments.results import results_dir, write_json
+from falcon_twin.experiments.results import results_dir, write_index, write_json
 from falcon_twin.model import names
 from falcon_twin.params import FalconParams
 
@@ -199,6 +199,10 @@ def run(
             {"lumped": (ex_l, res_l), "realistic": (ex_r, res_r)}, folder / "torques.png")
         metrics["plots"] = ["torques.png"]
     write_json(folder / "metrics.json", metrics)
+    write_index(folder, title=f"validate-dynamics ({params.name}): eq 39 against MuJoCo",
+                metrics=metrics,
+                tables={"models": [{"model": k, **metrics[k]} for k in ("lumped", "realistic")]},
+                plots=metrics.get("plots", []))
     metrics["folder"] = str(folder)
     return metrics
 

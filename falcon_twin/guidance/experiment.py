@@ -17,9 +17,10 @@ encoders by default (``encoder="single"`` shows what happens otherwise).
 
 Outputs in the results folder: ``metrics.json``, ``paths_<robot>.png`` (the probe path over the
 plan in two projections, one panel per mode), ``errors.png`` (error per target), ``<robot>_<mode>
-.npz`` (the series), run logs ``<robot>_<mode>.csv`` in the shared format
-(:mod:`falcon_twin.logs`; reference = the current target) and, with ``replay=True``, a meshcat
-replay page of the guidance run with the transparent run as a ghost.
+.npz`` (the series), run logs ``<robot>_<mode>.csv.gz`` in the shared format, gzip-compressed
+(:mod:`falcon_twin.logs`; reference = the current target), ``index.html`` (the plots and a
+table of the runs) and, with ``replay=True``, a meshcat replay page of the guidance run with
+the transparent run as a ghost.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from falcon_twin.experiments.results import results_dir, write_json
+from falcon_twin.experiments.results import results_dir, write_index, write_json
 from falcon_twin.guidance.controller import force_capacity
 from falcon_twin.guidance.operator import OperatorConfig, SimulatedOperator
 from falcon_twin.guidance.plan import BiopsyPlan, load_plan, twelve_core, validate_plan
@@ -290,7 +291,7 @@ def run_experiment(
             if progress is not None:
                 print(f"guidance: {params.name} / {mode} ({len(plan)} targets)", file=progress,
                       flush=True)
-            log_path = folder / f"{params.name}_{mode}.csv" if run_logs else None
+            log_path = folder / f"{params.name}_{mode}.csv.gz" if run_logs else None
             if live is not None:
                 live.begin(params, f"{params.name} / {mode} (sim)", targets=plan.positions)
             res = run_one(params, plan, mode, seed=seed, operator=operator, fixtures=fixtures,
@@ -317,6 +318,12 @@ def run_experiment(
     if replay and run_logs:
         report["replays"] = _replays(folder, runs)
     write_json(folder / "metrics.json", report)
+    write_index(folder, title="guidance: biopsy plan under each guidance mode",
+                metrics={k: v for k, v in report.items() if k != "reference"},
+                tables={"runs": [{"robot": name, "mode": mode, **m}
+                                 for name, entry in report["robots"].items()
+                                 for mode, m in entry["modes"].items()]},
+                plots=[f"paths_{name}.png" for name in runs] + ["errors.png"] if plots else [])
     report["folder"] = str(folder)
     return report
 
@@ -535,7 +542,8 @@ def _run_on_hardware(args: argparse.Namespace, fixtures: FixtureConfig,
     if pedal is None and args.backend != "hil":
         print(f"{len(plan)} targets; press Enter at each perforation", file=sys.stderr)
     folder = results_dir(args.out, "guidance")
-    log = None if args.no_run_logs else folder / f"{params.name}_{modes[0]}_{args.backend}.csv"
+    log = (None if args.no_run_logs
+           else folder / f"{params.name}_{modes[0]}_{args.backend}.csv.gz")
     with _live_view(args) as live:
         if live is not None:
             live.begin(params, f"{params.name} / {modes[0]} ({args.backend})",
