@@ -39,13 +39,15 @@ def plot_torque_validation(cases: dict, path, window: float = 1.5) -> Path:
             ax.plot(t, res["tau_model"][sel, j] * 1e3, color="tab:blue", lw=1, ls="--",
                     label="eq 39 along the trajectory")
             ax.plot(t, (res["tau_model"][sel, j] - ex.tau_applied[sel, j]) * 1e3,
-                    color="tab:red", lw=0.8, label="difference")
+                    color="tab:red", lw=0.8, label="difference (eq 39 - applied)")
             ax.set_title(f"{name}: joint {j + 1} "
                          f"(rel. RMS error {res['rel_rms_error_per_joint'][j] * 100:.2f} %)")
             ax.set_xlabel("t [s]")
             ax.set_ylabel("torque [mN m]")
             ax.grid(alpha=0.3)
     _figure_legend(fig, axes)
+    fig.suptitle(f"Joint torques along an excitation: MuJoCo against the analytic model (eq 39), "
+                 f"first {window:g} s")
     return _save(fig, path)
 
 
