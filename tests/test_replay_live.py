@@ -157,9 +157,10 @@ def _image(png: bytes) -> np.ndarray:
     return mpimg.imread(io.BytesIO(png), format="png")[..., :3]
 
 
-# the world matrix of a robot body's node in the page, null until the scene has its geometry
+# position and quaternion of a robot body's node in the page (the world frame: meshcat's root
+# turns it to three.js's y up above "meshcat"), null until the scene has the body's geometry
 # (walks the tree: viewer.scene_tree.find would create missing nodes)
-_MATRIX = """(function () {
+_POSE = """(function () {
   if (typeof viewer === "undefined") return null;
   var n = viewer.scene_tree;
   for (const k of ["meshcat", "robot", "{body}"]) {
@@ -167,8 +168,12 @@ _MATRIX = """(function () {
     if (n === undefined) return null;
   }
   if (Object.keys(n.children).length === 0) return null;
-  return Array.from(n.object.matrix.elements);
+  var o = n.object;
+  return [o.position.x, o.position.y, o.position.z,
+          o.quaternion.w, o.quaternion.x, o.quaternion.y, o.quaternion.z];
 })()"""
+_HUD = ('[document.getElementById("fl-run").textContent, '
+        'document.getElementById("fl-time").textContent]')
 ROD_RGB = np.array([0.85, 0.55, 0.15])  # falcon_twin.model.mjcf rods
 
 
@@ -192,8 +197,9 @@ def test_live_page_in_headless_chromium(tmp_path):
 
     params = FalconParams.preset("original")
     result = {}
-    live = LiveView(params, stream=io.StringIO())
+    live = LiveView(stream=io.StringIO())
     live.open()
+    live.begin(params, "ellipse PID")
     pid = live.server_pid
     try:
         def control():
@@ -201,12 +207,13 @@ def test_live_page_in_headless_chromium(tmp_path):
 
         async def script(page):
             for _ in range(400):  # the page connects, then the server sends the scene
-                if await page.evaluate(_MATRIX.replace("{body}", "crank1")) is not None:
+                if await page.evaluate(_POSE.replace("{body}", "crank1")) is not None:
                     break
                 await page.pump(0.05)
             await page.pump(0.5)
-            before = {b: await page.evaluate(_MATRIX.replace("{body}", b))
+            before = {b: await page.evaluate(_POSE.replace("{body}", b))
                       for b in ("crank1", "platform")}
+            hud0 = await page.evaluate(_HUD)
             shot0 = await page.screenshot()
             worker = threading.Thread(target=control)
             worker.start()
@@ -214,12 +221,13 @@ def test_live_page_in_headless_chromium(tmp_path):
                 await page.pump(0.05)
             worker.join()
             await page.pump(0.5)  # the last updates reach the page
-            after = {b: await page.evaluate(_MATRIX.replace("{body}", b))
+            after = {b: await page.evaluate(_POSE.replace("{body}", b))
                      for b in ("crank1", "platform")}
+            hud1 = await page.evaluate(_HUD)
             shot1 = await page.screenshot()
-            return before, after, shot0, shot1, _errors(page)
+            return before, after, (hud0, hud1), shot0, shot1, _errors(page)
 
-        before, after, shot0, shot1, errors = browse(live.url, script)
+        before, after, hud, shot0, shot1, errors = browse(live.url, script)
     finally:
         live.close()
     assert not _alive(pid)  # the server is gone
@@ -228,9 +236,17 @@ def test_live_page_in_headless_chromium(tmp_path):
     for body in ("crank1", "platform"):
         assert before[body] is not None and after[body] is not None
         assert np.max(np.abs(np.subtract(before[body], after[body]))) > 1e-4, body
-    # the page's platform is where the simulator's platform ended (three.js column-major)
+    # the page's platform is where the simulator's platform ended
     end = result["log"]["platform_xyz"][-1]
-    np.testing.assert_allclose(np.asarray(after["platform"])[12:15], end, atol=2e-3)
+    np.testing.assert_allclose(after["platform"][:3], end, atol=2e-3)
+    # the run's label, then the backend clock at the run's end and where the robot is drawn
+    assert hud[0][0] == hud[1][0] == "ellipse PID"
+    t_end = float(result["log"]["time"][-1])
+    shown, _, where = hud[1][1].partition(" s (backend time); robot at ")
+    assert where == "the plant's true position"
+    # the page is at most one frame (1/fps of backend time, the run paced) behind the run
+    assert t_end - 1.0 / live.fps - 0.01 <= float(shown.removeprefix("t = ")) <= t_end + 0.005
+    assert hud[0][1] != hud[1][1]
     a, b = _image(shot0), _image(shot1)
     for img in (a, b):
         assert img.std() > 0.02  # not blank
@@ -254,3 +270,59 @@ def test_bad_arguments(kwargs):
     with pytest.raises(ValueError, match=next(iter(kwargs))):
         LiveView(**kwargs)
 
+
+
+def test_hook_leaves_a_cosimulated_run_unchanged():
+    """The firmware under simavr in lockstep with the plant (HilBackend), the run paced to the
+    wall clock by the view: the same records as unpaced and unwatched."""
+    from falcon_twin.backends.hil import build_cosim
+    from falcon_twin.experiments.ellipse import default_cases, run_case
+
+    build_cosim()
+    params = FalconParams.preset("original")
+    case = default_cases(("original",))[2]  # PID, quadrature encoders
+
+    def once(on_period=None):
+        log, m = run_case(case, params, backend="hil", control_period=2e-3, periods=0.02,
+                          on_period=on_period)
+        assert m["status"] == "ok", m
+        return log
+
+    plain = once()
+    with LiveView(stream=io.StringIO()) as live:
+        live.begin(params, "hil")
+        watched = once(live.update)
+        assert live.frames >= 10
+    assert plain.data.keys() == watched.data.keys()
+    for key in plain.data:
+        np.testing.assert_array_equal(plain[key], watched[key], err_msg=key)
+    assert watched.wall_time >= 0.9 * (watched["time"][-1] - watched["time"][0])  # paced
+
+
+def test_guidance_command_with_live(tmp_path):
+    """`falcon-twin guidance --live` prints the page's URL, runs, and leaves no server."""
+    cli = "import sys; from falcon_twin.cli import main; sys.exit(main())"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", cli, "guidance", "--robot", "original", "--mode", "guidance",
+         "--targets", "1", "--live", "--no-run-logs", "--out", str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err[-2000:]
+    assert "live view: http://127.0.0.1:" in err
+    assert "live view: original / guidance (sim)" in err
+    assert "original   guidance" in out  # the report
+    # other tests' servers may be running; none may be this command's (--parent <its pid>)
+    mine = f"--parent\0{proc.pid}\0"
+    for pid in os.listdir("/proc"):
+        if pid.isdigit():
+            try:
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    cmdline = f.read().decode("utf-8", "replace")
+            except OSError:
+                continue
+            assert mine not in cmdline, f"server {pid} left running: {cmdline!r}"

@@ -37,6 +37,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import io
+import json
 import signal
 import sys
 import threading
@@ -50,7 +51,13 @@ from falcon_twin.replay.server import DEFAULT_HOST
 __all__ = ["LiveView", "optional", "DEFAULT_HOST", "DEFAULT_FPS"]
 
 DEFAULT_FPS = 30.0
-_CAMERA = (0.26, 0.16, 0.30)  # m, three.js frame of meshcat's camera node (y up)
+FOV = 40.0  # deg, vertical field of view of the camera
+ROBOT_FRACTION = 0.6  # of the frame's height the robot fills at the start
+_VIEW = (0.62, -0.62, 0.48)  # camera direction from the robot's centre (world, z up)
+REFERENCE_COLOR = 0xD02020
+ESTIMATE_COLOR = 0x00A8B8
+PATH_COLOR = 0x2060C0
+TARGET_COLOR = 0x111111
 _TRAIL_CHUNK = 256  # points per path segment object (older segments are not re-sent)
 _REPLY_TIMEOUT_MS = 5000  # the server must answer a command within this
 
@@ -124,8 +131,7 @@ class LiveView:
         if threading.current_thread() is threading.main_thread():
             if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
                 self._old_sigterm = signal.signal(signal.SIGTERM, _sigterm)
-        print(f"live view: {self.url} (red: reference, green: estimate, blue: platform path)",
-              file=self._out(), flush=True)
+        print(f"live view: {self.url}", file=self._out(), flush=True)
         return self
 
     def close(self) -> None:
@@ -177,14 +183,17 @@ class LiveView:
 
         model = compile_model(params, probe=probe)
         key = _geometry_key(model)
-        if self._key is None or not all(
+        first = self._key is None
+        self._model, self._params = model, params
+        if first or not all(
                 np.array_equal(a, b) for a, b in zip(key, self._key, strict=True)):
             self.vis["robot"].delete()
             bodies = add_model(self.vis["robot"], model)
             self._bodies = [b for b in bodies if b != 0]
             self._paths = [body_path(model, b) for b in self._bodies]
             self._key = key
-        self._model, self._params = model, params
+            if first:  # later robots keep the camera the person may have moved
+                self._frame(model)
         self._reset_run()
         for name in ("path", "reference_path", "targets"):
             self.vis[name].delete()
@@ -193,16 +202,19 @@ class LiveView:
         from falcon_twin.model import home_position
 
         self._send(self._pose(home_position(params)))  # until the first period arrives
+        n_targets = 0
         if targets is not None:
             import meshcat.geometry as mg
             import meshcat.transformations as mtf
 
             for k, p in enumerate(np.atleast_2d(np.asarray(targets, dtype=float))):
                 node = self.vis["targets"][f"t{k}"]
-                node.set_object(mg.Sphere(0.0015),
-                                mg.MeshLambertMaterial(color=0xE08020, opacity=0.8,
-                                                       transparent=True))
+                node.set_object(mg.Sphere(0.0012), _on_top(TARGET_COLOR, 0.8))
                 node.set_transform(mtf.translation_matrix(p))
+                n_targets = k + 1
+        # the page's run label: the name of an empty node (meshcat lower-cases property keys)
+        self.vis["status"].set_property("name", json.dumps({"label": label,
+                                                            "targets": n_targets}))
         if label:
             print(f"live view: {label}", file=self._out(), flush=True)
 
@@ -249,15 +261,39 @@ class LiveView:
         vis["/Axes"].set_property("visible", False)
         vis["/Background"].set_property("top_color", [1.0, 1.0, 1.0])
         vis["/Background"].set_property("bottom_color", [0.85, 0.87, 0.9])
-        vis["/Cameras/default/rotated/<object>"].set_property("position", list(_CAMERA))
-        import meshcat.transformations as mtf
-
-        vis["/Cameras/default"].set_transform(mtf.translation_matrix([0.0, 0.0, 0.08]))
-        vis["reference"].set_object(mg.Sphere(0.0025), mg.MeshLambertMaterial(color=0xD02020))
-        vis["estimate"].set_object(mg.Sphere(0.002), mg.MeshLambertMaterial(
-            color=0x20A040, opacity=0.8, transparent=True))
+        vis["/Cameras/default/rotated/<object>"].set_property("fov", FOV)
+        vis["reference"].set_object(mg.Sphere(0.0022), _on_top(REFERENCE_COLOR))
+        vis["estimate"].set_object(mg.Sphere(0.0016), _on_top(ESTIMATE_COLOR))
         for name in ("reference", "estimate"):
             vis[name].set_property("visible", False)
+        from falcon_twin.replay import server
+
+        server.set_page(vis, _page())
+        self.url = self.url.rstrip("/") + "/" + server.PAGE_PATH.rsplit("/", 1)[-1]
+
+    def _frame(self, model) -> None:
+        """Points the camera at the robot (at home) from :data:`_VIEW`, the robot about
+        :data:`ROBOT_FRACTION` of the frame's height. meshcat's camera node is y up:
+        ``(x, y, z)_camera = (x, z, -y)_world``; its parent is the orbit's centre."""
+        import meshcat.transformations as mtf
+        import mujoco
+
+        from falcon_twin.model import home_position
+
+        data = mujoco.MjData(model)
+        data.qpos[:] = _home_qpos(model, self._params, home_position(self._params))
+        mujoco.mj_kinematics(model, data)
+        r = model.geom_rbound[:, None]
+        pts = np.concatenate([data.geom_xpos - r, data.geom_xpos + r])
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        half = 0.5 * float(np.max(pts.max(axis=0) - pts.min(axis=0)))
+        d = np.asarray(_VIEW) / np.linalg.norm(_VIEW)
+        dist = half + half / (ROBOT_FRACTION * np.tan(np.radians(FOV) / 2.0))
+        w = d * dist
+        self.vis["/Cameras/default"].set_transform(mtf.translation_matrix(centre))
+        self.vis["/Cameras/default/rotated/<object>"].set_property(
+            "position", [float(w[0]), float(w[2]), float(-w[1])])
 
     def _reset_run(self) -> None:
         self._anchor = None
@@ -291,12 +327,16 @@ class LiveView:
         import meshcat.transformations as mtf
         import zmq
 
-        cmds = []
+        # the page's clock: an empty node's position (t, truth?, 1) (the server keeps only the
+        # last transform of a node, but every property ever set)
+        cmds = [mc.SetTransform(mtf.translation_matrix(
+            [snap["time"], 1.0 if snap["truth"] is not None else 0.0, 1.0]),
+            self.vis["status"].path)]
         xyz = self._platform(snap)
         pose = self._pose(xyz)
         if pose:
             self._xyz_guess = xyz
-            cmds += pose + self._trail_add("path", xyz, 0x2060C0, 2.0)
+            cmds += pose + self._trail_add("path", xyz, PATH_COLOR, 2.0)
         for name, p in (("reference", snap["reference"]), ("estimate", snap["estimate"])):
             if p is not None and np.all(np.isfinite(p)):
                 node = self.vis[name]
@@ -305,7 +345,7 @@ class LiveView:
                     cmds.append(mc.SetProperty("visible", True, node.path))
                     self._shown.add(name)
                 if name == "reference":
-                    cmds += self._trail_add("reference_path", p, 0xD02020, 3.0)
+                    cmds += self._trail_add("reference_path", p, REFERENCE_COLOR, 3.0)
         try:
             self._send(cmds)
             self.frames += 1
@@ -330,7 +370,7 @@ class LiveView:
         if not all(np.all(np.isfinite(a)) for a in (ik.theta1, ik.theta2, ik.theta3)):
             return []
         qpos = qpos_from_angles(self._model, xyz, ik.theta1, ik.theta2, ik.theta3)
-        T = body_transforms(self._model, qpos, self._bodies)[0]
+        T = body_transforms(self._model, qpos, self._bodies)[0]  # (bodies, 4, 4)
         robot = self.vis["robot"]
         return [mc.SetTransform(Tb, robot[path].path)
                 for path, Tb in zip(self._paths, T, strict=True)]
@@ -365,6 +405,79 @@ class LiveView:
             self._chunk[name] += 1
             self._trail[name] = [pts[-1]]
         return cmds
+
+
+def _on_top(color: int, opacity: float = 0.95):
+    """Drawn over the robot (no depth test): the reference sits inside the platform."""
+    import meshcat.geometry as mg
+
+    return mg.MeshLambertMaterial(color=color, opacity=opacity, transparent=True,
+                                  depthWrite=False, depthTest=False)
+
+
+def _home_qpos(model, params, xyz) -> np.ndarray:
+    from falcon_twin import kinematics
+    from falcon_twin.model import qpos_from_angles
+
+    ik = kinematics.inverse(params, xyz)
+    return qpos_from_angles(model, xyz, ik.theta1, ik.theta2, ik.theta3)[0]
+
+
+_HUD = """
+<div id="falcon-live">
+  <div><b>falcon-twin live</b> <span id="fl-run">waiting for a run</span></div>
+  <div id="fl-time">&nbsp;</div>
+  <div class="fl-key"><span style="background:#{ref:06x}"></span>reference
+    <span style="background:#{est:06x}"></span>estimate (encoders)
+    <span class="fl-line" style="background:#{path:06x}"></span>platform path
+    <span id="fl-targets" style="display:none"><span style="background:#{tgt:06x}"></span>
+    targets</span></div>
+</div>
+<style>
+  #falcon-live {{ position: absolute; left: 8px; top: 8px; padding: 6px 10px;
+    font: 13px/1.5 sans-serif; color: #222; background: rgba(255, 255, 255, 0.85);
+    border-radius: 4px; pointer-events: none; }}
+  #falcon-live .fl-key span {{ display: inline-block; width: 10px; height: 10px;
+    border-radius: 5px; margin: 0 4px 0 8px; vertical-align: middle; }}
+  #falcon-live .fl-key span.fl-line {{ width: 16px; height: 3px; border-radius: 0; }}
+  #falcon-live .fl-key > span:first-child {{ margin-left: 0; }}
+</style>
+<script>
+(function () {{
+  function el(id) {{ return document.getElementById(id); }}
+  function node(name) {{
+    if (typeof viewer === "undefined") return null;
+    var m = viewer.scene_tree.children["meshcat"];
+    return m ? (m.children[name] || null) : null;
+  }}
+  setInterval(function () {{
+    var s = node("status");
+    if (!s) return;
+    var u = {{}};
+    try {{ u = JSON.parse(s.object.name); }} catch (e) {{ return; }}
+    if (u.label !== undefined) el("fl-run").textContent = u.label;
+    el("fl-targets").style.display = u.targets ? "inline" : "none";
+    var p = s.object.position;
+    if (p.z > 0.5)
+      el("fl-time").textContent = "t = " + p.x.toFixed(2) + " s (backend time); robot at " +
+        (p.y > 0.5 ? "the plant's true position" : "the encoders' estimate");
+  }}, 100);
+}})();
+</script>
+"""
+
+
+def _page() -> str:
+    """meshcat's viewer page (it connects to the server's websocket) with the live view's
+    run label, clock and legend on top."""
+    from pathlib import Path
+
+    from meshcat.servers.zmqserver import VIEWER_HTML, VIEWER_ROOT
+
+    html = (Path(VIEWER_ROOT) / VIEWER_HTML).read_text(encoding="utf-8")
+    hud = _HUD.format(ref=REFERENCE_COLOR, est=ESTIMATE_COLOR, path=PATH_COLOR,
+                      tgt=TARGET_COLOR)
+    return html.replace("</body>", hud + "</body>", 1)
 
 
 def optional(enabled: bool, **kwargs):
