@@ -16,6 +16,8 @@ volatile uint8_t rx_head, rx_tail;  // ISR writes head, the loop advances tail
 volatile uint8_t tx_buf[kTxMask + 1];
 volatile uint8_t tx_head, tx_tail;  // the loop writes head, the ISR advances tail
 volatile uint16_t rx_overflow, rx_hw_errors;
+const uint8_t kRxResume = 64;  // free bytes before a full ring takes bytes again
+bool rx_shedding;  // the ISR's own: dropping until kRxResume are free
 
 }  // namespace
 
@@ -24,13 +26,25 @@ ISR(USART_RX_vect) {
   uint8_t b = UDR0;
   if (status & (_BV(FE0) | _BV(DOR0))) ++rx_hw_errors;
   uint8_t h = rx_head;
-  uint8_t next = (uint8_t)(h + 1);
-  if (next == rx_tail) {
-    ++rx_overflow;  // the ring is full: counted, never silently lost
+  uint8_t used = (uint8_t)(h - rx_tail);
+  // The ring is full: the byte is dropped and counted, never silently lost. Once full, the
+  // ring takes bytes again only when kRxResume are free, so what it keeps comes in runs
+  // long enough to hold whole frames (dropping single bytes whenever one was free cut
+  // nearly every frame of a setpoint flood: 9-20 of 5263 frames/s were accepted, measured).
+  if (rx_shedding) {
+    if (used > 255 - kRxResume) {
+      ++rx_overflow;
+      return;
+    }
+    rx_shedding = false;
+  }
+  if (used == 255) {
+    ++rx_overflow;
+    rx_shedding = true;
     return;
   }
   rx_buf[h] = b;
-  rx_head = next;
+  rx_head = (uint8_t)(h + 1);
 }
 
 ISR(USART_UDRE_vect) {
@@ -52,6 +66,7 @@ void uart_init(uint32_t baud) {
   UBRR0L = (uint8_t)ubrr;
   UCSR0C = _BV(UCSZ01) | _BV(UCSZ00);  // 8N1
   rx_head = rx_tail = 0;
+  rx_shedding = false;
   tx_head = tx_tail = 0;
   UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
 }
