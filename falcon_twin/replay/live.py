@@ -123,6 +123,7 @@ class LiveView:
                 sock.setsockopt(zmq.SNDTIMEO, _REPLY_TIMEOUT_MS)
                 sock.setsockopt(zmq.LINGER, 0)
             self._scene()
+            print(f"live view: {self.url}", file=self._out(), flush=True)
             if self._params is not None:
                 self.begin(self._params)
         except BaseException:
@@ -131,7 +132,6 @@ class LiveView:
         if threading.current_thread() is threading.main_thread():
             if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
                 self._old_sigterm = signal.signal(signal.SIGTERM, _sigterm)
-        print(f"live view: {self.url}", file=self._out(), flush=True)
         return self
 
     def close(self) -> None:
