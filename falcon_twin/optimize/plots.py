@@ -59,7 +59,9 @@ def plot_by_parameter(result: SearchResult, path: str | Path, *, by: str = "a",
     for j, name in enumerate(PARAM_NAMES):
         top.plot(values[ok] * 1e3, pts[ok, j], "o-", label=f"{name}")
     top.set_ylabel("parameter of the best set [mm]")
-    top.legend(ncols=6, fontsize=8)
+    # above the panel, outside the data (a parameter at the top of its range is not hidden)
+    top.legend(ncols=6, fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 1.0),
+               frameon=False, title="parameters of the best set", title_fontsize=8)
     top.grid(alpha=0.3)
     flat = {n: None for n in ("reached", "mean_w", "good", "mean_inv_cond")}
     for n in flat:
