@@ -51,7 +51,7 @@ td,th{{border:1px solid #bbb;padding:2px 8px;text-align:left;vertical-align:top}
 th{{background:#f0f0f0}} td.num{{text-align:right;font-variant-numeric:tabular-nums}}
 tr.failed td{{background:#fde4e4}} .failed{{color:#b00;font-weight:bold}}
 figure{{margin:1em 0}} figure img{{max-width:100%;border:1px solid #ddd}}
-code{{background:#f4f4f4}}
+code{{background:#f4f4f4}} .wide{{overflow-x:auto}}
 </style></head><body>
 <h1>{title}</h1>
 <p>{status}folder <code>{folder}</code>{metrics_link}{files}</p>
@@ -112,7 +112,8 @@ def _table(name: str, rows: list[dict]) -> str:
         cells = "".join(_cell("FAILED" if c == "status" and failed else r.get(c)) for c in cols)
         cls = ' class="failed"' if failed else ""
         body += f"<tr{cls}>{cells}</tr>\n"
-    return f"<h2>{html.escape(name)}</h2>\n<table><tr>{head}</tr>\n{body}</table>"
+    return (f"<h2>{html.escape(name)}</h2>\n<div class=wide><table><tr>{head}</tr>\n{body}"
+            "</table></div>")
 
 
 def write_index(folder: str | Path, *, title: str, metrics: dict | None = None,
