@@ -213,3 +213,30 @@ def test_the_full_demo_writes_under_10_mb(tmp_path):
     assert _demo_bytes(tmp_path) < 10e6, f"{_demo_bytes(tmp_path) / 1e6:.1f} MB"
     for p in tmp_path.glob("*.csv.gz"):
         assert len(RunLog.load(p)) > 10
+
+
+def test_guidance_paths_mark_a_failed_run_and_share_one_legend(tmp_path, monkeypatch):
+    """The hold mode on the prototype's single-channel encoders misses its target (a real
+    failure of the run, not a staged one): its panels are titled FAILED with the reason;
+    one legend for the figure, outside the panels, naming every mode's path."""
+    from falcon_twin.guidance import plots as gplots
+    from falcon_twin.guidance.experiment import run_one
+    from falcon_twin.guidance.plan import twelve_core
+
+    p = FalconParams.preset("original")
+    plan = twelve_core(params=p).subset(1)
+    runs = {"transparent": run_one(p, plan, "transparent"),
+            "hold": run_one(p, plan, "hold", encoder="single")}
+    assert runs["transparent"].outcome()["status"] == "ok"
+    assert runs["hold"].outcome()["status"] == "failed"
+    figs = []
+    monkeypatch.setattr(gplots.plt, "close", figs.append)
+    gplots.plot_paths(runs, tmp_path / "paths.png")
+    (fig,) = figs
+    axes = np.array(fig.axes).reshape(2, 2)
+    assert all(ax.get_title().startswith("FAILED original / hold") for ax in axes[1])
+    assert not any("FAILED" in ax.get_title() for ax in axes[0])
+    assert "not reached" in " ".join(t.get_text() for t in axes[1, 0].texts)
+    assert all(ax.get_legend() is None for ax in axes.ravel()) and len(fig.legends) == 1
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert {"probe path, transparent", "probe path, hold", "targets"} <= set(labels)
