@@ -229,3 +229,12 @@ def test_error_colors_and_tracking_error(params, tmp_path):
                  theta1_dot=np.zeros(3), xyz_estimate=home, reference=home)
     np.testing.assert_allclose(tracking_error(RunLog.load(tmp_path / "e.csv")), [0.005, 0.0],
                                atol=1e-9)
+
+
+def test_platform_path_from_the_angles_when_no_position_is_logged(params, tmp_path):
+    from falcon_twin.replay.replay import _platform
+
+    log = RunLog.load(_log(tmp_path / "a.csv", params, n=5))  # angles only (hardware-like)
+    assert not np.isfinite(log.xyz_true).any() and not np.isfinite(log.xyz_estimate).any()
+    np.testing.assert_allclose(_platform(log), np.tile(home_position(params), (5, 1)),
+                               atol=1e-9)

@@ -181,7 +181,7 @@ def _overlay_checks(url, shot_dir=None):
             if await page.evaluate(f"falconReplay.time() > {t_paused} + 0.3"):
                 break
         info["playing"] = await page.evaluate("viewer.animator.playing")
-        await page.evaluate("document.getElementById('fr-play').click(); 1")  # pause
+        await page.evaluate("falconReplay.pause(); 1")
         info["readout_later"] = await page.evaluate("document.getElementById('fr-time')"
                                                     ".textContent")
         info["t_paused"] = t_paused
@@ -197,7 +197,7 @@ def _overlay_checks(url, shot_dir=None):
 @pytest.mark.slow
 def test_replay_page_controls_legend_colorbar_and_guidance(tmp_path):
     params = FalconParams.preset("original")
-    page_path = write_html([guidance_log(tmp_path / "g.csv", params),
+    page_path = write_html([guidance_log(tmp_path / "g.csv", params, n=3000),
                             circle_log(tmp_path / "ghost.csv", params, n=800)],
                            tmp_path / "replay.html")
     info, img, errors = _overlay_checks(page_path.as_uri(), tmp_path)
@@ -252,3 +252,37 @@ def test_seek_from_the_address(tmp_path):
     (t, playing, readout), errors = run(page_path.as_uri() + "#t=0.7", script)
     assert errors == [] and not playing
     assert t == pytest.approx(0.7, abs=1e-6) and readout == "t = 0.700 s"
+
+
+@pytest.mark.slow
+def test_served_page_on_loopback(tmp_path):
+    """The page the replay server serves (scene over its websocket): the same controls, the
+    robot drawn, the TRUS probe when asked for, no console errors."""
+    from cdp_browser import run
+
+    from falcon_twin.replay import build, page_url, shutdown
+
+    params = FalconParams.preset("original")
+    vis = build([circle_log(tmp_path / "a.csv", params, n=600)], probe=True)
+    try:
+        url = page_url(vis)
+        assert url.startswith("http://127.0.0.1:")
+
+        async def script(page):
+            await page.pump(0.5)
+            await _loaded(page)
+            await page.evaluate("falconReplay.pause(); viewer.animator.seek(0.5); 1")
+            await page.pump(0.3)
+            info = await page.evaluate(
+                "({legend: document.getElementById('fr-legend').textContent,"
+                " runs: document.getElementById('fr-runs').textContent,"
+                " probe: Object.keys(viewer.scene_tree.find(['meshcat', 'robot']).children)"
+                ".indexOf('probe') >= 0})")
+            return info, await page.screenshot(), page.errors
+
+        info, png, errors = run(url, script)
+    finally:
+        shutdown(vis)
+    assert errors == []
+    assert "TRUS probe" in info["legend"] and info["probe"] and "robot: a" in info["runs"]
+    assert _orange(_image(png)).sum() > 200

@@ -44,8 +44,9 @@ import meshcat.transformations as mtf
 import mujoco
 import numpy as np
 
+from falcon_twin import kinematics
 from falcon_twin.logs import RunLog
-from falcon_twin.model import compile_model
+from falcon_twin.model import compile_model, home_position
 from falcon_twin.replay import server
 from falcon_twin.replay.pose import poses_from_theta1
 from falcon_twin.replay.scene import add_model, body_path, body_transforms
@@ -75,7 +76,9 @@ TARGET_COLOR = "#111111"
 REGION_COLOR = "#e31a1c"
 REGION_OPACITY = 0.22
 PERFORATION_COLOR = "#d01c8b"
-_MAX_LINE_POINTS = 6000  # vertices of a path line (longer logs are decimated)
+_MAX_LINE_POINTS = 3000  # points of a path (longer logs are decimated)
+PATH_RADIUS = 0.0006  # m, the platform path's tube
+REFERENCE_RADIUS = 0.0003  # m
 
 
 def log_angles(log: RunLog) -> np.ndarray:
@@ -102,9 +105,17 @@ def _sample(log: RunLog, times: np.ndarray) -> np.ndarray:
 
 
 def _platform(log: RunLog) -> np.ndarray:
-    """``(N, 3)`` m: the true platform position where logged, else the estimate."""
+    """``(N, 3)`` m: the true platform position where logged, else the logged estimate, else
+    the forward geometry of the angles drawn (:func:`log_angles`; NaN where it fails)."""
     true = log.xyz_true
-    return np.where(np.isfinite(true), true, log.xyz_estimate)
+    xyz = np.where(np.isfinite(true), true, log.xyz_estimate)
+    missing = ~np.all(np.isfinite(xyz), axis=1)
+    th = log_angles(log)
+    todo = missing & np.all(np.isfinite(th), axis=1)
+    if todo.any():
+        fk = kinematics.forward(log.params, th[todo], guess=home_position(log.params))
+        xyz[todo] = np.where(fk.converged[:, None], fk.xyz, np.nan)
+    return xyz
 
 
 def tracking_error(log: RunLog) -> np.ndarray:
@@ -155,6 +166,61 @@ def _line(points: np.ndarray, color: str, colors: np.ndarray | None = None) -> m
     return mg.Line(mg.PointsGeometry(pts, color=colors[ok].T.astype(np.float32)),
                    mg.LineBasicMaterial(vertexColors=True, depthTest=False, transparent=True,
                                         opacity=0.95))
+
+
+def tube(points: np.ndarray, radius: float, sides: int = 6):
+    """A tube of ``radius`` (m) along the polyline ``points`` ``(N, 3)``: vertices
+    ``(N * sides, 3)`` and triangles ``(2 * sides * (N - 1), 3)`` (WebGL draws lines one pixel
+    wide whatever their width, a tube keeps its thickness). Consecutive repeated points are
+    kept (their rings coincide)."""
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2:
+        raise ValueError(f"points must have shape (N >= 2, 3), got {pts.shape}")
+    tang = np.gradient(pts, axis=0)
+    norm = np.linalg.norm(tang, axis=1, keepdims=True)
+    tang = np.where(norm > 1e-12, tang / np.maximum(norm, 1e-300), [0.0, 0.0, 1.0])
+    rings = np.empty((len(pts), sides, 3))
+    ref = np.array([0.0, 0.0, 1.0])
+    u = np.cross(tang[0], ref)
+    for k in range(len(pts)):  # parallel transport of the ring's frame along the path
+        u = u - (u @ tang[k]) * tang[k]
+        if np.linalg.norm(u) < 1e-9:
+            u = np.cross(tang[k], [1.0, 0.0, 0.0] if abs(tang[k][0]) < 0.9 else [0, 1.0, 0])
+        u = u / np.linalg.norm(u)
+        v = np.cross(tang[k], u)
+        ang = 2 * np.pi * np.arange(sides) / sides
+        rings[k] = pts[k] + radius * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v)
+    i = np.arange(len(pts) - 1)[:, None] * sides
+    j = np.arange(sides)[None, :]
+    a, b = i + j, i + (j + 1) % sides
+    faces = np.concatenate([np.stack([a, b, a + sides], -1), np.stack([b, b + sides, a + sides],
+                                                                        -1)], axis=1)
+    return rings.reshape(-1, 3), faces.reshape(-1, 3)
+
+
+def _set_tube(node, points: np.ndarray, radius: float, color: str,
+              colors: np.ndarray | None = None) -> bool:
+    """Draws the tube of the finite ``points`` at ``node``; False (nothing drawn) when fewer
+    than two are finite."""
+    if np.all(np.isfinite(points), axis=1).sum() < 2:
+        return False
+    node.set_object(*_tube_object(points, radius, color, colors))
+    return True
+
+
+def _tube_object(points: np.ndarray, radius: float, color: str,
+                 colors: np.ndarray | None = None, sides: int = 6):
+    ok = np.all(np.isfinite(points), axis=1)
+    verts, faces = tube(points[ok], radius, sides)
+    if colors is None:
+        geom = mg.TriangularMeshGeometry(verts, faces)
+        mat = mg.MeshLambertMaterial(color=_hex(color), opacity=0.9, transparent=True,
+                                     depthWrite=False, depthTest=False)
+    else:
+        geom = mg.TriangularMeshGeometry(verts, faces, color=np.repeat(colors[ok], sides, 0))
+        mat = mg.MeshLambertMaterial(vertexColors=True, opacity=0.95, transparent=True,
+                                     depthWrite=False, depthTest=False)
+    return geom, mat
 
 
 def _solid(color: str, opacity: float = 1.0) -> mg.MeshLambertMaterial:
@@ -266,10 +332,16 @@ def _view(points: np.ndarray, direction, fraction: float, aspect: float = 1.5) -
     return {"centre": centre.tolist(), "position": (centre + d * dist).tolist()}
 
 
-def _camera_views(points: np.ndarray, close: np.ndarray | None = None) -> dict:
+def frame_home(model: mujoco.MjModel, log: RunLog, times: np.ndarray) -> np.ndarray:
+    """The pose ``(nq,)`` of ``model`` at the first frame of ``log``."""
+    return poses_from_theta1(model, log.params, _sample(log, times[:1])).qpos[0]
+
+
+def _camera_views(points: np.ndarray, close: np.ndarray | None = None,
+                  fraction: float = ROBOT_FRACTION) -> dict:
     """:data:`VIEWS` of ``points`` (the robot's, at :data:`ROBOT_FRACTION` of the frame) and,
     given ``close`` (points), a close-up of those from the default direction."""
-    views = {name: _view(points, d, ROBOT_FRACTION) for name, d in VIEWS.items()}
+    views = {name: _view(points, d, fraction) for name, d in VIEWS.items()}
     if close is not None:
         views["close"] = _view(close, VIEWS["default"], 0.3)
     return views
@@ -314,7 +386,7 @@ def _add_guidance(vis, meta: dict, times: np.ndarray, t0: float, anim) -> dict:
     perf, when = scene_perforations(meta)
     for k, p in enumerate(perf):
         node = vis["perforations"][f"p{k}"]
-        node["ball"].set_object(mg.Sphere(0.0011), _on_top(PERFORATION_COLOR))
+        node["ball"].set_object(mg.Sphere(0.0009), _on_top(PERFORATION_COLOR))
         node.set_transform(mtf.translation_matrix(p))
         # hidden (scale ~0) until its time, then shown
         f_on = int(np.searchsorted(times, t0 + when[k]))
@@ -374,11 +446,16 @@ def draw(vis: meshcat.Visualizer, logs: list[RunLog], *, fps: float = 30.0,
         runs.append({"name": _run_name(log), "role": root, "detail": _run_label(log),
                      "probe": with_probe})
         if k == 0:
-            frame_model = compile_model(log.params, probe=False)  # framed without the probe
-            home = poses_from_theta1(frame_model, log.params, _sample(log, times[:1])).qpos[0]
+            home = frame_home(model, log, times)
             _, target_pos, _ = scene_targets(log.meta)
             extra = np.concatenate([_platform(log), log.reference, target_pos])
-            points = _workspace_points(frame_model, home, extra)
+            points = _workspace_points(model, home, extra)  # with the probe where drawn
+            fraction = ROBOT_FRACTION
+            if with_probe:  # the whole probe in the frame, the robot as large as that allows
+                bare = compile_model(log.params, probe=False)
+                robot = _workspace_points(bare, frame_home(bare, log, times), extra)
+                fraction = min(0.85, ROBOT_FRACTION * np.ptp(points[:, 2]) /
+                               max(np.ptp(robot[:, 2]), 1e-9))
             close = None
             if len(target_pos):  # a close-up of the targets and the platform's path
                 pts = np.concatenate([target_pos, _platform(log)])
@@ -393,9 +470,9 @@ def draw(vis: meshcat.Visualizer, logs: list[RunLog], *, fps: float = 30.0,
     if has_ref:
         err = tracking_error(log)
         vmax = _nice_max(float(np.nanmax(err)) * 1e3 if np.isfinite(err).any() else 1.0)
-        vis["reference"].set_object(_line(ref[idx], REFERENCE_COLOR))
-        vis["path"].set_object(_line(_platform(log)[idx], PATH_COLOR,
-                                     error_colors(err[idx] * 1e3, vmax)))
+        _set_tube(vis["reference"], ref[idx], REFERENCE_RADIUS, REFERENCE_COLOR)
+        _set_tube(vis["path"], _platform(log)[idx], PATH_RADIUS, PATH_COLOR,
+                  error_colors(err[idx] * 1e3, vmax))
         legend.append({"kind": "line", "color": REFERENCE_COLOR, "label": "reference"})
         legend.append({"kind": "gradient", "color": ERROR_COLORS[0],
                        "label": "platform path, coloured by tracking error"})
@@ -404,8 +481,8 @@ def draw(vis: meshcat.Visualizer, logs: list[RunLog], *, fps: float = 30.0,
                     "max_error": float(np.nanmax(err) * 1e3) if np.isfinite(err).any()
                     else None}
     else:
-        vis["path"].set_object(_line(_platform(log)[idx], PATH_COLOR))
-        legend.append({"kind": "line", "color": PATH_COLOR, "label": "platform path"})
+        if _set_tube(vis["path"], _platform(log)[idx], PATH_RADIUS, PATH_COLOR):
+            legend.append({"kind": "line", "color": PATH_COLOR, "label": "platform path"})
     drawn = _add_guidance(vis, log.meta, times, float(times[0]), anim)
     if drawn.get("targets"):
         label = f"targets ({drawn['targets']})" + (", probe axes" if drawn["axes"] else "")
@@ -419,7 +496,7 @@ def draw(vis: meshcat.Visualizer, logs: list[RunLog], *, fps: float = 30.0,
     if any(r["probe"] for r in runs):
         legend.append({"kind": "line", "color": "#9a9a9a", "label": "TRUS probe"})
 
-    views = _camera_views(points, close)
+    views = _camera_views(points, close, fraction)
     # the page's script sets the view (the orbit target too); meshcat's camera lives in
     # three.js's y-up world, (x, y, z)_camera = (x, z, -y)_world
     w = views["default"]["position"]
@@ -651,7 +728,8 @@ def _title(config: dict) -> str:
 
 def _served_page(config: dict) -> str:
     """meshcat's viewer page (scripts from the server's /static/) with the overlay."""
-    return (f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>'
+    return (f'<!DOCTYPE html><html><head><meta charset="utf-8"><link rel="icon" href="data:,">'
+            f'<title>'
             f'{_html.escape(_title(config))}</title></head><body>'
             f'<div id="meshcat-pane"></div><script src="main.min.js"></script>'
             f'<script>var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));'
