@@ -430,8 +430,8 @@ _HUD = """
   <div class="fl-key"><span style="background:#{ref:06x}"></span>reference
     <span style="background:#{est:06x}"></span>estimate (encoders)
     <span class="fl-line" style="background:#{path:06x}"></span>platform path
-    <span id="fl-targets" style="display:none"><span style="background:#{tgt:06x}"></span>
-    targets</span></div>
+    <span id="fl-targets" style="display:none"><span style="background:#{tgt:06x}"></span
+    >targets</span></div>
 </div>
 <style>
   #falcon-live {{ position: absolute; left: 8px; top: 8px; padding: 6px 10px;
