@@ -177,18 +177,6 @@ _HUD = ('[document.getElementById("fl-run").textContent, '
 ROD_RGB = np.array([0.85, 0.55, 0.15])  # falcon_twin.model.mjcf rods
 
 
-def _errors(page) -> list[str]:
-    """The page's console errors and uncaught exceptions (cdp_browser.Page.errors) but the
-    browser's own request for /favicon.ico, which meshcat's server does not serve (404)."""
-    favicon = [e for e in page.events if e.get("method") == "Log.entryAdded"
-               and e["params"]["entry"].get("level") == "error"
-               and e["params"]["entry"].get("url", "").endswith("/favicon.ico")]
-    errors = list(page.errors)
-    for e in favicon:
-        errors.remove(e["params"]["entry"].get("text", "")[:500])
-    return errors
-
-
 def test_live_page_in_headless_chromium(tmp_path):
     if shutil.which("chromium") is None:
         pytest.fail("Debian's chromium is not installed (make test installs it through "
@@ -225,7 +213,7 @@ def test_live_page_in_headless_chromium(tmp_path):
                      for b in ("crank1", "platform")}
             hud1 = await page.evaluate(_HUD)
             shot1 = await page.screenshot()
-            return before, after, (hud0, hud1), shot0, shot1, _errors(page)
+            return before, after, (hud0, hud1), shot0, shot1, page.errors
 
         before, after, hud, shot0, shot1, errors = browse(live.url, script)
     finally:

@@ -477,6 +477,7 @@ def _page() -> str:
     html = (Path(VIEWER_ROOT) / VIEWER_HTML).read_text(encoding="utf-8")
     hud = _HUD.format(ref=REFERENCE_COLOR, est=ESTIMATE_COLOR, path=PATH_COLOR,
                       tgt=TARGET_COLOR)
+    html = html.replace("<head>", '<head><link rel="icon" href="data:,">', 1)  # no favicon 404
     return html.replace("</body>", hud + "</body>", 1)
 
 
