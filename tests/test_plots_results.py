@@ -42,8 +42,8 @@ def test_tracking_figure_puts_a_failed_run_in_its_own_row_marked_failed():
     # every row on the time axis of the longest run: the stop shows, the lead-in line fits
     for ax in axes.ravel():
         assert ax.get_xlim() == pytest.approx((0.0, 5.99))
-    texts = " ".join(t.get_text() for t in axes[2, 0].texts)
-    assert "FAILED" in texts and "stopped at t = 0.60 s" in texts and "estimate lost" in texts
+    why = axes[2, 0].get_title()
+    assert "stopped at t = 0.60 s" in why and "estimate lost" in why
     # the legend is the figure's, outside every axes, and no axes carries one over its data
     assert len(fig.legends) == 1 and all(ax.get_legend() is None for ax in axes.ravel())
     fig.canvas.draw()
@@ -236,7 +236,7 @@ def test_guidance_paths_mark_a_failed_run_and_share_one_legend(tmp_path, monkeyp
     axes = np.array(fig.axes).reshape(2, 2)
     assert all(ax.get_title().startswith("FAILED original / hold") for ax in axes[1])
     assert not any("FAILED" in ax.get_title() for ax in axes[0])
-    assert "not reached" in " ".join(t.get_text() for t in axes[1, 0].texts)
+    assert "not reached" in axes[1, 0].get_title()
     assert all(ax.get_legend() is None for ax in axes.ravel()) and len(fig.legends) == 1
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert {"probe path, transparent", "probe path, hold", "targets"} <= set(labels)

@@ -76,12 +76,12 @@ def plot_paths(runs: dict, path) -> Path:
             mean = f"{err.mean():.2f} mm" if len(err) else "n/a"
             view = "x-z" if col == 0 else "x-y"
             if outcome["status"] == "failed":
-                ax.set_title(f"FAILED {res.params.name} / {mode} ({view})", color="tab:red",
-                             fontsize=10)
-                if col == 0:
-                    ax.text(0.01, 0.01, "FAILED: " + str(outcome.get("reason", ""))[:90],
-                            transform=ax.transAxes, fontsize=7, color="tab:red",
-                            va="bottom", bbox={"fc": "white", "ec": "tab:red", "alpha": 0.85})
+                import textwrap
+
+                # the reason under the title, outside the data
+                why = "\n".join(textwrap.wrap(str(outcome.get("reason", "")), 70))
+                ax.set_title(f"FAILED {res.params.name} / {mode} ({view})\n{why}",
+                             color="tab:red", fontsize=9)
             else:
                 ax.set_title(f"{res.params.name} / {mode} ({view}): mean targeting error "
                              f"{mean}", fontsize=10)

@@ -72,7 +72,8 @@ def tracking_figure(runs: dict, *, title: str = "", lead_in: float | None = None
     """Fig 19 style: desired (dashed) and actual X, Y, Z against time, one column per axis,
     one row per run. ``runs`` maps a label to ``(t, x_ref, x)`` arrays (s, m); a dotted line
     marks the end of the ``lead_in`` (s). ``failed`` maps the labels of failed runs to their
-    reason: their rows come last, titled FAILED in red, with the stop marked; every row shares
+    reason: their rows come last, titled FAILED in red with the reason and the stop time, the
+    stop marked by a line; every row shares
     the time axis of the longest run, so a run that stopped early shows where it stopped.
     The legend sits below the panels, outside the data."""
     ok, bad = _split(runs, failed)
@@ -99,12 +100,10 @@ def tracking_figure(runs: dict, *, title: str = "", lead_in: float | None = None
             ax.set_xlim(0, t_end)
             ax.set_ylabel(f"{axis} about the centre [mm]")
             ax.grid(alpha=0.3)
-        if is_bad:
-            stop = f"stopped at t = {t[-1]:.2f} s. "
-            axes[row, 0].text(0.99, 0.03, "FAILED: " + _wrap(stop + _reason(failed, label), 60),
-                              transform=axes[row, 0].transAxes, ha="right", va="bottom",
-                              fontsize=7, color="tab:red",
-                              bbox={"fc": "white", "ec": "tab:red", "alpha": 0.85})
+        if is_bad:  # why and when, under the first panel's title: outside the data
+            why = _wrap(f"stopped at t = {t[-1]:.2f} s: {_reason(failed, label)}", 60)
+            axes[row, 0].set_title(f"{axes[row, 0].get_title()}\n{why}", color="tab:red",
+                                   fontsize=9)
     for k in range(3):
         axes[-1, k].set_xlabel("t [s]")
     _figure_legend(fig, axes)
