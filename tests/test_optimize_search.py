@@ -200,6 +200,8 @@ def test_cli_optimize_and_cloud(tmp_path, capsys):
     assert [d["label"] for d in report["designs"]][1:] == ["thesis optimum", "faithful winner",
                                                           "well-posed winner"]
     assert (out / "fig10_g_faithful.png").stat().st_size > 0
+    index = (out / "index.html").read_text()
+    assert '<img src="fig10_g_faithful.png"' in index and "thesis optimum" in index
     assert main(["cloud", "plot", "--cloud", str(cloud), "--out", str(tmp_path / "c.png")]) == 0
     assert main(["optimize", "--grid", "nogrid", "--no-progress"]) == 2
     assert "neither a grid preset" in capsys.readouterr().err
