@@ -67,7 +67,7 @@ VIEWS = {
 }
 _VIEW_LABELS = {"default": ("3/4", "default view"), "front": ("Front", "from -y"),
                 "side": ("Side", "from +x"), "top": ("Top", "from +z, along the probe axis"),
-                "close": ("Targets", "close-up of the targets and the path")}
+                "close": ("Close-up", "close-up of the path (and the targets)")}
 #: colour map of the tracking error, low to high (blue, violet, red, dark red)
 ERROR_COLORS = ("#2166ac", "#6a3d9a", "#d7301f", "#67000d")
 REFERENCE_COLOR = "#222222"
@@ -456,10 +456,10 @@ def draw(vis: meshcat.Visualizer, logs: list[RunLog], *, fps: float = 30.0,
                 robot = _workspace_points(bare, frame_home(bare, log, times), extra)
                 fraction = min(0.85, ROBOT_FRACTION * np.ptp(points[:, 2]) /
                                max(np.ptp(robot[:, 2]), 1e-9))
-            close = None
-            if len(target_pos):  # a close-up of the targets and the platform's path
-                pts = np.concatenate([target_pos, _platform(log)])
-                close = pts[np.all(np.isfinite(pts), axis=1)]
+            # a close-up of the targets and the platform's path
+            pts = np.concatenate([target_pos, _platform(log), log.reference])
+            pts = pts[np.all(np.isfinite(pts), axis=1)]
+            close = pts if len(pts) >= 2 and np.ptp(pts, axis=0).max() > 1e-4 else None
 
     log = logs[0]
     legend = []
