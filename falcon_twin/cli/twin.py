@@ -131,6 +131,9 @@ def _replay(args) -> int:
         try:
             print(f"replay at {replay.page_url(vis)}  (meshcat's own page: {vis.url()}; "
                   "Ctrl-C to stop)")
+            if args.host not in ("127.0.0.1", "localhost", "::1"):
+                print(f"warning: listening on {args.host}: other machines that reach it can "
+                      "open this run log", file=sys.stderr)
             sys.stdout.flush()
             while True:
                 time.sleep(1.0)
