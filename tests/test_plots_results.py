@@ -91,6 +91,11 @@ def test_index_page_lists_plots_and_metrics(tmp_path):
     rows = re.findall(r"<tr[^>]*>.*?</tr>", page, flags=re.S)
     bad = [r for r in rows if "bad one" in r]
     assert len(bad) == 1 and 'class="failed"' in bad[0] and "FAILED" in bad[0]
+    # one wide record (many fields, nested): one row per field, deep structures left out
+    wide = {f"f{k}": float(k) for k in range(20)} | {"deep": {"a": {"b": 1}, "c": list(range(9))}}
+    page = write_index(tmp_path, title="wide", tables={"robots": [wide]}).read_text()
+    assert "<tr><th>f19</th>" in page and "<th>deep.a</th><td>b 1</td>" in page
+    assert "deep.c" not in page  # a series: left to metrics.json
     with pytest.raises(ValueError, match="plots not in"):
         write_index(tmp_path, title="x", plots=["missing.png"])
 

@@ -82,7 +82,8 @@ def _cell(value) -> str:
 
 
 def _flat(row: dict, prefix: str = "", depth: int = 0) -> dict:
-    """Nested dicts to ``a.b`` columns (two levels; deeper small dicts stay one cell)."""
+    """Nested dicts to ``a.b`` columns (two levels; deeper small dicts stay one cell, larger
+    ones and long lists are left to ``metrics.json``)."""
     out = {}
     for k, v in row.items():
         key = f"{prefix}{k}"
@@ -91,6 +92,8 @@ def _flat(row: dict, prefix: str = "", depth: int = 0) -> dict:
         elif isinstance(v, list | tuple) and (
                 len(v) > 4 or not all(isinstance(e, int | float | str) for e in v)):
             continue  # series and records: not a table cell (metrics.json has them)
+        elif isinstance(v, dict) and not _small(v):
+            continue  # deeper structures: metrics.json has them
         else:
             out[key] = v
     return out
@@ -105,6 +108,14 @@ def _table(name: str, rows: list[dict]) -> str:
     cols: list[str] = []
     for r in flat:
         cols += [c for c in r if c not in cols]
+    if len(cols) > 14 and len(flat) <= 8:  # few wide records: one column per record
+        failed = [str(r.get("status", "")).lower() == "failed" for r in flat]
+        body = ""
+        for c in cols:
+            cells = "".join(_cell("FAILED" if c == "status" and bad else r.get(c))
+                            for r, bad in zip(flat, failed, strict=True))
+            body += f"<tr><th>{html.escape(c)}</th>{cells}</tr>\n"
+        return f"<h2>{html.escape(name)}</h2>\n<div class=wide><table>{body}</table></div>"
     head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
     body = ""
     for r in flat:
