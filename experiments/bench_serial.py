@@ -3,8 +3,8 @@ round-trip latency, at 115200 and 1,000,000 baud.
 
 The board is the real firmware ELF in simavr, throttled to real time, its UART bridged to a
 pseudo-terminal (``firmware/README.md``); the PC side is :class:`SerialBackend` over pyserial.
-A real Uno adds the USB-serial chip's latency (about 4 ms a round trip, NOTES), which the
-pseudo-terminal does not have.
+A real Uno adds the USB-serial chip's latency, which the pseudo-terminal does not have (not
+measured here).
 
     .venv/bin/python experiments/bench_serial.py [--pings 500] [--seconds 2]
 
@@ -177,9 +177,9 @@ def main(argv: list[str] | None = None) -> dict:
     print("rates per emulated (firmware) second unless said; PING round trips on the wall clock")
     failed = [b for b, r in results.items() if not r["goal_met"]]
     if failed:
-        print(f"FAILED: closed-loop rate below the goal at {', '.join(map(str, failed))} baud "
-              f"(the board's telemetry comes late while it parses setpoints: its byte path "
-              f"costs about 400 cycles a byte, firmware/README.md)")
+        print("FAILED: closed-loop rate below the goal: " + "; ".join(
+            f"{results[b]['loop_per_s']:.0f} cycles per firmware s at {b} baud, goal "
+            f">= {GOAL_HZ[b]:.0f}/s" for b in failed))
     return results
 
 
