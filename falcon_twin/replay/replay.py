@@ -77,6 +77,7 @@ REGION_COLOR = "#e31a1c"
 REGION_OPACITY = 0.22
 PERFORATION_COLOR = "#d01c8b"
 _MAX_LINE_POINTS = 3000  # points of a path (longer logs are decimated)
+CLOSE_MIN_HALF = 0.012  # m, the close-up spans at least twice this (the camera outside the platform)
 PATH_RADIUS = 0.0006  # m, the platform path's tube
 REFERENCE_RADIUS = 0.0003  # m
 
@@ -343,7 +344,7 @@ def _camera_views(points: np.ndarray, close: np.ndarray | None = None,
     given ``close`` (points), a close-up of those from the default direction."""
     views = {name: _view(points, d, fraction) for name, d in VIEWS.items()}
     if close is not None:
-        views["close"] = _view(close, VIEWS["default"], 0.3)
+        views["close"] = _view(close, VIEWS["default"], 0.35)
     return views
 
 
@@ -459,7 +460,11 @@ def draw(vis: meshcat.Visualizer, logs: list[RunLog], *, fps: float = 30.0,
             # a close-up of the targets and the platform's path
             pts = np.concatenate([target_pos, _platform(log), log.reference])
             pts = pts[np.all(np.isfinite(pts), axis=1)]
-            close = pts if len(pts) >= 2 and np.ptp(pts, axis=0).max() > 1e-4 else None
+            close = None
+            if len(pts) >= 2 and np.ptp(pts, axis=0).max() > 1e-4:  # at least the platform's
+                mid = 0.5 * (pts.min(axis=0) + pts.max(axis=0))  # size, the camera outside it
+                close = np.concatenate([pts, mid + CLOSE_MIN_HALF * np.vstack([np.eye(3),
+                                                                               -np.eye(3)])])
 
     log = logs[0]
     legend = []
