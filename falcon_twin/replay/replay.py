@@ -77,7 +77,7 @@ REGION_COLOR = "#e31a1c"
 REGION_OPACITY = 0.22
 PERFORATION_COLOR = "#d01c8b"
 _MAX_LINE_POINTS = 3000  # points of a path (longer logs are decimated)
-CLOSE_MIN_HALF = 0.012  # m, the close-up spans at least twice this (the camera outside the platform)
+CLOSE_MIN_HALF = 0.012  # m, the close-up spans at least twice this (camera outside the platform)
 PATH_RADIUS = 0.0006  # m, the platform path's tube
 REFERENCE_RADIUS = 0.0003  # m
 
