@@ -198,6 +198,7 @@ def _sysid(args) -> int:
                             initial=args.initial)
     summary = sysid.before_after(log, result, args.out)
     report = sysid.write_report(result, args.out, comparison=summary)
+    _sysid_index(args.out, result, summary)
     f = result.factors
     print(f"I_m x{f['armature']:.3f}, c_d x{f['damping']:.3f}, coulomb_friction "
           f"x{f['frictionloss']:.3f}, delay {result.delay * 1e3:.2f} ms")
@@ -205,6 +206,22 @@ def _sysid(args) -> int:
           f"{summary['rmse_after_deg']:.3f} deg identified "
           f"({summary['improvement']:.1f}x); report: {report}")
     return 0
+
+
+def _sysid_index(out, result, summary: dict) -> None:
+    """``index.html`` of a sysid folder: the parameters and links to its reports."""
+    from falcon_twin.experiments.results import write_index
+    from falcon_twin.twin.sysid import _FACTORS
+
+    out = Path(out)
+    rows = [{"parameter": f, "nominal": getattr(result.nominal, f),
+             "identified": getattr(result.params, f), "factor": result.factors[kind]}
+            for kind, f in _FACTORS.items()]
+    rows.append({"parameter": "link delay [ms]", "identified": result.delay * 1e3})
+    write_index(out, title="sysid: drive parameters and link delay identified from a log",
+                metrics=summary, tables={"parameters": rows}, plots=[],
+                links=[f"{d}/report.html" for d in ("compare_before", "compare_after")
+                       if (out / d / "report.html").is_file()])
 
 
 def _excite(args) -> int:

@@ -128,13 +128,15 @@ def _table(name: str, rows: list[dict]) -> str:
 
 
 def write_index(folder: str | Path, *, title: str, metrics: dict | None = None,
-                tables: dict | None = None, plots: list[str] | None = None) -> Path:
+                tables: dict | None = None, plots: list[str] | None = None,
+                links: list[str] | None = None) -> Path:
     """``folder/index.html``: one page gathering an experiment's results. A table of the
     top-level scalars of ``metrics`` (status first, failed in red), then one table per entry of
     ``tables`` (name -> list of row dicts, e.g. one per case; nested dicts become ``a.b``
     columns, a row with ``status: "failed"`` is drawn red), then every plot: ``plots``
     (file names inside ``folder``) or, by default, every ``*.png`` in it, each with its name.
-    The other files of the folder (data, run logs) are linked. Returns the page's path."""
+    The other files of the folder (data, run logs) are linked, and ``links`` (paths relative
+    to ``folder``, e.g. reports in sub-folders). Returns the page's path."""
     folder = Path(folder)
     metrics = to_jsonable(metrics or {})
     if plots is None:
@@ -145,6 +147,7 @@ def write_index(folder: str | Path, *, title: str, metrics: dict | None = None,
     scalars = {k: v for k, v in metrics.items()
                if isinstance(v, str | int | float | bool) or v is None
                or (isinstance(v, dict) and _small(v))}
+    scalars = dict(sorted(scalars.items(), key=lambda kv: kv[0] != "status"))  # status first
     parts = []
     if scalars:
         rows = "".join(f"<tr><th>{html.escape(str(k))}</th>{_cell(v)}</tr>"
@@ -158,7 +161,7 @@ def write_index(folder: str | Path, *, title: str, metrics: dict | None = None,
         f"<figcaption><code>{html.escape(p)}</code></figcaption></figure>" for p in plots)
     others = sorted(p.name for p in folder.iterdir()
                     if p.is_file() and p.suffix not in (".png", ".html")
-                    and p.name != "metrics.json")
+                    and p.name != "metrics.json") + list(links or [])
     files = ("; data: " + ", ".join(f'<a href="{html.escape(n)}">{html.escape(n)}</a>'
                                     for n in others)) if others else ""
     status = metrics.get("status")
