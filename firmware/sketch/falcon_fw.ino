@@ -68,9 +68,9 @@ void setup() {
 
 // The longest time from one poll() to the next, less one parse step: poll() (a control tick
 // and telemetry: 0.36 ms measured, 0.68 ms under line-rate garbage at 1 Mbaud, whose receive
-// interrupts then take about 40 % of the CPU) and the parse phase share it, so a long tick
+// interrupts take the difference) and the parse phase share it, so a long tick
 // leaves less for parsing and the loop gap stays below the 2 ms control period. (Counting the
-// 1 ms from the end of poll() gave gaps of 2.0-2.05 ms under that garbage, measured.)
+// 1 ms from the end of poll() gave gaps of 1.99-2.05 ms under that garbage, measured.)
 static const uint16_t kMaxLoopUs = 1000;
 
 // Telemetry is sent from inside the parse loop only while fewer bytes than this wait in the
