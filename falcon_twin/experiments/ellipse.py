@@ -369,23 +369,24 @@ def _rmse_xy(r: dict) -> float:
 
 
 def format_report(metrics: dict) -> str:
+    w = max([16, *(len(r["case"]["label"]) for r in metrics["cases"])])
     lines = ["ellipse (thesis 6.2, Fig 19): RMSE per axis and lag by cross-correlation",
-             f"  {'case':<16} {'RMSE x':>8} {'y':>7} {'z':>7} mm   {'lag':>7} ms "
+             f"  {'case':<{w}} {'RMSE x':>8} {'y':>7} {'z':>7} mm   {'lag':>7} ms "
              f"{'phase':>7} deg"]
     for r in metrics["cases"]:
         label = r["case"]["label"]
         if r["status"] == "failed":
             when = "" if r.get("time_s") is None else f" at t = {r['time_s']:.3f} s"
             expected = r["case"].get("expected_failure")
-            lines.append(f"  {label:<16} FAILED{when}: {r['reason']}"
+            lines.append(f"  {label:<{w}} FAILED{when}: {r['reason']}"
                          + (" (expected)" if expected else ""))
             if "max_estimate_error_mm" in r:
-                lines.append(f"  {'':<16} (encoder estimate up to {r['max_estimate_error_mm']:.1f} "
-                             "mm off the true position)")
+                lines.append(f"  {'':<{w}} (encoder estimate up to "
+                             f"{r['max_estimate_error_mm']:.1f} mm off the true position)")
             continue
         e = r["rmse_mm"]
         lines.append(
-            f"  {label:<16} {e['x']:8.2f} {e['y']:7.2f} {e['z']:7.2f}      "
+            f"  {label:<{w}} {e['x']:8.2f} {e['y']:7.2f} {e['z']:7.2f}      "
             f"{r['lag_mean_s'] * 1e3:7.1f}    {r['phase_lag_deg']:7.2f}"
             + (f"  (estimate within {r['max_estimate_error_mm']:.2f} mm of the truth)"
                if "max_estimate_error_mm" in r else ""))
