@@ -2,7 +2,8 @@
 firmware time: only motion commands feed the link watchdog, the watchdog is bounded to
 500 ms, a hung loop stops the motors within 150 ms and the next hello reports the watchdog
 reset, the motor pins are the first thing the reset code drives, an RX flood is counted to
-the byte, and SYNC-dense garbage does not make the control tick late.
+the byte, SYNC-dense garbage does not make the control tick late, and a setpoint flood still
+gets whole frames through.
 
 A raw client (pyserial + :mod:`falcon_twin.protocol`) talks to the board here instead of
 :class:`SerialBackend`, so nothing feeds the watchdog behind the test's back.
@@ -269,4 +270,29 @@ def test_sync_dense_garbage_does_not_make_the_control_tick_late(board, link):
     assert c1.loop_overruns == c0.loop_overruns  # ...yet no control tick came late
     # poll (tick, telemetry) + the parse phase (until the tick is due, at most 1 ms): no gap
     # reaches a control period (the firmware before this bound: 22 ms gaps, 45 late ticks)
+    assert c1.max_loop_gap_us < P.CONTROL_PERIOD_US, c1.max_loop_gap_us
+
+
+def test_a_setpoint_flood_at_the_line_rate_still_gets_frames_through(board, link):
+    # back-to-back SET_VELOCITY frames for 0.3 s at 1 Mbaud (5263 frames/s, far more than the
+    # board parses): the receive ring overflows (counted), yet whole frames keep getting
+    # through (measured 1190-1235 per firmware second; a full ring that took single bytes
+    # again cut nearly every frame: 9-20 per second), so the link watchdog never trips
+    assert link.request(P.SetConfig(100, 100, 30)).result == P.ACK_OK  # telemetry every 10 ms
+    assert link.request(P.SetMode(P.MODE_VELOCITY)).result == P.ACK_OK
+    n = 1580
+    flood = b"".join(P.encode(P.SetVelocity((0.0, 0.0, 0.0)), (link.seq + k) & 0xFF)
+                     for k in range(n))
+    link.seq = (link.seq + n) & 0xFF
+    c0 = link.counters()
+    s0 = board.state()
+    link.io.write(flood)
+    _drain(board, s0["rx_bytes"] + len(flood))
+    span = board.state()["t"] - s0["t"]  # firmware time
+    c1 = link.counters()
+    assert c1.rx_overflow - c0.rx_overflow > 10_000  # far more than the board could parse
+    accepted = c1.rx_ok - c0.rx_ok - 1  # less the GET_COUNTERS
+    assert accepted / span > 600, (accepted, span)
+    assert c1.watchdog_trips == c0.watchdog_trips and c1.faults == 0
+    assert c1.loop_overruns == c0.loop_overruns
     assert c1.max_loop_gap_us < P.CONTROL_PERIOD_US, c1.max_loop_gap_us

@@ -16,7 +16,7 @@ volatile uint8_t rx_head, rx_tail;  // ISR writes head, the loop advances tail
 volatile uint8_t tx_buf[kTxMask + 1];
 volatile uint8_t tx_head, tx_tail;  // the loop writes head, the ISR advances tail
 volatile uint16_t rx_overflow, rx_hw_errors;
-const uint8_t kRxResume = 64;  // free bytes before a full ring takes bytes again
+const uint8_t kRxResume = 128;  // free bytes before a full ring takes bytes again (half)
 bool rx_shedding;  // the ISR's own: dropping until kRxResume are free
 
 }  // namespace
@@ -29,8 +29,9 @@ ISR(USART_RX_vect) {
   uint8_t used = (uint8_t)(h - rx_tail);
   // The ring is full: the byte is dropped and counted, never silently lost. Once full, the
   // ring takes bytes again only when kRxResume are free, so what it keeps comes in runs
-  // long enough to hold whole frames (dropping single bytes whenever one was free cut
-  // nearly every frame of a setpoint flood: 9-20 of 5263 frames/s were accepted, measured).
+  // long enough to hold whole frames. Back-to-back setpoints at 1 Mbaud (5263 frames/s),
+  // accepted per firmware second, measured: 9-20 taking single bytes whenever one was free
+  // (nearly every frame cut), 1040-1080 with runs of 64, 1190-1235 with runs of 128.
   if (rx_shedding) {
     if (used > 255 - kRxResume) {
       ++rx_overflow;
