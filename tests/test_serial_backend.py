@@ -445,3 +445,15 @@ def test_a_refused_setpoint_raises_with_the_reason(board):
         with pytest.raises(BoardRefusedError, match="refused the SetVelocity command: bad mode"):
             for _ in range(10):
                 robot.step()
+
+
+def test_a_late_refusal_is_not_taken_for_a_later_frame_with_the_same_seq(board):
+    """Sequence numbers wrap after 256 frames: the BAD_MODE ACK of a homing keep-alive that
+    came after the homing ended must not be matched to the setpoint that reuses its number
+    (seen as a false "the board refused the SetPwm command: bad mode" in long runs)."""
+    with SerialBackend(board.port, PARAMS, mode="pwm", control_period=0.002) as robot:
+        robot.home()
+        robot._send(P.Home(0, 0.0, 0))  # a keep-alive after the end: refused, BAD_MODE
+        robot.write(Command.pwm(np.zeros(3)))
+        for _ in range(300):  # past the wrap of the 8-bit sequence number
+            robot.step()

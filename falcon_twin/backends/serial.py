@@ -169,6 +169,7 @@ class SerialBackend(Backend):
         self.board_encoder: str | None = None
         self._hello_seen = 0
         self._acks: dict[int, P.Ack] = {}
+        self._sent_type: dict[int, int] = {}  # seq -> type of the last frame sent with it
         self._pongs: dict[int, tuple[P.Pong, float]] = {}
         self._counters: P.Counters | None = None
         self._telemetry: P.Telemetry | None = None
@@ -189,6 +190,10 @@ class SerialBackend(Backend):
     def _send(self, message: P._Message) -> int:
         seq = self._seq
         self._seq = (self._seq + 1) & 0xFF
+        # seq numbers wrap after 256 frames: an ACK still kept for an earlier frame of this
+        # number (a late homing keep-alive's, say) must not be taken for this one's
+        self._acks.pop(seq, None)
+        self._sent_type[seq] = message.TYPE
         try:
             self._io.write(P.encode(message, seq))
         except OSError as exc:  # pyserial's SerialException is an OSError
@@ -242,7 +247,8 @@ class SerialBackend(Backend):
             self._telemetry = msg
             self._telemetry_count += 1
         elif isinstance(msg, P.Ack):
-            self._acks[msg.seq] = msg
+            if self._sent_type.get(msg.seq) == msg.acked_type:  # else stale: for a reused seq
+                self._acks[msg.seq] = msg
         elif isinstance(msg, P.Pong):
             self._pongs[msg.token] = (msg, now)
         elif isinstance(msg, P.Counters):
