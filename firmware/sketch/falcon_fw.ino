@@ -73,12 +73,11 @@ void setup() {
 // 1 ms from the end of poll() gave gaps of 1.99-2.05 ms under that garbage, measured.)
 static const uint16_t kMaxLoopUs = 1000;
 
-// Telemetry is sent from inside the parse loop only while fewer bytes than this wait in the
-// receive ring. A PC that answers every telemetry frame with a setpoint is paced by it: at a
-// 0.5 ms period the board could not parse 2000 setpoints/s besides sending 2000 frames/s, the
-// ring overflowed and the link collapsed (measured); with a backlog, telemetry waits for the
-// next poll() (once a loop), so the PC slows down with the board.
-static const uint8_t kBacklogBytes = 24;
+// Telemetry goes out from poll() only, once a loop. Sent from inside the parse loop as well
+// (when due and fewer than 24 bytes waited), it gave no higher closed-loop rate (1240-1301
+// against 1253-1258 cycles/s) and with three encoders at 20 kHz 4 of 14 runs lost received
+// bytes (rx overflow 145-316) and control ticks; sent whenever due, a PC answering every 0.5 ms frame overflowed the ring
+// and the link collapsed (measured).
 
 void loop() {
   wdt_reset();
@@ -92,8 +91,8 @@ void loop() {
   // has used kMaxLoopUs. Timer0 (prescaler 64, 4 us a count, the clock micros() reads) times
   // it with one register read per step, summed in 16 bits (a step is far below the 1 ms an
   // 8-bit count wraps in, so no wrap is missed). The deadline is checked before every step:
-  // a slice of the parser's re-scan (PROTO_PARSE_BUDGET units), one byte, one fast-path copy
-  // or one telemetry frame. The longest, a slice that ends in a failed CRC, took up to
+  // a slice of the parser's re-scan (PROTO_PARSE_BUDGET units), one byte or one fast-path
+  // copy. The longest, a slice that ends in a failed CRC, took up to
   // 0.58 ms under line-rate SYNC-dense garbage; the longest loop gap there was 1.36-1.54 ms
   // (tests/test_firmware_stop.py, measured).
   uint32_t left = g_ctrl.us_until_tick(now);
@@ -109,14 +108,6 @@ void loop() {
     prev = c;
     if (elapsed >= budget && !first) break;  // at least one step a loop: parsing never starves
     uint32_t t = now + 4u * elapsed;  // the byte's time, within 4 us, without micros()
-    // Telemetry goes out when due from inside the parse loop too (which does not stop for
-    // it: that starved the parser), so it is not late by a whole parse phase; a step of its
-    // own, so the deadline is checked again before the parser's next step; not while a
-    // backlog waits (kBacklogBytes).
-    if (g_ctrl.telemetry_due(t) && uart_available() < kBacklogBytes) {
-      g_ctrl.send_due_telemetry(t);
-      continue;
-    }
     if (g_ctrl.rx_pending()) {
       g_ctrl.rx_resume(t);
       continue;
