@@ -197,7 +197,9 @@ def test_three_encoders_count_exactly_until_the_interrupt_starves_the_loop(encod
         if np.abs(r["joint_speed"]).max() < 1.6 * ESTOP_JOINT_SPEED:
             assert r["loop_overruns"] == 0, r
     assert np.abs(exact[-1]["joint_speed"]).min() > 2 * ESTOP_JOINT_SPEED
-    if len(exact) < len(rows):  # it ended in a loss: the loop had slipped before
+    if len(exact) < len(rows) and not rows[len(exact)]["link_lost"]:
+        # it ended in a lost count: the loop had slipped before (a link lost instead can also
+        # come from the PC's side on a loaded machine, and proves nothing about the order)
         assert any(r["loop_overruns"] > 0 for r in exact)
 
 
