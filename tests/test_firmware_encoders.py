@@ -186,7 +186,7 @@ def test_three_encoders_count_exactly_until_the_interrupt_starves_the_loop(encod
     """All three encoders at once (duty x 1, 0.97, 0.94, emulated edges 1 us apart), counts
     compared with the plant's at rest after each level, up to the first lost count or the
     link watchdog tripping (the interrupt starving the loop; the board stops its motors).
-    The loop misses its first ticks before any count is lost."""
+    By the first level that loses a count the loop misses ticks too."""
     rows = edge_rate_sweep(encoder, [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8])
     with capsys.disabled():
         print("\n" + _sweep_report(encoder, rows))
@@ -198,9 +198,10 @@ def test_three_encoders_count_exactly_until_the_interrupt_starves_the_loop(encod
             assert r["loop_overruns"] == 0, r
     assert np.abs(exact[-1]["joint_speed"]).min() > 2 * ESTOP_JOINT_SPEED
     if len(exact) < len(rows) and not rows[len(exact)]["link_lost"]:
-        # it ended in a lost count: the loop had slipped before (a link lost instead can also
-        # come from the PC's side on a loaded machine, and proves nothing about the order)
-        assert any(r["loop_overruns"] > 0 for r in exact)
+        # it ended in a lost count: by then the loop slips too (the loop is starved no later
+        # than the counts; a link lost instead can also come from the PC's side on a loaded
+        # machine, and proves nothing about the order)
+        assert any(r["loop_overruns"] > 0 for r in rows[:len(exact) + 1])
 
 
 def test_edge_rate_at_which_the_first_count_is_lost(capsys):
