@@ -192,7 +192,13 @@ uint8_t Controller::handle(const proto::Frame& f, uint32_t now_us) {
         v[i] = (int16_t)proto::get_u16(p + 2 * i);
         if (v[i] > PROTO_PWM_MAX || v[i] < -PROTO_PWM_MAX) return PROTO_ACK_BAD_VALUE;
       }
-      for (uint8_t i = 0; i < PROTO_N_MOTORS; ++i) pwm_cmd_[i] = v[i];
+      // applied at once, not at the next control tick: the time from a setpoint's arrival
+      // to the motors is then the same for every frame (a tick-aligned apply varied by up to
+      // a tick with the phase of the PC's frames, which no fixed-delay model of the drive fits)
+      for (uint8_t i = 0; i < PROTO_N_MOTORS; ++i) {
+        pwm_cmd_[i] = v[i];
+        drive(i, v[i], hal_counts(i), now_us);
+      }
       return PROTO_ACK_OK;
     }
     case PROTO_MSG_SET_GAINS: {
@@ -326,6 +332,18 @@ void Controller::send_due_telemetry(uint32_t now_us) {
   send_telemetry(now_us);
 }
 
+void Controller::drive(uint8_t i, int16_t wanted, int32_t counts, uint32_t now_us) {
+#if FALCON_ENCODER_QUADRATURE
+  int16_t out = wanted;  // the channels give the direction: no latch, no held reversal
+#else
+  int16_t out = latch_[i].apply(wanted, counts, now_us, (uint32_t)rest_ms_ * 1000u);
+  if (latch_[i].holding()) pid_[i].reset();  // a held output must not wind the loop up
+  hal_set_count_dir(i, latch_[i].dir());
+#endif
+  out_[i] = out;
+  hal_motor(i, out);
+}
+
 void Controller::control_tick(uint32_t now_us, float dt) {
   for (uint8_t i = 0; i < PROTO_N_MOTORS; ++i) {
     int32_t c = hal_counts(i);
@@ -344,15 +362,7 @@ void Controller::control_tick(uint32_t now_us, float dt) {
     } else if (mode_ == PROTO_MODE_PWM) {
       wanted = pwm_cmd_[i];
     }
-#if FALCON_ENCODER_QUADRATURE
-    int16_t out = wanted;  // the channels give the direction: no latch, no held reversal
-#else
-    int16_t out = latch_[i].apply(wanted, c, now_us, (uint32_t)rest_ms_ * 1000u);
-    if (latch_[i].holding()) pid_[i].reset();  // a held output must not wind the loop up
-    hal_set_count_dir(i, latch_[i].dir());
-#endif
-    out_[i] = out;
-    hal_motor(i, out);
+    drive(i, wanted, c, now_us);
   }
   if (mode_ == PROTO_MODE_HOMING) {
     if ((homed_ & home_mask_) == home_mask_) {

@@ -68,6 +68,8 @@ class Controller {
   void on_frame(const proto::Frame& f, uint32_t now_us);
   uint8_t handle(const proto::Frame& f, uint32_t now_us);  // returns an ACK result
   void control_tick(uint32_t now_us, float dt);
+  // Applies ``wanted`` to motor i now (through the direction latch on the single build).
+  void drive(uint8_t i, int16_t wanted, int32_t counts, uint32_t now_us);
   void stop_all();
   void enter_mode(uint8_t mode, uint32_t now_us);
   void feed_watchdog(uint8_t seq, uint32_t now_us);
