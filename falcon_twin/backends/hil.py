@@ -50,7 +50,7 @@ from falcon_twin.backends.emulator import (
     firmware_elf,
 )
 from falcon_twin.backends.serial import SerialBackend
-from falcon_twin.model import ModelIndex, build, home_pose, names
+from falcon_twin.model import ModelIndex, build, home_pose, names, set_platform_force
 from falcon_twin.params import FalconParams
 
 __all__ = ["CoSimulation", "CoSimulationError", "LockstepTransport", "HilBackend",
@@ -236,13 +236,7 @@ class CoSimulation:
         the firmware only sees its effect on the encoders). Stays until changed."""
         if self.data is None:
             raise CoSimulationError("the co-simulation is not started")
-        f = np.asarray(force, dtype=float)
-        t = np.zeros(3) if torque is None else np.asarray(torque, dtype=float)
-        if f.shape != (3,) or t.shape != (3,) or not (np.all(np.isfinite(f))
-                                                        and np.all(np.isfinite(t))):
-            raise ValueError(f"force and torque must be finite (3,) vectors, got {force!r}, "
-                             f"{torque!r}")
-        self.data.xfrc_applied[self.index.platform_body] = np.concatenate([f, t])
+        set_platform_force(self.data, self.index, force, torque)
 
     # -- link -----------------------------------------------------------------------------
     def write(self, data: bytes) -> None:

@@ -33,7 +33,14 @@ import numpy as np
 from falcon_twin import kinematics, motor
 from falcon_twin.backends.base import Backend, BackendError, Command, State
 from falcon_twin.encoder import DirectionLatch, Encoder, make_encoder
-from falcon_twin.model import MASS_MODELS, ModelIndex, build, names, qpos_from_angles
+from falcon_twin.model import (
+    MASS_MODELS,
+    ModelIndex,
+    build,
+    names,
+    qpos_from_angles,
+    set_platform_force,
+)
 from falcon_twin.params import FalconParams
 from falcon_twin.protocol import DEFAULT_REST_MS
 
@@ -250,13 +257,7 @@ class SimBackend(Backend):
         """Apply an external force (3,) N (and torque (3,) N m) on the platform, at its origin
         p, in the base frame; it stays until changed (``apply_force(np.zeros(3))`` clears)."""
         self._require()
-        f = np.asarray(force, dtype=float)
-        t = np.zeros(3) if torque is None else np.asarray(torque, dtype=float)
-        if f.shape != (3,) or t.shape != (3,) or not (np.all(np.isfinite(f))
-                                                        and np.all(np.isfinite(t))):
-            raise ValueError(f"force and torque must be finite (3,) vectors, got {force!r}, "
-                             f"{torque!r}")
-        self.data.xfrc_applied[self.index.platform_body] = np.concatenate([f, t])
+        set_platform_force(self.data, self.index, force, torque)
 
     def set_pose(self, xyz) -> State:
         """Place the robot at rest at the analytic pose (IGM) of platform point ``xyz`` (3,) m;

@@ -13,6 +13,7 @@ from falcon_twin.model.analysis import (
     mobility,
     motion_basis,
     platform_rotation,
+    set_platform_force,
 )
 from falcon_twin.model.home import AssemblyError, HomePose, home_pose, home_position
 from falcon_twin.model.mjcf import MASS_MODELS, build, compile_model, leg_geometry
@@ -36,4 +37,5 @@ __all__ = [
     "mobility",
     "motion_basis",
     "platform_rotation",
+    "set_platform_force",
 ]

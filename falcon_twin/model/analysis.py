@@ -16,6 +16,7 @@ from falcon_twin.model import names
 
 __all__ = [
     "ModelIndex",
+    "set_platform_force",
     "loop_jacobian",
     "loop_misfit",
     "mobility",
@@ -119,3 +120,15 @@ def gravity_torques(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     data.qvel[:] = qvel
     mujoco.mj_forward(model, data)
     return tau
+
+
+def set_platform_force(data, index: ModelIndex, force, torque=None) -> None:
+    """An external force (3,) N and torque (3,) N m (default zero) on the platform body, at its
+    origin, base frame: ``xfrc_applied`` (a hand pushing the robot); it stays until changed."""
+    f = np.asarray(force, dtype=float)
+    t = np.zeros(3) if torque is None else np.asarray(torque, dtype=float)
+    if f.shape != (3,) or t.shape != (3,) or not (np.all(np.isfinite(f))
+                                                    and np.all(np.isfinite(t))):
+        raise ValueError(f"force and torque must be finite (3,) vectors, got {force!r}, "
+                         f"{torque!r}")
+    data.xfrc_applied[index.platform_body] = np.concatenate([f, t])

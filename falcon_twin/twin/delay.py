@@ -521,6 +521,20 @@ def _plant_duty(pwm: np.ndarray) -> np.ndarray:
     return np.sign(pwm) * duty
 
 
+def _decoded(chunks):
+    """``(time, message)`` for every valid frame in ``chunks`` of ``(time, bytes)`` (a
+    direction of the co-simulation's recorded link); undecodable frames are skipped."""
+    from falcon_twin import protocol as P
+
+    parser = P.FrameParser()
+    for when, data in chunks:
+        for f in parser.feed(data):
+            try:
+                yield when, P.decode(f)
+            except P.ProtocolError:
+                continue
+
+
 def pipeline_reference(cosim, *, after: float = 0.0) -> PipelineReference:
     """Measures the pipeline (module docstring) of a run on ``cosim``
     (:class:`~falcon_twin.backends.hil.CoSimulation`, ``record = True`` for the whole run)
@@ -543,26 +557,12 @@ def pipeline_reference(cosim, *, after: float = 0.0) -> PipelineReference:
     if not cosim.history or not cosim.received or not cosim.sent:
         raise ValueError("the co-simulation recorded nothing: set cosim.record = True before "
                          "the run")
-    frames = []
-    parser = P.FrameParser()
-    for when, data in cosim.received:
-        for f in parser.feed(data):
-            try:
-                msg = P.decode(f)
-            except P.ProtocolError:
-                continue
-            if isinstance(msg, P.Telemetry):
-                frames.append((when, msg.time_us, msg.counts))
+    frames = [(when, m.time_us, m.counts) for when, m in _decoded(cosim.received)
+              if isinstance(m, P.Telemetry)]
     cmds = []
-    parser = P.FrameParser()
-    for when, data in cosim.sent:
-        for f in parser.feed(data):
-            try:
-                msg = P.decode(f)
-            except P.ProtocolError:
-                continue
-            if isinstance(msg, P.SetPwm) and (not cmds or when > cmds[-1][0] + 1e-12):
-                cmds.append((when, np.asarray(msg.pwm, dtype=float)))  # first of a period
+    for when, m in _decoded(cosim.sent):
+        if isinstance(m, P.SetPwm) and (not cmds or when > cmds[-1][0] + 1e-12):
+            cmds.append((when, np.asarray(m.pwm, dtype=float)))  # first of a period
     if len(frames) < 20 or len(cmds) < 20:
         raise ValueError(f"too few records: {len(frames)} telemetry frames, {len(cmds)} PWM "
                          "setpoints")
