@@ -124,6 +124,14 @@ $(BUILD)/test_core: tests/test_core.cpp tests/fake_hal.cpp tests/fake_hal.h $(CO
 $(BUILD)/test_core_quad: tests/test_core.cpp tests/fake_hal.cpp tests/fake_hal.h $(CORE_SRC) $(FW_HDR)
 	@mkdir -p $(BUILD)
 	g++ -std=c++17 -g -O1 -Wall -Wextra $(SAN) -DFALCON_ENCODER_QUADRATURE=1 -I. -o $@ tests/test_core.cpp tests/fake_hal.cpp $(CORE_SRC)
+# the core on the fake HAL driven by a script on stdin: the Python board loop's parity test
+# (tests/test_plant_board.py); no FMA contraction: IEEE single precision, one rounding per op
+$(BUILD)/board_loop: tests/board_loop.cpp tests/fake_hal.cpp tests/fake_hal.h $(CORE_SRC) $(FW_HDR)
+	@mkdir -p $(BUILD)
+	g++ -std=c++17 -O1 -Wall -Wextra $(SAN) -ffp-contract=off -I. -o $@ tests/board_loop.cpp tests/fake_hal.cpp $(CORE_SRC)
+$(BUILD)/board_loop_quad: tests/board_loop.cpp tests/fake_hal.cpp tests/fake_hal.h $(CORE_SRC) $(FW_HDR)
+	@mkdir -p $(BUILD)
+	g++ -std=c++17 -O1 -Wall -Wextra $(SAN) -ffp-contract=off -DFALCON_ENCODER_QUADRATURE=1 -I. -o $@ tests/board_loop.cpp tests/fake_hal.cpp $(CORE_SRC)
 test: $(BUILD)/test_core $(BUILD)/test_core_quad
 	$(BUILD)/test_core
 	$(BUILD)/test_core_quad

@@ -59,6 +59,7 @@ class Controller {
   int32_t position(uint8_t i) const { return hal_counts_cache_[i] - offset_[i]; }
   int16_t output(uint8_t i) const { return out_[i]; }
   float velocity(uint8_t i) const { return vel_[i].value(); }
+  float integral(uint8_t i) const { return pid_[i].integral(); }
   const Counters& counters() const { return ctr_; }
   const proto::ParserCounters& parser_counters() const { return parser_.counters(); }
   uint16_t watchdog_ms() const { return watchdog_ms_; }
