@@ -1,0 +1,350 @@
+"""The simulated Falcon below the Backend interface: model, motor, PWM, encoders, truth.
+
+:class:`Plant` is the one home of the simulated robot. It owns
+
+- the compiled model of :func:`falcon_twin.model.build` and its ``MjData`` (or a pair it is
+  given: the dm_control physics attaches to its own), reset to the keyframe built from the
+  analytic IGM (:meth:`Plant.home`) or placed at any pose (:meth:`Plant.set_pose`);
+- the DC motor: the model's actuators realise the motor law of :mod:`falcon_twin.motor`
+  exactly with ``ctrl = duty`` (30 V supply, back-EMF, winding resistance, current limit,
+  cable ratio; thesis 5.2), so the plant only writes the duty;
+- the PWM stage: with ``pwm="analogWrite"`` (default) a duty is quantised as the board
+  receives it (``round(255 u)``, the host's SET_PWM rule) and applied as Arduino
+  ``analogWrite`` puts it on the pin (:func:`falcon_twin.plant.board.pwm_duty`: 8-bit fast
+  PWM, duty ``(k + 1) / 256``); ``pwm="ideal"`` applies the duty as given (clipped to +-1);
+  :meth:`Plant.write_pwm` takes the board's integer pwm directly;
+- the encoders (:mod:`falcon_twin.encoder`: quadrature, or the single channel counting with
+  the sign of the duty in force, thesis 5.4), fed the motor-shaft angles after every physics
+  step;
+- the external force on the platform (:meth:`Plant.apply_force`);
+- ground truth (:class:`Sample`: true angles and rates, platform position, loop misfit,
+  platform rotation, motor current) and divergence detection: MuJoCo resets a state that
+  blew up by itself; :meth:`Plant.step` raises :class:`DivergenceError` when it did.
+
+Stepping: :meth:`Plant.step` holds the duty for ``nstep`` physics steps and returns the
+:class:`Sample` at the end. ``fast=True`` (default) runs the whole call as one compiled kernel
+(:mod:`falcon_twin.plant.fast`: MuJoCo's C ``mj_step`` through ctypes, the encoder update and
+the truth in numba); ``fast=False`` is the plain Python reference, and the two agree exactly
+(``tests/test_plant.py``). An encoder of another class than the two of
+:mod:`falcon_twin.encoder` always takes the reference path.
+
+Shapes: every per-motor array is ``(3,)``; counts are int64; SI units (rad, rad/s, m, N, A, s).
+
+Example::
+
+    plant = Plant(FalconParams.preset("novint"))      # compiled, at home, encoders zeroed
+    for _ in range(1000):
+        plant.write([0.1, 0.0, -0.1])                  # duty held until changed
+        s = plant.step(1)                              # one 1 ms physics step
+    s.counts, s.theta1, s.platform_xyz, s.loop_misfit
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from falcon_twin import kinematics
+from falcon_twin.encoder import Encoder, QuadratureEncoder, SingleChannelEncoder, make_encoder
+from falcon_twin.model import (
+    MASS_MODELS,
+    ModelIndex,
+    build,
+    names,
+    qpos_from_angles,
+    set_platform_force,
+)
+from falcon_twin.params import FalconParams
+from falcon_twin.protocol import PWM_MAX
+
+__all__ = ["Plant", "Sample", "DivergenceError", "PWM_MODES", "duty_to_pwm"]
+
+#: how :meth:`Plant.write` turns a duty into what the motor gets
+PWM_MODES = ("analogWrite", "ideal")
+_BAD = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+class DivergenceError(RuntimeError):
+    """MuJoCo found a non-finite or huge state during a step and reset it."""
+
+
+class Sample(NamedTuple):
+    """The plant at one instant (after :meth:`Plant.step`, or :meth:`Plant.sample`)."""
+
+    time: float  # s, simulation time
+    counts: np.ndarray  # (3,) int64, encoder counts since homing
+    duty: np.ndarray  # (3,) duty on the motors in [-1, 1] (after the PWM stage)
+    theta1: np.ndarray  # (3,) rad, true actuated angles
+    theta1_dot: np.ndarray  # (3,) rad/s, true joint rates
+    platform_xyz: np.ndarray  # (3,) m, true platform point p, base frame
+    loop_misfit: float  # m, largest distance between the two balls of any loop
+    platform_rotation: float  # rad, platform rotation from its home orientation
+    current: np.ndarray  # (3,) A, armature currents (falcon_twin.motor.current)
+
+
+def pwm_duty(pwm) -> np.ndarray:
+    """The signed duty a board pwm ``(...)`` in ``[-255, 255]`` puts on the motor: Arduino
+    ``analogWrite`` of ``|pwm|`` (0: pin low, 255: pin high, else 8-bit fast PWM of duty
+    ``(OCR + 1) / 256``, as ``firmware/sim/board_pins.h`` reads it back), sign on the
+    direction pin. (Moves to :mod:`falcon_twin.plant.board` with the board's loop.)"""
+    pwm = np.asarray(pwm)
+    a = np.abs(pwm)
+    return np.sign(pwm) * np.where(a == 0, 0.0, np.where(a >= PWM_MAX, 1.0, (a + 1.0) / 256.0))
+
+
+def duty_to_pwm(duty) -> np.ndarray:
+    """The board's integer pwm ``(...)`` in ``[-255, 255]`` for a duty in [-1, 1] (clipped),
+    rounded as the host rounds a SET_PWM command (:class:`~falcon_twin.backends.serial.
+    SerialBackend`: ``round(255 u)``, half to even)."""
+    return np.round(np.clip(np.asarray(duty, dtype=float), -1.0, 1.0) * PWM_MAX).astype(np.int64)
+
+
+class Plant:
+    """The simulated robot (see the module docstring).
+
+    Parameters
+    ----------
+    params : the robot.
+    mass_model, probe, home, timestep, integrator : passed to :func:`falcon_twin.model.build`
+        (``home``: the platform point of the home keyframe, m; ``timestep`` s).
+    encoder : ``"auto"`` (``params.encoder_quadrature`` decides), ``"quadrature"``,
+        ``"single"`` or an :class:`~falcon_twin.encoder.Encoder` instance.
+    pwm : ``"analogWrite"`` (the board's 8-bit output stage) or ``"ideal"``; see
+        :meth:`write`.
+    fast : run :meth:`step` compiled (numba) instead of the plain Python reference.
+    model_kwargs : further keywords of :func:`falcon_twin.model.build` (``gravity``,
+        ``knee_mass``, ``loops``).
+    model, data : an already compiled ``MjModel`` of ``build(params, ...)`` and its
+        ``MjData`` to drive instead of compiling one (the dm_control physics passes its
+        own); the build keywords are then unused.
+
+    Attributes: ``model``, ``data``, ``index`` (:class:`~falcon_twin.model.ModelIndex`),
+    ``encoder``, ``timestep`` (s), ``home_theta1`` (3,) rad, the motor angles the counts are
+    relative to.
+    """
+
+    def __init__(
+        self,
+        params: FalconParams,
+        *,
+        mass_model: str = "realistic",
+        probe: bool = False,
+        home=None,
+        timestep: float = 0.001,
+        integrator: str = "implicitfast",
+        encoder: str | Encoder = "auto",
+        pwm: str = "analogWrite",
+        fast: bool = True,
+        model_kwargs: dict | None = None,
+        model: mujoco.MjModel | None = None,
+        data: mujoco.MjData | None = None,
+    ) -> None:
+        if mass_model not in MASS_MODELS:
+            raise ValueError(f"mass_model must be one of {MASS_MODELS}, got {mass_model!r}")
+        if pwm not in PWM_MODES:
+            raise ValueError(f"pwm must be one of {PWM_MODES}, got {pwm!r}")
+        if not timestep > 0:
+            raise ValueError(f"timestep must be positive, got {timestep!r} s")
+        if (model is None) != (data is None):
+            raise ValueError("model and data go together: pass both or neither")
+        self.params = params
+        self.pwm = pwm
+        self.fast = bool(fast)
+        self.encoder = _encoder(encoder, params)
+        if model is None:
+            spec = build(params, mass_model, probe, home=home, timestep=timestep,
+                         integrator=integrator, **dict(model_kwargs or {}))
+            model = spec.compile()
+            data = mujoco.MjData(model)
+        self.model, self.data = model, data
+        self.timestep = float(model.opt.timestep)
+        self.index = ModelIndex.of(model)
+        self.home_theta1 = model.qpos0[self.index.motor_qpos].copy()
+        self._key = model.key(names.HOME_KEY).id
+        self._duty = np.zeros(3)
+        self._setup_fast()
+        self.home()
+
+    # -- state ----------------------------------------------------------------------------
+    def home(self) -> Sample:
+        """Reset to the home keyframe at rest (time 0, no force, zero duty) and zero the
+        encoders there (homing)."""
+        m, d = self.model, self.data
+        mujoco.mj_resetDataKeyframe(m, d, self._key)
+        mujoco.mj_forward(m, d)
+        self._duty[:] = 0.0
+        d.ctrl[:] = 0.0
+        self.zero_encoders()
+        return self.sample()
+
+    def zero_encoders(self) -> None:
+        """Zero the counts at the current pose (homing, for a caller that reset the data
+        itself); later counts are relative to :attr:`home_theta1`."""
+        self.encoder.reset(float(self.data.time))
+
+    def set_pose(self, xyz) -> Sample:
+        """Place the robot at rest at the analytic pose (IGM) of platform point ``xyz`` (3,) m;
+        the counts become those of that pose relative to home, as if counted without error.
+        Raises ``ValueError`` (naming the point in mm) for a point out of reach."""
+        xyz = np.asarray(xyz, dtype=float)
+        ik = kinematics.inverse_point(self.params, xyz)  # ValueError naming the point in mm
+        m, d = self.model, self.data
+        d.qpos[:] = qpos_from_angles(m, xyz, ik.theta1, ik.theta2, ik.theta3)[0]
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+        self.encoder.set(self.params.cable_ratio * (ik.theta1 - self.home_theta1), d.time)
+        return self.sample()
+
+    def apply_force(self, force, torque=None) -> None:
+        """An external force (3,) N (and torque (3,) N m) on the platform, at its origin, base
+        frame (:func:`falcon_twin.model.set_platform_force`); stays until changed."""
+        set_platform_force(self.data, self.index, force, torque)
+
+    # -- commands -------------------------------------------------------------------------
+    @property
+    def duty(self) -> np.ndarray:
+        """The duty (3,) on the motors now."""
+        return self._duty.copy()
+
+    def write(self, duty) -> np.ndarray:
+        """Hold ``duty`` (3,) in [-1, 1] (clipped) on the motors from the next step on; with
+        ``pwm="analogWrite"`` quantised as the board gets and applies it
+        (:func:`duty_to_pwm`, then :meth:`write_pwm`). Returns the duty applied (3,)."""
+        u = np.asarray(duty, dtype=float)
+        if u.shape != (3,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"duty must be a finite (3,) vector, got {duty!r}")
+        if self.pwm == "analogWrite":
+            return self.write_pwm(duty_to_pwm(u))
+        self._duty[:] = np.clip(u, -1.0, 1.0)
+        return self._duty.copy()
+
+    def write_pwm(self, pwm) -> np.ndarray:
+        """Hold the board's integer ``pwm`` (3,) in [-255, 255] on the motors: the duty
+        ``analogWrite`` gives (:func:`falcon_twin.plant.board.pwm_duty`). Returns it."""
+        p = np.asarray(pwm)
+        if p.shape != (3,) or not (np.all(p == np.round(p)) and np.all(np.abs(p) <= PWM_MAX)):
+            raise ValueError(f"pwm must be three integers within +-{PWM_MAX}, got {pwm!r}")
+        self._duty[:] = pwm_duty(p)
+        return self._duty.copy()
+
+    # -- stepping -------------------------------------------------------------------------
+    def step(self, nstep: int = 1, *, check: bool = True) -> Sample:
+        """``nstep`` physics steps with the duty held, the encoders fed after each; returns
+        the :class:`Sample` at the end. Raises :class:`DivergenceError` when MuJoCo had to
+        reset a blown-up state on the way (``check=False``: it is left to the caller, who
+        can read ``data.warning``)."""
+        if self._kernel is not None and self.fast:
+            return self._step_fast(nstep, check)
+        m, d = self.model, self.data
+        bad = self._bad_warnings()
+        d.ctrl[:] = self._duty
+        sign = np.sign(self._duty)
+        n = self.params.cable_ratio
+        motor_qpos = self.index.motor_qpos
+        for _ in range(nstep):
+            mujoco.mj_step(m, d)
+            self.encoder.update(n * (d.qpos[motor_qpos] - self.home_theta1), sign, d.time)
+        if check and self._bad_warnings() > bad:
+            self._diverged()
+        return self.sample()
+
+    def sample(self) -> Sample:
+        """The plant now (plain Python; positions recomputed with ``mj_kinematics``)."""
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)  # positions of the current qpos (mj_step leaves them stale)
+        idx = self.index
+        qd = d.qvel[idx.motor_dof].copy()
+        sites = idx.loop_sites
+        gap = d.site_xpos[sites[:, 0]] - d.site_xpos[sites[:, 1]]
+        misfit = math.sqrt(float((gap * gap).sum(axis=1).max())) if len(sites) else 0.0
+        p = idx.platform_qpos
+        w, x, y, z = d.qpos[p + 3:p + 7]
+        # falcon_twin.motor.current: V = R i + k_e omega (5.2), clipped to the driver limit
+        omega_m = self.params.cable_ratio * qd
+        current = np.clip((np.clip(self._duty, -1.0, 1.0) * self.params.supply_voltage
+                           - self.params.k_t * omega_m) / self.params.R_m,
+                          -self.params.i_max, self.params.i_max)
+        return Sample(
+            time=float(d.time),
+            counts=self.encoder.counts.copy(),
+            duty=self._duty.copy(),
+            theta1=d.qpos[idx.motor_qpos].copy(),
+            theta1_dot=qd,
+            platform_xyz=d.qpos[p:p + 3].copy(),
+            loop_misfit=misfit,
+            platform_rotation=2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w)),
+            current=current,
+        )
+
+    @property
+    def counts(self) -> np.ndarray:
+        """Encoder counts (3,) int64 since homing."""
+        return self.encoder.counts.copy()
+
+    # -- internals ------------------------------------------------------------------------
+    def _bad_warnings(self) -> int:
+        number = self.data.warning.number
+        return int(number[_BAD[0]] + number[_BAD[1]] + number[_BAD[2]])
+
+    def _diverged(self) -> None:
+        raise DivergenceError(
+            f"the simulation diverged near t = {float(self.data.time):.4f} s (MuJoCo found a "
+            "non-finite or huge state and reset it); home() to restart")
+
+    def _setup_fast(self) -> None:
+        """The compiled path's constant arrays (see :mod:`falcon_twin.plant.fast`)."""
+        self._kernel = None
+        kind = type(self.encoder)
+        if kind not in (QuadratureEncoder, SingleChannelEncoder):
+            return  # an encoder of its own: the reference path only
+        from falcon_twin.plant import fast
+
+        idx, p, e = self.index, self.params, self.encoder
+        self._fast = fast
+        self._kind = fast.QUADRATURE if kind is QuadratureEncoder else fast.SINGLE
+        self._index = np.concatenate([
+            idx.motor_qpos, idx.motor_dof, [idx.platform_qpos, len(idx.loop_sites)],
+            idx.loop_sites.reshape(-1)]).astype(np.int64)
+        self._config = np.array([
+            *self.home_theta1, p.cable_ratio, e.pitch, getattr(e, "phase", 0.0),
+            getattr(e, "rest_time", 0.0), p.supply_voltage, p.k_t, p.R_m, p.i_max])
+        d = self.data
+        self._views = (d.ctrl, d.qpos, d.qvel, d.site_xpos, d.warning.number)
+        self._ptrs = (self.model._address, d._address)
+        self._unused = np.zeros(3, dtype=np.int64), np.zeros(3)
+        self._kernel = fast.period
+
+    def _step_fast(self, nstep: int, check: bool) -> Sample:
+        # the encoder's own state arrays, updated in place by the kernel (fetched each call:
+        # the reference methods of falcon_twin.encoder rebind some of them)
+        e = self.encoder
+        if self._kind == self._fast.SINGLE:
+            direction, last_edge = e.direction, e._last_edge
+        else:
+            direction, last_edge = self._unused
+        ctrl, qpos, qvel, site_xpos, warnings = self._views
+        out = np.empty(self._fast.OUT_SIZE)
+        self._kernel(self._ptrs[0], self._ptrs[1], nstep, self.data.time, self.timestep,
+                     self._kind, self._index, self._config, self._duty, ctrl, qpos, qvel,
+                     site_xpos, warnings, e.counts, e._angle, direction, last_edge, out)
+        if check and out[15] > 0:
+            self._diverged()
+        return Sample(float(self.data.time), e.counts.copy(), self._duty.copy(), out[1:4],
+                      out[4:7], out[7:10], float(out[10]), float(out[11]), out[12:15])
+
+
+def _encoder(encoder, params: FalconParams) -> Encoder:
+    if isinstance(encoder, Encoder):
+        return encoder
+    if isinstance(encoder, str):
+        kind = encoder
+        if kind == "auto":
+            kind = "quadrature" if params.encoder_quadrature else "single"
+        if kind in ("quadrature", "single"):
+            return make_encoder(kind, params.encoder_counts_per_turn)
+    raise ValueError(
+        f"encoder must be 'auto', 'quadrature', 'single' or an Encoder, got {encoder!r}")

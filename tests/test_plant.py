@@ -1,0 +1,148 @@
+"""The plant core: the compiled step against the plain Python reference on recorded duty
+sequences, determinism, the PWM stage, set_pose, forces and divergence."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from falcon_twin import kinematics, motor
+from falcon_twin.encoder import QuadratureEncoder
+from falcon_twin.model import home_position
+from falcon_twin.params import FalconParams
+from falcon_twin.plant import DivergenceError, Plant, duty_to_pwm
+from falcon_twin.plant.core import pwm_duty
+
+
+def _duties(n, seed=0, hold=20, amp=0.4):
+    """A recorded duty sequence: random levels held for ``hold`` periods, reversals
+    included."""
+    rng = np.random.default_rng(seed)
+    return np.repeat(rng.uniform(-amp, amp, (n // hold + 1, 3)), hold, axis=0)[:n]
+
+
+def _run(plant, duties, nstep, force_at=None):
+    rows = []
+    for k, u in enumerate(duties):
+        if force_at is not None and k == force_at:
+            plant.apply_force([0.0, 0.0, 2.0])
+        plant.write(u)
+        rows.append(plant.step(nstep))
+    return rows
+
+
+@pytest.mark.parametrize(("preset", "encoder", "pwm", "nstep"), [
+    ("novint", "auto", "analogWrite", 1),  # quadrature
+    ("original", "single", "analogWrite", 2),
+    ("optimized", "quadrature", "ideal", 5),
+])
+def test_fast_path_matches_the_reference(preset, encoder, pwm, nstep):
+    p = FalconParams.preset(preset)
+    duties = _duties(300)
+    ref = _run(Plant(p, encoder=encoder, pwm=pwm, fast=False), duties, nstep, force_at=100)
+    fast = _run(Plant(p, encoder=encoder, pwm=pwm, fast=True), duties, nstep, force_at=100)
+    assert np.ptp([s.counts for s in ref], axis=0).min() > 50  # it moved, both ways
+    for a, b in zip(ref, fast, strict=True):
+        np.testing.assert_array_equal(a.counts, b.counts)
+        assert a.time == b.time
+        for field in ("duty", "theta1", "theta1_dot", "platform_xyz", "current"):
+            np.testing.assert_allclose(getattr(b, field), getattr(a, field), rtol=0, atol=1e-9)
+        assert abs(a.loop_misfit - b.loop_misfit) < 1e-12
+        assert abs(a.platform_rotation - b.platform_rotation) < 1e-12
+
+
+def test_same_inputs_same_run():
+    p = FalconParams.preset("original")
+    a = _run(Plant(p), _duties(200, seed=3), 1)
+    b = _run(Plant(p), _duties(200, seed=3), 1)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(np.concatenate([x.counts, x.theta1, x.platform_xyz]),
+                                      np.concatenate([y.counts, y.theta1, y.platform_xyz]))
+
+
+def test_an_encoder_of_its_own_takes_the_reference_path():
+    class Shifted(QuadratureEncoder):
+        def update(self, motor_angle, commanded_sign=None, time=0.0):
+            return super().update(np.asarray(motor_angle) + self.pitch, commanded_sign, time)
+
+    p = FalconParams.preset("novint")
+    plant = Plant(p, encoder=Shifted(p.encoder_counts_per_turn))
+    plant.write([0.3, 0.0, 0.0])
+    s = plant.step(20)
+    assert plant._kernel is None
+    plain = Plant(p, encoder="quadrature")
+    plain.write([0.3, 0.0, 0.0])
+    assert s.counts[0] == plain.step(20).counts[0] + 1
+
+
+def test_pwm_stage_is_the_boards():
+    assert duty_to_pwm([0.25, -1.5, 0.002]).tolist() == [64, -255, 1]
+    np.testing.assert_allclose(pwm_duty([0, 1, 64, -128, 254, 255, -255]),
+                               [0, 2 / 256, 65 / 256, -129 / 256, 1.0 - 1 / 256, 1, -1])
+    p = FalconParams.preset("novint")
+    board = Plant(p)
+    np.testing.assert_allclose(board.write([0.25, -2.0, 0.0]), [65 / 256, -1.0, 0.0])
+    np.testing.assert_allclose(board.write_pwm([10, -255, 0]), [11 / 256, -1.0, 0.0])
+    with pytest.raises(ValueError, match="pwm"):
+        board.write_pwm([0.5, 0, 0])
+    with pytest.raises(ValueError, match="duty"):
+        board.write([np.nan, 0, 0])
+    ideal = Plant(p, pwm="ideal")
+    np.testing.assert_allclose(ideal.write([0.25, -2.0, 0.0]), [0.25, -1.0, 0.0])
+    s = ideal.step(1)  # the motor law at rest: the current at full duty is the limit
+    np.testing.assert_allclose(s.current, motor.current(p, s.duty, s.theta1_dot), atol=1e-12)
+
+
+def test_set_pose_and_truth():
+    p = FalconParams.preset("original")
+    plant = Plant(p, encoder="quadrature")
+    s = plant.home()
+    assert s.time == 0.0 and s.loop_misfit < 1e-12
+    np.testing.assert_array_equal(s.counts, 0)
+    target = home_position(p) + np.array([0.01, -0.02, 0.015])
+    s = plant.set_pose(target)
+    np.testing.assert_allclose(s.platform_xyz, target, atol=1e-12)
+    ik = kinematics.inverse(p, target)
+    np.testing.assert_allclose(s.theta1, ik.theta1, atol=1e-12)
+    np.testing.assert_allclose(s.counts / p.counts_per_radian + plant.home_theta1, ik.theta1,
+                               atol=0.5 / p.counts_per_radian)
+    with pytest.raises(ValueError, match="mm"):
+        plant.set_pose([0.0, 0.0, 1.0])
+
+
+def test_force_moves_the_platform():
+    p = FalconParams.preset("original")
+
+    def rise(force):
+        plant = Plant(p)
+        plant.apply_force(force)
+        return plant.step(100).platform_xyz[2]
+
+    assert rise([0.0, 0.0, 3.0]) > rise([0.0, 0.0, 0.0]) + 1e-3
+    with pytest.raises(ValueError, match="force"):
+        Plant(p).apply_force([1.0, 2.0])
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_divergence_raises(fast):
+    plant = Plant(FalconParams.preset("original"), fast=fast)
+    plant.step(1)
+    plant.data.qvel[:] = 1e12  # blow the physics up
+    with pytest.raises(DivergenceError, match="diverged"):
+        plant.step(1)
+    assert np.all(np.isfinite(plant.home().theta1))
+    plant.data.qvel[:] = 1e12  # right after homing too
+    with pytest.raises(DivergenceError, match="diverged"):
+        plant.step(3)
+
+
+def test_bad_arguments():
+    p = FalconParams.preset("original")
+    with pytest.raises(ValueError, match="pwm"):
+        Plant(p, pwm="pdm")
+    with pytest.raises(ValueError, match="encoder"):
+        Plant(p, encoder="optical")
+    with pytest.raises(ValueError, match="mass_model"):
+        Plant(p, mass_model="heavy")
+    with pytest.raises(ValueError, match="together"):
+        Plant(p, model=Plant(p).model)
