@@ -16,7 +16,7 @@ import sys
 COMMAND_MODULES = [
     "falcon_twin.cli.geometry",  # ik, fk, params, workspace, demo
     "falcon_twin.cli.model",  # model write, model show
-    "falcon_twin.cli.control",  # ellipse, validate-dynamics, design-pid
+    "falcon_twin.cli.control",  # ellipse, validate-dynamics, design-pid, force-check
     "falcon_twin.cli.twin",  # replay, compare, sysid, hil
     "falcon_twin.cli.envs",  # tune
     "falcon_twin.cli.optimize",  # cloud, optimize

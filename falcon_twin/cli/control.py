@@ -1,4 +1,5 @@
-"""CLI of the control area: ``ellipse``, ``validate-dynamics``, ``design-pid``.
+"""CLI of the control area: ``ellipse``, ``validate-dynamics``, ``design-pid``,
+``force-check``.
 
 Each command is a thin front end over :mod:`falcon_twin.experiments`; the experiment modules
 (and their heavy imports) load only when their command runs.
@@ -94,6 +95,17 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="simulated robot (lumped: no dry friction, the linear model's case)")
     p.set_defaults(func=_design)
 
+    p = sub.add_parser("force-check",
+                       help="the force the motors render, pushed in simulation vs eq 21/42")
+    _robot(p, "original")
+    p.add_argument("--out", default=None, help="results folder (default results/force_check)")
+    p.add_argument("--poses", type=int, default=4,
+                   help="covered poses of the cloud to push at (default 4)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the pose draw")
+    p.add_argument("--cloud-z", type=float, default=100.0,
+                   help="mm, the cloud's mounting offset along z (eq 45; default 100)")
+    p.set_defaults(func=_force_check)
+
 
 def _params(args):
     from falcon_twin.experiments.common import resolve_params
@@ -143,4 +155,17 @@ def _design(args) -> int:
                                         port=args.port, encoders=args.encoders,
                                         mass_model=args.mass_model)
     print(design_pid.format_report(metrics))
+    return 1 if metrics["status"] == "failed" else 0
+
+
+def _force_check(args) -> int:
+    import math
+
+    from falcon_twin.experiments import force_check
+
+    if not math.isfinite(args.cloud_z):
+        raise ValueError(f"--cloud-z must be a finite number of mm, got {args.cloud_z!r}")
+    metrics = force_check.run_experiment(_params(args), args.out, n_poses=args.poses,
+                                         seed=args.seed, cloud_z=args.cloud_z * 1e-3)
+    print(force_check.format_report(metrics))
     return 1 if metrics["status"] == "failed" else 0
