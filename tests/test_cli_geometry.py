@@ -47,3 +47,20 @@ def test_workspace_plot_and_extents(tmp_path, capsys):
     z_line = [line for line in out.splitlines() if "ours:" in line][0]
     z_min = float(z_line.split("z [")[1].split(",")[0])
     assert z_min > 0
+
+
+@pytest.mark.parametrize("command", ["ik", "fk"])
+def test_help_and_missing_argument_do_not_crash(command, capsys):
+    """Python 3.11's argparse crashed on the tuple metavar of a three-value positional."""
+    with pytest.raises(SystemExit) as e:
+        main([command, "--help"])
+    assert e.value.code == 0
+    with pytest.raises(SystemExit) as e:
+        main([command, "1", "2"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "required" in err and "Traceback" not in err
+    with pytest.raises(SystemExit) as e:
+        main([command, "1", "2", "nan"])
+    assert e.value.code == 2
+    assert "must be finite" in capsys.readouterr().err

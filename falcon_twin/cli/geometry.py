@@ -11,20 +11,22 @@ from pathlib import Path
 import numpy as np
 
 from falcon_twin import kinematics
-from falcon_twin.cli.common import add_params_argument, params_from_args
+from falcon_twin.cli.common import add_params_argument, finite_float, params_from_args
 from falcon_twin.params import PRESETS, FalconParams
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("ik", help="inverse geometry: platform position (mm) -> joint angles (deg)")
-    p.add_argument("xyz", nargs=3, type=float, metavar=("X", "Y", "Z"), help="position in mm")
+    # one positional per value: argparse on Python 3.11 cannot format a tuple metavar
+    for axis in "xyz":
+        p.add_argument(axis, type=finite_float, help=f"platform {axis}, mm")
     add_params_argument(p)
     p.add_argument("--no-limits", action="store_true", help="do not check the joint limits")
     p.set_defaults(func=_ik)
 
     p = sub.add_parser("fk", help="forward geometry: actuated angles (deg) -> position (mm)")
-    p.add_argument("theta1", nargs=3, type=float, metavar=("T1", "T2", "T3"),
-                   help="actuated angles in degrees")
+    for k in (1, 2, 3):
+        p.add_argument(f"t{k}", type=finite_float, help=f"theta1 of leg {k}, degrees")
     add_params_argument(p)
     p.set_defaults(func=_fk)
 
@@ -58,9 +60,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _ik(args) -> int:
     params = params_from_args(args)
-    xyz = np.array(args.xyz) * 1e-3
+    mm = [args.x, args.y, args.z]
+    xyz = np.array(mm) * 1e-3
     res = kinematics.inverse_point(params, xyz, check_limits=not args.no_limits)
-    print(f"robot {params.name}, platform at ({', '.join(f'{v:g}' for v in args.xyz)}) mm")
+    print(f"robot {params.name}, platform at ({', '.join(f'{v:g}' for v in mm)}) mm")
     for label, values in (("theta1", res.theta1), ("theta2", res.theta2), ("theta3", res.theta3)):
         print(f"  {label} [deg]: " + "  ".join(f"{v:9.4f}" for v in np.degrees(values)))
     return 0
@@ -68,8 +71,9 @@ def _ik(args) -> int:
 
 def _fk(args) -> int:
     params = params_from_args(args)
-    xyz = kinematics.forward_point(params, np.radians(args.theta1))
-    print(f"robot {params.name}, theta1 = ({', '.join(f'{v:g}' for v in args.theta1)}) deg")
+    deg = [args.t1, args.t2, args.t3]
+    xyz = kinematics.forward_point(params, np.radians(deg))
+    print(f"robot {params.name}, theta1 = ({', '.join(f'{v:g}' for v in deg)}) deg")
     print("  platform [mm]: " + "  ".join(f"{v:10.5f}" for v in xyz * 1e3))
     return 0
 
