@@ -110,7 +110,7 @@ size: $(ELF)
 
 # ---- emulator host ------------------------------------------------------------------------
 sim: $(BUILD)/falcon_sim
-$(BUILD)/falcon_sim: sim/falcon_sim.c sim/board_pins.h
+$(BUILD)/falcon_sim: sim/falcon_sim.c sim/board_pins.h sim/motor_model.h
 	@mkdir -p $(BUILD)
 	cc -O2 -Wall -Wextra -std=gnu11 -I/usr/include/simavr -o $@ $< -lsimavr -lm
 
@@ -132,6 +132,11 @@ $(BUILD)/board_loop: tests/board_loop.cpp tests/fake_hal.cpp tests/fake_hal.h $(
 $(BUILD)/board_loop_quad: tests/board_loop.cpp tests/fake_hal.cpp tests/fake_hal.h $(CORE_SRC) $(FW_HDR)
 	@mkdir -p $(BUILD)
 	g++ -std=c++17 -O1 -Wall -Wextra $(SAN) -ffp-contract=off -DFALCON_ENCODER_QUADRATURE=1 -I. -o $@ tests/board_loop.cpp tests/fake_hal.cpp $(CORE_SRC)
+# the emulator's motor plant (sim/motor_model.h) on a duty sequence, natively: its check
+# against the Python plant (tests/test_emulator_plant.py)
+$(BUILD)/plant_motor: tests/plant_motor.c sim/motor_model.h sim/board_pins.h
+	@mkdir -p $(BUILD)
+	cc -O2 -Wall -Wextra -std=gnu11 -I. -o $@ tests/plant_motor.c -lm
 test: $(BUILD)/test_core $(BUILD)/test_core_quad
 	$(BUILD)/test_core
 	$(BUILD)/test_core_quad

@@ -34,6 +34,7 @@
 #include <sim_interrupts.h>
 
 #include "board_pins.h"
+#include "motor_model.h"
 
 typedef struct {
   // parameters (motor shaft unless said otherwise)
@@ -133,42 +134,16 @@ static void plant_step(double dt) {
     motor_t* m = &motor[i];
     m->duty = read_duty(avr->data, i);
     if (m->duty != 0.0) any = 1;
-    // Averaged H-bridge (thesis 5.2: PWM of the 30 V supply), the model of
-    // falcon_twin/motor.py: V = duty * supply,
-    // i = clip((V - k_t omega) / R, +-i_max); duty 0 brakes through the back-EMF.
-    double cur = (m->duty * m->supply - m->kt * m->omega_m) / m->R;
-    if (cur > m->imax) cur = m->imax;
-    if (cur < -m->imax) cur = -m->imax;
-    // + the external load at the joint, reflected through the cable (tau_m = tau_j / ratio)
-    double tau = m->kt * cur - m->damping * m->omega_m + m->load / m->ratio;
-    // dry friction with stiction: it stops the shaft instead of reversing it
-    double w_new;
-    if (m->omega_m != 0.0) {
-      tau -= m->coulomb * (m->omega_m > 0 ? 1.0 : -1.0);
-      w_new = m->omega_m + tau / m->J * dt;
-      if ((w_new > 0) != (m->omega_m > 0)) w_new = 0.0;
-    } else if (fabs(tau) > m->coulomb) {
-      tau -= m->coulomb * (tau > 0 ? 1.0 : -1.0);
-      w_new = tau / m->J * dt;
-    } else {
-      w_new = 0.0;
-    }
-    double w_mid = 0.5 * (m->omega_m + w_new);
-    m->omega_m = w_new;
-    m->theta_m += w_mid * dt;
+    // the motor (motor_model.h), with the external load at the joint reflected through the
+    // cable (tau_m = tau_j / ratio)
+    motor_model_t p = {m->supply, m->kt, m->R, m->imax, m->J, m->damping, m->coulomb};
+    double w_mid =
+        motor_model_step(&p, m->duty, m->load / m->ratio, &m->theta_m, &m->omega_m, dt);
     // Encoder: slots per motor turn; channel A high over the first half of each slot,
     // channel B a quarter slot later (board_pins.h).
     double phase = m->theta_m * m->slots / (2.0 * M_PI);
-    int level = enc_level_a(phase);
-    if (level != m->level) {
-      m->level = level;
-      m->a_edges += (w_mid >= 0) ? 1 : -1;
-      if (level) {
-        ++m->rising;
-        m->edges += (w_mid >= 0) ? 1 : -1;
-      }
-      drive_pin(i, enc_irq[i], level);
-    }
+    if (motor_encoder_a(phase, w_mid, &m->level, &m->edges, &m->rising, &m->a_edges))
+      drive_pin(i, enc_irq[i], m->level);
     int level_b = enc_level_b(phase);
     if (level_b != m->level_b) {
       m->level_b = level_b;
