@@ -36,8 +36,8 @@ from falcon_twin.plant import Plant
 from falcon_twin.plant.board import pwm_duty
 
 PLANT_DT = 4e-6  # s, falcon_sim's default plant step
-SPEED_TOL = 0.6  # rad/s at the joint (measured up to 0.47 with speeds to 110 rad/s)
-ANGLE_TOL_AXIS = 0.15  # rad at the joint over the run (measured up to 0.094 over 23-33 rad)
+SPEED_TOL = 0.6  # rad/s at the joint (measured 0.47 with speeds to 97 rad/s)
+ANGLE_TOL_AXIS = 0.15  # rad at the joint over the run (measured 0.068 over 28 rad)
 ROBOT_REL_TOL = 0.10  # of the travel (measured 6.8 % for duties within +-0.08)
 
 
