@@ -10,8 +10,7 @@ from falcon_twin import kinematics, motor
 from falcon_twin.encoder import QuadratureEncoder
 from falcon_twin.model import home_position
 from falcon_twin.params import FalconParams
-from falcon_twin.plant import DivergenceError, Plant, duty_to_pwm
-from falcon_twin.plant.core import pwm_duty
+from falcon_twin.plant import DivergenceError, Plant, duty_to_pwm, pwm_duty
 
 
 def _duties(n, seed=0, hold=20, amp=0.4):

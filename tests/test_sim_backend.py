@@ -67,15 +67,20 @@ def test_write_clips_and_step_advances_one_period(original):
     # no direction latch (the default), so the negative duty is applied at once
     with SimBackend(original, timestep=0.001, control_period=0.004, encoder="quadrature") as sim:
         applied = sim.write(Command.pwm([2.0, -3.0, 0.25]))
-        np.testing.assert_allclose(applied.value, [1.0, -1.0, 0.25])
+        # the board's pwm, round(255 u), as the serial backend sends it
+        np.testing.assert_allclose(applied.value, [1.0, -1.0, 64 / 255])
         state = sim.step()
         assert state.time == pytest.approx(0.004)
         assert state.command == applied
-        np.testing.assert_allclose(state.extra["duty"], [1.0, -1.0, 0.25])
+        # on the motor: analogWrite's 8-bit fast PWM, duty (k + 1) / 256
+        np.testing.assert_allclose(state.extra["duty"], [1.0, -1.0, 65 / 256])
         fast = sim.write(Command.velocity([1e3, 0.0, 0.0]))
         assert fast.value[0] == pytest.approx(motor.no_load_speed(original))
         with pytest.raises(TypeError):
             sim.write([0.1, 0.2, 0.3])
+    with SimBackend(original, encoder="quadrature", pwm="ideal") as sim:
+        assert sim.write(Command.pwm([0.25, 0, 0])).value[0] == 0.25
+        assert sim.step().extra["duty"][0] == 0.25
 
 
 def test_motor_current_limit_and_back_emf(original):

@@ -50,8 +50,9 @@ from falcon_twin.backends.emulator import (
     firmware_elf,
 )
 from falcon_twin.backends.serial import SerialBackend
-from falcon_twin.model import ModelIndex, build, home_pose, names, set_platform_force
+from falcon_twin.model import home_pose
 from falcon_twin.params import FalconParams
+from falcon_twin.plant import DivergenceError, Plant
 
 __all__ = ["CoSimulation", "CoSimulationError", "LockstepTransport", "HilBackend",
            "COSIM_BINARY", "build_cosim", "F_CPU", "serve_pty"]
@@ -134,8 +135,9 @@ class CoSimulation:
         self.mass_model = mass_model
         self._build = build
         self._proc: subprocess.Popen | None = None
-        self.model: mujoco.MjModel | None = None
-        self.data: mujoco.MjData | None = None
+        #: the MuJoCo side, the plant core (the MCU's pins give the duty as applied, so its
+        #: PWM stage is ideal; the host counts the encoder edges itself)
+        self.plant: Plant | None = None
         self.duty = np.zeros(3)
         self.cycle = 0
         self.rx = bytearray()  # bytes from the MCU not read yet
@@ -164,11 +166,8 @@ class CoSimulation:
         if not COSIM_BINARY.exists() or not self.elf.exists():
             raise CoSimulationError(f"{COSIM_BINARY} or {self.elf} is missing: run "
                                     f"make -f {COSIM_MAKEFILE} and scripts/build-firmware.sh")
-        self.model = build(self.params, self.mass_model, timestep=self.timestep).compile()
-        self.data = mujoco.MjData(self.model)
-        mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key(names.HOME_KEY).id)
-        mujoco.mj_forward(self.model, self.data)
-        self.index = ModelIndex.of(self.model)
+        self.plant = Plant(self.params, mass_model=self.mass_model, timestep=self.timestep,
+                           encoder="quadrature", pwm="ideal")
         theta0 = self.theta1
         args = [str(COSIM_BINARY), str(self.elf),
                 "--slots", str(self.slots),
@@ -212,6 +211,18 @@ class CoSimulation:
 
     # -- plant ----------------------------------------------------------------------------
     @property
+    def model(self) -> mujoco.MjModel | None:
+        return None if self.plant is None else self.plant.model
+
+    @property
+    def data(self) -> mujoco.MjData | None:
+        return None if self.plant is None else self.plant.data
+
+    @property
+    def index(self):
+        return self.plant.index
+
+    @property
     def time(self) -> float:
         """Emulated seconds since the MCU started (= MuJoCo time)."""
         return self.cycle / F_CPU
@@ -234,9 +245,9 @@ class CoSimulation:
         origin, base frame: ``xfrc_applied`` of the platform body, as
         :meth:`~falcon_twin.backends.sim.SimBackend.apply_force` (a hand pushing the robot;
         the firmware only sees its effect on the encoders). Stays until changed."""
-        if self.data is None:
+        if self.plant is None:
             raise CoSimulationError("the co-simulation is not started")
-        set_platform_force(self.data, self.index, force, torque)
+        self.plant.apply_force(force, torque)
 
     # -- link -----------------------------------------------------------------------------
     def write(self, data: bytes) -> None:
@@ -291,14 +302,13 @@ class CoSimulation:
 
     def step(self) -> None:
         """Advance one slice (see the module docstring)."""
-        m, d = self.model, self.data
-        d.ctrl[:] = self.duty
-        for _ in range(self.substeps):
-            mujoco.mj_step(m, d)
+        self.plant.write(self.duty)
+        try:
+            self.plant.step(self.substeps)
+        except DivergenceError as exc:
+            raise CoSimulationError(f"the plant diverged: {exc}") from None
         if self.record:
             self.history.append((self.time, self.duty.copy(), self.theta1))
-        if not np.all(np.isfinite(d.qpos)):
-            raise CoSimulationError(f"the plant diverged at t = {d.time:.4f} s")
         self._exchange(_STEP, self.theta1, self._due())
         self.slices += 1
 

@@ -1,48 +1,54 @@
-"""The simulator backend: MuJoCo physics of the generated model behind :class:`Backend`.
+"""The simulator backend: the plant core (:class:`falcon_twin.plant.Plant`) behind :class:`Backend`.
 
-Per control period the backend holds the command, advances the physics by
-``control_period / timestep`` steps, feeds the motor-shaft angles to the encoder model and
-reports what the hardware would see (counts, angles and a velocity estimate from the counts)
-plus the simulator's ground truth (true angles and rates, platform position, loop misfit).
+Per control period the backend holds the command, advances the plant by
+``control_period / timestep`` physics steps (the encoders are fed after each) and reports what
+the hardware would see (counts, angles and a velocity estimate from the counts) plus the
+simulator's ground truth (true angles and rates, platform position, loop misfit).
 
-- ``Command.pwm(duty)``: the duty in [-1, 1] drives the DC motor model of
-  :mod:`falcon_twin.motor` (30 V supply, back-EMF, winding resistance, current limit, cable
-  ratio), realised exactly by the model's actuators.
-- ``Command.velocity(rad_per_s)``: an on-board PI loop on the encoder velocity estimate, run
-  once per control period, with back-EMF feedforward (setpoint / no-load speed), as the
-  Arduino firmware would run it.
+- ``Command.pwm(duty)``: the duty in [-1, 1] goes through the board's PWM stage (with
+  ``pwm="analogWrite"``, the default: rounded to the board's pwm ``round(255 u)`` as the serial
+  backend sends it, then applied as ``analogWrite`` does, duty ``(k + 1) / 256``;
+  ``pwm="ideal"`` applies it as given) to the DC motor model of :mod:`falcon_twin.motor`
+  (30 V supply, back-EMF, winding resistance, current limit, cable ratio), realised exactly by
+  the model's actuators.
+- ``Command.velocity(rad_per_s)``: the board's velocity mode, as the firmware runs it
+  (:class:`falcon_twin.plant.BoardVelocityLoop`: a tick every 2 ms with the measured dt, the
+  10-tick count window, PID with feedforward, saturation at +-255 and only-unwinding
+  anti-windup, rounding, and on a single-channel encoder the direction latch, whose direction
+  the encoder counts with). Setpoints are sent in counts/s (``rad/s * counts_per_radian``, as
+  the serial backend does); ``gains`` are the board's, in its units (SET_GAINS).
 
 Encoders: ``"quadrature"`` (ideal up/down counter) or ``"single"`` (one channel, direction
 latched from the commanded sign until the motor rests, thesis 5.4); ``"auto"`` follows
 ``params.encoder_quadrature``. With ``direction_latch=True`` the backend also runs the
-firmware's direction latch (:class:`falcon_twin.encoder.DirectionLatch`, ``rest_time``
-default ``DEFAULT_REST_MS`` of the protocol): a reversing command is held at zero duty until
-the motor has rested, as the board does; ``extra["holding"]`` tells which motors wait. After
-:meth:`home` the counting direction is positive, so a first negative command waits
+firmware's direction latch in pwm mode (:class:`falcon_twin.encoder.DirectionLatch`,
+``rest_time`` default ``DEFAULT_REST_MS`` of the protocol): a reversing command is held at zero
+duty until the motor has rested, as the board does; ``extra["holding"]`` tells which motors
+wait. After :meth:`home` the counting direction is positive, so a first negative command waits
 ``rest_time``. Under gravity, or moved by the other legs, an unpowered axis may never rest:
 its reversal then waits until it lands on a stop (a property of the latch, not of the model).
 """
 
 from __future__ import annotations
 
-import math
-
 import mujoco
 import numpy as np
 
-from falcon_twin import kinematics, motor
+from falcon_twin import motor
 from falcon_twin.backends.base import Backend, BackendError, Command, State
-from falcon_twin.encoder import DirectionLatch, Encoder, make_encoder
-from falcon_twin.model import (
-    MASS_MODELS,
-    ModelIndex,
-    build,
-    names,
-    qpos_from_angles,
-    set_platform_force,
-)
+from falcon_twin.encoder import DirectionLatch, Encoder, SingleChannelEncoder
+from falcon_twin.model import MASS_MODELS
 from falcon_twin.params import FalconParams
-from falcon_twin.protocol import DEFAULT_REST_MS
+from falcon_twin.plant import (
+    DEFAULT_GAINS,
+    BoardVelocityLoop,
+    DivergenceError,
+    Plant,
+    Sample,
+    duty_to_pwm,
+)
+from falcon_twin.plant.core import PWM_MODES, resolve_encoder
+from falcon_twin.protocol import DEFAULT_REST_MS, MODE_VELOCITY
 
 __all__ = ["SimBackend"]
 
@@ -57,14 +63,18 @@ class SimBackend(Backend):
     timestep : physics step, s (the loops' solref follows it).
     control_period : seconds per :meth:`step`; an integer multiple of ``timestep``.
     encoder : ``"auto"``, ``"quadrature"``, ``"single"`` or an :class:`Encoder` instance.
-    velocity_window : seconds of count history the velocity estimate differentiates over.
-    velocity_gains : ``(kp, ki)`` of the on-board velocity loop, duty per rad/s and
-        duty per rad.
+    velocity_window : seconds of count history the reported velocity estimate
+        (``State.theta1_dot``) differentiates over.
+    gains : ``(kp, ki, kd, kff)`` of the board's velocity loop in its units (pwm per count/s,
+        per count, per count/s^2, per count/s; SET_GAINS); default the firmware's.
     model_kwargs : further keywords of :func:`falcon_twin.model.build` (``gravity``,
         ``knee_mass``, ``loops``).
-    direction_latch : hold reversing commands until the motor rests, as the firmware does
-        (opt-in: controllers written for an unlatched drive stall on held reversals).
+    direction_latch : in pwm mode, hold reversing commands until the motor rests, as the
+        firmware does (opt-in: controllers written for an unlatched drive stall on held
+        reversals). The board's velocity mode always latches on a single-channel encoder.
     rest_time : seconds without counts (and at zero output) that count as "at rest".
+    pwm : ``"analogWrite"`` (the board's 8-bit PWM stage) or ``"ideal"``.
+    fast : step the plant with its compiled kernel (:class:`falcon_twin.plant.Plant`).
     """
 
     def __init__(
@@ -78,17 +88,21 @@ class SimBackend(Backend):
         control_period: float = 0.001,
         encoder: str | Encoder = "auto",
         velocity_window: float = 0.01,
-        velocity_gains: tuple[float, float] = (0.05, 1.0),
+        gains=DEFAULT_GAINS,
         integrator: str = "implicitfast",
         model_kwargs: dict | None = None,
         direction_latch: bool = False,
         rest_time: float = DEFAULT_REST_MS * 1e-3,
+        pwm: str = "analogWrite",
+        fast: bool = True,
     ) -> None:
         super().__init__(params, control_period)
         if not timestep > 0:
             raise ValueError(f"timestep must be positive, got {timestep!r}")
         if mass_model not in MASS_MODELS:
             raise ValueError(f"mass_model must be one of {MASS_MODELS}, got {mass_model!r}")
+        if pwm not in PWM_MODES:
+            raise ValueError(f"pwm must be one of {PWM_MODES}, got {pwm!r}")
         ratio = control_period / timestep
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(
@@ -100,18 +114,11 @@ class SimBackend(Backend):
                 f"velocity_window must be at least one control period ({control_period} s), "
                 f"got {velocity_window!r}"
             )
-        if isinstance(encoder, str):
-            kind = encoder
-            if kind == "auto":
-                kind = "quadrature" if params.encoder_quadrature else "single"
-            self._encoder = make_encoder(kind, params.encoder_counts_per_turn)
-        elif isinstance(encoder, Encoder):
-            self._encoder = encoder
-        else:
-            raise ValueError(
-                f"encoder must be 'auto', 'quadrature', 'single' or an Encoder, got {encoder!r}"
-            )
+        if len(gains) != 4:
+            raise ValueError(f"gains must be (kp, ki, kd, kff), got {gains!r}")
+        self._encoder = resolve_encoder(encoder, params)
         self._latch = DirectionLatch(3, rest_time) if direction_latch else None
+        self.rest_time = float(rest_time)
         self.timestep = float(timestep)
         self.substeps = int(round(ratio))
         self.mass_model = mass_model
@@ -120,39 +127,45 @@ class SimBackend(Backend):
         self.integrator = integrator
         self.model_kwargs = dict(model_kwargs or {})
         self._window = max(1, int(round(velocity_window / control_period)))
-        self.velocity_gains = (float(velocity_gains[0]), float(velocity_gains[1]))
-        self.model: mujoco.MjModel | None = None
-        self.data: mujoco.MjData | None = None
+        self.gains = tuple(float(g) for g in gains)
+        self.pwm = pwm
+        self.fast = bool(fast)
+        self.plant: Plant | None = None
         self._command = Command.pwm(np.zeros(3))
+
+    @property
+    def model(self) -> mujoco.MjModel | None:
+        return None if self.plant is None else self.plant.model
+
+    @property
+    def data(self) -> mujoco.MjData | None:
+        return None if self.plant is None else self.plant.data
 
     # -- lifecycle ----------------------------------------------------------------------
     def _open(self) -> None:
-        spec = build(self.params, self.mass_model, self.probe, home=self._home_xyz,
-                     timestep=self.timestep, integrator=self.integrator, **self.model_kwargs)
-        self.model = spec.compile()
-        self.data = mujoco.MjData(self.model)
-        self.index = ModelIndex.of(self.model)
-        self.home_theta1 = self.model.qpos0[self.index.motor_qpos].copy()
+        self.plant = Plant(self.params, mass_model=self.mass_model, probe=self.probe,
+                           home=self._home_xyz, timestep=self.timestep,
+                           integrator=self.integrator, encoder=self._encoder, pwm=self.pwm,
+                           fast=self.fast, model_kwargs=self.model_kwargs)
+        self.index = self.plant.index
+        self.home_theta1 = self.plant.home_theta1
+        self._board = BoardVelocityLoop(
+            3, encoder="single" if isinstance(self._encoder, SingleChannelEncoder)
+            else "quadrature", gains=self.gains, rest_ms=int(round(self.rest_time * 1e3)))
         self._reset()
 
     def _close(self) -> None:
-        self.model = None
-        self.data = None
+        self.plant = None
 
     def _reset(self) -> None:
-        m, d = self.model, self.data
-        mujoco.mj_resetDataKeyframe(m, d, m.key(names.HOME_KEY).id)
-        mujoco.mj_forward(m, d)
-        self._encoder.reset(d.time)
+        self._sample = self.plant.home()
         self._history = np.zeros((self._window + 1, 3), dtype=np.int64)
         self._steps = 0
         self._command = Command.pwm(np.zeros(3))
-        self._duty = np.zeros(3)
-        self._integral = np.zeros(3)
-        self._counts = np.zeros(3, dtype=np.int64)
-        self._bad_qacc = _bad_state_warnings(d)
+        self._counts = self._sample.counts
+        self._board.begin(0, self._counts)
         if self._latch is not None:
-            self._latch.reset(self._counts, d.time)
+            self._latch.reset(self._counts, 0.0)
 
     def _home(self) -> State:
         """Reset the physics to keyframe ``home`` at rest and zero the encoders."""
@@ -163,54 +176,61 @@ class SimBackend(Backend):
     def _write(self, command: Command) -> Command:
         if command.mode == "pwm":
             applied = command.clipped(1.0)
+            if self.pwm == "analogWrite":  # what the board is sent (SerialBackend's rule)
+                applied = Command.pwm(duty_to_pwm(applied.value) / 255.0)
         else:
             applied = command.clipped(motor.no_load_speed(self.params))
             if self._command.mode != "velocity":
-                self._integral[:] = 0.0
+                # The board's loop runs in velocity mode only: its tick clock and count
+                # window start here, as after a reset (the estimate then averages over the
+                # ticks since), and SET_MODE starts the PIDs afresh.
+                now = self._now_us()
+                self._board.begin(now, self._counts)
+                self._board.set_mode(MODE_VELOCITY, now)
+            self._board.set_velocity(applied.value * self.params.counts_per_radian)
         self._command = applied
         return applied
 
-    def _velocity_loop(self, theta1_dot: np.ndarray) -> np.ndarray:
-        kp, ki = self.velocity_gains
-        setpoint = self._command.value
-        err = setpoint - theta1_dot
-        ff = setpoint / motor.no_load_speed(self.params)  # back-EMF feedforward (5.2)
-        duty = ff + kp * err + ki * (self._integral + err * self.control_period)
-        unsaturated = np.abs(duty) < 1.0  # anti-windup: integrate only when not saturated
-        self._integral[unsaturated] += err[unsaturated] * self.control_period
-        return np.clip(duty, -1.0, 1.0)
+    def _now_us(self) -> int:
+        return int(round(float(self.plant.data.time) * 1e6))
 
     # -- stepping -------------------------------------------------------------------------
     def _step(self) -> State:
-        m, d = self.model, self.data
-        if self._command.mode == "pwm":
-            duty = self._command.value
-        else:
-            duty = self._velocity_loop(self._estimate_velocity())
-        if self._latch is not None:
-            duty = self._latch.apply(duty, self._counts, d.time)
-            if self._command.mode == "velocity":
-                self._integral[self._latch.holding] = 0.0  # a held output must not wind up
-        self._duty = duty
-        d.ctrl[:] = duty
-        sign = np.sign(duty)
-        n = self.params.cable_ratio
-        t_end = d.time + self.substeps * self.timestep
-        for _ in range(self.substeps):
-            mujoco.mj_step(m, d)
-            motor_angle = n * (d.qpos[self.index.motor_qpos] - self.home_theta1)
-            self._counts = self._encoder.update(motor_angle, sign, d.time)
-        # MuJoCo resets a diverged state by itself (time restarts): detect that cheaply
-        suspect = abs(d.time - t_end) > 0.5 * self.timestep or self._steps == 0
-        if suspect and _bad_state_warnings(d) > self._bad_qacc:
-            self._bad_qacc = _bad_state_warnings(d)
-            raise BackendError(
-                f"the simulation diverged near t = {self._steps * self.control_period:.4f} s "
-                "(MuJoCo found a non-finite or huge state and reset it); home() to restart"
-            )
+        try:
+            if self._command.mode == "pwm":
+                self._sample = self._pwm_period()
+            else:
+                self._sample = self._velocity_period()
+        except DivergenceError as exc:
+            raise BackendError(str(exc)) from None
+        self._counts = self._sample.counts
         self._steps += 1
         self._history[self._steps % len(self._history)] = self._counts  # ring buffer
         return self._read()
+
+    def _pwm_period(self) -> Sample:
+        plant = self.plant
+        duty = self._command.value
+        if self.pwm == "analogWrite":
+            duty = duty_to_pwm(duty)
+        if self._latch is not None:
+            duty = self._latch.apply(duty, self._counts, float(plant.data.time))
+        if self.pwm == "analogWrite":
+            plant.write_pwm(duty)
+        else:
+            plant.write(duty)
+        return plant.step(self.substeps)
+
+    def _velocity_period(self) -> Sample:
+        """The board's loop polled before every physics step, as the firmware's main loop
+        polls it (it ticks every 2 ms)."""
+        plant, board = self.plant, self._board
+        sample = self._sample
+        for _ in range(self.substeps):
+            board.poll(self._now_us(), sample.counts)
+            plant.write_pwm(board.output)
+            sample = plant.step(1, count_dir=board.count_dir)
+        return sample
 
     def _estimate_velocity(self) -> np.ndarray:
         """Counts differentiated over the last ``velocity_window`` (fewer right after homing)."""
@@ -221,34 +241,31 @@ class SimBackend(Backend):
         dc = self._history[self._steps % size] - self._history[(self._steps - w) % size]
         return dc / (w * self.control_period * self.params.counts_per_radian)
 
+    def _holding(self) -> np.ndarray:
+        if self._command.mode == "velocity":
+            return self._board.holding.copy()
+        if self._latch is None:
+            return np.zeros(3, dtype=bool)
+        return self._latch.holding.copy()
+
     def _read(self) -> State:
-        m, d = self.model, self.data
-        mujoco.mj_kinematics(m, d)  # positions of the current qpos (mj_step leaves them stale)
-        idx = self.index
-        theta1 = self.home_theta1 + self._counts / self.params.counts_per_radian
-        qd = d.qvel[idx.motor_dof].copy()
-        sites = idx.loop_sites
-        gap = d.site_xpos[sites[:, 0]] - d.site_xpos[sites[:, 1]]
-        misfit = math.sqrt(float((gap * gap).sum(axis=1).max()))
-        w, x, y, z = d.qpos[idx.platform_qpos + 3:idx.platform_qpos + 7]
-        rotation = 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
+        s = self._sample
         return State(
-            time=float(d.time),
-            counts=self._counts.copy(),
-            theta1=theta1,
+            time=s.time,
+            counts=s.counts,
+            theta1=self.home_theta1 + s.counts / self.params.counts_per_radian,
             theta1_dot=self._estimate_velocity(),
             command=self._command,
             status=0,
-            true_theta1=d.qpos[idx.motor_qpos].copy(),
-            true_theta1_dot=qd,
-            platform_xyz=d.qpos[idx.platform_qpos:idx.platform_qpos + 3].copy(),
+            true_theta1=s.theta1,
+            true_theta1_dot=s.theta1_dot,
+            platform_xyz=s.platform_xyz,
             extra={
-                "duty": self._duty.copy(),
-                "current": motor.current(self.params, self._duty, qd),
-                "loop_misfit": misfit,
-                "platform_rotation": rotation,
-                "holding": (np.zeros(3, dtype=bool) if self._latch is None
-                            else self._latch.holding.copy()),
+                "duty": s.duty,
+                "current": s.current,
+                "loop_misfit": s.loop_misfit,
+                "platform_rotation": s.platform_rotation,
+                "holding": self._holding(),
             },
         )
 
@@ -257,26 +274,13 @@ class SimBackend(Backend):
         """Apply an external force (3,) N (and torque (3,) N m) on the platform, at its origin
         p, in the base frame; it stays until changed (``apply_force(np.zeros(3))`` clears)."""
         self._require()
-        set_platform_force(self.data, self.index, force, torque)
+        self.plant.apply_force(force, torque)
 
     def set_pose(self, xyz) -> State:
         """Place the robot at rest at the analytic pose (IGM) of platform point ``xyz`` (3,) m;
         encoder counts are set to the counts of that pose relative to home."""
         self._require()
-        ik = kinematics.inverse_point(self.params, np.asarray(xyz, dtype=float))
-        m, d = self.model, self.data
-        q = qpos_from_angles(m, xyz, ik.theta1, ik.theta2, ik.theta3)[0]
-        d.qpos[:] = q
-        d.qvel[:] = 0.0
-        mujoco.mj_forward(m, d)
-        motor_angle = self.params.cable_ratio * (ik.theta1 - self.home_theta1)
-        self._counts = self._encoder.set(motor_angle, d.time)
+        self._sample = self.plant.set_pose(xyz)
+        self._counts = self._sample.counts
         self._history[:] = self._counts
         return self._read()
-
-
-def _bad_state_warnings(data: mujoco.MjData) -> int:
-    """How often MuJoCo found a bad qpos/qvel/qacc (it then resets the state by itself)."""
-    w = mujoco.mjtWarning
-    return sum(int(data.warning[k].number) for k in (w.mjWARN_BADQPOS, w.mjWARN_BADQVEL,
-                                                      w.mjWARN_BADQACC))

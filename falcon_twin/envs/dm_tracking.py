@@ -3,12 +3,13 @@
 ``load(...)`` returns a :class:`dm_control.rl.control.Environment` over :class:`Physics`, a
 :class:`dm_control.mujoco.Physics` of the generated MJCF (:func:`falcon_twin.model.build`: the
 same model, with the DC motor law of :mod:`falcon_twin.motor` in its actuators, that
-:class:`~falcon_twin.backends.sim.SimBackend` steps), and :class:`TrackingTask`. The task
-writes the PWM duty into the actuators; after every physics step the physics feeds the motor
-shaft angles to the encoder model SimBackend uses (:mod:`falcon_twin.encoder`: quadrature by
-default as in Track-v0, or the single channel with the latched commanded direction of thesis
-5.4; the task writes the duty as is, without the firmware's direction latch that SimBackend
-runs with a single-channel encoder); the task
+:class:`~falcon_twin.backends.sim.SimBackend` steps), and :class:`TrackingTask`. The physics
+steps the plant core (:class:`falcon_twin.plant.Plant`, attached to the physics' own model and
+data): the task's PWM duty goes through the board's PWM stage to the actuators, and after
+every physics step the plant feeds the motor shaft angles to the encoder model
+(:mod:`falcon_twin.encoder`: quadrature by default as in Track-v0, or the single channel with
+the latched commanded direction of thesis 5.4; the task writes the duty as is, without the
+firmware's direction latch that SimBackend can run in pwm mode); the task
 turns the counts into angles (Fig 20, ``encodersToAngles``), estimates the joint velocity from
 them (:class:`~falcon_twin.control.velocity_loop.VelocityEstimator`) and the platform position
 by forward geometry, and draws the references of :mod:`falcon_twin.envs.references` from its
@@ -48,11 +49,11 @@ from dm_env import specs
 from falcon_twin import model
 from falcon_twin.control.controller import PlatformEstimator
 from falcon_twin.control.velocity_loop import VelocityEstimator, counts_to_angle
-from falcon_twin.encoder import make_encoder
 from falcon_twin.envs.base import resolve_robot
 from falcon_twin.envs.references import FAMILIES, make_reference
 from falcon_twin.model import names
 from falcon_twin.params import FalconParams
+from falcon_twin.plant import Plant
 
 __all__ = ["Physics", "TrackingTask", "load"]
 
@@ -60,54 +61,63 @@ _MIXED = "mixed"
 
 
 class Physics(dm_mujoco.Physics):
-    """dm_control physics of the generated Falcon model, with named accessors and the motor
-    encoders, updated after every physics step as in SimBackend."""
+    """dm_control physics of the generated Falcon model, with named accessors; stepping, the
+    PWM stage and the encoders are the plant core's (:class:`falcon_twin.plant.Plant`,
+    attached to this physics' own model and data), as in SimBackend."""
 
     params: FalconParams | None = None
-    encoder = None
+    plant: Plant | None = None
 
     @classmethod
     def from_params(cls, params: FalconParams, encoder: str = "quadrature",
                     **build_kwargs) -> Physics:
-        """Physics of ``model.build(params, **build_kwargs)`` (an MjSpec, compiled), with an
-        encoder model of :mod:`falcon_twin.encoder` (``"quadrature"`` or ``"single"``)."""
+        """Physics of ``model.build(params, **build_kwargs)`` (an MjSpec, compiled), driven
+        by a :class:`~falcon_twin.plant.Plant` with an encoder model of
+        :mod:`falcon_twin.encoder` (``"quadrature"`` or ``"single"``)."""
         mj = model.build(params, **build_kwargs).compile()
         physics = cls.from_model(wrapper.MjModel(mj))
         physics.params = params
-        physics.encoder = make_encoder(encoder, params.encoder_counts_per_turn)
+        physics.plant = Plant(params, encoder=encoder, model=physics.model.ptr,
+                              data=physics.data.ptr)
         return physics
+
+    @property
+    def encoder(self):
+        """The plant's encoder model."""
+        return self.plant.encoder
+
+    @property
+    def home_theta1(self) -> np.ndarray:
+        return self.plant.home_theta1
 
     def reset_to_home(self) -> None:
         """The keyframe built from the analytic IGM (the assembled home pose); the encoders
         are zeroed there (homing)."""
-        import mujoco
-
         with self.reset_context():
-            key = self.model.name2id(names.HOME_KEY, "key")
-            mujoco.mj_resetDataKeyframe(self.model.ptr, self.data.ptr, key)
-        self.home_theta1 = self.motor_angles()
-        self.encoder.reset(float(self.data.time))
+            self.plant.home()
+
+    def set_control(self, control) -> None:
+        """The duty (3,) in [-1, 1], through the board's PWM stage
+        (:meth:`falcon_twin.plant.Plant.write`)."""
+        self.plant.write(control)
 
     def step(self, nstep: int = 1) -> None:
-        """``nstep`` physics steps, feeding the encoders the motor-shaft angles after each
-        (``n (theta1 - theta1_home)``, cable ratio n) with the sign of the duty in force."""
-        sign = np.sign(self.data.ctrl)
-        for _ in range(nstep):
-            super().step()
-            shaft = self.params.cable_ratio * (self.motor_angles() - self.home_theta1)
-            self.encoder.update(shaft, sign, float(self.data.time))
+        """``nstep`` physics steps of the plant with the duty held, the encoders fed after
+        each; a blown-up state raises dm_control's ``PhysicsError``."""
+        with self.check_invalid_state():
+            self.plant.step(nstep, check=False)
 
     def counts(self) -> np.ndarray:
         """Encoder counts since homing, int (3,)."""
-        return self.encoder.counts.copy()
+        return self.plant.counts
 
     def motor_angles(self) -> np.ndarray:
         """True theta1 of legs 1-3, rad."""
         return self.named.data.qpos[list(names.MOTOR_JOINTS)].copy()
 
     def platform_position(self) -> np.ndarray:
-        """True platform point p, m, base frame."""
-        return self.named.data.xpos[names.PLATFORM].copy()
+        """True platform point p, m, base frame (the platform's free joint)."""
+        return self.named.data.qpos[names.PLATFORM_JOINT][:3].copy()
 
 
 class TrackingTask(base.Task):

@@ -13,6 +13,8 @@
 :class:`Plant`.
 """
 
+from falcon_twin.plant.board import DEFAULT_GAINS, BoardGains, BoardVelocityLoop, pwm_duty
 from falcon_twin.plant.core import PWM_MODES, DivergenceError, Plant, Sample, duty_to_pwm
 
-__all__ = ["Plant", "Sample", "DivergenceError", "PWM_MODES", "duty_to_pwm"]
+__all__ = ["Plant", "Sample", "DivergenceError", "PWM_MODES", "duty_to_pwm", "pwm_duty",
+           "BoardVelocityLoop", "BoardGains", "DEFAULT_GAINS"]

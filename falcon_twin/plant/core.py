@@ -58,9 +58,10 @@ from falcon_twin.model import (
     set_platform_force,
 )
 from falcon_twin.params import FalconParams
+from falcon_twin.plant.board import pwm_duty
 from falcon_twin.protocol import PWM_MAX
 
-__all__ = ["Plant", "Sample", "DivergenceError", "PWM_MODES", "duty_to_pwm"]
+__all__ = ["Plant", "Sample", "DivergenceError", "PWM_MODES", "duty_to_pwm", "resolve_encoder"]
 
 #: how :meth:`Plant.write` turns a duty into what the motor gets
 PWM_MODES = ("analogWrite", "ideal")
@@ -84,16 +85,6 @@ class Sample(NamedTuple):
     loop_misfit: float  # m, largest distance between the two balls of any loop
     platform_rotation: float  # rad, platform rotation from its home orientation
     current: np.ndarray  # (3,) A, armature currents (falcon_twin.motor.current)
-
-
-def pwm_duty(pwm) -> np.ndarray:
-    """The signed duty a board pwm ``(...)`` in ``[-255, 255]`` puts on the motor: Arduino
-    ``analogWrite`` of ``|pwm|`` (0: pin low, 255: pin high, else 8-bit fast PWM of duty
-    ``(OCR + 1) / 256``, as ``firmware/sim/board_pins.h`` reads it back), sign on the
-    direction pin. (Moves to :mod:`falcon_twin.plant.board` with the board's loop.)"""
-    pwm = np.asarray(pwm)
-    a = np.abs(pwm)
-    return np.sign(pwm) * np.where(a == 0, 0.0, np.where(a >= PWM_MAX, 1.0, (a + 1.0) / 256.0))
 
 
 def duty_to_pwm(duty) -> np.ndarray:
@@ -154,7 +145,7 @@ class Plant:
         self.params = params
         self.pwm = pwm
         self.fast = bool(fast)
-        self.encoder = _encoder(encoder, params)
+        self.encoder = resolve_encoder(encoder, params)
         if model is None:
             spec = build(params, mass_model, probe, home=home, timestep=timestep,
                          integrator=integrator, **dict(model_kwargs or {}))
@@ -166,6 +157,7 @@ class Plant:
         self.home_theta1 = model.qpos0[self.index.motor_qpos].copy()
         self._key = model.key(names.HOME_KEY).id
         self._duty = np.zeros(3)
+        self._sign = np.zeros(3)  # sign of the duty: the single channel's counting direction
         self._setup_fast()
         self.home()
 
@@ -177,6 +169,7 @@ class Plant:
         mujoco.mj_resetDataKeyframe(m, d, self._key)
         mujoco.mj_forward(m, d)
         self._duty[:] = 0.0
+        self._sign[:] = 0.0
         d.ctrl[:] = 0.0
         self.zero_encoders()
         return self.sample()
@@ -220,6 +213,7 @@ class Plant:
         if self.pwm == "analogWrite":
             return self.write_pwm(duty_to_pwm(u))
         self._duty[:] = np.clip(u, -1.0, 1.0)
+        self._sign[:] = np.sign(self._duty)
         return self._duty.copy()
 
     def write_pwm(self, pwm) -> np.ndarray:
@@ -229,20 +223,23 @@ class Plant:
         if p.shape != (3,) or not (np.all(p == np.round(p)) and np.all(np.abs(p) <= PWM_MAX)):
             raise ValueError(f"pwm must be three integers within +-{PWM_MAX}, got {pwm!r}")
         self._duty[:] = pwm_duty(p)
+        self._sign[:] = np.sign(self._duty)
         return self._duty.copy()
 
     # -- stepping -------------------------------------------------------------------------
-    def step(self, nstep: int = 1, *, check: bool = True) -> Sample:
+    def step(self, nstep: int = 1, *, count_dir=None, check: bool = True) -> Sample:
         """``nstep`` physics steps with the duty held, the encoders fed after each; returns
-        the :class:`Sample` at the end. Raises :class:`DivergenceError` when MuJoCo had to
-        reset a blown-up state on the way (``check=False``: it is left to the caller, who
-        can read ``data.warning``)."""
+        the :class:`Sample` at the end. ``count_dir`` (3,) +-1: the direction a
+        single-channel encoder counts with (the board's latch,
+        :attr:`~falcon_twin.plant.board.BoardVelocityLoop.count_dir`); default the sign of
+        the duty. Raises :class:`DivergenceError` when MuJoCo had to reset a blown-up state
+        on the way (``check=False``: left to the caller, who can read ``data.warning``)."""
+        sign = self._sign if count_dir is None else np.asarray(count_dir, dtype=float)
         if self._kernel is not None and self.fast:
-            return self._step_fast(nstep, check)
+            return self._step_fast(nstep, sign, check)
         m, d = self.model, self.data
         bad = self._bad_warnings()
         d.ctrl[:] = self._duty
-        sign = np.sign(self._duty)
         n = self.params.cable_ratio
         motor_qpos = self.index.motor_qpos
         for _ in range(nstep):
@@ -318,7 +315,7 @@ class Plant:
         self._unused = np.zeros(3, dtype=np.int64), np.zeros(3)
         self._kernel = fast.period
 
-    def _step_fast(self, nstep: int, check: bool) -> Sample:
+    def _step_fast(self, nstep: int, sign: np.ndarray, check: bool) -> Sample:
         # the encoder's own state arrays, updated in place by the kernel (fetched each call:
         # the reference methods of falcon_twin.encoder rebind some of them)
         e = self.encoder
@@ -329,7 +326,7 @@ class Plant:
         ctrl, qpos, qvel, site_xpos, warnings = self._views
         out = np.empty(self._fast.OUT_SIZE)
         self._kernel(self._ptrs[0], self._ptrs[1], nstep, self.data.time, self.timestep,
-                     self._kind, self._index, self._config, self._duty, ctrl, qpos, qvel,
+                     self._kind, self._index, self._config, self._duty, sign, ctrl, qpos, qvel,
                      site_xpos, warnings, e.counts, e._angle, direction, last_edge, out)
         if check and out[15] > 0:
             self._diverged()
@@ -337,7 +334,10 @@ class Plant:
                       out[4:7], out[7:10], float(out[10]), float(out[11]), out[12:15])
 
 
-def _encoder(encoder, params: FalconParams) -> Encoder:
+def resolve_encoder(encoder, params: FalconParams) -> Encoder:
+    """The encoder model an ``encoder`` argument names: ``"auto"`` (``params.encoder_quadrature``
+    decides), ``"quadrature"``, ``"single"`` (with ``params.encoder_counts_per_turn``), or an
+    :class:`~falcon_twin.encoder.Encoder` instance, returned as is."""
     if isinstance(encoder, Encoder):
         return encoder
     if isinstance(encoder, str):

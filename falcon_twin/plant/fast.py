@@ -63,9 +63,10 @@ _mj_kinematics.restype = None
 
 
 @numba.njit(cache=False)  # calls C through ctypes pointers: cannot be cached on disk
-def period(model_ptr, data_ptr, nstep, time, timestep, kind, index, config, duty, ctrl,
+def period(model_ptr, data_ptr, nstep, time, timestep, kind, index, config, duty, sign, ctrl,
            qpos, qvel, site_xpos, warnings, counts, angle, direction, last_edge, out):
-    """``nstep`` physics steps with ``ctrl = duty``, the encoder fed after each; then the
+    """``nstep`` physics steps with ``ctrl = duty``, the encoder fed after each (a single
+    channel counts with ``sign``, the commanded direction, +-1 or 0); then the
     positions and the ground truth into ``out``. ``time`` is ``data.time`` at the start.
     ``counts``, ``angle``, ``direction`` and ``last_edge`` are the encoder's own arrays,
     updated in place (``direction``/``last_edge`` unused by the quadrature kind)."""
@@ -85,10 +86,10 @@ def period(model_ptr, data_ptr, nstep, time, timestep, kind, index, config, duty
             if kind == QUADRATURE:  # falcon_twin.encoder.QuadratureEncoder.update
                 counts[i] = np.int64(math.floor(new / pitch + 0.5))
             else:  # falcon_twin.encoder.SingleChannelEncoder.update
-                u = duty[i]
-                sign = 1 if u > 0 else (-1 if u < 0 else 0)
-                if sign != 0 and sign != direction[i] and t - last_edge[i] >= rest_time:
-                    direction[i] = sign
+                s = sign[i]
+                want = 1 if s > 0 else (-1 if s < 0 else 0)
+                if want != 0 and want != direction[i] and t - last_edge[i] >= rest_time:
+                    direction[i] = want
                 a = angle[i] * (1.0 / pitch) + phase
                 b = new * (1.0 / pitch) + phase
                 if b > a:
