@@ -24,10 +24,30 @@ def test_action_box_is_log_scaled_and_round_trips():
         gain_box.from_action(np.zeros(2))
 
 
-def test_hand_tuned_defaults_are_the_ellipse_experiments():
-    from falcon_twin.experiments.ellipse import GAINS
+def test_hand_tuned_defaults_run_the_ellipse_pid_and_track_a_segment():
+    """The gains tuning starts from are the ellipse experiment's PID case, and they hold a
+    GainTuning-v0 segment of each family: stable, unsaturated, within a few millimetres."""
+    import gymnasium as gym
 
-    assert gain_box.hand_tuned() == {k: float(GAINS[k]) for k in gain_box.GAIN_NAMES}
+    import falcon_twin.envs  # noqa: F401
+    from falcon_twin.experiments.ellipse import default_cases
+
+    g = gain_box.hand_tuned()
+    pid = [c for c in default_cases(("original",)) if c.label == "original PID"][0]
+    assert (pid.kp, pid.ki, pid.kd) == (g["kp"], g["ki"], g["kd"])
+    env = gym.make("FalconTwin/GainTuning-v0", segment_duration=0.6, segments=2)
+    try:
+        env.reset(seed=3)
+        families = set()
+        for _ in range(2):
+            _, _, _, _, info = env.step(gain_box.to_action(g).astype(np.float32))
+            families.add(info["family"])
+            assert not info["unstable"], info["reason"]
+            assert info["saturation"] == 0.0
+            assert info["rmse_norm_mm"] < 4.0 and info["max_error_mm"] < 7.0, info
+        assert families == {"random", "point_to_point"}
+    finally:
+        env.close()
 
 
 def test_gains_file_round_trip_and_errors(tmp_path):
@@ -88,13 +108,23 @@ def test_cli_tune_writes_a_loadable_gains_file(tmp_path, capsys):
 
     rc = cli.main(["tune", "--preset", "original", "--out", str(tmp_path), "--maxfev", "2",
                    "--segments", "1", "--segment-duration", "0.2", "--heldout-duration", "0.3",
-                   "--ellipse-duration", "0.3", "--no-progress"])
+                   "--ellipse-duration", "0.3", "--no-progress", "--workers", "1"])
     assert rc == 0
     out = capsys.readouterr().out
     assert "held-out RMSE" in out and "Fig 19 ellipse RMSE" in out
+    assert "evaluations/s" in out and "(this process)" in out
     g = gain_box.load_gains(tmp_path / "gains_original.toml", robot="original")
     assert set(g) == set(gain_box.GAIN_NAMES)
     assert (tmp_path / "metrics.json").is_file()
+
+
+def test_cli_tune_refuses_zero_workers(capsys):
+    from falcon_twin import cli
+
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["tune", "--workers", "0"])
+    assert exc.value.code == 2
+    assert "--workers: must be a positive whole number, got '0'" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -106,6 +136,149 @@ def test_tuned_gains_cut_heldout_rmse_by_30_percent(robot, tmp_path):
     r = tune_robot(robot, tmp_path, heldout_duration=2.0, ellipse_duration=None, maxfev=10,
                    segments=2, segment_duration=1.0, seed=0, progress=False)
     assert not r["heldout_tuned"]["unstable"], r["heldout_tuned"]["reason"]
-    assert r["training_cost_mm"] <= r["default_training_cost_mm"]
     assert r["heldout_rmse_cut_percent"] >= 30.0, r
     assert gain_box.load_gains(r["gains_file"], robot=robot) == pytest.approx(r["gains"])
+
+
+# -- the fast segment loop against the reference loop ----------------------------------------
+
+@pytest.fixture(scope="module")
+def tuning_env():
+    import gymnasium as gym
+
+    import falcon_twin.envs  # noqa: F401
+
+    env = gym.make("FalconTwin/GainTuning-v0", segment_duration=0.4, segments=2).unwrapped
+    yield env
+    env.close()
+
+
+@pytest.mark.parametrize("case", ["hand-tuned", "stiff", "soft leaves", "e-stop", "lead-in"])
+def test_run_segment_equals_the_reference_loop(tuning_env, case):
+    """run_segment's figures are run_segment_reference's, bit for bit, on stable runs, a run
+    that leaves the reference, one the safety layer stops, and with a lead-in left out."""
+    from dataclasses import replace
+
+    from falcon_twin.envs.gain_tuning_v0 import run_segment, run_segment_reference
+
+    env = tuning_env
+    gains = {"hand-tuned": gain_box.hand_tuned(), "stiff": {"kp": 20000.0, "ki": 1e5, "kd": 0.2},
+             "soft leaves": {"kp": 20.0, "ki": 10.0, "kd": 0.2}}.get(case, gain_box.hand_tuned())
+    config = env.safety_config
+    if case == "e-stop":  # a joint speed limit the hand-tuned moves exceed
+        config = replace(config, joint_velocity_limit=0.1, estop_velocity=0.2)
+    kw = dict(duration=0.4, skip=0.1 if case == "lead-in" else 0.0, force_limit=env.force_limit,
+              max_error=0.004 if case == "soft leaves" else 0.05)
+    for family, traj in env.segment_references(11):
+        env.backend.home()
+        fast = run_segment(env.backend, env.params, traj, gains, safety_config=config, **kw)
+        env.backend.home()
+        ref = run_segment_reference(env.backend, env.params, traj, gains,
+                                    safety_config=config, **kw)
+        assert fast.keys() == ref.keys()
+        for k in fast:
+            np.testing.assert_array_equal(fast[k], ref[k], err_msg=f"{family}: {k}")
+        expected = {"e-stop": "emergency stop", "soft leaves": "left the reference"}.get(case)
+        if expected:
+            assert fast["unstable"] and expected in fast["reason"], fast
+        else:
+            assert not fast["unstable"], fast["reason"]
+
+
+def test_segments_evaluated_apart_equal_the_episode(tuning_env):
+    """segment_references + evaluate_segment (how the tuner's workers run segments) give the
+    episode's own steps, whatever ran on the env before."""
+    env = tuning_env
+    a = gain_box.to_action(gain_box.hand_tuned()).astype(np.float32)
+    env.reset(seed=5)
+    steps = [env.step(a) for _ in range(env.segments)]
+    other = gain_box.to_action({"kp": 3000.0, "ki": 500.0, "kd": 5.0}).astype(np.float32)
+    refs = env.segment_references(5)
+    for k in reversed(range(env.segments)):  # other order, other gains in between
+        env.evaluate_segment(other, *refs[k])
+        obs, reward, info = env.evaluate_segment(a, *refs[k])
+        np.testing.assert_array_equal(obs, steps[k][0])
+        assert reward == steps[k][1] and info["family"] == steps[k][4]["family"]
+
+
+# -- the tuner: reproducible, and the same on a pool or a cluster ----------------------------
+
+TINY = dict(segments=3, segment_duration=0.25, seed=1, maxfev=6, progress=False)
+
+
+@pytest.fixture(scope="module")
+def serial_tuning():
+    from falcon_twin.envs.tuning import tune
+    from falcon_twin.params import FalconParams
+
+    return tune(FalconParams.preset("original"), **TINY)
+
+
+def test_tune_reports_its_start_and_a_reproducible_best(serial_tuning):
+    """The history starts at the hand-tuned gains; the reported best is the history's
+    minimum and evaluating its gains again on the seed's segments gives its cost exactly."""
+    import gymnasium as gym
+
+    import falcon_twin.envs  # noqa: F401
+
+    res = serial_tuning
+    assert res.evaluations == len(res.history) == TINY["maxfev"] - 1
+    assert res.history[0][0] == pytest.approx(gain_box.hand_tuned(), rel=1e-6)
+    assert res.default_cost == res.history[0][1]
+    costs = [c for _, c in res.history]
+    assert res.cost == min(costs) and len(set(costs)) == len(costs)  # every point is new
+    env = gym.make("FalconTwin/GainTuning-v0", segments=3, segment_duration=0.25)
+    try:
+        for gains, cost in (res.history[0], (res.gains, res.cost)):
+            env.reset(seed=TINY["seed"])
+            a = gain_box.to_action(gains).astype(np.float32)
+            again = -sum(env.step(a)[1] for _ in range(3)) / 3
+            assert again == pytest.approx(cost, rel=1e-6)  # gains round-trip through float32
+    finally:
+        env.close()
+
+
+def test_tune_is_deterministic_for_a_seed(serial_tuning):
+    from falcon_twin.envs.tuning import tune
+    from falcon_twin.params import FalconParams
+
+    again = tune(FalconParams.preset("original"), **{**TINY, "maxfev": 3})
+    assert again.history == serial_tuning.history[:2]
+    other = tune(FalconParams.preset("original"), **{**TINY, "maxfev": 2, "seed": 2})
+    assert other.default_cost != serial_tuning.default_cost  # the seed picks the segments
+
+
+def test_tune_on_two_worker_processes_equals_the_serial_run(serial_tuning):
+    from falcon_twin.envs.tuning import tune
+    from falcon_twin.params import FalconParams
+
+    res = tune(FalconParams.preset("original"), workers=2, **TINY)
+    assert res.history == serial_tuning.history
+    assert res.gains == serial_tuning.gains and res.cost == serial_tuning.cost
+    assert res.status == serial_tuning.status
+
+
+def test_tune_on_a_dask_cluster_equals_the_serial_run(serial_tuning):
+    from falcon_twin.envs.tuning import tune
+    from falcon_twin.optimize.distributed import local_cluster
+    from falcon_twin.params import FalconParams
+
+    cluster, client = local_cluster(n_workers=2, threads_per_worker=1)
+    try:
+        res = tune(FalconParams.preset("original"), executor=client.get_executor(pure=False),
+                   **TINY)
+    finally:
+        client.close()
+        cluster.close()
+    assert res.history == serial_tuning.history
+    assert res.gains == serial_tuning.gains and res.cost == serial_tuning.cost
+
+
+def test_tune_rejects_bad_workers():
+    from falcon_twin.envs.tuning import process_pool, tune
+    from falcon_twin.params import FalconParams
+
+    with pytest.raises(ValueError, match="workers must be a positive integer"):
+        tune(FalconParams.preset("original"), workers=0, **TINY)
+    with pytest.raises(ValueError, match="workers must be a positive integer"):
+        process_pool(-1)

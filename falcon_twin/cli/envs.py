@@ -3,13 +3,18 @@
 ``falcon-twin tune`` tunes the gains of the Fig 18 force controller through
 ``FalconTwin/GainTuning-v0`` (:mod:`falcon_twin.envs.tuning`), writes one gains file per robot
 (``gains_<robot>.toml``, loaded by :func:`falcon_twin.envs.gains.load_gains`) and a
-``metrics.json``, and prints the held-out RMSE of the hand-tuned and the tuned gains.
+``metrics.json``, and prints the held-out RMSE of the hand-tuned and the tuned gains and the
+tuning's evaluations per second. The evaluations' segments run on a process pool of
+``--workers`` processes (default one per core), or on a Dask cluster with ``--address``; the
+robots are tuned side by side on it. Results are those of ``--workers 1`` (the reference run
+in this process).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import time
 
 from falcon_twin.params import PRESETS
 
@@ -39,27 +44,81 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="s of the Fig 19 ellipse reported after its lead-in (default one "
                         "turn, 12.6 s; 0 skips it)")
     p.add_argument("--seed", type=int, default=0, help="seed of the training segments")
+    p.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                   help="processes that run the evaluations' segments (default: one per core; "
+                        "1 runs them in this process); ignored with --address")
+    p.add_argument("--address", default=None, metavar="tcp://HOST:PORT",
+                   help="Dask scheduler: run the segments on that cluster instead (workers "
+                        "need falcon_twin installed; pip install 'falcon_twin[distributed]')")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_tune)
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive whole number, got {text!r}")
+    return value
+
+
 def _tune(args) -> int:
-    from falcon_twin.envs.tuning import tune_robot
+    from concurrent.futures import ThreadPoolExecutor
+
+    from falcon_twin.envs.tuning import default_workers, process_pool, tune_robot
     from falcon_twin.experiments.results import results_dir, write_index, write_json
 
     robots = [args.params] if args.params else (args.preset or ["original", "optimized"])
     folder = results_dir(args.out, "tune")
-    results = []
-    for robot in robots:
-        r = tune_robot(robot, folder, heldout_duration=args.heldout_duration,
-                       ellipse_duration=args.ellipse_duration or None,
-                       maxfev=args.maxfev, segments=args.segments,
-                       segment_duration=args.segment_duration, seed=args.seed,
-                       progress=not args.no_progress)
-        results.append(r)
+    workers = default_workers() if args.workers is None else args.workers
+    client = executor = None
+    if args.address:
+        from falcon_twin.optimize.distributed import connect
+
+        client = connect(args.address)
+        executor = client.get_executor(pure=False)
+        where = f"the Dask cluster at {args.address}"
+    elif workers > 1:
+        executor = process_pool(workers)
+        where = f"{workers} worker processes"
+    else:
+        where = "this process"
+
+    def one(i_robot):
+        i, robot = i_robot
+        return tune_robot(robot, folder, heldout_duration=args.heldout_duration,
+                          ellipse_duration=args.ellipse_duration or None,
+                          maxfev=args.maxfev, segments=args.segments,
+                          segment_duration=args.segment_duration, seed=args.seed,
+                          progress=not args.no_progress, progress_position=i,
+                          executor=executor)
+
+    t0 = time.perf_counter()
+    try:
+        if executor is None:
+            results = [one(ir) for ir in enumerate(robots)]
+        else:  # the robots side by side: their segments fill the workers together
+            with ThreadPoolExecutor(len(robots)) as threads:
+                results = list(threads.map(one, enumerate(robots)))
+    finally:
+        if client is not None:
+            client.close()
+        elif executor is not None:
+            executor.shutdown(cancel_futures=True)
+    wall = time.perf_counter() - t0
+    for r in results:
         print(_report(r))
+    evaluations = sum(r["evaluations"] for r in results)
+    print(f"tuning: {evaluations} evaluations in {wall:.1f} s with the held-out checks "
+          f"({where}); tuning alone "
+          + ", ".join(f"{r['robot']} {r['evaluations_per_second']:.3f}" for r in results)
+          + " evaluations/s")
     unstable = [r["robot"] for r in results if r["heldout_tuned"]["unstable"]]
-    metrics = {"robots": results, "status": "failed" if unstable else "ok"}
+    metrics = {"robots": results, "status": "failed" if unstable else "ok",
+               "workers": None if args.address else workers, "address": args.address,
+               "wall_seconds": wall}
     write_json(folder / "metrics.json", metrics)
     write_index(folder, title="tune: PID gains tuned on the gym env, checked on held-out "
                               "references", metrics=metrics, tables={"robots": results})
@@ -75,7 +134,8 @@ def _report(r: dict) -> str:
     g, d = r["gains"], r["default_gains"]
     before, after = r["heldout_default"], r["heldout_tuned"]
     return "\n".join([
-        f"{r['robot']}: {r['evaluations']} evaluations ({r['optimiser_status']})",
+        f"{r['robot']}: {r['evaluations']} evaluations in {r['tune_seconds']:.1f} s "
+        f"({r['evaluations_per_second']:.3f} evaluations/s; {r['optimiser_status']})",
         f"  hand-tuned kp {d['kp']:.1f} N/m, ki {d['ki']:.1f} N/(m s), kd {d['kd']:.2f} N s/m",
         f"  tuned      kp {g['kp']:.1f} N/m, ki {g['ki']:.1f} N/(m s), kd {g['kd']:.2f} N s/m",
         f"  training cost {r['default_training_cost_mm']:.3f} -> {r['training_cost_mm']:.3f} mm",

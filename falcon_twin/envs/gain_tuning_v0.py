@@ -53,6 +53,7 @@ import math
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import seeding
 
 from falcon_twin.backends.base import BackendError, Command
 from falcon_twin.control import (
@@ -68,7 +69,7 @@ from falcon_twin.envs.base import make_sim, resolve_robot
 from falcon_twin.envs.references import FAMILIES, make_reference
 from falcon_twin.params import FalconParams
 
-__all__ = ["GainTuningEnv", "run_segment", "summary_vector"]
+__all__ = ["GainTuningEnv", "run_segment", "run_segment_reference", "summary_vector"]
 
 _ERROR_CAP_MM = 1000.0
 
@@ -90,6 +91,7 @@ def run_segment(
     force_limit: float,
     gravity_compensation: bool = False,
     max_error: float = 0.05,
+    safety_config: SafetyConfig | None = None,
 ) -> dict:
     """Run the Fig 18 controller with ``gains`` along ``trajectory`` for ``duration`` s on an
     open, homed ``backend``; the figures leave out the first ``skip`` s (a lead-in).
@@ -97,13 +99,71 @@ def run_segment(
     Returns ``rmse_mm`` (3,), ``rmse_norm_mm``, ``max_error_mm``, ``final_error_mm``,
     ``saturation`` (fraction of periods with ``|F|`` at the force limit or a duty at +-1),
     ``unstable`` (bool) and ``reason``. A run that e-stops, blows up or leaves the reference by
-    more than ``max_error`` is stopped there and counted as unstable."""
-    safety = SafetyLayer(params, SafetyConfig(fixture=default_fixture(params)))
-    ctrl = HapticController(
-        params, backend.control_period, trajectory, kp=gains["kp"], ki=gains["ki"],
-        kd=gains["kd"], force_limit=force_limit, gravity_compensation=gravity_compensation,
-        safety=safety,
-    )
+    more than ``max_error`` is stopped there and counted as unstable. ``safety_config``
+    defaults to the ellipse experiment's (:func:`safety_config`).
+
+    The same figures as :func:`run_segment_reference` (tested equal), with less work per
+    period: the error check reuses the reference the controller evaluated at the same time,
+    norms are plain dot products and the duties are reduced after the run."""
+    safety = SafetyLayer(params, safety_config or _safety_config(params))
+    ref = _Remembered(trajectory)
+    ctrl = _controller(params, backend.control_period, ref, gains, force_limit,
+                       gravity_compensation, safety)
+    n = int(round(duration / backend.control_period))
+    x = np.empty((n, 3))
+    t = np.empty(n)
+    force = np.empty(n)
+    duty = np.empty((n, 3))
+    reason = ""
+    state = backend.read()
+    t0 = state.time
+    ctrl.reset(state)
+    try:  # the loop of run_segment_reference
+        for k in range(n):
+            cmd = ctrl.update(state)
+            applied = backend.write(cmd)
+            tk = state.time - t0
+            xk = state.platform_xyz
+            t[k], x[k] = tk, xk
+            f = ctrl.telemetry["force"]
+            force[k] = math.sqrt(f.dot(f))  # np.linalg.norm of a vector, its own arithmetic
+            duty[k] = applied.value
+            if safety.estopped:
+                reason = "emergency stop of the safety layer"
+                break
+            e = xk - ref(tk)[0]
+            if not math.sqrt(e.dot(e)) <= max_error:  # also true for a non-finite position
+                reason = ("non-finite platform position" if not np.isfinite(xk).all() else
+                          f"left the reference by more than {max_error * 1e3:.0f} mm")
+                break
+            state = backend.step()
+    except BackendError as exc:
+        reason = f"simulation failed: {exc}"
+    finally:
+        backend.write(Command.pwm(np.zeros(3)))
+    if reason:  # an unstable run counts as if it sat at max_error all along
+        return _unstable(max_error, reason)
+    return _figures(trajectory, t, x, force, np.abs(duty).max(axis=1), skip, force_limit)
+
+
+def run_segment_reference(
+    backend,
+    params: FalconParams,
+    trajectory: Trajectory,
+    gains: dict,
+    *,
+    duration: float,
+    skip: float = 0.0,
+    force_limit: float,
+    gravity_compensation: bool = False,
+    max_error: float = 0.05,
+    safety_config: SafetyConfig | None = None,
+) -> dict:
+    """The plain per-period loop of :func:`run_segment` (same arguments and figures), kept as
+    the readable reference that the fast path is tested against."""
+    safety = SafetyLayer(params, safety_config or SafetyConfig(fixture=default_fixture(params)))
+    ctrl = _controller(params, backend.control_period, trajectory, gains, force_limit,
+                       gravity_compensation, safety)
     n = int(round(duration / backend.control_period))
     x = np.empty((n, 3))
     t = np.empty(n)
@@ -135,21 +195,70 @@ def run_segment(
         backend.write(Command.pwm(np.zeros(3)))
     if reason:  # an unstable run counts as if it sat at max_error all along
         return _unstable(max_error, reason)
+    return _figures(trajectory, t, x, force, duty, skip, force_limit)
+
+
+def _safety_config(params: FalconParams) -> SafetyConfig:
+    """The ellipse experiment's safety limits with the default sphere fixture. The fixture
+    is checked when it is chosen (:func:`default_fixture` keeps the largest sphere that passes
+    :func:`~falcon_twin.control.safety.check_fixture`), so the layers made from this config
+    skip the check."""
+    return SafetyConfig(fixture=default_fixture(params), check_fixture=False)
+
+
+def _controller(params, dt, trajectory, gains, force_limit, gravity_compensation, safety):
+    return HapticController(
+        params, dt, trajectory, kp=gains["kp"], ki=gains["ki"], kd=gains["kd"],
+        force_limit=force_limit, gravity_compensation=gravity_compensation, safety=safety,
+    )
+
+
+def _figures(trajectory, t, x, force, duty, skip, force_limit) -> dict:
+    """The figures of a finished run: ``t`` (n,) s, ``x`` (n, 3) m, ``force`` (n,) N and
+    ``duty`` (n,) largest duty magnitude per period."""
     sel = t >= skip
     x_ref, _ = trajectory(t[sel])
     err = (x[sel] - x_ref) * 1e3
     dist = np.linalg.norm(err, axis=-1)
     saturated = (force[sel] >= 0.999 * force_limit) | (duty[sel] >= 0.999)
-    out = {
+    return {
         "rmse_mm": np.sqrt(np.mean(err**2, axis=0)),
         "rmse_norm_mm": float(np.sqrt(np.mean(dist**2))),
         "max_error_mm": float(dist.max()),
         "final_error_mm": float(dist[-1]),
         "saturation": float(np.mean(saturated)),
-        "unstable": bool(reason),
-        "reason": reason,
+        "unstable": False,
+        "reason": "",
     }
-    return out
+
+
+class _Remembered(Trajectory):
+    """``inner`` remembering its last scalar evaluation: the error check of
+    :func:`run_segment` asks for the reference at the time the controller just asked for it.
+    Bound to a start (:meth:`bind_start`), it stays itself when ``inner`` does."""
+
+    def __init__(self, inner: Trajectory) -> None:
+        self.inner = inner
+        self.duration = inner.duration
+        self._t = None
+        self._value = None
+
+    def __call__(self, t):
+        if np.ndim(t) != 0:
+            return self.inner(t)
+        t = float(t)
+        if t != self._t:
+            self._value = self.inner(t)
+            self._t = t
+        x, v = self._value
+        return x.copy(), v.copy()  # a caller that edits its reference in place edits a copy
+
+    def _eval(self, t):
+        return self.inner._eval(t)
+
+    def bind_start(self, xyz) -> Trajectory:
+        bound = self.inner.bind_start(xyz)
+        return self if bound is self.inner else bound
 
 
 def _unstable(max_error: float, reason: str) -> dict:
@@ -224,6 +333,10 @@ class GainTuningEnv(gym.Env):
                                             dtype=np.float32)
         self.backend = make_sim(self.params, self.control_period,
                                 **{"encoder": encoder, **(backend_kwargs or {})})
+        self.safety_config = _safety_config(self.params)
+        # every segment starts from home (SimBackend.home resets the physics to its keyframe):
+        # the start of the references, as the controller measures it
+        self._start = PlatformEstimator(self.params).update(self.backend.home().theta1)
         self._k: int | None = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -235,21 +348,41 @@ class GainTuningEnv(gym.Env):
         if self._k is None:
             raise RuntimeError("call reset() before step()")
         gains = gain_box.from_action(np.asarray(action, dtype=float).reshape(-1))
-        family = self.families[int(self.np_random.integers(len(self.families)))]
-        state = self.backend.home()
-        start = PlatformEstimator(self.params).update(state.theta1)
-        traj = make_reference(family, self.params, self.np_random, self.segment_duration,
-                              start=start)
+        family, traj = self._draw(self.np_random)
+        obs, reward, info = self._evaluate(gains, family, traj)
+        self._k += 1
+        return obs, reward, False, self._k >= self.segments, info
+
+    def segment_references(self, seed: int) -> list[tuple[str, Trajectory]]:
+        """The ``(family, reference)`` of each of the ``segments`` steps of an episode reset
+        with ``seed``, in order: the draws of :meth:`step`, which do not depend on the
+        actions. With :meth:`evaluate_segment`, segments can be run apart (on other
+        processes) with the figures of the episode."""
+        rng, _ = seeding.np_random(seed)  # what gym.Env.reset(seed=seed) sets as np_random
+        return [self._draw(rng) for _ in range(self.segments)]
+
+    def evaluate_segment(self, action, family: str, trajectory: Trajectory):
+        """``(observation, reward, info)`` of :meth:`step` for a segment drawn by
+        :meth:`segment_references`; the episode's step counter is left alone."""
+        gains = gain_box.from_action(np.asarray(action, dtype=float).reshape(-1))
+        return self._evaluate(gains, family, trajectory)
+
+    def _draw(self, rng: np.random.Generator) -> tuple[str, Trajectory]:
+        family = self.families[int(rng.integers(len(self.families)))]
+        return family, make_reference(family, self.params, rng, self.segment_duration,
+                                      start=self._start)
+
+    def _evaluate(self, gains: dict, family: str, traj: Trajectory):
+        self.backend.home()
         fig = run_segment(
             self.backend, self.params, traj, gains, duration=self.segment_duration,
             force_limit=self.force_limit, gravity_compensation=self.gravity_compensation,
-            max_error=self.max_error,
+            max_error=self.max_error, safety_config=self.safety_config,
         )
         reward = -(fig["rmse_norm_mm"] + self.saturation_weight * fig["saturation"]
                    + self.instability_penalty * float(fig["unstable"]))
-        self._k += 1
         info = {"gains": gains, "family": family, **fig}
-        return summary_vector(fig), float(reward), False, self._k >= self.segments, info
+        return summary_vector(fig), float(reward), info
 
     def close(self):
         if getattr(self, "backend", None) is not None:

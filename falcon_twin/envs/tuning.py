@@ -26,7 +26,15 @@ few tenths of a millimetre, close to the error the encoder quantisation alone le
 
 from __future__ import annotations
 
+import hashlib
 import math
+import multiprocessing
+import multiprocessing.forkserver
+import os
+import pickle
+import threading
+import time
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,7 +49,8 @@ from falcon_twin.envs.gain_tuning_v0 import run_segment
 from falcon_twin.envs.references import make_reference
 from falcon_twin.params import FalconParams
 
-__all__ = ["TuneResult", "tune", "heldout_rmse", "ellipse_rmse", "tune_robot", "ENV_ID"]
+__all__ = ["TuneResult", "tune", "process_pool", "default_workers", "heldout_rmse",
+           "ellipse_rmse", "tune_robot", "ENV_ID"]
 
 ENV_ID = "FalconTwin/GainTuning-v0"
 HELDOUT_LEAD_IN = 2.0  # s, the ellipse experiment's LEAD_IN
@@ -71,37 +80,74 @@ def tune(
     seed: int = 0,
     maxfev: int = 40,
     progress: bool = True,
+    progress_position: int = 0,
     env_kwargs: dict | None = None,
+    workers: int = 1,
+    executor: Executor | None = None,
 ) -> TuneResult:
     """Minimise the mean cost of ``segments`` segments of GainTuning-v0 over the gains with
     bounded Nelder-Mead from the hand-tuned defaults, at most ``maxfev`` evaluations (each
-    runs ``segments`` segments of ``segment_duration`` s)."""
+    runs ``segments`` segments of ``segment_duration`` s). ``progress_position`` is the row of
+    the tqdm bar (robots tuned side by side).
+
+    ``workers = 1`` (and no ``executor``) runs every evaluation here, through the env's
+    ``reset(seed)`` and ``step``: the reference run. Otherwise each evaluation's segments are
+    tasks (:meth:`GainTuningEnv.segment_references` and
+    :meth:`~GainTuningEnv.evaluate_segment` on a copy of the env in the worker) on
+    ``executor`` (any :class:`concurrent.futures.Executor`, e.g. ``distributed.Client(address)
+    .get_executor()``), else on a :func:`process_pool` of ``workers`` processes made for this
+    call; the vertices of the initial simplex are submitted together. Nelder-Mead asks for
+    the same points in the same order and each segment's reward is computed by the same code
+    on the same inputs, so the gains, costs and history are those of the reference run."""
     import gymnasium as gym
 
     import falcon_twin.envs  # noqa: F401  (registers the ids)
 
     if not (isinstance(maxfev, int) and maxfev >= 2):
         raise ValueError(f"maxfev must be an integer >= 2, got {maxfev!r}")
-    env = gym.make(ENV_ID, params=params, segments=segments,
-                   segment_duration=segment_duration, **(env_kwargs or {}))
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    spec = {"params": params, "segments": segments, "segment_duration": segment_duration,
+            **(env_kwargs or {})}
+    env = gym.make(ENV_ID, **spec)  # also checks the arguments here, before any task
+    own_pool = executor is None and workers > 1
+    if own_pool:
+        executor = process_pool(workers)
+    spec_key = hashlib.sha256(pickle.dumps(spec)).hexdigest() if executor else ""
     cache: dict[tuple, float] = {}
+    pending: dict[tuple, list] = {}  # submitted, not yet asked for
     history: list = []
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=maxfev, desc=f"tune {params.name}", unit="eval")
+        bar = tqdm(total=maxfev, desc=f"tune {params.name}", unit="eval",
+                   position=progress_position)
+
+    def key_of(a: np.ndarray) -> tuple:
+        return tuple(np.round(a, 12))
+
+    def submit(a: np.ndarray) -> None:
+        key = key_of(a)
+        if executor is not None and key not in cache and key not in pending:
+            pending[key] = [executor.submit(_segment_reward, spec_key, spec, seed, k,
+                                            a.astype(np.float32)) for k in range(segments)]
 
     def cost(a: np.ndarray) -> float:
         a = np.clip(np.asarray(a, dtype=float), -1.0, 1.0)
-        key = tuple(np.round(a, 12))
+        key = key_of(a)
         if key in cache:
             return cache[key]
-        env.reset(seed=seed)
         total = 0.0
-        for _ in range(segments):
-            _, reward, _, _, _ = env.step(a.astype(np.float32))
-            total -= reward
+        if executor is None:  # the reference run
+            env.reset(seed=seed)
+            for _ in range(segments):
+                _, reward, _, _, _ = env.step(a.astype(np.float32))
+                total -= reward
+        else:
+            submit(a)
+            for fut in pending.pop(key):  # in segment order, as the reference run adds them
+                total -= fut.result()
         c = total / segments
         cache[key] = c
         history.append((gain_box.from_action(a.astype(np.float32)), c))
@@ -112,21 +158,98 @@ def tune(
 
     try:
         x0 = gain_box.to_action(gain_box.hand_tuned())
+        simplex = np.clip(np.vstack([x0] + [x0 + 0.3 * e for e in np.eye(len(x0))]), -1, 1)
+        for vertex in simplex[:maxfev - 1]:  # the vertices Nelder-Mead will ask for first
+            submit(vertex)
         c0 = cost(x0)
-        simplex = np.vstack([x0] + [x0 + 0.3 * e for e in np.eye(len(x0))])
         res = optimize.minimize(
             cost, x0, method="Nelder-Mead", bounds=[(-1.0, 1.0)] * len(x0),
-            options={"maxfev": maxfev - 1, "initial_simplex": np.clip(simplex, -1, 1),
+            options={"maxfev": maxfev - 1, "initial_simplex": simplex,
                      "xatol": 1e-3, "fatol": 1e-2},
         )
     finally:
+        for futures in pending.values():  # submitted ahead and never asked for
+            for fut in futures:
+                fut.cancel()
         if bar is not None:
             bar.close()
         env.close()
+        if own_pool:
+            executor.shutdown(cancel_futures=True)
     best_gains, best_cost = min(history, key=lambda h: h[1])
     return TuneResult(params.name, best_gains, float(best_cost),
                       gain_box.from_action(x0.astype(np.float32)), float(c0), len(history),
                       history, str(res.message))
+
+
+#: thread counts of the pool's processes: one process per core, one thread per process
+_ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+               "NUMBA_NUM_THREADS": "1"}
+
+
+def default_workers() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return os.cpu_count() or 1
+
+
+def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
+    """A :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes (default
+    :func:`default_workers`) for :func:`tune`, each with one BLAS, OpenMP and numba thread.
+
+    The processes fork from multiprocessing's ``forkserver``, which imports the env once; it
+    is started here with the one-thread settings in its environment (a forkserver this process
+    had already started keeps its own; numba is still set to one thread in each worker)."""
+    workers = default_workers() if workers is None else workers
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["falcon_twin.envs.tuning"])
+    saved = {k: os.environ.get(k) for k in _ONE_THREAD}
+    os.environ.update(_ONE_THREAD)
+    try:
+        multiprocessing.forkserver.ensure_running()
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return ProcessPoolExecutor(workers, mp_context=ctx)
+
+
+_WORKER = threading.local()  # per worker thread: {spec key: (env, {seed: references})}
+_WORKER_ENVS_KEPT = 4
+
+
+def _segment_reward(spec_key: str, spec: dict, seed: int, k: int, action: np.ndarray) -> float:
+    """Reward of segment ``k`` of the episode reset with ``seed``, on this worker's copy of the
+    env ``spec`` (built on first use and kept)."""
+    envs = getattr(_WORKER, "envs", None)
+    if envs is None:
+        envs = _WORKER.envs = {}
+        try:
+            import numba
+
+            numba.set_num_threads(1)
+        except (ImportError, ValueError):  # pragma: no cover - numba is a dependency
+            pass
+    if spec_key not in envs:
+        import gymnasium as gym
+
+        import falcon_twin.envs  # noqa: F401  (registers the ids)
+
+        while len(envs) >= _WORKER_ENVS_KEPT:  # oldest first
+            envs.pop(next(iter(envs)))[0].close()
+        envs[spec_key] = (gym.make(ENV_ID, **spec).unwrapped, {})
+    env, refs = envs[spec_key]
+    if seed not in refs:
+        refs[seed] = env.segment_references(seed)
+    family, traj = refs[seed][k]
+    _, reward, _ = env.evaluate_segment(action, family, traj)
+    return reward
 
 
 def _run(params, traj, gains, duration, skip, control_period, force_limit, encoder,
@@ -208,15 +331,19 @@ def tune_robot(
 ) -> dict:
     """Tune one robot (a preset name, a parameter file or a FalconParams), write
     ``<out>/gains_<robot>.toml`` (:func:`falcon_twin.envs.gains.save_gains`) and return the
-    figures: tuning costs, the held-out RMSE of the defaults and of the tuned gains, and (unless
-    ``ellipse_duration`` is None) their RMSE on the Fig 19 ellipse."""
+    figures: tuning costs, the tuning's wall time and evaluations per second, the held-out
+    RMSE of the defaults and of the tuned gains, and (unless ``ellipse_duration`` is None)
+    their RMSE on the Fig 19 ellipse. ``tune_kwargs`` go to :func:`tune` (``workers``,
+    ``executor``: where the evaluations run)."""
     if isinstance(robot, FalconParams):
         params = robot
     elif str(robot).endswith(".toml") or Path(str(robot)).is_file():
         params = resolve_robot(None, robot)
     else:
         params = resolve_robot(str(robot))
+    t0 = time.perf_counter()
     res = tune(params, **tune_kwargs)
+    seconds = time.perf_counter() - t0
     before = heldout_rmse(params, res.default_gains, duration=heldout_duration)
     after = heldout_rmse(params, res.gains, duration=heldout_duration)
     cut = 100.0 * (1.0 - after["rmse_norm_mm"] / before["rmse_norm_mm"])
@@ -245,6 +372,7 @@ def tune_robot(
         "robot": params.name, "gains": res.gains, "default_gains": res.default_gains,
         "units": dict(gain_box.UNITS), "training_cost_mm": res.cost,
         "default_training_cost_mm": res.default_cost, "evaluations": res.evaluations,
+        "tune_seconds": seconds, "evaluations_per_second": res.evaluations / seconds,
         "optimiser_status": res.status, "heldout_default": before, "heldout_tuned": after,
         "heldout_rmse_cut_percent": cut, "gains_file": str(path), **ellipse,
     }
