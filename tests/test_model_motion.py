@@ -16,25 +16,22 @@ angles (every 5th step).
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 import pytest
 
 from falcon_twin import dynamics, kinematics, motor, workspace
-from falcon_twin.model import ModelIndex, build, home_position, names
+from falcon_twin.model import home_position
 from falcon_twin.params import PRESETS, FalconParams
+from falcon_twin.plant import Plant
 
 
-def random_motion(params, model, seconds=5.0, seed=0, kp=0.8, kd=0.03, noise=0.1, speed=0.25):
-    """Simulate ``seconds`` of random commands; returns motor angles, platform positions,
-    loop misfit and platform rotation at every step."""
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key(names.HOME_KEY).id)
-    mujoco.mj_forward(model, data)
-    idx = ModelIndex.of(model)
+def random_motion(params, plant, seconds=5.0, seed=0, kp=0.8, kd=0.03, noise=0.1, speed=0.25):
+    """Simulate ``seconds`` of random commands on ``plant`` (a :class:`Plant` at home with the
+    exact duty, ``pwm="ideal"``); returns motor angles, platform positions, loop misfit and
+    platform rotation after every step."""
     rng = np.random.default_rng(seed)
     home = home_position(params)
-    dt = model.opt.timestep
+    dt = plant.timestep
     n = int(round(seconds / dt))
     th = np.empty((n, 3))
     xyz = np.empty((n, 3))
@@ -42,8 +39,7 @@ def random_motion(params, model, seconds=5.0, seed=0, kp=0.8, kd=0.03, noise=0.1
     rotation = np.empty(n)
     point, goal = home.copy(), home.copy()
     u_noise = np.zeros(3)
-    s1, s2 = idx.loop_sites[:, 0], idx.loop_sites[:, 1]
-    pq = idx.platform_qpos
+    s = plant.sample()
     for k in range(n):
         if k % int(round(0.4 / dt)) == 0:  # a new random usable goal every 0.4 s
             while True:
@@ -55,18 +51,15 @@ def random_motion(params, model, seconds=5.0, seed=0, kp=0.8, kd=0.03, noise=0.1
         if k % int(round(0.02 / dt)) == 0:
             u_noise = rng.uniform(-noise, noise, 3)
         target = kinematics.inverse(params, point).theta1
-        q = data.qpos[idx.motor_qpos]
-        qd = data.qvel[idx.motor_dof]
-        g = dynamics.gravity(params, xyz=data.qpos[pq:pq + 3])
+        q, qd = s.theta1, s.theta1_dot
+        g = dynamics.gravity(params, xyz=s.platform_xyz)
         duty = motor.duty_for_torque(params, g, qd) + kp * (target - q) - kd * qd + u_noise
-        data.ctrl[:] = np.clip(duty, -1.0, 1.0)
-        mujoco.mj_step(model, data)
-        # site_xpos is from the start of this step: all positions consistent at that instant
-        misfit[k] = np.max(np.linalg.norm(data.site_xpos[s1] - data.site_xpos[s2], axis=-1))
-        quat = data.qpos[pq + 3:pq + 7]
-        rotation[k] = 2.0 * np.arctan2(np.linalg.norm(quat[1:]), abs(quat[0]))
-        th[k] = data.qpos[idx.motor_qpos]
-        xyz[k] = data.qpos[pq:pq + 3]
+        plant.write(np.clip(duty, -1.0, 1.0))
+        s = plant.step(1)  # truth of the state after the step, positions recomputed
+        misfit[k] = s.loop_misfit
+        rotation[k] = s.platform_rotation
+        th[k] = s.theta1
+        xyz[k] = s.platform_xyz
     return th, xyz, misfit, rotation
 
 
@@ -75,8 +68,8 @@ def random_motion(params, model, seconds=5.0, seed=0, kp=0.8, kd=0.03, noise=0.1
 @pytest.mark.parametrize("preset", sorted(PRESETS))
 def test_random_commands_keep_the_loops_closed(preset, mass_model):
     params = FalconParams.preset(preset)
-    model = build(params, mass_model).compile()
-    th, xyz, misfit, rotation = random_motion(params, model)
+    th, xyz, misfit, rotation = random_motion(params, Plant(params, mass_model=mass_model,
+                                                            pwm="ideal"))
     assert np.max(rotation) < 1e-4
     assert np.max(misfit) < 1e-5
     fk = kinematics.forward(params, th[::5], guess=home_position(params))
@@ -97,16 +90,12 @@ def test_lumped_trajectory_matches_the_analytic_dynamics():
     params = FalconParams.preset("original")
     duty = np.array([0.12, 0.06, 0.09])
     T = 0.2
-    model = build(params, "lumped", integrator="rk4").compile()
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key(names.HOME_KEY).id)
-    data.ctrl[:] = duty
-    idx = ModelIndex.of(model)
-    n = int(round(T / model.opt.timestep))
+    plant = Plant(params, mass_model="lumped", integrator="rk4", pwm="ideal")
+    plant.write(duty)
+    n = int(round(T / plant.timestep))
     sim = np.empty((n, 3))
     for k in range(n):
-        mujoco.mj_step(model, data)
-        sim[k] = data.qpos[idx.motor_qpos]
+        sim[k] = plant.step(1).theta1
     guess = [home_position(params)]
 
     def rhs(_t, y):
@@ -116,8 +105,8 @@ def test_lumped_trajectory_matches_the_analytic_dynamics():
         tau = motor.joint_torque(params, duty, qd)
         return np.concatenate([qd, dynamics.forward_dynamics(params, None, qd, tau, xyz=fk.xyz)])
 
-    t = np.arange(1, n + 1) * model.opt.timestep
-    y0 = np.concatenate([model.qpos0[idx.motor_qpos], np.zeros(3)])
+    t = np.arange(1, n + 1) * plant.timestep
+    y0 = np.concatenate([plant.home_theta1, np.zeros(3)])
     sol = solve_ivp(rhs, (0.0, T), y0, t_eval=t, rtol=1e-10, atol=1e-12)
     assert sol.success
     assert np.ptp(sim, axis=0).max() > 0.5  # a real motion, about 1.1 rad

@@ -1,7 +1,8 @@
 """Validate the analytic dynamic model (eqs 39-42, ERRATA) against the MuJoCo model.
 
-The robot is excited at torque level: MuJoCo is driven directly through the motor actuators
-(``ctrl`` = PWM duty from :func:`falcon_twin.control.drive.torque_to_duty`), not through
+The robot is excited at torque level: the plant core (:class:`falcon_twin.plant.Plant`) is
+stepped one physics step at a time with the exact PWM duty from
+:func:`falcon_twin.control.drive.torque_to_duty` (its ideal PWM stage), not through
 :class:`~falcon_twin.backends.sim.SimBackend`, because the experiment needs the exact torques
 the motors applied (``qfrc_actuator`` at the motor joints, which includes the back-EMF) and the
 exact accelerations (``qacc`` of ``mj_forward`` at each recorded state). The command is a
@@ -27,11 +28,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from falcon_twin import dynamics, kinematics, model
+from falcon_twin import dynamics, kinematics
 from falcon_twin.control import drive
 from falcon_twin.experiments.results import results_dir, write_index, write_json
-from falcon_twin.model import names
 from falcon_twin.params import FalconParams
+from falcon_twin.plant import DivergenceError, Plant
 
 __all__ = ["BOUND", "Excitation", "excite", "compare", "run"]
 
@@ -71,12 +72,11 @@ def excite(
         raise ValueError(f"duration must be positive, got {duration!r}")
     if not 0 < amplitude <= 1:
         raise ValueError(f"amplitude must lie in (0, 1], got {amplitude!r}")
-    m = model.build(params, mass_model=mass_model, timestep=timestep, knee_mass=knee_mass).compile()
-    d = mujoco.MjData(m)
-    mujoco.mj_resetDataKeyframe(m, d, m.key(names.HOME_KEY).id)
-    mujoco.mj_forward(m, d)
-    idx = model.ModelIndex.of(m)
-    th0 = d.qpos[idx.motor_qpos].copy()
+    # the exact duty (no PWM quantisation): the torques are read back from MuJoCo anyway
+    plant = Plant(params, mass_model=mass_model, timestep=timestep, pwm="ideal",
+                  model_kwargs={"knee_mass": knee_mass})
+    m, d, idx = plant.model, plant.data, plant.index
+    th0 = plant.home_theta1.copy()
     g_hold = dynamics.gravity(params, xyz=d.xpos[idx.platform_body])  # eq 42 at home
     rng = np.random.default_rng(seed)
     freqs = np.asarray(FREQUENCIES)
@@ -91,8 +91,8 @@ def excite(
         w = d.qvel[idx.motor_dof]
         tau = g_hold + kp * (th0 - th) - kd * w
         tau = tau + amp * np.sin(2 * np.pi * freqs * d.time + phase).sum(axis=-1)
-        d.ctrl[:] = drive.torque_to_duty(params, tau, w)
-        mujoco.mj_forward(m, d)
+        plant.write(drive.torque_to_duty(params, tau, w))
+        mujoco.mj_forward(m, d)  # qacc and qfrc_actuator of this state under this duty
         limit_rows = max(
             limit_rows, int(np.sum(d.efc_type == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)))
         rec[k, 0] = d.time
@@ -101,9 +101,10 @@ def excite(
         rec[k, 7:10] = d.qacc[idx.motor_dof]
         rec[k, 10:13] = d.qfrc_actuator[idx.motor_dof]
         rec[k, 13:16] = d.xpos[idx.platform_body]
-        mujoco.mj_step(m, d)
-        if not np.all(np.isfinite(d.qpos)):
-            raise RuntimeError(f"simulation of the {mass_model} model diverged at t={d.time:.3f} s")
+        try:
+            plant.step(1)
+        except DivergenceError as exc:
+            raise RuntimeError(f"the {mass_model} model: {exc}") from None
     return Excitation(rec[:, 0], rec[:, 1:4], rec[:, 4:7], rec[:, 7:10], rec[:, 10:13],
                       rec[:, 13:16], limit_rows)
 

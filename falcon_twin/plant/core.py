@@ -204,7 +204,7 @@ class Plant:
         return self._duty.copy()
 
     def write(self, duty) -> np.ndarray:
-        """Hold ``duty`` (3,) in [-1, 1] (clipped) on the motors from the next step on; with
+        """Hold ``duty`` (3,) in [-1, 1] (clipped) on the motors (``data.ctrl``) from now on; with
         ``pwm="analogWrite"`` quantised as the board gets and applies it
         (:func:`duty_to_pwm`, then :meth:`write_pwm`). Returns the duty applied (3,)."""
         u = np.asarray(duty, dtype=float)
@@ -214,6 +214,7 @@ class Plant:
             return self.write_pwm(duty_to_pwm(u))
         self._duty[:] = np.clip(u, -1.0, 1.0)
         self._sign[:] = np.sign(self._duty)
+        self.data.ctrl[:] = self._duty
         return self._duty.copy()
 
     def write_pwm(self, pwm) -> np.ndarray:
@@ -224,6 +225,7 @@ class Plant:
             raise ValueError(f"pwm must be three integers within +-{PWM_MAX}, got {pwm!r}")
         self._duty[:] = pwm_duty(p)
         self._sign[:] = np.sign(self._duty)
+        self.data.ctrl[:] = self._duty
         return self._duty.copy()
 
     # -- stepping -------------------------------------------------------------------------
