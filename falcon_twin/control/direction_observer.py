@@ -100,6 +100,8 @@ class DirectionObserver:
     rest_rate : rad/s; below it the model's rate does not decide an edge's direction.
     rate_bound : raise the rate to the edges' lower bound ``(n - 1) P / dt`` (step 4).
 
+    Notes
+    -----
     After :meth:`update`: ``theta1`` (3,) rad, ``theta1_dot`` (3,) rad/s, ``counts`` (3,) the
     signed edge count as the observer assigned it, ``edges`` (3,) the edges of the last frame
     and ``direction`` (3,) the sign given to them (0 without edges).
