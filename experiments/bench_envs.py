@@ -7,11 +7,18 @@ wall time each (after a short warm-up). Track-v0 steps 5 physics steps of 1 ms p
 steps 2 physics steps of 10 ms. Reacher-v5 needs ``gymnasium[mujoco]`` (in the dev extra).
 
     .venv/bin/python experiments/bench_envs.py [--seconds 5] [--preset original]
+
+``--gain-tuning`` measures GainTuning-v0 instead: evaluations per second of the plain loop
+(before) and of the env, and of ``tune`` in one process and on a pool of ``--workers``
+processes (:func:`gain_tuning_figures`):
+
+    .venv/bin/python experiments/bench_envs.py --gain-tuning [--evaluations 6] [--workers 2]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -40,11 +47,146 @@ def steps_per_second(env: gym.Env, seconds: float, seed: int = 0) -> tuple[float
             return n / elapsed, n
 
 
+def gain_tuning_figures(presets=("original", "optimized"), *, evaluations: int = 6,
+                        repeats: int = 3, workers: int | None = None, segments: int = 3,
+                        segment_duration: float = 2.0, seed: int = 0) -> dict:
+    """Evaluations per second of GainTuning-v0 (one evaluation = the tuner's cost of one set
+    of gains: ``segments`` segments of ``segment_duration`` s from ``reset(seed)``), in one
+    run: one evaluation through the plain per-period loop with the fixture chosen per segment
+    (the code before the fast path) and through the env, each ``repeats`` times alternately
+    (median); then ``tune`` with ``evaluations`` evaluations per robot in this process and on
+    a warm process pool of ``workers``, one robot alone and all ``presets`` side by side (as
+    ``falcon-twin tune`` runs them). Histories on the pool are checked against the serial
+    ones."""
+    import statistics
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numpy as np
+
+    from falcon_twin.envs import gains as gain_box
+    from falcon_twin.envs.gain_tuning_v0 import run_segment_reference
+    from falcon_twin.envs.tuning import default_workers, process_pool, tune
+    from falcon_twin.params import FalconParams
+
+    workers = default_workers() if workers is None else workers
+    g = gain_box.hand_tuned()
+    a = gain_box.to_action(g).astype(np.float32)
+    env = gym.make("FalconTwin/GainTuning-v0", preset=presets[0], segments=segments,
+                   segment_duration=segment_duration)
+    u = env.unwrapped
+
+    def plain() -> float:  # the loop and the per-segment fixture of the code before
+        total = 0.0
+        for _, traj in u.segment_references(seed):
+            u.backend.home()
+            fig = run_segment_reference(
+                u.backend, u.params, traj, gain_box.from_action(a), duration=segment_duration,
+                force_limit=u.force_limit, gravity_compensation=u.gravity_compensation,
+                max_error=u.max_error)
+            total -= u.reward(fig)
+        return total / segments
+
+    def through_env() -> float:
+        env.reset(seed=seed)
+        return -sum(env.step(a)[1] for _ in range(segments)) / segments
+
+    times: dict = {"plain": [], "env": [], "plain_cpu": [], "env_cpu": []}
+    costs: dict = {}
+    out: dict = {"load_start": os.getloadavg()[0]}
+    try:
+        through_env()  # warm-up
+        for _ in range(repeats):
+            for name, f in (("plain", plain), ("env", through_env)):
+                t0, c0 = time.perf_counter(), time.process_time()
+                costs[name] = f()
+                times[name].append(time.perf_counter() - t0)
+                times[name + "_cpu"].append(time.process_time() - c0)
+    finally:
+        env.close()
+    out.update({name: 1.0 / statistics.median(v) for name, v in times.items()})
+    out["same_cost"] = costs["plain"] == costs["env"]
+    params = {name: FalconParams.preset(name) for name in presets}
+    kw = dict(segments=segments, segment_duration=segment_duration, seed=seed,
+              maxfev=evaluations + 1, progress=False)
+
+    def timed(name, **extra):
+        t0 = time.perf_counter()
+        res = tune(params[name], **kw, **extra)
+        return res, time.perf_counter() - t0
+
+    serial = {name: timed(name) for name in presets}
+    t0 = time.perf_counter()
+    pool = process_pool(workers)
+    try:
+        for name in presets:  # warm: the workers import and build their envs once
+            tune(params[name], executor=pool, **{**kw, "maxfev": 2})
+        out["pool_start_s"] = time.perf_counter() - t0
+        alone = timed(presets[0], executor=pool)
+        t0 = time.perf_counter()
+        with ThreadPoolExecutor(len(presets)) as threads:
+            together = list(threads.map(lambda n: tune(params[n], executor=pool, **kw), presets))
+        together_s = time.perf_counter() - t0
+    finally:
+        pool.shutdown()
+    n_all = sum(r.evaluations for r in together)
+    out.update(
+        workers=workers, evaluations=evaluations,
+        tune_serial=serial[presets[0]][0].evaluations / serial[presets[0]][1],
+        tune_pool=alone[0].evaluations / alone[1],
+        tune_serial_all=n_all / sum(s for _, s in serial.values()),
+        tune_pool_all=n_all / together_s,
+        load_end=os.getloadavg()[0],
+        identical=(alone[0].history == serial[presets[0]][0].history
+                   and all(r.history == serial[n][0].history
+                           for n, r in zip(presets, together, strict=True))),
+    )
+    return out
+
+
+def print_gain_tuning(f: dict, presets, segments: int, segment_duration: float) -> int:
+    print(f"GainTuning-v0 evaluations/s ({presets[0]}; one evaluation = {segments} segments of "
+          f"{segment_duration:g} s at 1 ms; load average {f['load_start']:.1f} -> "
+          f"{f['load_end']:.1f} on {os.cpu_count()} cores):")
+    rows = [
+        ("one evaluation, plain loop (before)", f["plain"],
+         f"per CPU s {f['plain_cpu']:.3f}"),
+        ("one evaluation, env (fast loop)", f["env"],
+         f"{f['env'] / f['plain']:.2f}x; per CPU s {f['env_cpu']:.3f}, "
+         f"{f['env_cpu'] / f['plain_cpu']:.2f}x; same cost: {'yes' if f['same_cost'] else 'NO'}"),
+        ("tune, this process", f["tune_serial"], ""),
+        (f"tune, {f['workers']} worker processes", f["tune_pool"],
+         f"{f['tune_pool'] / f['tune_serial']:.2f}x"),
+        (f"tune {' + '.join(presets)}, this process", f["tune_serial_all"], ""),
+        (f"tune {' + '.join(presets)} side by side, pool", f["tune_pool_all"],
+         f"{f['tune_pool_all'] / f['tune_serial_all']:.2f}x; pool start "
+         f"{f['pool_start_s']:.1f} s not counted"),
+    ]
+    width = max(len(r[0]) for r in rows)
+    for label, rate, note in rows:
+        print(f"  {label:<{width}}  {rate:6.3f}" + (f"  ({note})" if note else ""))
+    if not (f["same_cost"] and f["identical"]):
+        print("FAILED: the fast loop or the pool changed a result (cost or tuning history)")
+        return 1
+    print("  histories on the pool identical to the serial runs: yes")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="wall time per env")
     parser.add_argument("--preset", default="original", help="robot of Track-v0")
+    parser.add_argument("--gain-tuning", action="store_true",
+                        help="instead: GainTuning-v0 evaluations/s (gain_tuning_figures)")
+    parser.add_argument("--evaluations", type=int, default=6,
+                        help="--gain-tuning: tuner evaluations per robot and run (default 6)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="--gain-tuning: pool processes (default one per core)")
     args = parser.parse_args(argv)
+    if args.gain_tuning:
+        presets = ("original", "optimized")
+        return print_gain_tuning(
+            gain_tuning_figures(presets, evaluations=args.evaluations, workers=args.workers),
+            presets, 3, 2.0)
 
     track = gym.make("FalconTwin/Track-v0", preset=args.preset)
     try:

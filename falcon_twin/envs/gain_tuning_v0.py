@@ -379,10 +379,13 @@ class GainTuningEnv(gym.Env):
             force_limit=self.force_limit, gravity_compensation=self.gravity_compensation,
             max_error=self.max_error, safety_config=self.safety_config,
         )
-        reward = -(fig["rmse_norm_mm"] + self.saturation_weight * fig["saturation"]
-                   + self.instability_penalty * float(fig["unstable"]))
         info = {"gains": gains, "family": family, **fig}
-        return summary_vector(fig), float(reward), info
+        return summary_vector(fig), self.reward(fig), info
+
+    def reward(self, figures: dict) -> float:
+        """The reward of a segment's figures (:func:`run_segment`; module docstring)."""
+        return float(-(figures["rmse_norm_mm"] + self.saturation_weight * figures["saturation"]
+                       + self.instability_penalty * float(figures["unstable"])))
 
     def close(self):
         if getattr(self, "backend", None) is not None:
