@@ -1,0 +1,41 @@
+"""The documentation site builds with ``mkdocs build --strict``: every page in the nav, every
+link and anchor resolving, the firmware's READMEs included, the API pages rendered from the
+docstrings without a warning (mkdocs, mkdocs-material, mkdocstrings and the include plugin are
+in the dev extra)."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_mkdocs_build_strict(tmp_path):
+    env = dict(os.environ, NO_MKDOCS_2_WARNING="1")
+    proc = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--config-file",
+         str(ROOT / "mkdocs.yml"), "--site-dir", str(tmp_path / "site")],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    site = tmp_path / "site"
+    errata = (site / "errata" / "index.html").read_text()
+    for label in [f"e{k}" for k in range(1, 13)] + ["dynamics", "forward-geometry",
+                                                     "ill-posed-cost", "notation"]:
+        assert f'id="{label}"' in errata, label
+    # the firmware's own documents are included, not copied
+    assert "Pin map" in (site / "firmware-reference" / "index.html").read_text()
+    assert "SYNC0" in (site / "protocol" / "index.html").read_text()
+    # mkdocstrings rendered the API from the docstrings
+    assert 'id="falcon_twin.kinematics.inverse"' in (site / "api" / "kinematics" /
+                                                      "index.html").read_text()
+
+
+def test_docs_do_not_cite_files_outside_the_repository():
+    """The errata and the design notes are the project's own pages; nothing points at the
+    session's shared ERRATA.md or NOTES.md."""
+    for path in [ROOT / "mkdocs.yml", *sorted((ROOT / "docs").rglob("*.md"))]:
+        text = path.read_text()
+        for bad in ("ERRATA.md", "NOTES.md", "(NOTES)", "shared/"):
+            assert bad not in text, f"{path.relative_to(ROOT)} cites {bad!r}"
