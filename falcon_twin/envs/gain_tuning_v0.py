@@ -72,6 +72,10 @@ from falcon_twin.params import FalconParams
 __all__ = ["GainTuningEnv", "run_segment", "run_segment_reference", "summary_vector"]
 
 _ERROR_CAP_MM = 1000.0
+#: run_segment's shortcut of the error check: a period's time within _CHECK_DT (s) of k dt
+#: moves a continuous reference slower than 1000 m/s by less than _CHECK_MARGIN (m)
+_CHECK_DT = 1e-9
+_CHECK_MARGIN = 1e-6
 
 
 def _default_force_limit() -> float:
@@ -100,16 +104,21 @@ def run_segment(
     ``saturation`` (fraction of periods with ``|F|`` at the force limit or a duty at +-1),
     ``unstable`` (bool) and ``reason``. A run that e-stops, blows up or leaves the reference by
     more than ``max_error`` is stopped there and counted as unstable. ``safety_config``
-    defaults to the ellipse experiment's (:func:`safety_config`).
+    defaults to the ellipse experiment's limits with the default sphere fixture.
 
     The same figures as :func:`run_segment_reference` (tested equal), with less work per
-    period: the error check reuses the reference the controller evaluated at the same time,
-    norms are plain dot products and the duties are reduced after the run."""
+    period: the reference for the error check is evaluated for all periods at once, on the
+    grid ``k dt``; where the period's time is within :data:`_CHECK_DT` of ``k dt`` and the
+    error is :data:`_CHECK_MARGIN` short of ``max_error``, the exact check (the reference at
+    the period's own time) would pass too and is skipped. Norms are plain dot products and
+    the duties are reduced after the run."""
     safety = SafetyLayer(params, safety_config or _safety_config(params))
-    ref = _Remembered(trajectory)
-    ctrl = _controller(params, backend.control_period, ref, gains, force_limit,
-                       gravity_compensation, safety)
-    n = int(round(duration / backend.control_period))
+    dt = backend.control_period
+    ctrl = _controller(params, dt, trajectory, gains, force_limit, gravity_compensation,
+                       safety)
+    n = int(round(duration / dt))
+    grid, _ = trajectory(np.arange(n) * dt)  # the reference at the periods k dt, at once
+    near = max_error - _CHECK_MARGIN
     x = np.empty((n, 3))
     t = np.empty(n)
     force = np.empty(n)
@@ -131,11 +140,13 @@ def run_segment(
             if safety.estopped:
                 reason = "emergency stop of the safety layer"
                 break
-            e = xk - ref(tk)[0]
-            if not math.sqrt(e.dot(e)) <= max_error:  # also true for a non-finite position
-                reason = ("non-finite platform position" if not np.isfinite(xk).all() else
-                          f"left the reference by more than {max_error * 1e3:.0f} mm")
-                break
+            e = xk - grid[k]
+            if not (abs(tk - k * dt) <= _CHECK_DT and math.sqrt(e.dot(e)) < near):
+                e = xk - trajectory(tk)[0]  # the exact check of run_segment_reference
+                if not math.sqrt(e.dot(e)) <= max_error:  # also for a non-finite position
+                    reason = ("non-finite platform position" if not np.isfinite(xk).all()
+                              else f"left the reference by more than {max_error * 1e3:.0f} mm")
+                    break
             state = backend.step()
     except BackendError as exc:
         reason = f"simulation failed: {exc}"
@@ -230,35 +241,6 @@ def _figures(trajectory, t, x, force, duty, skip, force_limit) -> dict:
         "unstable": False,
         "reason": "",
     }
-
-
-class _Remembered(Trajectory):
-    """``inner`` remembering its last scalar evaluation: the error check of
-    :func:`run_segment` asks for the reference at the time the controller just asked for it.
-    Bound to a start (:meth:`bind_start`), it stays itself when ``inner`` does."""
-
-    def __init__(self, inner: Trajectory) -> None:
-        self.inner = inner
-        self.duration = inner.duration
-        self._t = None
-        self._value = None
-
-    def __call__(self, t):
-        if np.ndim(t) != 0:
-            return self.inner(t)
-        t = float(t)
-        if t != self._t:
-            self._value = self.inner(t)
-            self._t = t
-        x, v = self._value
-        return x.copy(), v.copy()  # a caller that edits its reference in place edits a copy
-
-    def _eval(self, t):
-        return self.inner._eval(t)
-
-    def bind_start(self, xyz) -> Trajectory:
-        bound = self.inner.bind_start(xyz)
-        return self if bound is self.inner else bound
 
 
 def _unstable(max_error: float, reason: str) -> dict:
