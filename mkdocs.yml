@@ -41,6 +41,7 @@ nav:
       - Workspace: api/workspace.md
       - Drive and sensing: api/drive.md
       - Model: api/model.md
+      - Plant: api/plant.md
       - Backends: api/backends.md
       - Logs: api/logs.md
       - Control: api/control.md

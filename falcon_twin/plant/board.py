@@ -112,6 +112,8 @@ class BoardVelocityLoop:
     gains : :class:`BoardGains` for every motor (default the firmware's ``kDefaultGains``).
     rest_ms : the latch's rest time, ms (SET_CONFIG's ``rest``; default the firmware's).
 
+    Notes
+    -----
     State after each call, arrays of shape ``(n,)``: :attr:`output` (int16 pwm given to the
     motor), :attr:`count_dir` (int8, +1/-1), :attr:`holding` (bool, a reversal waits),
     :attr:`velocity` (float32 counts/s), :attr:`integral` (float32 pwm), :attr:`setpoint`
