@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 
 from falcon_twin import kinematics, motor
+from falcon_twin.backends import Command, SimBackend
 from falcon_twin.encoder import QuadratureEncoder
 from falcon_twin.model import home_position
 from falcon_twin.params import FalconParams
-from falcon_twin.plant import DivergenceError, Plant, duty_to_pwm, pwm_duty
+from falcon_twin.plant import BoardVelocityLoop, DivergenceError, Plant, duty_to_pwm, pwm_duty
+from falcon_twin.protocol import MODE_VELOCITY
 
 
 def _duties(n, seed=0, hold=20, amp=0.4):
@@ -76,6 +78,11 @@ def test_an_encoder_of_its_own_takes_the_reference_path():
 
 def test_pwm_stage_is_the_boards():
     assert duty_to_pwm([0.25, -1.5, 0.002]).tolist() == [64, -255, 1]
+    u = np.concatenate([np.linspace(-1.2, 1.2, 2001), (np.arange(-255, 256) + 0.5) / 255])
+    board = Plant(FalconParams.preset("novint"))
+    for chunk in u[: len(u) // 3 * 3].reshape(-1, 3):  # the fast scalar rounding of write()
+        board.write(chunk)
+        assert board.pwm_out == duty_to_pwm(chunk).tolist()
     np.testing.assert_allclose(pwm_duty([0, 1, 64, -128, 254, 255, -255]),
                                [0, 2 / 256, 65 / 256, -129 / 256, 1.0 - 1 / 256, 1, -1])
     p = FalconParams.preset("novint")
@@ -145,3 +152,75 @@ def test_bad_arguments():
         Plant(p, mass_model="heavy")
     with pytest.raises(ValueError, match="together"):
         Plant(p, model=Plant(p).model)
+
+
+# -- SimBackend on the plant ---------------------------------------------------------------
+
+def _states(fast, params, script, **kwargs):
+    out = []
+    with SimBackend(params, fast=fast, **kwargs) as sim:
+        sim.home()
+        for command in script:
+            sim.write(command)
+            out.append(sim.step())
+    return out
+
+
+@pytest.mark.parametrize(("preset", "kwargs"), [
+    ("novint", {}),
+    ("original", {"encoder": "single", "direction_latch": True, "control_period": 0.002}),
+    ("optimized", {"pwm": "ideal", "velocity_window": 0.005}),
+])
+def test_simbackend_fast_path_matches_the_reference(preset, kwargs):
+    p = FalconParams.preset(preset)
+    script = [Command.pwm(u) for u in _duties(150, seed=1)]
+    script += [Command.velocity([2.0, -1.0, 0.5])] * 40 + [Command.velocity([-2.0, 1.0, 0.0])] * 40
+    ref, fast = (_states(f, p, script, **kwargs) for f in (False, True))
+    for a, b in zip(ref, fast, strict=True):
+        assert a.time == b.time and a.command.mode == b.command.mode
+        np.testing.assert_array_equal(a.command.value, b.command.value)
+        np.testing.assert_array_equal(a.counts, b.counts)
+        for field in ("theta1", "theta1_dot", "true_theta1", "true_theta1_dot", "platform_xyz"):
+            np.testing.assert_allclose(getattr(b, field), getattr(a, field), rtol=0, atol=1e-9)
+        for key in ("duty", "current", "holding"):
+            np.testing.assert_allclose(b.extra[key], a.extra[key], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize(("preset", "encoder"), [("original", "single"),
+                                                 ("novint", "quadrature")])
+def test_velocity_mode_is_the_boards_loop(preset, encoder):
+    """SimBackend's velocity mode puts on the motors what the firmware's loop
+    (BoardVelocityLoop, itself checked against the firmware's core) computes from the same
+    counts: a tick every 2 ms, setpoints in counts/s, pwm through analogWrite, and on a
+    single channel the held reversal."""
+    p = FalconParams.preset(preset)
+    setpoints = [[3.0, -2.0, 1.0]] * 120 + [[-3.0, 2.0, 0.0]] * 200
+    with SimBackend(p, encoder=encoder, model_kwargs={"gravity": (0.0, 0.0, 0.0)}) as sim:
+        s = sim.home()
+        rows = []
+        for v in setpoints:
+            counts_before, t_before = s.counts, s.time
+            sim.write(Command.velocity(v))
+            s = sim.step()
+            rows.append((t_before, counts_before, s.extra["duty"], s.extra["holding"]))
+    board = BoardVelocityLoop(3, encoder=encoder)
+    board.begin(0, np.zeros(3, np.int64))
+    board.set_mode(MODE_VELOCITY, 0)
+    ticks, held = 0, 0
+    for v, (t, counts, duty, holding) in zip(setpoints, rows, strict=True):
+        board.set_velocity(np.asarray(v) * p.counts_per_radian)
+        ticks += board.poll(int(round(t * 1e6)), counts)
+        np.testing.assert_array_equal(board.duty(), duty)
+        np.testing.assert_array_equal(board.holding, holding)
+        held += int(holding.any())
+    assert ticks == (len(setpoints) - 1) // 2  # a tick every 2 ms (none at t = 0)
+    assert (held > 5) == (encoder == "single")  # the reversal waited for rest
+    assert abs(rows[119][1][0]) > 50  # the setpoint moved the motor
+
+
+def test_velocity_mode_reaches_the_setpoint():
+    p = FalconParams.preset("novint")  # quadrature
+    with SimBackend(p, model_kwargs={"gravity": (0.0, 0.0, 0.0)}) as sim:
+        sim.write(Command.velocity([1.5, -1.0, 0.5]))
+        rates = [sim.step().true_theta1_dot for _ in range(400)]
+    np.testing.assert_allclose(np.mean(rates[-100:], axis=0), [1.5, -1.0, 0.5], atol=0.1)

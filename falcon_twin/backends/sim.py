@@ -32,6 +32,7 @@ its reversal then waits until it lands on a stop (a property of the latch, not o
 from __future__ import annotations
 
 import mujoco
+import numba
 import numpy as np
 
 from falcon_twin import motor
@@ -48,9 +49,24 @@ from falcon_twin.plant import (
     duty_to_pwm,
 )
 from falcon_twin.plant.core import PWM_MODES, resolve_encoder
-from falcon_twin.protocol import DEFAULT_REST_MS, MODE_VELOCITY
+from falcon_twin.protocol import DEFAULT_REST_MS, MODE_VELOCITY, PWM_MAX
 
 __all__ = ["SimBackend"]
+
+
+@numba.njit(cache=True)
+def _readout(counts, history, steps, window, home, cpr, period, out):
+    """The compiled twin of :meth:`SimBackend._estimate_velocity` and the count angles:
+    stores ``counts`` in the ring ``history`` at ``steps``; ``out[:3]`` theta1 from the counts,
+    ``out[3:]`` the counts differentiated over ``min(steps, window)`` periods, rad/s."""
+    size = history.shape[0]
+    row = steps % size
+    w = min(steps, window)
+    old = (steps - w) % size
+    for i in range(3):
+        history[row, i] = counts[i]
+        out[i] = home[i] + counts[i] / cpr
+        out[3 + i] = 0.0 if w == 0 else (history[row, i] - history[old, i]) / (w * period * cpr)
 
 
 class SimBackend(Backend):
@@ -128,6 +144,7 @@ class SimBackend(Backend):
         self.model_kwargs = dict(model_kwargs or {})
         self._window = max(1, int(round(velocity_window / control_period)))
         self.gains = tuple(float(g) for g in gains)
+        self._cpr = params.counts_per_radian
         self.pwm = pwm
         self.fast = bool(fast)
         self.plant: Plant | None = None
@@ -159,9 +176,11 @@ class SimBackend(Backend):
 
     def _reset(self) -> None:
         self._sample = self.plant.home()
+        self._encoder_view = None  # theta1, theta1_dot (6,) of the compiled readout
         self._history = np.zeros((self._window + 1, 3), dtype=np.int64)
         self._steps = 0
         self._command = Command.pwm(np.zeros(3))
+        self._wanted = np.zeros(3)  # the pwm (analogWrite) or duty the command asks for
         self._counts = self._sample.counts
         self._board.begin(0, self._counts)
         if self._latch is not None:
@@ -175,9 +194,20 @@ class SimBackend(Backend):
     # -- commands -------------------------------------------------------------------------
     def _write(self, command: Command) -> Command:
         if command.mode == "pwm":
-            applied = command.clipped(1.0)
+            if self._latch is None:  # held from now on: the periods only step
+                duty = self.plant.write(command.value)
+                wanted = self.plant.pwm_out if self.pwm == "analogWrite" else duty
+            elif self.pwm == "analogWrite":
+                wanted = duty_to_pwm(command.value)
+            else:
+                wanted = np.clip(command.value, -1.0, 1.0)
+            self._wanted = wanted  # the board pwm (analogWrite) or the duty
             if self.pwm == "analogWrite":  # what the board is sent (SerialBackend's rule)
-                applied = Command.pwm(duty_to_pwm(applied.value) / 255.0)
+                applied = Command.pwm([k / PWM_MAX for k in wanted])
+            elif list(wanted) == command.value.tolist():
+                applied = command
+            else:
+                applied = Command.pwm(wanted)
         else:
             applied = command.clipped(motor.no_load_speed(self.params))
             if self._command.mode != "velocity":
@@ -187,7 +217,7 @@ class SimBackend(Backend):
                 now = self._now_us()
                 self._board.begin(now, self._counts)
                 self._board.set_mode(MODE_VELOCITY, now)
-            self._board.set_velocity(applied.value * self.params.counts_per_radian)
+            self._board.set_velocity(applied.value * self._cpr)
         self._command = applied
         return applied
 
@@ -205,21 +235,25 @@ class SimBackend(Backend):
             raise BackendError(str(exc)) from None
         self._counts = self._sample.counts
         self._steps += 1
-        self._history[self._steps % len(self._history)] = self._counts  # ring buffer
+        if self.fast:
+            self._encoder_view = np.empty(6)
+            _readout(self._counts, self._history, self._steps, self._window, self.home_theta1,
+                     self._cpr, self.control_period, self._encoder_view)
+        else:
+            self._history[self._steps % len(self._history)] = self._counts  # ring buffer
+            self._encoder_view = None
         return self._read()
 
-    def _pwm_period(self) -> Sample:
-        plant = self.plant
-        duty = self._command.value
+    def _apply(self, wanted: np.ndarray) -> None:
         if self.pwm == "analogWrite":
-            duty = duty_to_pwm(duty)
-        if self._latch is not None:
-            duty = self._latch.apply(duty, self._counts, float(plant.data.time))
-        if self.pwm == "analogWrite":
-            plant.write_pwm(duty)
+            self.plant.write_pwm(wanted)
         else:
-            plant.write(duty)
-        return plant.step(self.substeps)
+            self.plant.write(wanted)
+
+    def _pwm_period(self) -> Sample:
+        if self._latch is not None:
+            self._apply(self._latch.apply(self._wanted, self._counts, self._sample.time))
+        return self.plant.step(self.substeps)
 
     def _velocity_period(self) -> Sample:
         """The board's loop polled before every physics step, as the firmware's main loop
@@ -239,7 +273,7 @@ class SimBackend(Backend):
             return np.zeros(3)
         size = len(self._history)
         dc = self._history[self._steps % size] - self._history[(self._steps - w) % size]
-        return dc / (w * self.control_period * self.params.counts_per_radian)
+        return dc / (w * self.control_period * self._cpr)
 
     def _holding(self) -> np.ndarray:
         if self._command.mode == "velocity":
@@ -250,11 +284,17 @@ class SimBackend(Backend):
 
     def _read(self) -> State:
         s = self._sample
+        view = self._encoder_view
+        if view is None:
+            theta1 = self.home_theta1 + s.counts / self._cpr
+            theta1_dot = self._estimate_velocity()
+        else:
+            theta1, theta1_dot = view[:3], view[3:]
         return State(
             time=s.time,
             counts=s.counts,
-            theta1=self.home_theta1 + s.counts / self.params.counts_per_radian,
-            theta1_dot=self._estimate_velocity(),
+            theta1=theta1,
+            theta1_dot=theta1_dot,
             command=self._command,
             status=0,
             true_theta1=s.theta1,
@@ -283,4 +323,5 @@ class SimBackend(Backend):
         self._sample = self.plant.set_pose(xyz)
         self._counts = self._sample.counts
         self._history[:] = self._counts
+        self._encoder_view = None
         return self._read()

@@ -58,13 +58,17 @@ from falcon_twin.model import (
     set_platform_force,
 )
 from falcon_twin.params import FalconParams
+from falcon_twin.plant import fast
 from falcon_twin.plant.board import pwm_duty
+from falcon_twin.plant.fast import OUT_BAD, OUT_SIZE, QUADRATURE, SINGLE
 from falcon_twin.protocol import PWM_MAX
 
 __all__ = ["Plant", "Sample", "DivergenceError", "PWM_MODES", "duty_to_pwm", "resolve_encoder"]
 
 #: how :meth:`Plant.write` turns a duty into what the motor gets
 PWM_MODES = ("analogWrite", "ideal")
+#: the duty of every board pwm -255..255, index pwm + 255 (a table of pwm_duty, for speed)
+_DUTY = pwm_duty(np.arange(-PWM_MAX, PWM_MAX + 1)).tolist()
 _BAD = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
         mujoco.mjtWarning.mjWARN_BADQACC)
 
@@ -92,6 +96,12 @@ def duty_to_pwm(duty) -> np.ndarray:
     rounded as the host rounds a SET_PWM command (:class:`~falcon_twin.backends.serial.
     SerialBackend`: ``round(255 u)``, half to even)."""
     return np.round(np.clip(np.asarray(duty, dtype=float), -1.0, 1.0) * PWM_MAX).astype(np.int64)
+
+
+def _to_pwm(values: list) -> list:
+    """:func:`duty_to_pwm` of three Python floats (``round`` is half to even, as ``np.round``),
+    several times faster than numpy on three values."""
+    return [round(min(max(x, -1.0), 1.0) * PWM_MAX) for x in values]
 
 
 class Plant:
@@ -157,7 +167,8 @@ class Plant:
         self.home_theta1 = model.qpos0[self.index.motor_qpos].copy()
         self._key = model.key(names.HOME_KEY).id
         self._duty = np.zeros(3)
-        self._sign = np.zeros(3)  # sign of the duty: the single channel's counting direction
+        #: the board pwm (3,) last written (``pwm="analogWrite"``; None with ``"ideal"``)
+        self.pwm_out: list[int] | None = None
         self._setup_fast()
         self.home()
 
@@ -168,8 +179,8 @@ class Plant:
         m, d = self.model, self.data
         mujoco.mj_resetDataKeyframe(m, d, self._key)
         mujoco.mj_forward(m, d)
-        self._duty[:] = 0.0
-        self._sign[:] = 0.0
+        self._duty = np.zeros(3)
+        self.pwm_out = [0, 0, 0] if self.pwm == "analogWrite" else None
         d.ctrl[:] = 0.0
         self.zero_encoders()
         return self.sample()
@@ -178,6 +189,7 @@ class Plant:
         """Zero the counts at the current pose (homing, for a caller that reset the data
         itself); later counts are relative to :attr:`home_theta1`."""
         self.encoder.reset(float(self.data.time))
+        self._bind()
 
     def set_pose(self, xyz) -> Sample:
         """Place the robot at rest at the analytic pose (IGM) of platform point ``xyz`` (3,) m;
@@ -190,6 +202,7 @@ class Plant:
         d.qvel[:] = 0.0
         mujoco.mj_forward(m, d)
         self.encoder.set(self.params.cable_ratio * (ik.theta1 - self.home_theta1), d.time)
+        self._bind()
         return self.sample()
 
     def apply_force(self, force, torque=None) -> None:
@@ -206,27 +219,32 @@ class Plant:
     def write(self, duty) -> np.ndarray:
         """Hold ``duty`` (3,) in [-1, 1] (clipped) on the motors (``data.ctrl``) from now on; with
         ``pwm="analogWrite"`` quantised as the board gets and applies it
-        (:func:`duty_to_pwm`, then :meth:`write_pwm`). Returns the duty applied (3,)."""
+        (:func:`duty_to_pwm`, then :meth:`write_pwm`; the pwm is kept in :attr:`pwm_out`).
+        Returns the duty applied (3,)."""
         u = np.asarray(duty, dtype=float)
-        if u.shape != (3,) or not np.all(np.isfinite(u)):
+        values = u.tolist() if u.shape == (3,) else None
+        if values is None or not all(map(math.isfinite, values)):  # scalar checks: (3,) only
             raise ValueError(f"duty must be a finite (3,) vector, got {duty!r}")
         if self.pwm == "analogWrite":
-            return self.write_pwm(duty_to_pwm(u))
-        self._duty[:] = np.clip(u, -1.0, 1.0)
-        self._sign[:] = np.sign(self._duty)
-        self.data.ctrl[:] = self._duty
-        return self._duty.copy()
+            self.pwm_out = _to_pwm(values)
+            return self._hold([_DUTY[k + PWM_MAX] for k in self.pwm_out])
+        return self._hold([min(max(x, -1.0), 1.0) for x in values])
 
     def write_pwm(self, pwm) -> np.ndarray:
         """Hold the board's integer ``pwm`` (3,) in [-255, 255] on the motors: the duty
         ``analogWrite`` gives (:func:`falcon_twin.plant.board.pwm_duty`). Returns it."""
         p = np.asarray(pwm)
-        if p.shape != (3,) or not (np.all(p == np.round(p)) and np.all(np.abs(p) <= PWM_MAX)):
+        values = p.tolist() if p.shape == (3,) else None
+        if values is None or not all(math.isfinite(v) and v == int(v) and abs(v) <= PWM_MAX
+                                     for v in values):
             raise ValueError(f"pwm must be three integers within +-{PWM_MAX}, got {pwm!r}")
-        self._duty[:] = pwm_duty(p)
-        self._sign[:] = np.sign(self._duty)
-        self.data.ctrl[:] = self._duty
-        return self._duty.copy()
+        self.pwm_out = [int(v) for v in values]
+        return self._hold([_DUTY[k + PWM_MAX] for k in self.pwm_out])
+
+    def _hold(self, duty: list) -> np.ndarray:
+        self.data.ctrl[:] = duty
+        self._duty = np.array(duty)  # a fresh array: samples may hand it out
+        return np.array(duty)
 
     # -- stepping -------------------------------------------------------------------------
     def step(self, nstep: int = 1, *, count_dir=None, check: bool = True) -> Sample:
@@ -236,9 +254,16 @@ class Plant:
         :attr:`~falcon_twin.plant.board.BoardVelocityLoop.count_dir`); default the sign of
         the duty. Raises :class:`DivergenceError` when MuJoCo had to reset a blown-up state
         on the way (``check=False``: left to the caller, who can read ``data.warning``)."""
-        sign = self._sign if count_dir is None else np.asarray(count_dir, dtype=float)
-        if self._kernel is not None and self.fast:
-            return self._step_fast(nstep, sign, check)
+        # the single channel counts with the sign of this (the encoders take np.sign of it)
+        sign = self._duty if count_dir is None else np.asarray(count_dir, dtype=float)
+        if self.fast and self._kernel is not None:  # the compiled twin of what follows
+            out = np.empty(OUT_SIZE)
+            counts = self._counts
+            self._kernel(nstep, self.data.time, self._duty, sign, out, *self._bound)
+            if check and out[OUT_BAD] > 0:
+                self._diverged()
+            return Sample(float(self.data.time), counts.copy(), self._duty.copy(), out[1:4],
+                          out[4:7], out[7:10], float(out[10]), float(out[11]), out[12:15])
         m, d = self.model, self.data
         bad = self._bad_warnings()
         d.ctrl[:] = self._duty
@@ -247,6 +272,7 @@ class Plant:
         for _ in range(nstep):
             mujoco.mj_step(m, d)
             self.encoder.update(n * (d.qpos[motor_qpos] - self.home_theta1), sign, d.time)
+        self._bind()
         if check and self._bad_warnings() > bad:
             self._diverged()
         return self.sample()
@@ -300,40 +326,34 @@ class Plant:
         kind = type(self.encoder)
         if kind not in (QuadratureEncoder, SingleChannelEncoder):
             return  # an encoder of its own: the reference path only
-        from falcon_twin.plant import fast
-
         idx, p, e = self.index, self.params, self.encoder
-        self._fast = fast
-        self._kind = fast.QUADRATURE if kind is QuadratureEncoder else fast.SINGLE
+        self._kind = QUADRATURE if kind is QuadratureEncoder else SINGLE
         self._index = np.concatenate([
             idx.motor_qpos, idx.motor_dof, [idx.platform_qpos, len(idx.loop_sites)],
             idx.loop_sites.reshape(-1)]).astype(np.int64)
         self._config = np.array([
             *self.home_theta1, p.cable_ratio, e.pitch, getattr(e, "phase", 0.0),
             getattr(e, "rest_time", 0.0), p.supply_voltage, p.k_t, p.R_m, p.i_max])
-        d = self.data
-        self._views = (d.ctrl, d.qpos, d.qvel, d.site_xpos, d.warning.number)
-        self._ptrs = (self.model._address, d._address)
         self._unused = np.zeros(3, dtype=np.int64), np.zeros(3)
         self._kernel = fast.period
+        self._bind()
 
-    def _step_fast(self, nstep: int, sign: np.ndarray, check: bool) -> Sample:
-        # the encoder's own state arrays, updated in place by the kernel (fetched each call:
-        # the reference methods of falcon_twin.encoder rebind some of them)
-        e = self.encoder
-        if self._kind == self._fast.SINGLE:
+    def _bind(self) -> None:
+        """The kernel's arguments after ``out``: pointers, constants, the live views of
+        ``MjData`` and the encoder's own state arrays, which the kernel updates in place
+        (bound again after the reference methods of :mod:`falcon_twin.encoder` replaced
+        some of them)."""
+        if self._kernel is None:
+            return
+        e, d = self.encoder, self.data
+        if self._kind == SINGLE:
             direction, last_edge = e.direction, e._last_edge
         else:
             direction, last_edge = self._unused
-        ctrl, qpos, qvel, site_xpos, warnings = self._views
-        out = np.empty(self._fast.OUT_SIZE)
-        self._kernel(self._ptrs[0], self._ptrs[1], nstep, self.data.time, self.timestep,
-                     self._kind, self._index, self._config, self._duty, sign, ctrl, qpos, qvel,
-                     site_xpos, warnings, e.counts, e._angle, direction, last_edge, out)
-        if check and out[15] > 0:
-            self._diverged()
-        return Sample(float(self.data.time), e.counts.copy(), self._duty.copy(), out[1:4],
-                      out[4:7], out[7:10], float(out[10]), float(out[11]), out[12:15])
+        self._counts = e.counts
+        self._bound = (self.model._address, d._address, self.timestep, self._kind,
+                       self._index, self._config, d.ctrl, d.qpos, d.qvel, d.site_xpos,
+                       d.warning.number, e.counts, e._angle, direction, last_edge)
 
 
 def resolve_encoder(encoder, params: FalconParams) -> Encoder:

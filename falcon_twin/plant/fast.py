@@ -27,7 +27,7 @@ import mujoco
 import numba
 import numpy as np
 
-__all__ = ["period", "OUT_SIZE", "QUADRATURE", "SINGLE"]
+__all__ = ["period", "OUT_SIZE", "OUT_BAD", "QUADRATURE", "SINGLE"]
 
 QUADRATURE, SINGLE = 0, 1
 OUT_TIME = 0
@@ -63,8 +63,8 @@ _mj_kinematics.restype = None
 
 
 @numba.njit(cache=False)  # calls C through ctypes pointers: cannot be cached on disk
-def period(model_ptr, data_ptr, nstep, time, timestep, kind, index, config, duty, sign, ctrl,
-           qpos, qvel, site_xpos, warnings, counts, angle, direction, last_edge, out):
+def period(nstep, time, duty, sign, out, model_ptr, data_ptr, timestep, kind, index, config,
+           ctrl, qpos, qvel, site_xpos, warnings, counts, angle, direction, last_edge):
     """``nstep`` physics steps with ``ctrl = duty``, the encoder fed after each (a single
     channel counts with ``sign``, the commanded direction, +-1 or 0); then the
     positions and the ground truth into ``out``. ``time`` is ``data.time`` at the start.
