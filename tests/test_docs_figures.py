@@ -1,0 +1,81 @@
+"""scripts/docs_figures.py: the tables the docs publish are written from metrics.json files."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("docs_figures", ROOT / "scripts" / "docs_figures.py")
+docs_figures = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(docs_figures)
+
+
+def _case(label, status="ok", **extra):
+    r = {"case": {"label": label}, "encoder_mode": "quadrature", "status": status}
+    if status == "ok":
+        r.update(rmse_mm={"x": 0.8237, "y": 0.8244, "z": 9.0307}, lag_mean_s=0.03812)
+    r.update(extra)
+    return r
+
+
+def _write(tmp_path, cases):
+    res = tmp_path / "results" / "ellipse"
+    res.mkdir(parents=True, exist_ok=True)
+    (res / "metrics.json").write_text(json.dumps(
+        {"backend": "sim", "periods": 1.0, "control_period_s": 0.001, "cases": cases}))
+    return tmp_path / "results"
+
+
+def _page(tmp_path, body="old figures"):
+    docs = tmp_path / "docs"
+    docs.mkdir(exist_ok=True)
+    page = docs / "control.md"
+    page.write_text(f"# Control\n\ntext\n\n<!-- figures:ellipse -->\n{body}\n"
+                    "<!-- /figures:ellipse -->\n\nafter\n")
+    return docs, page
+
+
+def test_ellipse_block_written_from_metrics_and_check_finds_stale(tmp_path, capsys):
+    results = _write(tmp_path, [_case("original P"),
+                                _case("original PID single", "failed", reason="e-stop",
+                                      time_s=1.25)])
+    docs, page = _page(tmp_path)
+    args = ["--results", str(results), "--docs", str(docs)]
+    assert docs_figures.main([*args, "--check"]) == 1  # the typed figures are stale
+    assert "old figures" in page.read_text()
+    assert docs_figures.main(args) == 0
+    text = page.read_text()
+    assert "old figures" not in text and text.startswith("# Control") and "after" in text
+    assert "| original P | quadrature | 0.82 / 0.82 / 9.03 | 38.1 |" in text
+    assert "| original PID single | quadrature | FAILED: e-stop at 1.25 s | |" in text
+    assert docs_figures.main([*args, "--check"]) == 0  # now current
+    # a new run with other figures makes the page stale again
+    _write(tmp_path, [_case("original P", rmse_mm={"x": 1.0, "y": 1.0, "z": 1.0})])
+    assert docs_figures.main([*args, "--check"]) == 1
+    capsys.readouterr()
+
+
+def test_missing_metrics_leaves_the_block_and_says_so(tmp_path, capsys):
+    docs, page = _page(tmp_path)
+    before = page.read_text()
+    assert docs_figures.main(["--results", str(tmp_path / "none"), "--docs", str(docs)]) == 0
+    assert page.read_text() == before
+    assert "no metrics for block ellipse" in capsys.readouterr().err
+
+
+def test_unknown_block_and_bad_json_are_errors(tmp_path):
+    with pytest.raises(ValueError, match="unknown figures block 'nope'"):
+        docs_figures.render("<!-- figures:nope -->x<!-- /figures:nope -->", tmp_path, set())
+    results = _write(tmp_path, [])
+    (results / "ellipse" / "metrics.json").write_text("{half")
+    with pytest.raises(ValueError, match="not JSON"):
+        docs_figures.render("<!-- figures:ellipse --><!-- /figures:ellipse -->", results, set())
+
+
+def test_the_docs_blocks_are_known():
+    """Every block in docs/ names a table the script can write."""
+    for page in (ROOT / "docs").rglob("*.md"):
+        for m in docs_figures._BLOCK.finditer(page.read_text()):
+            assert m.group("name") in docs_figures.TABLES, (page, m.group("name"))
