@@ -121,7 +121,7 @@ def test_counts_against_an_independent_slow_loop(cloud):
     grid = Grid.from_ranges_mm("small", a=[100, 140], b=[120, 140], d=[20, 30], r=[60, 90],
                                pv0=[30, 50], z=[100, 150])
     xyz = cloud[::60]
-    res = grid_search(BASE, grid, xyz)
+    res = grid_search(BASE, grid, xyz, joint_limits=True)  # the slow loop tests the ranges
     pts = grid.points()
     for k in range(0, grid.size, 3):
         a, b, d, r, pv0, z = pts[k]
@@ -156,8 +156,8 @@ def test_line9_regression_shift_a_copy(cloud):
 
 def test_cost_values_and_details(cloud):
     p = FalconParams.preset("optimized")
-    w, n = cost(p, cloud, 0.1)
-    ref = reference_terms(p, cloud, 0.1)
+    w, n = cost(p, cloud, 0.1)  # faithful: no joint ranges
+    ref = reference_terms(p, cloud, 0.1, joint_limits=False)
     assert n == ref.reached and w == pytest.approx(ref.sum_w / ref.reached, rel=1e-12)
     d = cost_details(p, cloud, 0.1)
     assert d.n_points == len(cloud) and d.good <= d.reached
@@ -175,7 +175,7 @@ def test_bad_inputs_give_clear_errors(cloud):
     with pytest.raises(ValueError, match="cloud_xyz row 3 is not finite"):
         cost(p, bad, 0.1)
     with pytest.raises(ValueError, match="theta1_range.*inside \\[-180, 180\\]"):
-        cost(p.replace(theta1_range=(-4.0, 1.0)), cloud, 0.1)
+        cost(p.replace(theta1_range=(-4.0, 1.0)), cloud, 0.1, joint_limits=True)
     with pytest.raises(ValueError, match="design a must be positive"):
         evaluate_designs(p, cloud, [[-0.1, 0.1, 0.01, 0.05, 0.02]], [0.1])
     with pytest.raises(ValueError, match="zs must be"):

@@ -193,6 +193,11 @@ def test_cli_optimize_and_cloud(tmp_path, capsys):
                  "--no-workspace", "--refine", "1"]) == 0
     text = capsys.readouterr().out
     assert "SYNTHETIC" in text and "faithful winner" in text and "well-posed polished" in text
+    # faithful: no joint ranges (Algorithm 1 as stated); well-posed: within them; two passes
+    assert "grid pass (faithful, joint ranges off)" in text
+    assert "grid pass (wellposed, joint ranges on)" in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["joint_limits"] == {"faithful": False, "wellposed": True}
     w = FalconParams.load(out / "faithful_winner.toml")
     assert w.b == pytest.approx(0.140)
     FalconParams.load(out / "wellposed_winner.toml")
@@ -227,7 +232,10 @@ def test_report_rows_compare_designs(tmp_path, cloud):
     assert ext["z"][0] > 0 and ext["x"][0] < 0 < ext["x"][1]
     assert row["workspace_volume_L"] > 1.0
     text = format_rows([row])
-    assert "points reached" in text and "workspace z [mm]" in text
+    assert "reached, in ranges" in text and "workspace z [mm]" in text
+    assert "reached, no ranges" in text
+    f = cost_details(opt, cloud, 0.1, wellposed=False, joint_limits=False)
+    assert row["reached_no_limits"] == f.reached >= row["reached"]
     path = write_report([row], tmp_path / "r.json", header="SYNTHETIC")
     assert json.loads(path.read_text())["designs"][0]["label"] == "thesis"
     assert path.with_suffix(".txt").read_text().startswith("SYNTHETIC")

@@ -65,6 +65,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     group.add_argument("--preset", default=None, choices=sorted(PRESETS),
                        help="base robot: c, s, phi and joint ranges are kept (default original)")
     group.add_argument("--params", default=None, metavar="FILE", help="base robot file (TOML)")
+    p.add_argument("--joint-limits", action=argparse.BooleanOptionalAction, default=None,
+                   help="count a point only inside the base robot's joint ranges; default: "
+                        "off in faithful mode (Algorithm 1 as the thesis states it: the "
+                        "inverse model exists for every leg), on in well-posed mode")
     p.add_argument("--refine", type=int, default=1,
                    help="refinement steps around the faithful winner (section 4.4; default 1)")
     p.add_argument("--coverage", type=float, default=99.0,
@@ -152,24 +156,38 @@ def _optimize(args) -> int:
 
         client = connect(args.scheduler)
     coverage = args.coverage / 100.0
-    mode = "faithful" if args.mode == "faithful" else "wellposed"
     print(cloud.label())
     print(grid.describe() + f" x {len(xyz):,} points = {grid.size * len(xyz):.3g} evaluations")
     kw = dict(coverage=coverage, det_margin=args.det_margin, progress=not args.no_progress,
               client=client, cloud_label=cloud.label())
-    t0 = time.perf_counter()
-    res = grid_search(base, grid, xyz, mode=mode, **kw)
-    dt = time.perf_counter() - t0
-    print(f"grid pass: {dt:.2f} s ({grid.size * len(xyz) / dt:.3g} evaluations/s)")
-    res.save(out / f"{grid.name}.npz")
-    summary: dict = {"cloud": cloud.label(), "grid": grid.describe(), "grid_seconds": dt,
-                     "base": base.name}
+    # Joint ranges: off in faithful mode, on in well-posed mode, unless --[no-]joint-limits.
+    limits = {"faithful": False if args.joint_limits is None else args.joint_limits,
+              "wellposed": True if args.joint_limits is None else args.joint_limits}
+    passes: dict = {}
+    summary: dict = {"cloud": cloud.label(), "grid": grid.describe(), "base": base.name,
+                     "grid_seconds": {}, "joint_limits": {}}
+    for m in ("wellposed", "faithful"):
+        if args.mode not in (m, "both"):
+            continue
+        shared = [r for r in passes.values() if r.joint_limits == limits[m]]
+        if shared and m == "faithful":  # the well-posed pass holds the faithful quantities
+            passes[m] = shared[0]
+        else:
+            t0 = time.perf_counter()
+            passes[m] = grid_search(base, grid, xyz, mode=m, joint_limits=limits[m], **kw)
+            dt = time.perf_counter() - t0
+            summary["grid_seconds"][m] = dt
+            print(f"grid pass ({m}, joint ranges {'on' if limits[m] else 'off'}): {dt:.2f} s "
+                  f"({grid.size * len(xyz) / dt:.3g} evaluations/s)")
+        summary["joint_limits"][m] = limits[m]
+        passes[m].save(out / f"{grid.name}_{m}.npz")
     rows = [design_row("original", base, THESIS_OPTIMUM_Z, xyz, det_margin=args.det_margin,
                        workspace=not args.no_workspace),
             design_row("thesis optimum", thesis_optimum(base), THESIS_OPTIMUM_Z, xyz,
                        det_margin=args.det_margin, workspace=not args.no_workspace)]
     rows[0]["label"] = f"{base.name} (z=100)"
     if args.mode in ("faithful", "both"):
+        res = passes["faithful"]
         fig = plot_by_parameter(res, out / f"fig10_{grid.name}_faithful.png", mode="faithful")
         stages = [res]
         for i in range(args.refine):
@@ -177,6 +195,7 @@ def _optimize(args) -> int:
             k = prev.best_index("faithful")
             g = refine_grid(prev.grid, prev.grid.point(k), name=f"{grid.name}-r{i + 1}")
             stages.append(grid_search(base, g, xyz, mode="faithful",
+                                      joint_limits=limits["faithful"],
                                       **{**kw, "progress": False}))
             plot_by_parameter(stages[-1], out / f"fig11_{g.name}_faithful.png",
                               mode="faithful")
@@ -192,6 +211,7 @@ def _optimize(args) -> int:
         print(f"faithful winner ({best.grid.name}): " + _describe(summary["faithful"]))
         print(f"  wrote {out / 'faithful_winner.toml'} and {fig}")
     if args.mode in ("wellposed", "both"):
+        res = passes["wellposed"]
         fig = plot_by_parameter(res, out / f"fig10_{grid.name}_wellposed.png",
                                 mode="wellposed")
         wp = wellposed_optimize(base, xyz, grid, search=res, top_k=args.top_k,

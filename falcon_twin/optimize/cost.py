@@ -12,17 +12,19 @@ from falcon_twin.params import FalconParams
 __all__ = ["cost", "CostDetails", "cost_details"]
 
 
-def cost(params: FalconParams, cloud_xyz, z: float) -> tuple[float, int]:
+def cost(params: FalconParams, cloud_xyz, z: float, *,
+         joint_limits: bool = False) -> tuple[float, int]:
     """``(mean manipulability over reached points, points reached)`` of Algorithm 1.
 
     The cloud ``(N, 3)`` (metres, robot base frame) is shifted by ``z`` along the base's z
     axis on a copy (Algorithm 1 line 9 with ERRATA E12: the caller's array is never changed,
     so shifts do not accumulate). A point is reached (line 11) when the inverse geometric
-    model has a solution for every leg (both arccos arguments in [-1, 1], ERRATA E3) that
-    respects the joint ranges of ``params``. The manipulability is eq 44 (ERRATA E9),
-    ``sqrt(det(J J^T))``. The mean is NaN when no point is reached.
+    model has a solution for every leg (both arccos arguments in [-1, 1], ERRATA E3); the
+    thesis states no joint ranges, so they are ignored unless ``joint_limits`` is True (then
+    the point must also lie inside the joint ranges of ``params``). The manipulability is
+    eq 44 (ERRATA E9), ``sqrt(det(J J^T))``. The mean is NaN when no point is reached.
     """
-    d = cost_details(params, cloud_xyz, z, wellposed=False)
+    d = cost_details(params, cloud_xyz, z, wellposed=False, joint_limits=joint_limits)
     return d.mean_w, d.reached
 
 
@@ -42,11 +44,13 @@ class CostDetails(NamedTuple):
 
 
 def cost_details(params: FalconParams, cloud_xyz, z: float, *, wellposed: bool = True,
-                 det_margin: float = 0.05) -> CostDetails:
-    """All the measures of one parameter set (see :class:`CostDetails`)."""
+                 det_margin: float = 0.05, joint_limits: bool = True) -> CostDetails:
+    """All the measures of one parameter set (see :class:`CostDetails`). Unlike :func:`cost`,
+    points count only inside the joint ranges by default (the well-posed and designer's
+    rule); ``joint_limits=False`` counts every point the inverse model reaches."""
     design = np.array([[params.a, params.b, params.d, params.r, params.pv0]])
     out = evaluate_designs(params, cloud_xyz, design, [float(z)], wellposed=wellposed,
-                           det_margin=det_margin)
+                           det_margin=det_margin, joint_limits=joint_limits)
     n = int(np.asarray(cloud_xyz).shape[0])
     reached = int(out.reached[0, 0])
     good = int(out.good[0, 0])

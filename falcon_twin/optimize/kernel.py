@@ -25,11 +25,18 @@ without a trigonometric call: angles are carried as (cos, sin) pairs.
   ``cos(t - mid) >= cos(half)`` (``mid``, ``half``: the range's centre and half width), one
   dot product of (cos, sin) pairs. For ``th3`` in [0, pi]: ``cos hi <= cos th3 <= cos lo``.
 
+Joint ranges are optional (``joint_limits``): without them (the faithful mode) the range
+tests are packed as always true (:data:`NO_LIMITS`) and a point counts when the arccos
+arguments of every leg lie in [-1, 1].
+
 Layout: designs that differ only in ``a`` form a group, and groups run in parallel
 (``prange``); points are processed in blocks of :data:`BLOCK`, points whose ``th3`` fails for
 some leg are dropped first, the z-independent leg quantities (eqs 8-9, ``K``) are computed once
-per block and group and reused for every ``a`` and ``z``, and the ``z`` loop body is
-branch-free so that LLVM vectorises it (``error_model="numpy"`` removes the division-by-zero
+per block and group and reused for every ``a`` and ``z``. Per ``a`` and point, the band of
+``p_w^2`` where every leg's crank triangle can close (``(K - a)^2 <= rho^2 <= (K + a)^2``) is
+computed once; per ``z`` only the points inside that band (widened by a relative 1e-9, so no
+point the exact test accepts is lost) are gathered into contiguous buffers, and the loop over
+them is branch-free so that LLVM vectorises it (``error_model="numpy"`` removes the division-by-zero
 checks that would block it). Sums use four fixed
 accumulators, so a design's result does not depend on the thread count, on the chunking or on
 the worker that runs it (the Dask mode relies on this). No fast-math: reachability is decided on the
@@ -62,8 +69,8 @@ from numba import njit, prange
 
 from falcon_twin.params import FalconParams
 
-__all__ = ["KernelConstants", "GridOutput", "kernel_constants", "evaluate_designs",
-           "mode_signs", "set_threads"]
+__all__ = ["KernelConstants", "GridOutput", "NO_LIMITS", "kernel_constants",
+           "evaluate_designs", "mode_signs", "set_threads"]
 
 # Axis sampling that picks a design's working assembly mode; the same rule as
 # falcon_twin.workspace.home_position: the sign of det A_r at the within-limits point of the
@@ -81,7 +88,8 @@ class KernelConstants(NamedTuple):
 class GridOutput(NamedTuple):
     """Per design and shift, arrays ``(n_designs, n_z)``.
 
-    ``reached``: points with an IGM solution inside every joint range (Algorithm 1 line 11).
+    ``reached``: points with an IGM solution for every leg (Algorithm 1 line 11), inside
+    every joint range when the joint limits are on.
     ``sum_w``: sum of eq 44 over them. ``good``: reached points in the working assembly mode
     with ``|det A_r| >= det_margin`` (well-posed mode only, else 0). ``sum_w_good`` and
     ``sum_inv_cond``: sums of eq 44 and of ``1/cond(J)`` over good points. ``min_abs_det``:
@@ -109,11 +117,21 @@ def _arc(rng: tuple[float, float], name: str) -> tuple[float, float, float, floa
     return math.cos(mid), math.sin(mid), math.cos(half), 1.0
 
 
-def kernel_constants(params: FalconParams) -> KernelConstants:
-    """Pack the parameters that Algorithm 1 keeps fixed (c, s, phi, joint limits)."""
-    cm1, sm1, ch1, _ = _arc(params.theta1_range, "theta1_range")
-    cm2, sm2, ch2, _ = _arc(params.theta2_rel_range, "theta2_rel_range")
-    lo3, hi3 = params.theta3_range
+#: the joint "ranges" of the faithful mode: none (th1 and th2 - th1 anywhere on the circle,
+#: th3 anywhere in [0, pi], the range of eq 9's arccos), so a point counts when the inverse
+#: model exists for every leg (Algorithm 1 line 11; the thesis states no joint ranges)
+NO_LIMITS = ((-math.pi, math.pi), (-math.pi, math.pi), (0.0, math.pi))
+
+
+def kernel_constants(params: FalconParams, *, joint_limits: bool = True) -> KernelConstants:
+    """Pack the parameters that Algorithm 1 keeps fixed (c, s, phi, joint limits).
+
+    ``joint_limits=False`` packs :data:`NO_LIMITS` instead of the ranges of ``params``."""
+    r1, r2, r3 = ((params.theta1_range, params.theta2_rel_range, params.theta3_range)
+                  if joint_limits else NO_LIMITS)
+    cm1, sm1, ch1, _ = _arc(r1, "theta1_range")
+    cm2, sm2, ch2, _ = _arc(r2, "theta2_rel_range")
+    lo3, hi3 = r3
     phi = np.asarray(params.phi)
     consts = np.array([
         params.c, params.s,
@@ -266,6 +284,15 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
         bw = np.empty(BLOCK)
         bwg = np.empty(BLOCK)
         bdet = np.empty(BLOCK)
+        Lq = np.empty(BLOCK)
+        Hq = np.empty(BLOCK)
+        cidx = np.empty(BLOCK, dtype=np.int64)
+        gZ, gw, gwg = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+        gX0, gX1, gX2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+        gC0, gC1, gC2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+        gS0, gS1, gS2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+        gK0, gK1, gK2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+        gQ0, gQ1, gQ2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
         cnt = np.zeros((nk, nz), dtype=np.int64)
         gcnt = np.zeros((nk, nz), dtype=np.int64)
         sw = np.zeros((nk, nz))
@@ -304,60 +331,103 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                 mode = modes[k]
                 a2 = a * a
                 inv2a = 0.5 / a
+                # Early exit per point (z-free, once per a): every leg's crank triangle
+                # closes (ERRATA E3) exactly when (K - a)^2 <= rho^2 <= (K + a)^2, i.e. when
+                # p_w^2 lies in [(K - a)^2 - X^2, (K + a)^2 - X^2]; over the three legs, p_w^2
+                # in [Lq, Hq]. Widened by a relative 1e-9 it only discards points the exact
+                # test in _leg (rho^2 - h^2 >= 0) rejects too, so results do not change.
+                for i in range(m):
+                    lo0 = (Kl0[i] - a) ** 2 - X0[i] * X0[i]
+                    lo1 = (Kl1[i] - a) ** 2 - X1[i] * X1[i]
+                    lo2 = (Kl2[i] - a) ** 2 - X2[i] * X2[i]
+                    hi0 = (Kl0[i] + a) ** 2 - X0[i] * X0[i]
+                    hi1 = (Kl1[i] + a) ** 2 - X1[i] * X1[i]
+                    hi2 = (Kl2[i] + a) ** 2 - X2[i] * X2[i]
+                    kmax = max(Kl0[i], max(Kl1[i], Kl2[i]))
+                    xmax = max(X0[i] * X0[i], max(X1[i] * X1[i], X2[i] * X2[i]))
+                    tol = 1e-9 * ((kmax + a) ** 2 + xmax) * (1.0 + kmax * inv2a)
+                    Lq[i] = max(lo0, max(lo1, lo2)) - tol
+                    Hq[i] = min(hi0, min(hi1, hi2)) + tol
                 for iz in range(nz):
                     zk = zs[k, iz]
+                    # candidates: points that pass the early exit at this shift
+                    mc = 0
+                    for i in range(m):
+                        pw = Zc[i] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
+                        p2 = pw * pw
+                        cidx[mc] = i
+                        mc += (p2 >= Lq[i]) & (p2 <= Hq[i])
+                    if mc == 0:
+                        continue
+                    # gather the candidates' leg data into contiguous buffers (vectorised
+                    # loop below), scatter w back to the block positions (same sums as
+                    # without the early exit)
+                    for t in range(mc):
+                        j = cidx[t]
+                        gZ[t] = Zc[j] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
+                        gX0[t], gX1[t], gX2[t] = X0[j], X1[j], X2[j]
+                        gC0[t], gC1[t], gC2[t] = C0[j], C1[j], C2[j]
+                        gS0[t], gS1[t], gS2[t] = S0[j], S1[j], S2[j]
+                        gK0[t], gK1[t], gK2[t] = Kl0[j], Kl1[j], Kl2[j]
+                        gQ0[t], gQ1[t], gQ2[t] = Q0[j], Q1[j], Q2[j]
                     cb = 0
                     gb = 0
+                    bw[:m] = 0.0
                     # Two copies of the point loop on purpose: a `wellposed` test inside
                     # one loop was measured 5x slower for the whole Table 2 grid (30 s
                     # against 6 s), numba/LLVM does not unswitch it.
                     if wellposed:
-                        for j in range(m):
-                            pw = Zc[j] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
+                        bwg[:m] = 0.0
+                        for t in range(mc):
+                            pw = gZ[t]
                             ok0, A00, A01, A02, B0, L0 = _leg(
-                                X0[j], pw, a2 - Q0[j], Kl0[j], C0[j], S0[j], cp0,
+                                gX0[t], pw, a2 - gQ0[t], gK0[t], gC0[t], gS0[t], cp0,
                                 sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
                             ok1, A10, A11, A12, B1, L1 = _leg(
-                                X1[j], pw, a2 - Q1[j], Kl1[j], C1[j], S1[j], cp1,
+                                gX1[t], pw, a2 - gQ1[t], gK1[t], gC1[t], gS1[t], cp1,
                                 sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
                             ok2, A20, A21, A22, B2, L2 = _leg(
-                                X2[j], pw, a2 - Q2[j], Kl2[j], C2[j], S2[j], cp2,
+                                gX2[t], pw, a2 - gQ2[t], gK2[t], gC2[t], gS2[t], cp2,
                                 sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
                             det = (A00 * (A11 * A22 - A12 * A21)
                                    + A01 * (A12 * A20 - A10 * A22)
                                    + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
                             ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
                             w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
-                            bw[j] = w if ok else 0.0
+                            gw[t] = w if ok else 0.0
                             cb += ok
                             adet = abs(det)  # |det A_r| times lam_0 lam_1 lam_2
                             sc = L0 * L1 * L2
                             gd = ok & (det * mode > 0.0) & (adet >= det_margin * sc)
                             gb += gd
-                            bwg[j] = w if gd else 0.0
-                            bdet[j] = adet / sc if ok else np.inf
+                            gwg[t] = w if gd else 0.0
+                            bdet[t] = adet / sc if ok else np.inf
+                        for t in range(mc):
+                            bwg[cidx[t]] = gwg[t]
                         gcnt[kk, iz] += gb
                         swg[kk, iz] += _sum4(bwg[:m])
-                        mdet[kk, iz] = min(mdet[kk, iz], _min4(bdet[:m]))
+                        mdet[kk, iz] = min(mdet[kk, iz], _min4(bdet[:mc]))
                     else:
-                        for j in range(m):
-                            pw = Zc[j] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
+                        for t in range(mc):
+                            pw = gZ[t]
                             ok0, A00, A01, A02, B0, L0 = _leg(
-                                X0[j], pw, a2 - Q0[j], Kl0[j], C0[j], S0[j], cp0,
+                                gX0[t], pw, a2 - gQ0[t], gK0[t], gC0[t], gS0[t], cp0,
                                 sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
                             ok1, A10, A11, A12, B1, L1 = _leg(
-                                X1[j], pw, a2 - Q1[j], Kl1[j], C1[j], S1[j], cp1,
+                                gX1[t], pw, a2 - gQ1[t], gK1[t], gC1[t], gS1[t], cp1,
                                 sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
                             ok2, A20, A21, A22, B2, L2 = _leg(
-                                X2[j], pw, a2 - Q2[j], Kl2[j], C2[j], S2[j], cp2,
+                                gX2[t], pw, a2 - gQ2[t], gK2[t], gC2[t], gS2[t], cp2,
                                 sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
                             det = (A00 * (A11 * A22 - A12 * A21)
                                    + A01 * (A12 * A20 - A10 * A22)
                                    + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
                             ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
                             w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
-                            bw[j] = w if ok else 0.0
+                            gw[t] = w if ok else 0.0
                             cb += ok
+                    for t in range(mc):
+                        bw[cidx[t]] = gw[t]
                     cnt[kk, iz] += cb
                     sw[kk, iz] += _sum4(bw[:m])
         for kk in range(nk):
@@ -370,11 +440,48 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                     min_det[k0 + kk, iz] = mdet[kk, iz]
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _smith(m00, m01, m02, m11, m12, m22):
+    # The largest eigenvalue of a symmetric 3x3 matrix as base + scale * cos(acos(r) / 3)
+    # (the closed form of _lam_max, whose special cases give scale 0 and r 1), branch-free
+    # so that a loop over points vectorises; only the acos and cos are left to a scalar loop.
+    p1 = m01 * m01 + m02 * m02 + m12 * m12
+    q = (m00 + m11 + m22) / 3.0
+    d0, d1, d2 = m00 - q, m11 - q, m22 - q
+    p = math.sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * p1) / 6.0)
+    ip = 1.0 / p
+    b00, b11, b22 = d0 * ip, d1 * ip, d2 * ip
+    b01, b02, b12 = m01 * ip, m02 * ip, m12 * ip
+    det = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+           + b02 * (b01 * b12 - b11 * b02))
+    diag = p1 == 0.0
+    flat = p == 0.0
+    base = max(m00, max(m11, m22)) if diag else q
+    scale = 0.0 if (diag | flat) else 2.0 * p
+    r = 1.0 if (diag | flat) else 0.5 * det
+    return base, scale, r
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _cos_third(r):
+    # cos(acos(r) / 3) with r clamped to [-1, 1], as in _lam_max
+    if r <= -1.0:
+        phi = math.pi / 3.0
+    elif r >= 1.0:
+        phi = 0.0
+    else:
+        phi = math.acos(r) / 3.0
+    return math.cos(phi)
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _cond_kernel(X, Y, Z, designs, zs, consts, modes, det_margin, sel_k, sel_z, out_good,
                  out_sum):
-    # Sum of 1/cond(J) over the good points of selected (design, z) pairs; scalar code on
-    # the same expressions as _kernel, so the same points are good.
+    # Sum of 1/cond(J) over the good points of selected (design, z) pairs, on the same
+    # expressions as _kernel (so the same points are good) and the closed form of _lam_max
+    # (same values). Per block of points: a branch-free, vectorised loop up to the
+    # eigenvalue parameters, a scalar loop for the acos and cos, a vectorised loop for
+    # 1/cond = 1 / sqrt(lam_max(J^T J) lam_max(J^-1 J^-T)).
     npts = X.shape[0]
     (c, s, cm1, sm1, ch1, cm2, sm2, ch2, c3min, c3max,
      cp0, cp1, cp2, sp0, sp1, sp2) = _unpack(consts)
@@ -392,62 +499,70 @@ def _cond_kernel(X, Y, Z, designs, zs, consts, modes, det_margin, sel_k, sel_z, 
         invb = 1.0 / b
         gcnt = 0
         buf = np.zeros(npts)
-        for j in range(npts):
-            x = X[j]
-            y = Y[j]
-            o0, X0, c30, s30, Kl0, q0 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
-                                              c3max, cp0, sp0)
-            o1, X1, c31, s31, Kl1, q1 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
-                                              c3max, cp1, sp1)
-            o2, X2, c32, s32, Kl2, q2 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
-                                              c3max, cp2, sp2)
-            if not (o0 & o1 & o2):
-                continue
-            pw = Z[j] + zk
-            ok0, A00, A01, A02, B0, L0 = _leg(X0, pw, a2 - q0, Kl0, c30, s30, cp0, sp0, a, inv2a,
-                                          cm1, sm1, ch1, cm2, sm2, ch2)
-            ok1, A10, A11, A12, B1, L1 = _leg(X1, pw, a2 - q1, Kl1, c31, s31, cp1, sp1, a, inv2a,
-                                          cm1, sm1, ch1, cm2, sm2, ch2)
-            ok2, A20, A21, A22, B2, L2 = _leg(X2, pw, a2 - q2, Kl2, c32, s32, cp2, sp2, a, inv2a,
-                                          cm1, sm1, ch1, cm2, sm2, ch2)
-            if not (ok0 & ok1 & ok2):
-                continue
-            C00 = A11 * A22 - A12 * A21
-            C01 = A12 * A20 - A10 * A22
-            C02 = A10 * A21 - A11 * A20
-            det = A00 * C00 + A01 * C01 + A02 * C02
-            if det * mode <= 0.0 or abs(det) < det_margin * (L0 * L1 * L2):
-                continue
-            C10 = A02 * A21 - A01 * A22
-            C11 = A00 * A22 - A02 * A20
-            C12 = A01 * A20 - A00 * A21
-            C20 = A01 * A12 - A02 * A11
-            C21 = A02 * A10 - A00 * A12
-            C22 = A00 * A11 - A01 * A10
-            idet = 1.0 / det
-            # J = adj(A_r) diag(B) / det A_r (eq 21); adj(A)[row, i] = C[i, row]
-            J00, J10, J20 = C00 * B0 * idet, C01 * B0 * idet, C02 * B0 * idet
-            J01, J11, J21 = C10 * B1 * idet, C11 * B1 * idet, C12 * B1 * idet
-            J02, J12, J22 = C20 * B2 * idet, C21 * B2 * idet, C22 * B2 * idet
-            # J^T J: its largest eigenvalue is sigma_max(J)^2
-            n00 = J00 * J00 + J10 * J10 + J20 * J20
-            n01 = J00 * J01 + J10 * J11 + J20 * J21
-            n02 = J00 * J02 + J10 * J12 + J20 * J22
-            n11 = J01 * J01 + J11 * J11 + J21 * J21
-            n12 = J01 * J02 + J11 * J12 + J21 * J22
-            n22 = J02 * J02 + J12 * J12 + J22 * J22
-            # J^-1 J^-T with J^-1 = B^-1 A_r (eq 29): largest eigenvalue 1/sigma_min(J)^2
-            i0, i1, i2 = 1.0 / B0, 1.0 / B1, 1.0 / B2
-            m00 = (A00 * A00 + A01 * A01 + A02 * A02) * i0 * i0
-            m01 = (A00 * A10 + A01 * A11 + A02 * A12) * i0 * i1
-            m02 = (A00 * A20 + A01 * A21 + A02 * A22) * i0 * i2
-            m11 = (A10 * A10 + A11 * A11 + A12 * A12) * i1 * i1
-            m12 = (A10 * A20 + A11 * A21 + A12 * A22) * i1 * i2
-            m22 = (A20 * A20 + A21 * A21 + A22 * A22) * i2 * i2
-            lj = _lam_max(n00, n01, n02, n11, n12, n22)
-            li = _lam_max(m00, m01, m02, m11, m12, m22)
-            gcnt += 1
-            buf[j] = 1.0 / math.sqrt(lj * li)
+        gdb = np.empty(BLOCK, dtype=np.bool_)
+        bj, sj, rj = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+        bi, si, ri = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+        cj, ci = np.empty(BLOCK), np.empty(BLOCK)
+        for j0 in range(0, npts, BLOCK):
+            nb = min(BLOCK, npts - j0)
+            for t in range(nb):
+                j = j0 + t
+                x = X[j]
+                y = Y[j]
+                o0, X0, c30, s30, Kl0, q0 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
+                                                  c3max, cp0, sp0)
+                o1, X1, c31, s31, Kl1, q1 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
+                                                  c3max, cp1, sp1)
+                o2, X2, c32, s32, Kl2, q2 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
+                                                  c3max, cp2, sp2)
+                pw = Z[j] + zk
+                ok0, A00, A01, A02, B0, L0 = _leg(X0, pw, a2 - q0, Kl0, c30, s30, cp0, sp0,
+                                                  a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+                ok1, A10, A11, A12, B1, L1 = _leg(X1, pw, a2 - q1, Kl1, c31, s31, cp1, sp1,
+                                                  a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+                ok2, A20, A21, A22, B2, L2 = _leg(X2, pw, a2 - q2, Kl2, c32, s32, cp2, sp2,
+                                                  a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+                C00 = A11 * A22 - A12 * A21
+                C01 = A12 * A20 - A10 * A22
+                C02 = A10 * A21 - A11 * A20
+                det = A00 * C00 + A01 * C01 + A02 * C02
+                gdb[t] = (o0 & o1 & o2 & ok0 & ok1 & ok2 & (det * mode > 0.0)
+                          & (abs(det) >= det_margin * (L0 * L1 * L2)))
+                C10 = A02 * A21 - A01 * A22
+                C11 = A00 * A22 - A02 * A20
+                C12 = A01 * A20 - A00 * A21
+                C20 = A01 * A12 - A02 * A11
+                C21 = A02 * A10 - A00 * A12
+                C22 = A00 * A11 - A01 * A10
+                idet = 1.0 / det
+                # J = adj(A_r) diag(B) / det A_r (eq 21); adj(A)[row, i] = C[i, row]
+                J00, J10, J20 = C00 * B0 * idet, C01 * B0 * idet, C02 * B0 * idet
+                J01, J11, J21 = C10 * B1 * idet, C11 * B1 * idet, C12 * B1 * idet
+                J02, J12, J22 = C20 * B2 * idet, C21 * B2 * idet, C22 * B2 * idet
+                # J^T J: its largest eigenvalue is sigma_max(J)^2
+                bj[t], sj[t], rj[t] = _smith(
+                    J00 * J00 + J10 * J10 + J20 * J20, J00 * J01 + J10 * J11 + J20 * J21,
+                    J00 * J02 + J10 * J12 + J20 * J22, J01 * J01 + J11 * J11 + J21 * J21,
+                    J01 * J02 + J11 * J12 + J21 * J22, J02 * J02 + J12 * J12 + J22 * J22)
+                # J^-1 J^-T with J^-1 = B^-1 A_r (eq 29): largest eigenvalue 1/sigma_min(J)^2
+                i0, i1, i2 = 1.0 / B0, 1.0 / B1, 1.0 / B2
+                bi[t], si[t], ri[t] = _smith(
+                    (A00 * A00 + A01 * A01 + A02 * A02) * i0 * i0,
+                    (A00 * A10 + A01 * A11 + A02 * A12) * i0 * i1,
+                    (A00 * A20 + A01 * A21 + A02 * A22) * i0 * i2,
+                    (A10 * A10 + A11 * A11 + A12 * A12) * i1 * i1,
+                    (A10 * A20 + A11 * A21 + A12 * A22) * i1 * i2,
+                    (A20 * A20 + A21 * A21 + A22 * A22) * i2 * i2)
+            for t in range(nb):
+                if gdb[t]:
+                    cj[t] = _cos_third(rj[t])
+                    ci[t] = _cos_third(ri[t])
+            for t in range(nb):
+                lj = bj[t] + sj[t] * cj[t]
+                li = bi[t] + si[t] * ci[t]
+                g = gdb[t]
+                gcnt += g
+                buf[j0 + t] = 1.0 / math.sqrt(lj * li) if g else 0.0
         out_good[m] = gcnt
         out_sum[m] = _sum4(buf)
 
@@ -522,12 +637,14 @@ def _check_designs(designs) -> np.ndarray:
     return designs
 
 
-def mode_signs(params: FalconParams, designs) -> np.ndarray:
+def mode_signs(params: FalconParams, designs, *, joint_limits: bool = True) -> np.ndarray:
     """Working assembly mode (sign of ``det A_r``) of each design ``(n, 5)``; 0 where the
-    axis has no point within the joint limits."""
+    axis has no point within the joint limits (with ``joint_limits=False``: no reachable
+    point)."""
     designs = _check_designs(designs)
     out = np.zeros(len(designs))
-    _mode_kernel(designs, kernel_constants(params).consts, MODE_AXIS_SAMPLES, out)
+    _mode_kernel(designs, kernel_constants(params, joint_limits=joint_limits).consts,
+                 MODE_AXIS_SAMPLES, out)
     return out
 
 
@@ -541,6 +658,7 @@ def evaluate_designs(
     det_margin: float = 0.05,
     modes=None,
     cond_min_good: int = 0,
+    joint_limits: bool = True,
 ) -> GridOutput:
     """Evaluate Algorithm 1's inner loop (lines 8-16) for many designs at once.
 
@@ -556,6 +674,9 @@ def evaluate_designs(
     cond_min_good : compute ``sum_inv_cond`` (the costly part) only where at least this many
         points are good; elsewhere it is NaN. Use it to skip designs that fail a coverage
         constraint anyway.
+    joint_limits : a point counts only inside the joint ranges of ``params`` (default, the
+        designer's rule); False: wherever the inverse model exists for every leg (Algorithm 1
+        as the thesis states it, the faithful mode). Also the rule of the default ``modes``.
     """
     X, Y, Z = _check_cloud(cloud_xyz)
     designs = _check_designs(designs)
@@ -568,9 +689,10 @@ def evaluate_designs(
         raise ValueError(f"zs must be (n_z,) or ({n}, n_z) finite shifts, got {zs.shape}")
     if not det_margin >= 0:
         raise ValueError(f"det_margin must be >= 0, got {det_margin!r}")
-    consts = kernel_constants(params).consts
+    consts = kernel_constants(params, joint_limits=joint_limits).consts
     if wellposed:
-        modes = mode_signs(params, designs) if modes is None else np.asarray(modes, float)
+        modes = (mode_signs(params, designs, joint_limits=joint_limits) if modes is None
+                 else np.asarray(modes, float))
     else:
         modes = np.zeros(n)
     nz = zs.shape[1]

@@ -51,27 +51,31 @@ def design_params(base: FalconParams, a: float, b: float, d: float, r: float,
     return base.replace(a=a, b=b, d=d, r=r, pv0=pv0, name="design")
 
 
-def reference_mode_sign(params: FalconParams) -> float:
+def reference_mode_sign(params: FalconParams, *, joint_limits: bool = True) -> float:
     """Sign of ``det A_r`` at the within-limits axis point of largest ``|det A_r|``; 0 if the
-    axis has no such point (the mode rule of :func:`falcon_twin.workspace.home_position`)."""
+    axis has no such point (the mode rule of :func:`falcon_twin.workspace.home_position`).
+    ``joint_limits=False``: over the reachable axis points."""
     reach = params.a + params.b + 2 * params.d
     z = np.linspace(1e-4, 2.0 * reach, _AXIS_SAMPLES)
     pts = np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=-1)
     ik = kinematics.inverse(params, pts)
-    if not np.any(ik.within_limits):
+    ok = ik.within_limits if joint_limits else ik.reachable
+    if not np.any(ok):
         return 0.0
     det = kinematics.det_Ar(params, pts)
-    ok = ik.within_limits
     return float(np.sign(det[ok][np.argmax(np.abs(det[ok]))]))
 
 
 def reference_terms(params: FalconParams, cloud_xyz, z: float, *, det_margin: float = 0.05,
-                    mode_sign: float | None = None, wellposed: bool = True) -> CostTerms:
-    """Reference evaluation of one design at one shift ``z`` (metres)."""
+                    mode_sign: float | None = None, wellposed: bool = True,
+                    joint_limits: bool = True) -> CostTerms:
+    """Reference evaluation of one design at one shift ``z`` (metres). A point counts where
+    the inverse model exists for every leg, and with ``joint_limits`` also inside the joint
+    ranges of ``params``."""
     xyz = np.array(cloud_xyz, dtype=float, copy=True)  # ERRATA E12: shift a copy
     xyz[:, 2] += z  # Algorithm 1 line 9
     ik = kinematics.inverse(params, xyz)  # line 10
-    ok = ik.within_limits  # line 11
+    ok = ik.within_limits if joint_limits else ik.reachable  # line 11
     pts = xyz[ok]
     if len(pts) == 0:
         return CostTerms(0, 0.0, 0, 0.0, 0.0, np.inf)
@@ -79,7 +83,8 @@ def reference_terms(params: FalconParams, cloud_xyz, z: float, *, det_margin: fl
     w = np.abs(np.linalg.det(J))  # eq 44 (= sqrt(det(J J^T)) for square J), line 13
     if not wellposed:
         return CostTerms(int(ok.sum()), float(w.sum()), 0, 0.0, 0.0, np.inf)
-    sign = reference_mode_sign(params) if mode_sign is None else mode_sign
+    sign = (reference_mode_sign(params, joint_limits=joint_limits) if mode_sign is None
+            else mode_sign)
     A, _ = kinematics.constraint_matrices(params, kinematics.inverse(params, pts))
     det = np.linalg.det(A)
     good = (det * sign > 0) & (np.abs(det) >= det_margin)

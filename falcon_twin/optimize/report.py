@@ -1,6 +1,8 @@
 """Side-by-side report of optimisation winners and the thesis's reported optimum.
 
-For each design: the lengths and ``z``, points reached (Algorithm 1's count), good points
+For each design: the lengths and ``z``, points reached by the inverse model with no joint
+ranges and the mean eq 44 over them (Algorithm 1 as the thesis states it, the faithful mode),
+points reached within the joint ranges (the well-posed and designer's count), good points
 (well-posed count), mean manipulability (eq 44) over reached points, mean ``1/cond(J)`` over
 good points, the smallest ``|det A_r|`` over the reached points of the cloud, and the usable
 workspace's extents and volume (:mod:`falcon_twin.workspace`, Fig 12).
@@ -34,9 +36,12 @@ def design_row(label: str, params: FalconParams, z: float, cloud_xyz, *,
                det_margin: float = DEFAULT_DET_MARGIN, workspace: bool = True) -> dict:
     """All the numbers of one design (lengths in mm, extents in mm, volume in litres)."""
     d = cost_details(params, cloud_xyz, z, det_margin=det_margin)
+    f = cost_details(params, cloud_xyz, z, wellposed=False, joint_limits=False)
     row = {"label": label, "a_mm": params.a / _MM, "b_mm": params.b / _MM,
            "d_mm": params.d / _MM, "r_mm": params.r / _MM, "pv0_mm": params.pv0 / _MM,
-           "z_mm": z / _MM, "n_points": d.n_points, "reached": d.reached,
+           "z_mm": z / _MM, "n_points": d.n_points, "reached_no_limits": f.reached,
+           "reached_no_limits_fraction": f.reached / f.n_points,
+           "mean_w_no_limits": f.mean_w, "reached": d.reached,
            "reached_fraction": d.reached / d.n_points, "good": d.good,
            "good_fraction": d.good / d.n_points, "mean_w": d.mean_w,
            "mean_inv_cond_good": d.mean_inv_cond, "min_abs_det_Ar": d.min_abs_det,
@@ -66,9 +71,13 @@ def format_rows(rows: list[dict]) -> str:
     lines = []
     fields = [("a [mm]", "a_mm", ".1f"), ("b [mm]", "b_mm", ".1f"), ("d [mm]", "d_mm", ".1f"),
               ("r [mm]", "r_mm", ".1f"), ("pv0 [mm]", "pv0_mm", ".1f"), ("z [mm]", "z_mm", ".1f"),
-              ("points reached", "reached", "d"), ("reached [%]", "reached_fraction", ".2%"),
+              ("reached, no ranges", "reached_no_limits", "d"),
+              ("reached, no ranges [%]", "reached_no_limits_fraction", ".2%"),
+              ("mean w, no ranges", "mean_w_no_limits", ".4g"),
+              ("reached, in ranges", "reached", "d"),
+              ("reached, in ranges [%]", "reached_fraction", ".2%"),
               ("good points", "good", "d"), ("good [%]", "good_fraction", ".2%"),
-              ("mean w (eq 44)", "mean_w", ".4g"),
+              ("mean w, in ranges", "mean_w", ".4g"),
               ("mean 1/cond(J), good", "mean_inv_cond_good", ".4f"),
               ("min |det A_r|, reached", "min_abs_det_Ar", ".3g")]
     width = max(14, *(len(r["label"]) for r in rows))

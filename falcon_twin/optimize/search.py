@@ -5,11 +5,15 @@ on a cloud with the fast kernel, in chunks of designs (a progress bar, optionall
 cluster), and keeps the whole result arrays, so both selection rules can be applied:
 
 * faithful (Algorithm 1 lines 16-19): the greatest mean manipulability (eq 44) over the
-  reached points, ties to the first set in loop order (line 17 is a strict ``>``);
+  reached points, ties to the first set in loop order (line 17 is a strict ``>``); a point is
+  reached when the inverse model exists for every leg (the thesis states no joint ranges);
 * well-posed (ERRATA, "the cost itself is ill-posed"): among the sets whose *good* points
   (reached, in the design's working assembly mode, ``|det A_r| >= det_margin``) cover at least
   ``coverage`` of the cloud, the greatest mean ``1/cond(J)`` over the good points (a
-  scale-free dexterity in (0, 1]).
+  scale-free dexterity in (0, 1]); points count only inside the joint ranges.
+
+``joint_limits`` overrides the mode's rule for the joint ranges (False in faithful mode, True
+in well-posed mode).
 
 When a grid varies ``a, b, d, r, pv0``, every other field of the parameters (``c``, ``s``,
 ``phi``, the joint ranges, and also the masses and drive constants of a saved winner) keeps
@@ -47,6 +51,7 @@ class SearchResult:
     ``reached``/``mean_w``: faithful quantities; ``good``/``mean_inv_cond``/``mean_w_good``/
     ``min_abs_det``: well-posed ones (None in faithful mode). ``mean_*`` are NaN where no
     point counts; ``mean_inv_cond`` is also NaN where it was skipped (coverage not met).
+    ``joint_limits``: whether points counted only inside the joint ranges of ``base``.
     """
 
     grid: Grid
@@ -63,6 +68,7 @@ class SearchResult:
     det_margin: float = DEFAULT_DET_MARGIN
     cloud_label: str = ""
     extra: dict = field(default_factory=dict)
+    joint_limits: bool = False
 
     # -- selection ------------------------------------------------------------------------
     def best_index(self, mode: str | None = None) -> int:
@@ -127,7 +133,8 @@ class SearchResult:
         arrays.update({f"grid_{n}": getattr(self.grid, n) for n in PARAM_NAMES})
         meta = {"grid": self.grid.name, "mode": self.mode, "n_points": self.n_points,
                 "coverage": self.coverage, "det_margin": self.det_margin,
-                "cloud": self.cloud_label, "base": self.base.to_toml(), "extra": self.extra}
+                "cloud": self.cloud_label, "base": self.base.to_toml(), "extra": self.extra,
+                "joint_limits": self.joint_limits}
         np.savez_compressed(path, meta=np.str_(json.dumps(meta)), **arrays)
         return path
 
@@ -141,7 +148,8 @@ class SearchResult:
                        "min_abs_det")}
         return cls(grid, FalconParams.from_toml(meta["base"]), meta["n_points"], meta["mode"],
                    coverage=meta["coverage"], det_margin=meta["det_margin"],
-                   cloud_label=meta["cloud"], extra=meta["extra"], **arrays)
+                   cloud_label=meta["cloud"], extra=meta["extra"],
+                   joint_limits=bool(meta.get("joint_limits", True)), **arrays)
 
 
 def _designs(grid: Grid) -> np.ndarray:
@@ -157,10 +165,12 @@ def _to_grid_order(arr: np.ndarray, grid: Grid) -> np.ndarray:
                                 .transpose(4, 0, 1, 2, 3, 5))
 
 
-def _evaluate_chunk(base, cloud_xyz, designs, z, wellposed, det_margin, cond_min_good):
+def _evaluate_chunk(base, cloud_xyz, designs, z, wellposed, det_margin, cond_min_good,
+                    joint_limits=True):
     # Top-level so that Dask can ship it to workers by reference.
     return evaluate_designs(base, cloud_xyz, designs, z, wellposed=wellposed,
-                            det_margin=det_margin, cond_min_good=cond_min_good)
+                            det_margin=det_margin, cond_min_good=cond_min_good,
+                            joint_limits=joint_limits)
 
 
 def grid_search(
@@ -175,6 +185,7 @@ def grid_search(
     progress: bool = False,
     client=None,
     cloud_label: str = "",
+    joint_limits: bool | None = None,
 ) -> SearchResult:
     """Evaluate every set of ``grid`` on ``cloud_xyz`` ``(N, 3)`` (metres, base frame).
 
@@ -188,6 +199,9 @@ def grid_search(
     progress : show a tqdm progress bar over the chunks (on stderr).
     client : a ``dask.distributed.Client``; chunks become tasks on its cluster. Results are
         identical to a local run (each design's sums are computed the same way).
+    joint_limits : count points only inside the joint ranges of ``base``; default None: off
+        in faithful mode (Algorithm 1 as stated: the inverse model exists for every leg), on
+        in well-posed mode.
     """
     base = FalconParams.resolve(base)
     grid = resolve_grid(grid)
@@ -204,6 +218,7 @@ def grid_search(
         raise ValueError(f"cloud_xyz must have shape (N, 3) with N >= 1, got {cloud_xyz.shape}")
     n_pts = len(cloud_xyz)
     wellposed = mode == "wellposed"
+    joint_limits = wellposed if joint_limits is None else bool(joint_limits)
     min_good = int(math.ceil(coverage * n_pts - 1e-9))
     designs = _designs(grid)
     starts = list(range(0, len(designs), int(chunk)))
@@ -213,7 +228,7 @@ def grid_search(
         from tqdm import tqdm
 
         bar = tqdm(total=grid.size, unit="set", unit_scale=True, desc=f"{grid.name} ({mode})")
-    args = (grid.z, wellposed, det_margin, min_good)
+    args = (grid.z, wellposed, det_margin, min_good, joint_limits)
     if client is None:
         for i, s in enumerate(starts):
             pieces[i] = _evaluate_chunk(base, cloud_xyz, designs[s:s + chunk], *args)
@@ -239,7 +254,7 @@ def grid_search(
         mean_w = np.where(out.reached > 0, out.sum_w / out.reached, np.nan)
         res = SearchResult(grid, base, n_pts, mode, out.reached.reshape(shape),
                            mean_w.reshape(shape), coverage=coverage, det_margin=det_margin,
-                           cloud_label=cloud_label)
+                           cloud_label=cloud_label, joint_limits=joint_limits)
         if wellposed:
             res.good = out.good.reshape(shape)
             res.mean_w_good = np.where(out.good > 0, out.sum_w_good / out.good,

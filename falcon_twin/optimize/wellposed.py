@@ -74,13 +74,14 @@ class WellPosedResult:
         return self.best.x["z"]
 
 
-def _objective(base, cloud_xyz, min_good, det_margin):
+def _objective(base, cloud_xyz, min_good, det_margin, joint_limits=True):
     n = len(cloud_xyz)
 
     def f(x):
         x = np.atleast_2d(np.asarray(x).T)  # (S, 6) from DE's (6, S)
         out = evaluate_designs(base, cloud_xyz, x[:, :5], x[:, 5:6], wellposed=True,
-                               det_margin=det_margin, cond_min_good=min_good)
+                               det_margin=det_margin, cond_min_good=min_good,
+                               joint_limits=joint_limits)
         good = out.good[:, 0]
         with np.errstate(invalid="ignore", divide="ignore"):
             score = -out.sum_inv_cond[:, 0] / good
@@ -92,9 +93,11 @@ def _objective(base, cloud_xyz, min_good, det_margin):
 def polish(base: FalconParams, cloud_xyz, start: dict[str, float],
            box: dict[str, tuple[float, float]], *,
            coverage: float = DEFAULT_COVERAGE, det_margin: float = DEFAULT_DET_MARGIN,
-           seed: int = 0, maxiter: int = 40, popsize: int = 10) -> PolishResult:
+           seed: int = 0, maxiter: int = 40, popsize: int = 10,
+           joint_limits: bool = True) -> PolishResult:
     """Polish one parameter set with differential evolution in ``box`` (``(low, high)``
-    metres per parameter); see the module docstring."""
+    metres per parameter); see the module docstring. ``joint_limits``: points count only
+    inside the joint ranges of ``base`` (default)."""
     cloud_xyz = np.asarray(cloud_xyz, dtype=float)
     min_good = int(np.ceil(coverage * len(cloud_xyz) - 1e-9))
     bounds = []
@@ -110,7 +113,7 @@ def polish(base: FalconParams, cloud_xyz, start: dict[str, float],
     x0 = np.array([start[n] for n in PARAM_NAMES])
     # Inside the box by a hair: scipy rejects an x0 that rounds outside it when scaled.
     x0 = np.clip(x0, lo + 1e-12 * (hi - lo), hi - 1e-12 * (hi - lo))
-    f = _objective(base, cloud_xyz, min_good, det_margin)
+    f = _objective(base, cloud_xyz, min_good, det_margin, joint_limits)
     res = differential_evolution(f, bounds, x0=x0, seed=seed, maxiter=maxiter,
                                  popsize=popsize, tol=1e-7, polish=False, vectorized=True,
                                  updating="deferred", init="sobol")
@@ -120,7 +123,8 @@ def polish(base: FalconParams, cloud_xyz, start: dict[str, float],
 
     def details(p):
         prm = base.replace(a=p["a"], b=p["b"], d=p["d"], r=p["r"], pv0=p["pv0"])
-        return cost_details(prm, cloud_xyz, p["z"], det_margin=det_margin)
+        return cost_details(prm, cloud_xyz, p["z"], det_margin=det_margin,
+                            joint_limits=joint_limits)
 
     return PolishResult(dict(start), x, details(start), details(x), int(res.nfev),
                         str(res.message))
@@ -163,5 +167,6 @@ def wellposed_optimize(base, cloud_xyz, grid="table2", *, coverage: float = DEFA
         start = search.grid.point(int(k))
         result.polished.append(polish(base, cloud_xyz, start, _box(search.grid, start),
                                       coverage=search.coverage, det_margin=search.det_margin,
-                                      seed=seed + i, maxiter=maxiter, popsize=popsize))
+                                      seed=seed + i, maxiter=maxiter, popsize=popsize,
+                                      joint_limits=search.joint_limits))
     return result
