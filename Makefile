@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint clean system-deps
+.PHONY: setup demo test lint docs clean system-deps
 
 # Debian packages the project needs (firmware toolchain, emulator, browser); installed only when missing.
 system-deps:
@@ -30,5 +30,9 @@ lint: $(STAMP)
 test: setup lint
 	$(BIN)/python -m pytest -q
 
+# The documentation site (docs/, mkdocs.yml) into site/; `$(BIN)/mkdocs serve` previews it.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) results site .pytest_cache
