@@ -159,7 +159,7 @@ def print_gain_tuning(f: dict, presets, segments: int, segment_duration: float) 
         (f"tune {' + '.join(presets)}, this process", f["tune_serial_all"], ""),
         (f"tune {' + '.join(presets)} side by side, pool", f["tune_pool_all"],
          f"{f['tune_pool_all'] / f['tune_serial_all']:.2f}x; pool start "
-         f"{f['pool_start_s']:.1f} s not counted"),
+         f"{f['pool_start_s']:.1f} s of pool start and warm-up not counted"),
     ]
     width = max(len(r[0]) for r in rows)
     for label, rate, note in rows:

@@ -258,12 +258,19 @@ def test_tune_on_two_worker_processes_equals_the_serial_run(serial_tuning):
     assert res.status == serial_tuning.status
 
 
-def test_tune_on_a_dask_cluster_equals_the_serial_run(serial_tuning):
+@pytest.mark.parametrize("processes", [False, pytest.param(True, marks=pytest.mark.slow)])
+def test_tune_on_a_dask_cluster_equals_the_serial_run(serial_tuning, processes):
+    """A LocalCluster of two workers: threads in this process (quick to start; each thread
+    builds its own env, as the worker code keeps one per thread), or processes (the tasks
+    and their arguments pickled, as on a remote cluster)."""
+    from distributed import Client, LocalCluster
+
     from falcon_twin.envs.tuning import tune
-    from falcon_twin.optimize.distributed import local_cluster
     from falcon_twin.params import FalconParams
 
-    cluster, client = local_cluster(n_workers=2, threads_per_worker=1)
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=processes,
+                           dashboard_address=None)
+    client = Client(cluster)
     try:
         res = tune(FalconParams.preset("original"), executor=client.get_executor(pure=False),
                    **TINY)
