@@ -1,12 +1,26 @@
-"""Benchmark: cost of one control period of each controller, on the simulator.
+"""Benchmark: cost of one control period of each controller on the simulator, as ratios.
 
-Prints microseconds per period for ``controller.update`` alone (the state is replayed) and for
-the whole loop (``run`` on ``SimBackend``: update, write, physics, encoders, read). No test
-asserts these figures; the machine's load changes them.
+For each controller, measured in the same run (the machine is shared and noisy, so only the
+ratios mean much):
+
+* ``physics``: MuJoCo's own steps of one control period (``mj_step`` on the backend's model,
+  the recorded duties as controls), the floor of any closed loop;
+* ``update``: ``controller.update`` alone, replayed on the states of a recorded run, through
+  the fast path (``fast``) and the plain reference code (``plain``, ``fast=False``);
+* ``whole loop``: :func:`falcon_twin.control.run` on :class:`SimBackend` (update, write,
+  backend step with its encoders and PWM stage, read, the run's records), fast path.
+
+It prints the whole loop's real-time factor (goal: >= 25x for the haptic PID at 1 kHz with
+quadrature encoders) and its cost in physics periods (goal: at most 3x). No test asserts these
+figures; the machine's load changes them. ``--seconds S`` sets the simulated time per figure.
 """
 
+import argparse
 import sys
 import time
+
+import mujoco
+import numpy as np
 
 from falcon_twin import FalconParams, workspace
 from falcon_twin.backends.sim import SimBackend
@@ -23,31 +37,72 @@ from falcon_twin.control import (
 from falcon_twin.experiments.common import quadrature_encoders
 
 
+def _record_states(robot, ctrl, n):
+    """The states of a closed-loop run of ``n`` periods and the duties applied."""
+    state = robot.home()
+    ctrl.reset(state)
+    states, duties = [], []
+    for _ in range(n):
+        states.append(state)
+        duties.append(robot.write(ctrl.update(state)).value)
+        state = robot.step()
+    return states, np.array(duties)
+
+
+def _replay(ctrl, states) -> float:
+    """Seconds per ``update`` on the recorded states."""
+    ctrl.reset(states[0])
+    t0 = time.perf_counter()
+    for s in states:
+        ctrl.update(s)
+    return (time.perf_counter() - t0) / len(states)
+
+
+def _physics(robot, duties) -> float:
+    """Seconds of MuJoCo's own steps per control period, on the backend's model."""
+    m, d = robot.model, robot.data
+    robot.home()
+    sub = max(1, int(round(robot.control_period / m.opt.timestep)))
+    t0 = time.perf_counter()
+    for u in duties:
+        d.ctrl[:3] = u
+        for _ in range(sub):
+            mujoco.mj_step(m, d)
+    return (time.perf_counter() - t0) / len(duties)
+
+
 def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seconds", type=float, default=3.0, help="simulated s per figure")
+    args = ap.parse_args(argv)
     p = quadrature_encoders(FalconParams.preset("optimized"))
-    dt, seconds = 1e-3, 3.0
+    dt, seconds = 1e-3, args.seconds
+    n = int(round(seconds / dt))
     traj = with_lead_in(thesis_ellipse(p), workspace.home_position(p), 1.0)
     makers = {
-        "haptic PID (Fig 18)": lambda s: HapticController(p, dt, traj, kp=200, kd=20, ki=2000,
-                                                          safety=s),
-        "position loop (Fig 20)": lambda s: PositionLoop(p, dt, traj, safety=s),
+        "haptic PID (Fig 18)": lambda s, fast: HapticController(
+            p, dt, traj, kp=200, kd=20, ki=2000, safety=s, fast=fast),
+        "position loop (Fig 20)": lambda s, fast: PositionLoop(p, dt, traj, safety=s),
     }
-    print(f"control period {dt * 1e3:g} ms, {seconds:g} s simulated per figure")
+    print(f"control period {dt * 1e3:g} ms, quadrature encoders, {seconds:g} s simulated "
+          "per figure; us per period")
     for name, make in makers.items():
+        def fresh(fast=True, make=make):
+            return make(SafetyLayer(p, SafetyConfig(fixture=default_fixture(p))), fast)
+
         with SimBackend(p, control_period=dt) as robot:
-            ctrl = make(SafetyLayer(p, SafetyConfig(fixture=default_fixture(p))))
+            run(robot, fresh(), min(seconds, 0.5))  # compile / load the kernels first
+            states, duties = _record_states(robot, fresh(False), n)
+            plain = _replay(fresh(False), states)
+            fast = _replay(fresh(True), states)
             t0 = time.perf_counter()
-            log = run(robot, ctrl, seconds)
+            log = run(robot, fresh(), seconds)
             loop = (time.perf_counter() - t0) / len(log["time"])
-            state = robot.home()
-            ctrl.reset(state)
-            n = 2000
-            t0 = time.perf_counter()
-            for _ in range(n):
-                ctrl.update(state)
-            update = (time.perf_counter() - t0) / n
-        print(f"  {name:<24} update {update * 1e6:7.1f} us   whole loop {loop * 1e6:7.1f} us "
-              f"({dt / loop:5.2f}x real time)")
+            physics = _physics(robot, duties)
+        print(f"  {name:<24} physics {physics * 1e6:6.1f}   update fast {fast * 1e6:6.1f} "
+              f"plain {plain * 1e6:6.1f} ({plain / fast:4.1f}x)   whole loop {loop * 1e6:6.1f}"
+              f" = {dt / loop:5.1f}x real time, {loop / physics:4.1f}x the physics "
+              f"(physics alone {dt / physics:5.1f}x real time)")
     return 0
 
 

@@ -121,6 +121,8 @@ def _params_to_json(params: FalconParams) -> dict:
 def _vec(value, n: int = 3) -> list[float]:
     if value is None:
         return [math.nan] * n
+    if type(value) is np.ndarray and value.shape == (n,) and value.dtype.kind in "fiu":
+        return value.tolist()  # the control loop's case (ints write as the floats would)
     arr = np.asarray(value, dtype=float).reshape(-1)
     if arr.shape != (n,):
         raise ValueError(f"expected {n} values, got shape {np.shape(value)}")
@@ -177,7 +179,7 @@ class RunLogWriter:
             *_vec(theta1_dot), *_vec(xyz_estimate), *_vec(reference), *_vec(xyz_true),
             *_vec(theta1_true), int(status), float(host_time),
         ]
-        self._rows.append(",".join(_fmt(v) for v in values))
+        self._rows.append(_fmt_row(values))
         if len(self._rows) >= self.buffer_rows:
             self.flush()
 
@@ -223,6 +225,22 @@ class RunLogWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+_ROW_FORMATS: dict[int, str] = {}
+
+
+def _fmt_row(values: list) -> str:
+    """``",".join(_fmt(v) for v in values)`` in one C-level ``%`` format: ``%.10g`` writes
+    what :func:`_fmt` writes except ``-0`` (``_fmt``: ``0``) and integral values of 1e10 or
+    more (``_fmt``: all digits below 1e15), which take the value-by-value path."""
+    fmt = _ROW_FORMATS.get(len(values))
+    if fmt is None:
+        fmt = _ROW_FORMATS[len(values)] = ",".join(["%.10g"] * len(values))
+    row = fmt % tuple(values)
+    if "e+1" in row or ",-0," in f",{row},":
+        return ",".join(_fmt(v) for v in values)
+    return row
 
 
 def _fmt(v) -> str:

@@ -20,7 +20,7 @@ from falcon_twin.backends.base import Backend, Command, State
 from falcon_twin.control.pointkin import PointKinematics
 from falcon_twin.params import FalconParams
 
-__all__ = ["Controller", "PlatformEstimator", "RunData", "run"]
+__all__ = ["Controller", "PlatformEstimator", "RunData", "TelemetryLog", "run"]
 
 
 class PlatformEstimator:
@@ -30,27 +30,101 @@ class PlatformEstimator:
     The fast scalar Newton of :class:`~falcon_twin.control.pointkin.PointKinematics` runs
     first; if it fails the batch :func:`falcon_twin.kinematics.forward` retries from the
     previous solution. When both fail the last good position is kept and ``ok`` is False.
+    ``xyz`` (3,) and ``jacobian`` (3, 3) are updated in place (the compiled
+    :func:`falcon_twin.control.kernels.track` of :meth:`update_fast` writes the same arrays).
     """
 
     def __init__(self, params: FalconParams, guess=None) -> None:
         self.params = params
         self.kin = PointKinematics(params)
-        self.xyz = (
-            kinematics.default_guess(params) if guess is None else np.asarray(guess, dtype=float)
-        )
-        self.jacobian = kinematics.jacobian(params, xyz=self.xyz)
+        self.xyz = np.array(
+            kinematics.default_guess(params) if guess is None else guess, dtype=float)
+        self.jacobian = np.array(kinematics.jacobian(params, xyz=self.xyz), dtype=float)
         self.ok = True
+        self._K = None
 
     def update(self, theta1) -> np.ndarray:
         res = self.kin.track(theta1, self.xyz)
         if res is None:
-            fk = kinematics.forward(self.params, theta1, self.xyz, max_iter=20)
-            if bool(fk.converged):
-                res = fk.xyz, kinematics.jacobian(self.params, xyz=fk.xyz)
+            res = self._retry(theta1)
         self.ok = res is not None
         if self.ok:
-            self.xyz, self.jacobian = res
+            self.xyz[:], self.jacobian[:] = res
         return self.xyz.copy()
+
+    def _retry(self, theta1):
+        fk = kinematics.forward(self.params, theta1, self.xyz, max_iter=20)
+        if bool(fk.converged):
+            return fk.xyz, kinematics.jacobian(self.params, xyz=fk.xyz)
+        return None
+
+    def update_fast(self, theta1: np.ndarray) -> bool:
+        """:meth:`update` through the compiled Newton (``theta1`` a float (3,) array); the
+        batch retry stays plain. Returns ``ok``; ``xyz`` and ``jacobian`` hold the result."""
+        if self._K is None:
+            from falcon_twin.control import kernels
+
+            self._K = kernels.pack_kinematics(self.params)
+            self._track = kernels.track
+        if self._track(self._K, theta1, self.xyz, self.jacobian, 1e-12, 8):
+            self.ok = True
+            return True
+        res = self._retry(theta1)
+        self.ok = res is not None
+        if self.ok:
+            self.xyz[:], self.jacobian[:] = res
+        return self.ok
+
+
+class TelemetryLog:
+    """The telemetry of every update of a run in one preallocated float table, one row per
+    update (the fast paths write their row in place, so :func:`run` copies nothing per period).
+
+    ``layout`` maps each telemetry key to its columns ``(start, stop)``; ``scratch`` columns
+    follow them (kernel outputs that are not telemetry). :meth:`new_row` hands out a fresh
+    row (never written again, so :meth:`last`'s arrays stay valid after later updates).
+    """
+
+    def __init__(self, layout: dict[str, tuple[int, int]], scratch: int = 0,
+                 capacity: int = 4096) -> None:
+        self.layout = dict(layout)
+        self.width = max(stop for _, stop in self.layout.values()) + int(scratch)
+        self._table = np.zeros((max(1, int(capacity)), self.width))
+        self.n = 0
+        self._last: dict | None = None
+
+    def reset(self) -> None:
+        self.n = 0
+        self._last = None
+
+    def new_row(self) -> np.ndarray:
+        if self.n == len(self._table):
+            self._table = np.concatenate([self._table, np.zeros_like(self._table)])
+        row = self._table[self.n]
+        self.n += 1
+        self._last = None
+        return row
+
+    def repeat(self) -> None:
+        """A row equal to the previous one (an update that left the telemetry unchanged)."""
+        prev = self._table[self.n - 1] if self.n else None
+        row = self.new_row()
+        if prev is not None:
+            row[:] = prev
+
+    def last(self) -> dict[str, np.ndarray]:
+        """The last row as the ``telemetry`` dict (views into it)."""
+        if self._last is None:
+            if not self.n:
+                return {}
+            row = self._table[self.n - 1]
+            self._last = {k: row[a:b] for k, (a, b) in self.layout.items()}
+        return self._last
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every row since :meth:`reset`: key -> ``(n, width)`` array (copies)."""
+        t = self._table[:self.n]
+        return {k: t[:, a:b].copy() for k, (a, b) in self.layout.items()}
 
 
 class Controller(abc.ABC):
@@ -71,6 +145,12 @@ class Controller(abc.ABC):
         """True once the controller's safety layer latched its emergency stop."""
         safety = getattr(self, "safety", None)
         return bool(safety is not None and safety.estopped)
+
+    def telemetry_log(self) -> dict[str, np.ndarray] | None:
+        """The telemetry of every update since :meth:`reset` as ``(n, ...)`` arrays, when the
+        controller keeps it itself (a fast path's :class:`TelemetryLog`); None otherwise, and
+        :func:`run` records ``telemetry`` each period."""
+        return None
 
     @abc.abstractmethod
     def reset(self, state: State) -> None: ...
@@ -131,11 +211,7 @@ def run(
     state = backend.home() if home else backend.read()
     controller.reset(state)
     n = int(round(duration / backend.control_period))
-    rows: dict[str, list] = {}
-
-    def record(key, value):
-        rows.setdefault(key, []).append(np.asarray(value))
-
+    rec = _Recorder(n)
     steps = range(n)
     if progress:
         from tqdm import tqdm
@@ -148,26 +224,21 @@ def run(
 
         writer = RunLogWriter(log_path, backend.params, backend=type(backend).__name__,
                               controller=type(controller).__name__, **(log_meta or {}))
+    own_log = controller.telemetry_log() is not None  # the controller keeps its telemetry
+    truth = state.true_theta1 is not None
+    xyz = state.platform_xyz is not None
     start = _time.perf_counter()
     try:
-        for _ in steps:
+        for k in steps:
             cmd = controller.update(state)
             if writer is not None:
-                writer.record(state, reference=controller.telemetry.get("x_ref"),
-                              xyz_estimate=controller.telemetry.get("x_est"))
+                tel = controller.telemetry
+                writer.record(state, reference=tel.get("x_ref"),
+                              xyz_estimate=tel.get("x_est"))
             applied = backend.write(cmd)
-            record("time", state.time)
-            record("counts", state.counts)
-            record("theta1", state.theta1)
-            record("duty", cmd.value)
-            record("applied", applied.value)
-            for key, value in controller.telemetry.items():
-                record(key, value)
-            if state.true_theta1 is not None:
-                record("true_theta1", state.true_theta1)
-                record("true_theta1_dot", state.true_theta1_dot)
-            if state.platform_xyz is not None:
-                record("platform_xyz", state.platform_xyz)
+            rec.row(k, state, cmd, applied, truth, xyz)
+            if not own_log:
+                rec.telemetry(k, controller.telemetry)
             if on_period is not None:
                 on_period(state, controller.telemetry)
             if stop_on_estop and controller.stopped:
@@ -178,7 +249,48 @@ def run(
         backend.write(Command.pwm(np.zeros(3)))
         if writer is not None:
             writer.close()
-    log = RunData(backend.params, {k: np.stack(v) for k, v in rows.items()})
+    data = rec.arrays()
+    if own_log:
+        data.update(controller.telemetry_log())
+    log = RunData(backend.params, data)
     log.wall_time = _time.perf_counter() - start
     log.stopped_at = stopped_at
     return log
+
+
+class _Recorder:
+    """The per-period arrays of :func:`run`, preallocated for ``n`` periods."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.rows = 0
+        self.data: dict[str, np.ndarray] = {}
+
+    def _put(self, k: int, key: str, value) -> None:
+        arr = self.data.get(key)
+        if arr is None:
+            value = np.asarray(value)
+            arr = self.data[key] = np.empty((self.n, *value.shape), dtype=value.dtype)
+        arr[k] = value
+
+    def row(self, k: int, state: State, cmd: Command, applied: Command, truth: bool,
+            xyz: bool) -> None:
+        self.rows = k + 1
+        put = self._put
+        put(k, "time", state.time)
+        put(k, "counts", state.counts)
+        put(k, "theta1", state.theta1)
+        put(k, "duty", cmd.value)
+        put(k, "applied", applied.value)
+        if truth:
+            put(k, "true_theta1", state.true_theta1)
+            put(k, "true_theta1_dot", state.true_theta1_dot)
+        if xyz:
+            put(k, "platform_xyz", state.platform_xyz)
+
+    def telemetry(self, k: int, telemetry: dict) -> None:
+        for key, value in telemetry.items():
+            self._put(k, key, value)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: v[:self.rows] for k, v in self.data.items()}

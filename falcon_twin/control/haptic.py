@@ -13,6 +13,14 @@ in norm to ``force_limit``, ``tau = J^T F`` (eq 21, ERRATA E5), torques clipped 
 the :class:`~falcon_twin.control.safety.SafetyLayer`. ``derivative_on="measurement"`` uses
 ``-K_d x_dot`` instead (no reference velocity). Optional gravity compensation adds
 ``dynamics.gravity`` (eq 42) to ``tau``.
+
+With ``fast=True`` (the default) each period runs through the compiled kernels of
+:mod:`falcon_twin.control.kernels` (estimator, forward geometry, PID, drive model, the safety
+layer's pass-through test) and the reference is read from a :class:`~falcon_twin.control.
+trajectory.PeriodTable`; the plain code below stays the reference, which
+``tests/test_control_fast.py`` compares it with period by period (an ``observer`` runs as it
+is, plain). The fast path needs the package's own estimator and a sphere or box fixture (or
+none); otherwise the plain path runs.
 """
 
 from __future__ import annotations
@@ -20,16 +28,20 @@ from __future__ import annotations
 import numpy as np
 
 from falcon_twin.backends.base import Command, State
-from falcon_twin.control import drive
-from falcon_twin.control.controller import Controller, PlatformEstimator
+from falcon_twin.control import drive, kernels
+from falcon_twin.control.controller import Controller, PlatformEstimator, TelemetryLog
 from falcon_twin.control.direction_observer import DirectionObserver
 from falcon_twin.control.pid import PID
 from falcon_twin.control.safety import SafetyLayer
-from falcon_twin.control.trajectory import Trajectory
+from falcon_twin.control.trajectory import PeriodTable, Trajectory
 from falcon_twin.control.velocity_loop import VelocityEstimator
 from falcon_twin.params import FalconParams
 
 __all__ = ["HapticController"]
+
+#: columns of the fast path's telemetry rows (:class:`TelemetryLog`); the duty follows
+_LAYOUT = {"x_ref": (0, 3), "v_ref": (3, 6), "x_est": (6, 9), "force": (9, 12),
+           "tau": (12, 15), "theta1_dot_est": (15, 18), "theta1_est": (18, 21)}
 
 
 class HapticController(Controller):
@@ -48,6 +60,8 @@ class HapticController(Controller):
     observer : a :class:`~falcon_twin.control.direction_observer.DirectionObserver` for
         single-channel encoders: its angles and rates replace ``state.theta1`` and the count
         velocity (the board's counts run the wrong way while a leg is back-driven).
+    fast : run the compiled fast path where it applies (see the module docstring); False:
+        the plain reference code every period.
     """
 
     def __init__(
@@ -66,7 +80,9 @@ class HapticController(Controller):
         safety: SafetyLayer | None = None,
         estimator: VelocityEstimator | None = None,
         observer: DirectionObserver | None = None,
+        fast: bool = True,
     ) -> None:
+        self._log: TelemetryLog | None = None
         super().__init__()
         if derivative_on not in ("error", "measurement"):
             raise ValueError(f"derivative_on must be 'error' or 'measurement', got "
@@ -88,8 +104,38 @@ class HapticController(Controller):
         self.estimator = estimator or VelocityEstimator(params, dt)
         self.platform = PlatformEstimator(params)
         self.observer = observer
+        self.fast = bool(fast)
         self._t0 = 0.0
         self._target = None
+
+    @property
+    def telemetry(self) -> dict:
+        """The arrays of the last update (see :class:`Controller`)."""
+        return self._telemetry if self._log is None else self._log.last()
+
+    @telemetry.setter
+    def telemetry(self, value: dict) -> None:
+        self._telemetry = value
+
+    def telemetry_log(self):
+        return None if self._log is None else self._log.arrays()
+
+    def _fast_ready(self) -> bool:
+        """Set up the fast path for this run; False where only the plain path applies."""
+        if not (self.fast and type(self.estimator) is VelocityEstimator and self.pid.n == 3
+                and self.safety.packed() is not None):
+            return False
+        fixture = self.safety.config.fixture
+        self._table = PeriodTable(self.trajectory, self.dt,
+                                  flag=None if fixture is None else fixture.contains)
+        self._K = kernels.pack_kinematics(self.params)
+        self._D = kernels.pack_drive(self.params)
+        self._C = np.array([*self.kd, self.force_limit, self.torque_limit,
+                            float(self.gravity_compensation),
+                            float(self.derivative_on == "error"), 9.81])
+        self._gains, self._modes = self.pid.packed()
+        self._cpr = float(self.params.counts_per_radian)
+        return True
 
     def reset(self, state: State) -> None:
         self._t0 = state.time
@@ -99,8 +145,59 @@ class HapticController(Controller):
         self.platform.update(state.theta1 if self.observer is None else self.observer.reset(state))
         self._target = self.platform.xyz.copy()
         self.trajectory = self._template.bind_start(self._target)  # open lead-in starts here
+        self._log = TelemetryLog(_LAYOUT, scratch=3) if self._fast_ready() else None
+
+    def _update_fast(self, state: State) -> Command:
+        """:meth:`update` through the compiled kernels; the same steps in the same order."""
+        t = state.time - self._t0
+        log = self._log
+        if self.safety.estopped:  # latched: no more work, motors off
+            log.repeat()
+            return Command.pwm(np.zeros(3))
+        hit = self._table.lookup(t)
+        if hit is not None and (self.safety.config.fixture is None
+                                or self._table.flag_of(hit[2])):
+            x_ref, v_ref = hit[0], hit[1]  # inside the fixture: accepted as it is
+        else:
+            x_ref, v_ref = self.trajectory(t) if hit is None else hit[:2]
+            accepted = self.safety.target(x_ref, time=t)
+            if accepted is None:  # refused: hold the last accepted target
+                x_ref, v_ref = self._target, np.zeros(3)
+            else:
+                if not np.array_equal(accepted, x_ref):
+                    v_ref = np.zeros(3)
+                x_ref = accepted
+        self._target = x_ref
+        if self.observer is None:
+            est = self.estimator
+            kernels.estimator_update(est._history, est._meta, est.velocity, state.counts,
+                                     self._cpr, est.dt, est.tau)
+            w = est.velocity
+            theta = np.asarray(state.theta1, dtype=float)
+        else:  # single-channel encoders: the model decides each edge's direction
+            theta = np.asarray(self.observer.update(state), dtype=float)
+            w = np.asarray(self.observer.theta1_dot, dtype=float)
+        platform = self.platform
+        ok = platform.update_fast(theta)
+        row = log.new_row()
+        status = kernels.haptic_act(self._K, self._D, self.safety.packed(), self._C,
+                                    self._gains, self.pid._state, self._modes, x_ref, v_ref,
+                                    platform.xyz, platform.jacobian, w, theta, ok, row)
+        duty = row[21:24]
+        if status == 2:  # as the plain PID refuses it
+            raise ValueError(f"the PID's inputs must be finite, got x_ref={x_ref}, "
+                             f"x={platform.xyz}, theta1_dot={w}")
+        if status == 1:  # an intervention: the plain layer decides and reports
+            duty = self.safety.duty(duty.copy(), w.copy(),
+                                    xyz=platform.xyz.copy() if ok else np.full(3, np.nan),
+                                    jacobian=platform.jacobian.copy(), time=t)
+        else:
+            self.safety.passed()
+        return Command.pwm(duty)
 
     def update(self, state: State) -> Command:
+        if self._log is not None:
+            return self._update_fast(state)
         t = state.time - self._t0
         if self.safety.estopped:  # latched: no more work, motors off
             return Command.pwm(np.zeros(3))

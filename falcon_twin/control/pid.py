@@ -50,6 +50,18 @@ def _vector(
     return v
 
 
+def _state_row(k: int, doc: str) -> property:
+    """A property reading (as a copy) and writing row ``k`` of :attr:`PID._state`."""
+
+    def get(self) -> np.ndarray:
+        return self._state[k].copy()
+
+    def put(self, value) -> None:
+        self._state[k] = value
+
+    return property(get, put, doc=doc)
+
+
 class PID:
     """Discrete PID over ``n`` independent channels.
 
@@ -116,15 +128,31 @@ class PID:
         self.reset()
 
     # -- state ----------------------------------------------------------------------------
+    #: rows of the packed state ``_state`` (8, n), shared with the compiled
+    #: :func:`falcon_twin.control.kernels.pid_update`
+    _ROWS = ("integral", "derivative", "last_signal", "last_error", "last_p_error", "output",
+             "saturated", "has_last")
+
     def reset(self, integral=0.0) -> None:
         """Forget the past: integrator set to ``integral`` (output units), derivative to 0."""
-        self.integral = _vector("integral", integral, self.n, nonnegative=False)
-        self.derivative = np.zeros(self.n)
-        self._last_signal: np.ndarray | None = None  # y (or e) of the previous update
-        self._last_error = np.zeros(self.n)
-        self._last_p_error = np.zeros(self.n)
-        self.output = np.zeros(self.n)  # last output, after limits
-        self.saturated = np.zeros(self.n, dtype=bool)
+        self._state = np.zeros((len(self._ROWS), self.n))
+        self._state[0] = _vector("integral", integral, self.n, nonnegative=False)
+
+    integral = _state_row(0, "The integrator, ``(n,)``, in output units.")
+    derivative = _state_row(1, "The filtered derivative term, ``(n,)``.")
+    _last_error = _state_row(3, "``e`` of the last update.")
+    _last_p_error = _state_row(4, "``b r - y`` of the last update.")
+    output = _state_row(5, "The last output, after limits, ``(n,)``.")
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """Channels whose last output was clipped, ``(n,)`` bool."""
+        return self._state[6] != 0.0
+
+    @property
+    def _last_signal(self) -> np.ndarray | None:
+        """y (or e) of the previous update; None before the first."""
+        return self._state[2].copy() if self._state[7, 0] else None
 
     def _default_tracking_gain(self, tracking_gain) -> np.ndarray:
         if tracking_gain is not None:
@@ -144,28 +172,30 @@ class PID:
         e = r - y
         p_err = self.setpoint_weight * r - y
         signal = -y if self.derivative_on == "measurement" else e
-        if self._last_signal is not None:
+        st = self._state
+        if st[7, 0]:
             tf, dt = self.derivative_filter, self.dt
-            self.derivative = (tf * self.derivative + self.kd * (signal - self._last_signal)) / (
+            st[1] = (tf * st[1] + self.kd * (signal - st[2])) / (
                 tf + dt
             )  # backward-Euler filtered derivative, Astrom-Hagglund eq 3.25
-        self._last_signal = signal
-        u = self.kp * p_err + self.integral + self.derivative + ff
+        st[2] = signal
+        u = self.kp * p_err + st[0] + st[1] + ff
         u_sat = np.clip(u, self.low, self.high)
-        self.saturated = u_sat != u
+        st[6] = u_sat != u
         step = self.ki * self.dt * e  # forward-Euler integral
         if self.anti_windup == "clamp":
             # Conditional integration: freeze where the output is saturated and the error
             # would drive it deeper into saturation.
             pushing = ((u > self.high) & (e > 0)) | ((u < self.low) & (e < 0))
-            self.integral = self.integral + np.where(pushing, 0.0, step)
+            st[0] = st[0] + np.where(pushing, 0.0, step)
         elif self.anti_windup == "backcalc":
-            self.integral = self.integral + step + self.tracking_gain * self.dt * (u_sat - u)
+            st[0] = st[0] + step + self.tracking_gain * self.dt * (u_sat - u)
         else:
-            self.integral = self.integral + step
-        self._last_error = e
-        self._last_p_error = p_err
-        self.output = u_sat
+            st[0] = st[0] + step
+        st[3] = e
+        st[4] = p_err
+        st[5] = u_sat
+        st[7] = 1.0
         return u_sat.copy()
 
     def _input(self, name: str, value) -> np.ndarray:
@@ -196,6 +226,18 @@ class PID:
         if tracking_gain is not None:
             self._tracking_gain = tracking_gain
         self.tracking_gain = self._default_tracking_gain(self._tracking_gain)
+
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """Constants of the compiled :func:`falcon_twin.control.kernels.pid_update`: ``gains``
+        ``(7, n)`` (kp, ki, kd, setpoint weight, low, high, tracking gain) and ``modes``
+        (derivative filter, dt, anti-windup code, derivative-on code); rebuilt after
+        :meth:`set_gains`."""
+        gains = np.stack([self.kp, self.ki, self.kd, self.setpoint_weight, self.low, self.high,
+                          self.tracking_gain])
+        modes = np.array([self.derivative_filter, self.dt,
+                          _ANTI_WINDUP.index(self.anti_windup),
+                          ("measurement", "error").index(self.derivative_on)], dtype=float)
+        return gains, modes
 
     def unlimited_output(self) -> np.ndarray:
         """``K_p e + I + D`` from the last inputs with the current gains, before limits and

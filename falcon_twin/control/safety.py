@@ -303,6 +303,21 @@ class SafetyLayer:
         finally:
             self._end_episodes()
 
+    def passed(self) -> None:
+        """Book a period whose command the compiled pass-through test
+        (:func:`falcon_twin.control.kernels.safety_passes`) found untouched: what
+        :meth:`duty` does when it changes nothing (the episodes of interventions end)."""
+        self._end_episodes()
+
+    def packed(self) -> np.ndarray | None:
+        """The constants of :func:`falcon_twin.control.kernels.safety_passes` (None for a
+        fixture kind the kernel does not know: then :meth:`duty` decides every period)."""
+        if not hasattr(self, "_packed"):
+            from falcon_twin.control.kernels import pack_safety
+
+            self._packed = pack_safety(self)
+        return self._packed
+
     def _duty(self, duty, theta1_dot, xyz, J, time) -> np.ndarray:
         cfg = self.config
         duty = np.asarray(duty, dtype=float)

@@ -27,6 +27,7 @@ __all__ = [
     "Sequence",
     "thesis_ellipse",
     "with_lead_in",
+    "PeriodTable",
 ]
 
 
@@ -203,5 +204,82 @@ def with_lead_in(traj: Trajectory, start=None, duration: float = 2.0) -> Sequenc
 def thesis_ellipse(params: FalconParams, *, periods: float = 1.0, **changes) -> Ellipse:
     """The Fig 19 reference about ``workspace.home_position(params)``: semi-axes 40 mm, 40 mm
     and 0.05 mm, 0.5 rad/s (thesis 6.2); ``changes`` override any :class:`Ellipse` field."""
-    center = changes.pop("center", workspace.home_position(params))
+    center = changes.pop("center", None)
+    if center is None:  # not as pop's default: home_position costs milliseconds
+        center = workspace.home_position(params)
     return Ellipse(center=center, periods=periods, **changes)
+
+
+def _boundaries(traj: Trajectory, offset: float = 0.0) -> list[float] | None:
+    """Times where ``traj`` may jump (its pieces' starts), or None for a trajectory type this
+    module does not know (then it is evaluated every time)."""
+    if isinstance(traj, Sequence):
+        out = []
+        for start, piece in zip(traj._starts, traj.pieces, strict=True):
+            inner = _boundaries(piece, offset + float(start))
+            if inner is None:
+                return None
+            out += [offset + float(start), *inner]
+        return out
+    if type(traj) in (Hold, Ellipse, MinimumJerk):
+        return []
+    return None
+
+
+class PeriodTable:
+    """``traj(t)`` at the control periods ``t = k dt``, evaluated a block of periods at a time
+    (one vectorised call instead of one call per period: the control loop's fast path).
+
+    ``lookup(t)`` returns ``(x (3,), v (3,), k)`` with the row of the period ``k`` that ``t``
+    falls on (within ``1e-6 dt``), or None when ``t`` is off the grid, near a piece boundary of
+    a :class:`Sequence` (where the plain call picks the piece by the exact ``t``), or ``traj``
+    is of a type whose jumps are unknown: the caller then calls ``traj(t)`` itself. The values
+    differ from ``traj(t)`` only by the trajectory's change over ``|t - k dt|``.
+    ``flag(x)`` (optional, ``(n, 3) -> (n,)`` bool) is evaluated on each block too, for example
+    a fixture's ``contains``; ``lookup`` then also gives ``flags[k]`` as ``table.flag_of(k)``.
+    """
+
+    def __init__(self, traj: Trajectory, dt: float, *, block: int = 4096, flag=None) -> None:
+        if not dt > 0:
+            raise ValueError(f"dt must be positive, got {dt!r}")
+        self.traj = traj
+        self.dt = float(dt)
+        self.block = int(block)
+        self.flag = flag
+        self.tol = 1e-6 * self.dt
+        bounds = _boundaries(traj)
+        self.enabled = bounds is not None
+        self._bounds = np.asarray(bounds or [], dtype=float)
+        self._x = np.empty((0, 3))
+        self._v = np.empty((0, 3))
+        self._flags = np.empty(0, dtype=bool)
+        self._near = np.empty(0, dtype=bool)
+
+    def _extend(self, k: int) -> None:
+        n0 = len(self._x)
+        n1 = max(n0 + self.block, k + 1)
+        t = np.arange(n0, n1) * self.dt
+        x, v = self.traj(t)
+        near = np.zeros(len(t), dtype=bool)
+        for b in self._bounds:
+            near |= np.abs(t - b) <= 2 * self.tol
+        self._x = np.concatenate([self._x, x])
+        self._v = np.concatenate([self._v, v])
+        self._near = np.concatenate([self._near, near])
+        if self.flag is not None:
+            self._flags = np.concatenate([self._flags, np.asarray(self.flag(x), dtype=bool)])
+
+    def lookup(self, t: float):
+        if not self.enabled or not t >= 0:
+            return None
+        k = int(round(t / self.dt))
+        if abs(t - k * self.dt) > self.tol:
+            return None
+        if k >= len(self._x):
+            self._extend(k)
+        if self._near[k]:
+            return None
+        return self._x[k], self._v[k], k
+
+    def flag_of(self, k: int) -> bool:
+        return bool(self._flags[k])

@@ -75,21 +75,26 @@ class VelocityEstimator:
         return 0.5 * (self.window - 1) * self.dt + self.tau
 
     def reset(self) -> None:
-        self._history: list[np.ndarray] = []
+        # ring buffer of the last window + 1 angles; _meta = (how many, newest's row), shared
+        # with the compiled falcon_twin.control.kernels.estimator_update
+        self._history = np.zeros((self.window + 1, 3))
+        self._meta = np.array([0, -1], dtype=np.int64)
         self.velocity = np.zeros(3)
 
     def update(self, counts) -> np.ndarray:
         """Feed this period's counts ``(3,)``; returns the joint-velocity estimate, rad/s."""
         theta = counts_to_angle(self.params, counts)
-        self._history.append(theta)
-        if len(self._history) > self.window + 1:
-            self._history.pop(0)
-        k = len(self._history) - 1
+        size = len(self._history)
+        head = (int(self._meta[1]) + 1) % size
+        self._history[head] = theta
+        self._meta[:] = min(int(self._meta[0]) + 1, size), head
+        k = int(self._meta[0]) - 1
         if k == 0:
             return self.velocity.copy()
-        raw = (self._history[-1] - self._history[0]) / (k * self.dt)  # Fig 20, discrete derivative
+        oldest = self._history[(head - k) % size]
+        raw = (theta - oldest) / (k * self.dt)  # Fig 20, discrete derivative
         alpha = self.dt / (self.tau + self.dt)
-        self.velocity = self.velocity + alpha * (raw - self.velocity)  # first-order low-pass
+        self.velocity[:] = self.velocity + alpha * (raw - self.velocity)  # first-order low-pass
         return self.velocity.copy()
 
 

@@ -59,6 +59,7 @@ from falcon_twin.experiments.common import (
     run_outcome,
     with_encoders,
 )
+from falcon_twin.experiments.parallel import map_runs
 from falcon_twin.experiments.results import results_dir, write_index, write_json
 from falcon_twin.params import FalconParams
 from falcon_twin.twin.delay import delay_in_window
@@ -263,33 +264,38 @@ def run_experiment(
     plot: bool = True,
     progress: bool = False,
     live=None,
+    workers: int | None = None,
 ) -> dict:
     """Run the cases (default :func:`default_cases`; with ``params``, P, PD and PID on that
     robot), write ``metrics.json``, per case ``<case>.csv.gz`` (the shared run-log format,
     gzip-compressed: :class:`falcon_twin.logs.RunLog`), the plots and ``index.html`` into
     ``out`` (default ``results/ellipse``); returns the metrics. ``live``: an open
-    :class:`falcon_twin.replay.live.LiveView` that shows each case as it runs."""
+    :class:`falcon_twin.replay.live.LiveView` that shows each case as it runs.
+    ``workers``: processes the cases are spread over on the simulator (default one per core;
+    1: in turn), with the same results (:func:`falcon_twin.experiments.parallel.map_runs`);
+    a live view, a progress bar or another backend runs them in turn."""
     if cases is None:
         cases = default_cases() if params is None else default_cases((params.name,))
     folder = results_dir(out, "ellipse")
+    jobs = [(case, params if params is not None else FalconParams.preset(case.preset),
+             dict(backend=backend, port=port, periods=periods, control_period=control_period,
+                  progress=progress, log_path=folder / f"{case.label.replace(' ', '_')}.csv.gz"))
+            for case in cases]
+    if live is not None or backend != "sim" or progress:
+        workers = 1  # one robot, one view, one progress bar: the cases in turn
+    if workers == 1:
+        outcomes = []
+        for case, p, kw in jobs:
+            if live is not None:
+                live.begin(p, f"{case.label} ({backend})")
+            outcomes.append(_case_outcome(case, p, kw, None if live is None else live.update))
+    else:  # independent runs over the cores, in the cases' order (:mod:`.parallel`)
+        outcomes = map_runs(_case_job, jobs, workers)
     results, curves = [], {}
-    for case in cases:
-        p = params if params is not None else FalconParams.preset(case.preset)
-        name = case.label.replace(" ", "_")
-        if live is not None:
-            live.begin(p, f"{case.label} ({backend})")
-        log, m = run_case(case, p, backend=backend, port=port, periods=periods,
-                          control_period=control_period, progress=progress,
-                          log_path=folder / f"{name}.csv.gz",
-                          on_period=None if live is None else live.update)
-        if case.expected_failure is not None:
-            m["expected_failure"] = case.expected_failure
+    for case, (m, curve) in zip(cases, outcomes, strict=True):
         results.append(m)
-        if log is None:
-            continue
-        t = log["time"] - log["time"][0]
-        x = log["platform_xyz"] if "platform_xyz" in log else log["x_est"]
-        curves[case.label] = (t, log["x_ref"] - log["centre"], x - log["centre"])
+        if curve is not None:
+            curves[case.label] = curve
     metrics = {
         "reference": "X* = 40 cos(0.5 t), Y* = 40 sin(0.5 t), Z* = 0.05 sin(0.5 t) mm about "
                      "the workspace centre (thesis 6.2, Fig 19)",
@@ -323,6 +329,24 @@ def run_experiment(
                 plots=metrics.get("plots", []))
     metrics["folder"] = str(folder)
     return metrics
+
+
+def _case_outcome(case: Case, params: FalconParams, kw: dict, on_period=None):
+    """One case of :func:`run_experiment`: its metrics and its curves ``(t, x_ref - centre,
+    x - centre)`` (None when the backend failed)."""
+    log, m = run_case(case, params, on_period=on_period, **kw)
+    if case.expected_failure is not None:
+        m["expected_failure"] = case.expected_failure
+    if log is None:
+        return m, None
+    t = log["time"] - log["time"][0]
+    x = log["platform_xyz"] if "platform_xyz" in log else log["x_est"]
+    return m, (t, log["x_ref"] - log["centre"], x - log["centre"])
+
+
+def _case_job(job) -> tuple:
+    case, params, kw = job
+    return _case_outcome(case, params, kw)
 
 
 def _failure_text(r: dict) -> str:

@@ -14,6 +14,10 @@ Per control period, from the backend's :class:`~falcon_twin.backends.base.State`
 4. PWM by the inverse drive model (:func:`falcon_twin.control.drive.torque_to_duty`, thesis 5.2),
    then through :class:`~falcon_twin.control.safety.SafetyLayer`.
 
+With ``fast=True`` (the default) steps 1, 3 and 4 run through the compiled kernels of
+:mod:`falcon_twin.control.kernels` (the fixture laws stay plain Python); the plain code stays
+the reference, which ``tests/test_control_fast.py`` compares with it period by period.
+
 The plan's current target changes only when the caller calls :meth:`GuidanceController.advance`
 (the perforation event: a foot pedal or the biopsy gun's trigger on the real system), so the same
 controller runs on the serial backend.
@@ -25,7 +29,7 @@ import numpy as np
 
 from falcon_twin import dynamics, kinematics
 from falcon_twin.backends.base import Command, State
-from falcon_twin.control import drive
+from falcon_twin.control import drive, kernels
 from falcon_twin.control.controller import Controller, PlatformEstimator
 from falcon_twin.control.pointkin import PointKinematics
 from falcon_twin.control.safety import SafetyLayer
@@ -94,6 +98,8 @@ class GuidanceController(Controller):
     observer : a :class:`~falcon_twin.control.direction_observer.DirectionObserver` for
         single-channel encoders: its angles and rates replace ``state.theta1`` and the count
         velocity (as in :class:`~falcon_twin.control.haptic.HapticController`).
+    fast : the compiled path where it applies (no observer, the package's estimator, a
+        sphere, box or no safety fixture); False: the plain reference code every period.
     """
 
     def __init__(
@@ -111,6 +117,7 @@ class GuidanceController(Controller):
         safety: SafetyLayer | None = None,
         estimator: VelocityEstimator | None = None,
         observer=None,
+        fast: bool = True,
     ) -> None:
         super().__init__()
         t = np.asarray(targets, dtype=float)
@@ -138,6 +145,8 @@ class GuidanceController(Controller):
         self.index = 0
         self._t0 = 0.0
         self._x = self.platform.xyz.copy()
+        self.fast = bool(fast)
+        self._fast = False
 
     @property
     def laws(self) -> list[ForceLaw]:
@@ -162,6 +171,18 @@ class GuidanceController(Controller):
             law.reset()
         self.index = 0
         self._set_target()
+        self._fast = (self.fast and self.observer is None
+                      and type(self.estimator) is VelocityEstimator
+                      and self.safety.packed() is not None)
+        if self._fast:
+            p = self.params
+            self._K = kernels.pack_kinematics(p)
+            self._D = kernels.pack_drive(p)
+            self._C = np.array([self.torque_limit, float(self.gravity_compensation),
+                                self.friction_compensation, p.c_d, p.coulomb_friction, 0.5,
+                                9.81])
+            self._cpr = float(p.counts_per_radian)
+            self._row = np.zeros(10)
 
     def _set_target(self) -> None:
         for law in (self.guidance, self.hold):
@@ -178,7 +199,34 @@ class GuidanceController(Controller):
             self.index += 1
             self._set_target()
 
+    def _forces(self, x, v) -> tuple[np.ndarray, np.ndarray]:
+        """Step 2: the fixture force toward the target (the hold while engaged, else the
+        guidance field) and the walls' force, N."""
+        F_target = np.zeros(3)
+        if self.hold is not None:
+            F_target = self.hold.force(x, v, self.dt)  # zero unless engaged
+        if (self.hold is None or not self.hold.engaged) and self.guidance is not None:
+            F_target = self.guidance.force(x, v, self.dt)
+        F_wall = self.walls.force(x, v, self.dt) if self.walls is not None else np.zeros(3)
+        return F_target, F_wall
+
+    def _torques(self, x, J, w, F) -> tuple[np.ndarray, float]:
+        """Step 3: compensation plus the fixture torque scaled into the headroom; returns
+        ``(tau, scale)``."""
+        tau_comp = np.zeros(3)
+        if self.gravity_compensation:
+            G = self.kin.gravity(x)  # eq 42 (ERRATA), the fast form of dynamics.gravity
+            tau_comp = tau_comp + (G if G is not None else dynamics.gravity(self.params, xyz=x))
+        if self.friction_compensation > 0:
+            tau_comp = tau_comp + self.friction_compensation * friction_torque(self.params, w)
+        tau_comp = np.clip(tau_comp, -self.torque_limit, self.torque_limit)
+        tau_fix = J.T @ F  # tau = J^T F (eq 21, ERRATA E5)
+        scale = _headroom(tau_comp, tau_fix, self.torque_limit)
+        return tau_comp + scale * tau_fix, scale
+
     def update(self, state: State) -> Command:
+        if self._fast:
+            return self._update_fast(state)
         t = state.time - self._t0
         if self.observer is None:
             w = self.estimator.update(state.counts)
@@ -190,33 +238,54 @@ class GuidanceController(Controller):
         self._x = x
         J = self.platform.jacobian
         v = J @ w  # eq 21
-        F_target = np.zeros(3)
-        if self.hold is not None:
-            F_target = self.hold.force(x, v, self.dt)  # zero unless engaged
-        if (self.hold is None or not self.hold.engaged) and self.guidance is not None:
-            F_target = self.guidance.force(x, v, self.dt)
-        F_wall = self.walls.force(x, v, self.dt) if self.walls is not None else np.zeros(3)
+        F_target, F_wall = self._forces(x, v)
         F = F_target + F_wall
-        tau_comp = np.zeros(3)
-        if self.gravity_compensation:
-            G = self.kin.gravity(x)  # eq 42 (ERRATA), the fast form of dynamics.gravity
-            tau_comp = tau_comp + (G if G is not None else dynamics.gravity(self.params, xyz=x))
-        if self.friction_compensation > 0:
-            tau_comp = tau_comp + self.friction_compensation * friction_torque(self.params, w)
-        tau_comp = np.clip(tau_comp, -self.torque_limit, self.torque_limit)
-        tau_fix = J.T @ F  # tau = J^T F (eq 21, ERRATA E5)
-        scale = _headroom(tau_comp, tau_fix, self.torque_limit)
-        tau = tau_comp + scale * tau_fix
+        tau, scale = self._torques(x, J, w, F)
         duty = drive.torque_to_duty(self.params, tau, w)  # thesis 5.2, inverted
         xyz_safe = x if self.platform.ok else np.full(3, np.nan)
         duty = self.safety.duty(duty, w, xyz=xyz_safe, jacobian=J, time=t)
+        self._telemetry(x, v, F, F_target, F_wall, tau, scale * F)
+        return Command.pwm(duty)
+
+    def _telemetry(self, x, v, F, F_target, F_wall, tau, rendered) -> None:
         target = self.target if not self.finished else np.full(3, np.nan)
         self.telemetry = {
             "x_est": x, "v_est": v, "target": target,
             "force": F, "force_target": F_target, "force_wall": F_wall, "tau": tau,
-            "force_rendered": scale * F,
+            "force_rendered": rendered,
             "index": np.asarray(self.index),
             "hold_engaged": np.asarray(bool(self.hold is not None and self.hold.engaged)),
         }
-        return Command.pwm(duty)
 
+    def _update_fast(self, state: State) -> Command:
+        """:meth:`update` with steps 1, 3 and 4 through the compiled kernels."""
+        t = state.time - self._t0
+        est = self.estimator
+        kernels.estimator_update(est._history, est._meta, est.velocity, state.counts,
+                                 self._cpr, est.dt, est.tau)
+        w = est.velocity.copy()
+        platform = self.platform
+        ok = platform.update_fast(np.asarray(state.theta1, dtype=float))
+        x = platform.xyz.copy()
+        self._x = x
+        J = platform.jacobian
+        v = J @ w  # eq 21
+        F_target, F_wall = self._forces(x, v)
+        F = F_target + F_wall
+        row = self._row
+        status = kernels.guidance_act(self._K, self._D, self.safety.packed(), self._C, x, J, w,
+                                      F, ok, row)
+        if status == 3:  # the fast gravity is unreachable here: the plain torques
+            tau, scale = self._torques(x, J, w, F)
+            duty = drive.torque_to_duty(self.params, tau, w)
+            rendered = scale * F
+            status = 1
+        else:
+            tau, rendered, duty = row[0:3].copy(), row[3:6].copy(), row[6:9].copy()
+        if status == 1 or self.safety.estopped:  # the plain layer decides and reports
+            duty = self.safety.duty(duty, w, xyz=x if ok else np.full(3, np.nan),
+                                    jacobian=J.copy(), time=t)
+        else:
+            self.safety.passed()
+        self._telemetry(x, v, F, F_target, F_wall, tau, rendered)
+        return Command.pwm(duty)

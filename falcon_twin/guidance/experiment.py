@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from falcon_twin.experiments.parallel import default_workers, map_runs
 from falcon_twin.experiments.results import results_dir, write_index, write_json
 from falcon_twin.guidance.controller import force_capacity
 from falcon_twin.guidance.operator import OperatorConfig, SimulatedOperator
@@ -235,6 +236,11 @@ def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: s
     return result
 
 
+def _run_job(job) -> PlanRun:
+    params, plan, mode, kw = job
+    return run_one(params, plan, mode, **kw)
+
+
 def run_experiment(
     robots=("original", "optimized"),
     modes=MODES,
@@ -253,9 +259,13 @@ def run_experiment(
     plots: bool = True,
     progress=None,
     live=None,
+    workers: int | None = None,
 ) -> dict:
     """Run every mode on every robot; write the results folder; return the metrics dict.
-    ``live``: an open :class:`falcon_twin.replay.live.LiveView` that shows each run."""
+    ``live``: an open :class:`falcon_twin.replay.live.LiveView` that shows each run.
+    ``workers``: processes the runs are spread over (default one per core; 1: in turn), with
+    the same results (:func:`falcon_twin.experiments.parallel.map_runs`); a live view runs
+    them in turn."""
     for m in modes:
         if m not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}, got {m!r}")
@@ -271,11 +281,12 @@ def run_experiment(
         "robots": {},
     }
     runs: dict[str, dict[str, PlanRun]] = {}
+    jobs, entries = [], {}
     for robot in robots:
         params = FalconParams.resolve(robot)
         plan, regions = _plan_for(params, plan_file, n_targets, center, cloud_z)
         runs[params.name] = {}
-        entry = {
+        entries[params.name] = {
             "plan": {"name": plan.name, "targets": plan.names,
                      "positions_mm": (plan.positions * 1e3).tolist(),
                      "axes": plan.axes.tolist()},
@@ -288,22 +299,36 @@ def run_experiment(
             "modes": {},
         }
         for mode in modes:
+            log_path = folder / f"{params.name}_{mode}.csv.gz" if run_logs else None
+            jobs.append((params, plan, mode, dict(seed=seed, operator=operator,
+                                                  fixtures=fixtures, encoder=encoder,
+                                                  log_path=log_path, regions=regions)))
+    if live is not None:
+        workers = 1  # one view: the runs in turn
+    if workers == 1 or len(jobs) == 1:
+        results = []
+        for params, plan, mode, kw in jobs:
             if progress is not None:
                 print(f"guidance: {params.name} / {mode} ({len(plan)} targets)", file=progress,
                       flush=True)
-            log_path = folder / f"{params.name}_{mode}.csv.gz" if run_logs else None
             if live is not None:
                 live.begin(params, f"{params.name} / {mode} (sim)", targets=plan.positions)
-            res = run_one(params, plan, mode, seed=seed, operator=operator, fixtures=fixtures,
-                          encoder=encoder, log_path=log_path, regions=regions,
-                          on_period=None if live is None else live.update)
-            runs[params.name][mode] = res
-            entry["modes"][mode] = res.metrics()
-            np.savez_compressed(folder / f"{params.name}_{mode}.npz", **res.data,
-                                perforation_index=res.perforation_index,
-                                perforation_xyz=res.perforation_xyz,
-                                targets=plan.positions)
-        report["robots"][params.name] = entry
+            results.append(run_one(params, plan, mode,
+                                   on_period=None if live is None else live.update, **kw))
+    else:  # independent runs over the cores, in the same order (:mod:`..parallel`)
+        if progress is not None:
+            print(f"guidance: {len(jobs)} runs ({', '.join(sorted(runs))} x "
+                  f"{', '.join(modes)}) over {min(len(jobs), workers or default_workers())} "
+                  "processes", file=progress, flush=True)
+        results = map_runs(_run_job, jobs, workers)
+    for (params, plan, mode, _), res in zip(jobs, results, strict=True):
+        runs[params.name][mode] = res
+        entries[params.name]["modes"][mode] = res.metrics()
+        np.savez_compressed(folder / f"{params.name}_{mode}.npz", **res.data,
+                            perforation_index=res.perforation_index,
+                            perforation_xyz=res.perforation_xyz,
+                            targets=plan.positions)
+    report["robots"].update(entries)
     report["checks"] = checks(report)
     failures = [f"{name} {mode}: {m['reason']}" for name, entry in report["robots"].items()
                 for mode, m in entry["modes"].items() if m["status"] == "failed"]
@@ -466,6 +491,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "the robot; Enter marks a perforation) or hil (the emulated board "
                              "driving the MuJoCo plant, one robot and mode, the simulated "
                              "operator pushing the plant)")
+    parser.add_argument("--jobs", type=int, default=None, metavar="N",
+                        help="processes the simulator's runs are spread over (default one per "
+                             "core; 1 runs them in turn); the results are the same")
     parser.add_argument("--port", default=None, help="serial port for --backend serial")
     parser.add_argument("--pedal-period", type=float, default=None, metavar="S",
                         help="with serial: press the pedal every S seconds instead of Enter; "
@@ -491,6 +519,8 @@ def run_from_args(args: argparse.Namespace) -> int:
     fx = dataclasses.replace(fx, **fchanges) if fchanges else fx
     if args.targets is not None and args.targets < 1:
         raise ValueError(f"--targets must be at least 1, got {args.targets}")
+    if args.jobs is not None and args.jobs < 1:
+        raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
     if args.backend != "sim":
         return _run_on_hardware(args, fx, op)
     with _live_view(args) as live:
@@ -499,7 +529,7 @@ def run_from_args(args: argparse.Namespace) -> int:
             plan_file=args.plan, n_targets=args.targets, center=args.center,
             cloud_z=args.cloud_z * 1e-3, seed=args.seed, operator=op,
             fixtures=fx, encoder=args.encoder, out=args.out, run_logs=not args.no_run_logs,
-            replay=args.replay, progress=sys.stderr, live=live,
+            replay=args.replay, progress=sys.stderr, live=live, workers=args.jobs,
         )
     print(format_report(report))
     return 1 if report["status"] == "failed" else 0

@@ -343,10 +343,14 @@ def run_plan(
             raise ValueError("the simulated operator needs a simulator backend (State."
                              "platform_xyz is None)")
         operator.reset(state.time, state.platform_xyz)
-    rows: dict[str, list] = {}
+    n_max = int(round(max_duration / dt))
+    cols = {key: np.zeros(n_max) if key in ("time", "hold_engaged", "index")
+            else np.full((n_max, 3), np.nan)
+            for key in ("time", "x_true", "x_est", "target", "force", "force_rendered",
+                        "force_operator", "hold_engaged", "index")}  # one row per period
+    rows = 0
     perf_idx, perf_t, perf_x, perf_est, perf_reach = [], [], [], [], []
     reach_start = state.time
-    n_max = int(round(max_duration / dt))
     start = _time.perf_counter()
     nan3 = np.full(3, np.nan)
     try:
@@ -372,12 +376,13 @@ def run_plan(
                 # where the probe is: the plant's truth where the backend has it
                 event_xyz = (tel["x_est"] if state.platform_xyz is None
                              else state.platform_xyz)
-            for key, value in (("time", state.time - t0), ("x_true", x_true),
-                               ("x_est", tel["x_est"]), ("target", tel["target"]),
-                               ("force", tel["force"]), ("force_rendered", tel["force_rendered"]),
-                               ("force_operator", f_op),
-                               ("hold_engaged", tel["hold_engaged"]), ("index", tel["index"])):
-                rows.setdefault(key, []).append(np.asarray(value, dtype=float))
+            k = rows
+            rows += 1
+            cols["time"][k] = state.time - t0
+            cols["x_true"][k] = x_true
+            cols["force_operator"][k] = f_op
+            for key in ("x_est", "target", "force", "force_rendered", "hold_engaged", "index"):
+                cols[key][k] = tel[key]
             if log is not None:
                 log.record(state, reference=tel["target"], xyz_estimate=tel["x_est"])
             if on_period is not None:
@@ -414,7 +419,7 @@ def run_plan(
         perforation_time=np.asarray(perf_t),
         perforation_xyz=np.asarray(perf_x).reshape(-1, 3),
         reach_time=np.asarray(perf_reach),
-        data={k: np.stack(v) for k, v in rows.items()},
+        data={k: v[:rows].copy() for k, v in cols.items()},
         completed=controller.finished,
         wall_time=_time.perf_counter() - start,
         safety_counts=dict(controller.safety.counts),

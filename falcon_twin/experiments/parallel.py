@@ -1,0 +1,58 @@
+"""Independent runs of an experiment spread over the cores, with the serial run's results.
+
+:func:`map_runs` calls ``fn(item)`` for every item, in worker processes when more than one
+worker is asked for, and returns the results in the items' order, so an experiment built on it
+writes the same results whatever the number of workers (each run builds its own backend and
+controller from its arguments; nothing is shared between runs). Workers are forked from this
+process, so they start with its imports and compiled kernels (:func:`warm_up` first loads
+them once here instead of once per worker); where ``fork`` is unavailable they are spawned.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+
+__all__ = ["default_workers", "map_runs", "warm_up"]
+
+
+def default_workers() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return os.cpu_count() or 1
+
+
+def warm_up(params=None) -> None:
+    """Compile (or load from numba's cache) the control kernels and the simulator's, by one
+    short closed-loop period, so that forked workers inherit them."""
+    from falcon_twin.backends.sim import SimBackend
+    from falcon_twin.control import kernels
+    from falcon_twin.params import FalconParams
+
+    kernels.warm_up()
+    p = params or FalconParams.preset("original")
+    with SimBackend(p) as robot:
+        robot.home()
+        robot.step()
+
+
+def map_runs(fn: Callable, items: Iterable, workers: int | None = None) -> list:
+    """``[fn(item) for item in items]``, over ``workers`` processes (default: one per core, at
+    most one per item; 1 runs here, serially). ``fn`` and the items must pickle (a module-level
+    function and plain arguments); an exception in a run is raised here."""
+    items = list(items)
+    workers = default_workers() if workers is None else workers
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    workers = min(workers, len(items))
+    if workers <= 1:
+        return [fn(item) for item in items]
+    warm_up()
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        return list(pool.map(fn, items))
