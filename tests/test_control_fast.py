@@ -314,3 +314,36 @@ def test_command_validation_still_refuses_bad_values():
         Command.pwm([0.0, 0.0])
     np.testing.assert_array_equal(Command.pwm([2.0, -3.0, 0.5]).clipped(1.0).value,
                                   [1.0, -1.0, 0.5])
+
+
+def _without_wall_time(obj):
+    if isinstance(obj, dict):
+        return {k: _without_wall_time(v) for k, v in obj.items()
+                if k not in ("wall_time_s", "folder")}
+    if isinstance(obj, list):
+        return [_without_wall_time(v) for v in obj]
+    return obj
+
+
+def test_ellipse_cases_over_two_processes_give_the_serial_results(tmp_path):
+    from falcon_twin.experiments import ellipse
+
+    cases = ellipse.default_cases(single_channel=False)[1:3]
+    serial = ellipse.run_experiment(tmp_path / "a", cases=cases, periods=0.1, plot=False,
+                                    workers=1)
+    spread = ellipse.run_experiment(tmp_path / "b", cases=cases, periods=0.1, plot=False,
+                                    workers=2)
+    assert _without_wall_time(serial) == _without_wall_time(spread)
+    assert [r["status"] for r in spread["cases"]] == ["ok", "ok"]
+
+
+def test_guidance_runs_over_two_processes_give_the_serial_results(tmp_path):
+    from falcon_twin.guidance.experiment import run_experiment
+
+    kw = dict(robots=("original",), modes=("transparent", "guidance"), n_targets=2,
+              plots=False, run_logs=False)
+    serial = run_experiment(out=tmp_path / "a", workers=1, **kw)
+    spread = run_experiment(out=tmp_path / "b", workers=2, **kw)
+    assert _without_wall_time(serial) == _without_wall_time(spread)
+    modes = spread["robots"]["original"]["modes"]
+    assert modes["guidance"]["perforations"] == 2
