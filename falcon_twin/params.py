@@ -34,7 +34,7 @@ __all__ = ["FalconParams", "PRESETS"]
 _rad = math.radians
 
 # Fields stored in millimetres / degrees in TOML files; everything else is written as is.
-_LENGTH_FIELDS = ("a", "b", "c", "d", "r", "s", "pv0", "probe_length")
+_LENGTH_FIELDS = ("a", "b", "c", "d", "r", "s", "pv0", "probe_length", "mount_z")
 _ANGLE_FIELDS = ("phi",)
 _RANGE_FIELDS = ("theta1_range", "theta2_rel_range", "theta3_range")
 _POSITIVE_FIELDS = (
@@ -51,6 +51,7 @@ _SECTIONS = {
         "encoder_quadrature", "k_t", "R_m", "supply_voltage", "i_max",
     ),
     "limits": _RANGE_FIELDS,
+    "placement": ("mount_z",),
 }
 
 
@@ -103,6 +104,11 @@ class FalconParams:
     theta1_range: tuple[float, float] = (_rad(-45), _rad(100))  # actuated crank stops
     theta2_rel_range: tuple[float, float] = (_rad(15), _rad(170))  # knee, passive
     theta3_range: tuple[float, float] = (_rad(30), _rad(150))  # parallelogram, passive
+
+    # --- placement: the pose cloud's base frame sits mount_z above the robot base, so a pose
+    # p of the cloud is the platform position p + mount_z e_z (Algorithm 1 line 9, eq 45;
+    # the thesis's optimum has z = 100 mm). Kinematics ignores it; the designer records it.
+    mount_z: float = 0.100
 
     name: str = field(default="custom", compare=False)
 

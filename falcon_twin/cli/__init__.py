@@ -20,6 +20,7 @@ COMMAND_MODULES = [
     "falcon_twin.cli.twin",  # replay, compare, sysid, hil
     "falcon_twin.cli.envs",  # tune
     "falcon_twin.cli.optimize",  # cloud, optimize
+    "falcon_twin.cli.design",  # design (multi-objective designer)
     "falcon_twin.cli.hardware",  # hardware check
     "falcon_twin.cli.guidance",  # guidance, guidance-plan
 ]
