@@ -289,3 +289,21 @@ def test_tune_rejects_bad_workers():
         tune(FalconParams.preset("original"), workers=0, **TINY)
     with pytest.raises(ValueError, match="workers must be a positive integer"):
         process_pool(-1)
+
+
+@pytest.mark.slow
+def test_bench_gain_tuning_runs_and_checks_identity(capsys):
+    """Smoke test of experiments/bench_envs.py --gain-tuning on tiny settings (it cannot rot)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "bench_envs.py"
+    spec = importlib.util.spec_from_file_location("bench_envs", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    f = bench.gain_tuning_figures(("original",), evaluations=2, repeats=1, workers=2,
+                                  segments=2, segment_duration=0.1)
+    assert f["same_cost"] and f["identical"]
+    assert all(f[k] > 0 for k in ("plain", "env", "tune_serial", "tune_pool", "tune_pool_all"))
+    assert bench.print_gain_tuning(f, ("original",), 2, 0.1) == 0
+    assert "identical to the serial runs: yes" in capsys.readouterr().out

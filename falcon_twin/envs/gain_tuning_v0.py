@@ -43,7 +43,10 @@ Arguments: ``preset`` or ``params_file`` (wins), ``families`` (tuple of referenc
 (SimBackend's encoder model, default ``"quadrature"``: the Fig 18 controller ran on the
 original Falcon's board, which reads its encoders in quadrature, thesis 6.1 and NOTES;
 ``"single"`` is the prototype's single-channel encoder of thesis 5.4), ``backend_kwargs``.
-``step`` puts the segment's figures in ``info``.
+``step`` puts the segment's figures in ``info``. The references an episode steps through do
+not depend on the actions: :meth:`GainTuningEnv.segment_references` draws them for a seed and
+:meth:`GainTuningEnv.evaluate_segment` runs one, with the figures of ``step`` (how
+:func:`falcon_twin.envs.tuning.tune` runs segments on other processes).
 """
 
 from __future__ import annotations
