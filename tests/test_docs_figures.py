@@ -79,3 +79,16 @@ def test_the_docs_blocks_are_known():
     for page in (ROOT / "docs").rglob("*.md"):
         for m in docs_figures._BLOCK.finditer(page.read_text()):
             assert m.group("name") in docs_figures.TABLES, (page, m.group("name"))
+
+
+def test_guidance_table_rows_and_failures():
+    ok = {"error_mean_mm": 0.0771, "error_max_mm": 0.1443, "time_per_target_mean_s": 0.96,
+          "region_clearance_mm": 0.01, "status": "ok"}
+    failed = {"error_mean_mm": None, "status": "failed", "reason": "e-stop (joint speed)"}
+    metrics = {"seed": 0, "encoder": "quadrature",
+               "robots": {"original": {"modes": {"guidance": ok, "hold": failed}}},
+               "checks": {"original": {"transparent_bias_mm": 0.166}}}
+    text = docs_figures.guidance_table(metrics, "results/guidance/metrics.json")
+    assert "| original | guidance | 0.077 | 0.144 | 0.96 | +0.01 |" in text
+    assert "| original | hold | FAILED: e-stop (joint speed) | | | |" in text
+    assert "original 0.17 mm" in text and "operator seed 0" in text
