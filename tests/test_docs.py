@@ -4,6 +4,7 @@ docstrings without a warning (mkdocs, mkdocs-material, mkdocstrings and the incl
 in the dev extra)."""
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -30,6 +31,27 @@ def test_mkdocs_build_strict(tmp_path):
     # mkdocstrings rendered the API from the docstrings
     assert 'id="falcon_twin.kinematics.inverse"' in (site / "api" / "kinematics" /
                                                       "index.html").read_text()
+
+
+def test_every_errata_entry_the_code_cites_is_on_the_errata_page():
+    """"ERRATA E5", "ERRATA E1-E3", "ERRATA E9 and E12", "ERRATA, dynamics" in the package,
+    the tests, the firmware and the README resolve to a heading of docs/errata.md."""
+    page = (ROOT / "docs" / "errata.md").read_text()
+    anchors = set(re.findall(r"\{#([\w-]+)\}", page))
+    cited = set()
+    files = [*(ROOT / "falcon_twin").rglob("*.py"), *(ROOT / "tests").glob("*.py"),
+             ROOT / "README.md", *(ROOT / "docs").rglob("*.md")]
+    for path in files:
+        text = path.read_text()
+        for m in re.finditer(r"ERRATA,? (E\d+(?:\s*(?:-|and|,)\s*E\d+)*)", text):
+            nums = [int(n) for n in re.findall(r"E(\d+)", m.group(1))]
+            if "-" in m.group(1):
+                nums = list(range(nums[0], nums[-1] + 1))
+            cited |= {f"e{n}" for n in nums}
+        for m in re.finditer(r"ERRATA,? (dynamics|forward geometry|notation)", text, re.I):
+            cited.add(m.group(1).lower().replace(" ", "-"))
+    assert {"e3", "e5", "e12", "dynamics"} <= cited  # the scan finds the code's citations
+    assert cited <= anchors, sorted(cited - anchors)
 
 
 def test_docs_do_not_cite_files_outside_the_repository():
