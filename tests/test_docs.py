@@ -43,13 +43,13 @@ def test_every_errata_entry_the_code_cites_is_on_the_errata_page():
              ROOT / "README.md", *(ROOT / "docs").rglob("*.md")]
     for path in files:
         text = path.read_text()
-        for m in re.finditer(r"ERRATA,? (E\d+(?:\s*(?:-|and|,)\s*E\d+)*)", text):
+        for m in re.finditer(r"ERRATA,?\s+(E\d+(?:\s*(?:-|and|,)\s*E\d+)*)", text):
             nums = [int(n) for n in re.findall(r"E(\d+)", m.group(1))]
             if "-" in m.group(1):
                 nums = list(range(nums[0], nums[-1] + 1))
             cited |= {f"e{n}" for n in nums}
-        for m in re.finditer(r"ERRATA,? (dynamics|forward geometry|notation)", text, re.I):
-            cited.add(m.group(1).lower().replace(" ", "-"))
+        for m in re.finditer(r"ERRATA,?\s+(dynamics|forward\s+geometry|notation)", text, re.I):
+            cited.add("-".join(m.group(1).lower().split()))
     assert {"e3", "e5", "e12", "dynamics"} <= cited  # the scan finds the code's citations
     assert cited <= anchors, sorted(cited - anchors)
 
