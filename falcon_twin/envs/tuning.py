@@ -49,7 +49,7 @@ from falcon_twin.envs.gain_tuning_v0 import run_segment
 from falcon_twin.envs.references import make_reference
 from falcon_twin.params import FalconParams
 
-__all__ = ["TuneResult", "tune", "process_pool", "default_workers", "heldout_rmse",
+__all__ = ["TuneResult", "tune", "process_pool", "default_workers", "warm_up", "heldout_rmse",
            "ellipse_rmse", "tune_robot", "ENV_ID"]
 
 ENV_ID = "FalconTwin/GainTuning-v0"
@@ -199,14 +199,15 @@ def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
     """A :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes (default
     :func:`default_workers`) for :func:`tune`, each with one BLAS, OpenMP and numba thread.
 
-    The processes fork from multiprocessing's ``forkserver``, which imports the env once; it
-    is started here with the one-thread settings in its environment (a forkserver this process
-    had already started keeps its own; numba is still set to one thread in each worker)."""
+    The processes fork from multiprocessing's ``forkserver``, which imports the env and
+    compiles its kernels once (:func:`warm_up`); it is started here with the one-thread
+    settings in its environment (a forkserver this process had already started keeps its own;
+    numba is still set to one thread in each worker)."""
     workers = default_workers() if workers is None else workers
     if not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["falcon_twin.envs.tuning"])
+    ctx.set_forkserver_preload(["falcon_twin.envs._forkserver_warmup"])  # calls warm_up()
     saved = {k: os.environ.get(k) for k in _ONE_THREAD}
     os.environ.update(_ONE_THREAD)
     try:
@@ -218,6 +219,25 @@ def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
             else:
                 os.environ[k] = v
     return ProcessPoolExecutor(workers, mp_context=ctx)
+
+
+def warm_up() -> None:
+    """Run one 10 ms GainTuning-v0 segment, so that its compiled kernels are ready in this
+    process (the forkserver's, before it forks the pool's workers). A failure is left to the
+    workers' first task to report."""
+    import gymnasium as gym
+
+    import falcon_twin.envs  # noqa: F401  (registers the ids)
+
+    try:
+        env = gym.make(ENV_ID, segments=1, segment_duration=0.01).unwrapped
+        try:
+            ((family, traj),) = env.segment_references(0)
+            env.evaluate_segment(gain_box.to_action(gain_box.hand_tuned()), family, traj)
+        finally:
+            env.close()
+    except Exception:  # noqa: BLE001  (only a head start: the tasks report real errors)
+        pass
 
 
 _WORKER = threading.local()  # per worker thread: {spec key: (env, {seed: references})}
