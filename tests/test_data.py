@@ -192,3 +192,76 @@ def test_spec_validation():
         PoseCloud(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 4)), np.zeros(0))
     with pytest.raises(ValueError, match="patient 99"):
         _small_cloud().select(99)
+
+
+def test_duplicated_and_decreasing_times_are_reported_per_row(tmp_path):
+    import warnings
+
+    from falcon_twin.data import CloudTimeWarning
+
+    rows = [
+        "0.0,1,2,3,1,0,0,0,1",
+        "0.0,1,2,3,1,0,0,0,2",  # line 3: another patient may share a time
+        "0.1,1,2,3,1,0,0,0,1",
+        "0.1,1,2,3,1,0,0,0,1",  # line 5: duplicates line 4 (patient 1)
+        "0.2,1,2,3,1,0,0,0,2",
+        "0.05,1,2,3,1,0,0,0,1",  # line 7: decreasing (patient 1, after 0.1 at line 4)
+        "0.3,1,2,3,1,0,0,0,1",
+        "0.3,1,2,3,1,0,0,0,2",
+    ]
+    path = _write(tmp_path, rows)
+    with pytest.warns(CloudTimeWarning) as rec:
+        cloud = load_cloud(path)
+    assert len(cloud) == 8  # kept, not dropped
+    assert cloud.time_issues == (
+        "line 5: patient 1 time 0.1 s duplicates line 4",
+        "line 7: patient 1 time 0.05 s is below 0.1 s at line 4 (decreasing)",
+    )
+    msg = str(rec[0].message)
+    assert "2 rows with a duplicated or decreasing time" in msg and "line 7" in msg
+    with pytest.raises(CloudFormatError, match="strict: refused") as exc:
+        load_cloud(path, strict=True)
+    assert "line 5: patient 1" in str(exc.value) and "line 7: patient 1" in str(exc.value)
+    # NPZ rows are numbered from 0; an ordered file loads silently, also when strict
+    cloud = _small_cloud()
+    t = cloud.time.copy()
+    t[5] = t[4]
+    bad = PoseCloud(t, cloud.position, cloud.quaternion, cloud.patient)
+    with pytest.warns(CloudTimeWarning):
+        back = load_cloud(save_cloud(bad, tmp_path / "b.npz"))
+    assert back.time_issues == (f"row 5: patient {cloud.patient[5]} time {t[5]:.6g} s "
+                                "duplicates row 4",)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ok = load_cloud(save_cloud(cloud, tmp_path / "ok.csv"), strict=True)
+        assert ok.time_issues == ()
+        load_cloud(save_cloud(synthetic_cloud(n_poses=400, n_patients=3),
+                              tmp_path / "s.npz"), strict=True)
+
+
+def test_design_cloud_carries_the_orientations_to_the_optimiser():
+    from falcon_twin import FalconParams
+    from falcon_twin.data import DesignCloud, design_cloud
+    from falcon_twin.optimize import Grid, grid_search
+
+    cloud = synthetic_cloud(n_poses=300, n_patients=2)
+    dc = design_cloud(cloud)
+    xyz, R = to_base_frame(cloud)
+    assert isinstance(dc, DesignCloud) and len(dc) == 300
+    np.testing.assert_array_equal(np.asarray(dc), xyz)
+    np.testing.assert_array_equal(dc.rotation, R)
+    np.testing.assert_array_equal(dc.probe_axis, R[:, :, 2])
+    np.testing.assert_array_equal(dc.patient, cloud.patient)
+    np.testing.assert_array_equal(dc.time, cloud.time)
+    assert "SYNTHETIC" in dc.label
+    p = FalconParams.preset("optimized")
+    grid = Grid(a=[p.a], b=[p.b], d=[p.d], r=[p.r], pv0=[p.pv0], z=[0.1, 0.15])
+    res = grid_search(p, grid, dc)
+    assert res.cloud is dc and res.cloud_label == dc.label
+    np.testing.assert_array_equal(res.cloud.rotation, R)
+    plain = grid_search(p, grid, xyz)
+    assert plain.cloud is None
+    np.testing.assert_array_equal(res.reached, plain.reached)
+    np.testing.assert_array_equal(res.mean_w, plain.mean_w)
+    with pytest.raises(ValueError, match="DesignCloud needs"):
+        DesignCloud(xyz, R[:5], dc.patient, dc.time, dc.frame)

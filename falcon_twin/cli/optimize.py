@@ -23,12 +23,16 @@ def _add_cloud_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cloud", default=None, metavar="FILE",
                    help="tracker export (.csv or .npz, positions in mm); default: the SYNTHETIC "
                         "cloud (falcon_twin.data.synthetic, 22 patients, 10,954 poses)")
+    p.add_argument("--strict-cloud", action="store_true",
+                   help="refuse a cloud with duplicated or decreasing times within a patient "
+                        "(default: load it and list those rows in a warning)")
 
 
 def _load_cloud(args):
     from falcon_twin.data import load_cloud, synthetic_cloud
 
-    return synthetic_cloud() if args.cloud is None else load_cloud(args.cloud)
+    return (synthetic_cloud() if args.cloud is None
+            else load_cloud(args.cloud, strict=args.strict_cloud))
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -104,6 +108,11 @@ def _cloud_info(args) -> int:
     avg = average_frame(cloud)
     xyz, _ = to_base_frame(cloud, base_frame(cloud))
     print(cloud.label())
+    if cloud.time_issues:
+        print(f"{len(cloud.time_issues)} rows with a duplicated or decreasing time within "
+              "their patient (kept; --strict-cloud refuses them):")
+        for line in cloud.time_issues:
+            print(f"  {line}")
     print("mean position (tracker frame) [mm]: "
           + ", ".join(f"{v / _MM:.2f}" for v in avg.origin))
     print("mean orientation (eq 4) [eta, eps_x, eps_y, eps_z]: "
@@ -125,7 +134,7 @@ def _cloud_plot(args) -> int:
 
 
 def _optimize(args) -> int:
-    from falcon_twin.data import base_frame, to_base_frame
+    from falcon_twin.data import design_cloud
     from falcon_twin.optimize import grid_search, refine_grid, resolve_grid
     from falcon_twin.optimize.kernel import set_threads
     from falcon_twin.optimize.plots import plot_by_parameter
@@ -147,7 +156,9 @@ def _optimize(args) -> int:
             else FalconParams.preset(args.preset or "original"))
     grid = resolve_grid(args.grid)
     cloud = _load_cloud(args)
-    xyz, _ = to_base_frame(cloud, base_frame(cloud))
+    # The searches get the cloud with its probe orientations (DesignCloud); xyz for the rest.
+    dcloud = design_cloud(cloud)
+    xyz = np.asarray(dcloud)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     client = None
@@ -174,7 +185,7 @@ def _optimize(args) -> int:
             passes[m] = shared[0]
         else:
             t0 = time.perf_counter()
-            passes[m] = grid_search(base, grid, xyz, mode=m, joint_limits=limits[m], **kw)
+            passes[m] = grid_search(base, grid, dcloud, mode=m, joint_limits=limits[m], **kw)
             dt = time.perf_counter() - t0
             summary["grid_seconds"][m] = dt
             print(f"grid pass ({m}, joint ranges {'on' if limits[m] else 'off'}): {dt:.2f} s "

@@ -8,21 +8,34 @@ them, labelled synthetic wherever it is shown.
 from falcon_twin.data.cloud import (
     QUAT_NORM_TOL,
     CloudFormatError,
+    CloudTimeWarning,
     PoseCloud,
     load_cloud,
     save_cloud,
+    time_order_issues,
 )
-from falcon_twin.data.frames import Frame, average_frame, base_frame, to_base_frame
+from falcon_twin.data.frames import (
+    DesignCloud,
+    Frame,
+    average_frame,
+    base_frame,
+    design_cloud,
+    to_base_frame,
+)
 from falcon_twin.data.quaternion import QuaternionError, mean_quaternion, to_matrix
 from falcon_twin.data.synthetic import SyntheticSpec, synthetic_cloud
 
 __all__ = [
     "CloudFormatError",
+    "CloudTimeWarning",
     "PoseCloud",
     "QUAT_NORM_TOL",
     "load_cloud",
     "save_cloud",
+    "time_order_issues",
     "Frame",
+    "DesignCloud",
+    "design_cloud",
     "average_frame",
     "base_frame",
     "to_base_frame",
@@ -32,6 +45,7 @@ __all__ = [
     "SyntheticSpec",
     "synthetic_cloud",
     "default_cloud_xyz",
+    "default_design_cloud",
 ]
 
 
@@ -39,3 +53,9 @@ def default_cloud_xyz():
     """The default SYNTHETIC cloud in the robot base frame, ``(10954, 3)`` metres."""
     xyz, _ = to_base_frame(synthetic_cloud())
     return xyz
+
+
+def default_design_cloud():
+    """The default SYNTHETIC cloud in the robot base frame with its orientations
+    (:class:`DesignCloud`); ``np.asarray`` of it is :func:`default_cloud_xyz`."""
+    return design_cloud(synthetic_cloud())

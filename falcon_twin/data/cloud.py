@@ -29,18 +29,26 @@ NPZ (``.npz``): arrays ``time (N,)``, ``position_mm (N, 3)``, ``quaternion (N, 4
 
 Every row is checked; bad rows are all reported (row number, column, value) in one
 :class:`CloudFormatError`. No row is dropped silently.
+
+Time order: within a patient, rows are expected in increasing time. A row whose time equals
+(duplicated) or is below (decreasing) that of the patient's previous row is reported by row
+(:func:`time_order_issues`): :func:`load_cloud` warns (:class:`CloudTimeWarning`) and keeps
+the list on the cloud (``PoseCloud.time_issues``), or refuses the file with ``strict=True``.
+The rows are kept as they are (positions and orientations do not depend on time order).
 """
 
 from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass, field
+import warnings
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CloudFormatError", "PoseCloud", "load_cloud", "save_cloud", "QUAT_NORM_TOL"]
+__all__ = ["CloudFormatError", "CloudTimeWarning", "PoseCloud", "load_cloud", "save_cloud",
+           "time_order_issues", "QUAT_NORM_TOL"]
 
 #: a quaternion is accepted as unit when | ||q|| - 1 | <= this (tracker exports round to
 #: 4-6 digits); accepted quaternions are then normalised.
@@ -64,6 +72,10 @@ class CloudFormatError(ValueError):
     """A pose file or array is malformed; the message lists every bad row (up to 20)."""
 
 
+class CloudTimeWarning(UserWarning):
+    """Rows with a duplicated or decreasing time within a patient (listed in the message)."""
+
+
 @dataclass(frozen=True)
 class PoseCloud:
     """Probe poses: ``time (N,)`` s, ``position (N, 3)`` m, ``quaternion (N, 4)`` unit,
@@ -75,6 +87,9 @@ class PoseCloud:
     patient: np.ndarray
     synthetic: bool = False
     description: str = field(default="", compare=False)
+    #: rows whose time is duplicated or decreasing within their patient, one message each
+    #: (:func:`time_order_issues`; filled by :func:`load_cloud` with file line numbers)
+    time_issues: tuple[str, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         t = np.asarray(self.time, dtype=float)
@@ -153,26 +168,70 @@ def _row_errors(t, p, q, pat, *, first_row: int, label: str) -> list[str]:
     return errors
 
 
-def _summarise(source: str, errors: list[str], n: int) -> str:
+def time_order_issues(time, patient, *, labels=None) -> list[str]:
+    """Rows whose time is not above that of the previous row of the same patient.
+
+    ``time (N,)`` s and ``patient (N,)`` in file order; ``labels`` names each row in the
+    messages (default ``"row i"``). One message per offending row, in row order, e.g.
+    ``"line 12: patient 3 time 4.2 s duplicates line 11"`` or ``"... is below 4.3 s at
+    line 11 (decreasing)"``.
+    """
+    t = np.asarray(time, dtype=float)
+    pat = np.asarray(patient)
+    names = [f"row {i}" for i in range(len(t))] if labels is None else list(labels)
+    out: list[str] = []
+    last: dict = {}
+    for i in range(len(t)):
+        key = pat[i].item()
+        j = last.get(key)
+        if j is not None and not t[i] > t[j]:
+            what = (f"duplicates {names[j]}" if t[i] == t[j]
+                    else f"is below {t[j]:.6g} s at {names[j]} (decreasing)")
+            out.append(f"{names[i]}: patient {key} time {t[i]:.6g} s {what}")
+        if j is None or t[i] > t[j]:
+            last[key] = i  # compare with the latest time seen, so one bad row is one report
+    return out
+
+
+def _check_time_order(cloud: PoseCloud, source: str, labels, strict: bool) -> PoseCloud:
+    issues = time_order_issues(cloud.time, cloud.patient, labels=labels)
+    if not issues:
+        return cloud
+    msg = _summarise(source, issues, len(cloud),
+                     what="rows with a duplicated or decreasing time within their patient")
+    if strict:
+        raise CloudFormatError(msg + "\n(strict: refused; without strict the rows are kept "
+                               "and reported)")
+    warnings.warn(msg, CloudTimeWarning, stacklevel=3)
+    return replace(cloud, time_issues=tuple(issues))
+
+
+def _summarise(source: str, errors: list[str], n: int, what: str = "bad entries") -> str:
     shown = "\n  ".join(errors[:_MAX_REPORTED])
     more = f"\n  ... and {len(errors) - _MAX_REPORTED} more" if len(errors) > _MAX_REPORTED else ""
-    return f"{source}: {len(errors)} bad entries among {n} rows:\n  {shown}{more}"
+    return f"{source}: {len(errors)} {what} among {n} rows:\n  {shown}{more}"
 
 
-def load_cloud(path: str | Path) -> PoseCloud:
-    """Load a tracker export (``.csv`` or ``.npz``, see the module docstring)."""
+def load_cloud(path: str | Path, *, strict: bool = False) -> PoseCloud:
+    """Load a tracker export (``.csv`` or ``.npz``, see the module docstring).
+
+    Rows with a duplicated or decreasing time within a patient are reported by row: a
+    :class:`CloudTimeWarning` and ``PoseCloud.time_issues``; with ``strict`` a
+    :class:`CloudFormatError` instead."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"pose cloud file {str(path)!r} does not exist")
     suffix = path.suffix.lower()
     if suffix == ".csv":
-        return _load_csv(path)
-    if suffix == ".npz":
-        return _load_npz(path)
-    raise CloudFormatError(f"{path}: unknown cloud format {suffix!r}; use .csv or .npz")
+        cloud, labels = _load_csv(path)
+    elif suffix == ".npz":
+        cloud, labels = _load_npz(path), None
+    else:
+        raise CloudFormatError(f"{path}: unknown cloud format {suffix!r}; use .csv or .npz")
+    return _check_time_order(cloud, str(path), labels, strict)
 
 
-def _load_csv(path: Path) -> PoseCloud:
+def _load_csv(path: Path) -> tuple[PoseCloud, list[str]]:
     synthetic = False
     description = ""
     with path.open(newline="") as fh:
@@ -238,8 +297,8 @@ def _load_csv(path: Path) -> PoseCloud:
         errors = [_relabel(e, rows) for e in errors]
     if errors:
         raise CloudFormatError(_summarise(str(path), errors, n))
-    return PoseCloud(data[:, 0], data[:, 1:4] * _MM, data[:, 4:8], patient.astype(np.int64),
-                     synthetic, description)
+    return (PoseCloud(data[:, 0], data[:, 1:4] * _MM, data[:, 4:8], patient.astype(np.int64),
+                      synthetic, description), [f"line {lineno}" for lineno, _ in rows])
 
 
 def _relabel(error: str, rows) -> str:

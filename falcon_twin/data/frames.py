@@ -6,10 +6,15 @@ longitudinal axis of the probe. The robot's main displacement axes are ``x`` and
 ``align_xy`` the frame is also turned about ``z`` so that ``x`` is the direction of the largest
 spread of the cloud in the ``xy`` plane (principal component; see :func:`base_frame`).
 The optimisation parameter ``z`` (eq 45) then shifts the cloud along ``+z`` (Fig 9).
+
+:func:`design_cloud` gives the optimisers their input: the cloud in the base frame with the
+probe orientations kept beside the positions (:class:`DesignCloud`), for objectives on the
+probe axis as well as on the positions.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -17,7 +22,8 @@ import numpy as np
 from falcon_twin.data.cloud import PoseCloud
 from falcon_twin.data.quaternion import mean_quaternion, to_matrix
 
-__all__ = ["Frame", "average_frame", "base_frame", "to_base_frame"]
+__all__ = ["Frame", "DesignCloud", "average_frame", "base_frame", "design_cloud",
+           "to_base_frame"]
 
 
 class Frame(NamedTuple):
@@ -71,3 +77,56 @@ def to_base_frame(cloud: PoseCloud, frame: Frame | None = None) -> tuple[np.ndar
     of a copy (ERRATA E12)."""
     frame = base_frame(cloud) if frame is None else frame
     return frame.to_local(cloud.position), frame.rotate_to_local(to_matrix(cloud.quaternion))
+
+
+@dataclass(frozen=True, eq=False)
+class DesignCloud:
+    """A pose cloud in the robot base frame, as the optimisers take it.
+
+    ``xyz (N, 3)`` m: marker positions; ``rotation (N, 3, 3)``: the probe orientations
+    (columns: the probe frame's axes, ``z`` the probe's longitudinal axis, ``y`` its front
+    face); ``patient (N,)`` and ``time (N,)`` s per pose; ``frame``: the base frame in tracker
+    coordinates; ``label``: one line for reports (says SYNTHETIC for a synthetic cloud).
+
+    It is array-like: ``np.asarray(cloud)`` is ``xyz``, so every function that takes a
+    ``cloud_xyz (N, 3)`` takes a DesignCloud and the orientations travel with it.
+    """
+
+    xyz: np.ndarray
+    rotation: np.ndarray
+    patient: np.ndarray
+    time: np.ndarray
+    frame: Frame
+    label: str = ""
+    synthetic: bool = False
+
+    def __post_init__(self) -> None:
+        n = len(self.xyz)
+        shapes = (np.shape(self.xyz), np.shape(self.rotation), np.shape(self.patient),
+                  np.shape(self.time))
+        if shapes != ((n, 3), (n, 3, 3), (n,), (n,)):
+            raise ValueError("DesignCloud needs xyz (N, 3), rotation (N, 3, 3), patient (N,), "
+                             f"time (N,); got {shapes}")
+        for name in ("xyz", "rotation", "patient", "time"):
+            v = np.array(getattr(self, name))
+            v.setflags(write=False)
+            object.__setattr__(self, name, v)
+
+    def __len__(self) -> int:
+        return len(self.xyz)
+
+    def __array__(self, dtype=None, copy=None):
+        return np.array(self.xyz, dtype=dtype, copy=True)
+
+    @property
+    def probe_axis(self) -> np.ndarray:
+        """``(N, 3)`` unit vectors: the probe's longitudinal axis in the base frame."""
+        return self.rotation[:, :, 2]
+
+
+def design_cloud(cloud: PoseCloud, frame: Frame | None = None) -> DesignCloud:
+    """The cloud in the robot base frame (default :func:`base_frame`) with its orientations,
+    patients and times (:class:`DesignCloud`)."""
+    frame = base_frame(cloud) if frame is None else frame
+    xyz, R = to_base_frame(cloud, frame)
+    return DesignCloud(xyz, R, cloud.patient, cloud.time, frame, cloud.label(), cloud.synthetic)

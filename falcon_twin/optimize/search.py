@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from falcon_twin.data.frames import DesignCloud
 from falcon_twin.optimize.grid import PARAM_NAMES, Grid, resolve_grid
 from falcon_twin.optimize.kernel import GridOutput, evaluate_designs
 from falcon_twin.params import FalconParams
@@ -52,6 +53,8 @@ class SearchResult:
     ``min_abs_det``: well-posed ones (None in faithful mode). ``mean_*`` are NaN where no
     point counts; ``mean_inv_cond`` is also NaN where it was skipped (coverage not met).
     ``joint_limits``: whether points counted only inside the joint ranges of ``base``.
+    ``cloud``: the :class:`~falcon_twin.data.DesignCloud` searched on (positions with their
+    probe orientations), when the search was given one; not saved to files.
     """
 
     grid: Grid
@@ -69,6 +72,7 @@ class SearchResult:
     cloud_label: str = ""
     extra: dict = field(default_factory=dict)
     joint_limits: bool = False
+    cloud: DesignCloud | None = field(default=None, repr=False)
 
     # -- selection ------------------------------------------------------------------------
     def best_index(self, mode: str | None = None) -> int:
@@ -187,7 +191,9 @@ def grid_search(
     cloud_label: str = "",
     joint_limits: bool | None = None,
 ) -> SearchResult:
-    """Evaluate every set of ``grid`` on ``cloud_xyz`` ``(N, 3)`` (metres, base frame).
+    """Evaluate every set of ``grid`` on ``cloud_xyz`` ``(N, 3)`` (metres, base frame), or on
+    a :class:`~falcon_twin.data.DesignCloud`, which the result keeps (``result.cloud``, with
+    the probe orientations).
 
     Parameters
     ----------
@@ -213,6 +219,9 @@ def grid_search(
         raise ValueError(f"det_margin must be >= 0, got {det_margin!r}")
     if int(chunk) < 1:
         raise ValueError(f"chunk must be a positive number of designs, got {chunk!r}")
+    design_input = cloud_xyz if isinstance(cloud_xyz, DesignCloud) else None
+    if design_input is not None and not cloud_label:
+        cloud_label = design_input.label
     cloud_xyz = np.ascontiguousarray(np.asarray(cloud_xyz, dtype=float))
     if cloud_xyz.ndim != 2 or cloud_xyz.shape[1] != 3 or len(cloud_xyz) == 0:
         raise ValueError(f"cloud_xyz must have shape (N, 3) with N >= 1, got {cloud_xyz.shape}")
@@ -254,7 +263,8 @@ def grid_search(
         mean_w = np.where(out.reached > 0, out.sum_w / out.reached, np.nan)
         res = SearchResult(grid, base, n_pts, mode, out.reached.reshape(shape),
                            mean_w.reshape(shape), coverage=coverage, det_margin=det_margin,
-                           cloud_label=cloud_label, joint_limits=joint_limits)
+                           cloud_label=cloud_label, joint_limits=joint_limits,
+                           cloud=design_input)
         if wellposed:
             res.good = out.good.reshape(shape)
             res.mean_w_good = np.where(out.good > 0, out.sum_w_good / out.good,
