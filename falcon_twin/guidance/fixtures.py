@@ -47,12 +47,19 @@ __all__ = [
     "BoxRegion",
     "HalfSpaceRegion",
     "cap",
+    "norm",
 ]
+
+
+def norm(v: np.ndarray) -> float:
+    """Euclidean norm of a float vector ``(n,)``: ``numpy.linalg.norm``'s own
+    ``sqrt(v . v)``, the same number without its per-call overhead (the laws run each period)."""
+    return math.sqrt(v.dot(v))
 
 
 def cap(F: np.ndarray, limit: float) -> np.ndarray:
     """``F`` scaled down to norm ``limit`` when longer (direction kept)."""
-    n = float(np.linalg.norm(F))
+    n = norm(F)
     return F * (limit / n) if n > limit else F
 
 
@@ -135,7 +142,7 @@ class GuidanceField(ForceLaw):
     def set_target(self, target, start) -> None:
         self.target = _point("target", target)
         d = self.target - _point("start", start)
-        n = float(np.linalg.norm(d))
+        n = float(norm(d))
         self.direction = d / n if n > 1e-6 else None
         self._int = np.zeros(3)
 
@@ -150,7 +157,7 @@ class GuidanceField(ForceLaw):
             e_perp = e - e_along
         F = self.stiffness * e_along + self.path_stiffness * e_perp - self.damping * v
         if self.integral > 0:
-            if np.linalg.norm(e) <= self.capture_radius:
+            if norm(e) <= self.capture_radius:
                 self._int = cap(self._int + self.integral * e * dt, 0.5 * self.force_limit)
             else:
                 self._int = np.zeros(3)
@@ -186,11 +193,11 @@ class SphereRegion(Region):
         object.__setattr__(self, "radius", _positive("sphere radius", self.radius))
 
     def signed_distance(self, x):
-        return float(np.linalg.norm(x - self.center) - self.radius)
+        return float(norm(x - self.center) - self.radius)
 
     def normal(self, x):
         d = x - self.center
-        n = float(np.linalg.norm(d))
+        n = float(norm(d))
         return d / n if n > 1e-12 else np.array([0.0, 0.0, 1.0])
 
 
@@ -211,14 +218,14 @@ class BoxRegion(Region):
 
     def signed_distance(self, x):
         q = np.maximum(self.low - x, x - self.high)  # per-axis distance outside (> 0) / inside
-        outside = np.linalg.norm(np.maximum(q, 0.0))
+        outside = norm(np.maximum(q, 0.0))
         return float(outside if outside > 0 else q.max())
 
     def normal(self, x):
         q = np.maximum(self.low - x, x - self.high)
         if np.any(q > 0):
             d = x - np.clip(x, self.low, self.high)
-            return d / np.linalg.norm(d)
+            return d / norm(d)
         axis = int(np.argmax(q))  # nearest face from inside
         n = np.zeros(3)
         n[axis] = 1.0 if (x[axis] - self.high[axis]) >= (self.low[axis] - x[axis]) else -1.0
@@ -236,10 +243,10 @@ class HalfSpaceRegion(Region):
     def __post_init__(self):
         object.__setattr__(self, "point", _point("half-space point", self.point))
         n = _point("half-space normal", self.normal_out)
-        norm = float(np.linalg.norm(n))
-        if norm < 1e-12:
+        length = norm(n)
+        if length < 1e-12:
             raise ValueError(f"half-space normal must be non-zero, got {n.tolist()}")
-        object.__setattr__(self, "normal_out", n / norm)
+        object.__setattr__(self, "normal_out", n / length)
 
     def signed_distance(self, x):
         return float((x - self.point) @ self.normal_out)
@@ -278,7 +285,7 @@ class ForbiddenWalls(ForceLaw):
         F = np.zeros(3)
         for r in self.regions:
             s = r.signed_distance(x)
-            if s >= self.thickness + self.lookahead * float(np.linalg.norm(v)):
+            if s >= self.thickness + self.lookahead * float(norm(v)):
                 continue  # cannot reach the layer within the lookahead
             n = r.normal(x)
             v_in = min(float(v @ n), 0.0)  # approach speed (negative), m/s
@@ -339,7 +346,7 @@ class Hold(ForceLaw):
     def force(self, x, v, dt):
         if not self.engaged:
             near = (self.target is not None and not self.spent
-                    and np.linalg.norm(self.target - x) <= self.capture_radius)
+                    and norm(self.target - x) <= self.capture_radius)
             self._near = self._near + dt if near else 0.0
             if near and self._near >= self.capture_time:
                 self.engaged = True
@@ -353,7 +360,7 @@ class Hold(ForceLaw):
         self._int = cap(self._int + self.integral * e * dt, self.force_limit)
         hold = self.stiffness * e + self._int
         self.holding_force = hold
-        if np.linalg.norm(hold) > self.release_force:
+        if norm(hold) > self.release_force:
             self._over += dt
             if self._over >= self.release_time:
                 self.engaged = False

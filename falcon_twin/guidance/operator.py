@@ -44,6 +44,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from falcon_twin.guidance.fixtures import norm
+
 __all__ = ["OperatorConfig", "SimulatedOperator", "PlatformForce", "Perforation"]
 
 
@@ -178,7 +180,7 @@ class SimulatedOperator:
         cfg = self.config
         self.reach_from = start.copy()
         self.reach_to = self.aims[self.index]
-        dist = float(np.linalg.norm(self.reach_to - self.reach_from))
+        dist = float(norm(self.reach_to - self.reach_from))
         self.reach_start = time
         self.reach_duration = cfg.reach_base_time + dist / cfg.reach_speed
         self.phase = "reach"
@@ -206,25 +208,25 @@ class SimulatedOperator:
         xh, vh = self.equilibrium(time)
         lag = xh - x
         stuck = (self._x_fired is not None
-                 and float(np.linalg.norm(x - self._x_fired)) < cfg.effort_breakaway)
+                 and float(norm(x - self._x_fired)) < cfg.effort_breakaway)
         if stuck and self.phase in ("reach", "settle"):
-            n_lag = float(np.linalg.norm(lag))
+            n_lag = float(norm(lag))
             if n_lag > cfg.effort_deadband:
                 self.effort = self.effort + cfg.effort_gain * lag * (
                     1.0 - cfg.effort_deadband / n_lag) * dt
         else:
             self.effort = self.effort * (1.0 - dt / (cfg.effort_relax + dt))
-        n_eff = float(np.linalg.norm(self.effort))
+        n_eff = float(norm(self.effort))
         if n_eff > cfg.force_limit:
             self.effort = self.effort * (cfg.force_limit / n_eff)
         F = cfg.stiffness * lag + cfg.damping * (vh - v) + self.effort
-        n = float(np.linalg.norm(F))
+        n = float(norm(F))
         if n > cfg.force_limit:
             F = F * (cfg.force_limit / n)
         self.force = F
         alpha = dt / (cfg.settle_filter + dt)
         self._v_seen += alpha * (v - self._v_seen)  # perceived motion: tremor averages out
-        self.speed = float(np.linalg.norm(self._v_seen))
+        self.speed = float(norm(self._v_seen))
         event = None
         elapsed = time - self.reach_start
         if self.phase == "reach" and elapsed >= self.reach_duration:
