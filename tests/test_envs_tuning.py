@@ -103,19 +103,53 @@ def test_gain_tuning_rewards_rank_gains():
         env.close()
 
 
-def test_cli_tune_writes_a_loadable_gains_file(tmp_path, capsys):
+def _cli_tune(folder, workers: int, maxfev: int = 3) -> str:
+    import contextlib
+    import io
+
     from falcon_twin import cli
 
-    rc = cli.main(["tune", "--preset", "original", "--out", str(tmp_path), "--maxfev", "2",
-                   "--segments", "1", "--segment-duration", "0.2", "--heldout-duration", "0.3",
-                   "--ellipse-duration", "0.3", "--no-progress", "--workers", "1"])
-    assert rc == 0
-    out = capsys.readouterr().out
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = cli.main(["tune", "--out", str(folder), "--maxfev", str(maxfev), "--segments", "2",
+                       "--segment-duration", "0.2", "--heldout-duration", "0.3",
+                       "--ellipse-duration", "0.3", "--no-progress", "--workers", str(workers)])
+    assert rc == 0, buf.getvalue()
+    return buf.getvalue()
+
+
+@pytest.fixture(scope="module")
+def cli_serial(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("tune1")
+    return folder, _cli_tune(folder, 1)
+
+
+def test_cli_tune_writes_a_loadable_gains_file(cli_serial):
+    folder, out = cli_serial
     assert "held-out RMSE" in out and "Fig 19 ellipse RMSE" in out
     assert "evaluations/s" in out and "(this process)" in out
-    g = gain_box.load_gains(tmp_path / "gains_original.toml", robot="original")
-    assert set(g) == set(gain_box.GAIN_NAMES)
-    assert (tmp_path / "metrics.json").is_file()
+    for robot in ("original", "optimized"):
+        g = gain_box.load_gains(folder / f"gains_{robot}.toml", robot=robot)
+        assert set(g) == set(gain_box.GAIN_NAMES)
+    assert (folder / "metrics.json").is_file()
+
+
+def test_cli_tune_on_two_workers_equals_one(cli_serial, tmp_path):
+    """Both robots side by side on two processes, held-out and ellipse runs there too: the
+    same gains files and figures as the serial run (timings aside)."""
+    import json
+
+    folder, _ = cli_serial
+    out = _cli_tune(tmp_path, 2)
+    assert "(2 worker processes)" in out
+    timing = {"tune_seconds", "evaluations_per_second", "gains_file"}
+    serial, pooled = (json.loads((f / "metrics.json").read_text())["robots"]
+                      for f in (folder, tmp_path))
+    assert [{k: v for k, v in r.items() if k not in timing} for r in pooled] == \
+        [{k: v for k, v in r.items() if k not in timing} for r in serial]
+    for robot in ("original", "optimized"):
+        assert (tmp_path / f"gains_{robot}.toml").read_text() == \
+            (folder / f"gains_{robot}.toml").read_text()
 
 
 def test_cli_tune_refuses_zero_workers(capsys):

@@ -354,7 +354,8 @@ def tune_robot(
     figures: tuning costs, the tuning's wall time and evaluations per second, the held-out
     RMSE of the defaults and of the tuned gains, and (unless ``ellipse_duration`` is None)
     their RMSE on the Fig 19 ellipse. ``tune_kwargs`` go to :func:`tune` (``workers``,
-    ``executor``: where the evaluations run)."""
+    ``executor``: where the evaluations run); with an ``executor`` the held-out and ellipse
+    runs are tasks on it too."""
     if isinstance(robot, FalconParams):
         params = robot
     elif str(robot).endswith(".toml") or Path(str(robot)).is_file():
@@ -364,15 +365,20 @@ def tune_robot(
     t0 = time.perf_counter()
     res = tune(params, **tune_kwargs)
     seconds = time.perf_counter() - t0
-    before = heldout_rmse(params, res.default_gains, duration=heldout_duration)
-    after = heldout_rmse(params, res.gains, duration=heldout_duration)
-    cut = 100.0 * (1.0 - after["rmse_norm_mm"] / before["rmse_norm_mm"])
-    ellipse = {}
+    checks = {"before": (heldout_rmse, res.default_gains, heldout_duration),
+              "after": (heldout_rmse, res.gains, heldout_duration)}
     if ellipse_duration is not None:
-        ellipse = {
-            "ellipse_default": ellipse_rmse(params, res.default_gains, duration=ellipse_duration),
-            "ellipse_tuned": ellipse_rmse(params, res.gains, duration=ellipse_duration),
-        }
+        checks.update(ellipse_default=(ellipse_rmse, res.default_gains, ellipse_duration),
+                      ellipse_tuned=(ellipse_rmse, res.gains, ellipse_duration))
+    executor = tune_kwargs.get("executor")
+    if executor is None:
+        done = {k: f(params, g, duration=d) for k, (f, g, d) in checks.items()}
+    else:  # side by side on the tuning's executor: the same functions on the same inputs
+        futures = {k: executor.submit(f, params, g, duration=d) for k, (f, g, d) in checks.items()}
+        done = {k: fut.result() for k, fut in futures.items()}
+    before, after = done.pop("before"), done.pop("after")
+    cut = 100.0 * (1.0 - after["rmse_norm_mm"] / before["rmse_norm_mm"])
+    ellipse = done  # ellipse_default, ellipse_tuned (or nothing)
     out = Path(out)
     path = gain_box.save_gains(
         out / f"gains_{params.name}.toml", res.gains, robot=params.name,
