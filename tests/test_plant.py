@@ -79,21 +79,21 @@ def test_an_encoder_of_its_own_takes_the_reference_path():
 def test_pwm_stage_is_the_boards():
     assert duty_to_pwm([0.25, -1.5, 0.002]).tolist() == [64, -255, 1]
     u = np.concatenate([np.linspace(-1.2, 1.2, 2001), (np.arange(-255, 256) + 0.5) / 255])
-    board = Plant(FalconParams.preset("novint"))
+    board = Plant(FalconParams.preset("novint"), pwm="analogWrite")
     for chunk in u[: len(u) // 3 * 3].reshape(-1, 3):  # the fast scalar rounding of write()
         board.write(chunk)
         assert board.pwm_out == duty_to_pwm(chunk).tolist()
     np.testing.assert_allclose(pwm_duty([0, 1, 64, -128, 254, 255, -255]),
                                [0, 2 / 256, 65 / 256, -129 / 256, 1.0 - 1 / 256, 1, -1])
     p = FalconParams.preset("novint")
-    board = Plant(p)
+    board = Plant(p, pwm="analogWrite")
     np.testing.assert_allclose(board.write([0.25, -2.0, 0.0]), [65 / 256, -1.0, 0.0])
     np.testing.assert_allclose(board.write_pwm([10, -255, 0]), [11 / 256, -1.0, 0.0])
     with pytest.raises(ValueError, match="pwm"):
         board.write_pwm([0.5, 0, 0])
     with pytest.raises(ValueError, match="duty"):
         board.write([np.nan, 0, 0])
-    ideal = Plant(p, pwm="ideal")
+    ideal = Plant(p)
     np.testing.assert_allclose(ideal.write([0.25, -2.0, 0.0]), [0.25, -1.0, 0.0])
     s = ideal.step(1)  # the motor law at rest: the current at full duty is the limit
     np.testing.assert_allclose(s.current, motor.current(p, s.duty, s.theta1_dot), atol=1e-12)
@@ -169,7 +169,7 @@ def _states(fast, params, script, **kwargs):
 @pytest.mark.parametrize(("preset", "kwargs"), [
     ("novint", {}),
     ("original", {"encoder": "single", "direction_latch": True, "control_period": 0.002}),
-    ("optimized", {"pwm": "ideal", "velocity_window": 0.005}),
+    ("optimized", {"pwm": "analogWrite", "velocity_window": 0.005}),
 ])
 def test_simbackend_fast_path_matches_the_reference(preset, kwargs):
     p = FalconParams.preset(preset)

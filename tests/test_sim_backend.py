@@ -67,20 +67,20 @@ def test_write_clips_and_step_advances_one_period(original):
     # no direction latch (the default), so the negative duty is applied at once
     with SimBackend(original, timestep=0.001, control_period=0.004, encoder="quadrature") as sim:
         applied = sim.write(Command.pwm([2.0, -3.0, 0.25]))
-        # the board's pwm, round(255 u), as the serial backend sends it
-        np.testing.assert_allclose(applied.value, [1.0, -1.0, 64 / 255])
+        np.testing.assert_allclose(applied.value, [1.0, -1.0, 0.25])
         state = sim.step()
         assert state.time == pytest.approx(0.004)
         assert state.command == applied
-        # on the motor: analogWrite's 8-bit fast PWM, duty (k + 1) / 256
-        np.testing.assert_allclose(state.extra["duty"], [1.0, -1.0, 65 / 256])
+        np.testing.assert_allclose(state.extra["duty"], [1.0, -1.0, 0.25])
         fast = sim.write(Command.velocity([1e3, 0.0, 0.0]))
         assert fast.value[0] == pytest.approx(motor.no_load_speed(original))
         with pytest.raises(TypeError):
             sim.write([0.1, 0.2, 0.3])
-    with SimBackend(original, encoder="quadrature", pwm="ideal") as sim:
-        assert sim.write(Command.pwm([0.25, 0, 0])).value[0] == 0.25
-        assert sim.step().extra["duty"][0] == 0.25
+    with SimBackend(original, encoder="quadrature", pwm="analogWrite") as sim:
+        # the board's pwm, round(255 u), as the serial backend sends it
+        assert sim.write(Command.pwm([0.25, 0, 0])).value[0] == 64 / 255
+        # on the motor: analogWrite's 8-bit fast PWM, duty (k + 1) / 256
+        assert sim.step().extra["duty"][0] == 65 / 256
 
 
 def test_motor_current_limit_and_back_emf(original):
@@ -208,11 +208,12 @@ def test_encoder_arguments_are_checked():
 
 
 def _reversal_count_error(params, **kwargs):
-    """Drive all three motors up for 60 ms, then command the reverse for 300 ms (no gravity,
-    so the motors coast to rest); returns the largest |counts - true| and the held periods."""
+    """Drive all three motors up for 45 ms, then command the reverse for 300 ms (no gravity,
+    so the motors coast to rest below their stops); returns the largest |counts - true| and the
+    held periods."""
     with SimBackend(params, model_kwargs={"gravity": (0.0, 0.0, 0.0)}, **kwargs) as sim:
         sim.write(Command.pwm([0.2, 0.2, 0.2]))
-        for _ in range(60):
+        for _ in range(45):
             sim.step()
         sim.write(Command.pwm([-0.2, -0.2, -0.2]))
         errors, held = [], 0

@@ -5,18 +5,19 @@ Per control period the backend holds the command, advances the plant by
 the hardware would see (counts, angles and a velocity estimate from the counts) plus the
 simulator's ground truth (true angles and rates, platform position, loop misfit).
 
-- ``Command.pwm(duty)``: the duty in [-1, 1] goes through the board's PWM stage (with
-  ``pwm="analogWrite"``, the default: rounded to the board's pwm ``round(255 u)`` as the serial
-  backend sends it, then applied as ``analogWrite`` does, duty ``(k + 1) / 256``;
-  ``pwm="ideal"`` applies it as given) to the DC motor model of :mod:`falcon_twin.motor`
+- ``Command.pwm(duty)``: the duty in [-1, 1] (``pwm="ideal"``, the default, applies it as
+  given; ``pwm="analogWrite"`` rounds it to the board's pwm ``round(255 u)`` as the serial
+  backend sends it and applies it as ``analogWrite`` does, duty ``(k + 1) / 256``) drives the
+  DC motor model of :mod:`falcon_twin.motor`
   (30 V supply, back-EMF, winding resistance, current limit, cable ratio), realised exactly by
   the model's actuators.
 - ``Command.velocity(rad_per_s)``: the board's velocity mode, as the firmware runs it
   (:class:`falcon_twin.plant.BoardVelocityLoop`: a tick every 2 ms with the measured dt, the
   10-tick count window, PID with feedforward, saturation at +-255 and only-unwinding
   anti-windup, rounding, and on a single-channel encoder the direction latch, whose direction
-  the encoder counts with). Setpoints are sent in counts/s (``rad/s * counts_per_radian``, as
-  the serial backend does); ``gains`` are the board's, in its units (SET_GAINS).
+  the encoder counts with), whose integer pwm always goes through ``analogWrite``. Setpoints
+  are sent in counts/s (``rad/s * counts_per_radian``, as the serial backend does); ``gains``
+  are the board's, in its units (SET_GAINS).
 
 Encoders: ``"quadrature"`` (ideal up/down counter) or ``"single"`` (one channel, direction
 latched from the commanded sign until the motor rests, thesis 5.4); ``"auto"`` follows
@@ -89,7 +90,7 @@ class SimBackend(Backend):
         firmware does (opt-in: controllers written for an unlatched drive stall on held
         reversals). The board's velocity mode always latches on a single-channel encoder.
     rest_time : seconds without counts (and at zero output) that count as "at rest".
-    pwm : ``"analogWrite"`` (the board's 8-bit PWM stage) or ``"ideal"``.
+    pwm : ``"ideal"`` or ``"analogWrite"`` (the board's 8-bit PWM stage) for pwm commands.
     fast : step the plant with its compiled kernel (:class:`falcon_twin.plant.Plant`).
     """
 
@@ -109,7 +110,7 @@ class SimBackend(Backend):
         model_kwargs: dict | None = None,
         direction_latch: bool = False,
         rest_time: float = DEFAULT_REST_MS * 1e-3,
-        pwm: str = "analogWrite",
+        pwm: str = "ideal",
         fast: bool = True,
     ) -> None:
         super().__init__(params, control_period)

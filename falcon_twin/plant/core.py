@@ -8,11 +8,11 @@
 - the DC motor: the model's actuators realise the motor law of :mod:`falcon_twin.motor`
   exactly with ``ctrl = duty`` (30 V supply, back-EMF, winding resistance, current limit,
   cable ratio; thesis 5.2), so the plant only writes the duty;
-- the PWM stage: with ``pwm="analogWrite"`` (default) a duty is quantised as the board
-  receives it (``round(255 u)``, the host's SET_PWM rule) and applied as Arduino
-  ``analogWrite`` puts it on the pin (:func:`falcon_twin.plant.board.pwm_duty`: 8-bit fast
-  PWM, duty ``(k + 1) / 256``); ``pwm="ideal"`` applies the duty as given (clipped to +-1);
-  :meth:`Plant.write_pwm` takes the board's integer pwm directly;
+- the PWM stage: ``pwm="ideal"`` (default) applies the duty as given (clipped to +-1); with
+  ``pwm="analogWrite"`` a duty is quantised as the board receives it (``round(255 u)``, the
+  host's SET_PWM rule) and applied as Arduino ``analogWrite`` puts it on the pin
+  (:func:`falcon_twin.plant.board.pwm_duty`: 8-bit fast PWM, duty ``(k + 1) / 256``);
+  :meth:`Plant.write_pwm` takes the board's integer pwm directly, in either mode;
 - the encoders (:mod:`falcon_twin.encoder`: quadrature, or the single channel counting with
   the sign of the duty in force, thesis 5.4), fed the motor-shaft angles after every physics
   step;
@@ -114,7 +114,7 @@ class Plant:
         (``home``: the platform point of the home keyframe, m; ``timestep`` s).
     encoder : ``"auto"`` (``params.encoder_quadrature`` decides), ``"quadrature"``,
         ``"single"`` or an :class:`~falcon_twin.encoder.Encoder` instance.
-    pwm : ``"analogWrite"`` (the board's 8-bit output stage) or ``"ideal"``; see
+    pwm : ``"ideal"`` or ``"analogWrite"`` (the board's 8-bit output stage); see
         :meth:`write`.
     fast : run :meth:`step` compiled (numba) instead of the plain Python reference.
     model_kwargs : further keywords of :func:`falcon_twin.model.build` (``gravity``,
@@ -138,7 +138,7 @@ class Plant:
         timestep: float = 0.001,
         integrator: str = "implicitfast",
         encoder: str | Encoder = "auto",
-        pwm: str = "analogWrite",
+        pwm: str = "ideal",
         fast: bool = True,
         model_kwargs: dict | None = None,
         model: mujoco.MjModel | None = None,
@@ -162,6 +162,7 @@ class Plant:
             model = spec.compile()
             data = mujoco.MjData(model)
         self.model, self.data = model, data
+        self._ctrl = data.ctrl  # a live view
         self.timestep = float(model.opt.timestep)
         self.index = ModelIndex.of(model)
         self.home_theta1 = model.qpos0[self.index.motor_qpos].copy()
@@ -242,9 +243,9 @@ class Plant:
         return self._hold([_DUTY[k + PWM_MAX] for k in self.pwm_out])
 
     def _hold(self, duty: list) -> np.ndarray:
-        self.data.ctrl[:] = duty
-        self._duty = np.array(duty)  # a fresh array: samples may hand it out
-        return np.array(duty)
+        self._duty = np.array(duty)  # a fresh array each time (never changed in place)
+        self._ctrl[:] = self._duty
+        return self._duty.copy()
 
     # -- stepping -------------------------------------------------------------------------
     def step(self, nstep: int = 1, *, count_dir=None, check: bool = True) -> Sample:
@@ -258,11 +259,12 @@ class Plant:
         sign = self._duty if count_dir is None else np.asarray(count_dir, dtype=float)
         if self.fast and self._kernel is not None:  # the compiled twin of what follows
             out = np.empty(OUT_SIZE)
-            counts = self._counts
             self._kernel(nstep, self.data.time, self._duty, sign, out, *self._bound)
-            if check and out[OUT_BAD] > 0:
-                self._diverged()
-            return Sample(float(self.data.time), counts.copy(), self._duty.copy(), out[1:4],
+            if out[OUT_BAD] > 0:  # out[0], the time, is data.time unless MuJoCo reset it
+                if check:
+                    self._diverged()
+                out[0] = self.data.time
+            return Sample(float(out[0]), self._counts.copy(), self._duty.copy(), out[1:4],
                           out[4:7], out[7:10], float(out[10]), float(out[11]), out[12:15])
         m, d = self.model, self.data
         bad = self._bad_warnings()
