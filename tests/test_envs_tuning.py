@@ -20,6 +20,8 @@ def test_action_box_is_log_scaled_and_round_trips():
     back = gain_box.from_action(gain_box.to_action(g))
     assert back == pytest.approx(g, rel=1e-12)
     assert gain_box.from_action(5 * np.ones(3)) == pytest.approx(hi)  # clipped
+    for edge in (lo, hi):  # the box's edges are gains a file accepts (exp/log round-off)
+        gain_box.to_action(edge)
     with pytest.raises(ValueError, match="shape"):
         gain_box.from_action(np.zeros(2))
 

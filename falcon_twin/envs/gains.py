@@ -75,6 +75,8 @@ def from_action(action) -> dict[str, float]:
         raise ValueError(f"action must be finite, got {a.tolist()}")
     lo, hi = _log_bounds()
     g = np.exp(lo + 0.5 * (a + 1.0) * (hi - lo))  # log-scaled box
+    # exp(log(hi)) can exceed hi by an ulp: keep the edges inside the box save_gains accepts
+    g = np.clip(g, [BOUNDS[k][0] for k in GAIN_NAMES], [BOUNDS[k][1] for k in GAIN_NAMES])
     return dict(zip(GAIN_NAMES, (float(v) for v in g), strict=True))
 
 
