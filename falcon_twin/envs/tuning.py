@@ -113,7 +113,7 @@ def tune(
     own_pool = executor is None and workers > 1
     if own_pool:
         executor = process_pool(workers)
-    spec_key = hashlib.sha256(pickle.dumps(spec)).hexdigest() if executor else ""
+    spec_key = hashlib.sha256(pickle.dumps(spec)).hexdigest() if executor is not None else ""
     cache: dict[tuple, float] = {}
     pending: dict[tuple, list] = {}  # submitted, not yet asked for
     history: list = []
