@@ -249,3 +249,35 @@ def test_cli_design_writes_a_loadable_pick(tmp_path):
                "--workspace-spacing", "12", "--out", str(out)])
     assert rc == 0
     assert FalconParams.load(out / "design_0.toml").name == "design-0"
+
+
+@pytest.mark.slow
+def test_dask_workers_give_the_local_figures(cloud):
+    pytest.importorskip("distributed")
+    from falcon_twin.optimize.distributed import local_cluster
+
+    space = load_space()
+    rng = np.random.default_rng(5)
+    X = space.lower + rng.random((12, len(space.names))) * (space.upper - space.lower)
+    local = Designer(space, cloud[::5], Settings(hazard_samples=256))
+    cluster, client = local_cluster(n_workers=2, threads_per_worker=1)
+    try:
+        remote = Designer(space, cloud[::5], Settings(hazard_samples=256), client=client,
+                          chunk=5)
+        a = local.raw(local.packed(X))
+        b = remote.raw(remote.packed(X))
+        from falcon_twin.optimize.design.problem import _evaluate_chunk
+
+        def threads_in_task(P):
+            import numba
+
+            _evaluate_chunk(local.cloud, local.hazard, P, local.settings, local.tau_max, True)
+            return numba.get_num_threads()
+
+        threads = client.gather([client.submit(threads_in_task, local.packed(X[:2]), pure=False)
+                                 for _ in range(4)])
+    finally:
+        client.close()
+        cluster.close()
+    np.testing.assert_array_equal(a, b)
+    assert set(threads) == {1}  # one numba thread per worker task

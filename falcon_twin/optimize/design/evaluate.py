@@ -19,8 +19,9 @@ IGM of :mod:`falcon_twin.optimize.kernel` (``_prep``, ``_leg``: eqs 8-13 with th
   ``max_i (f_target |j_i| + |G_i|)``;
 * resolution: the platform step of one encoder count on one joint, ``|j_i| / counts_per_rad``,
   worst over the legs;
-* dexterity ``1/cond(J)`` from the largest eigenvalues of ``J^T J`` and ``J^-1 J^-T``
-  (``J^-1 = B^-1 A_r``, eq 29), as in :mod:`falcon_twin.optimize.kernel`;
+* dexterity ``1/cond(J) = sqrt(lam_min / lam_max)`` of ``J^T J``: ``lam_max`` by the closed
+  form of :mod:`falcon_twin.optimize.kernel`, the others from the trace and
+  ``det(J^T J) = det(J)^2``;
 * ``det A_r = det(scaled) / (lam_1 lam_2 lam_3)`` (eqs 22-26).
 
 A point is *covered* (good) when every leg closes within the design's joint ranges, ``det A_r``
@@ -186,23 +187,21 @@ def _point(P, k, x, y, pw, mode, det_margin, gx, gy, gz, tau_max, f_target):
     f = min((tau_max - abs(G0)) / n0, min((tau_max - abs(G1)) / n1, (tau_max - abs(G2)) / n2))
     torque = max(f_target * n0 + abs(G0), max(f_target * n1 + abs(G1), f_target * n2 + abs(G2)))
     step = max(n0, max(n1, n2))
-    # 1/cond(J): largest eigenvalues of J^T J and of J^-1 J^-T, J^-1 = B^-1 A_r (eq 29)
-    m00 = n0 * n0
+    # 1/cond(J) = sqrt(lam_min / lam_max) of M = J^T J: lam_max by the kernel's closed form;
+    # the other two are the roots of t^2 - S t + Pd with S = tr M - lam_max and
+    # Pd = det M / lam_max, det M = det(J)^2 = (B_1 B_2 B_3 / det A_r)^2 (eq 21), the small
+    # root taken as Pd / (large root) (no cancellation)
     m01 = J00 * J01 + J10 * J11 + J20 * J21
     m02 = J00 * J02 + J10 * J12 + J20 * J22
-    m11 = n1 * n1
     m12 = J01 * J02 + J11 * J12 + J21 * J22
-    m22 = n2 * n2
-    i0, i1, i2 = 1.0 / B0, 1.0 / B1, 1.0 / B2
-    w00 = (A00 * A00 + A01 * A01 + A02 * A02) * i0 * i0
-    w01 = (A00 * A10 + A01 * A11 + A02 * A12) * i0 * i1
-    w02 = (A00 * A20 + A01 * A21 + A02 * A22) * i0 * i2
-    w11 = (A10 * A10 + A11 * A11 + A12 * A12) * i1 * i1
-    w12 = (A10 * A20 + A11 * A21 + A12 * A22) * i1 * i2
-    w22 = (A20 * A20 + A21 * A21 + A22 * A22) * i2 * i2
-    lj = _lam_max(m00, m01, m02, m11, m12, m22)
-    li = _lam_max(w00, w01, w02, w11, w12, w22)
-    return True, True, det, f, torque, step, 1.0 / math.sqrt(lj * li)
+    lmax = _lam_max(n0 * n0, m01, m02, n1 * n1, m12, n2 * n2)
+    detJ = B0 * B1 * B2 * idet
+    S = n0 * n0 + n1 * n1 + n2 * n2 - lmax
+    Pd = detJ * detJ / lmax
+    disc = S * S - 4.0 * Pd
+    lmid = 0.5 * (S + math.sqrt(disc if disc > 0.0 else 0.0))
+    lmin = Pd / lmid
+    return True, True, det, f, torque, step, math.sqrt(lmin / lmax)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

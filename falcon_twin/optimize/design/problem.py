@@ -339,8 +339,10 @@ def knee_order(front: DesignTable, *, coverage_min: float = GOAL["coverage"],
 
     Candidates: the front's designs that meet the goal (coverage, force, a + b); if none,
     those with ``coverage >= coverage_min``; if none, the whole front. They are ranked by the
-    knee rule: objectives ``(coverage, force_min, reach)`` scaled to [0, 1] over the
-    candidates, distance to the ideal point (the best of each), nearest first."""
+    knee rule: the objectives scaled to [0, 1] over the candidates, distance to the ideal
+    point (the best of each), nearest first. The objectives are ``(force_min, reach)`` when
+    the candidates cover the goal's share (coverage is then a constraint met, not traded),
+    ``(coverage, force_min, reach)`` for the whole front."""
     goal = goal or GOAL
     n = len(front)
     if n == 0:
@@ -356,6 +358,8 @@ def knee_order(front: DesignTable, *, coverage_min: float = GOAL["coverage"],
         cand, rule = np.arange(n), "knee of the whole front (none covers enough)"
     F = np.stack([-front["coverage"][cand], -front["force_min_N"][cand],
                   front["reach_mm"][cand]], axis=1)
+    if front["coverage"][cand].min() >= min(coverage_min, goal["coverage"]):
+        F = F[:, 1:]
     span = F.max(0) - F.min(0)
     Fn = (F - F.min(0)) / np.where(span > 0, span, 1.0)
     return cand[np.argsort(np.linalg.norm(Fn, axis=1), kind="stable")], rule

@@ -108,12 +108,19 @@ def save_design(space: DesignSpace, x, path, name: str) -> FalconParams:
 
 
 def preset_rows(designer: Designer, zs=None) -> dict[str, dict]:
-    """The thesis's two robots (their own joint ranges and masses): at the thesis's z, and the
-    optimized one also at the z that covers most of this cloud."""
+    """The thesis's two robots (their own joint ranges and masses) at the thesis's z, the
+    thesis's lengths on the original's ranges and masses (as in Algorithm 1), and the
+    optimized robot at the z that covers most of this cloud."""
+    from falcon_twin.optimize.report import thesis_optimum
+
     rows = {}
     for name in ("original", "optimized"):
         p = FalconParams.preset(name)
         rows[f"{name} (z = 100 mm)"] = {**designer.evaluate_params(p, _THESIS_Z), "z_mm": 100.0}
+    # the thesis's lengths on the original's joint ranges and masses, as Algorithm 1 used them
+    p = thesis_optimum(FalconParams.preset("original"))
+    rows["thesis lengths, original ranges (z = 100 mm)"] = {
+        **designer.evaluate_params(p, _THESIS_Z), "z_mm": 100.0}
     p = FalconParams.preset("optimized")
     zs = np.arange(0.05, 0.40001, 0.005) if zs is None else np.asarray(zs)
     P = np.stack([pack_params(p, z, probe=designer.space.rules.probe) for z in zs])
