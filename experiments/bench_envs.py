@@ -13,6 +13,15 @@ steps 2 physics steps of 10 ms. Reacher-v5 needs ``gymnasium[mujoco]`` (in the d
 processes (:func:`gain_tuning_figures`):
 
     .venv/bin/python experiments/bench_envs.py --gain-tuning [--evaluations 6] [--workers 2]
+
+The Track-v0 figures alternate the envs in ``--rounds`` rounds (the median of the per-round
+ratios; the machine is shared) and add the plain path (``fast=False``, the code before the
+compiled path). ``--vector N`` measures the batched env instead (:func:`vector_figures`):
+env steps/s of ``TrackVecEnv(N)`` with random actions and NEXT_STEP autoreset, against the
+physics-only limit ``cores x physics steps/s / physics steps per env step``, the physics rate
+measured in the same rounds on one core (MuJoCo's ``mj_step`` through the compiled plant):
+
+    .venv/bin/python experiments/bench_envs.py --vector 64 [--seconds 5]
 """
 
 from __future__ import annotations
@@ -22,9 +31,15 @@ import os
 import sys
 import time
 
-import gymnasium as gym
+# OpenMP threads that sleep while they wait (not spin): on a shared machine spinning threads
+# take the cores the other robots' physics needs (measured here under load: twice the CPU
+# time, slower than one thread). Set before numba starts its OpenMP pool; an explicit
+# OMP_WAIT_POLICY wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-import falcon_twin.envs  # noqa: F401  (registers FalconTwin/*)
+import gymnasium as gym  # noqa: E402
+
+import falcon_twin.envs  # noqa: E402, F401  (registers FalconTwin/*)
 
 
 def steps_per_second(env: gym.Env, seconds: float, seed: int = 0) -> tuple[float, int]:
@@ -45,6 +60,90 @@ def steps_per_second(env: gym.Env, seconds: float, seed: int = 0) -> tuple[float
         elapsed = time.perf_counter() - start
         if elapsed >= seconds:
             return n / elapsed, n
+
+
+def track_figures(preset: str, seconds: float, rounds: int = 5) -> dict:
+    """Env steps/s of Track-v0 (compiled and plain path) and Reacher-v5, alternated over
+    ``rounds`` rounds of ``seconds / rounds`` s each; medians and the median ratio."""
+    import statistics
+
+    envs = {"track": gym.make("FalconTwin/Track-v0", preset=preset),
+            "plain": gym.make("FalconTwin/Track-v0", preset=preset, fast=False),
+            "reacher": gym.make("Reacher-v5")}
+    rates = {k: [] for k in envs}
+    try:
+        for _ in range(rounds):
+            for key, env in envs.items():
+                rates[key].append(steps_per_second(env, seconds / rounds)[0])
+    finally:
+        for env in envs.values():
+            env.close()
+    out = {k: statistics.median(v) for k, v in rates.items()}
+    out["ratio"] = statistics.median(t / r for t, r in zip(rates["track"], rates["reacher"],
+                                                           strict=True))
+    out["ratios"] = [t / r for t, r in zip(rates["track"], rates["reacher"], strict=True)]
+    return out
+
+
+def vector_figures(n: int, seconds: float, preset: str = "original", rounds: int = 3,
+                   seed: int = 0) -> dict:
+    """Env steps/s of ``TrackVecEnv(n)`` (random actions, NEXT_STEP autoreset) and the
+    physics-only limit in the same rounds: ``cores * physics_rate / substeps`` with
+    ``physics_rate`` the mj_step/s of one robot on one core (the compiled plant stepping
+    1000 physics steps per call, mid-motion) and ``cores`` numba's thread count. Also the
+    plant alone (all ``n`` robots' physics on the threads, no env) as a diagnostic."""
+    import statistics
+
+    import numba
+    import numpy as np
+
+    from falcon_twin.envs.track_vec import TrackVecEnv
+    from falcon_twin.plant.batch import BatchPlant
+
+    env = TrackVecEnv(n, preset=preset)
+    substeps = env.robots.substeps
+    one = BatchPlant(env.params, 1, parallel=False)
+    many = BatchPlant(env.params, n)
+    duty = np.random.default_rng(seed).uniform(-0.2, 0.2, (n, 3))
+    env.action_space.seed(seed)
+    env.reset(seed=seed)
+    one.step(duty[:1], 10)
+    many.step(duty, substeps)
+    for _ in range(20):
+        env.step(env.action_space.sample())
+    physics, vec, plant, resets = [], [], [], []
+    try:
+        for _ in range(rounds):
+            one.home()
+            k, start = 0, time.perf_counter()
+            while time.perf_counter() - start < 0.3 * seconds / rounds:
+                one.step(duty[:1], 1000)
+                k += 1000
+            physics.append(k / (time.perf_counter() - start))
+            many.home()
+            k, start = 0, time.perf_counter()
+            while time.perf_counter() - start < 0.3 * seconds / rounds:
+                many.step(duty, substeps)
+                k += n
+            plant.append(k / (time.perf_counter() - start))
+            k, ended, start = 0, 0, time.perf_counter()
+            while time.perf_counter() - start < seconds / rounds:
+                _, _, term, trunc, _ = env.step(env.action_space.sample())
+                ended += int(np.count_nonzero(term | trunc))
+                k += n
+            vec.append(k / (time.perf_counter() - start))
+            resets.append(ended / max(k, 1))
+    finally:
+        env.close()
+    cores = numba.get_num_threads()
+    rate = statistics.median(physics)
+    limit = cores * rate / substeps
+    return {"n": n, "cores": cores, "substeps": substeps, "physics_rate": rate,
+            "limit": limit, "vec": statistics.median(vec), "plant": statistics.median(plant),
+            "fraction": statistics.median(v / (cores * p / substeps)
+                                          for v, p in zip(vec, physics, strict=True)),
+            "episode_steps": 1.0 / max(statistics.median(resets), 1e-12),
+            "load": os.getloadavg()[0]}
 
 
 def gain_tuning_figures(presets=("original", "optimized"), *, evaluations: int = 6,
@@ -181,33 +280,45 @@ def main(argv: list[str] | None = None) -> int:
                         help="--gain-tuning: tuner evaluations per robot and run (default 6)")
     parser.add_argument("--workers", type=int, default=None,
                         help="--gain-tuning: pool processes (default one per core)")
+    parser.add_argument("--rounds", type=int, default=5,
+                        help="Track-v0 / Reacher-v5 rounds, alternated (default 5)")
+    parser.add_argument("--vector", type=int, default=None, metavar="N",
+                        help="instead: the batched env of N robots against the physics limit")
     args = parser.parse_args(argv)
+    if args.vector is not None:
+        f = vector_figures(args.vector, args.seconds, args.preset)
+        print(f"TrackVecEnv, {f['n']} robots ({args.preset}), random actions, NEXT_STEP "
+              f"autoreset (an episode every {f['episode_steps']:.0f} env steps): "
+              f"{f['vec']:,.0f} env steps/s")
+        print(f"physics-only limit: {f['cores']} cores x {f['physics_rate']:,.0f} physics "
+              f"steps/s / {f['substeps']} per env step = {f['limit']:,.0f} env steps/s")
+        print(f"  the {f['n']} robots' physics alone (BatchPlant): {f['plant']:,.0f} env "
+              f"steps/s ({f['plant'] / f['limit']:.0%} of the limit)")
+        print(f"fraction of the limit: {f['fraction']:.0%} (goal >= 70 %; load average "
+              f"{f['load']:.1f} on {os.cpu_count()} CPUs)")
+        if f["fraction"] < 0.7:
+            print(f"FAILED: {f['fraction']:.0%} of the physics-only limit, below the 70 % goal")
+            return 1
+        return 0
     if args.gain_tuning:
         presets = ("original", "optimized")
         return print_gain_tuning(
             gain_tuning_figures(presets, evaluations=args.evaluations, workers=args.workers),
             presets, 3, 2.0)
 
-    track = gym.make("FalconTwin/Track-v0", preset=args.preset)
     try:
-        track_rate, track_n = steps_per_second(track, args.seconds)
-    finally:
-        track.close()
-    try:
-        reacher = gym.make("Reacher-v5")
+        gym.make("Reacher-v5").close()
     except (gym.error.DependencyNotInstalled, ImportError) as exc:
-        print(f"Track-v0 ({args.preset}): {track_rate:,.0f} env steps/s ({track_n} steps)")
         print(f"Reacher-v5 unavailable: {exc} (pip install 'gymnasium[mujoco]')")
         return 1
-    try:
-        reacher_rate, reacher_n = steps_per_second(reacher, args.seconds)
-    finally:
-        reacher.close()
-    dt = track.unwrapped.control_period
-    print(f"Track-v0 ({args.preset}, {dt * 1e3:.0f} ms per step): {track_rate:,.0f} env steps/s "
-          f"({track_n} steps), real-time factor {track_rate * dt:.1f}")
-    print(f"Reacher-v5 (20 ms per step): {reacher_rate:,.0f} env steps/s ({reacher_n} steps)")
-    print(f"ratio Track-v0 / Reacher-v5: {track_rate / reacher_rate:.3f}")
+    f = track_figures(args.preset, 3 * args.seconds, args.rounds)
+    dt = 0.005
+    print(f"Track-v0 ({args.preset}, {dt * 1e3:.0f} ms per step): {f['track']:,.0f} env steps/s, "
+          f"real-time factor {f['track'] * dt:.1f} (plain path, fast=False: "
+          f"{f['plain']:,.0f}; {f['track'] / f['plain']:.1f}x)")
+    print(f"Reacher-v5 (20 ms per step): {f['reacher']:,.0f} env steps/s")
+    print(f"ratio Track-v0 / Reacher-v5: {f['ratio']:.3f} (median of {args.rounds} alternated "
+          f"rounds: {', '.join(f'{r:.2f}' for r in f['ratios'])})")
     return 0
 
 

@@ -4,7 +4,9 @@
 id                       what it is
 ======================== ===================================================================
 ``FalconTwin/Track-v0``  per-step motor commands along a reference path
-                         (:mod:`falcon_twin.envs.track_v0`)
+                         (:mod:`falcon_twin.envs.track_v0`); ``gym.make_vec(...,
+                         vectorization_mode="vector_entry_point")`` steps ``num_envs``
+                         robots per call (:mod:`falcon_twin.envs.track_vec`)
 ``FalconTwin/GainTuning-v0``  PID gains of the Fig 18 force controller, one trajectory
                          segment per step (:mod:`falcon_twin.envs.gain_tuning_v0`)
 ======================== ===================================================================
@@ -37,11 +39,19 @@ _ENTRY_POINTS = {
 }
 
 
+#: vector envs that step many robots per call (``gym.make_vec(..., vectorization_mode=
+#: "vector_entry_point")``)
+_VECTOR_ENTRY_POINTS = {
+    "FalconTwin/Track-v0": "falcon_twin.envs.track_vec:TrackVecEnv",
+}
+
+
 def register_envs() -> None:
     """Register the ids of :data:`ENV_IDS` with Gymnasium (idempotent)."""
     for env_id, entry_point in _ENTRY_POINTS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry_point)
+            gym.register(id=env_id, entry_point=entry_point,
+                         vector_entry_point=_VECTOR_ENTRY_POINTS.get(env_id))
 
 
 register_envs()

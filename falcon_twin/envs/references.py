@@ -134,12 +134,14 @@ def biopsy_targets(
     radius: float = DEFAULT_RADIUS,
     min_separation: float = 0.01,
     center=None,
+    usable=workspace.usable,
 ) -> np.ndarray:
     """``n`` biopsy targets ``(n, 3)`` m, uniform in the ball of ``radius`` about ``center``
     (default the workspace home),
     each usable (:func:`falcon_twin.workspace.usable`) and at least ``min_separation`` from the
     previous target (so every move is a real move). Raises :class:`ReferenceError` when the
-    ball holds too few usable points."""
+    ball holds too few usable points. ``usable``: the test, ``workspace.usable`` or a
+    function of the same signature (a compiled one)."""
     if not (isinstance(n, int | np.integer) and n >= 1):
         raise ValueError(f"n must be a positive integer, got {n!r}")
     if not radius > 0:
@@ -152,7 +154,7 @@ def biopsy_targets(
         d *= (radius * rng.uniform(size=(64, 1)) ** (1 / 3)) / np.linalg.norm(d, axis=1,
                                                                               keepdims=True)
         cand = home + d
-        ok = workspace.usable(params, cand, mode_sign=_home_and_sign(params)[1])
+        ok = usable(params, cand, mode_sign=_home_and_sign(params)[1])
         for p in cand[ok]:
             if np.linalg.norm(p - last) >= min_separation:
                 out.append(p)
@@ -207,13 +209,14 @@ def point_to_point(
     radius: float = DEFAULT_RADIUS,
     move_time: float = 0.6,
     dwell: float = 0.3,
+    usable=workspace.usable,
 ) -> Sequence:
     """Minimum-jerk moves from ``start`` through biopsy targets (:func:`biopsy_targets`), each
     taking ``move_time`` s and followed by a ``dwell`` s hold, enough of them to fill
     ``duration``; the last target is then held."""
     n = max(1, int(math.ceil(duration / (move_time + dwell))))
     start = _start(params, start)
-    targets = biopsy_targets(params, rng, n, radius=radius, center=start)
+    targets = biopsy_targets(params, rng, n, radius=radius, center=start, usable=usable)
     pieces: list[Trajectory] = []
     for p in targets:
         pieces += [MinimumJerk(start, p, move_time), Hold(p, dwell)]
@@ -227,20 +230,24 @@ _MAKERS = {"ellipse": ellipse_reference, "random": random_smooth,
 
 
 def make_reference(
-    family: str, params: FalconParams, rng: np.random.Generator, duration: float, **kwargs
+    family: str, params: FalconParams, rng: np.random.Generator, duration: float, *,
+    usable=workspace.usable, **kwargs
 ) -> Trajectory:
     """A reference of ``family`` (one of :data:`FAMILIES`) for ``duration`` s, drawn from
-    ``rng`` and redrawn until every sample (50 per second) is usable."""
+    ``rng`` and redrawn until every sample (50 per second) is usable (``usable``: the test,
+    ``workspace.usable`` or a function of the same signature)."""
     if family not in _MAKERS:
         raise ValueError(f"family must be one of {', '.join(FAMILIES)}, got {family!r}")
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be positive and finite, got {duration!r}")
     t = np.linspace(0.0, duration, max(2, int(duration * _CHECK_RATE) + 1))
     sign = _home_and_sign(params)[1]
+    if family == "point_to_point":
+        kwargs = {**kwargs, "usable": usable}
     for _ in range(_MAX_DRAWS):
         traj = _MAKERS[family](params, rng, duration, **kwargs)
         x, _ = traj(t)
-        if np.all(workspace.usable(params, x, mode_sign=sign)):
+        if np.all(usable(params, x, mode_sign=sign)):
             return traj
     raise ReferenceError(
         f"no {family!r} reference of {duration} s stayed in the usable workspace of "

@@ -45,13 +45,26 @@ Arguments: ``preset`` (robot preset) or ``params_file`` (TOML parameter file, wi
 ``height``, ``encoder`` (SimBackend's encoder model: ``"quadrature"``, the default, an ideal
 up/down counter at the robot's counts per turn, or ``"single"``, the prototype's single-channel
 encoder whose direction follows the commanded sign, thesis 5.4), ``backend_kwargs`` (passed to
-SimBackend). ``reset(options={"family": ...})``
-picks the family of one episode.
+SimBackend; Track-v0 applies the duty as given, SimBackend's ``pwm="ideal"``, unless
+``backend_kwargs`` say ``pwm="analogWrite"``, the board's 8-bit stage), ``fast`` (see below).
+``reset(options={"family": ...})`` picks the family of one episode.
+
+Two paths compute the same episodes. The plain path (``fast=False``) drives
+:class:`~falcon_twin.backends.sim.SimBackend` through the Backend interface, estimates the
+platform with :class:`~falcon_twin.control.controller.PlatformEstimator` and calls the reference
+every step: the readable reference. The compiled path (``fast=True``, the default whenever
+``backend_kwargs`` hold only keywords it runs, :data:`~falcon_twin.envs.track_fast.
+FAST_BACKEND_KWARGS`) steps the robot with :class:`~falcon_twin.envs.track_fast.TrackRobots`
+(one numba call for the physics and encoders, one for the estimate, reward and observation);
+``tests/test_envs_vec.py`` replays episodes recorded on the plain path and finds the same
+observations and rewards. :class:`~falcon_twin.envs.track_vec.TrackVecEnv` runs ``n`` robots
+on the same compiled path.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
@@ -62,10 +75,70 @@ from falcon_twin.backends.base import BackendError, Command
 from falcon_twin.control.controller import PlatformEstimator
 from falcon_twin.envs.base import OffscreenRenderer, make_sim, resolve_robot
 from falcon_twin.envs.references import FAMILIES, home_position, make_reference
+from falcon_twin.envs.track_fast import FAST_BACKEND_KWARGS, TrackRobots
+from falcon_twin.params import FalconParams
 
-__all__ = ["TrackEnv"]
+__all__ = ["TrackEnv", "TrackSettings", "track_settings"]
 
 _MIXED = "mixed"
+
+
+@dataclass(frozen=True)
+class TrackSettings:
+    """The checked arguments of a Track-v0 env and what follows from them (spaces, bounds)."""
+
+    params: FalconParams
+    family: str
+    duration: float
+    control_period: float
+    duty_limit: float
+    error_scale: float
+    effort_weight: float
+    max_error: float
+    n_steps: int
+    backend_kwargs: dict
+    action_space: spaces.Box
+    observation_space: spaces.Box
+    obs_low: np.ndarray
+    obs_high: np.ndarray
+    worst: float  # the reward of one step at the worst rate (termination charge)
+
+
+def track_settings(preset="original", params_file=None, *, family=_MIXED, duration=2.0,
+                   control_period=0.005, duty_limit=1.0, error_scale=0.01, effort_weight=0.05,
+                   max_error=0.05, encoder="quadrature", backend_kwargs=None,
+                   params=None) -> TrackSettings:
+    """:class:`TrackSettings` of the arguments of :class:`TrackEnv` (``ValueError`` on bad
+    ones)."""
+    if family not in (*FAMILIES, _MIXED):
+        raise ValueError(f"family must be one of {', '.join((*FAMILIES, _MIXED))}, "
+                         f"got {family!r}")
+    for name, value in (("duration", duration), ("control_period", control_period),
+                        ("error_scale", error_scale), ("max_error", max_error)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be positive and finite, got {value!r}")
+    if not 0 < duty_limit <= 1:
+        raise ValueError(f"duty_limit must lie in (0, 1], got {duty_limit!r}")
+    if not effort_weight >= 0:
+        raise ValueError(f"effort_weight must be non-negative, got {effort_weight!r}")
+    p = resolve_robot(preset, params_file, params)
+    reach = p.a + p.b + 2 * p.d + abs(p.r - p.c)
+    w_max = 2.0 * motor.no_load_speed(p)
+    lo_th, hi_th = p.theta1_range
+    pos_lo, pos_hi = [-reach, -reach, -reach], [reach, reach, 2 * reach]
+    low = np.array([lo_th - 0.1] * 3 + [-w_max] * 3 + pos_lo * 2 + [-1.0] * 3)
+    high = np.array([hi_th + 0.1] * 3 + [w_max] * 3 + pos_hi * 2 + [1.0] * 3)
+    return TrackSettings(
+        params=p, family=family, duration=float(duration),
+        control_period=float(control_period), duty_limit=float(duty_limit),
+        error_scale=float(error_scale), effort_weight=float(effort_weight),
+        max_error=float(max_error), n_steps=int(round(float(duration) / float(control_period))),
+        backend_kwargs={"encoder": encoder, "pwm": "ideal", **(backend_kwargs or {})},
+        action_space=spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32),
+        observation_space=spaces.Box(low.astype(np.float32), high.astype(np.float32),
+                                     dtype=np.float32),
+        obs_low=low, obs_high=high,
+        worst=float(max_error) / float(error_scale) + float(effort_weight))
 
 
 class TrackEnv(gym.Env):
@@ -91,49 +164,46 @@ class TrackEnv(gym.Env):
         encoder: str = "quadrature",
         backend_kwargs: dict | None = None,
         params=None,
+        fast: bool | None = None,
     ) -> None:
-        if family not in (*FAMILIES, _MIXED):
-            raise ValueError(f"family must be one of {', '.join((*FAMILIES, _MIXED))}, "
-                             f"got {family!r}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        for name, value in (("duration", duration), ("control_period", control_period),
-                            ("error_scale", error_scale), ("max_error", max_error)):
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be positive and finite, got {value!r}")
-        if not 0 < duty_limit <= 1:
-            raise ValueError(f"duty_limit must lie in (0, 1], got {duty_limit!r}")
-        if not effort_weight >= 0:
-            raise ValueError(f"effort_weight must be non-negative, got {effort_weight!r}")
-        self.params = resolve_robot(preset, params_file, params)
-        self.family = family
-        self.duration = float(duration)
-        self.control_period = float(control_period)
-        self.duty_limit = float(duty_limit)
-        self.error_scale = float(error_scale)
-        self.effort_weight = float(effort_weight)
-        self.max_error = float(max_error)
+        s = track_settings(preset, params_file, family=family, duration=duration,
+                           control_period=control_period, duty_limit=duty_limit,
+                           error_scale=error_scale, effort_weight=effort_weight,
+                           max_error=max_error, encoder=encoder,
+                           backend_kwargs=backend_kwargs, params=params)
+        self.settings = s
+        self.params = s.params
+        self.family = s.family
+        self.duration = s.duration
+        self.control_period = s.control_period
+        self.duty_limit = s.duty_limit
+        self.error_scale = s.error_scale
+        self.effort_weight = s.effort_weight
+        self.max_error = s.max_error
         self.render_mode = render_mode
         self.width, self.height = int(width), int(height)
-        self.n_steps = int(round(self.duration / self.control_period))
+        self.n_steps = s.n_steps
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_period))}
+        self.action_space = s.action_space
+        self.observation_space = s.observation_space
+        self._obs_low, self._obs_high = s.obs_low, s.obs_high
+        self._worst = s.worst
 
-        p = self.params
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
-        reach = p.a + p.b + 2 * p.d + abs(p.r - p.c)
-        w_max = 2.0 * motor.no_load_speed(p)
-        lo_th, hi_th = p.theta1_range
-        pos_lo, pos_hi = [-reach, -reach, -reach], [reach, reach, 2 * reach]
-        low = np.array([lo_th - 0.1] * 3 + [-w_max] * 3 + pos_lo * 2 + [-1.0] * 3)
-        high = np.array([hi_th + 0.1] * 3 + [w_max] * 3 + pos_hi * 2 + [1.0] * 3)
-        self.observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32),
-                                            dtype=np.float32)
-        self._obs_low, self._obs_high = low, high
-        self._worst = self.max_error / self.error_scale + self.effort_weight
-
-        self.backend = make_sim(p, self.control_period,
-                                **{"encoder": encoder, **(backend_kwargs or {})})
-        self.estimator = PlatformEstimator(p)
+        compiled = (isinstance(s.backend_kwargs.get("encoder"), str)
+                    and set(s.backend_kwargs) <= set(FAST_BACKEND_KWARGS))
+        if fast and not compiled:
+            raise ValueError(f"fast=True runs backend keywords {list(FAST_BACKEND_KWARGS)} "
+                             f"only (a named encoder), got {sorted(s.backend_kwargs)}")
+        self.fast = compiled if fast is None else bool(fast)
+        self.backend = None
+        self._robots: TrackRobots | None = None
+        if self.fast:
+            self._robots = TrackRobots(s, 1)
+        else:
+            self.backend = make_sim(self.params, self.control_period, **s.backend_kwargs)
+        self.estimator = PlatformEstimator(self.params)
         self.reference = None
         self.episode_family: str | None = None
         self._renderer: OffscreenRenderer | None = None
@@ -144,6 +214,8 @@ class TrackEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         family = (options or {}).get("family", self.family)
+        if self._robots is not None:
+            return self._reset_fast(family)
         if family == _MIXED:
             family = FAMILIES[int(self.np_random.integers(len(FAMILIES)))]
         if family not in FAMILIES:
@@ -162,6 +234,8 @@ class TrackEnv(gym.Env):
     def step(self, action):
         if self.reference is None:
             raise RuntimeError("call reset() before step()")
+        if self._robots is not None:
+            return self._step_fast(action)
         a = np.clip(np.asarray(action, dtype=float).reshape(3), -1.0, 1.0)
         self.backend.write(Command.pwm(a * self.duty_limit))
         self._k += 1
@@ -191,9 +265,11 @@ class TrackEnv(gym.Env):
             home = self.reference(0.0)[0] if self.reference is not None else \
                 self.estimator.xyz
             reach = self.params.a + self.params.b
-            self._renderer = OffscreenRenderer(self.backend.model, self.width, self.height,
+            model = self.backend.model if self._robots is None else self._robots.plant.model
+            self._renderer = OffscreenRenderer(model, self.width, self.height,
                                                lookat=0.5 * home, distance=3.0 * reach)
-        return self._renderer.render(self.backend.data)
+        data = self.backend.data if self._robots is None else self._robots.plant.datas[0]
+        return self._renderer.render(data)
 
     def close(self):
         if self._renderer is not None:
@@ -201,6 +277,32 @@ class TrackEnv(gym.Env):
             self._renderer = None
         if getattr(self, "backend", None) is not None:
             self.backend.close()
+
+    # -- the compiled path ----------------------------------------------------------------
+    def _reset_fast(self, family):
+        rob = self._robots
+        obs = rob.reset_robot(0, self.np_random, family).copy()
+        self.reference, self.episode_family = rob.references[0], rob.families[0]
+        self._k = 0
+        return obs, self._info_fast()
+
+    def _step_fast(self, action):
+        rob = self._robots
+        rob.step(np.asarray(action, dtype=float).reshape(1, 3))
+        self._k = int(rob.k[0])
+        return (rob.obs[0].copy(), float(rob.reward[0]), bool(rob.terminated[0]),
+                bool(rob.truncated[0]), self._info_fast())
+
+    def _info_fast(self) -> dict:
+        rob = self._robots
+        return {
+            "time": self._k * self.control_period,
+            "family": self.episode_family,
+            "error": float(rob.error[0]),
+            "error_estimated": float(rob.error_estimated[0]),
+            "platform_xyz": rob.x_true[0].copy(),
+            "x_ref": rob.ref_x[0, self._k].copy(),
+        }
 
     # -- helpers ------------------------------------------------------------------------
     def _start_guess(self, state) -> np.ndarray:

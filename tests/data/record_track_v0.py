@@ -1,26 +1,31 @@
 """Record reference episodes of FalconTwin/Track-v0 into ``track_v0_episodes.npz``.
 
-Run once on the plain implementation (SimBackend + PlatformEstimator + per-step reference
-calls, commit a0fa68b); ``tests/test_envs_vec.py`` replays the stored actions on today's env
-and compares observations and rewards. Episodes: random actions (they end early, as in the
-benchmark) and a Cartesian PD with gravity compensation (it tracks the whole duration), over
-the three families and both encoders.
+Recorded on the plain implementation (SimBackend + PlatformEstimator + per-step reference
+calls, commit 46ee3c2; ``fast=False`` when re-recorded); ``tests/test_envs_vec.py`` replays
+the stored actions on both paths and compares observations and rewards. The file keeps the
+fingerprint of the generated model it was recorded on (:func:`model_fingerprint`); after an
+intended change of the model or of MuJoCo, record again with this script. Episodes: random
+actions (they end early, as in the benchmark) and a Cartesian PD with gravity compensation (it
+tracks the whole duration), over the three families and both encoders.
 
     .venv/bin/python tests/data/record_track_v0.py
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import subprocess
 from pathlib import Path
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 import falcon_twin.envs  # noqa: F401
-from falcon_twin import motor
+from falcon_twin import FalconParams, motor
 from falcon_twin.control.pointkin import PointKinematics
+from falcon_twin.model import build
 
 OUT = Path(__file__).with_name("track_v0_episodes.npz")
 
@@ -32,6 +37,12 @@ CASES = [  # (name, seed, env kwargs, reset options, policy)
     ("pd_p2p_single", 7, {"duration": 1.0, "encoder": "single", "duty_limit": 0.6},
      {"family": "point_to_point"}, "pd"),
 ]
+
+
+def model_fingerprint() -> str:
+    """Hash of MuJoCo's version and the generated MJCF of the preset the episodes use."""
+    xml = build(FalconParams.preset("original")).to_xml()
+    return hashlib.sha256((mujoco.__version__ + xml).encode()).hexdigest()[:16]
 
 
 def _pd(env, obs, rng):
@@ -50,7 +61,7 @@ def _pd(env, obs, rng):
 
 
 def record(name, seed, kwargs, options, policy):
-    env = gym.make("FalconTwin/Track-v0", **kwargs)
+    env = gym.make("FalconTwin/Track-v0", fast=False, **kwargs)
     rng = np.random.default_rng(seed + 1000)
     obs, info = env.reset(seed=seed, options=options)
     observations, actions, rewards, errors = [obs], [], [], [info["error"]]
@@ -85,7 +96,8 @@ def main() -> None:
                      "policy": policy})
         print(name, len(arrays[f"{name}/actions"]), "steps", arrays[f"{name}/end"],
               arrays[f"{name}/family"])
-    arrays["meta"] = np.array(json.dumps({"commit": commit, "cases": meta}))
+    arrays["meta"] = np.array(json.dumps({"commit": commit, "model": model_fingerprint(),
+                                          "cases": meta}))
     np.savez_compressed(OUT, **arrays)
     print(f"wrote {OUT} ({OUT.stat().st_size} bytes)")
 

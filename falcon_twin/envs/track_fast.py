@@ -1,0 +1,364 @@
+"""The compiled path of ``FalconTwin/Track-v0`` for ``n`` robots at once.
+
+:class:`TrackRobots` steps ``n`` robots of one :class:`~falcon_twin.plant.batch.BatchPlant`
+and computes, per robot and step, what :class:`~falcon_twin.envs.track_v0.TrackEnv`'s plain
+path computes through :class:`~falcon_twin.backends.sim.SimBackend`: the encoder velocity
+estimate (counts differentiated over ``velocity_window``), the angles from the counts, the
+platform position by forward geometry warm-started at the previous one (the compiled Newton
+:func:`falcon_twin.control.kernels.track`, which returns the floats of
+:meth:`falcon_twin.control.pointkin.PointKinematics.track`; the batch
+:func:`falcon_twin.kinematics.forward` stays the fallback when it fails, as in
+:class:`~falcon_twin.control.controller.PlatformEstimator`), the reference, the reward and the
+observation. ``TrackEnv`` (one robot) and :class:`~falcon_twin.envs.track_vec.TrackVecEnv`
+(``n`` robots) both run on it; ``tests/test_envs_vec.py`` replays episodes recorded on the plain
+path and compares observations and rewards.
+
+The reference of an episode is drawn as before (:func:`falcon_twin.envs.references.
+make_reference` with the robot's generator) and sampled at the step times ``k control_period``
+in blocks (32 steps when the episode starts, then twice as many each time the robot reaches the
+end of what is sampled; a sampled trajectory equals its per-step calls exactly); the kernel
+reads the table.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import ThreadPoolExecutor
+
+import numba
+import numpy as np
+from numba import prange
+
+from falcon_twin import kinematics, workspace
+from falcon_twin.control import kernels
+from falcon_twin.control.controller import PlatformEstimator
+from falcon_twin.envs.references import FAMILIES, home_position, make_reference
+from falcon_twin.plant import fast
+from falcon_twin.plant.batch import BatchPlant
+
+__all__ = ["TrackRobots", "FastUsable", "FAST_BACKEND_KWARGS"]
+
+#: SimBackend keywords the compiled path runs as SimBackend does (others take the plain path)
+FAST_BACKEND_KWARGS = ("encoder", "pwm", "mass_model", "probe", "home", "timestep",
+                       "integrator", "model_kwargs", "velocity_window")
+_PLANT_KWARGS = ("mass_model", "probe", "home", "timestep", "integrator", "model_kwargs")
+MIXED = "mixed"
+_FIRST_BLOCK = 32  # reference rows sampled when an episode starts
+
+@numba.njit(cache=True)
+def _usable(lim, kin, xyz, z_min, det_margin, mode_sign, out):
+    # falcon_twin.workspace.usable point by point: the batch IGM of kinematics.inverse (its
+    # wrapping and joint-range tests), A_r of kinematics.constraint_matrices (eqs 24-26) and
+    # np.linalg.det; lim: theta1, theta2 - theta1, theta3 ranges (lo, hi) x 3
+    # kin: a, b, c, d, r, s, pv0, cos phi (3), sin phi (3)
+    a, b, c, d, r, s, pv0 = kin[0], kin[1], kin[2], kin[3], kin[4], kin[5], kin[6]
+    A = np.empty((3, 3))
+    for m in range(xyz.shape[0]):
+        x, y, z = xyz[m, 0], xyz[m, 1], xyz[m, 2]
+        ok = z > z_min
+        for i in range(3):
+            if not ok:
+                break
+            cp, sp = kin[7 + i], kin[10 + i]
+            pu = cp * x + sp * y - r  # eq 8
+            pv = -sp * x + cp * y + pv0  # eq 8
+            arg3 = (pv - s) / b  # eq 9
+            if not abs(arg3) <= 1.0:
+                ok = False
+                break
+            th3 = np.arccos(arg3)  # eq 9
+            K = 2.0 * d + b * np.sin(th3)
+            X = pu + c
+            rho = np.hypot(X, z)
+            arg1 = (rho**2 + a**2 - K**2) / (2.0 * a * rho)  # ERRATA E3 closed form of eq 12
+            if not (abs(arg1) <= 1.0 and rho > 0):
+                ok = False
+                break
+            th1 = np.arctan2(z, X) - np.arccos(arg1)  # ERRATA E3
+            th1 = -np.remainder(-th1 + np.pi, 2.0 * np.pi) + np.pi  # to (-pi, pi]
+            th2 = np.arctan2(z - a * np.sin(th1), X - a * np.cos(th1))  # eq 13, ERRATA E2
+            rel = np.remainder(th2 - th1 + np.pi, 2.0 * np.pi) - np.pi
+            if not (lim[0] <= th1 <= lim[1] and lim[2] <= rel <= lim[3]
+                    and lim[4] <= th3 <= lim[5]):
+                ok = False
+                break
+            s2, c2 = np.sin(th2), np.cos(th2)
+            s3, c3 = np.sin(th3), np.cos(th3)
+            A[i, 0] = c2 * s3 * cp - c3 * sp  # eq 24
+            A[i, 1] = c2 * s3 * sp + c3 * cp  # eq 25
+            A[i, 2] = s2 * s3  # eq 26
+        if ok:
+            det = np.linalg.det(A)
+            ok = np.sign(det) == mode_sign and abs(det) >= det_margin
+        out[m] = ok
+    return out
+
+
+class FastUsable:
+    """:func:`falcon_twin.workspace.usable` of one robot, compiled (the same operations point
+    by point; a decision can differ only for a point within rounding of a boundary).
+    ``usable(params, xyz, *, z_min, det_margin, mode_sign)`` as the original; ``params`` must
+    be the robot it was made for."""
+
+    def __init__(self, params) -> None:
+        self.params = params
+        self.kin = _kin(params)
+        self.lim = np.array([*params.theta1_range, *params.theta2_rel_range,
+                             *params.theta3_range], dtype=float)
+
+    def __call__(self, params, xyz, *, z_min: float = 0.0,
+                 det_margin: float = workspace.DET_MARGIN, mode_sign: float | None = None):
+        if params is not self.params and params != self.params:
+            raise ValueError("FastUsable called with another robot's parameters")
+        xyz = np.asarray(xyz, dtype=float)
+        pts = np.ascontiguousarray(xyz.reshape(-1, 3))
+        sign = workspace._mode_sign(params) if mode_sign is None else float(mode_sign)
+        out = np.empty(len(pts), dtype=np.bool_)
+        _usable(self.lim, self.kin, pts, float(z_min), float(det_margin), sign, out)
+        return out.reshape(xyz.shape[:-1])
+
+
+def _kin(p) -> np.ndarray:
+    return np.array([p.a, p.b, p.c, p.d, p.r, p.s, p.pv0,
+                     *[math.cos(v) for v in p.phi], *[math.sin(v) for v in p.phi]])
+
+
+def _finish(active, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok,
+            ref_x, ref_v, plant_out, a, settings, obs_low, obs_high, theta1, theta1_dot,
+            x_true, obs, reward, terminated, truncated, error, error_est, scratch):
+    # After the physics of one control period, per active robot: what TrackEnv.step computes
+    # (SimBackend._step/_read, PlatformEstimator.update, the reward, the observation)
+    max_error, error_scale, effort_weight, worst, n_steps = (
+        settings[0], settings[1], settings[2], settings[3], settings[4])
+    size = hist.shape[1]
+    for r in prange(active.shape[0]):
+        if not active[r]:
+            continue
+        kr = k[r]
+        failed = plant_out[r, fast.OUT_BAD] > 0
+        if not failed:
+            for i in range(3):
+                if not (math.isfinite(plant_out[r, fast.OUT_XYZ + i])):
+                    failed = True
+        th = scratch[r, 0:3]
+        if not failed:
+            slot = kr % size
+            for i in range(3):
+                hist[r, slot, i] = counts[r, i]
+            w = min(kr, window)  # SimBackend._estimate_velocity
+            old = (kr - w) % size
+            for i in range(3):
+                th[i] = home_theta1[i] + counts[r, i] / cpr
+                dc = hist[r, slot, i] - hist[r, old, i]
+                theta1_dot[r, i] = dc / (w * dt * cpr)
+                theta1[r, i] = th[i]
+                x_true[r, i] = plant_out[r, fast.OUT_XYZ + i]
+            guess = scratch[r, 3:6]
+            guess[:] = xyz_est[r]
+            ok = kernels.track(kin, th, guess, scratch[r, 6:15].reshape((3, 3)), 1e-12, 8)
+            fk_ok[r] = ok
+            if ok:
+                xyz_est[r] = guess
+        else:
+            fk_ok[r] = True  # the last estimate stands
+        d = scratch[r, 33:36]
+        for i in range(3):
+            d[i] = x_true[r, i] - ref_x[r, kr, i]
+        error[r] = math.sqrt(np.dot(d, d))  # as np.linalg.norm (BLAS dot)
+        e = error[r] if not failed else math.inf
+        for i in range(3):
+            d[i] = xyz_est[r, i] - ref_x[r, kr, i]
+        error_est[r] = math.sqrt(np.dot(d, d))
+        rew = -min(e, max_error) / error_scale
+        # effort: np.mean(a**2), summed left to right
+        rew -= effort_weight * (((a[r, 0] * a[r, 0] + a[r, 1] * a[r, 1]) + a[r, 2] * a[r, 2])
+                                / 3.0)
+        term = failed or e > max_error
+        if term:
+            rew -= worst * (n_steps - kr)  # the rest at the worst rate
+        reward[r] = rew
+        terminated[r] = term
+        truncated[r] = kr >= n_steps and not term
+        for i in range(3):
+            obs[r, i] = min(max(theta1[r, i], obs_low[i]), obs_high[i])
+            obs[r, 3 + i] = min(max(theta1_dot[r, i], obs_low[3 + i]), obs_high[3 + i])
+            obs[r, 6 + i] = min(max(xyz_est[r, i], obs_low[6 + i]), obs_high[6 + i])
+            obs[r, 9 + i] = min(max(ref_x[r, kr, i], obs_low[9 + i]), obs_high[9 + i])
+            obs[r, 12 + i] = min(max(ref_v[r, kr, i], obs_low[12 + i]), obs_high[12 + i])
+
+
+_finish_parallel = numba.njit(parallel=True, cache=True, nogil=True)(_finish)
+_finish_serial = numba.njit(cache=True, nogil=True)(_finish)
+
+
+class TrackRobots:
+    """``n`` Track-v0 robots (see the module docstring); ``settings`` is a
+    :class:`~falcon_twin.envs.track_v0.TrackSettings`. Arrays are ``(n, ...)``; after
+    :meth:`step`, :attr:`obs` ``(n, 15)`` float32, :attr:`reward`, :attr:`terminated`,
+    :attr:`truncated`, :attr:`error` (m, true), :attr:`error_estimated` (m), :attr:`x_true`
+    ``(n, 3)`` m and :attr:`k` (steps since reset) hold the results of the stepped robots."""
+
+    def __init__(self, settings, n: int, *, parallel: bool | None = None) -> None:
+        s = settings
+        kw = dict(s.backend_kwargs)
+        unknown = sorted(set(kw) - set(FAST_BACKEND_KWARGS))
+        if unknown:
+            raise ValueError(f"the compiled Track path does not run backend keywords "
+                             f"{unknown}; it runs {list(FAST_BACKEND_KWARGS)}")
+        self.settings, self.n = s, int(n)
+        p = s.params
+        timestep = float(kw.get("timestep", 0.001))
+        ratio = s.control_period / timestep
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(f"control_period ({s.control_period!r} s) must be a whole "
+                             f"multiple of the timestep ({timestep!r} s)")
+        window_s = float(kw.get("velocity_window", 0.01))
+        if not window_s >= s.control_period:
+            raise ValueError(f"velocity_window must be at least one control period "
+                             f"({s.control_period} s), got {window_s!r}")
+        self.substeps = int(round(ratio))
+        self.window = max(1, int(round(window_s / s.control_period)))
+        self.plant = BatchPlant(p, self.n, encoder=kw.get("encoder", "auto"),
+                                pwm=kw.get("pwm", "ideal"), parallel=parallel,
+                                **{key: kw[key] for key in _PLANT_KWARGS if key in kw})
+        if parallel is None:
+            parallel = self.n > 1
+        self._finish = _finish_parallel if parallel else _finish_serial
+        self.cpr = float(p.counts_per_radian)
+        self.kin = kernels.pack_kinematics(p)
+        self.usable = FastUsable(p)
+        self.home_theta1 = self.plant.home_theta1.copy()
+        # The estimate after homing: counts 0, so always the same (PlatformEstimator from
+        # the workspace home, one update at the home angles)
+        est = PlatformEstimator(p, home_position(p))
+        self.start = est.update(self.home_theta1 + np.zeros(3) / self.cpr)
+        self._settings = np.array([s.max_error, s.error_scale, s.effort_weight, s.worst,
+                                   s.n_steps], dtype=float)
+        n = self.n
+        self._allocate(max(s.n_steps + 1, _FIRST_BLOCK))  # reset_robot never grows it
+        self.filled = np.zeros(n, dtype=np.int64)  # table rows sampled per robot
+        self.hist = np.zeros((n, self.window + 1, 3), dtype=np.int64)
+        self.k = np.zeros(n, dtype=np.int64)
+        self.xyz_est = np.tile(self.start, (n, 1))
+        self.fk_ok = np.ones(n, dtype=bool)
+        self.theta1 = np.tile(self.home_theta1, (n, 1))
+        self.theta1_dot = np.zeros((n, 3))
+        self.x_true = np.zeros((n, 3))
+        self.obs = np.zeros((n, 15), dtype=np.float32)
+        self.reward = np.zeros(n)
+        self.terminated = np.zeros(n, dtype=bool)
+        self.truncated = np.zeros(n, dtype=bool)
+        self.error = np.zeros(n)
+        self.error_estimated = np.zeros(n)
+        self.action = np.zeros((n, 3))
+        self.references = [None] * n
+        self.families = [None] * n
+        self._scratch = np.zeros((n, 36))
+        self._worker: ThreadPoolExecutor | None = None
+        self._all = np.ones(n, dtype=bool)
+
+    # -- per robot ------------------------------------------------------------------------
+    def reset_robot(self, r: int, rng: np.random.Generator, family: str):
+        """Home robot ``r``, draw its reference from ``rng`` (``family`` of
+        :data:`~falcon_twin.envs.references.FAMILIES` or ``"mixed"``) and return its first
+        observation (15,) float32."""
+        s = self.settings
+        if family == MIXED:
+            family = FAMILIES[int(rng.integers(len(FAMILIES)))]
+        if family not in FAMILIES:
+            raise ValueError(f"options['family'] must be one of {', '.join(FAMILIES)}, "
+                             f"got {family!r}")
+        self.plant.home_one(r)
+        self.hist[r] = 0
+        self.k[r] = 0
+        self.xyz_est[r] = self.start
+        self.theta1[r] = self.home_theta1
+        self.theta1_dot[r] = 0.0
+        self.x_true[r] = self.plant.datas[r].qpos[self.plant.index.platform_qpos:][:3]
+        ref = make_reference(family, s.params, rng, s.duration, start=self.start,
+                             usable=self.usable)
+        self.references[r], self.families[r] = ref, family
+        self.filled[r] = 0
+        self._sample(r, _FIRST_BLOCK)
+        obs = np.concatenate([self.theta1[r], self.theta1_dot[r], self.start, self.ref_x[r, 0],
+                              self.ref_v[r, 0]])
+        self.obs[r] = np.clip(obs, s.obs_low, s.obs_high)
+        self.error[r] = float(np.linalg.norm(self.x_true[r] - self.ref_x[r, 0]))
+        self.error_estimated[r] = float(np.linalg.norm(self.start - self.ref_x[r, 0]))
+        return self.obs[r]
+
+    # -- all robots -----------------------------------------------------------------------
+    def step(self, actions, active=None, during=None) -> None:
+        """One control period of every robot (or of the boolean mask ``active`` ``(n,)``)
+        with ``actions`` ``(n, 3)`` in [-1, 1] (clipped); the results land in the arrays.
+        ``during``: a callable run on this thread while the compiled calls run on a worker
+        thread (without the GIL); it may reset robots outside ``active``
+        (:meth:`reset_robot`), nothing else."""
+        s = self.settings
+        act = self._all if active is None else active
+        short = self.k + 1 >= self.filled
+        if short.any():
+            for r in np.flatnonzero(short & act):
+                self._sample(r, max(_FIRST_BLOCK, int(self.filled[r])))
+        np.clip(actions, -1.0, 1.0, out=self.action)
+        self.plant.set_duty(self.action * s.duty_limit)
+        self.k += act
+        if during is None:
+            self._compiled(act)
+        else:
+            if self._worker is None:
+                self._worker = ThreadPoolExecutor(1, thread_name_prefix="falcon-track")
+            job = self._worker.submit(self._compiled, act)
+            try:
+                during()
+            finally:
+                job.result()
+        if not self.fk_ok.all():
+            self._fallback(np.flatnonzero(~self.fk_ok & act))
+
+    def close(self) -> None:
+        """Stop the worker thread of :meth:`step` (``during``), if one was started."""
+        if self._worker is not None:
+            self._worker.shutdown()
+            self._worker = None
+
+    def _compiled(self, act) -> None:
+        s = self.settings
+        out = self.plant.advance(self.substeps, act)
+        self._finish(act, self.k, self.plant.counts, self.hist, self.window,
+                     s.control_period, self.cpr, self.home_theta1, self.kin, self.xyz_est,
+                     self.fk_ok, self.ref_x, self.ref_v, out, self.action, self._settings,
+                     s.obs_low, s.obs_high, self.theta1, self.theta1_dot, self.x_true,
+                     self.obs, self.reward, self.terminated, self.truncated, self.error,
+                     self.error_estimated, self._scratch)
+
+    def _allocate(self, rows: int) -> None:
+        x, v = np.zeros((self.n, rows, 3)), np.zeros((self.n, rows, 3))
+        if hasattr(self, "ref_x"):
+            m = self.ref_x.shape[1]
+            x[:, :m], v[:, :m] = self.ref_x, self.ref_v
+        self.ref_x, self.ref_v = x, v
+
+    def _sample(self, r: int, rows: int) -> None:
+        # the reference of robot r at the next `rows` step times (the table grows when an
+        # episode is stepped beyond its duration)
+        start = int(self.filled[r])
+        stop = start + rows
+        if stop > self.ref_x.shape[1]:
+            self._allocate(max(stop, 2 * self.ref_x.shape[1]))
+        t = np.arange(start, stop) * self.settings.control_period
+        self.ref_x[r, start:stop], self.ref_v[r, start:stop] = self.references[r](t)
+        self.filled[r] = stop
+
+    def _fallback(self, robots) -> None:
+        # PlatformEstimator.update after a failed Newton: the batch forward geometry from the
+        # last estimate; when it fails too the last estimate stands
+        s = self.settings
+        for r in robots:
+            fk = kinematics.forward(s.params, self.theta1[r], self.xyz_est[r], max_iter=20)
+            if bool(fk.converged):
+                self.xyz_est[r] = fk.xyz
+            x_ref = self.ref_x[r, self.k[r]]
+            self.obs[r, 6:9] = np.clip(self.xyz_est[r], s.obs_low[6:9], s.obs_high[6:9])
+            self.error_estimated[r] = float(np.linalg.norm(self.xyz_est[r] - x_ref))
+            self.fk_ok[r] = True

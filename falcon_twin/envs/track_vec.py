@@ -1,0 +1,215 @@
+"""``FalconTwin/Track-v0`` for ``num_envs`` robots at once: a ``gymnasium.vector.VectorEnv``.
+
+Every robot is a Track-v0 episode (:mod:`falcon_twin.envs.track_v0`: the same arguments,
+spaces, reward, termination and references); one :meth:`TrackVecEnv.step` advances all of
+them by one control period in two compiled calls (:class:`~falcon_twin.envs.track_fast.
+TrackRobots`: the physics of every robot on numba's threads, then the encoders' velocity,
+the forward geometry, the rewards and the observations). Robot ``i`` is exactly a
+``TrackEnv`` given the same seed and actions (``tests/test_envs_vec.py``).
+
+Construct it with ``gym.make_vec("FalconTwin/Track-v0", num_envs=64,
+vectorization_mode="vector_entry_point", **track_kwargs)`` or ``TrackVecEnv(64, ...)``.
+
+Seeding as :class:`gymnasium.vector.SyncVectorEnv`: ``reset(seed=s)`` seeds robot ``i`` with
+``s + i``, a list gives one seed per robot, None keeps (or, the first time, draws) each
+robot's generator. ``options["family"]`` picks the family of the episodes reset by that call;
+``options["reset_mask"]`` (bool ``(num_envs,)``) resets only those robots.
+
+Autoreset as Gymnasium 1.x defines it (``autoreset_mode``, default
+``AutoresetMode.NEXT_STEP``): in ``NEXT_STEP`` a robot whose episode ended is reset by the next
+``step``, which ignores its action and returns its first observation with reward 0 and
+``terminated = truncated = False``; in ``SAME_STEP`` it is reset in the step that ended it, the
+returned observation is the new episode's first and ``info["final_obs"]``/``info["final_info"]``
+hold the last ones (masked by ``info["_final_obs"]``); in ``DISABLED`` the caller resets ended
+robots with ``reset(options={"reset_mask": ...})`` before stepping them again.
+
+``info`` holds, per robot, the keys of Track-v0's info as arrays (``time`` s, ``family``,
+``error`` and ``error_estimated`` m, ``platform_xyz`` and ``x_ref`` ``(num_envs, 3)`` m), each
+with its ``"_" + key`` mask (all True), as ``SyncVectorEnv`` would gather them.
+
+``threads``: numba threads (default: all cores, ``numba.config.NUMBA_NUM_THREADS``).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from falcon_twin.envs.track_fast import FAST_BACKEND_KWARGS, TrackRobots
+from falcon_twin.envs.track_v0 import track_settings
+
+__all__ = ["TrackVecEnv"]
+
+_INFO_KEYS = ("time", "family", "error", "error_estimated", "platform_xyz", "x_ref")
+
+
+class TrackVecEnv(VectorEnv):
+    """``num_envs`` Track-v0 robots stepped together (see the module docstring); the other
+    keywords are those of :class:`~falcon_twin.envs.track_v0.TrackEnv` (no rendering)."""
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int, preset: str = "original", params_file=None, *,
+                 autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+                 threads: int | None = None, render_mode: str | None = None, **kwargs) -> None:
+        if not (isinstance(num_envs, int | np.integer) and num_envs >= 1):
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError(f"TrackVecEnv does not render; render_mode must be None, got "
+                             f"{render_mode!r} (render one robot with gym.make)")
+        for ignored in ("width", "height", "fast"):
+            kwargs.pop(ignored, None)
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode must be one of "
+                             f"{[m.value for m in AutoresetMode]}, got {autoreset_mode!r}") \
+                from None
+        s = track_settings(preset, params_file, **kwargs)
+        if not set(s.backend_kwargs) <= set(FAST_BACKEND_KWARGS):
+            raise ValueError(f"TrackVecEnv runs backend keywords {list(FAST_BACKEND_KWARGS)} "
+                             f"only, got {sorted(s.backend_kwargs)}")
+        if threads is not None:
+            if not 1 <= int(threads) <= numba.config.NUMBA_NUM_THREADS:
+                raise ValueError(f"threads must be in 1..{numba.config.NUMBA_NUM_THREADS}, "
+                                 f"got {threads!r}")
+            numba.set_num_threads(int(threads))
+        self.settings = s
+        self.num_envs = int(num_envs)
+        self.params, self.family = s.params, s.family
+        self.control_period, self.n_steps = s.control_period, s.n_steps
+        self.single_action_space = s.action_space
+        self.single_observation_space = s.observation_space
+        self.action_space = batch_space(s.action_space, self.num_envs)
+        self.observation_space = batch_space(s.observation_space, self.num_envs)
+        self.metadata = {**self.metadata, "autoreset_mode": mode,
+                         "render_fps": int(round(1.0 / s.control_period))}
+        self.autoreset_mode = mode
+        self.render_mode = None
+        self.robots = TrackRobots(s, self.num_envs)
+        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+        self._seeds: list[int | None] = [None] * self.num_envs
+        self._ended = np.zeros(self.num_envs, dtype=bool)
+        self._started = False
+        self._mask = np.ones(self.num_envs, dtype=bool)
+
+    # -- gymnasium API ------------------------------------------------------------------
+    def reset(self, *, seed=None, options=None):
+        n = self.num_envs
+        if seed is None:
+            seeds = [None] * n
+        elif isinstance(seed, int | np.integer):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"seed must be None, an int or {n} seeds, got {len(seeds)}")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(n, dtype=bool)
+        else:
+            mask = np.asarray(mask)
+            if mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
+                raise ValueError(f"options['reset_mask'] must be a bool array ({n},) with a "
+                                 f"True, got {mask!r}")
+        family = options.get("family", self.family)
+        for i in np.flatnonzero(mask):
+            self._reset_robot(int(i), seeds[i], family)
+        self._ended[mask] = False
+        self._started = True
+        return self.robots.obs.copy(), self._infos()
+
+    def step(self, actions):
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        rob = self.robots
+        actions = np.asarray(actions, dtype=float)
+        if actions.shape != (self.num_envs, 3):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 3), got "
+                             f"{actions.shape}")
+        infos = {}
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            waiting = np.flatnonzero(self._ended)
+            if len(waiting):
+                def resets():  # on this thread while the others' physics runs
+                    for i in waiting:
+                        self._reset_robot(int(i), None, self.family)
+                rob.step(actions, ~self._ended, during=resets)
+                rob.reward[waiting] = 0.0
+                rob.terminated[waiting] = False
+                rob.truncated[waiting] = False
+            else:
+                rob.step(actions)
+        elif self.autoreset_mode == AutoresetMode.DISABLED:
+            if self._ended.any():
+                raise RuntimeError(
+                    f"robots {np.flatnonzero(self._ended).tolist()} ended their episodes: "
+                    "reset them (options={'reset_mask': ...}) before stepping "
+                    "(autoreset_mode DISABLED)")
+            rob.step(actions)
+        else:  # SAME_STEP
+            rob.step(actions)
+            done = np.flatnonzero(rob.terminated | rob.truncated)
+            if len(done):
+                final_obs = np.empty(self.num_envs, dtype=object)
+                final_info = np.empty(self.num_envs, dtype=object)
+                for i in done:
+                    final_obs[i] = rob.obs[i].copy()
+                    final_info[i] = self._info_of(int(i))
+                for i in done:
+                    self._reset_robot(int(i), None, self.family)
+                mask = np.zeros(self.num_envs, dtype=bool)
+                mask[done] = True
+                infos = {"final_obs": final_obs, "_final_obs": mask,
+                         "final_info": final_info, "_final_info": mask.copy()}
+        self._ended = rob.terminated | rob.truncated
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            self._ended[:] = False
+        return (rob.obs.copy(), rob.reward.copy(), rob.terminated.copy(),
+                rob.truncated.copy(), {**self._infos(), **infos})
+
+    def close_extras(self, **kwargs) -> None:
+        if self.robots is not None:
+            self.robots.close()
+        self.robots = None
+
+    # -- helpers ------------------------------------------------------------------------
+    @property
+    def np_random_seed(self) -> tuple:
+        """The seed of each robot's generator (-1 when it was drawn without one)."""
+        return tuple(-1 if s is None else s for s in self._seeds)
+
+    def _reset_robot(self, i: int, seed, family) -> None:
+        if seed is not None or self._rngs[i] is None:
+            self._rngs[i], self._seeds[i] = seeding.np_random(seed)
+        self.robots.reset_robot(i, self._rngs[i], family)
+
+    def _info_of(self, i: int) -> dict:
+        rob = self.robots
+        k = int(rob.k[i])
+        return {"time": k * self.control_period, "family": rob.families[i],
+                "error": float(rob.error[i]), "error_estimated": float(rob.error_estimated[i]),
+                "platform_xyz": rob.x_true[i].copy(), "x_ref": rob.ref_x[i, k].copy()}
+
+    def _infos(self) -> dict:
+        rob = self.robots
+        rows = np.arange(self.num_envs)
+        family = np.empty(self.num_envs, dtype=object)
+        family[:] = rob.families
+        values = {
+            "time": rob.k * self.control_period,
+            "family": family,
+            "error": rob.error.copy(),
+            "error_estimated": rob.error_estimated.copy(),
+            "platform_xyz": rob.x_true.copy(),
+            "x_ref": rob.ref_x[rows, rob.k],
+        }
+        out = {}
+        for key in _INFO_KEYS:
+            out[key] = values[key]
+            out["_" + key] = self._mask.copy()
+        return out

@@ -1,0 +1,228 @@
+"""The compiled Track-v0 path and the batched env against their references: episodes recorded on
+the plain implementation (``tests/data/track_v0_episodes.npz``, made by
+``tests/data/record_track_v0.py``), the plain path itself, lone plants and lone envs."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import falcon_twin.envs  # noqa: F401  (registers FalconTwin/*)
+from falcon_twin import FalconParams, workspace
+from falcon_twin.envs.track_fast import FastUsable
+from falcon_twin.envs.track_vec import TrackVecEnv
+from falcon_twin.plant import Plant
+from falcon_twin.plant.batch import BatchPlant
+
+TRACK = "FalconTwin/Track-v0"
+DATA_FILE = Path(__file__).parent / "data" / "track_v0_episodes.npz"
+DATA = np.load(DATA_FILE)
+META = json.loads(str(DATA["meta"]))
+CASES = META["cases"]
+_spec = importlib.util.spec_from_file_location("record_track_v0",
+                                               DATA_FILE.with_name("record_track_v0.py"))
+RECORDER = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(RECORDER)
+
+
+def _same(obs, expected):
+    """Observations equal bit for bit, except the platform estimate (columns 6-8) within
+    1e-12 m: the compiled Newton's ``hypot`` is the C library's, CPython's ``math.hypot`` its
+    own, so the two can differ by an ulp (seen near x = 0, at 1e-18 m)."""
+    obs, expected = np.asarray(obs), np.asarray(expected)
+    np.testing.assert_array_equal(np.delete(obs, [6, 7, 8], axis=-1),
+                                  np.delete(expected, [6, 7, 8], axis=-1))
+    np.testing.assert_allclose(obs[..., 6:9], expected[..., 6:9], rtol=0, atol=1e-12)
+
+
+def _replay(case, fast):
+    name = case["name"]
+    env = gym.make(TRACK, fast=fast, **case["kwargs"])
+    try:
+        assert env.unwrapped.fast is fast
+        obs, info = env.reset(seed=case["seed"], options=case["options"])
+        observations, rewards, errors = [obs], [], [info["error"]]
+        for a in DATA[f"{name}/actions"]:
+            obs, r, term, trunc, info = env.step(a)
+            observations.append(obs)
+            rewards.append(r)
+            errors.append(info["error"])
+        return (np.array(observations), np.array(rewards), np.array(errors), [term, trunc],
+                info["family"])
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c["name"] for c in CASES])
+def test_track_v0_compiled_path_replays_the_plain_path(case):
+    """On the recorded actions: the compiled path's observations, rewards, errors and ends equal
+    the plain path's bit for bit, and (on the model they were recorded on) the recording's."""
+    compiled, plain = _replay(case, True), _replay(case, False)
+    _same(compiled[0], plain[0])
+    for x, y in zip(compiled[1:], plain[1:], strict=True):
+        np.testing.assert_array_equal(x, y)
+    name = case["name"]
+    now = RECORDER.model_fingerprint()
+    if now != META["model"]:
+        pytest.fail(f"the generated model (or MuJoCo) changed since {DATA_FILE.name} was "
+                    f"recorded (fingerprint {META['model']}, now {now}); the two paths still "
+                    "agree. If the change is intended, record again: .venv/bin/python "
+                    "tests/data/record_track_v0.py")
+    obs, rewards, errors, end, family = plain
+    assert family == str(DATA[f"{name}/family"])
+    np.testing.assert_array_equal(obs, DATA[f"{name}/obs"])
+    np.testing.assert_array_equal(rewards, DATA[f"{name}/rewards"])
+    np.testing.assert_array_equal(errors, DATA[f"{name}/errors"])
+    assert end == DATA[f"{name}/end"].tolist()
+
+
+def test_track_v0_compiled_equals_plain_beyond_the_end():
+    """Stepped past truncation (the reference table grows) and with the board's PWM stage."""
+    out = []
+    for fast in (True, False):
+        env = gym.make(TRACK, fast=fast, duration=0.05, family="random",
+                       backend_kwargs={"pwm": "analogWrite"}).unwrapped
+        obs, _ = env.reset(seed=4)
+        rows = [obs]
+        for _ in range(80):
+            obs, r, term, trunc, info = env.step(np.array([0.3, 0.2, 0.25], dtype=np.float32))
+            rows += [obs, np.array([r, term, trunc, info["error"], info["time"]])]
+        out.append(rows)
+        env.close()
+    for x, y in zip(*out, strict=True):
+        if len(x) == 15:
+            _same(x, y)
+        else:
+            np.testing.assert_array_equal(x, y)  # reward, ends, error, time
+
+
+@pytest.mark.parametrize("encoder", ["quadrature", "single"])
+def test_batch_plant_robot_steps_as_a_lone_plant(encoder):
+    p = FalconParams.preset("original")
+    batch = BatchPlant(p, 3, encoder=encoder)
+    lone = Plant(p, encoder=encoder, pwm="ideal")
+    rng = np.random.default_rng(0)
+    for k in range(40):
+        duty = rng.uniform(-1, 1, (3, 3))
+        if k == 20:
+            batch.home_one(1)
+            lone.home()
+        out = batch.step(duty, 5)
+        lone.write(duty[1])
+        s = lone.step(5)
+        np.testing.assert_array_equal(batch.counts[1], s.counts)
+        np.testing.assert_array_equal(out[1, 7:10], s.platform_xyz)
+        np.testing.assert_array_equal(out[1, 1:4], s.theta1)
+        assert batch.time[1] == s.time
+    assert not np.array_equal(batch.counts[0], batch.counts[1])  # the robots are independent
+
+
+def _lone_runs(seeds, actions, **kwargs):
+    """Per robot: observations, rewards, terminations of a lone Track-v0 driven like one robot
+    of a NEXT_STEP vector env (reset on the step after the end, reward 0 there)."""
+    runs = []
+    for i, seed in enumerate(seeds):
+        env = gym.make(TRACK, **kwargs)
+        obs, _ = env.reset(seed=seed)
+        o, r, t, done = [obs], [], [], False
+        for a in actions[:, i]:
+            if done:
+                obs, _ = env.reset()
+                rew, term, trunc = 0.0, False, False
+            else:
+                obs, rew, term, trunc, _ = env.step(a)
+            done = term or trunc
+            o.append(obs)
+            r.append(rew)
+            t.append(term)
+        runs.append((np.array(o), np.array(r), np.array(t)))
+        env.close()
+    return runs
+
+
+def test_vector_env_robot_equals_a_lone_env():
+    """Each robot of make_vec(vector_entry_point) is a Track-v0 with seed + i, through
+    terminations, truncations and NEXT_STEP autoresets."""
+    n, kwargs = 3, {"duration": 0.15}
+    envs = gym.make_vec(TRACK, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+    assert isinstance(envs.unwrapped, TrackVecEnv)
+    assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    actions = np.random.default_rng(1).uniform(-1, 1, (70, n, 3)).astype(np.float32)
+    actions[:, 2] *= 0.1  # gentle: robot 2 reaches truncation
+    try:
+        obs, info = envs.reset(seed=20)
+        assert obs.shape == (n, 15) and info["_error"].all()
+        o, r, t, tr = [obs], [], [], []
+        for a in actions:
+            obs, rew, term, trunc, info = envs.step(a)
+            o.append(obs)
+            r.append(rew)
+            t.append(term)
+            tr.append(trunc)
+    finally:
+        envs.close()
+    o, r, t = np.array(o), np.array(r), np.array(t)
+    assert t.any() and np.array(tr).any()
+    for i, (lo, lr, lt) in enumerate(_lone_runs([20 + i for i in range(n)], actions, **kwargs)):
+        np.testing.assert_array_equal(o[:, i], lo)  # one compiled path: bit for bit
+        np.testing.assert_array_equal(r[:, i], lr)
+        np.testing.assert_array_equal(t[:, i], lt)
+
+
+def test_vector_env_same_step_and_disabled_autoreset():
+    n = 2
+    actions = np.ones((n, 3), dtype=np.float32)
+    same = TrackVecEnv(n, duration=0.2, autoreset_mode="SameStep")
+    lone = gym.make(TRACK, duration=0.2)
+    obs, _ = same.reset(seed=3)
+    lone_obs, _ = lone.reset(seed=3)
+    np.testing.assert_array_equal(obs[0], lone_obs)
+    for _ in range(40):
+        obs, rew, term, trunc, info = same.step(actions)
+        lone_obs, lone_rew, lone_term, lone_trunc, _ = lone.step(actions[0])
+        assert rew[0] == lone_rew
+        if lone_term or lone_trunc:
+            break
+    assert term[0] and info["_final_obs"][0]
+    np.testing.assert_array_equal(info["final_obs"][0], lone_obs)
+    np.testing.assert_array_equal(obs[0], lone.reset()[0])  # the next episode's first
+    same.close()
+    lone.close()
+
+    off = TrackVecEnv(n, duration=0.2, autoreset_mode=AutoresetMode.DISABLED)
+    off.reset(seed=3)
+    for _ in range(40):
+        _, _, term, trunc, _ = off.step(actions)
+        if (term | trunc).any():
+            break
+    with pytest.raises(RuntimeError, match="reset them"):
+        off.step(actions)
+    obs, _ = off.reset(options={"reset_mask": term | trunc})
+    off.step(actions)
+    off.close()
+
+
+def test_vector_env_arguments():
+    with pytest.raises(ValueError, match="num_envs"):
+        TrackVecEnv(0)
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        TrackVecEnv(2, autoreset_mode="sometimes")
+    with pytest.raises(ValueError, match="backend keywords"):
+        TrackVecEnv(2, backend_kwargs={"direction_latch": True})
+    with pytest.raises(ValueError, match="family"):
+        TrackVecEnv(2, family="zigzag")
+
+
+@pytest.mark.parametrize("preset", ["original", "optimized"])
+def test_fast_usable_decides_as_workspace_usable(preset):
+    p = FalconParams.preset(preset)
+    x = workspace.home_position(p) + np.random.default_rng(2).uniform(-0.15, 0.15, (40000, 3))
+    expected = workspace.usable(p, x)
+    assert 0.05 < expected.mean() < 0.95
+    np.testing.assert_array_equal(FastUsable(p)(p, x), expected)
