@@ -9,7 +9,7 @@ import pytest
 from falcon_twin import kinematics, motor
 from falcon_twin.backends import Command, SimBackend
 from falcon_twin.encoder import QuadratureEncoder
-from falcon_twin.model import home_position
+from falcon_twin.model import home_position, names
 from falcon_twin.params import FalconParams
 from falcon_twin.plant import BoardVelocityLoop, DivergenceError, Plant, duty_to_pwm, pwm_duty
 from falcon_twin.protocol import MODE_VELOCITY
@@ -224,3 +224,29 @@ def test_velocity_mode_reaches_the_setpoint():
         sim.write(Command.velocity([1.5, -1.0, 0.5]))
         rates = [sim.step().true_theta1_dot for _ in range(400)]
     np.testing.assert_allclose(np.mean(rates[-100:], axis=0), [1.5, -1.0, 0.5], atol=0.1)
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_steps_are_mj_step_bit_for_bit(fast):
+    """mj_step2 + mj_step1 per step (positions current, no extra mj_kinematics) gives the
+    states of plain mj_step, with a force applied on the way."""
+    import mujoco
+
+    p = FalconParams.preset("optimized")
+    plant = Plant(p, fast=fast)
+    m = plant.model
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key(names.HOME_KEY).id)
+    for k, u in enumerate(_duties(200, seed=5)):
+        if k == 80:
+            plant.apply_force([0.0, 1.0, 2.0])
+            d.xfrc_applied[plant.index.platform_body, :3] = [0.0, 1.0, 2.0]
+        plant.write(u)
+        d.ctrl[:] = u
+        s = plant.step(1)
+        mujoco.mj_step(m, d)
+        np.testing.assert_array_equal(plant.data.qpos, d.qpos)
+        np.testing.assert_array_equal(plant.data.qvel, d.qvel)
+    mujoco.mj_kinematics(m, d)
+    np.testing.assert_array_equal(plant.data.site_xpos, d.site_xpos)
+    assert s.loop_misfit > 0.0

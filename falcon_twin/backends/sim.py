@@ -195,8 +195,9 @@ class SimBackend(Backend):
     # -- commands -------------------------------------------------------------------------
     def _write(self, command: Command) -> Command:
         if command.mode == "pwm":
+            values = command.value.tolist()  # a Command's value is finite, (3,)
             if self._latch is None:  # held from now on: the periods only step
-                duty = self.plant.write(command.value)
+                duty = self.plant.write_checked(values)
                 wanted = self.plant.pwm_out if self.pwm == "analogWrite" else duty
             elif self.pwm == "analogWrite":
                 wanted = duty_to_pwm(command.value)
@@ -205,10 +206,10 @@ class SimBackend(Backend):
             self._wanted = wanted  # the board pwm (analogWrite) or the duty
             if self.pwm == "analogWrite":  # what the board is sent (SerialBackend's rule)
                 applied = Command.pwm([k / PWM_MAX for k in wanted])
-            elif list(wanted) == command.value.tolist():
-                applied = command
+            elif -1.0 <= min(values) and max(values) <= 1.0:
+                applied = command  # nothing clipped
             else:
-                applied = Command.pwm(wanted)
+                applied = Command.pwm(np.clip(command.value, -1.0, 1.0))
         else:
             applied = command.clipped(motor.no_load_speed(self.params))
             if self._command.mode != "velocity":

@@ -126,6 +126,14 @@ class Plant:
     Attributes: ``model``, ``data``, ``index`` (:class:`~falcon_twin.model.ModelIndex`),
     ``encoder``, ``timestep`` (s), ``home_theta1`` (3,) rad, the motor angles the counts are
     relative to.
+
+    Each physics step is ``mj_step``'s work split as dm_control steps: ``mj_step2`` (forces,
+    accelerations, integration) then ``mj_step1`` (positions and velocities of the new state),
+    bit for bit the states of ``mj_step`` and leaving the positions current for the truth and
+    for rendering, at no extra cost (RK4, which ``mj_step2`` does not integrate, takes
+    ``mj_step`` and ``mj_kinematics``). So a step starts from the position and velocity
+    stages of the state it finds: after editing ``data.qpos``/``qvel`` by hand, call
+    :meth:`forward` (:meth:`home` and :meth:`set_pose` do).
     """
 
     def __init__(
@@ -167,6 +175,8 @@ class Plant:
         self.index = ModelIndex.of(model)
         self.home_theta1 = model.qpos0[self.index.motor_qpos].copy()
         self._key = model.key(names.HOME_KEY).id
+        # mj_step2 integrates with Euler or implicit only: RK4 takes mj_step
+        self._split = model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4
         self._duty = np.zeros(3)
         #: the board pwm (3,) last written (``pwm="analogWrite"``; None with ``"ideal"``)
         self.pwm_out: list[int] | None = None
@@ -185,6 +195,10 @@ class Plant:
         d.ctrl[:] = 0.0
         self.zero_encoders()
         return self.sample()
+
+    def forward(self) -> None:
+        """``mj_forward``: recompute everything from ``data``'s state after editing it by hand."""
+        mujoco.mj_forward(self.model, self.data)
 
     def zero_encoders(self) -> None:
         """Zero the counts at the current pose (homing, for a caller that reset the data
@@ -226,6 +240,12 @@ class Plant:
         values = u.tolist() if u.shape == (3,) else None
         if values is None or not all(map(math.isfinite, values)):  # scalar checks: (3,) only
             raise ValueError(f"duty must be a finite (3,) vector, got {duty!r}")
+        return self.write_checked(values)
+
+    def write_checked(self, values: list) -> np.ndarray:
+        """:meth:`write` of three finite Python floats the caller has checked (a validated
+        :class:`~falcon_twin.backends.base.Command`'s ``value.tolist()``), without checking
+        them again."""
         if self.pwm == "analogWrite":
             self.pwm_out = _to_pwm(values)
             return self._hold([_DUTY[k + PWM_MAX] for k in self.pwm_out])
@@ -272,7 +292,11 @@ class Plant:
         n = self.params.cable_ratio
         motor_qpos = self.index.motor_qpos
         for _ in range(nstep):
-            mujoco.mj_step(m, d)
+            if self._split:  # mj_step's work in dm_control's order (see the class docstring)
+                mujoco.mj_step2(m, d)
+                mujoco.mj_step1(m, d)
+            else:
+                mujoco.mj_step(m, d)
             self.encoder.update(n * (d.qpos[motor_qpos] - self.home_theta1), sign, d.time)
         self._bind()
         if check and self._bad_warnings() > bad:
@@ -335,7 +359,8 @@ class Plant:
             idx.loop_sites.reshape(-1)]).astype(np.int64)
         self._config = np.array([
             *self.home_theta1, p.cable_ratio, e.pitch, getattr(e, "phase", 0.0),
-            getattr(e, "rest_time", 0.0), p.supply_voltage, p.k_t, p.R_m, p.i_max])
+            getattr(e, "rest_time", 0.0), p.supply_voltage, p.k_t, p.R_m, p.i_max,
+            float(self._split)])
         self._unused = np.zeros(3, dtype=np.int64), np.zeros(3)
         self._kernel = fast.period
         self._bind()

@@ -13,7 +13,8 @@ Layout of the arrays (built once by :class:`~falcon_twin.plant.core.Plant`):
   number of loops ``L``, then the ``L`` loop site pairs (rod end, platform ball).
 - ``config`` float64: home theta1 (3), cable ratio, encoder pitch (rad of motor shaft),
   single-channel phase (fraction of a pitch), single-channel rest time (s), supply voltage,
-  k_t, R_m, i_max.
+  k_t, R_m, i_max, split (1.0: step as ``mj_step2`` then ``mj_step1``, see
+  :class:`~falcon_twin.plant.core.Plant`; 0.0: ``mj_step``, then ``mj_kinematics``).
 - ``out`` float64 (``OUT_SIZE``): see the ``OUT_*`` offsets.
 """
 
@@ -60,6 +61,12 @@ _mj_step.restype = None
 _mj_kinematics = _lib.mj_kinematics
 _mj_kinematics.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
 _mj_kinematics.restype = None
+_mj_step1 = _lib.mj_step1
+_mj_step1.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+_mj_step1.restype = None
+_mj_step2 = _lib.mj_step2
+_mj_step2.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+_mj_step2.restype = None
 
 
 @numba.njit(cache=False)  # calls C through ctypes pointers: cannot be cached on disk
@@ -75,11 +82,16 @@ def period(nstep, time, duty, sign, out, model_ptr, data_ptr, timestep, kind, in
     pitch = config[4]
     phase = config[5]
     rest_time = config[6]
+    split = config[11] > 0.5
     for i in range(3):
         ctrl[i] = duty[i]
     t = time
     for _ in range(nstep):
-        _mj_step(model_ptr, data_ptr)
+        if split:  # mj_step's work in dm_control's order: positions current at the end
+            _mj_step2(model_ptr, data_ptr)
+            _mj_step1(model_ptr, data_ptr)
+        else:
+            _mj_step(model_ptr, data_ptr)
         t += timestep  # what mj_step adds to data.time
         for i in range(3):
             new = ratio * (qpos[index[i]] - config[i])  # motor-shaft angle since homing
@@ -100,7 +112,8 @@ def period(nstep, time, duty, sign, out, model_ptr, data_ptr, timestep, kind, in
                 if edges > 0:
                     last_edge[i] = t
             angle[i] = new
-    _mj_kinematics(model_ptr, data_ptr)  # mj_step leaves positions of the step's start
+    if not split:
+        _mj_kinematics(model_ptr, data_ptr)  # mj_step leaves positions of the step's start
     out[OUT_TIME] = t
     v_s, k_t, r_m, i_max = config[7], config[8], config[9], config[10]
     for i in range(3):
