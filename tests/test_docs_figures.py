@@ -92,3 +92,16 @@ def test_guidance_table_rows_and_failures():
     assert "| original | guidance | 0.077 | 0.144 | 0.96 | +0.01 |" in text
     assert "| original | hold | FAILED: e-stop (joint speed) | | | |" in text
     assert "original 0.17 mm" in text and "operator seed 0" in text
+
+
+def test_tune_table_rows():
+    r = {"robot": "original", "gains": {"kp": 4935.2, "ki": 79794.1, "kd": 20.0},
+         "evaluations": 39, "training_cost_mm": 0.0871, "default_training_cost_mm": 1.898,
+         "heldout_default": {"rmse_norm_mm": 1.503}, "heldout_tuned": {"rmse_norm_mm": 0.0861,
+                                                                       "unstable": True},
+         "heldout_rmse_cut_percent": 94.27,
+         "ellipse_default": {"rmse_norm_mm": 0.133}, "ellipse_tuned": {"rmse_norm_mm": 0.095}}
+    text = docs_figures.tune_table({"robots": [r], "wall_seconds": 147.4}, "m.json")
+    assert ("| original | 4935 N/m, 79794 N/(m s), 20.0 N s/m | 39 | 1.90 -> 0.0871 "
+            "| 1.50 -> 0.0861 (94 % less), FAILED: unstable | 0.133 -> 0.0950 |") in text
+    assert "147 s" in text
