@@ -45,6 +45,7 @@ nav:
       - Backends: api/backends.md
       - Logs: api/logs.md
       - Control: api/control.md
+      - Experiments: api/experiments.md
       - Environments: api/envs.md
       - Guidance: api/guidance.md
       - Optimisation: api/optimize.md
