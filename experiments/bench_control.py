@@ -11,8 +11,10 @@ ratios mean much):
   backend step with its encoders and PWM stage, read, the run's records), fast path.
 
 It prints the whole loop's real-time factor (goal: >= 25x for the haptic PID at 1 kHz with
-quadrature encoders) and its cost in physics periods (goal: at most 3x). No test asserts these
-figures; the machine's load changes them. ``--seconds S`` sets the simulated time per figure.
+quadrature encoders) and its cost in physics periods (goal: at most 3x). Times are CPU time of
+this process (``time.process_time``: one core, whatever else the shared machine runs; the
+wall clock of a loaded machine measures the other jobs). No test asserts these figures.
+``--seconds S`` sets the simulated time per figure.
 """
 
 import argparse
@@ -52,10 +54,10 @@ def _record_states(robot, ctrl, n):
 def _replay(ctrl, states) -> float:
     """Seconds per ``update`` on the recorded states."""
     ctrl.reset(states[0])
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for s in states:
         ctrl.update(s)
-    return (time.perf_counter() - t0) / len(states)
+    return (time.process_time() - t0) / len(states)
 
 
 def _physics(robot, duties) -> float:
@@ -63,12 +65,12 @@ def _physics(robot, duties) -> float:
     m, d = robot.model, robot.data
     robot.home()
     sub = max(1, int(round(robot.control_period / m.opt.timestep)))
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for u in duties:
         d.ctrl[:3] = u
         for _ in range(sub):
             mujoco.mj_step(m, d)
-    return (time.perf_counter() - t0) / len(duties)
+    return (time.process_time() - t0) / len(duties)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -85,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         "position loop (Fig 20)": lambda s, fast: PositionLoop(p, dt, traj, safety=s),
     }
     print(f"control period {dt * 1e3:g} ms, quadrature encoders, {seconds:g} s simulated "
-          "per figure; us per period")
+          "per figure; CPU us per period")
     for name, make in makers.items():
         def fresh(fast=True, make=make):
             return make(SafetyLayer(p, SafetyConfig(fixture=default_fixture(p))), fast)
@@ -95,9 +97,9 @@ def main(argv: list[str] | None = None) -> int:
             states, duties = _record_states(robot, fresh(False), n)
             plain = _replay(fresh(False), states)
             fast = _replay(fresh(True), states)
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             log = run(robot, fresh(), seconds)
-            loop = (time.perf_counter() - t0) / len(log["time"])
+            loop = (time.process_time() - t0) / len(log["time"])
             physics = _physics(robot, duties)
         print(f"  {name:<24} physics {physics * 1e6:6.1f}   update fast {fast * 1e6:6.1f} "
               f"plain {plain * 1e6:6.1f} ({plain / fast:4.1f}x)   whole loop {loop * 1e6:6.1f}"

@@ -58,15 +58,16 @@ class PlatformEstimator:
             return fk.xyz, kinematics.jacobian(self.params, xyz=fk.xyz)
         return None
 
-    def update_fast(self, theta1: np.ndarray) -> bool:
+    def update_fast(self, theta1: np.ndarray, *, retry_only: bool = False) -> bool:
         """:meth:`update` through the compiled Newton (``theta1`` a float (3,) array); the
-        batch retry stays plain. Returns ``ok``; ``xyz`` and ``jacobian`` hold the result."""
+        batch retry stays plain (``retry_only``: the compiled Newton already failed). Returns
+        ``ok``; ``xyz`` and ``jacobian`` hold the result."""
         if self._K is None:
             from falcon_twin.control import kernels
 
             self._K = kernels.pack_kinematics(self.params)
             self._track = kernels.track
-        if self._track(self._K, theta1, self.xyz, self.jacobian, 1e-12, 8):
+        if not retry_only and self._track(self._K, theta1, self.xyz, self.jacobian, 1e-12, 8):
             self.ok = True
             return True
         res = self._retry(theta1)
@@ -259,38 +260,36 @@ def run(
 
 
 class _Recorder:
-    """The per-period arrays of :func:`run`, preallocated for ``n`` periods."""
+    """The per-period records of :func:`run`: references to each period's arrays (the backend
+    hands out fresh ones), stacked once at the end."""
 
     def __init__(self, n: int) -> None:
-        self.n = n
-        self.rows = 0
-        self.data: dict[str, np.ndarray] = {}
-
-    def _put(self, k: int, key: str, value) -> None:
-        arr = self.data.get(key)
-        if arr is None:
-            value = np.asarray(value)
-            arr = self.data[key] = np.empty((self.n, *value.shape), dtype=value.dtype)
-        arr[k] = value
+        self.lists: dict[str, list] = {}
+        self._state = None
 
     def row(self, k: int, state: State, cmd: Command, applied: Command, truth: bool,
             xyz: bool) -> None:
-        self.rows = k + 1
-        put = self._put
-        put(k, "time", state.time)
-        put(k, "counts", state.counts)
-        put(k, "theta1", state.theta1)
-        put(k, "duty", cmd.value)
-        put(k, "applied", applied.value)
-        if truth:
-            put(k, "true_theta1", state.true_theta1)
-            put(k, "true_theta1_dot", state.true_theta1_dot)
-        if xyz:
-            put(k, "platform_xyz", state.platform_xyz)
+        if self._state is None:
+            keys = ["time", "counts", "theta1", "duty", "applied"]
+            keys += ["true_theta1", "true_theta1_dot"] if truth else []
+            keys += ["platform_xyz"] if xyz else []
+            self._state = [self.lists.setdefault(key, []).append for key in keys]
+            self._truth, self._xyz = truth, xyz
+        put = self._state
+        put[0](state.time)
+        put[1](state.counts)
+        put[2](state.theta1)
+        put[3](cmd.value)
+        put[4](applied.value)
+        if self._truth:
+            put[5](state.true_theta1)
+            put[6](state.true_theta1_dot)
+        if self._xyz:
+            put[-1](state.platform_xyz)
 
     def telemetry(self, k: int, telemetry: dict) -> None:
         for key, value in telemetry.items():
-            self._put(k, key, value)
+            self.lists.setdefault(key, []).append(np.asarray(value))
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {k: v[:self.rows] for k, v in self.data.items()}
+        return {k: np.stack([np.asarray(v) for v in rows]) for k, rows in self.lists.items()}

@@ -134,7 +134,8 @@ class HapticController(Controller):
                             float(self.gravity_compensation),
                             float(self.derivative_on == "error"), 9.81])
         self._gains, self._modes = self.pid.packed()
-        self._cpr = float(self.params.counts_per_radian)
+        self._est = np.array([self.params.counts_per_radian, self.estimator.dt,
+                              self.estimator.tau, float(self.observer is None)])
         return True
 
     def reset(self, state: State) -> None:
@@ -168,21 +169,28 @@ class HapticController(Controller):
                     v_ref = np.zeros(3)
                 x_ref = accepted
         self._target = x_ref
+        est = self.estimator
         if self.observer is None:
-            est = self.estimator
-            kernels.estimator_update(est._history, est._meta, est.velocity, state.counts,
-                                     self._cpr, est.dt, est.tau)
             w = est.velocity
             theta = np.asarray(state.theta1, dtype=float)
         else:  # single-channel encoders: the model decides each edge's direction
             theta = np.asarray(self.observer.update(state), dtype=float)
-            w = np.asarray(self.observer.theta1_dot, dtype=float)
+            w = np.array(self.observer.theta1_dot, dtype=float)
         platform = self.platform
-        ok = platform.update_fast(theta)
         row = log.new_row()
-        status = kernels.haptic_act(self._K, self._D, self.safety.packed(), self._C,
-                                    self._gains, self.pid._state, self._modes, x_ref, v_ref,
-                                    platform.xyz, platform.jacobian, w, theta, ok, row)
+        Z = self.safety.packed()
+        status = kernels.haptic_period(
+            self._K, self._D, Z, self._C, self._gains, self.pid._state, self._modes,
+            est._history, est._meta, w, self._est, state.counts, theta, x_ref, v_ref,
+            platform.xyz, platform.jacobian, row)
+        ok = True
+        if status == 3:  # Newton failed: the batch retry, then the force law
+            ok = platform.update_fast(theta, retry_only=True)
+            status = kernels.haptic_act(self._K, self._D, Z, self._C, self._gains,
+                                        self.pid._state, self._modes, x_ref, v_ref,
+                                        platform.xyz, platform.jacobian, w, theta, ok, row)
+        else:
+            platform.ok = True
         duty = row[21:24]
         if status == 2:  # as the plain PID refuses it
             raise ValueError(f"the PID's inputs must be finite, got x_ref={x_ref}, "

@@ -46,7 +46,9 @@ __all__ = [
     "torque_to_duty",
     "safety_passes",
     "haptic_act",
+    "haptic_period",
     "guidance_act",
+    "warm_up",
 ]
 
 _jit = numba.njit(cache=True, nogil=True)
@@ -446,5 +448,25 @@ def warm_up() -> None:
     C = np.array([20.0, 20.0, 20.0, 10.0, 1.0, 1.0, 1.0, 9.81])
     haptic_act(K, D, Z, C, gains, np.zeros((8, 3)), modes, xyz, w, xyz, J, w, theta, True,
                np.zeros(24))
+    haptic_period(K, D, Z, C, gains, np.zeros((8, 3)), modes, np.zeros((5, 3)),
+                  np.array([0, -1], dtype=np.int64), w, np.array([1000.0, 1e-3, 5e-3, 1.0]),
+                  np.zeros(3, dtype=np.int64), theta, xyz, w, xyz, J, np.zeros(24))
     guidance_act(K, D, Z, np.array([1.0, 1.0, 0.8, 1e-6, 1e-3, 0.5, 9.81]), xyz, J, w,
                  np.zeros(3), True, np.zeros(10))
+
+
+@_jit
+def haptic_period(K, D, Z, C, gains, pid_state, pid_modes, hist, meta, velocity, est,
+                  counts, theta, x_ref, v_ref, xyz, J, row):
+    """One period of :meth:`HapticController.update` in one call: the count estimator
+    (:func:`estimator_update`, skipped when ``est[3]`` is 0: ``velocity`` then holds the
+    observer's rates), forward geometry (:func:`track`) and :func:`haptic_act`. ``est``: counts
+    per radian, dt, tau, use the estimator (0/1). Returns :func:`haptic_act`'s status, or 3
+    when Newton failed (the estimator has run; the caller retries the geometry plainly and
+    calls :func:`haptic_act`)."""
+    if est[3] != 0.0:
+        estimator_update(hist, meta, velocity, counts, est[0], est[1], est[2])
+    if not track(K, theta, xyz, J, 1e-12, 8):
+        return 3
+    return haptic_act(K, D, Z, C, gains, pid_state, pid_modes, x_ref, v_ref, xyz, J,
+                      velocity, theta, True, row)

@@ -290,7 +290,9 @@ def run_experiment(
                 live.begin(p, f"{case.label} ({backend})")
             outcomes.append(_case_outcome(case, p, kw, None if live is None else live.update))
     else:  # independent runs over the cores, in the cases' order (:mod:`.parallel`)
-        outcomes = map_runs(_case_job, jobs, workers)
+        # the direction observer costs about four plain cases: it starts first
+        outcomes = map_runs(_case_job, jobs, workers,
+                            costs=[4.0 if c.observer else 1.0 for c in cases])
     results, curves = [], {}
     for case, (m, curve) in zip(cases, outcomes, strict=True):
         results.append(m)

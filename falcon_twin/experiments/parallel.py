@@ -40,10 +40,13 @@ def warm_up(params=None) -> None:
         robot.step()
 
 
-def map_runs(fn: Callable, items: Iterable, workers: int | None = None) -> list:
+def map_runs(fn: Callable, items: Iterable, workers: int | None = None, *,
+             costs=None) -> list:
     """``[fn(item) for item in items]``, over ``workers`` processes (default: one per core, at
     most one per item; 1 runs here, serially). ``fn`` and the items must pickle (a module-level
-    function and plain arguments); an exception in a run is raised here."""
+    function and plain arguments); an exception in a run is raised here. ``costs``: a relative
+    cost per item; the costliest start first (the last one to start is then a short one), the
+    results still come back in the items' order."""
     items = list(items)
     workers = default_workers() if workers is None else workers
     if not (isinstance(workers, int) and workers >= 1):
@@ -54,5 +57,9 @@ def map_runs(fn: Callable, items: Iterable, workers: int | None = None) -> list:
     warm_up()
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    order = list(range(len(items)))
+    if costs is not None:
+        order.sort(key=lambda i: -float(costs[i]))  # stable: equal costs keep their order
     with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-        return list(pool.map(fn, items))
+        futures = {i: pool.submit(fn, items[i]) for i in order}
+        return [futures[i].result() for i in range(len(items))]
