@@ -52,6 +52,9 @@ nav:
       - Point cloud: api/data.md
       - Digital twin: api/twin.md
 
+hooks:
+  - scripts/mkdocs_hooks.py  # ERRATA citations link to the errata page
+
 markdown_extensions:
   - admonition
   - attr_list

@@ -3,6 +3,7 @@ link and anchor resolving, the firmware's READMEs included, the API pages render
 docstrings without a warning (mkdocs, mkdocs-material, mkdocstrings and the include plugin are
 in the dev extra)."""
 
+import importlib.util
 import os
 import re
 import subprocess
@@ -29,8 +30,10 @@ def test_mkdocs_build_strict(tmp_path):
     assert "Pin map" in (site / "firmware-reference" / "index.html").read_text()
     assert "SYNC0" in (site / "protocol" / "index.html").read_text()
     # mkdocstrings rendered the API from the docstrings
-    assert 'id="falcon_twin.kinematics.inverse"' in (site / "api" / "kinematics" /
-                                                      "index.html").read_text()
+    kin = (site / "api" / "kinematics" / "index.html").read_text()
+    assert 'id="falcon_twin.kinematics.inverse"' in kin
+    # and the docstrings' errata citations link to their entries (scripts/mkdocs_hooks.py)
+    assert '<a href="../../errata/#e8">ERRATA E8</a>' in kin
 
 
 def test_every_errata_entry_the_code_cites_is_on_the_errata_page():
@@ -61,3 +64,18 @@ def test_docs_do_not_cite_files_outside_the_repository():
         text = path.read_text()
         for bad in ("ERRATA.md", "NOTES.md", "(NOTES)", "shared/"):
             assert bad not in text, f"{path.relative_to(ROOT)} cites {bad!r}"
+
+
+def test_errata_citations_become_links_outside_code_and_links():
+    spec = importlib.util.spec_from_file_location("mkdocs_hooks",
+                                                  ROOT / "scripts" / "mkdocs_hooks.py")
+    hooks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hooks)
+    html = ("<p>eq 21 (ERRATA E5), eq 42 (ERRATA, dynamics) and ERRATA,\n    forward geometry; "
+            "the errata; see ERRATA.</p><code>ERRATA E3</code><a href='x'>ERRATA E4</a>")
+    out = hooks.link_citations(html, "../errata/")
+    assert '<a href="../errata/#e5">ERRATA E5</a>' in out
+    assert '<a href="../errata/#dynamics">ERRATA, dynamics</a>' in out
+    assert 'href="../errata/#forward-geometry"' in out
+    assert '<a href="../errata/">ERRATA</a>.' in out and "the errata;" in out
+    assert "<code>ERRATA E3</code>" in out and "<a href='x'>ERRATA E4</a>" in out
