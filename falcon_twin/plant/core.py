@@ -45,6 +45,7 @@ import math
 from typing import NamedTuple
 
 import mujoco
+import numba
 import numpy as np
 
 from falcon_twin import kinematics
@@ -276,10 +277,13 @@ class Plant:
         the duty. Raises :class:`DivergenceError` when MuJoCo had to reset a blown-up state
         on the way (``check=False``: left to the caller, who can read ``data.warning``)."""
         # the single channel counts with the sign of this (the encoders take np.sign of it)
-        sign = self._duty if count_dir is None else np.asarray(count_dir, dtype=float)
+        if count_dir is None:
+            sign = self._duty
+        else:
+            sign = np.ascontiguousarray(count_dir, dtype=float)
         if self.fast and self._kernel is not None:  # the compiled twin of what follows
             out = np.empty(OUT_SIZE)
-            self._kernel(nstep, self.data.time, self._duty, sign, out, *self._bound)
+            self._kernel(int(nstep), self.data.time, self._duty, sign, out, *self._bound)
             if out[OUT_BAD] > 0:  # out[0], the time, is data.time unless MuJoCo reset it
                 if check:
                     self._diverged()
@@ -362,8 +366,16 @@ class Plant:
             getattr(e, "rest_time", 0.0), p.supply_voltage, p.k_t, p.R_m, p.i_max,
             float(self._split)])
         self._unused = np.zeros(3, dtype=np.int64), np.zeros(3)
-        self._kernel = fast.period
+        self._kernel = self._first_call
         self._bind()
+
+    def _first_call(self, *args) -> None:
+        """The kernel through numba's dispatcher (it compiles on the first call), then from
+        now on its compiled entry point for these argument types, which skips the dispatcher's
+        type checks (about 0.4 us a call; every argument's type is fixed by construction)."""
+        fast.period(*args)
+        overload = fast.period.overloads.get(tuple(numba.typeof(a) for a in args))
+        self._kernel = fast.period if overload is None else overload.entry_point
 
     def _bind(self) -> None:
         """The kernel's arguments after ``out``: pointers, constants, the live views of
