@@ -79,3 +79,44 @@ def test_errata_citations_become_links_outside_code_and_links():
     assert 'href="../errata/#forward-geometry"' in out
     assert '<a href="../errata/">ERRATA</a>.' in out and "the errata;" in out
     assert "<code>ERRATA E3</code>" in out and "<a href='x'>ERRATA E4</a>" in out
+
+
+def _sh_lines():
+    """Command lines of the ```sh blocks of the docs and the firmware documents they include."""
+    pages = [*sorted((ROOT / "docs").rglob("*.md")), ROOT / "firmware" / "README.md",
+             ROOT / "firmware" / "PROTOCOL.md"]
+    for page in pages:
+        for block in re.findall(r"```sh\n(.*?)```", page.read_text(), re.S):
+            for line in block.splitlines():
+                line = line.split(" #")[0].strip()
+                if line:
+                    yield page.relative_to(ROOT), line
+
+
+def test_every_command_the_docs_show_parses_and_every_script_exists():
+    """A renamed option or a moved script makes the docs fail here, not the reader. Lines with
+    placeholders ([--out DIR], ...) are skipped."""
+    import contextlib
+    import io
+    import shlex
+
+    from falcon_twin.cli import build_parser
+
+    parser = build_parser()
+    bad, parsed = [], 0
+    for page, line in _sh_lines():
+        for path in re.findall(r"\b((?:experiments|scripts|tests)/[\w/.-]+\.(?:py|sh))", line):
+            if not (ROOT / path).is_file():
+                bad.append(f"{page}: {line}: no file {path}")
+        m = re.match(r"^(?:\.venv/bin/)?falcon-twin\s+(.*)$", line)
+        if not m or "[" in line or "..." in line:
+            continue
+        err = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+                parser.parse_args(shlex.split(m.group(1)))
+            parsed += 1
+        except SystemExit:
+            bad.append(f"{page}: {line}: {err.getvalue().strip().splitlines()[-1:]}")
+    assert parsed >= 30, parsed  # the scan finds the docs' commands
+    assert not bad, "\n".join(bad)
