@@ -34,12 +34,15 @@ Layout: designs that differ only in ``a`` form a group, and groups run in parall
 some leg are dropped first, the z-independent leg quantities (eqs 8-9, ``K``) are computed once
 per block and group and reused for every ``a`` and ``z``. Per ``a`` and point, the band of
 ``p_w^2`` where every leg's crank triangle can close (``(K - a)^2 <= rho^2 <= (K + a)^2``) is
-computed once; per ``z`` only the points inside that band (widened by a relative 1e-9, so no
-point the exact test accepts is lost) are gathered into contiguous buffers, and the loop over
-them is branch-free so that LLVM vectorises it (``error_model="numpy"`` removes the division-by-zero
-checks that would block it). Sums use four fixed
-accumulators, so a design's result does not depend on the thread count, on the chunking or on
-the worker that runs it (the Dask mode relies on this). No fast-math: reachability is decided on the
+computed once; per ``z`` the points inside that band (widened by a relative 1e-9, so no
+point the exact test accepts is lost) are counted: none, the block is skipped; fewer than
+:data:`GATHER_BELOW` of the block, they are gathered into contiguous buffers; else the loop
+runs over the whole block. Either way the same arithmetic runs on the same points and the
+sums run over the block in the same order, so the results do not depend on the path taken.
+The loop over points is branch-free so that LLVM vectorises it (``error_model="numpy"``
+removes the division-by-zero checks that would block it). Sums use four fixed accumulators,
+so a design's result does not depend on the thread count, on the chunking or on the worker
+that runs it (the Dask mode relies on this). No fast-math: reachability is decided on the
 arccos arguments (here ``rho^2 - h^2``), never on NaN (ERRATA E3).
 
 Agreement with the reference: the same mathematics with different rounding
@@ -255,6 +258,64 @@ def _unpack(consts):
 BLOCK = 256
 
 
+#: gather the early-exit candidates only when they are fewer than this fraction of a block's
+#: points; otherwise the loop runs over the whole block (copying costs more than it saves)
+GATHER_BELOW = 0.4
+
+
+@njit(cache=True, error_model="numpy")
+def _faithful_loop(n, X0, X1, X2, C0, C1, C2, S0, S1, S2, K0, K1, K2, Q0, Q1, Q2, Zs, zk,
+                   a, a2, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2,
+                   out_w):
+    # Algorithm 1 lines 9-13 for points 0..n-1 of the given leg data; branch-free.
+    cb = 0
+    for t in range(n):
+        pw = Zs[t] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
+        ok0, A00, A01, A02, B0, L0 = _leg(X0[t], pw, a2 - Q0[t], K0[t], C0[t], S0[t], cp0,
+                                          sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+        ok1, A10, A11, A12, B1, L1 = _leg(X1[t], pw, a2 - Q1[t], K1[t], C1[t], S1[t], cp1,
+                                          sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+        ok2, A20, A21, A22, B2, L2 = _leg(X2[t], pw, a2 - Q2[t], K2[t], C2[t], S2[t], cp2,
+                                          sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+        det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
+               + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
+        ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
+        w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
+        out_w[t] = w if ok else 0.0
+        cb += ok
+    return cb
+
+
+@njit(cache=True, error_model="numpy")
+def _wellposed_loop(n, X0, X1, X2, C0, C1, C2, S0, S1, S2, K0, K1, K2, Q0, Q1, Q2, Zs, zk,
+                    a, a2, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2,
+                    mode, det_margin, out_w, out_wg, out_det):
+    # _faithful_loop plus the working mode, the det margin and |det A_r|; branch-free.
+    cb = 0
+    gb = 0
+    for t in range(n):
+        pw = Zs[t] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
+        ok0, A00, A01, A02, B0, L0 = _leg(X0[t], pw, a2 - Q0[t], K0[t], C0[t], S0[t], cp0,
+                                          sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+        ok1, A10, A11, A12, B1, L1 = _leg(X1[t], pw, a2 - Q1[t], K1[t], C1[t], S1[t], cp1,
+                                          sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+        ok2, A20, A21, A22, B2, L2 = _leg(X2[t], pw, a2 - Q2[t], K2[t], C2[t], S2[t], cp2,
+                                          sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+        det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
+               + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
+        ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
+        w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
+        out_w[t] = w if ok else 0.0
+        cb += ok
+        adet = abs(det)  # |det A_r| times lam_0 lam_1 lam_2
+        sc = L0 * L1 * L2
+        gd = ok & (det * mode > 0.0) & (adet >= det_margin * sc)
+        gb += gd
+        out_wg[t] = w if gd else 0.0
+        out_det[t] = adet / sc if ok else np.inf
+    return cb, gb
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
             reached, sum_w, good, sum_w_good, min_det):
@@ -354,80 +415,63 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                     mc = 0
                     for i in range(m):
                         pw = Zc[i] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
-                        p2 = pw * pw
-                        cidx[mc] = i
-                        mc += (p2 >= Lq[i]) & (p2 <= Hq[i])
+                        mc += (pw * pw >= Lq[i]) & (pw * pw <= Hq[i])
                     if mc == 0:
                         continue
-                    # gather the candidates' leg data into contiguous buffers (vectorised
-                    # loop below), scatter w back to the block positions (same sums as
-                    # without the early exit)
-                    for t in range(mc):
-                        j = cidx[t]
-                        gZ[t] = Zc[j] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
-                        gX0[t], gX1[t], gX2[t] = X0[j], X1[j], X2[j]
-                        gC0[t], gC1[t], gC2[t] = C0[j], C1[j], C2[j]
-                        gS0[t], gS1[t], gS2[t] = S0[j], S1[j], S2[j]
-                        gK0[t], gK1[t], gK2[t] = Kl0[j], Kl1[j], Kl2[j]
-                        gQ0[t], gQ1[t], gQ2[t] = Q0[j], Q1[j], Q2[j]
-                    cb = 0
-                    gb = 0
-                    bw[:m] = 0.0
-                    # Two copies of the point loop on purpose: a `wellposed` test inside
+                    dense = mc >= GATHER_BELOW * m
+                    if not dense:
+                        # gather the candidates' leg data into contiguous buffers; w goes
+                        # back to the block positions (the same sums as the dense loop)
+                        mc = 0
+                        for i in range(m):
+                            pw = Zc[i] + zk
+                            cidx[mc] = i
+                            mc += (pw * pw >= Lq[i]) & (pw * pw <= Hq[i])
+                        for t in range(mc):
+                            j = cidx[t]
+                            gZ[t] = Zc[j]
+                            gX0[t], gX1[t], gX2[t] = X0[j], X1[j], X2[j]
+                            gC0[t], gC1[t], gC2[t] = C0[j], C1[j], C2[j]
+                            gS0[t], gS1[t], gS2[t] = S0[j], S1[j], S2[j]
+                            gK0[t], gK1[t], gK2[t] = Kl0[j], Kl1[j], Kl2[j]
+                            gQ0[t], gQ1[t], gQ2[t] = Q0[j], Q1[j], Q2[j]
+                    # Separate loops for the two modes on purpose: a `wellposed` test inside
                     # one loop was measured 5x slower for the whole Table 2 grid (30 s
                     # against 6 s), numba/LLVM does not unswitch it.
                     if wellposed:
-                        bwg[:m] = 0.0
-                        for t in range(mc):
-                            pw = gZ[t]
-                            ok0, A00, A01, A02, B0, L0 = _leg(
-                                gX0[t], pw, a2 - gQ0[t], gK0[t], gC0[t], gS0[t], cp0,
-                                sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-                            ok1, A10, A11, A12, B1, L1 = _leg(
-                                gX1[t], pw, a2 - gQ1[t], gK1[t], gC1[t], gS1[t], cp1,
-                                sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-                            ok2, A20, A21, A22, B2, L2 = _leg(
-                                gX2[t], pw, a2 - gQ2[t], gK2[t], gC2[t], gS2[t], cp2,
-                                sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-                            det = (A00 * (A11 * A22 - A12 * A21)
-                                   + A01 * (A12 * A20 - A10 * A22)
-                                   + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
-                            ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
-                            w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
-                            gw[t] = w if ok else 0.0
-                            cb += ok
-                            adet = abs(det)  # |det A_r| times lam_0 lam_1 lam_2
-                            sc = L0 * L1 * L2
-                            gd = ok & (det * mode > 0.0) & (adet >= det_margin * sc)
-                            gb += gd
-                            gwg[t] = w if gd else 0.0
-                            bdet[t] = adet / sc if ok else np.inf
-                        for t in range(mc):
-                            bwg[cidx[t]] = gwg[t]
+                        if dense:
+                            cb, gb = _wellposed_loop(
+                                m, X0, X1, X2, C0, C1, C2, S0, S1, S2, Kl0, Kl1, Kl2, Q0, Q1,
+                                Q2, Zc, zk, a, a2, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1,
+                                sm1, ch1, cm2, sm2, ch2, mode, det_margin, bw, bwg, bdet)
+                        else:
+                            cb, gb = _wellposed_loop(
+                                mc, gX0, gX1, gX2, gC0, gC1, gC2, gS0, gS1, gS2, gK0, gK1,
+                                gK2, gQ0, gQ1, gQ2, gZ, zk, a, a2, inv2a, cp0, cp1, cp2, sp0,
+                                sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2, mode, det_margin, gw,
+                                gwg, bdet)
+                            bw[:m] = 0.0
+                            bwg[:m] = 0.0
+                            for t in range(mc):
+                                bw[cidx[t]] = gw[t]
+                                bwg[cidx[t]] = gwg[t]
                         gcnt[kk, iz] += gb
                         swg[kk, iz] += _sum4(bwg[:m])
-                        mdet[kk, iz] = min(mdet[kk, iz], _min4(bdet[:mc]))
+                        mdet[kk, iz] = min(mdet[kk, iz], _min4(bdet[:m if dense else mc]))
                     else:
-                        for t in range(mc):
-                            pw = gZ[t]
-                            ok0, A00, A01, A02, B0, L0 = _leg(
-                                gX0[t], pw, a2 - gQ0[t], gK0[t], gC0[t], gS0[t], cp0,
-                                sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-                            ok1, A10, A11, A12, B1, L1 = _leg(
-                                gX1[t], pw, a2 - gQ1[t], gK1[t], gC1[t], gS1[t], cp1,
-                                sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-                            ok2, A20, A21, A22, B2, L2 = _leg(
-                                gX2[t], pw, a2 - gQ2[t], gK2[t], gC2[t], gS2[t], cp2,
-                                sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-                            det = (A00 * (A11 * A22 - A12 * A21)
-                                   + A01 * (A12 * A20 - A10 * A22)
-                                   + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
-                            ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
-                            w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
-                            gw[t] = w if ok else 0.0
-                            cb += ok
-                    for t in range(mc):
-                        bw[cidx[t]] = gw[t]
+                        if dense:
+                            cb = _faithful_loop(
+                                m, X0, X1, X2, C0, C1, C2, S0, S1, S2, Kl0, Kl1, Kl2, Q0, Q1,
+                                Q2, Zc, zk, a, a2, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1,
+                                sm1, ch1, cm2, sm2, ch2, bw)
+                        else:
+                            cb = _faithful_loop(
+                                mc, gX0, gX1, gX2, gC0, gC1, gC2, gS0, gS1, gS2, gK0, gK1,
+                                gK2, gQ0, gQ1, gQ2, gZ, zk, a, a2, inv2a, cp0, cp1, cp2, sp0,
+                                sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2, gw)
+                            bw[:m] = 0.0
+                            for t in range(mc):
+                                bw[cidx[t]] = gw[t]
                     cnt[kk, iz] += cb
                     sw[kk, iz] += _sum4(bw[:m])
         for kk in range(nk):
