@@ -292,8 +292,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{f['vec']:,.0f} env steps/s")
         print(f"physics-only limit: {f['cores']} cores x {f['physics_rate']:,.0f} physics "
               f"steps/s / {f['substeps']} per env step = {f['limit']:,.0f} env steps/s")
-        print(f"  the {f['n']} robots' physics alone (BatchPlant): {f['plant']:,.0f} env "
-              f"steps/s ({f['plant'] / f['limit']:.0%} of the limit)")
+        print(f"  the {f['n']} robots' physics alone (BatchPlant, both cores): "
+              f"{f['plant']:,.0f} env steps/s ({f['plant'] / f['limit']:.0%} of the limit; "
+              f"the env reaches {f['vec'] / f['plant']:.0%} of it)")
         print(f"fraction of the limit: {f['fraction']:.0%} (goal >= 70 %; load average "
               f"{f['load']:.1f} on {os.cpu_count()} CPUs)")
         if f["fraction"] < 0.7:

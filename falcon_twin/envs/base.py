@@ -1,9 +1,11 @@
 """What the Falcon environments share: the robot from a preset or a parameter file, the
 simulator backend and offscreen rendering.
 
-The environments drive the robot only through :class:`falcon_twin.backends.sim.SimBackend`
-(the generated MJCF of :mod:`falcon_twin.model`, the DC motor law of :mod:`falcon_twin.motor`
-and the encoder quantisation), exactly as a controller does; they add no physics of their own.
+The environments drive the robot only through the plant core: :class:`falcon_twin.backends.sim.
+SimBackend` (the generated MJCF of :mod:`falcon_twin.model`, the DC motor law of
+:mod:`falcon_twin.motor` and the encoder quantisation), exactly as a controller does, or, on
+Track-v0's compiled path, :class:`falcon_twin.plant.batch.BatchPlant` (the same plant for N
+robots); they add no physics of their own.
 """
 
 from __future__ import annotations

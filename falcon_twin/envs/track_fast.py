@@ -49,7 +49,7 @@ _FIRST_BLOCK = 32  # reference rows sampled when an episode starts
 def _usable(lim, kin, xyz, z_min, det_margin, mode_sign, out):
     # falcon_twin.workspace.usable point by point: the batch IGM of kinematics.inverse (its
     # wrapping and joint-range tests), A_r of kinematics.constraint_matrices (eqs 24-26) and
-    # np.linalg.det; lim: theta1, theta2 - theta1, theta3 ranges (lo, hi) x 3
+    # its determinant; lim: theta1, theta2 - theta1, theta3 ranges (lo, hi) x 3
     # kin: a, b, c, d, r, s, pv0, cos phi (3), sin phi (3)
     a, b, c, d, r, s, pv0 = kin[0], kin[1], kin[2], kin[3], kin[4], kin[5], kin[6]
     A = np.empty((3, 3))
@@ -87,8 +87,10 @@ def _usable(lim, kin, xyz, z_min, det_margin, mode_sign, out):
             A[i, 0] = c2 * s3 * cp - c3 * sp  # eq 24
             A[i, 1] = c2 * s3 * sp + c3 * cp  # eq 25
             A[i, 2] = s2 * s3  # eq 26
-        if ok:
-            det = np.linalg.det(A)
+        if ok:  # det A_r by cofactors (the reference: np.linalg.det, LU; equal to rounding)
+            det = (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
+                   - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
+                   + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
             ok = np.sign(det) == mode_sign and abs(det) >= det_margin
         out[m] = ok
     return out
@@ -189,6 +191,25 @@ def _finish(active, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est,
 
 _finish_parallel = numba.njit(parallel=True, cache=True, nogil=True)(_finish)
 _finish_serial = numba.njit(cache=True, nogil=True)(_finish)
+
+
+@numba.njit(cache=True)
+def _prepare(actions, action, duty, duty_limit, active, k, filled):
+    # before a period: the actions clipped to [-1, 1] (TrackEnv.step), the duty a * limit
+    # clipped to +-1 (Command.pwm(...).clipped(1.0)), the step counters of the active robots
+    # advanced; True when one of them needs reference rows beyond those sampled
+    short = False
+    for r in range(active.shape[0]):
+        if not active[r]:
+            continue
+        for i in range(3):
+            v = min(max(actions[r, i], -1.0), 1.0)
+            action[r, i] = v
+            duty[r, i] = min(max(v * duty_limit, -1.0), 1.0)
+        k[r] += 1
+        if k[r] >= filled[r]:
+            short = True
+    return short
 
 
 class TrackRobots:
@@ -294,15 +315,14 @@ class TrackRobots:
         ``during``: a callable run on this thread while the compiled calls run on a worker
         thread (without the GIL); it may reset robots outside ``active``
         (:meth:`reset_robot`), nothing else."""
-        s = self.settings
         act = self._all if active is None else active
-        short = self.k + 1 >= self.filled
-        if short.any():
-            for r in np.flatnonzero(short & act):
+        plant = self.plant
+        if _prepare(np.asarray(actions, dtype=float), self.action, plant.duty,
+                    self.settings.duty_limit, act, self.k, self.filled):
+            for r in np.flatnonzero((self.k >= self.filled) & act):
                 self._sample(r, max(_FIRST_BLOCK, int(self.filled[r])))
-        np.clip(actions, -1.0, 1.0, out=self.action)
-        self.plant.set_duty(self.action * s.duty_limit)
-        self.k += act
+        if plant.pwm != "ideal":
+            plant.set_duty(self.action * self.settings.duty_limit)
         if during is None:
             self._compiled(act)
         else:
