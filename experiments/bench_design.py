@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     set_threads(threads)
     t = time.perf_counter()
     for x in X[:4]:
-        numpy_check(space.params(x), xyz, d)
+        numpy_check(space.params(x), xyz, d, dense=0)
     res["numpy_designs_per_s"] = 4 / (time.perf_counter() - t)
     res["kernel_over_numpy"] = res[f"kernel_designs_per_s_{threads}_threads"] / res[
         "numpy_designs_per_s"]
@@ -92,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
                   f"({fr.seconds / fd.seconds:.2f}x the local run's speed); identical archive: "
                   f"{same}")
         finally:
+            import logging
+
+            logging.getLogger("distributed").setLevel(logging.CRITICAL)  # teardown chatter
             client.close()
             cluster.close()
     ok = fr.seconds <= args.goal

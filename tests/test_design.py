@@ -281,3 +281,40 @@ def test_dask_workers_give_the_local_figures(cloud):
         cluster.close()
     np.testing.assert_array_equal(a, b)
     assert set(threads) == {1}  # one numba thread per worker task
+
+
+def test_both_packing_paths_agree_with_c_s_phi_variables(cloud, tmp_path):
+    # A design space with c, s and phi as variables: the batched packing (Designer) and the
+    # packing of its saved FalconParams give the same figures.
+    f = tmp_path / "b.toml"
+    f.write_text("[bounds]\na = [60, 150]\nb = [100, 250]\nd = [10, 30]\nr = [40, 120]\n"
+                 "pv0 = [20, 60]\nz = [120, 250]\nknee_max = [140, 170]\nc = [5, 25]\n"
+                 "s = [15, 35]\nphi = [-20, 20]\n")
+    space = load_space(f)
+    d = Designer(space, cloud[::6], Settings(hazard_samples=64))
+    x = np.array([0.1, 0.18, 0.015, 0.07, 0.03, 0.18, math.radians(160), 0.012, 0.03,
+                  math.radians(12)])
+    t = d.table(x[None, :], d.packed(x[None, :]))
+    p = space.params(x, name="v")
+    row = d.evaluate_params(p)
+    assert t["coverage"][0] > 0.3
+    for k in ("coverage", "force_min_N", "force_median_N", "step_mm", "inv_cond_min",
+              "hazard_det_min"):
+        assert math.isclose(t[k][0], row[k], rel_tol=1e-12), k
+    np.testing.assert_allclose(space.vector(p), x, atol=1e-12)
+
+
+def test_robustness_cases(cloud):
+    from falcon_twin.optimize.design import robustness
+
+    space = load_space()
+    p = FalconParams.preset("optimized").replace(mount_z=0.145)
+    out = robustness(space, Settings(hazard_samples=64), p, seeds=(2017,), collapse=0.95)
+    nominal = Designer(space, cloud, Settings(hazard_samples=64)).evaluate_params(p)
+    assert out["seeds"][0]["coverage"] == nominal["coverage"]  # seed 2017 is the default cloud
+    assert sum(c["poses"] for c in out["leave_one_patient_out"]) == len(cloud)
+    assert len(out["placement"]) == 26
+    worst = min(c["coverage"] for g in ("seeds", "leave_one_patient_out", "placement")
+                for c in out[g])
+    assert out["worst_coverage"] == worst and out["flagged"] == (worst < 0.95)
+    json.dumps(out, allow_nan=True)

@@ -132,23 +132,40 @@ def preset_rows(designer: Designer, zs=None) -> dict[str, dict]:
     return rows
 
 
-def numpy_check(params: FalconParams, cloud_xyz, designer: Designer) -> dict:
+def numpy_check(params: FalconParams, cloud_xyz, designer: Designer, *,
+                dense: int = 1_000_000) -> dict:
     """The pick's figures recomputed with :mod:`falcon_twin.kinematics` and
-    :mod:`falcon_twin.dynamics` (numpy, no kernel), for the record."""
+    :mod:`falcon_twin.dynamics` (numpy, no kernel), for the record; and ``dense`` uniform
+    samples of the covered region (the cloud's box at ``z`` widened by the region margin)
+    checked for configurations of the other assembly mode within the joint ranges."""
     from falcon_twin import dynamics, kinematics, workspace
 
     x = np.asarray(cloud_xyz) + np.array([0.0, 0.0, params.mount_z])
     s = designer.settings
     m_extra = params.probe_mass if designer.space.rules.probe else 0.0
     heavy = params.replace(m_c=params.m_c + m_extra)
-    good = workspace.usable(params, x, z_min=-np.inf, det_margin=s.det_margin)
+    sign = float(np.sign(kinematics.det_Ar(params, workspace.home_position(params))))
+    good = workspace.usable(params, x, z_min=-np.inf, det_margin=s.det_margin, mode_sign=sign)
     if not good.any():
         return {"coverage": 0.0}
     J = kinematics.jacobian(params, xyz=x[good])
     G = dynamics.gravity(heavy, xyz=x[good], gravity=s.gravity)
     col = np.linalg.norm(J, axis=-2)
     f = ((designer.tau_max - np.abs(G)) / col).min(-1)
+    # the other mode within the joint ranges: dense uniform samples of the covered region
+    rng = np.random.default_rng(0)
+    lo = x.min(0) - s.region_margin
+    hi = x.max(0) + s.region_margin
+    n_bad = n_within = 0
+    for _ in range(dense // 250_000):
+        pts = lo + rng.random((250_000, 3)) * (hi - lo)
+        within = kinematics.inverse(params, pts).within_limits
+        det = kinematics.det_Ar(params, pts[within])
+        n_within += int(within.sum())
+        n_bad += int(np.count_nonzero(np.sign(det) != sign))
     return {"coverage": float(good.mean()), "force_min_N": float(f.min()),
+            "hazard_dense_samples": (dense // 250_000) * 250_000,
+            "hazard_dense_within_ranges": n_within, "hazard_dense_other_mode": n_bad,
             "force_median_N": float(np.median(f)),
             "step_mm": float(col.max() / params.counts_per_radian / _MM),
             "inv_cond_min": float((1.0 / kinematics.condition_number(J)).min())}
@@ -219,12 +236,15 @@ def run_designer(space: DesignSpace, cloud_xyz, designer: Designer, out, *,
     front = res.table
     presets = preset_rows(designer)
     order, rule = knee_order(front)
-    k, worst_place, tried = robust_pick(designer, front, order, collapse=collapse)
-    if tried > 1:
-        rule += (f"; the {tried - 1} nearer the knee lose coverage below {collapse:.0%} "
-                 "under a 20 mm misplacement")
-    if worst_place < collapse:
-        rule += f"; none of the first {tried} holds {collapse:.0%} under a 20 mm misplacement"
+    k, worst_case, n_hold = robust_pick(designer, front, order, collapse=collapse)
+    if n_hold:
+        skipped = int(np.flatnonzero(order == k)[0])
+        rule += (f"; of those {n_hold} keep >= {collapse:.0%} coverage on other seeds, with a "
+                 f"patient left out and 20 mm misplaced: the pick is the best of them by the "
+                 f"knee rule ({skipped} nearer the knee lose it)")
+    else:
+        rule += (f"; none keeps {collapse:.0%} coverage in every robustness case: the pick is "
+                 f"the one with the best worst case ({worst_case:.1%}), FLAGGED")
     verdict = torque_verdict(front)
     np.savez_compressed(out / "archive.npz", **{k2: np.asarray(v) for k2, v in res.archive.items()})
     rows = front_rows(front, space.names)
@@ -239,7 +259,7 @@ def run_designer(space: DesignSpace, cloud_xyz, designer: Designer, out, *,
     fig = plot_front(front, out / "front.png", archive=res.archive, presets=presets, pick=k,
                      title=f"Designer's front: {res.n_evaluated} designs, NSGA-II; "
                            f"motors {designer.tau_max:.3f} N m; {cloud_label}")
-    pick = {"index": k, "rule": rule, "placement_worst_coverage": worst_place, **rows[k]}
+    pick = {"index": k, "rule": rule, "robust_worst_coverage": worst_case, **rows[k]}
     files = _figures(out, space, designer, params, designer.cloud, "pick", spacing)
     check = numpy_check(params, designer.cloud, designer)
     robust_out = robustness(space, s, params, collapse=collapse) if robust else None

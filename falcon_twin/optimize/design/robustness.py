@@ -9,7 +9,7 @@ and a misplaced robot.
   (26 misplacements, ``d = 20 mm`` by default).
 
 A design whose coverage falls below ``collapse`` (a fraction, default 0.95) in any case is
-flagged.
+flagged; :func:`robust_pick` uses the same cases to choose among the front's candidates.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from falcon_twin.optimize.design.problem import Designer, DesignTable, Settings
 from falcon_twin.optimize.design.space import DesignSpace
 from falcon_twin.params import FalconParams
 
-__all__ = ["robustness", "placement_coverage", "robust_pick", "DEFAULT_SEEDS"]
+__all__ = ["robustness", "case_clouds", "case_coverage", "robust_pick", "DEFAULT_SEEDS"]
 
 DEFAULT_SEEDS = (1, 2, 3, 4, 5)
 _KEYS = ("coverage", "force_min_N", "force_median_N", "step_mm", "inv_cond_min",
@@ -45,28 +45,16 @@ def robustness(space: DesignSpace, settings: Settings, params: FalconParams, *,
                cloud: PoseCloud | None = None, seeds=DEFAULT_SEEDS, placement: float = 0.020,
                collapse: float = 0.95) -> dict:
     """Figures of ``params`` (at its ``mount_z``) in every case; see the module docstring."""
-    cloud = synthetic_cloud() if cloud is None else cloud
-    out: dict = {"collapse_threshold": collapse, "seeds": [], "leave_one_patient_out": [],
-                 "placement": []}
-    for s in seeds:
-        xyz, _ = to_base_frame(synthetic_cloud(seed=int(s)))
-        out["seeds"].append({"seed": int(s), **_eval(space, settings, params, xyz)})
-    for pid in cloud.patients:
-        held = cloud.patient == pid
-        frame = base_frame(_subset(cloud, ~held))
-        xyz, _ = to_base_frame(_subset(cloud, held), frame)
-        out["leave_one_patient_out"].append({"patient": int(pid), "poses": int(held.sum()),
-                                             **_eval(space, settings, params, xyz)})
-    xyz0, _ = to_base_frame(cloud)
-    for shift in itertools.product((-placement, 0.0, placement), repeat=3):
-        if not any(shift):
-            continue
-        row = _eval(space, settings, params, xyz0 + np.array(shift))
-        out["placement"].append({"shift_mm": [v * 1e3 for v in shift], **row})
+    groups = {"seed": "seeds", "patient": "leave_one_patient_out", "moved": "placement"}
+    out: dict = {"collapse_threshold": collapse, **{g: [] for g in groups.values()}}
+    for label, xyz in case_clouds(cloud, seeds, placement):
+        row = Designer(space, xyz, settings).evaluate_params(params)
+        out[groups[label.split()[0]]].append({"case": label, "poses": len(xyz),
+                                              **{k: row[k] for k in _KEYS}})
     cases = out["seeds"] + out["leave_one_patient_out"] + out["placement"]
     worst = min(cases, key=lambda c: c["coverage"])
     out["worst_coverage"] = worst["coverage"]
-    out["worst_case"] = {k: v for k, v in worst.items() if k not in _KEYS}
+    out["worst_case"] = worst["case"]
     forces = [c["force_min_N"] for c in cases if np.isfinite(c["force_min_N"])]
     out["worst_force_min_N"] = min(forces) if forces else float("nan")
     out["flagged"] = bool(worst["coverage"] < collapse)
@@ -75,7 +63,7 @@ def robustness(space: DesignSpace, settings: Settings, params: FalconParams, *,
                "coverage_median": float(np.median([c["coverage"] for c in out[name]])),
                "force_min_N": min((c["force_min_N"] for c in out[name]
                                    if np.isfinite(c["force_min_N"])), default=float("nan"))}
-        for name in ("seeds", "leave_one_patient_out", "placement")}
+        for name in groups.values()}
     return out
 
 
@@ -83,35 +71,50 @@ def _shifts(placement: float) -> list[tuple[float, float, float]]:
     return [s for s in itertools.product((-placement, 0.0, placement), repeat=3) if any(s)]
 
 
-def placement_coverage(designer: Designer, X, placement: float = 0.020) -> np.ndarray:
-    """Coverage ``(n, 26)`` of the designs ``X`` with the cloud moved by each misplacement."""
+def case_clouds(cloud: PoseCloud | None = None, seeds=DEFAULT_SEEDS,
+                placement: float = 0.020) -> list[tuple[str, np.ndarray]]:
+    """Every robustness case as ``(label, cloud (N, 3) in the robot's base frame)``."""
+    cloud = synthetic_cloud() if cloud is None else cloud
+    cases = []
+    for s in seeds:
+        xyz, _ = to_base_frame(synthetic_cloud(seed=int(s)))
+        cases.append((f"seed {int(s)}", xyz))
+    for pid in cloud.patients:
+        held = cloud.patient == pid
+        xyz, _ = to_base_frame(_subset(cloud, held), base_frame(_subset(cloud, ~held)))
+        cases.append((f"patient {int(pid)} left out", xyz))
+    xyz0, _ = to_base_frame(cloud)
+    for shift in _shifts(placement):
+        cases.append(("moved " + ", ".join(f"{v * 1e3:+.0f}" for v in shift) + " mm",
+                      xyz0 + np.array(shift)))
+    return cases
+
+
+def case_coverage(designer: Designer, X, cases) -> np.ndarray:
+    """Coverage ``(n, n_cases)`` of the designs ``X`` in every case of :func:`case_clouds`."""
     from dataclasses import replace
 
     X = np.atleast_2d(np.asarray(X, dtype=float))
     settings = replace(designer.settings, hazard_samples=1)
     out = []
-    for shift in _shifts(placement):
-        d = Designer(designer.space, designer.cloud + np.array(shift), settings)
+    for _, xyz in cases:
+        d = Designer(designer.space, xyz, settings)
         out.append(d.table(X, d.packed(X))["coverage"])
     return np.stack(out, axis=1)
 
 
-def robust_pick(designer: Designer, front: DesignTable, order, *, placement: float = 0.020,
-                collapse: float = 0.95, batch: int = 16, max_tried: int = 128):
-    """The first design of ``order`` (indices into ``front``, best first) whose coverage stays
-    at or above ``collapse`` under every misplacement of ``placement``; returns
-    ``(index, worst coverage, tried)``, or the first of ``order`` when none does within
-    ``max_tried`` (its worst coverage tells that it is flagged)."""
-    names = designer.space.names
-    first = None
-    order = np.asarray(order)[:max_tried]
-    for s in range(0, len(order), batch):
-        idx = order[s:s + batch]
-        X = np.stack([front[n][idx] for n in names], axis=1)
-        worst = placement_coverage(designer, X, placement).min(axis=1)
-        if first is None:
-            first = (int(idx[0]), float(worst[0]))
-        ok = np.flatnonzero(worst >= collapse)
-        if ok.size:
-            return int(idx[ok[0]]), float(worst[ok[0]]), s + int(ok[0]) + 1
-    return first[0], first[1], len(order)
+def robust_pick(designer: Designer, front: DesignTable, candidates, *, collapse: float = 0.95,
+                cases=None, max_candidates: int = 600):
+    """Among ``candidates`` (indices into ``front``, best first by the knee rule), the first
+    whose coverage stays at or above ``collapse`` in every robustness case; returns
+    ``(index, worst coverage, number of candidates that hold)``. When none holds, the
+    candidate with the best worst case (it is then flagged)."""
+    cases = case_clouds() if cases is None else cases
+    cand = np.asarray(candidates)[:max_candidates]
+    X = np.stack([front[n][cand] for n in designer.space.names], axis=1)
+    worst = case_coverage(designer, X, cases).min(axis=1)
+    holds = np.flatnonzero(worst >= collapse)
+    if holds.size:
+        return int(cand[holds[0]]), float(worst[holds[0]]), int(holds.size)
+    j = int(np.argmax(worst))
+    return int(cand[j]), float(worst[j]), 0
