@@ -219,7 +219,8 @@ class TrackRobots:
     :attr:`truncated`, :attr:`error` (m, true), :attr:`error_estimated` (m), :attr:`x_true`
     ``(n, 3)`` m and :attr:`k` (steps since reset) hold the results of the stepped robots."""
 
-    def __init__(self, settings, n: int, *, parallel: bool | None = None) -> None:
+    def __init__(self, settings, n: int, *, parallel: bool | None = None,
+                 threads: int | None = None, chunksize: int = 0) -> None:
         s = settings
         kw = dict(s.backend_kwargs)
         unknown = sorted(set(kw) - set(FAST_BACKEND_KWARGS))
@@ -227,6 +228,7 @@ class TrackRobots:
             raise ValueError(f"the compiled Track path does not run backend keywords "
                              f"{unknown}; it runs {list(FAST_BACKEND_KWARGS)}")
         self.settings, self.n = s, int(n)
+        self.threads, self.chunksize = threads, int(chunksize)
         p = s.params
         timestep = float(kw.get("timestep", 0.001))
         ratio = s.control_period / timestep
@@ -344,6 +346,9 @@ class TrackRobots:
 
     def _compiled(self, act) -> None:
         s = self.settings
+        if self.threads is not None:  # numba's thread count is per calling thread
+            numba.set_num_threads(self.threads)
+        numba.set_parallel_chunksize(self.chunksize)
         out = self.plant.advance(self.substeps, act)
         self._finish(act, self.k, self.plant.counts, self.hist, self.window,
                      s.control_period, self.cpr, self.home_theta1, self.kin, self.xyz_est,

@@ -27,7 +27,9 @@ robots with ``reset(options={"reset_mask": ...})`` before stepping them again.
 ``error`` and ``error_estimated`` m, ``platform_xyz`` and ``x_ref`` ``(num_envs, 3)`` m), each
 with its ``"_" + key`` mask (all True), as ``SyncVectorEnv`` would gather them.
 
-``threads``: numba threads (default: all cores, ``numba.config.NUMBA_NUM_THREADS``).
+``threads``: numba threads (default: all cores, ``numba.config.NUMBA_NUM_THREADS``);
+``chunksize``: robots per chunk handed to a free thread (0: numba's static split into equal
+parts; a small chunk balances the threads when another job holds a core).
 """
 
 from __future__ import annotations
@@ -54,7 +56,8 @@ class TrackVecEnv(VectorEnv):
 
     def __init__(self, num_envs: int, preset: str = "original", params_file=None, *,
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
-                 threads: int | None = None, render_mode: str | None = None, **kwargs) -> None:
+                 threads: int | None = None, chunksize: int = 0,
+                 render_mode: str | None = None, **kwargs) -> None:
         if not (isinstance(num_envs, int | np.integer) and num_envs >= 1):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if render_mode is not None:
@@ -76,7 +79,7 @@ class TrackVecEnv(VectorEnv):
             if not 1 <= int(threads) <= numba.config.NUMBA_NUM_THREADS:
                 raise ValueError(f"threads must be in 1..{numba.config.NUMBA_NUM_THREADS}, "
                                  f"got {threads!r}")
-            numba.set_num_threads(int(threads))
+            threads = int(threads)
         self.settings = s
         self.num_envs = int(num_envs)
         self.params, self.family = s.params, s.family
@@ -89,7 +92,7 @@ class TrackVecEnv(VectorEnv):
                          "render_fps": int(round(1.0 / s.control_period))}
         self.autoreset_mode = mode
         self.render_mode = None
-        self.robots = TrackRobots(s, self.num_envs)
+        self.robots = TrackRobots(s, self.num_envs, threads=threads, chunksize=chunksize)
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
         self._seeds: list[int | None] = [None] * self.num_envs
         self._ended = np.zeros(self.num_envs, dtype=bool)
