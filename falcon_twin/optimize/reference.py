@@ -1,11 +1,14 @@
 """The plain numpy reference of Algorithm 1's inner loop, built on :mod:`falcon_twin.kinematics`.
 
 Slow and obvious on purpose: the fast kernel (:mod:`falcon_twin.optimize.kernel`) is tested
-against it. For one design and one shift ``z`` it shifts a copy of the cloud (ERRATA E12),
-runs :func:`kinematics.inverse` (reachability on the arccos arguments and the joint limits of
-the parameters), :func:`kinematics.jacobian` and :func:`kinematics.manipulability` (eq 44) at
-the reached points, and for the well-posed quantities :func:`kinematics.constraint_matrices`
-(``det A_r``) and :func:`kinematics.condition_number`.
+against it. It shares the inverse model with the rest of the package; the tests also hold an
+implementation of Algorithm 1 that shares nothing (``tests/algorithm1_independent.py``).
+For one design and one shift ``z`` it shifts a copy of the cloud (ERRATA E12), runs
+:func:`kinematics.inverse` (reachability on the arccos arguments, and with ``joint_limits``
+the joint ranges of the parameters), :func:`kinematics.jacobian` and
+:func:`kinematics.manipulability` (eq 44) at the reached points, and for the well-posed
+quantities :func:`kinematics.constraint_matrices` (``det A_r``) and
+:func:`kinematics.condition_number`.
 
 Eq 44 is evaluated as ``|det J|``, which equals ``sqrt(det(J J^T))`` for the square ``J`` of
 this robot. :func:`kinematics.manipulability` forms ``det(J J^T)`` first; its relative error
