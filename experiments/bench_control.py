@@ -97,8 +97,9 @@ def main(argv: list[str] | None = None) -> int:
             states, duties = _record_states(robot, fresh(False), n)
             plain = _replay(fresh(False), states)
             fast = _replay(fresh(True), states)
+            ctrl = fresh()  # (building it checks the fixture against the workspace: not timed)
             t0 = time.process_time()
-            log = run(robot, fresh(), seconds)
+            log = run(robot, ctrl, seconds)
             loop = (time.process_time() - t0) / len(log["time"])
             physics = _physics(robot, duties)
         print(f"  {name:<24} physics {physics * 1e6:6.1f}   update fast {fast * 1e6:6.1f} "

@@ -48,7 +48,6 @@ __all__ = [
     "haptic_act",
     "haptic_period",
     "guidance_act",
-    "warm_up",
 ]
 
 _jit = numba.njit(cache=True, nogil=True)
@@ -425,34 +424,6 @@ def guidance_act(K, D, Z, C, x, J, w, F, ok, row):
     torque_to_duty(D, tau, w, duty)  # thesis 5.2, inverted
     row[9] = s
     return 0 if safety_passes(Z, D, duty, w, x, ok) else 1
-
-
-def warm_up() -> None:
-    """Compile (or load from numba's cache) every kernel of this module with the argument
-    types the controllers pass, at the original robot's home pose."""
-    from falcon_twin import kinematics
-
-    p = FalconParams.preset("original")
-    K, D = pack_kinematics(p), pack_drive(p)
-    Z = np.array([25.0, 10.0, 1.0, 1.0, 0.0, 0.015, 0, 0, 0, 0, 0, 0], dtype=float)
-    xyz = kinematics.default_guess(p).astype(float)
-    theta = np.asarray(kinematics.inverse_point(p, xyz).theta1, dtype=float)
-    J = np.zeros((3, 3))
-    track(K, theta, xyz, J, 1e-12, 8)
-    w = np.zeros(3)
-    estimator_update(np.zeros((5, 3)), np.array([0, -1], dtype=np.int64), w,
-                     np.zeros(3, dtype=np.int64), 1000.0, 1e-3, 5e-3)
-    gains = np.zeros((7, 3))
-    gains[4], gains[5] = -10.0, 10.0
-    modes = np.array([1e-3, 1e-3, 0.0, 0.0])
-    C = np.array([20.0, 20.0, 20.0, 10.0, 1.0, 1.0, 1.0, 9.81])
-    haptic_act(K, D, Z, C, gains, np.zeros((8, 3)), modes, xyz, w, xyz, J, w, theta, True,
-               np.zeros(24))
-    haptic_period(K, D, Z, C, gains, np.zeros((8, 3)), modes, np.zeros((5, 3)),
-                  np.array([0, -1], dtype=np.int64), w, np.array([1000.0, 1e-3, 5e-3, 1.0]),
-                  np.zeros(3, dtype=np.int64), theta, xyz, w, xyz, J, np.zeros(24))
-    guidance_act(K, D, Z, np.array([1.0, 1.0, 0.8, 1e-6, 1e-3, 0.5, 9.81]), xyz, J, w,
-                 np.zeros(3), True, np.zeros(10))
 
 
 @_jit

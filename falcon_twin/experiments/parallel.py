@@ -4,8 +4,9 @@
 worker is asked for, and returns the results in the items' order, so an experiment built on it
 writes the same results whatever the number of workers (each run builds its own backend and
 controller from its arguments; nothing is shared between runs). Workers are forked from this
-process, so they start with its imports and compiled kernels (:func:`warm_up` first loads
-them once here instead of once per worker); where ``fork`` is unavailable they are spawned.
+process, so they start with its imports; each loads the compiled kernels from numba's cache
+(or compiles them) in parallel with the others. Where ``fork`` is unavailable they are
+spawned.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 
-__all__ = ["default_workers", "map_runs", "warm_up"]
+__all__ = ["default_workers", "map_runs"]
 
 
 def default_workers() -> int:
@@ -24,20 +25,6 @@ def default_workers() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not on Linux
         return os.cpu_count() or 1
-
-
-def warm_up(params=None) -> None:
-    """Compile (or load from numba's cache) the control kernels and the simulator's, by one
-    short closed-loop period, so that forked workers inherit them."""
-    from falcon_twin.backends.sim import SimBackend
-    from falcon_twin.control import kernels
-    from falcon_twin.params import FalconParams
-
-    kernels.warm_up()
-    p = params or FalconParams.preset("original")
-    with SimBackend(p) as robot:
-        robot.home()
-        robot.step()
 
 
 def map_runs(fn: Callable, items: Iterable, workers: int | None = None, *,
@@ -54,7 +41,6 @@ def map_runs(fn: Callable, items: Iterable, workers: int | None = None, *,
     workers = min(workers, len(items))
     if workers <= 1:
         return [fn(item) for item in items]
-    warm_up()
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
     order = list(range(len(items)))

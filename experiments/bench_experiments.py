@@ -1,0 +1,73 @@
+"""Benchmark: wall time of the two long experiments, as the CLI runs them.
+
+* ``demo``: ``falcon-twin demo`` (the Fig 19 ellipse, six cases, one turn each, run logs and
+  plots; goal under 15 s of wall time);
+* ``guidance``: ``falcon-twin guidance`` (12 targets x 4 modes x 2 robots, run logs and plots;
+  goal under 45 s).
+
+Each is run through its library function into a temporary folder, with the runs spread over
+the cores as the CLI does (``--workers 1``: in turn). Printed per experiment: wall time against
+the goal, CPU time (this process and its workers), simulated seconds and their ratio to the wall
+time, and the load average before and after: on the shared 2-core machine the wall clock also
+measures the other jobs, the CPU time does not. No test asserts these figures.
+"""
+
+import argparse
+import os
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def _cpu() -> float:
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _demo(folder: Path, workers):
+    from falcon_twin.experiments import ellipse
+
+    m = ellipse.run_experiment(folder, workers=workers)
+    sim = sum(r.get("steps", 0) for r in m["cases"]) * m["control_period_s"]
+    return m["status"], sim
+
+
+def _guidance(folder: Path, workers):
+    from falcon_twin.guidance.experiment import run_experiment
+
+    m = run_experiment(out=folder, workers=workers)
+    sim = sum(r["duration_s"] for e in m["robots"].values() for r in e["modes"].values())
+    return m["status"], sim
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("which", nargs="*", help="demo, guidance (default both)")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="processes (default one per core; 1: the runs in turn)")
+    args = ap.parse_args(argv)
+    goals = {"demo": 15.0, "guidance": 45.0}
+    runners = {"demo": _demo, "guidance": _guidance}
+    failed = False
+    for name in args.which or ["demo", "guidance"]:
+        if name not in runners:
+            ap.error(f"unknown experiment {name!r}; choose from demo, guidance")
+        load0 = os.getloadavg()[0]
+        with tempfile.TemporaryDirectory() as tmp:
+            w0, c0 = time.perf_counter(), _cpu()
+            status, sim = runners[name](Path(tmp), args.workers)
+            wall, cpu = time.perf_counter() - w0, _cpu() - c0
+        load1 = os.getloadavg()[0]
+        verdict = "within" if wall < goals[name] else "OVER"
+        failed |= status != "ok"
+        print(f"{name:<9} wall {wall:6.1f} s ({verdict} the {goals[name]:g} s goal)   CPU "
+              f"{cpu:6.1f} s   simulated {sim:6.1f} s = {sim / wall:5.1f}x the wall time   "
+              f"load {load0:.1f} -> {load1:.1f} on {os.cpu_count()} cores   status {status}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
