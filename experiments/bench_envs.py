@@ -208,10 +208,11 @@ def gain_tuning_figures(presets=("original", "optimized"), *, evaluations: int =
     kw = dict(segments=segments, segment_duration=segment_duration, seed=seed,
               maxfev=evaluations + 1, progress=False)
 
-    def timed(name, **extra):
-        t0 = time.perf_counter()
+    def timed(name, pool=None, **extra):  # (result, wall s, cores used: CPU s / wall s)
+        t0, c0 = time.perf_counter(), _cpu_seconds(pool)
         res = tune(params[name], **kw, **extra)
-        return res, time.perf_counter() - t0
+        wall = time.perf_counter() - t0
+        return res, wall, (_cpu_seconds(pool) - c0) / wall
 
     serial = {name: timed(name) for name in presets}
     t0 = time.perf_counter()
@@ -220,11 +221,12 @@ def gain_tuning_figures(presets=("original", "optimized"), *, evaluations: int =
         for name in presets:  # warm: the workers import and build their envs once
             tune(params[name], executor=pool, **{**kw, "maxfev": 2})
         out["pool_start_s"] = time.perf_counter() - t0
-        alone = timed(presets[0], executor=pool)
-        t0 = time.perf_counter()
+        alone = timed(presets[0], pool, executor=pool)
+        t0, c0 = time.perf_counter(), _cpu_seconds(pool)
         with ThreadPoolExecutor(len(presets)) as threads:
             together = list(threads.map(lambda n: tune(params[n], executor=pool, **kw), presets))
         together_s = time.perf_counter() - t0
+        out["cores_pool_all"] = (_cpu_seconds(pool) - c0) / together_s
     finally:
         pool.shutdown()
     n_all = sum(r.evaluations for r in together)
@@ -232,7 +234,8 @@ def gain_tuning_figures(presets=("original", "optimized"), *, evaluations: int =
         workers=workers, evaluations=evaluations,
         tune_serial=serial[presets[0]][0].evaluations / serial[presets[0]][1],
         tune_pool=alone[0].evaluations / alone[1],
-        tune_serial_all=n_all / sum(s for _, s in serial.values()),
+        cores_serial=serial[presets[0]][2], cores_pool=alone[2],
+        tune_serial_all=n_all / sum(s for _, s, _ in serial.values()),
         tune_pool_all=n_all / together_s,
         load_end=os.getloadavg()[0],
         identical=(alone[0].history == serial[presets[0]][0].history
@@ -240,6 +243,21 @@ def gain_tuning_figures(presets=("original", "optimized"), *, evaluations: int =
                            for n, r in zip(presets, together, strict=True))),
     )
     return out
+
+
+def _cpu_seconds(pool=None) -> float:
+    """CPU seconds used so far by this process and the worker processes of ``pool`` (read
+    from /proc; NaN where it cannot be read). CPU s over wall s is the cores a run got: on a
+    shared machine with the scheduler's autogroups, one session's processes share one slice."""
+    total = time.process_time()
+    for pid in list(getattr(pool, "_processes", None) or {}):
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+        except (OSError, IndexError, ValueError):
+            return float("nan")
+    return total
 
 
 def print_gain_tuning(f: dict, presets, segments: int, segment_duration: float) -> int:
@@ -252,13 +270,13 @@ def print_gain_tuning(f: dict, presets, segments: int, segment_duration: float) 
         ("one evaluation, env (fast loop)", f["env"],
          f"{f['env'] / f['plain']:.2f}x; per CPU s {f['env_cpu']:.3f}, "
          f"{f['env_cpu'] / f['plain_cpu']:.2f}x; same cost: {'yes' if f['same_cost'] else 'NO'}"),
-        ("tune, this process", f["tune_serial"], ""),
+        ("tune, this process", f["tune_serial"], f"got {f['cores_serial']:.2f} cores"),
         (f"tune, {f['workers']} worker processes", f["tune_pool"],
-         f"{f['tune_pool'] / f['tune_serial']:.2f}x"),
+         f"{f['tune_pool'] / f['tune_serial']:.2f}x; got {f['cores_pool']:.2f} cores"),
         (f"tune {' + '.join(presets)}, this process", f["tune_serial_all"], ""),
         (f"tune {' + '.join(presets)} side by side, pool", f["tune_pool_all"],
-         f"{f['tune_pool_all'] / f['tune_serial_all']:.2f}x; pool start "
-         f"{f['pool_start_s']:.1f} s of pool start and warm-up not counted"),
+         f"{f['tune_pool_all'] / f['tune_serial_all']:.2f}x; got {f['cores_pool_all']:.2f} "
+         f"cores; {f['pool_start_s']:.1f} s of pool start and warm-up not counted"),
     ]
     width = max(len(r[0]) for r in rows)
     for label, rate, note in rows:
