@@ -50,6 +50,7 @@ from falcon_twin.plant import (
     duty_to_pwm,
 )
 from falcon_twin.plant.core import PWM_MODES, resolve_encoder
+from falcon_twin.plant.fast import entry_point
 from falcon_twin.protocol import DEFAULT_REST_MS, MODE_VELOCITY, PWM_MAX
 
 __all__ = ["SimBackend"]
@@ -146,6 +147,7 @@ class SimBackend(Backend):
         self._window = max(1, int(round(velocity_window / control_period)))
         self.gains = tuple(float(g) for g in gains)
         self._cpr = params.counts_per_radian
+        self._readout = self._first_readout
         self.pwm = pwm
         self.fast = bool(fast)
         self.plant: Plant | None = None
@@ -223,6 +225,10 @@ class SimBackend(Backend):
         self._command = applied
         return applied
 
+    def _first_readout(self, *args) -> None:
+        # then the compiled entry point (the argument types are fixed by construction)
+        self._readout = entry_point(_readout, *args)
+
     def _now_us(self) -> int:
         return int(round(float(self.plant.data.time) * 1e6))
 
@@ -239,8 +245,8 @@ class SimBackend(Backend):
         self._steps += 1
         if self.fast:
             self._encoder_view = np.empty(6)
-            _readout(self._counts, self._history, self._steps, self._window, self.home_theta1,
-                     self._cpr, self.control_period, self._encoder_view)
+            self._readout(self._counts, self._history, self._steps, self._window,
+                          self.home_theta1, self._cpr, self.control_period, self._encoder_view)
         else:
             self._history[self._steps % len(self._history)] = self._counts  # ring buffer
             self._encoder_view = None

@@ -45,7 +45,6 @@ import math
 from typing import NamedTuple
 
 import mujoco
-import numba
 import numpy as np
 
 from falcon_twin import kinematics
@@ -371,11 +370,9 @@ class Plant:
 
     def _first_call(self, *args) -> None:
         """The kernel through numba's dispatcher (it compiles on the first call), then from
-        now on its compiled entry point for these argument types, which skips the dispatcher's
-        type checks (about 0.4 us a call; every argument's type is fixed by construction)."""
-        fast.period(*args)
-        overload = fast.period.overloads.get(tuple(numba.typeof(a) for a in args))
-        self._kernel = fast.period if overload is None else overload.entry_point
+        now on its compiled entry point (:func:`falcon_twin.plant.fast.entry_point`: every
+        argument's type is fixed by construction)."""
+        self._kernel = fast.entry_point(fast.period, *args)
 
     def _bind(self) -> None:
         """The kernel's arguments after ``out``: pointers, constants, the live views of

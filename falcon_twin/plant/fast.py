@@ -28,7 +28,7 @@ import mujoco
 import numba
 import numpy as np
 
-__all__ = ["period", "OUT_SIZE", "OUT_BAD", "QUADRATURE", "SINGLE"]
+__all__ = ["period", "entry_point", "OUT_SIZE", "OUT_BAD", "QUADRATURE", "SINGLE"]
 
 QUADRATURE, SINGLE = 0, 1
 OUT_TIME = 0
@@ -67,6 +67,17 @@ _mj_step1.restype = None
 _mj_step2 = _lib.mj_step2
 _mj_step2.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
 _mj_step2.restype = None
+
+
+def entry_point(dispatcher, *args):
+    """Calls the numba ``dispatcher`` with ``args`` (compiling it if needed) and returns its
+    compiled entry point for exactly these argument types: calling that skips the
+    dispatcher's type checks (about 0.4 us a call of 20 arguments). Only for callers whose
+    argument types are fixed by construction: the entry point does not check layouts (a
+    non-contiguous array would be read as contiguous). Falls back to the dispatcher."""
+    dispatcher(*args)
+    overload = dispatcher.overloads.get(tuple(numba.typeof(a) for a in args))
+    return dispatcher if overload is None else overload.entry_point
 
 
 @numba.njit(cache=False)  # calls C through ctypes pointers: cannot be cached on disk
