@@ -206,7 +206,10 @@ def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
     workers = default_workers() if workers is None else workers
     if not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
-    ctx = multiprocessing.get_context("forkserver")
+    try:
+        ctx = multiprocessing.get_context("forkserver")
+    except ValueError:  # pragma: no cover - no forkserver (Windows): plain spawned workers
+        return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
     ctx.set_forkserver_preload(["falcon_twin.envs._forkserver_warmup"])  # calls warm_up()
     saved = {k: os.environ.get(k) for k in _ONE_THREAD}
     os.environ.update(_ONE_THREAD)
