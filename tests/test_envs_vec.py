@@ -34,11 +34,19 @@ _spec.loader.exec_module(RECORDER)
 def _same(obs, expected):
     """Observations equal bit for bit, except the platform estimate (columns 6-8) within
     1e-12 m: the compiled Newton's ``hypot`` is the C library's, CPython's ``math.hypot`` its
-    own, so the two can differ by an ulp (seen near x = 0, at 1e-18 m)."""
+    own, so the two can differ by an ulp (seen near x = 0, at 1e-18 m). Rewards and errors of
+    the two paths are compared to 1e-12 relative with :func:`_close`: the compiled distance
+    ``sqrt(dot(d, d))`` runs SciPy's BLAS, ``np.linalg.norm`` NumPy's, and the two can round
+    the last bit differently (seen: 0.0003579075929036356 against ...3556)."""
     obs, expected = np.asarray(obs), np.asarray(expected)
     np.testing.assert_array_equal(np.delete(obs, [6, 7, 8], axis=-1),
                                   np.delete(expected, [6, 7, 8], axis=-1))
     np.testing.assert_allclose(obs[..., 6:9], expected[..., 6:9], rtol=0, atol=1e-12)
+
+
+def _close(values, expected):
+    np.testing.assert_allclose(np.asarray(values, dtype=float),
+                               np.asarray(expected, dtype=float), rtol=1e-12, atol=0)
 
 
 def _replay(case, fast):
@@ -62,11 +70,13 @@ def _replay(case, fast):
 @pytest.mark.parametrize("case", CASES, ids=[c["name"] for c in CASES])
 def test_track_v0_compiled_path_replays_the_plain_path(case):
     """On the recorded actions: the compiled path's observations, rewards, errors and ends equal
-    the plain path's bit for bit, and (on the model they were recorded on) the recording's."""
+    the plain path's (to the rounding of :func:`_same`), and the plain path's equal the
+    recording's bit for bit (on the model they were recorded on)."""
     compiled, plain = _replay(case, True), _replay(case, False)
     _same(compiled[0], plain[0])
-    for x, y in zip(compiled[1:], plain[1:], strict=True):
-        np.testing.assert_array_equal(x, y)
+    _close(compiled[1], plain[1])  # rewards
+    _close(compiled[2], plain[2])  # true errors
+    assert compiled[3:] == plain[3:]  # how it ended, the family
     name = case["name"]
     now = RECORDER.model_fingerprint()
     if now != META["model"]:
@@ -98,8 +108,9 @@ def test_track_v0_compiled_equals_plain_beyond_the_end():
     for x, y in zip(*out, strict=True):
         if len(x) == 15:
             _same(x, y)
-        else:
-            np.testing.assert_array_equal(x, y)  # reward, ends, error, time
+        else:  # reward, ends, error, time
+            _close(x, y)
+            np.testing.assert_array_equal(x[1:3], y[1:3])
 
 
 @pytest.mark.parametrize("encoder", ["quadrature", "single"])
