@@ -178,7 +178,8 @@ class Plant:
         # mj_step2 integrates with Euler or implicit only: RK4 takes mj_step
         self._split = model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4
         self._duty = np.zeros(3)
-        #: the board pwm (3,) last written (``pwm="analogWrite"``; None with ``"ideal"``)
+        #: the board pwm (3,) last written (by :meth:`write` with ``pwm="analogWrite"``, or
+        #: :meth:`write_pwm`); None after an ideal :meth:`write`
         self.pwm_out: list[int] | None = None
         self._setup_fast()
         self.home()
@@ -249,6 +250,7 @@ class Plant:
         if self.pwm == "analogWrite":
             self.pwm_out = _to_pwm(values)
             return self._hold([_DUTY[k + PWM_MAX] for k in self.pwm_out])
+        self.pwm_out = None
         return self._hold([min(max(x, -1.0), 1.0) for x in values])
 
     def write_pwm(self, pwm) -> np.ndarray:
