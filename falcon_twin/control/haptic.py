@@ -133,10 +133,17 @@ class HapticController(Controller):
         self._C = np.array([*self.kd, self.force_limit, self.torque_limit,
                             float(self.gravity_compensation),
                             float(self.derivative_on == "error"), 9.81])
-        self._gains, self._modes = self.pid.packed()
         self._est = np.array([self.params.counts_per_radian, self.estimator.dt,
                               self.estimator.tau, float(self.observer is None)])
+        self._W = np.zeros(42)  # the kernels' work array
+        self._pack()
         return True
+
+    def _pack(self) -> None:
+        self._gains, self._modes = self.pid.packed()
+        self._version = self.pid.version
+        self._P = kernels.pack_haptic(self._K, self._D, self.safety.packed(), self._C,
+                                      self._gains, self._modes, self._est)
 
     def reset(self, state: State) -> None:
         self._t0 = state.time
@@ -179,10 +186,11 @@ class HapticController(Controller):
         platform = self.platform
         row = log.new_row()
         Z = self.safety.packed()
+        if self.pid.version != self._version:  # gains changed (PID.set_gains)
+            self._pack()
         status = kernels.haptic_period(
-            self._K, self._D, Z, self._C, self._gains, self.pid._state, self._modes,
-            est._history, est._meta, w, self._est, state.counts, theta, x_ref, v_ref,
-            platform.xyz, platform.jacobian, row)
+            self._P, self.pid._state, est._history, est._meta, w, state.counts, theta, x_ref,
+            v_ref, platform.xyz, platform.jacobian, row, self._W)
         ok = True
         if status == 3:  # Newton failed: the batch retry, then the force law
             ok = platform.update_fast(theta, retry_only=True)

@@ -47,6 +47,7 @@ __all__ = [
     "safety_passes",
     "haptic_act",
     "haptic_period",
+    "pack_haptic",
     "guidance_act",
 ]
 
@@ -153,17 +154,20 @@ def track(K, theta1, xyz, J, tol, max_iter):
     on success ``xyz`` (3,) and ``J`` (3, 3) are overwritten and True returned; on failure
     (unreachable, singular, assembly mode changed, not converged) both are left as they were.
     Reference: :meth:`PointKinematics.track`."""
-    th = np.empty(3)
-    A = np.empty((3, 3))
-    B = np.empty(3)
-    inv = np.empty((3, 3))
+    return _track(K, theta1, xyz, J, tol, max_iter, np.empty(_SCRATCH))
+
+
+@_jit
+def _track(K, theta1, xyz, J, tol, max_iter, W):
+    """:func:`track` with its work arrays in ``W`` (at least 27 floats; no allocation)."""
+    th, A, B = W[0:3], W[3:12].reshape((3, 3)), W[12:15]
+    inv, d = W[15:24].reshape((3, 3)), W[24:27]
     x0, x1, x2 = xyz[0], xyz[1], xyz[2]
     if not inverse(K, x0, x1, x2, th, A, B):
         return False
     det0 = _inv3(A, inv)
     if det0 == 0.0:
         return False
-    d = np.empty(3)
     converged = False
     for _ in range(max_iter):
         m = 0.0
@@ -199,10 +203,13 @@ def track(K, theta1, xyz, J, tol, max_iter):
 def gravity(K, xyz, g, G):
     """Gravity torques (eq 42 with ERRATA) ``a g (m_a/2 + m_b) cos th1_i + m_p g (J^T e_z)_i``
     into ``G`` (3,); False if unreachable. Reference: :meth:`PointKinematics.gravity`."""
-    th = np.empty(3)
-    A = np.empty((3, 3))
-    B = np.empty(3)
-    inv = np.empty((3, 3))
+    return _gravity(K, xyz, g, G, np.empty(_SCRATCH))
+
+
+@_jit
+def _gravity(K, xyz, g, G, W):
+    """:func:`gravity` with its work arrays in ``W`` (at least 24 floats)."""
+    th, A, B, inv = W[0:3], W[3:12].reshape((3, 3)), W[12:15], W[15:24].reshape((3, 3))
     if not inverse(K, xyz[0], xyz[1], xyz[2], th, A, B):
         return False
     if _inv3(A, inv) == 0.0:
@@ -330,6 +337,14 @@ def safety_passes(Z, D, duty, w, xyz, has_xyz):
 
 @_jit
 def haptic_act(K, D, Z, C, gains, pid_state, pid_modes, x_ref, v_ref, x, J, w, th, ok, row):
+    """:func:`_haptic_act` with its own work arrays."""
+    return _haptic_act(K, D, Z, C, gains, pid_state, pid_modes, x_ref, v_ref, x, J, w, th, ok,
+                       row, np.empty(_SCRATCH))
+
+
+@_jit
+def _haptic_act(K, D, Z, C, gains, pid_state, pid_modes, x_ref, v_ref, x, J, w, th, ok, row,
+                W):
     """The force law of :meth:`HapticController.update` after the estimate (Fig 18, 6.2):
     ``v = J w`` (eq 21), the PID on ``x* - x`` with ``K_d (v* - v)`` (or ``-K_d v``) as
     feed-forward, ``|F|`` saturated, ``tau = J^T F`` (eq 21, ERRATA E5) plus ``G`` (eq 42)
@@ -339,10 +354,9 @@ def haptic_act(K, D, Z, C, gains, pid_state, pid_modes, x_ref, v_ref, x, J, w, t
     tau, theta1_dot_est, theta1_est (``th``) (3 each), then the duty (3). Returns 0 when the
     safety layer passes the duty unchanged, 1 when the plain layer must decide, 2 when the
     PID's inputs are not finite (the plain PID raises)."""
-    v = np.empty(3)
+    v, ff, F, tau, G = W[27:30], W[30:33], W[33:36], W[36:39], W[39:42]
     for r in range(3):
         v[r] = J[r, 0] * w[0] + J[r, 1] * w[1] + J[r, 2] * w[2]  # eq 21
-    ff = np.empty(3)
     for i in range(3):
         if C[6] != 0.0:
             ff[i] = C[i] * (v_ref[i] - v[i])
@@ -350,7 +364,6 @@ def haptic_act(K, D, Z, C, gains, pid_state, pid_modes, x_ref, v_ref, x, J, w, t
             ff[i] = -C[i] * v[i]
         if not (math.isfinite(x_ref[i]) and math.isfinite(x[i]) and math.isfinite(ff[i])):
             return 2
-    F = np.empty(3)
     pid_update(gains, pid_state, pid_modes, x_ref, x, ff, F)  # Fig 18 (+ D and I, 6.2)
     flim = C[3]
     norm = math.sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2])
@@ -358,12 +371,10 @@ def haptic_act(K, D, Z, C, gains, pid_state, pid_modes, x_ref, v_ref, x, J, w, t
         s = flim / norm
         for i in range(3):
             F[i] = F[i] * s
-    tau = np.empty(3)
     for c in range(3):
         tau[c] = J[0, c] * F[0] + J[1, c] * F[1] + J[2, c] * F[2]  # tau = J^T F (eq 21, E5)
     if C[5] != 0.0:
-        G = np.empty(3)
-        if gravity(K, x, C[7], G):  # eq 42
+        if _gravity(K, x, C[7], G, W):  # eq 42
             for i in range(3):
                 tau[i] = tau[i] + G[i]
     tl = C[4]
@@ -426,18 +437,36 @@ def guidance_act(K, D, Z, C, x, J, w, F, ok, row):
     return 0 if safety_passes(Z, D, duty, w, x, ok) else 1
 
 
+#: floats of the work array the kernels use instead of allocating
+_SCRATCH = 42
+#: offsets of the packed constants of :func:`haptic_period` (:func:`pack_haptic`)
+_K, _D, _Z, _C, _G, _M, _E, _P = 0, 16, 21, 33, 41, 62, 66, 70
+
+
+def pack_haptic(K, D, Z, C, gains, modes, est) -> np.ndarray:
+    """The constants of :func:`haptic_period` in one vector: ``K`` (16), ``D`` (5), ``Z``
+    (12), ``C`` (8), the PID's ``gains`` (7, 3) and ``modes`` (4), ``est`` (4)."""
+    P = np.concatenate([K, D, Z, C, np.asarray(gains).reshape(-1), modes, est]).astype(float)
+    if P.shape != (_P,):
+        raise ValueError(f"packed haptic constants must hold {_P} values, got {P.shape}")
+    return P
+
+
 @_jit
-def haptic_period(K, D, Z, C, gains, pid_state, pid_modes, hist, meta, velocity, est,
-                  counts, theta, x_ref, v_ref, xyz, J, row):
+def haptic_period(P, pid_state, hist, meta, velocity, counts, theta, x_ref, v_ref, xyz, J, row,
+                  W):
     """One period of :meth:`HapticController.update` in one call: the count estimator
     (:func:`estimator_update`, skipped when ``est[3]`` is 0: ``velocity`` then holds the
-    observer's rates), forward geometry (:func:`track`) and :func:`haptic_act`. ``est``: counts
-    per radian, dt, tau, use the estimator (0/1). Returns :func:`haptic_act`'s status, or 3
-    when Newton failed (the estimator has run; the caller retries the geometry plainly and
-    calls :func:`haptic_act`)."""
+    observer's rates), forward geometry (:func:`track`) and :func:`haptic_act`. ``P``: the
+    constants of :func:`pack_haptic` (``est``: counts per radian, dt, tau, use the estimator);
+    ``W``: a work array of ``_SCRATCH`` floats. Returns :func:`haptic_act`'s status, or 3 when
+    Newton failed (the estimator has run; the caller retries the geometry plainly and calls
+    :func:`haptic_act`)."""
+    K, D, Z, C = P[_K:_D], P[_D:_Z], P[_Z:_C], P[_C:_G]
+    gains, modes, est = P[_G:_M].reshape((7, 3)), P[_M:_E], P[_E:_P]
     if est[3] != 0.0:
         estimator_update(hist, meta, velocity, counts, est[0], est[1], est[2])
-    if not track(K, theta, xyz, J, 1e-12, 8):
+    if not _track(K, theta, xyz, J, 1e-12, 8, W):
         return 3
-    return haptic_act(K, D, Z, C, gains, pid_state, pid_modes, x_ref, v_ref, xyz, J,
-                      velocity, theta, True, row)
+    return _haptic_act(K, D, Z, C, gains, pid_state, modes, x_ref, v_ref, xyz, J, velocity,
+                       theta, True, row, W)

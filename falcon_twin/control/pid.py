@@ -125,6 +125,8 @@ class PID:
         self.kd = _vector("kd", kd, self.n)
         self._tracking_gain = tracking_gain
         self.tracking_gain = self._default_tracking_gain(tracking_gain)
+        #: counts the gain changes (:meth:`set_gains`), for holders of :meth:`packed`
+        self.version = 0
         self.reset()
 
     # -- state ----------------------------------------------------------------------------
@@ -223,6 +225,7 @@ class PID:
         )
         self.derivative = d_new
         self.kp, self.ki, self.kd = kp_new, ki_new, kd_new
+        self.version += 1  # packed() is out of date
         if tracking_gain is not None:
             self._tracking_gain = tracking_gain
         self.tracking_gain = self._default_tracking_gain(self._tracking_gain)
