@@ -11,6 +11,7 @@ Every function is vectorised over any leading batch shape and imports numpy only
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import numpy as np
@@ -34,6 +35,7 @@ __all__ = [
     "manipulability",
     "condition_number",
     "det_Ar",
+    "default_guess",
 ]
 
 
@@ -216,9 +218,9 @@ def forward(
     Parameters
     ----------
     theta1 : array ``(..., 3)``, actuated angles in radians.
-    guess : array ``(..., 3)`` or ``(3,)``, starting positions in metres; defaults to a point on
-        the axis in front of the base. The assembly mode of the guess (sign of ``det A_r``) is
-        held: an iterate may not change that sign.
+    guess : array ``(..., 3)`` or ``(3,)``, starting positions in metres; defaults to
+        :func:`default_guess`, the home point in the working assembly mode. The assembly
+        mode of the guess (sign of ``det A_r``) is held: an iterate may not change that sign.
     tol : residual on theta1 (radians) for convergence.
     continuation_steps : rows that fail from the guess are retried by continuation, walking
         the actuated angles from the guess's angles to the target in this many Newton solves
@@ -302,8 +304,43 @@ def _newton(params, th, p_start, sign0, active, tol, max_iter, max_step):
 
 
 def default_guess(params: FalconParams) -> np.ndarray:
-    """A central point in front of the base, ``(0, 0, z)`` with z where the legs are mid-range."""
-    return np.array([0.0, 0.0, 0.5 * params.a + 0.6 * params.b])
+    """The starting point of :func:`forward`: the design's home point (3,) m, the midpoint of
+    the longest stretch of the axis ``(0, 0, z)`` where the legs close within their joint
+    ranges in the working assembly mode (the sign of ``det A_r``, eqs 22-26, of the largest
+    ``|det A_r|`` on the axis) with ``|det A_r| >= 0.05``. It is
+    :func:`falcon_twin.workspace.home_position` and the keyframe of the generated model, so
+    ``forward`` of the home angles returns the home. Raises ``ValueError`` when the axis has no
+    such point."""
+    return np.array(_home_point(params))
+
+
+@functools.lru_cache(maxsize=256)
+def _home_point(params: FalconParams) -> tuple[float, float, float]:
+    reach = params.a + params.b + 2 * params.d
+    z = np.linspace(1e-4, 2.0 * reach, 801)
+    pts = np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=-1)
+    ok = inverse(params, pts).within_limits
+    if not np.any(ok):
+        raise ValueError(
+            f"no usable point on the z axis for parameters {params.name!r}: the legs cannot "
+            "reach the axis within their joint limits (check a, b, d, r, pv0 and the ranges)"
+        )
+    det = det_Ar(params, pts)
+    sign = np.sign(det[ok][np.argmax(np.abs(det[ok]))])  # the working mode (eqs 22-26)
+    good = ok & (np.sign(det) == sign) & (np.abs(det) >= HOME_DET_MARGIN)
+    if not np.any(good):
+        raise ValueError(
+            f"the z axis of parameters {params.name!r} is everywhere within {HOME_DET_MARGIN} "
+            "of a parallel singularity (|det A_r| small): no usable home point"
+        )
+    idx = np.flatnonzero(good)  # midpoint of the longest run of usable points
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    run = max(runs, key=len)
+    return tuple(float(v) for v in pts[run[len(run) // 2]])
+
+
+#: singularity margin on |det A_r| of the home point (the usable workspace's, eqs 22-26)
+HOME_DET_MARGIN = 0.05
 
 
 def _angle_diff(target: np.ndarray, value: np.ndarray) -> np.ndarray:

@@ -33,7 +33,7 @@ __all__ = [
 ]
 
 #: default singularity margin on |det A_r| (dimensionless, rows of A_r are unit-ish vectors)
-DET_MARGIN = 0.05
+DET_MARGIN = kinematics.HOME_DET_MARGIN
 
 #: Fig 12(b) extents quoted in section 4.4, metres: (x, y, z) -> (min, max)
 THESIS_FIG12_EXTENTS = {
@@ -44,31 +44,9 @@ THESIS_FIG12_EXTENTS = {
 
 def home_position(params: FalconParams) -> np.ndarray:
     """A central usable point on the axis, ``(0, 0, z)``: the midpoint of the usable z range
-    along the axis. Raises ``ValueError`` when the axis has no usable point."""
-    reach = params.a + params.b + 2 * params.d
-    z = np.linspace(1e-4, 2.0 * reach, 801)
-    pts = np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=-1)
-    ik = kinematics.inverse(params, pts)
-    ok = ik.within_limits
-    if not np.any(ok):
-        raise ValueError(
-            f"no usable point on the z axis for parameters {params.name!r}: the legs cannot "
-            "reach the axis within their joint limits (check a, b, d, r, pv0 and the ranges)"
-        )
-    det = kinematics.det_Ar(params, pts)
-    # The working mode is the one of the largest |det A_r| on the axis.
-    sign = np.sign(det[ok][np.argmax(np.abs(det[ok]))])
-    good = ok & (np.sign(det) == sign) & (np.abs(det) >= DET_MARGIN)
-    if not np.any(good):
-        raise ValueError(
-            f"the z axis of parameters {params.name!r} is everywhere within {DET_MARGIN} of a "
-            "parallel singularity (|det A_r| small): no usable home point"
-        )
-    # Midpoint of the longest run of usable points.
-    idx = np.flatnonzero(good)
-    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
-    run = max(runs, key=len)
-    return pts[run[len(run) // 2]]
+    along the axis (:func:`falcon_twin.kinematics.default_guess`, where forward geometry
+    starts). Raises ``ValueError`` when the axis has no usable point."""
+    return kinematics.default_guess(params)
 
 
 def _mode_sign(params: FalconParams) -> float:

@@ -19,6 +19,8 @@ from falcon_twin.model import (
     motion_basis,
     names,
 )
+from falcon_twin.model.mjcf import EQ_DAMPRATIO
+from falcon_twin.model.stops import working_stops
 from falcon_twin.params import PRESETS, FalconParams
 
 PRESET_NAMES = sorted(PRESETS)
@@ -179,7 +181,7 @@ def test_actuators_reproduce_the_motor_model():
     np.testing.assert_allclose(model.dof_armature[idx.motor_dof], motor.joint_armature(params))
     np.testing.assert_allclose(model.dof_damping[idx.motor_dof], motor.joint_damping(params))
     np.testing.assert_allclose(model.jnt_range[model.joint(names.motor_joint(1)).id],
-                               params.theta1_range)
+                               working_stops(params).params.theta1_range)
 
 
 def test_physics_settings_follow_the_notes():
@@ -187,7 +189,7 @@ def test_physics_settings_follow_the_notes():
     assert model.opt.timestep == 0.0005
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     assert model.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
-    np.testing.assert_allclose(model.eq_solref, [[0.001, 1.0]] * 6)
+    np.testing.assert_allclose(model.eq_solref, [[0.001, EQ_DAMPRATIO]] * 6)
     assert np.all(model.eq_solimp[:, :2] >= [0.99, 0.999])
     assert model.neq == 6
 

@@ -82,14 +82,15 @@ def test_random_commands_keep_the_loops_closed(preset, mass_model):
 
 @pytest.mark.slow
 def test_lumped_trajectory_matches_the_analytic_dynamics():
-    """0.2 s under constant PWM: the lumped model (RK4, 1 ms) follows eq 39 integrated by
+    """0.15 s under constant PWM (the cranks stay below their stops): the lumped model (RK4,
+    1 ms) follows eq 39 integrated by
     scipy (forward_dynamics, motor law of falcon_twin.motor) to a few microradians; the
     default implicitfast step is first order in the timestep (about 1.6e-3 rad here)."""
     from scipy.integrate import solve_ivp
 
     params = FalconParams.preset("original")
     duty = np.array([0.12, 0.06, 0.09])
-    T = 0.2
+    T = 0.15
     plant = Plant(params, mass_model="lumped", integrator="rk4", pwm="ideal")
     plant.write(duty)
     n = int(round(T / plant.timestep))
@@ -109,5 +110,5 @@ def test_lumped_trajectory_matches_the_analytic_dynamics():
     y0 = np.concatenate([plant.home_theta1, np.zeros(3)])
     sol = solve_ivp(rhs, (0.0, T), y0, t_eval=t, rtol=1e-10, atol=1e-12)
     assert sol.success
-    assert np.ptp(sim, axis=0).max() > 0.5  # a real motion, about 1.1 rad
+    assert np.ptp(sim, axis=0).max() > 0.5  # a real motion, about 0.7 rad
     assert np.max(np.abs(sol.y[:3].T - sim)) < 2e-5

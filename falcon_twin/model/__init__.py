@@ -18,6 +18,7 @@ from falcon_twin.model.analysis import (
 from falcon_twin.model.home import AssemblyError, HomePose, home_pose, home_position
 from falcon_twin.model.mjcf import MASS_MODELS, build, compile_model, leg_geometry
 from falcon_twin.model.pose import qpos_from_angles
+from falcon_twin.model.stops import WorkingStops, working_stops
 
 __all__ = [
     "names",
@@ -30,6 +31,8 @@ __all__ = [
     "home_pose",
     "home_position",
     "qpos_from_angles",
+    "WorkingStops",
+    "working_stops",
     "ModelIndex",
     "gravity_torques",
     "loop_jacobian",

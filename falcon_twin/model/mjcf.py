@@ -27,9 +27,10 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from falcon_twin import motor
+from falcon_twin import kinematics, motor, workspace
 from falcon_twin.model import names
-from falcon_twin.model.home import AssemblyError, HomePose, home_pose
+from falcon_twin.model.home import AssemblyError, HomePose, home_pose, home_position
+from falcon_twin.model.stops import PLATE_TOP, working_stops
 from falcon_twin.params import FalconParams
 
 __all__ = [
@@ -40,6 +41,11 @@ __all__ = [
     "build",
     "compile_model",
     "EQ_SOLIMP",
+    "EQ_DAMPRATIO",
+    "LIMIT_SOLIMP",
+    "LIMIT_DAMPRATIO",
+    "PLATE_TOP",
+    "plate_radius",
     "AUX_MASS",
     "CLOSURE_TOL",
 ]
@@ -51,8 +57,22 @@ INTEGRATORS = {
     "rk4": mujoco.mjtIntegrator.mjINT_RK4,
     "euler": mujoco.mjtIntegrator.mjINT_EULER,
 }
-#: equality impedance (NOTES: at least 0.99 0.999); solref is (2 x timestep, dampratio 1)
+#: equality impedance (NOTES: at least 0.99 0.999); solref is (2 x timestep, EQ_DAMPRATIO)
 EQ_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+#: With timeconst 2 dt MuJoCo's reference acceleration ``-b v - k r`` has ``b dt = 1`` and
+#: ``k dt^2 = 1 / (4 zeta^2)``; it has no ``J_dot qvel`` term, so a loop moving on a curve lags by
+#: about ``(J_dot qvel) / k``. zeta = 0.5 gives ``k dt^2 = 1`` (the discrete error dynamics of
+#: semi-implicit Euler then settle in one step, the stiffest stable choice) and 4x less drift
+#: than zeta = 1 (NOTES' setting: 1.8e-5 -> 4.8e-6 m on the original at 15 rad/s).
+EQ_DAMPRATIO = 0.5
+#: joint stops and the base plate: solref (2 x timestep, LIMIT_DAMPRATIO), this impedance.
+#: MuJoCo's defaults (0.02 s, 0.9-0.95) let the optimized robot's knee pass its stop by 4.5 deg
+#: at impact; these 0.5-0.7 deg in drops from random poses (a joint moves up to v dt into its
+#: stop before the limit row exists; a 5 ms timeconst cut the loop misfit at impact by a third
+#: but passed the stops by up to 1.6 deg).
+LIMIT_SOLIMP = (0.99, 0.9999, 0.001, 0.5, 2.0)
+LIMIT_DAMPRATIO = 1.0
+_PLATE_CLEARANCE = 0.002  # m, between the plate's rim and any rod at a usable point
 #: mass (kg) of the bodies the lumped model (thesis 3.4) treats as massless (ERRATA: tiny, > 0)
 AUX_MASS = 1e-7
 _AUX_INERTIA = 1e-12  # kg m^2, with AUX_MASS
@@ -127,8 +147,9 @@ def _set_aux(body) -> None:
     _set_inertial(body, AUX_MASS, np.zeros(3), np.array([i, i, i, 0.0, 0.0, 0.0]))
 
 
-def _capsule(body, p0, p1, radius: float, rgba) -> None:
+def _capsule(body, p0, p1, radius: float, rgba, name: str = "") -> None:
     body.add_geom(
+        name=name,
         type=mujoco.mjtGeom.mjGEOM_CAPSULE,
         fromto=np.concatenate([p0, p1]),
         size=[radius, 0.0, 0.0],
@@ -201,9 +222,14 @@ def build(
     if not knee_mass > 0:
         raise ValueError(f"knee_mass must be positive, got {knee_mass!r}")
 
-    pose = home_pose(params, home)
+    # Stops that keep the design in its working assembly mode (falcon_twin.model.stops); the
+    # home is the given design's (workspace.home_position), within those stops.
+    given = params
+    params = working_stops(given).params
+    pose = home_pose(params, home_position(given) if home is None else home)
     legs = leg_geometry(params, pose)
     p = pose.xyz
+    plate_r = plate_radius(params)
 
     spec = mujoco.MjSpec()
     spec.modelname = f"falcon_{params.name}{'_probe' if probe else ''}"
@@ -215,13 +241,14 @@ def build(
     opt.integrator = INTEGRATORS[integrator]  # NOTES: implicitfast
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON  # NOTES: PGS hits its iteration cap
     opt.gravity = gravity  # thesis 3.4 assumption 1: gravity along -Z by default
-    opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT  # links never collide here
+    # contact: only the explicit pairs below (plate with platform and rods); every geom has
+    # contype = conaffinity = 0, so no other pair is ever tested
     opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_ISLAND  # one island anyway: ~10% faster
     world = spec.worldbody
     world.add_light(pos=[0.0, 0.0, 1.0], dir=[0.0, 0.0, -1.0], diffuse=[0.7, 0.7, 0.7])
     world.add_geom(
-        type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[params.r + 0.02, 0.004, 0.0],
-        pos=[0.0, 0.0, -0.01], rgba=[0.6, 0.6, 0.6, 1.0], contype=0, conaffinity=0,
+        name=names.BASE_PLATE, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[plate_r, 0.004, 0.0],
+        pos=[0.0, 0.0, PLATE_TOP - 0.004], rgba=[0.6, 0.6, 0.6, 1.0], contype=0, conaffinity=0,
     )
 
     act = motor.actuator_parameters(params)
@@ -270,9 +297,12 @@ def build(
         qpos += [th1, _wrap(th2 - th1)]
         for which, base, end in zip(names.RODS, leg.rod_base, leg.rod_end, strict=True):
             rod = knee.add_body(name=names.rod(i, which), pos=base - leg.B)
+            # one stop per parallelogram: the loops hold rod b parallel to rod a, and a second,
+            # redundant limit row fights the loops at the stop (misfit 1.9e-5 m at impact)
             rod.add_joint(
                 name=names.rod_joint(i, which), type=mujoco.mjtJoint.mjJNT_HINGE, axis=leg.n,
-                ref=th3, range=params.theta3_range,
+                ref=th3, **(dict(range=params.theta3_range) if which == names.RODS[0]
+                            else dict(limited=mujoco.mjtLimited.mjLIMITED_FALSE)),
             )
             if lumped:  # half of the rod's mass at its end E (thesis 3.4, assumption 2)
                 i_pt = _AUX_INERTIA
@@ -281,7 +311,8 @@ def build(
             else:
                 _set_inertial(rod, params.m_b, 0.5 * (end - base),
                               _rod_inertia(params.m_b, params.b, leg.rod_dir, _ROD_RADIUS))
-            _capsule(rod, np.zeros(3), end - base, 0.003, _ROD_RGBA)
+            _capsule(rod, np.zeros(3), end - base, _ROD_RADIUS, _ROD_RGBA,
+                     name=names.rod_geom(i, which))
             rod.add_site(name=names.rod_end_site(i, which), pos=end - base, size=[0.002, 0, 0])
             qpos.append(th3)
 
@@ -293,6 +324,7 @@ def build(
     _set_inertial(plat, m_plat, np.zeros(3), np.array(
         [m_plat * rad**2 / 4, m_plat * rad**2 / 4, m_plat * rad**2 / 2, 0.0, 0.0, 0.0]))
     plat.add_geom(
+        name=names.PLATFORM_GEOM,
         type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[rad, 0.003, 0.0], rgba=_PLATFORM_RGBA,
         contype=0, conaffinity=0, group=1,
     )
@@ -324,8 +356,18 @@ def build(
                     objtype=mujoco.mjtObj.mjOBJ_SITE,
                     name1=names.rod_end_site(i, which), name2=names.platform_site(i, which),
                 )
-                eq.solref = [2.0 * timestep, 1.0]  # NOTES: 2 x timestep, dampratio 1
+                eq.solref = [2.0 * timestep, EQ_DAMPRATIO]  # NOTES: 2 x timestep
                 eq.solimp = list(EQ_SOLIMP)
+
+    for j in spec.joints:  # stops that behave like stops (<= 1 deg past them at impact)
+        if j.type == mujoco.mjtJoint.mjJNT_HINGE:
+            j.solref_limit = [2.0 * timestep, LIMIT_DAMPRATIO]
+            j.solimp_limit = list(LIMIT_SOLIMP)
+    for i in names.LEGS:  # the base plate stops the rods and the platform (frictionless)
+        for geom in (*(names.rod_geom(i, w) for w in names.RODS),
+                     *((names.PLATFORM_GEOM,) if i == names.LEGS[0] else ())):
+            spec.add_pair(geomname1=names.BASE_PLATE, geomname2=geom, condim=1,
+                          solref=[2.0 * timestep, LIMIT_DAMPRATIO], solimp=list(LIMIT_SOLIMP))
 
     for i in names.LEGS:
         a = spec.add_actuator(
@@ -346,6 +388,36 @@ def build(
 
     _verify(spec, params, probe, loops)
     return spec
+
+
+def plate_radius(params: FalconParams) -> float:
+    """Radius (m) of the base plate: ``r + 20 mm``, or less where a rod passes below
+    :data:`PLATE_TOP` at a usable point (then that point's distance from the axis, minus the
+    rod's radius and a 2 mm clearance), so that the plate never touches a usable pose."""
+    rng = np.random.default_rng(0)
+    reach = params.a + params.b + 2.0 * params.d + abs(params.r - params.c)
+    pts = rng.uniform([-reach, -reach, 0.0], [reach, reach, 2.0 * reach], (20000, 3))
+    pts = pts[workspace.usable(params, pts)]
+    radius = params.r + 0.02
+    if len(pts) == 0:
+        return radius
+    ik = kinematics.inverse(params, pts)
+    t = np.linspace(0.0, 1.0, 9)[:, None, None]
+    for k, phi in enumerate(params.phi):
+        u = np.array([np.cos(phi), np.sin(phi), 0.0])  # eq 8
+        v = np.array([-np.sin(phi), np.cos(phi), 0.0])  # eq 8
+        th1, th2, th3 = ik.theta1[:, k, None], ik.theta2[:, k, None], ik.theta3[:, k, None]
+        e1 = np.cos(th1) * u + np.sin(th1) * _Z  # eqs 5, 7
+        e2 = np.cos(th2) * u + np.sin(th2) * _Z  # eqs 5, 7
+        C = params.r * u - params.pv0 * v + params.a * e1 + 2.0 * params.d * e2  # eqs 5-8
+        rod = params.b * (np.sin(th3) * e2 + np.cos(th3) * v)  # eqs 5-7
+        for side in (1.0, -1.0):
+            q = (C + side * params.d * v)[None] + t * rod[None]  # (9, N, 3) along the rod
+            low = q[..., 2] < PLATE_TOP + _ROD_RADIUS + _PLATE_CLEARANCE
+            if low.any():
+                rho = np.hypot(q[..., 0], q[..., 1])[low].min()
+                radius = min(radius, rho - _ROD_RADIUS - _PLATE_CLEARANCE)
+    return max(radius, 0.0)
 
 
 def _wrap(angle: float) -> float:

@@ -26,6 +26,9 @@ __all__ = [
     "actuator",
     "MOTOR_JOINTS",
     "ACTUATORS",
+    "BASE_PLATE",
+    "PLATFORM_GEOM",
+    "rod_geom",
 ]
 
 LEGS = (1, 2, 3)
@@ -36,6 +39,8 @@ PLATFORM_JOINT = "platform_free"  # free joint of the platform
 PROBE = "probe"  # TRUS probe body (probe=True)
 PROBE_JOINTS = ("probe_rx", "probe_ry")  # passive spherical joint without roll (thesis 5.1)
 HOME_KEY = "home"  # keyframe built from the analytic IGM
+BASE_PLATE = "base_plate"  # world geom: the plate the platform and the rods rest on
+PLATFORM_GEOM = "platform_disc"  # the platform's disc, in contact with the base plate
 
 
 def crank(leg: int) -> str:
@@ -66,6 +71,11 @@ def knee_joint(leg: int) -> str:
 def rod_joint(leg: int, which: str) -> str:
     """Hinge of one rod at the knee; its qpos is the thesis's theta3."""
     return f"theta3_{leg}{which}"
+
+
+def rod_geom(leg: int, which: str) -> str:
+    """Capsule of one rod, in contact with the base plate."""
+    return f"rod{leg}{which}_geom"
 
 
 def rod_end_site(leg: int, which: str) -> str:

@@ -1,0 +1,187 @@
+"""Does a generated model stay in its working assembly mode? Drops and random PWM, batched.
+
+For one design: ``n_drops`` unpowered drops under gravity from random usable poses (within the
+model's stops, :func:`falcon_twin.model.working_stops`), each ``drop_s`` long, and ``n_pwm``
+runs of open-loop random PWM from home (uniform +-``amp`` duty on each motor, redrawn every
+``period`` s) ``pwm_s`` long, all with ``mujoco.rollout`` on ``nthread`` threads. Checked:
+
+- the assembly mode at every step: the sign of ``det A_r`` (eqs 22-26) of the simulated joint
+  angles (motor theta1, knee, rod a's theta3) equals the home's;
+- the platform against :func:`falcon_twin.kinematics.forward` of the simulated motor angles
+  from its default guess, every ``fk_every`` steps;
+- the largest loop misfit (framepos sensors on both balls of every loop), every step;
+- how far any joint passes its stop (deg) during the drops (the first starts at home);
+- the lowest platform z (the base plate's top is at ``PLATE_TOP``).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from falcon_twin import kinematics, workspace
+from falcon_twin.model import AssemblyError, ModelIndex, build, names, qpos_from_angles
+from falcon_twin.model.stops import working_stops
+from falcon_twin.params import FalconParams
+
+__all__ = ["TABLE2_BOX", "ModeReport", "random_designs", "check_design"]
+
+#: Table 2's box of the thesis (m); c, s, phi and the joint ranges are the original's
+TABLE2_BOX = {"a": (0.06, 0.15), "b": (0.06, 0.30), "d": (0.01, 0.04), "r": (0.02, 0.15),
+              "pv0": (0.01, 0.10)}
+
+
+@dataclass(frozen=True)
+class ModeReport:
+    """Figures of :func:`check_design` (SI; ``overshoot_deg`` in degrees)."""
+
+    design: str
+    n_drops: int
+    n_pwm: int
+    left_mode: int  # rollouts in which sign(det A_r) ever differed from the home's
+    fk_err_drop: float  # m, largest |platform - forward(theta1)| during the drops
+    fk_err_pwm: float  # m, the same under random PWM
+    misfit_drop: float  # m, largest loop misfit during the drops
+    misfit_pwm: float  # m, the same under random PWM
+    overshoot_deg: float  # largest angle past a stop during the drops
+    overshoot_home_deg: float  # the same in the drop from home (the first drop)
+    z_min: float  # m, lowest platform z of all runs
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def random_designs(n: int, seed: int = 0, base: FalconParams | None = None):
+    """``n`` random designs in :data:`TABLE2_BOX` that :func:`falcon_twin.model.build` accepts,
+    and the refusals met on the way: ``(designs, [(params, reason), ...])``."""
+    base = FalconParams.preset("original") if base is None else base
+    rng = np.random.default_rng(seed)
+    designs, refused = [], []
+    while len(designs) < n:
+        values = {k: float(rng.uniform(*v)) for k, v in TABLE2_BOX.items()}
+        params = base.replace(name=f"random{seed}-{len(designs) + len(refused)}", **values)
+        try:
+            build(params)
+        except AssemblyError as exc:
+            refused.append((params, str(exc)))
+            continue
+        designs.append(params)
+    return designs, refused
+
+
+def _sensor_model(params: FalconParams) -> mujoco.MjModel:
+    spec = build(params)
+    for i in names.LEGS:
+        for w in names.RODS:
+            for site in (names.rod_end_site(i, w), names.platform_site(i, w)):
+                spec.add_sensor(type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+                                objtype=mujoco.mjtObj.mjOBJ_SITE, objname=site)
+    return spec.compile()
+
+
+def _det_of_qpos(params: FalconParams, model: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
+    """``det A_r`` (eqs 22-26) ``(...)`` of the joint angles in ``qpos (..., nq)``."""
+    def q(name):
+        return qpos[..., model.joint(name).qposadr[0]]
+
+    th1 = np.stack([q(names.motor_joint(i)) for i in names.LEGS], axis=-1)
+    th2 = th1 + np.stack([q(names.knee_joint(i)) for i in names.LEGS], axis=-1)
+    th3 = np.stack([q(names.rod_joint(i, names.RODS[0])) for i in names.LEGS], axis=-1)
+    nan = np.full(th1.shape, np.nan)
+    ik = kinematics.IKResult(th1, th2, th3, nan, nan, nan, nan)
+    A, _ = kinematics.constraint_matrices(params, ik)
+    return np.linalg.det(A)
+
+
+def _initial_states(model, params, xyz) -> np.ndarray:
+    ik = kinematics.inverse(params, xyz)
+    qpos = qpos_from_angles(model, xyz, ik.theta1, ik.theta2, ik.theta3)
+    data = mujoco.MjData(model)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    out = np.empty((len(xyz), mujoco.mj_stateSize(model, spec)))
+    for k, q in enumerate(qpos):
+        mujoco.mj_resetData(model, data)
+        data.qpos[:] = q
+        mujoco.mj_forward(model, data)
+        mujoco.mj_getState(model, data, out[k], spec)
+    return out
+
+
+def _usable_poses(params: FalconParams, n: int, rng) -> np.ndarray:
+    reach = params.a + params.b + 2.0 * params.d + abs(params.r - params.c)
+    found = np.empty((0, 3))
+    while len(found) < n:
+        pts = rng.uniform([-reach, -reach, 0.0], [reach, reach, 2.0 * reach], (20000, 3))
+        found = np.concatenate([found, pts[workspace.usable(params, pts)]])
+    return found[:n]
+
+
+def check_design(
+    params: FalconParams,
+    *,
+    n_drops: int = 200,
+    drop_s: float = 1.0,
+    n_pwm: int = 4,
+    pwm_s: float = 5.0,
+    amp: float = 0.15,
+    period: float = 0.05,
+    fk_every: int = 20,
+    seed: int = 0,
+    nthread: int | None = None,
+) -> ModeReport:
+    """Drops and random PWM of ``params``' model (module docstring); the first drop starts
+    at home."""
+    stops = working_stops(params)
+    p = stops.params
+    model = _sensor_model(params)
+    idx = ModelIndex.of(model)
+    rng = np.random.default_rng(seed)
+    dt = model.opt.timestep
+    nthread = (os.cpu_count() or 1) if nthread is None else nthread
+    datas = [mujoco.MjData(model) for _ in range(nthread)]
+    home = workspace.home_position(params)
+    sign = np.sign(kinematics.det_Ar(params, home))
+    qadr = 1  # mjSTATE_FULLPHYSICS: time, then qpos
+    hinges = [j for j in range(model.njnt)
+              if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE and model.jnt_limited[j]]
+    hadr = model.jnt_qposadr[hinges]
+    lo, hi = model.jnt_range[hinges, 0], model.jnt_range[hinges, 1]
+
+    def run(x0, ctrl, nstep):
+        state, sens = rollout.rollout([model] * len(x0), datas, x0, ctrl, nstep=nstep)
+        qpos = state[..., qadr:qadr + model.nq]
+        s = sens.reshape(*sens.shape[:2], -1, 2, 3)
+        misfit = float(np.max(np.linalg.norm(s[..., 0, :] - s[..., 1, :], axis=-1)))
+        det = _det_of_qpos(p, model, qpos)
+        left = np.any(~(np.sign(det) == sign), axis=1)
+        sub = qpos[:, fk_every - 1::fk_every]
+        th1 = sub[..., idx.motor_qpos].reshape(-1, 3)
+        xyz = sub[..., idx.platform_qpos:idx.platform_qpos + 3].reshape(-1, 3)
+        fk = kinematics.forward(params, th1)
+        err = np.where(fk.converged, np.linalg.norm(fk.xyz - xyz, axis=-1), np.inf)
+        over = np.degrees(np.max(np.maximum(lo - qpos[..., hadr], qpos[..., hadr] - hi),
+                                 axis=(1, 2)))
+        zmin = float(np.min(qpos[..., idx.platform_qpos + 2]))
+        return left, float(np.max(err)), misfit, over, zmin
+
+    poses = np.concatenate([home[None], _usable_poses(p, n_drops - 1, rng)])
+    x0 = _initial_states(model, p, poses)
+    nd = int(round(drop_s / dt))
+    left_d, fk_d, mis_d, over_d, z_d = run(x0, np.zeros((len(x0), nd, model.nu)), nd)
+    npw = int(round(pwm_s / dt))
+    per = int(round(period / dt))
+    draws = rng.uniform(-amp, amp, (n_pwm, -(-npw // per), model.nu))
+    ctrl = np.repeat(draws, per, axis=1)[:, :npw]
+    x_home = _initial_states(model, p, np.tile(home, (n_pwm, 1)))
+    left_p, fk_p, mis_p, _, z_p = run(x_home, ctrl, npw)
+    return ModeReport(
+        design=params.name, n_drops=n_drops, n_pwm=n_pwm,
+        left_mode=int(np.count_nonzero(left_d) + np.count_nonzero(left_p)),
+        fk_err_drop=fk_d, fk_err_pwm=fk_p, misfit_drop=mis_d, misfit_pwm=mis_p,
+        overshoot_deg=float(over_d.max()), overshoot_home_deg=float(over_d[0]),
+        z_min=min(z_d, z_p),
+    )
