@@ -343,3 +343,22 @@ def test_bench_gain_tuning_runs_and_checks_identity(capsys):
     assert all(f[k] > 0 for k in ("plain", "env", "tune_serial", "tune_pool", "tune_pool_all"))
     assert bench.print_gain_tuning(f, ("original",), 2, 0.1) == 0
     assert "identical to the serial runs: yes" in capsys.readouterr().out
+
+
+def test_pool_workers_run_one_thread_each():
+    import os
+
+    import numba
+
+    from falcon_twin.envs.tuning import process_pool
+
+    names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+    ours = {k: os.environ.get(k) for k in names}
+    pool = process_pool(2)
+    try:
+        for var in names:
+            assert pool.submit(os.getenv, var).result() == "1"
+        assert pool.submit(numba.get_num_threads).result() == 1
+    finally:
+        pool.shutdown()
+    assert {k: os.environ.get(k) for k in names} == ours  # this process's are left alone
