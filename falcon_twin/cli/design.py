@@ -100,10 +100,17 @@ def _design(args) -> int:
     if args.front is not None:
         if args.index is None:
             raise ValueError("--front needs --index K (the front design to save)")
-        space, rows, _ = report.load_front(args.front)
+        from dataclasses import fields
+
+        from falcon_twin.optimize.design.problem import Designer, Settings
+
+        space, rows, saved = report.load_front(args.front)
         if not 0 <= args.index < len(rows):
             raise ValueError(f"--index {args.index} is not on the front (0..{len(rows) - 1})")
-        designer, client = _designer(args, space, xyz, cloud.label())
+        # the front's own settings (margins, motors, target), not this command line's
+        kw = {f.name: saved[f.name] for f in fields(Settings) if f.name in saved}
+        kw["gravity"] = tuple(kw.get("gravity", (0.0, 0.0, -9.81)))
+        designer = Designer(space, xyz, Settings(**kw), seed=args.seed)
         x = report.row_vector(space, rows[args.index])
         params = report.save_design(space, x, out / f"design_{args.index}.toml",
                                     name=f"design-{args.index}")

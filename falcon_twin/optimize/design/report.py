@@ -39,7 +39,7 @@ from falcon_twin.optimize.design.problem import (
     run_nsga2,
     torque_verdict,
 )
-from falcon_twin.optimize.design.space import _ANGLES, DesignSpace, Rules, load_space
+from falcon_twin.optimize.design.space import _ANGLES, DesignSpace, Rules, parse_space
 from falcon_twin.params import FalconParams
 
 __all__ = ["write_json_strict", "front_rows", "load_front", "save_design", "preset_rows",
@@ -86,11 +86,8 @@ def load_front(path) -> tuple[DesignSpace, list[dict], dict]:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no front file (run falcon-twin design first)")
     data = json.loads(path.read_text())
-    tmp = path.with_suffix(".space.toml")
-    tmp.write_text(data["space_toml"])
-    rules = Rules(**data["rules"])
-    space = load_space(tmp, base=FalconParams.from_toml(data["base_toml"]), rules=rules)
-    tmp.unlink()
+    space = parse_space(data["space_toml"], base=FalconParams.from_toml(data["base_toml"]),
+                        rules=Rules(**data["rules"]), source=str(path))
     return space, data["front"], data["settings"]
 
 

@@ -47,7 +47,7 @@ import numpy as np
 from falcon_twin.params import FalconParams
 
 __all__ = ["REQUIRED", "OPTIONAL", "VARIABLES", "DEFAULT_BOUNDS_MM", "Rules", "DesignSpace",
-           "DesignSpaceError", "load_space"]
+           "DesignSpaceError", "load_space", "parse_space"]
 
 _MM = 1e-3
 _DEG = math.pi / 180.0
@@ -225,8 +225,17 @@ def load_space(path: str | Path | None = None, *, base: FalconParams | None = No
     if path is None:
         return default_space(base, rules)
     path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such bounds file")
+    return parse_space(path.read_text(), base=base, rules=rules, source=str(path))
+
+
+def parse_space(text: str, *, base: FalconParams | None = None, rules: Rules | None = None,
+                source: str = "bounds") -> DesignSpace:
+    """A design space from TOML text (see :func:`load_space`); errors start with ``source``."""
+    path = source
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise DesignSpaceError(f"{path}: not valid TOML: {exc}") from None
     unknown = sorted(set(data) - {"bounds", "rules"})
