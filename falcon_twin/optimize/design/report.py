@@ -14,6 +14,7 @@ pick.json           the pick's figures, the numpy cross-check, robustness
 maps_pick.png       force, cond(J), det A_r and resolution over the cloud for the pick
 fig12_pick.png      thesis Fig 12 (usable workspaces) with the cloud drawn inside each
 summary.json        run figures (designs, seconds, designs/s) and the verdict
+index.html          one page with the summary, the pick, the presets, robustness, the plots
 design_<k>.toml     front design ``k`` (``--index k``)
 ==================  =======================================================================
 """
@@ -293,6 +294,20 @@ def run_designer(space: DesignSpace, cloud_xyz, designer: Designer, out, *,
                "robustness_flagged": None if robust_out is None else robust_out["flagged"],
                "settings": settings}
     write_json_strict(out / "summary.json", summary)
+    from falcon_twin.experiments.results import write_index
+
+    status = "goal met" if verdict["met"] else (
+        f"goal not met: {s.f_target:g} N everywhere needs "
+        f"{verdict.get('least_torque_Nm', float('nan')):.3f} N m")
+    write_index(out, title="falcon-twin design: Pareto front and pick",
+                metrics={"status": status, "designs": res.n_evaluated,
+                         "seconds": round(res.seconds, 1), "front": len(front),
+                         "pick_rule": rule, "robustness_flagged": summary["robustness_flagged"]},
+                tables={"pick": [pick], "presets": [{"label": k, **v}
+                                                    for k, v in presets.items()],
+                        "robustness": [] if robust_out is None else
+                        robust_out["seeds"] + robust_out["leave_one_patient_out"]
+                        + robust_out["placement"]})
     log(f"wrote {out / 'pick.toml'}, {out / 'front.json'}, {out / 'pick.json'}, "
         f"{out / 'summary.json'}, {files.get('maps')}, {files.get('fig12')}")
     return summary
