@@ -89,13 +89,14 @@ def algorithm1_sums(X, Y, Z, designs, zs, c, s, phis, limits, ranges, reached, s
                 if arg < -1.0 or arg > 1.0:
                     ok3 = False
                     break
-                th3[i] = math.acos(arg)  # eq 9
-                c3[i] = arg
-                s3[i] = math.sin(th3[i])
+                c3[i] = arg  # cos(th3), eq 9
+                s3[i] = math.sqrt(1.0 - arg * arg)  # sin(th3) >= 0: th3 = arccos(.) in [0, pi]
                 K[i] = 2.0 * d + b * s3[i]  # the 2d + b sin(th3) of eqs 5, 7, 11
-                if limits and not (ranges[2, 0] <= th3[i] <= ranges[2, 1]):
-                    ok3 = False
-                    break
+                if limits:
+                    th3[i] = math.acos(arg)  # eq 9
+                    if not (ranges[2, 0] <= th3[i] <= ranges[2, 1]):
+                        ok3 = False
+                        break
             if not ok3:
                 continue  # th3 does not depend on z: no shift reaches this point
             for iz in range(nz):
@@ -129,7 +130,7 @@ def algorithm1_sums(X, Y, Z, designs, zs, c, s, phis, limits, ranges, reached, s
                     c1 = (1.0 - t * t) / (1.0 + t * t)  # eq 10
                     U = u - a * c1 + c  # eq 13, denominator
                     W = pw - a * s1  # eq 13, numerator
-                    n = math.hypot(U, W)
+                    n = math.sqrt(U * U + W * W)  # = K (the leg triangle)
                     c2 = U / n  # th2 = atan2(W, U), eq 13 with the quadrant
                     s2 = W / n
                     if limits:

@@ -147,7 +147,8 @@ def kernel_constants(params: FalconParams, *, joint_limits: bool = True) -> Kern
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _lam_max(m00, m01, m02, m11, m12, m22):
-    # Largest eigenvalue of a symmetric 3x3 matrix (closed form, Smith 1961).
+    # Largest eigenvalue of a symmetric 3x3 matrix (closed form, Smith 1961). Scalar form
+    # (the designer's kernels use it); _cond_kernel runs the same steps as _smith/_cos_third.
     p1 = m01 * m01 + m02 * m02 + m12 * m12
     q = (m00 + m11 + m22) / 3.0
     if p1 == 0.0:

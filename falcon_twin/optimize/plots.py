@@ -69,7 +69,8 @@ def plot_by_parameter(result: SearchResult, path: str | Path, *, by: str = "a",
         flat[n] = None if arr is None else arr.ravel()
     if mode == "faithful":
         score, label = flat["mean_w"], "mean manipulability w (eq 44) [m^3/rad^3]"
-        count, clabel = flat["reached"], "points reached"
+        count, clabel = flat["reached"], ("points reached, in joint ranges"
+                                          if result.joint_limits else "points reached")
     else:
         score, label = flat["mean_inv_cond"], "mean 1/cond(J) over good points"
         count, clabel = flat["good"], "good points (reached, working mode, margin)"
@@ -85,8 +86,9 @@ def plot_by_parameter(result: SearchResult, path: str | Path, *, by: str = "a",
     if mode == "faithful" and np.all(score[k] > 0):
         bottom.set_yscale("log")  # near-singular sets make w span decades (ERRATA)
     cloud = (result.cloud_label or "cloud").split(" (")[0]
-    fig.suptitle(title or f"{result.grid.name}, {mode} selection: best set for each {by}\n"
-                 f"{cloud}", fontsize=9)
+    ranges = "joint ranges on" if result.joint_limits else "no joint ranges"
+    fig.suptitle(title or f"{result.grid.name}, {mode} selection ({ranges}): best set for each "
+                 f"{by}\n{cloud}", fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
