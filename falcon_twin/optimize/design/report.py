@@ -48,6 +48,7 @@ __all__ = ["write_json_strict", "front_rows", "load_front", "save_design", "pres
 
 _MM = 1e-3
 _DEG = math.pi / 180.0
+_MAX_CANDIDATES = 600  # pick candidates checked for robustness, nearest the knee first
 _THESIS_Z = 0.100  # the thesis's z (ERRATA E10: printed 10 mm, meant 100 mm)
 
 
@@ -234,7 +235,10 @@ def run_designer(space: DesignSpace, cloud_xyz, designer: Designer, out, *,
     front = res.table
     presets = preset_rows(designer)
     order, rule = knee_order(front)
-    k, worst_case, n_hold = robust_pick(designer, front, order, collapse=collapse)
+    log(f"robustness of the {min(len(order), _MAX_CANDIDATES)} pick candidates (5 seeds, "
+        "each patient left out, 26 misplacements)...")
+    k, worst_case, n_hold = robust_pick(designer, front, order, collapse=collapse,
+                                        max_candidates=_MAX_CANDIDATES)
     if n_hold:
         skipped = int(np.flatnonzero(order == k)[0])
         rule += (f"; of those {n_hold} keep >= {collapse:.0%} coverage on other seeds, with a "
