@@ -15,7 +15,9 @@ The optimiser is SciPy's bounded Nelder-Mead simplex (``scipy.optimize.minimize`
 
 The cost is made deterministic by common random numbers: every evaluation resets the env with
 the same seed, so all gains are compared on the same segments. The best gains seen are kept
-(Nelder-Mead's last simplex may hold a worse point).
+(Nelder-Mead's last simplex may hold a worse point). The segments of an evaluation are
+independent given the seed, so they can run as tasks on a :func:`process_pool` or a Dask
+cluster (:func:`tune`'s ``workers`` and ``executor``) with the results of the serial run.
 
 The held-out trajectories are a point-to-point sequence between biopsy targets and a random
 smooth path drawn with a seed the tuning never uses (:func:`heldout_rmse`). The thesis's Fig 19
