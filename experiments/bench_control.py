@@ -6,7 +6,8 @@ ratios mean much):
 * ``physics``: MuJoCo's own steps of one control period (``mj_step`` on the backend's model,
   the recorded duties as controls), the floor of any closed loop;
 * ``update``: ``controller.update`` alone, replayed on the states of a recorded run, through
-  the fast path (``fast``) and the plain reference code (``plain``, ``fast=False``);
+  the fast path (``fast``) and the plain reference code (``plain``, ``fast=False``; the
+  position loop has no fast path);
 * ``whole loop``: :func:`falcon_twin.control.run` on :class:`SimBackend` (update, write,
   backend step with its encoders and PWM stage, read, the run's records), fast path.
 
@@ -102,10 +103,13 @@ def main(argv: list[str] | None = None) -> int:
             log = run(robot, ctrl, seconds)
             loop = (time.process_time() - t0) / len(log["time"])
             physics = _physics(robot, duties)
-        print(f"  {name:<24} physics {physics * 1e6:6.1f}   update fast {fast * 1e6:6.1f} "
-              f"plain {plain * 1e6:6.1f} ({plain / fast:4.1f}x)   whole loop {loop * 1e6:6.1f}"
-              f" = {dt / loop:5.1f}x real time, {loop / physics:4.1f}x the physics "
-              f"(physics alone {dt / physics:5.1f}x real time)")
+        has_fast = getattr(fresh(), "fast", False)
+        update = (f"update fast {fast * 1e6:6.1f} plain {plain * 1e6:6.1f} "
+                  f"({plain / fast:4.1f}x)" if has_fast else
+                  f"update {plain * 1e6:6.1f} (no fast path)")
+        print(f"  {name:<24} physics {physics * 1e6:6.1f}   {update}   whole loop "
+              f"{loop * 1e6:6.1f} = {dt / loop:5.1f}x real time, {loop / physics:4.1f}x the "
+              f"physics (physics alone {dt / physics:5.1f}x real time)")
     return 0
 
 
