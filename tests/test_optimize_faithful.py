@@ -5,8 +5,8 @@ Counts must be equal. Costs (mean eq 44 over the reached points) must agree to 1
 relative, except for a set whose cost float64 cannot fix to 1e-9: rounding moves a point's
 ``w`` by about ``eps / |det A_r|`` of itself in any implementation, so a set gets the extra
 allowance ``10 eps sum(w / |det A_r|) / sum(w)`` (its conditioning, computed by the independent
-implementation). On the full Table 2 (SYNTHETIC cloud) that allowance matters for 18 of
-196,020 sets, all dominated by a point within |det A_r| < 1e-6 of a parallel singularity.
+implementation). On the full Table 2 (SYNTHETIC cloud) that allowance matters for 14 of
+196,020 sets, all dominated by a point within |det A_r| < 2e-7 of a parallel singularity.
 """
 
 from __future__ import annotations
@@ -135,5 +135,5 @@ def test_full_table2_equals_the_independent_algorithm1(cloud):
     ind = independent.evaluate(BASE, cloud, _designs(TABLE2), TABLE2.z)
     rel, allowance = _check(res.reached.reshape(-1, TABLE2.z.size),
                             res.mean_w.reshape(-1, TABLE2.z.size), ind)
-    assert np.count_nonzero(rel > 1e-9) <= 30  # 18 measured, all near a singularity
+    assert np.count_nonzero(rel > 1e-9) <= 30  # 14 measured (up to 2.1e-8), near a singularity
     assert np.median(rel) < 1e-13
