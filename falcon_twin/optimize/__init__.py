@@ -1,6 +1,8 @@
 """Data-based kinematic optimisation of the Falcon (thesis section 4, ERRATA E9-E12).
 
-* :func:`cost`: Algorithm 1's cost of one parameter set, ``(mean eq 44, points reached)``.
+* :func:`cost`: Algorithm 1's cost of one parameter set, ``(mean eq 44, points reached)``;
+  faithful: a point counts where the inverse model exists for every leg (the thesis states no
+  joint ranges), ``joint_limits=True`` adds the joint ranges (the well-posed mode's default).
 * :mod:`~falcon_twin.optimize.grid`: grids over ``[a, b, d, r, pv0, z]`` (Tables 2 and 3).
 * :func:`grid_search`, :func:`algorithm1`: the discrete search with its refinement, on the fast
   kernel (:mod:`~falcon_twin.optimize.kernel`, checked against
