@@ -27,7 +27,6 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
-from numba import prange
 
 from falcon_twin import kinematics, workspace
 from falcon_twin.control import kernels
@@ -133,7 +132,7 @@ def _finish(active, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est,
     max_error, error_scale, effort_weight, worst, n_steps = (
         settings[0], settings[1], settings[2], settings[3], settings[4])
     size = hist.shape[1]
-    for r in prange(active.shape[0]):
+    for r in range(active.shape[0]):
         if not active[r]:
             continue
         kr = k[r]
@@ -189,7 +188,8 @@ def _finish(active, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est,
             obs[r, 12 + i] = min(max(ref_v[r, kr, i], obs_low[12 + i]), obs_high[12 + i])
 
 
-_finish_parallel = numba.njit(parallel=True, cache=True, nogil=True)(_finish)
+# serial for any n (robot i must equal a lone Track-v0 bit for bit, and a parallel compilation
+# may round a reward's last bit differently); a few microseconds per robot
 _finish_serial = numba.njit(cache=True, nogil=True)(_finish)
 
 
@@ -246,7 +246,7 @@ class TrackRobots:
                                 **{key: kw[key] for key in _PLANT_KWARGS if key in kw})
         if parallel is None:
             parallel = self.n > 1
-        self._finish = _finish_parallel if parallel else _finish_serial
+        self._finish = _finish_serial
         self.cpr = float(p.counts_per_radian)
         self.kin = kernels.pack_kinematics(p)
         self.usable = FastUsable(p)

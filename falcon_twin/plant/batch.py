@@ -156,8 +156,18 @@ class BatchPlant:
     def advance(self, nstep: int, active=None) -> np.ndarray:
         """``nstep`` physics steps of the robots of ``active`` (all: None) with the duty held;
         the compiled call releases the GIL, and touches only the rows of those robots."""
-        self._kernel(self.model._address, self._ptrs, self._all if active is None else active,
-                     int(nstep), self.timestep, self.kind, self._index, self._config, self.duty,
-                     self.time, *self._views, self._warnings, self.counts, self._angle,
-                     self._direction, self._last_edge, self.out)
+        self._kernel(*self.kernel_args(nstep, active))
         return self.out
+
+    @property
+    def kernel(self):
+        """The compiled period of the robots (parallel or serial, as built); a caller that
+        fuses it into its own compiled code calls it with :meth:`kernel_args`."""
+        return self._kernel
+
+    def kernel_args(self, nstep: int, active=None) -> tuple:
+        """The arguments of :attr:`kernel` for ``nstep`` physics steps of ``active``."""
+        return (self.model._address, self._ptrs, self._all if active is None else active,
+                int(nstep), self.timestep, self.kind, self._index, self._config, self.duty,
+                self.time, *self._views, self._warnings, self.counts, self._angle,
+                self._direction, self._last_edge, self.out)
