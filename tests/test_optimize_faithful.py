@@ -85,6 +85,24 @@ def test_a_table2_sample_equals_the_independent_algorithm1(cloud, limits):
     assert (ind[0] == 0).any() and (ind[0] > 0).any()
 
 
+@pytest.mark.parametrize("limits", [False, True])
+def test_random_designs_of_a_wide_box_equal_the_independent_algorithm1(cloud, limits):
+    # The kernel's early exits (th3, the band of p_w^2 per a) off the thesis's grids too:
+    # lengths from 5 to 400 mm, shifts from -100 to 500 mm, the cloud's spread scaled up.
+    rng = np.random.default_rng(7)
+    lo = np.array([5, 20, 1, 5, 0]) * 1e-3
+    hi = np.array([200, 400, 50, 200, 150]) * 1e-3
+    designs = lo + (hi - lo) * rng.random((400, 5))
+    zs = np.array([-0.1, 0.0, 0.05, 0.12, 0.2, 0.5])
+    xyz = cloud[::5] * 2.0
+    out = evaluate_designs(BASE, xyz, designs, zs, joint_limits=limits)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_w = np.where(out.reached > 0, out.sum_w / out.reached, np.nan)
+    ind = independent.evaluate(BASE, xyz, designs, zs, joint_limits=limits)
+    _check(out.reached, mean_w, ind)
+    assert 0.05 < np.mean(ind[0] > 0) < 0.95
+
+
 def test_faithful_mode_ignores_the_joint_ranges_and_the_option_restores_them(cloud):
     # The thesis states no joint ranges: faithful counts are what the inverse model reaches.
     p = FalconParams.preset("optimized")
