@@ -197,13 +197,16 @@ def test_haptic_fast_path_equals_plain_on_a_recorded_run(kw):
     assert a.safety.counts == b.safety.counts
 
 
-def test_haptic_fast_path_hands_interventions_to_the_plain_layer():
-    """A small fixture the ellipse leaves: targets clipped, forces at the wall removed, the
-    torque limit hit; the fast path asks the plain layer and reports the same events."""
+@pytest.mark.parametrize("mode", ["clip", "refuse"])
+def test_haptic_fast_path_hands_interventions_to_the_plain_layer(mode):
+    """A small fixture the ellipse leaves: targets clipped (or refused), forces at the wall
+    removed, the torque limit hit; the fast path asks the plain layer and reports the same
+    events."""
     p = ORIGINAL
     home = workspace.home_position(p)
     traj = with_lead_in(thesis_ellipse(p), None, 0.5)
-    cfg = SafetyConfig(fixture=SphereFixture(home, 0.012), torque_limit=0.15)
+    cfg = SafetyConfig(fixture=SphereFixture(home, 0.012), torque_limit=0.15,
+                       fixture_mode=mode)
     make = _haptic(p, traj, cfg)
     states = _record(p, make, 2500)
     a, b, worst = _compare(make, states)

@@ -143,7 +143,8 @@ class HapticController(Controller):
         self._gains, self._modes = self.pid.packed()
         self._version = self.pid.version
         self._P = kernels.pack_haptic(self._K, self._D, self.safety.packed(), self._C,
-                                      self._gains, self._modes, self._est)
+                                      self._gains, self._modes, self._est,
+                                      (self._table.dt, self._table.tol))
 
     def reset(self, state: State) -> None:
         self._t0 = state.time
@@ -162,11 +163,25 @@ class HapticController(Controller):
         if self.safety.estopped:  # latched: no more work, motors off
             log.repeat()
             return Command.pwm(np.zeros(3))
-        hit = self._table.lookup(t)
-        if hit is not None and (self.safety.config.fixture is None
-                                or self._table.flag_of(hit[2])):
-            x_ref, v_ref = hit[0], hit[1]  # inside the fixture: accepted as it is
-        else:
+        if self.pid.version != self._version:  # gains changed (PID.set_gains)
+            self._pack()
+        est, platform, table = self.estimator, self.platform, self._table
+        if self.observer is None:
+            w = est.velocity
+            theta = np.asarray(state.theta1, dtype=float)
+        else:  # single-channel encoders: the model decides each edge's direction
+            theta = np.asarray(self.observer.update(state), dtype=float)
+            w = np.array(self.observer.theta1_dot, dtype=float)
+        row = log.new_row()
+        tx, tv = table.rows
+        # the reference from the table when it vouches for this period's row (inside the
+        # fixture: accepted as it is), else status 4 and the plain way below
+        status = kernels.haptic_step(
+            self._P, tx, tv, table.ok, t, self.pid._state, est._history, est._meta, w,
+            state.counts, theta, platform.xyz, platform.jacobian, row, self._W)
+        x_ref = None  # read by the kernel from the table
+        if status == 4:
+            hit = table.lookup(t)
             x_ref, v_ref = self.trajectory(t) if hit is None else hit[:2]
             accepted = self.safety.target(x_ref, time=t)
             if accepted is None:  # refused: hold the last accepted target
@@ -175,33 +190,24 @@ class HapticController(Controller):
                 if not np.array_equal(accepted, x_ref):
                     v_ref = np.zeros(3)
                 x_ref = accepted
-        self._target = x_ref
-        est = self.estimator
-        if self.observer is None:
-            w = est.velocity
-            theta = np.asarray(state.theta1, dtype=float)
-        else:  # single-channel encoders: the model decides each edge's direction
-            theta = np.asarray(self.observer.update(state), dtype=float)
-            w = np.array(self.observer.theta1_dot, dtype=float)
-        platform = self.platform
-        row = log.new_row()
-        Z = self.safety.packed()
-        if self.pid.version != self._version:  # gains changed (PID.set_gains)
-            self._pack()
-        status = kernels.haptic_period(
-            self._P, self.pid._state, est._history, est._meta, w, state.counts, theta, x_ref,
-            v_ref, platform.xyz, platform.jacobian, row, self._W)
+            status = kernels.haptic_period(
+                self._P, self.pid._state, est._history, est._meta, w, state.counts, theta,
+                x_ref, v_ref, platform.xyz, platform.jacobian, row, self._W)
         ok = True
         if status == 3:  # Newton failed: the batch retry, then the force law
+            if x_ref is None:  # the table's row the kernel read
+                x_ref, v_ref = table.lookup(t)[:2]
             ok = platform.update_fast(theta, retry_only=True)
-            status = kernels.haptic_act(self._K, self._D, Z, self._C, self._gains,
-                                        self.pid._state, self._modes, x_ref, v_ref,
-                                        platform.xyz, platform.jacobian, w, theta, ok, row)
+            status = kernels.haptic_act(self._K, self._D, self.safety.packed(), self._C,
+                                        self._gains, self.pid._state, self._modes, x_ref,
+                                        v_ref, platform.xyz, platform.jacobian, w, theta, ok,
+                                        row)
         else:
             platform.ok = True
+        self._target = row[0:3]  # the accepted target (a row no later period rewrites)
         duty = row[21:24]
         if status == 2:  # as the plain PID refuses it
-            raise ValueError(f"the PID's inputs must be finite, got x_ref={x_ref}, "
+            raise ValueError(f"the PID's inputs must be finite, got x_ref={row[0:3]}, "
                              f"x={platform.xyz}, theta1_dot={w}")
         if status == 1:  # an intervention: the plain layer decides and reports
             duty = self.safety.duty(duty.copy(), w.copy(),

@@ -47,6 +47,7 @@ __all__ = [
     "safety_passes",
     "haptic_act",
     "haptic_period",
+    "haptic_step",
     "pack_haptic",
     "guidance_act",
 ]
@@ -440,13 +441,15 @@ def guidance_act(K, D, Z, C, x, J, w, F, ok, row):
 #: floats of the work array the kernels use instead of allocating
 _SCRATCH = 42
 #: offsets of the packed constants of :func:`haptic_period` (:func:`pack_haptic`)
-_K, _D, _Z, _C, _G, _M, _E, _P = 0, 16, 21, 33, 41, 62, 66, 70
+_K, _D, _Z, _C, _G, _M, _E, _T, _P = 0, 16, 21, 33, 41, 62, 66, 70, 72
 
 
-def pack_haptic(K, D, Z, C, gains, modes, est) -> np.ndarray:
+def pack_haptic(K, D, Z, C, gains, modes, est, table=(1e-3, 1e-9)) -> np.ndarray:
     """The constants of :func:`haptic_period` in one vector: ``K`` (16), ``D`` (5), ``Z``
-    (12), ``C`` (8), the PID's ``gains`` (7, 3) and ``modes`` (4), ``est`` (4)."""
-    P = np.concatenate([K, D, Z, C, np.asarray(gains).reshape(-1), modes, est]).astype(float)
+    (12), ``C`` (8), the PID's ``gains`` (7, 3) and ``modes`` (4), ``est`` (4), the reference
+    table's period and time tolerance (2, :func:`haptic_step`)."""
+    P = np.concatenate([K, D, Z, C, np.asarray(gains).reshape(-1), modes, est,
+                        table]).astype(float)
     if P.shape != (_P,):
         raise ValueError(f"packed haptic constants must hold {_P} values, got {P.shape}")
     return P
@@ -463,10 +466,27 @@ def haptic_period(P, pid_state, hist, meta, velocity, counts, theta, x_ref, v_re
     Newton failed (the estimator has run; the caller retries the geometry plainly and calls
     :func:`haptic_act`)."""
     K, D, Z, C = P[_K:_D], P[_D:_Z], P[_Z:_C], P[_C:_G]
-    gains, modes, est = P[_G:_M].reshape((7, 3)), P[_M:_E], P[_E:_P]
+    gains, modes, est = P[_G:_M].reshape((7, 3)), P[_M:_E], P[_E:_T]
     if est[3] != 0.0:
         estimator_update(hist, meta, velocity, counts, est[0], est[1], est[2])
     if not _track(K, theta, xyz, J, 1e-12, 8, W):
         return 3
     return _haptic_act(K, D, Z, C, gains, pid_state, modes, x_ref, v_ref, xyz, J, velocity,
                        theta, True, row, W)
+
+
+@_jit
+def haptic_step(P, tx, tv, tok, t, pid_state, hist, meta, velocity, counts, theta, xyz, J,
+                row, W):
+    """:func:`haptic_period` with the reference read from a :class:`~falcon_twin.control.
+    trajectory.PeriodTable` (``tx``, ``tv`` its rows, ``tok`` the rows usable as they are) at
+    time ``t``: returns 4, having changed nothing, when ``t`` is off the table's grid, beyond
+    it, or on a row it does not vouch for (the caller then takes the plain way)."""
+    dt, tol = P[_T], P[_T + 1]
+    if not t >= 0.0:
+        return 4
+    k = int(math.floor(t / dt + 0.5))
+    if k >= tx.shape[0] or abs(t - k * dt) > tol or not tok[k]:
+        return 4
+    return haptic_period(P, pid_state, hist, meta, velocity, counts, theta, tx[k], tv[k], xyz,
+                         J, row, W)

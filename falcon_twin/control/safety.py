@@ -307,7 +307,8 @@ class SafetyLayer:
         """Book a period whose command the compiled pass-through test
         (:func:`falcon_twin.control.kernels.safety_passes`) found untouched: what
         :meth:`duty` does when it changes nothing (the episodes of interventions end)."""
-        self._end_episodes()
+        if self._active or self._seen:
+            self._end_episodes()
 
     def packed(self) -> np.ndarray | None:
         """The constants of :func:`falcon_twin.control.kernels.safety_passes` (None for a

@@ -254,6 +254,9 @@ class PeriodTable:
         self._v = np.empty((0, 3))
         self._flags = np.empty(0, dtype=bool)
         self._near = np.empty(0, dtype=bool)
+        #: ``(n,)`` the rows ``lookup`` returns as they are (off a boundary, and flagged when
+        #: there is a ``flag``): what a compiled caller may read without asking
+        self.ok = np.empty(0, dtype=bool)
 
     def _extend(self, k: int) -> None:
         n0 = len(self._x)
@@ -268,6 +271,9 @@ class PeriodTable:
         self._near = np.concatenate([self._near, near])
         if self.flag is not None:
             self._flags = np.concatenate([self._flags, np.asarray(self.flag(x), dtype=bool)])
+        self.ok = ~self._near & (self._flags if self.flag is not None else True)
+        if not self.enabled:
+            self.ok[:] = False
 
     def lookup(self, t: float):
         if not self.enabled or not t >= 0:
@@ -283,3 +289,10 @@ class PeriodTable:
 
     def flag_of(self, k: int) -> bool:
         return bool(self._flags[k])
+
+    @property
+    def rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The table so far: positions and velocities ``(n, 3)``."""
+        if not len(self._x):
+            self._extend(0)
+        return self._x, self._v
