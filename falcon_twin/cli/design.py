@@ -62,7 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_design)
 
 
-def _designer(args, space, xyz, label):
+def _designer(args, space, xyz, label, orientations=None):
     from falcon_twin.optimize.design.problem import Designer, Settings
 
     settings = Settings(det_margin=args.det_margin, f_target=args.force, tau_max=args.torque,
@@ -72,7 +72,8 @@ def _designer(args, space, xyz, label):
         from falcon_twin.optimize.distributed import connect
 
         client = connect(args.scheduler)
-    return Designer(space, xyz, settings, client=client, seed=args.seed), client
+    return Designer(space, xyz, settings, client=client, seed=args.seed,
+                    orientations=orientations), client
 
 
 def _design(args) -> int:
@@ -95,7 +96,7 @@ def _design(args) -> int:
     if spacing is not None and not spacing > 0:
         raise ValueError(f"--workspace-spacing must be positive (mm), got {args.workspace_spacing}")
     cloud = synthetic_cloud() if args.cloud is None else load_cloud(args.cloud)
-    xyz, _ = to_base_frame(cloud)
+    xyz, R = to_base_frame(cloud)
     out = Path(args.out)
     if args.front is not None:
         if args.index is None:
@@ -126,7 +127,7 @@ def _design(args) -> int:
     space = load_space(args.bounds, base=base)
     if args.no_probe:
         space = replace(space, rules=replace(space.rules, probe=False))
-    designer, client = _designer(args, space, xyz, cloud.label())
+    designer, client = _designer(args, space, xyz, cloud.label(), R)
     print(cloud.label())
     print(f"design space: {', '.join(space.names)}; motors {designer.tau_max:.3f} N m at the "
           f"joint; {'with' if space.rules.probe else 'without'} the probe's weight")

@@ -115,15 +115,22 @@ def hazard_points(cloud_xyz, n: int, margin: float, seed: int = 0) -> np.ndarray
 
 class Designer:
     """Evaluates decision vectors of a :class:`DesignSpace` on a cloud ``(N, 3)`` (base frame,
-    metres), locally (numba threads over designs) or on a Dask ``client`` (chunks of
-    ``chunk`` designs, one numba thread per worker task)."""
+    metres; ``orientations`` ``(N, 3, 3)`` optional, kept for a later objective), locally
+    (numba threads over designs) or on a Dask ``client`` (chunks of ``chunk`` designs, one
+    numba thread per worker task)."""
 
     def __init__(self, space: DesignSpace, cloud_xyz, settings: Settings | None = None, *,
-                 client=None, chunk: int = 50, seed: int = 0) -> None:
+                 client=None, chunk: int = 50, seed: int = 0, orientations=None) -> None:
         self.space = space
         self.cloud = np.ascontiguousarray(np.asarray(cloud_xyz, dtype=float))
         if self.cloud.ndim != 2 or self.cloud.shape[1] != 3 or len(self.cloud) == 0:
             raise ValueError(f"cloud_xyz must have shape (N, 3), got {self.cloud.shape}")
+        # the probe orientations (N, 3, 3) in the same frame, kept for a probe-axis objective
+        # (the probe turns in a passive joint); no objective uses them yet
+        self.orientations = None if orientations is None else np.asarray(orientations, float)
+        if self.orientations is not None and self.orientations.shape != (len(self.cloud), 3, 3):
+            raise ValueError(f"orientations must have shape ({len(self.cloud)}, 3, 3), got "
+                             f"{self.orientations.shape}")
         self.settings = settings or Settings()
         self.tau_max = (space.base.max_joint_torque if self.settings.tau_max is None
                         else float(self.settings.tau_max))
@@ -154,7 +161,8 @@ class Designer:
             futs = [self.client.submit(_evaluate_chunk, self._cloud_f, self._hazard_f,
                                        P[s:s + self.chunk], self.settings, self.tau_max, True,
                                        pure=False) for s in starts]
-            out = np.concatenate(self.client.gather(futs)) if futs else np.zeros((0, 12))
+            out = (np.concatenate(self.client.gather(futs)) if futs
+                   else np.zeros((0, len(METRICS))))
         self.seconds += time.perf_counter() - t0
         self.n_evaluated += len(P)
         return out
