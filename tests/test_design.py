@@ -193,7 +193,7 @@ def test_front_pick_and_torque_verdict(cloud):
     front = res.table
     k, rule = pick_knee(front, coverage_min=0.5, goal={"coverage": 0.5, "force_N": 100.0,
                                                        "a_plus_b_mm": 300.0})
-    assert 0 <= k < len(front) and front["coverage"][k] >= 0.5 and "0.5" not in rule
+    assert 0 <= k < len(front) and front["coverage"][k] >= 0.5 and "covering >= 50%" in rule
     # the verdict's torque gives the target force at every covered pose of that design
     goal = {"coverage": 0.5, "force_N": 4.0, "a_plus_b_mm": 400.0}
     v = torque_verdict(front, goal)
