@@ -64,21 +64,36 @@ def steps_per_second(env: gym.Env, seconds: float, seed: int = 0) -> tuple[float
 
 def track_figures(preset: str, seconds: float, rounds: int = 5) -> dict:
     """Env steps/s of Track-v0 (compiled and plain path) and Reacher-v5, alternated over
-    ``rounds`` rounds of ``seconds / rounds`` s each; medians and the median ratio."""
+    ``rounds`` rounds of ``seconds / rounds`` s each; medians and the median ratio. Also
+    Track-v0's physics alone (its five ``mj_step`` per env step, compiled, nothing else) as
+    env steps/s: the bound of the ratio."""
     import statistics
+
+    import numpy as np
 
     envs = {"track": gym.make("FalconTwin/Track-v0", preset=preset),
             "plain": gym.make("FalconTwin/Track-v0", preset=preset, fast=False),
             "reacher": gym.make("Reacher-v5")}
     rates = {k: [] for k in envs}
+    rates["physics"] = []
+    plant = envs["track"].unwrapped._robots.plant
+    duty = np.full((1, 3), 0.05)
     try:
         for _ in range(rounds):
             for key, env in envs.items():
                 rates[key].append(steps_per_second(env, seconds / rounds)[0])
+            plant.home()
+            k, start = 0, time.perf_counter()
+            while time.perf_counter() - start < 0.2 * seconds / rounds:
+                plant.step(duty, 1000)  # Track-v0's physics alone, 1000 mj_step per call
+                k += 1000
+            rates["physics"].append(k / (time.perf_counter() - start) / 5)
     finally:
         for env in envs.values():
             env.close()
     out = {k: statistics.median(v) for k, v in rates.items()}
+    out["physics_ratio"] = statistics.median(
+        p / r for p, r in zip(rates["physics"], rates["reacher"], strict=True))
     out["ratio"] = statistics.median(t / r for t, r in zip(rates["track"], rates["reacher"],
                                                            strict=True))
     out["ratios"] = [t / r for t, r in zip(rates["track"], rates["reacher"], strict=True)]
@@ -111,27 +126,29 @@ def vector_figures(n: int, seconds: float, preset: str = "original", rounds: int
     many.step(duty, substeps)
     for _ in range(20):
         env.step(env.action_space.sample())
-    physics, vec, plant, resets = [], [], [], []
+    physics, vec, plant, resets, cpu, cpu_physics = [], [], [], [], [], []
     try:
         for _ in range(rounds):
             one.home()
-            k, start = 0, time.perf_counter()
+            k, start, c0 = 0, time.perf_counter(), time.thread_time()
             while time.perf_counter() - start < 0.3 * seconds / rounds:
                 one.step(duty[:1], 1000)
                 k += 1000
             physics.append(k / (time.perf_counter() - start))
+            cpu_physics.append((time.thread_time() - c0) / k * substeps)
             many.home()
             k, start = 0, time.perf_counter()
             while time.perf_counter() - start < 0.3 * seconds / rounds:
                 many.step(duty, substeps)
                 k += n
             plant.append(k / (time.perf_counter() - start))
-            k, ended, start = 0, 0, time.perf_counter()
+            k, ended, start, c0 = 0, 0, time.perf_counter(), time.process_time()
             while time.perf_counter() - start < seconds / rounds:
                 _, _, term, trunc, _ = env.step(env.action_space.sample())
                 ended += int(np.count_nonzero(term | trunc))
                 k += n
             vec.append(k / (time.perf_counter() - start))
+            cpu.append((time.process_time() - c0) / k)
             resets.append(ended / max(k, 1))
     finally:
         env.close()
@@ -143,6 +160,7 @@ def vector_figures(n: int, seconds: float, preset: str = "original", rounds: int
             "fraction": statistics.median(v / (cores * p / substeps)
                                           for v, p in zip(vec, physics, strict=True)),
             "episode_steps": 1.0 / max(statistics.median(resets), 1e-12),
+            "cpu": statistics.median(cpu), "cpu_physics": statistics.median(cpu_physics),
             "load": os.getloadavg()[0]}
 
 
@@ -313,6 +331,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  the {f['n']} robots' physics alone (BatchPlant, both cores): "
               f"{f['plant']:,.0f} env steps/s ({f['plant'] / f['limit']:.0%} of the limit; "
               f"the env reaches {f['vec'] / f['plant']:.0%} of it)")
+        print(f"CPU time per env step: {f['cpu'] * 1e6:.0f} us (all threads), of which the "
+              f"physics' own {f['cpu_physics'] * 1e6:.0f} us ({f['substeps']} mj_step)")
         print(f"fraction of the limit: {f['fraction']:.0%} (goal >= 70 %; load average "
               f"{f['load']:.1f} on {os.cpu_count()} CPUs)")
         if f["fraction"] < 0.7:
@@ -338,6 +358,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"Reacher-v5 (20 ms per step): {f['reacher']:,.0f} env steps/s")
     print(f"ratio Track-v0 / Reacher-v5: {f['ratio']:.3f} (median of {args.rounds} alternated "
           f"rounds: {', '.join(f'{r:.2f}' for r in f['ratios'])})")
+    print(f"Track-v0's physics alone (5 mj_step per env step, no sampling, no wrappers): "
+          f"{f['physics']:,.0f} env steps/s, {f['physics_ratio']:.2f}x Reacher-v5's whole loop")
+    if f["ratio"] < 1.0:
+        print(f"FAILED: ratio {f['ratio']:.2f}, below the 1.0 goal")
+        return 1
     return 0
 
 
