@@ -8,7 +8,7 @@
   <size nkey="1"/>
 
   <worldbody>
-    <geom name="base_plate" size="0.06 0.004" pos="0 0 -0.01" type="cylinder" contype="0" conaffinity="0" rgba="0.6 0.6 0.6 1"/>
+    <geom name="base_plate" size="0.0519191 0.004" pos="0 0 -0.01" type="cylinder" contype="0" conaffinity="0" rgba="0.6 0.6 0.6 1"/>
     <geom size="0.01 0.012" pos="0.0119505 0.0446132 0" quat="0.707107 -0.183013 0.683013 0" type="capsule" contype="0" conaffinity="0" group="1" rgba="0.35 0.35 0.35 1"/>
     <geom size="0.01 0.012" pos="0.0326609 -0.032656 0" quat="0.707107 0.683013 -0.183013 0" type="capsule" contype="0" conaffinity="0" group="1" rgba="0.35 0.35 0.35 1"/>
     <geom size="0.01 0.012" pos="-0.0446114 -0.0119572 0" quat="0.707107 -0.5 -0.5 0" type="capsule" contype="0" conaffinity="0" group="1" rgba="0.35 0.35 0.35 1"/>

@@ -8,7 +8,7 @@
   <size nkey="1"/>
 
   <worldbody>
-    <geom name="base_plate" size="0.11 0.004" pos="0 0 -0.01" type="cylinder" contype="0" conaffinity="0" rgba="0.6 0.6 0.6 1"/>
+    <geom name="base_plate" size="0.0904849 0.004" pos="0 0 -0.01" type="cylinder" contype="0" conaffinity="0" rgba="0.6 0.6 0.6 1"/>
     <geom size="0.01 0.012" pos="0.0250026 0.0998743 0" quat="0.707107 -0.183013 0.683013 0" type="capsule" contype="0" conaffinity="0" group="1" rgba="0.35 0.35 0.35 1"/>
     <geom size="0.01 0.012" pos="0.0739924 -0.07159 0" quat="0.707107 0.683013 -0.183013 0" type="capsule" contype="0" conaffinity="0" group="1" rgba="0.35 0.35 0.35 1"/>
     <geom size="0.01 0.012" pos="-0.0989949 -0.0282843 0" quat="0.707107 -0.5 -0.5 0" type="capsule" contype="0" conaffinity="0" group="1" rgba="0.35 0.35 0.35 1"/>

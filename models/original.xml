@@ -8,7 +8,7 @@
   <size nkey="1"/>
 
   <worldbody>
-    <geom name="base_plate" size="0.057 0.004" pos="0 0 -0.01" type="cylinder" contype="0" conaffinity="0" rgba="0.6 0.6 0.6 1"/>
+    <geom name="base_plate" size="0.0517114 0.004" pos="0 0 -0.01" type="cylinder" contype="0" conaffinity="0" rgba="0.6 0.6 0.6 1"/>
     <geom size="0.01 0.012" pos="0.01264 0.0416921 0" quat="0.707107 -0.183013 0.683013 0" type="capsule" contype="0" conaffinity="0" group="1" rgba="0.35 0.35 0.35 1"/>
     <geom size="0.01 0.012" pos="0.0297864 -0.0317926 0" quat="0.707107 0.683013 -0.183013 0" type="capsule" contype="0" conaffinity="0" group="1" rgba="0.35 0.35 0.35 1"/>
     <geom size="0.01 0.012" pos="-0.0424264 -0.00989949 0" quat="0.707107 -0.5 -0.5 0" type="capsule" contype="0" conaffinity="0" group="1" rgba="0.35 0.35 0.35 1"/>

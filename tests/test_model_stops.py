@@ -31,6 +31,7 @@ import pytest
 from falcon_twin import kinematics, workspace
 from falcon_twin.experiments.working_mode import check_design, random_designs
 from falcon_twin.model import AssemblyError, build, names, working_stops
+from falcon_twin.model import stops as stops_module
 from falcon_twin.model.mjcf import PLATE_TOP
 from falcon_twin.params import PRESETS, FalconParams
 
@@ -112,6 +113,18 @@ def test_a_home_outside_the_stops_is_refused_in_degrees():
     assert over.any()
     with pytest.raises(AssemblyError, match=r"theta1 = .* deg outside"):
         build(params, home=pts[np.flatnonzero(over)[0]])
+
+
+def test_stops_that_would_cut_off_the_home_are_refused_in_mm():
+    """A configuration below the det margin that no bound can cut without coming within the
+    clearance of the home: refused, naming the configuration in mm."""
+    params = FalconParams.preset("original")
+    home = workspace.home_position(params)
+    x_home = stops_module._extremes(params, kinematics.inverse(params, home[None]))[0]
+    c = stops_module._limits_vector(params)
+    with pytest.raises(AssemblyError, match=r"configuration at \(.*\) mm has sign \* det A_r"):
+        stops_module._peel(c, x_home[None], x_home[None], x_home, np.array([-0.1]),
+                           np.array([[0.0, 0.0, 0.05]]), params, home)
 
 
 def test_the_base_plate_stops_the_platform():

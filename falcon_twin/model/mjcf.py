@@ -22,12 +22,13 @@ damping enter as ``armature = I_m n^2``, ``damping = c_d n^2`` (ERRATA, dynamics
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-from falcon_twin import kinematics, motor, workspace
+from falcon_twin import kinematics, motor
 from falcon_twin.model import names
 from falcon_twin.model.home import AssemblyError, HomePose, home_pose, home_position
 from falcon_twin.model.stops import PLATE_TOP, working_stops
@@ -390,19 +391,29 @@ def build(
     return spec
 
 
+@functools.lru_cache(maxsize=64)
 def plate_radius(params: FalconParams) -> float:
     """Radius (m) of the base plate: ``r + 20 mm``, or less where a rod passes below
-    :data:`PLATE_TOP` at a usable point (then that point's distance from the axis, minus the
-    rod's radius and a 2 mm clearance), so that the plate never touches a usable pose."""
-    rng = np.random.default_rng(0)
-    reach = params.a + params.b + 2.0 * params.d + abs(params.r - params.c)
-    pts = rng.uniform([-reach, -reach, 0.0], [reach, reach, 2.0 * reach], (20000, 3))
-    pts = pts[workspace.usable(params, pts)]
+    :data:`PLATE_TOP` in some configuration within ``params``' stops (a sample within them
+    widened by 1 deg, and forward geometry at the crank stops' corners and at random crank
+    angles; the platform in front of the plate): then that point's distance from the axis,
+    minus the rod's radius and a 2 mm clearance. The plate stops the platform, never a rod
+    within the stops."""
+    from falcon_twin.model.stops import _sample, _widened
+
     radius = params.r + 0.02
+    pts = _sample(_widened(params, np.deg2rad(1.0)))
+    # the corners of the crank stops and random crank angles within them, by forward geometry
+    lo, hi = params.theta1_range
+    th = np.random.default_rng(0).uniform(lo, hi, (400, 3))
+    th[:8] = np.array([[(lo, hi)[(k >> j) & 1] for j in range(3)] for k in range(8)])
+    fk = kinematics.forward(params, th)
+    pts = np.concatenate([pts, fk.xyz[fk.converged]])
+    pts = pts[(pts[:, 2] > PLATE_TOP) & kinematics.inverse(params, pts).reachable]
     if len(pts) == 0:
         return radius
     ik = kinematics.inverse(params, pts)
-    t = np.linspace(0.0, 1.0, 9)[:, None, None]
+    low = PLATE_TOP + _ROD_RADIUS + _PLATE_CLEARANCE
     for k, phi in enumerate(params.phi):
         u = np.array([np.cos(phi), np.sin(phi), 0.0])  # eq 8
         v = np.array([-np.sin(phi), np.cos(phi), 0.0])  # eq 8
@@ -412,10 +423,18 @@ def plate_radius(params: FalconParams) -> float:
         C = params.r * u - params.pv0 * v + params.a * e1 + 2.0 * params.d * e2  # eqs 5-8
         rod = params.b * (np.sin(th3) * e2 + np.cos(th3) * v)  # eqs 5-7
         for side in (1.0, -1.0):
-            q = (C + side * params.d * v)[None] + t * rod[None]  # (9, N, 3) along the rod
-            low = q[..., 2] < PLATE_TOP + _ROD_RADIUS + _PLATE_CLEARANCE
-            if low.any():
-                rho = np.hypot(q[..., 0], q[..., 1])[low].min()
+            q0 = C + side * params.d * v  # rod axis q0 + t rod, t in [0, 1]
+            # candidates: both ends, the crossing of z = low, the point nearest the axis
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_cross = (low - q0[:, 2]) / rod[:, 2]
+                t_near = -np.einsum("ij,ij->i", q0[:, :2], rod[:, :2]) / np.einsum(
+                    "ij,ij->i", rod[:, :2], rod[:, :2])
+            t = np.clip(np.nan_to_num(np.stack([0 * t_cross, 1 + 0 * t_cross, t_cross,
+                                                t_near], axis=-1)), 0.0, 1.0)
+            q = q0[:, None] + t[..., None] * rod[:, None]  # (N, 4, 3)
+            below = q[..., 2] <= low + 1e-9
+            if below.any():
+                rho = np.hypot(q[..., 0], q[..., 1])[below].min()
                 radius = min(radius, rho - _ROD_RADIUS - _PLATE_CLEARANCE)
     return max(radius, 0.0)
 
