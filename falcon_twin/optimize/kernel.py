@@ -755,9 +755,12 @@ def evaluate_designs(
     part = GridOutput(np.zeros((n, nz), np.int64), np.zeros((n, nz)),
                       np.zeros((n, nz), np.int64), np.zeros((n, nz)), np.zeros((n, nz)),
                       np.full((n, nz), np.inf))
-    _kernel(X, Y, Z, ds, starts, np.ascontiguousarray(zs[order]), consts,
-            np.ascontiguousarray(modes[order]), float(det_margin), bool(wellposed),
-            part.reached, part.sum_w, part.good, part.sum_w_good, part.min_abs_det)
+    # Groups differ in cost (the early exits): threads take them one at a time (dynamic
+    # scheduling) instead of in two fixed halves; each group's sums are the same either way.
+    with numba.parallel_chunksize(1):
+        _kernel(X, Y, Z, ds, starts, np.ascontiguousarray(zs[order]), consts,
+                np.ascontiguousarray(modes[order]), float(det_margin), bool(wellposed),
+                part.reached, part.sum_w, part.good, part.sum_w_good, part.min_abs_det)
     for f in range(6):
         out[f][order] = part[f]
     if wellposed:
