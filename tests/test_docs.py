@@ -57,6 +57,20 @@ def test_every_errata_entry_the_code_cites_is_on_the_errata_page():
     assert cited <= anchors, sorted(cited - anchors)
 
 
+def test_every_test_the_docs_cite_exists():
+    """The errata page and the others say which test checks a claim
+    (``tests/test_kinematics.py::test_...``): a renamed or removed test fails here."""
+    cited = 0
+    for page in sorted((ROOT / "docs").rglob("*.md")):
+        for path, name in re.findall(r"(tests/[\w/]+\.py)::(\w+)", page.read_text()):
+            cited += 1
+            source = ROOT / path
+            assert source.is_file(), f"{page.name}: no file {path}"
+            assert re.search(rf"^def {name}\(", source.read_text(), re.M), \
+                f"{page.name}: {path} has no test {name}"
+    assert cited >= 20, cited
+
+
 def test_docs_do_not_cite_files_outside_the_repository():
     """The errata and the design notes are the project's own pages; nothing points at the
     session's shared ERRATA.md or NOTES.md."""
