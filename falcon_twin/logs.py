@@ -65,6 +65,7 @@ from pathlib import Path
 
 import numpy as np
 
+from falcon_twin import __version__, resources
 from falcon_twin.params import FalconParams
 
 __all__ = ["COLUMNS", "FORMAT_LINE", "RunLog", "RunLogWriter", "code_revision", "read_text"]
@@ -95,17 +96,22 @@ COLUMNS: list[str] = [
 
 
 def code_revision() -> str:
-    """The git revision of the code that wrote the log ("unknown" outside a checkout)."""
+    """The git revision of the checkout that wrote the log; an installed package (no
+    checkout, :func:`falcon_twin.resources.checkout_root`) gives its version,
+    ``falcon_twin-<version>``; "unknown" when git fails."""
+    root = resources.checkout_root()
+    if root is None:
+        return f"falcon_twin-{__version__}"
     try:
         out = subprocess.run(
             ["git", "rev-parse", "--short=12", "HEAD"],
-            capture_output=True, text=True, timeout=5, cwd=Path(__file__).parent,
+            capture_output=True, text=True, timeout=5, cwd=root,
         )
         rev = out.stdout.strip()
         if out.returncode == 0 and rev:
             dirty = subprocess.run(
                 ["git", "status", "--porcelain", "--untracked-files=no"],
-                capture_output=True, text=True, timeout=5, cwd=Path(__file__).parent,
+                capture_output=True, text=True, timeout=5, cwd=root,
             ).stdout.strip()
             return rev + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):

@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 
 from falcon_twin import motor
-from falcon_twin.backends.emulator import FIRMWARE_DIR, encoder_slots, plant_arguments, run_make
+from falcon_twin.backends.emulator import BUILD_DIR, encoder_slots, plant_arguments, run_make
 from falcon_twin.params import FalconParams
 from falcon_twin.plant import Plant
 from falcon_twin.plant.board import pwm_duty
@@ -48,7 +48,7 @@ def _c_plant(params: FalconParams, duty: np.ndarray, period: float, theta0) -> d
     assert proc.returncode == 0, f"building plant_motor failed:\n{proc.stdout}\n{proc.stderr}"
     steps = int(round(period / PLANT_DT))
     text = "".join(f"{float(a)!r} {float(b)!r} {float(c)!r} {steps}\n" for a, b, c in duty)
-    args = [str(FIRMWARE_DIR / "build" / "plant_motor"), *plant_arguments(params),
+    args = [str(BUILD_DIR / "plant_motor"), *plant_arguments(params),
             "--plant-dt", repr(PLANT_DT), "--theta0", ",".join(repr(float(t)) for t in theta0)]
     out = subprocess.run(args, input=text, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr

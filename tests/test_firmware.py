@@ -9,9 +9,9 @@ import subprocess
 
 import pytest
 
-from falcon_twin.backends.emulator import FIRMWARE_DIR, ensure_built, run_make
+from falcon_twin.backends.emulator import BUILD_DIR, FIRMWARE_DIR, ensure_built, run_make
 
-BUILD = FIRMWARE_DIR / "build"
+BUILD = BUILD_DIR
 
 
 def make(*targets: str, check: bool = True, **variables) -> subprocess.CompletedProcess:

@@ -16,7 +16,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from falcon_twin.backends.emulator import FIRMWARE_DIR, run_make
+from falcon_twin.backends.emulator import BUILD_DIR, run_make
 from falcon_twin.plant.board import DEFAULT_GAINS, BoardVelocityLoop, pwm_duty
 from falcon_twin.protocol import MODE_PWM, MODE_VELOCITY
 
@@ -28,7 +28,7 @@ def _driver(encoder: str) -> str:
     if name not in _BUILT:
         proc = run_make(f"build/{name}")
         assert proc.returncode == 0, f"building {name} failed:\n{proc.stdout}\n{proc.stderr}"
-        _BUILT[name] = str(FIRMWARE_DIR / "build" / name)
+        _BUILT[name] = str(BUILD_DIR / name)
     return _BUILT[name]
 
 

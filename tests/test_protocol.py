@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from falcon_twin import protocol as P
-from falcon_twin.backends.emulator import FIRMWARE_DIR, run_make
+from falcon_twin.backends.emulator import BUILD_DIR, FIRMWARE_DIR, run_make
 
 HEADER = FIRMWARE_DIR / "core" / "protocol.h"
 
@@ -166,7 +166,7 @@ def test_python_parser_agrees_with_the_firmware_parser():
     assert proc.returncode == 0, proc.stderr
     streams = _random_streams(np.random.default_rng(3), 400)
     blob = b"".join(struct.pack("<I", len(s)) + s for s in streams)
-    out = subprocess.run([str(FIRMWARE_DIR / "build" / "parse_stream")], input=blob,
+    out = subprocess.run([str(BUILD_DIR / "parse_stream")], input=blob,
                          capture_output=True, timeout=60)
     assert out.returncode == 0, out.stderr
     lines = out.stdout.decode().splitlines()

@@ -1,7 +1,9 @@
 """The emulated board: the real firmware ELF in simavr, behind a pseudo-terminal.
 
-:class:`EmulatedBoard` starts ``firmware/build/falcon_sim`` (the project's simavr host, see
-``firmware/README.md``) on the firmware built for a baud rate, with the plant parameters taken
+:class:`EmulatedBoard` starts ``falcon_sim`` (the project's simavr host, see
+``firmware/README.md``; built from the firmware sources into the build folder that
+:mod:`falcon_twin.resources` names, ``firmware/build`` in a checkout) on the firmware built for
+a baud rate, with the plant parameters taken
 from a :class:`~falcon_twin.params.FalconParams`, and exposes its pseudo-terminal as
 :attr:`EmulatedBoard.port` for :class:`~falcon_twin.backends.serial.SerialBackend`. Its
 :meth:`~EmulatedBoard.state` is the plant's ground truth in emulated (firmware) time: joint
@@ -26,23 +28,39 @@ import fcntl
 import json
 import math
 import select
+import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 
+from falcon_twin import resources
 from falcon_twin.params import FalconParams
 
 __all__ = [
-    "EmulatedBoard", "EmulatorError", "FIRMWARE_DIR", "ENCODERS", "FIRMWARE_COUNTS_PER_TURN",
+    "EmulatedBoard", "EmulatorError", "ENCODERS", "FIRMWARE_COUNTS_PER_TURN",
     "SLOTS_PER_TURN", "board_params", "edge_rate_sweep", "encoder_of", "encoder_slots",
     "ensure_built", "firmware_elf", "run_make",
 ]
 
-FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
-BUILD_DIR = FIRMWARE_DIR / "build"
-SIM_BINARY = BUILD_DIR / "falcon_sim"
-BUILD_SCRIPT = FIRMWARE_DIR.parent / "scripts" / "build-firmware.sh"
+#: Debian packages that build the firmware and the emulator host (scripts/system-deps.sh)
+TOOLCHAIN_PACKAGES = "gcc-avr binutils-avr avr-libc arduino-core-avr simavr libsimavr-dev make"
+# FIRMWARE_DIR (the sources), BUILD_DIR (what make writes) and SIM_BINARY are looked up when
+# read (falcon_twin.resources: shipped copy, checkout or $FALCON_TWIN_FIRMWARE), not at import;
+# not in __all__, so that a star import does not search for them.
+_PATHS = {
+    "FIRMWARE_DIR": resources.firmware_dir,
+    "BUILD_DIR": resources.firmware_build_dir,
+    "SIM_BINARY": lambda: resources.firmware_build_dir() / "falcon_sim",
+}
+
+
+def __getattr__(name: str):
+    if name in _PATHS:
+        return _PATHS[name]()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 BAUDRATES = (115200, 1_000_000)
 ENCODERS = ("single", "quadrature")
 #: slots per motor turn of the prototype's encoder disks (``enc::kSlotsPerTurn``)
@@ -77,7 +95,7 @@ def firmware_elf(baudrate: int, test_hooks: bool = False, encoder: str = "single
         if baudrate != 1_000_000:
             raise ValueError(f"the test build runs at 1000000 baud, got {baudrate!r}")
         name += "_test"
-    return BUILD_DIR / f"{name}.elf"
+    return resources.firmware_build_dir() / f"{name}.elf"
 
 
 def encoder_of(params: FalconParams) -> str:
@@ -107,8 +125,18 @@ def encoder_slots(params: FalconParams) -> int:
 
 
 def ensure_built() -> None:
-    """Runs ``scripts/build-firmware.sh`` (make: a no-op when nothing changed)."""
-    proc = subprocess.run(["bash", str(BUILD_SCRIPT)], capture_output=True, text=True)
+    """Builds every firmware variant and the emulator host (``make all-bauds sim``, what
+    ``scripts/build-firmware.sh`` runs; a no-op when nothing changed) into
+    :func:`~falcon_twin.resources.firmware_build_dir`."""
+    missing = [tool for tool in ("make", "avr-gcc", "avr-g++", "avr-size", "cc")
+               if shutil.which(tool) is None]
+    if not Path("/usr/include/simavr/sim_avr.h").is_file():
+        missing.append("simavr headers (/usr/include/simavr/sim_avr.h)")
+    if missing:
+        raise EmulatorError(
+            f"cannot build the firmware and emulator: missing {', '.join(missing)}; install "
+            f"the Debian packages {TOOLCHAIN_PACKAGES} (scripts/system-deps.sh in a checkout)")
+    proc = run_make("all-bauds", "sim")
     if proc.returncode != 0:
         raise EmulatorError(
             f"building the firmware and emulator failed (exit {proc.returncode}):\n"
@@ -116,12 +144,21 @@ def ensure_built() -> None:
 
 
 def run_make(*targets: str, **variables) -> subprocess.CompletedProcess:
-    """``make -s -C firmware TARGETS VAR=value...`` under the build lock that
-    ``scripts/build-firmware.sh`` also takes (several test runs may share the tree)."""
-    BUILD_DIR.mkdir(parents=True, exist_ok=True)
-    args = ["make", "-s", "-C", str(FIRMWARE_DIR), *targets]
+    """``make -s -C <firmware> [BUILD=<build>] TARGETS VAR=value...`` under the build lock
+    that ``scripts/build-firmware.sh`` also takes (several test runs may share the tree); the
+    folders are :func:`~falcon_twin.resources.firmware_dir` and
+    :func:`~falcon_twin.resources.firmware_build_dir` (``BUILD=`` is passed when that is not
+    the Makefile's own ``build/``, and a target ``build/<name>`` is then made there)."""
+    source, build_dir = resources.firmware_dir(), resources.firmware_build_dir()
+    build_dir.mkdir(parents=True, exist_ok=True)
+    args = ["make", "-s", "-C", str(source)]
+    if build_dir != source / "build":  # the Makefile's default is build/ beside it
+        args.append(f"BUILD={build_dir}")
+        targets = tuple(str(build_dir / t[len("build/"):]) if t.startswith("build/") else t
+                        for t in targets)
+    args += targets
     args += [f"{k}={v}" for k, v in variables.items()]
-    with open(BUILD_DIR / ".lock", "w") as lock:
+    with open(build_dir / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         return subprocess.run(args, capture_output=True, text=True)
 
@@ -166,12 +203,14 @@ class EmulatedBoard:
         self.elf = elf
         if build:
             ensure_built()
-        if not elf.exists() or not SIM_BINARY.exists():
-            raise EmulatorError(f"{elf} or {SIM_BINARY} is missing: run scripts/build-firmware.sh")
+        sim_binary = resources.firmware_build_dir() / "falcon_sim"
+        if not elf.exists() or not sim_binary.exists():
+            raise EmulatorError(f"{elf} or {sim_binary} is missing: build them with "
+                                f"ensure_built() (scripts/build-firmware.sh in a checkout)")
         theta0 = [float(t) for t in theta0]
         if len(theta0) != 3 or not all(math.isfinite(t) for t in theta0):
             raise ValueError(f"theta0 must be three finite angles, got {theta0!r}")
-        args = [str(SIM_BINARY), str(elf), "--speed", repr(float(speed)),
+        args = [str(sim_binary), str(elf), "--speed", repr(float(speed)),
                 "--theta0", ",".join(repr(t) for t in theta0),
                 "--home-angle", repr(float(home_angle)),
                 "--reset-on-open", "1" if reset_on_open else "0", "--plant-dt", repr(plant_dt),

@@ -1,6 +1,7 @@
 """Hardware in the loop, co-simulated: the real firmware under simavr drives the MuJoCo plant.
 
-:class:`CoSimulation` runs ``firmware/build/falcon_cosim`` (``firmware/sim/falcon_cosim.c``):
+:class:`CoSimulation` runs ``falcon_cosim`` (``firmware/sim/falcon_cosim.c``, built into the
+build folder of :mod:`falcon_twin.resources`, ``firmware/build`` in a checkout):
 the firmware ELF on an emulated ATmega328P, in lockstep with the generated MuJoCo model of
 the robot. Emulated AVR time and MuJoCo time advance together in fixed slices (default 1 ms)
 over a pipe:
@@ -42,8 +43,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from falcon_twin import resources
 from falcon_twin.backends.emulator import (
-    FIRMWARE_DIR,
     encoder_of,
     encoder_slots,
     ensure_built,
@@ -55,11 +56,22 @@ from falcon_twin.params import FalconParams
 from falcon_twin.plant import DivergenceError, Plant
 
 __all__ = ["CoSimulation", "CoSimulationError", "LockstepTransport", "HilBackend",
-           "COSIM_BINARY", "build_cosim", "F_CPU", "serve_pty"]
+           "build_cosim", "F_CPU", "serve_pty"]
 
 F_CPU = 16_000_000
-COSIM_BINARY = FIRMWARE_DIR / "build" / "falcon_cosim"
-COSIM_MAKEFILE = FIRMWARE_DIR / "sim" / "cosim.mk"
+# COSIM_BINARY (the built host) and COSIM_MAKEFILE (its rule) are looked up when read
+# (falcon_twin.resources), not at import (so not in __all__).
+_PATHS = {
+    "COSIM_BINARY": lambda: resources.firmware_build_dir() / "falcon_cosim",
+    "COSIM_MAKEFILE": lambda: resources.firmware_dir() / "sim" / "cosim.mk",
+}
+
+
+def __getattr__(name: str):
+    if name in _PATHS:
+        return _PATHS[name]()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 _REQ = struct.Struct("<BI3dI")
 _REP = struct.Struct("<Q3dII")
 _STEP, _RESET, _QUIT = 1, 2, 3
@@ -73,11 +85,16 @@ def build_cosim() -> Path:
     """Builds the firmware (``scripts/build-firmware.sh``) and ``falcon_cosim``; returns the
     host's path. A no-op when nothing changed."""
     ensure_built()
-    proc = subprocess.run(["make", "-s", "-f", str(COSIM_MAKEFILE)], capture_output=True,
-                          text=True, cwd=FIRMWARE_DIR.parent)
-    if proc.returncode != 0 or not COSIM_BINARY.exists():
-        raise CoSimulationError(f"building {COSIM_BINARY} failed:\n{proc.stdout}{proc.stderr}")
-    return COSIM_BINARY
+    source, build_dir = resources.firmware_dir(), resources.firmware_build_dir()
+    binary = build_dir / "falcon_cosim"
+    makefile = source / "sim" / "cosim.mk"
+    args = ["make", "-s", "-f", str(makefile)]
+    if build_dir != source / "build":  # cosim.mk's default is the firmware's build/
+        args.append(f"BUILD={build_dir}")
+    proc = subprocess.run(args, capture_output=True, text=True, cwd=source)
+    if proc.returncode != 0 or not binary.exists():
+        raise CoSimulationError(f"building {binary} failed:\n{proc.stdout}{proc.stderr}")
+    return binary
 
 
 def default_home_angles(params: FalconParams, offset: float = 0.15) -> np.ndarray:
@@ -163,13 +180,14 @@ class CoSimulation:
             return self
         if self._build:
             build_cosim()
-        if not COSIM_BINARY.exists() or not self.elf.exists():
-            raise CoSimulationError(f"{COSIM_BINARY} or {self.elf} is missing: run "
-                                    f"make -f {COSIM_MAKEFILE} and scripts/build-firmware.sh")
+        binary = resources.firmware_build_dir() / "falcon_cosim"
+        if not binary.exists() or not self.elf.exists():
+            raise CoSimulationError(f"{binary} or {self.elf} is missing: build them with "
+                                    f"build_cosim()")
         self.plant = Plant(self.params, mass_model=self.mass_model, timestep=self.timestep,
                            encoder="quadrature", pwm="ideal")
         theta0 = self.theta1
-        args = [str(COSIM_BINARY), str(self.elf),
+        args = [str(binary), str(self.elf),
                 "--slots", str(self.slots),
                 "--ratio", repr(self.params.cable_ratio),
                 "--home-angle", ",".join(repr(float(a)) for a in self.home_angles),

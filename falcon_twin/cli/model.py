@@ -19,7 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     msub = p.add_subparsers(dest="model_command", metavar="ACTION", required=True)
     q = msub.add_parser("write", help="write <preset>.xml of every preset (the models/ folder)")
     q.add_argument("--out", default=None, metavar="DIR",
-                   help="output folder (default: the repository's models/)")
+                   help="output folder (default: the checkout's models/; required for an "
+                        "installed package)")
     q.add_argument("--preset", action="append", choices=sorted(PRESETS), default=None,
                    help="only this preset (repeatable)")
     q.set_defaults(func=_write)
@@ -33,9 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _write(args: argparse.Namespace) -> int:
-    from falcon_twin.model.files import MODELS_DIR, write_models
+    from falcon_twin.model.files import write_models
 
-    for path in write_models(args.out or MODELS_DIR, args.preset):
+    for path in write_models(args.out, args.preset):
         print(f"wrote {path}")
     return 0
 

@@ -13,11 +13,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from falcon_twin import resources
 from falcon_twin.model.mjcf import build
 from falcon_twin.params import PRESETS, FalconParams
 
 __all__ = [
-    "MODELS_DIR",
     "XML_RTOL",
     "XML_MISFIT_BOUND",
     "preset_xml",
@@ -25,8 +25,6 @@ __all__ = [
     "compare_models",
 ]
 
-#: the repository's models/ folder
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 #: relative tolerance of a written number (6 significant digits)
 XML_RTOL = 1e-5
 #: largest loop misfit (m) at home of a model read back from its XML
@@ -47,8 +45,24 @@ def preset_xml(name: str, **build_kwargs) -> str:
     return build(FalconParams.preset(name), **build_kwargs).to_xml()
 
 
-def write_models(out_dir: str | Path = MODELS_DIR, presets=None) -> list[Path]:
-    """Write ``<preset>.xml`` for each preset (default all) into ``out_dir``; returns paths."""
+def __getattr__(name: str):
+    # MODELS_DIR: the folder of the presets' MJCF files, looked up when read
+    # (falcon_twin.resources.models_dir: the installed copy or the checkout's models/)
+    if name == "MODELS_DIR":
+        return resources.models_dir()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def write_models(out_dir: str | Path | None = None, presets=None) -> list[Path]:
+    """Write ``<preset>.xml`` for each preset (default all) into ``out_dir``; returns paths.
+    ``out_dir`` None: the checkout's ``models/`` (an installed package's copy is not
+    rewritten: outside a checkout ``out_dir`` is required)."""
+    if out_dir is None:
+        root = resources.checkout_root()
+        if root is None:
+            raise ValueError("out_dir is required outside a falcon-twin checkout (the "
+                             "installed models/ belong to the package): pass a folder")
+        out_dir = root / "models"
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
