@@ -44,6 +44,7 @@ nav:
       - Plant: api/plant.md
       - Backends: api/backends.md
       - Logs: api/logs.md
+      - Project files: api/resources.md
       - Control: api/control.md
       - Experiments: api/experiments.md
       - Environments: api/envs.md
