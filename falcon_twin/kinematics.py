@@ -219,7 +219,8 @@ def forward(
     ----------
     theta1 : array ``(..., 3)``, actuated angles in radians.
     guess : array ``(..., 3)`` or ``(3,)``, starting positions in metres; defaults to
-        :func:`default_guess`, the home point in the working assembly mode. The assembly
+        :func:`default_guess`, the home point in the working assembly mode (for a design
+        without one, ``(0, 0, a/2 + 0.6 b)``). The assembly
         mode of the guess (sign of ``det A_r``) is held: an iterate may not change that sign.
     tol : residual on theta1 (radians) for convergence.
     continuation_steps : rows that fail from the guess are retried by continuation, walking
@@ -237,7 +238,7 @@ def forward(
     batch = th.shape[:-1]
     th = th.reshape(-1, 3)
     p0 = np.empty_like(th)
-    p0[:] = default_guess(params) if guess is None else np.broadcast_to(
+    p0[:] = _start(params) if guess is None else np.broadcast_to(
         np.asarray(guess, dtype=float), batch + (3,)
     ).reshape(-1, 3)
     ik0 = inverse(params, p0)
@@ -337,6 +338,15 @@ def _home_point(params: FalconParams) -> tuple[float, float, float]:
     runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
     run = max(runs, key=len)
     return tuple(float(v) for v in pts[run[len(run) // 2]])
+
+
+def _start(params: FalconParams) -> np.ndarray:
+    """:func:`default_guess`, or for a design without a home point a point on the axis in front
+    of the base, ``(0, 0, a/2 + 0.6 b)``."""
+    try:
+        return default_guess(params)
+    except ValueError:
+        return np.array([0.0, 0.0, 0.5 * params.a + 0.6 * params.b])
 
 
 #: singularity margin on |det A_r| of the home point (the usable workspace's, eqs 22-26)
