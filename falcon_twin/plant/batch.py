@@ -106,6 +106,8 @@ class BatchPlant:
         self._views = tuple(List([getattr(d, f) for d in self.datas])
                             for f in ("ctrl", "qpos", "qvel", "site_xpos"))
         self._warnings = List([d.warning.number for d in self.datas])
+        d0 = self.datas[0]
+        self._one_views = (d0.ctrl, d0.qpos, d0.qvel, d0.site_xpos, d0.warning.number)
         if parallel is None:
             parallel = self.n > 1
         self._kernel = _periods_parallel if parallel else _periods_serial
@@ -156,8 +158,20 @@ class BatchPlant:
     def advance(self, nstep: int, active=None) -> np.ndarray:
         """``nstep`` physics steps of the robots of ``active`` (all: None) with the duty held;
         the compiled call releases the GIL, and touches only the rows of those robots."""
+        if self.n == 1:  # one robot: its period directly, without the typed lists
+            if active is None or active[0]:
+                self._one(nstep)
+            return self.out
         self._kernel(*self.kernel_args(nstep, active))
         return self.out
+
+    def _one(self, nstep: int) -> None:
+        d = self.datas[0]
+        fast.period(int(nstep), self.time[0], self.duty[0], self.duty[0], self.out[0],
+                    self.model._address, d._address, self.timestep, self.kind, self._index,
+                    self._config, *self._one_views, self.counts[0], self._angle[0],
+                    self._direction[0], self._last_edge[0])
+        self.time[0] = self.out[0, fast.OUT_TIME]
 
     @property
     def kernel(self):
