@@ -1,9 +1,12 @@
 """The rendered force checked in simulation (falcon_twin.experiments.force_check)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from falcon_twin import FalconParams
+from falcon_twin.control import drive
 from falcon_twin.experiments import force_check as fc
 from falcon_twin.guidance import force_capacity
 
@@ -62,3 +65,32 @@ def test_a_push_the_motors_hold_is_reported_not_passed(optimized):
     assert push["give_way_N"] is None
     assert push["held_N"] == pytest.approx(0.5 * push["analytic_N"], rel=0.01)
     assert "FAILED" in fc.format_report(m)
+
+
+DESIGN_PICK = Path(__file__).resolve().parents[1] / "models" / "designs" / "pick.toml"
+
+
+def test_the_designers_force_figure_holds_in_simulation_on_its_pick():
+    """The designer's force map of its pick (``falcon-twin design``, probe mass as a point
+    payload) at the worst covered pose and at the pose of median force: the analytic figure
+    here equals the map's, and the simulated robot gives way there within 15 %."""
+    from falcon_twin.data import default_cloud_xyz
+    from falcon_twin.optimize.design.evaluate import point_maps
+    from falcon_twin.optimize.design.problem import Settings, pack_params
+
+    pick = FalconParams.load(DESIGN_PICK)
+    s = Settings()
+    cloud = default_cloud_xyz()
+    maps = point_maps(cloud, pack_params(pick, probe=True), det_margin=s.det_margin,
+                      gravity=s.gravity, tau_max=drive.torque_limit(pick),
+                      f_target=s.f_target)
+    force = np.where(maps.good, maps.force, np.inf)
+    worst = int(np.argmin(force))
+    median = int(np.argsort(force)[int(maps.good.sum()) // 2])
+    loaded = fc.with_payload(pick, pick.probe_mass)
+    poses = cloud[[worst, median]] + [0.0, 0.0, pick.mount_z]  # eq 45
+    for k, xyz in zip((worst, median), poses, strict=True):
+        _, f = fc.weakest_direction(loaded, xyz)
+        assert f == pytest.approx(maps.force[k], rel=1e-6)
+    m = fc.check_force(loaded, poses, mass_models=("lumped",))
+    assert m["status"] == "ok", m.get("reason")

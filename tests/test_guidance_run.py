@@ -3,6 +3,7 @@ the end-to-end claim: guidance below 1 mm mean error while transparent shows the
 bias."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,6 +29,8 @@ from falcon_twin.guidance.experiment import run_one
 from falcon_twin.params import FalconParams
 
 DT = 1e-3
+#: the designer's pick (``falcon-twin design``, models/README.md), driven like the presets
+DESIGN_PICK = Path(__file__).resolve().parents[1] / "models" / "designs" / "pick.toml"
 
 
 # -- the operator, without physics ---------------------------------------------------------
@@ -137,11 +140,12 @@ def test_runner_with_a_trigger_uses_only_the_backend_interface():
         run_plan(be, c, plan)
 
 
-def _random_operator_run(preset, seed, duration, capacity_fraction):
+def _random_operator_run(robot, seed, duration, capacity_fraction):
     """Random aims in a box around the regions (inside them too), pushed by a hand impedance
     (400 N/m, 10 N s/m) plus random force noise, capped at ``capacity_fraction`` of the force
-    the robot can render in every direction at home: a bounded fuzz of operator forces."""
-    p = FalconParams.preset(preset)
+    the robot can render in every direction at home: a bounded fuzz of operator forces.
+    ``robot``: a preset name or a parameter file."""
+    p = FalconParams.resolve(robot)
     rng = np.random.default_rng(seed)
     with SimBackend(p, encoder="quadrature") as be:
         state = be.home()
@@ -174,9 +178,10 @@ def _random_operator_run(preset, seed, duration, capacity_fraction):
     return clear, wall_hits, c.safety.counts
 
 
-@pytest.mark.parametrize("preset, seed", [("original", 11), ("optimized", 12)])
-def test_forbidden_regions_never_entered_under_random_operator_forces(preset, seed):
-    clear, wall_hits, safety = _random_operator_run(preset, seed, duration=3.0,
+@pytest.mark.parametrize("robot, seed", [("original", 11), ("optimized", 12),
+                                         (str(DESIGN_PICK), 13)])
+def test_forbidden_regions_never_entered_under_random_operator_forces(robot, seed):
+    clear, wall_hits, safety = _random_operator_run(robot, seed, duration=3.0,
                                                     capacity_fraction=0.6)
     assert wall_hits > 200  # the fuzz did press on the walls
     assert clear >= 0.0, f"a forbidden region was entered by {-clear * 1e3:.2f} mm"
@@ -235,3 +240,15 @@ def test_guidance_field_on_the_simulator_moves_toward_target():
             be.write(c.update(state))
             state = be.step()
     assert np.linalg.norm(state.platform_xyz - target) < 0.1 * np.linalg.norm(home - target)
+
+
+def test_guidance_on_the_designers_pick_below_1mm():
+    """The designer's pick (a design nobody had driven before it was saved) guided to the
+    first targets of the 12-core plan about its home: published 0.11 mm mean error over the
+    12 targets (README, ``falcon-twin guidance --robot models/designs/pick.toml``)."""
+    p = FalconParams.resolve(str(DESIGN_PICK))
+    plan = twelve_core(params=p).subset(3)
+    guided = run_one(p, plan, "guidance", seed=5)
+    assert guided.completed
+    m = guided.metrics()
+    assert m["error_mean_mm"] < 0.3

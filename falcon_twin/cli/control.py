@@ -102,8 +102,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--poses", type=int, default=4,
                    help="covered poses of the cloud to push at (default 4)")
     p.add_argument("--seed", type=int, default=0, help="seed of the pose draw")
-    p.add_argument("--cloud-z", type=float, default=100.0,
-                   help="mm, the cloud's mounting offset along z (eq 45; default 100)")
+    p.add_argument("--cloud-z", type=float, default=None,
+                   help="mm, the cloud's mounting offset along z (eq 45; default the robot "
+                        "file's mount_z, 100 for the presets)")
+    p.add_argument("--probe-payload", action="store_true",
+                   help="carry the TRUS probe's mass (probe_mass) at the platform, as the "
+                        "designer counts it")
     p.set_defaults(func=_force_check)
 
 
@@ -163,9 +167,14 @@ def _force_check(args) -> int:
 
     from falcon_twin.experiments import force_check
 
-    if not math.isfinite(args.cloud_z):
+    if args.cloud_z is not None and not math.isfinite(args.cloud_z):
         raise ValueError(f"--cloud-z must be a finite number of mm, got {args.cloud_z!r}")
-    metrics = force_check.run_experiment(_params(args), args.out, n_poses=args.poses,
-                                         seed=args.seed, cloud_z=args.cloud_z * 1e-3)
+    if args.poses < 1:
+        raise ValueError(f"--poses must be at least 1, got {args.poses}")
+    cloud_z = None if args.cloud_z is None else args.cloud_z * 1e-3
+    params = _params(args)
+    payload = params.probe_mass if args.probe_payload else 0.0
+    metrics = force_check.run_experiment(params, args.out, n_poses=args.poses,
+                                         seed=args.seed, cloud_z=cloud_z, payload=payload)
     print(force_check.format_report(metrics))
     return 1 if metrics["status"] == "failed" else 0

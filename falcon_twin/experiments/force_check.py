@@ -24,7 +24,7 @@ lumped ones by a few grams (the gravity torque ``G`` the limit is shared with).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -43,6 +43,7 @@ __all__ = [
     "covered_poses",
     "check_force",
     "format_report",
+    "with_payload",
 ]
 
 #: m the platform may move from where it was held before the robot has "given way"
@@ -174,15 +175,24 @@ def push_until_give_way(params: FalconParams, xyz, direction=None, *, settle: fl
     return ForcePush(xyz, u, analytic, float(force[start + over[0]]), float(force[-1]))
 
 
-def covered_poses(params: FalconParams, n: int, *, cloud_xyz=None, cloud_z: float = 0.1,
-                  seed: int = 0) -> np.ndarray:
+def with_payload(params: FalconParams, payload: float) -> FalconParams:
+    """``params`` carrying ``payload`` kg more at the platform (``m_c``; eq 37's ``m_p``):
+    the TRUS probe's mass as a point load, as the designer counts it."""
+    if not (math.isfinite(payload) and payload >= 0):
+        raise ValueError(f"payload must be a non-negative mass in kg, got {payload!r}")
+    return params if payload == 0 else replace(params, m_c=params.m_c + payload)
+
+
+def covered_poses(params: FalconParams, n: int, *, cloud_xyz=None,
+                  cloud_z: float | None = None, seed: int = 0) -> np.ndarray:
     """``n`` poses (m) drawn from the biopsy cloud (default the synthetic one in the robot base
-    frame, shifted by the mounting offset ``cloud_z``, eq 45) that the robot covers: usable
-    within its joint ranges in its working mode."""
+    frame, shifted by the mounting offset ``cloud_z``, default the robot's ``mount_z``, eq 45)
+    that the robot covers: usable within its joint ranges in its working mode."""
     if cloud_xyz is None:
         from falcon_twin.data import default_cloud_xyz
 
-        cloud_xyz = default_cloud_xyz() + np.array([0.0, 0.0, cloud_z])  # eq 45
+        z = params.mount_z if cloud_z is None else float(cloud_z)
+        cloud_xyz = default_cloud_xyz() + np.array([0.0, 0.0, z])  # eq 45
     cloud_xyz = np.asarray(cloud_xyz, dtype=float)
     ok = workspace.usable(params, cloud_xyz)
     if not ok.any():
@@ -260,10 +270,13 @@ def format_report(metrics: dict) -> str:
 
 
 def run_experiment(params: FalconParams, out=None, *, n_poses: int = 4, seed: int = 0,
-                   cloud_z: float = 0.1, poses=None, **kwargs) -> dict:
+                   cloud_z: float | None = None, poses=None, payload: float = 0.0,
+                   **kwargs) -> dict:
     """``falcon-twin force-check``: :func:`check_force` at ``n_poses`` covered poses of the
-    cloud (or at ``poses`` (k, 3) m); ``metrics.json`` and ``index.html`` in ``out``
-    (default ``results/force_check``)."""
+    cloud (or at ``poses`` (k, 3) m), with ``payload`` kg more at the platform
+    (:func:`with_payload`); ``metrics.json`` and ``index.html`` in ``out`` (default
+    ``results/force_check``)."""
+    params = with_payload(params, payload)
     from falcon_twin.experiments.results import results_dir, write_index, write_json
 
     if poses is None:
@@ -271,6 +284,7 @@ def run_experiment(params: FalconParams, out=None, *, n_poses: int = 4, seed: in
             raise ValueError(f"n_poses must be a positive whole number, got {n_poses!r}")
         poses = covered_poses(params, n_poses, cloud_z=cloud_z, seed=seed)
     metrics = check_force(params, poses, **kwargs)
+    metrics["payload_kg"] = payload
     folder = results_dir(out, "force_check")
     write_json(folder / "metrics.json", metrics)
     write_index(folder, title=f"force check, {params.name}", metrics=metrics)
