@@ -9,8 +9,10 @@ for tool in avr-gcc avr-g++ avr-size; do
   command -v "$tool" >/dev/null || { echo "missing $tool: run 'bash scripts/system-deps.sh' as root" >&2; exit 2; }
 done
 [ -f /usr/include/simavr/sim_avr.h ] || { echo "missing libsimavr-dev: run 'bash scripts/system-deps.sh' as root" >&2; exit 2; }
+# into $FALCON_TWIN_BUILD when set (as falcon_twin.resources does), else firmware/build
+BUILD_DIR="${FALCON_TWIN_BUILD:-build}"
+mkdir -p "$BUILD_DIR"
 # one build at a time: several test runs may share this tree
-mkdir -p build
-exec 9>build/.lock
+exec 9>"$BUILD_DIR/.lock"
 flock 9
-make -s all-bauds sim "$@"
+make -s all-bauds sim ${FALCON_TWIN_BUILD:+BUILD="$(cd "$BUILD_DIR" && pwd)"} "$@"

@@ -95,6 +95,12 @@ _CHECK = textwrap.dedent("""
     out["make"] = [proc.returncode, proc.stdout + proc.stderr]
     out["plant_motor"] = os.path.isfile(os.path.join(out["build"], "plant_motor"))
     out["model_write"] = main(["model", "write"])  # no checkout: --out is required
+    import contextlib, importlib.metadata, io
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text), contextlib.suppress(SystemExit):
+        main(["--version"])
+    out["versions"] = [falcon_twin.__version__, importlib.metadata.version("falcon_twin"),
+                       text.getvalue().strip()]
     os.environ[resources.FIRMWARE_ENV] = os.environ["T_BAD"]
     try:
         resources.firmware_dir()
@@ -135,6 +141,8 @@ def test_installed_wheel_outside_the_checkout(wheel, tmp_path):
     assert out["plant_motor"]
     assert not (firmware / "build").exists()
     assert out["model_write"] == 2
+    version = falcon_twin.__version__
+    assert out["versions"] == [version, version, f"falcon-twin {version}"]
     assert resources.FIRMWARE_ENV in out["error"] and str(tmp_path / "elsewhere") in out["error"]
 
 

@@ -12,6 +12,8 @@ import argparse
 import importlib
 import sys
 
+from falcon_twin import __version__
+
 # Order is the order of ``falcon-twin --help``.
 COMMAND_MODULES = [
     "falcon_twin.cli.geometry",  # ik, fk, params, workspace, demo
@@ -31,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="falcon-twin",
         description="Simulation and digital twin of the re-optimized Novint Falcon biopsy robot.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
