@@ -111,7 +111,10 @@ _CHECK = textwrap.dedent("""
 """)
 
 
-def test_installed_wheel_outside_the_checkout(wheel, tmp_path):
+def _run_installed(wheel: Path, tmp_path: Path, script: str, timeout: float) -> dict:
+    """Installs ``wheel`` with ``--target`` and runs ``script`` in a Python that sees that copy
+    and the venv's packages only (cwd elsewhere, user cache in ``tmp_path``); its last line of
+    output, JSON."""
     target = tmp_path / "site"
     proc = subprocess.run(
         [sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "-q",
@@ -124,10 +127,15 @@ def test_installed_wheel_outside_the_checkout(wheel, tmp_path):
            "T_SITE": sysconfig.get_paths()["purelib"], "T_BAD": str(work)}
     # -I: no PYTHON* variables, no script folder; -S: no site, so the checkout's editable
     # finder (a .pth in the venv) is not loaded and the copy in `target` is the one imported
-    proc = subprocess.run([sys.executable, "-I", "-S", "-c", _CHECK], capture_output=True,
-                          text=True, cwd=work, env=env, timeout=120)
+    proc = subprocess.run([sys.executable, "-I", "-S", "-c", script], capture_output=True,
+                          text=True, cwd=work, env=env, timeout=timeout)
     assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_installed_wheel_outside_the_checkout(wheel, tmp_path):
+    out = _run_installed(wheel, tmp_path, _CHECK, timeout=120)
+    target = tmp_path / "site"
     assert Path(out["file"]).is_relative_to(target), out["file"]
     assert not [p for p in out["sys_path"] if p and Path(p).resolve() == ROOT]
     assert out["checkout"] == "None"
@@ -144,6 +152,35 @@ def test_installed_wheel_outside_the_checkout(wheel, tmp_path):
     version = falcon_twin.__version__
     assert out["versions"] == [version, version, f"falcon-twin {version}"]
     assert resources.FIRMWARE_ENV in out["error"] and str(tmp_path / "elsewhere") in out["error"]
+
+
+_EMULATOR = textwrap.dedent("""
+    import json, os, sys
+    sys.path[:0] = [os.environ["T_TARGET"], os.environ["T_SITE"]]
+    from falcon_twin import resources
+    from falcon_twin.backends.emulator import EmulatedBoard, firmware_elf
+    from falcon_twin.backends.hil import build_cosim
+
+    cosim = build_cosim()  # every firmware variant, falcon_sim and falcon_cosim
+    with EmulatedBoard(speed=0, build=False) as board:
+        state = board.state()
+    print(json.dumps({"build": str(resources.firmware_build_dir()), "cosim": str(cosim),
+                      "elf": str(firmware_elf(115200, encoder="quadrature")),
+                      "motors": len(state["motors"]), "t": state["t"]}))
+""")
+
+
+@pytest.mark.slow
+def test_installed_wheel_builds_and_runs_the_emulator(wheel, tmp_path):
+    """The whole firmware build from the shipped sources (13-26 s measured here, by the load)
+    and the emulated board on it."""
+    out = _run_installed(wheel, tmp_path, _EMULATOR, timeout=480)
+    build = tmp_path / "cache" / "falcon-twin" / f"firmware-{falcon_twin.__version__}"
+    assert Path(out["build"]) == build
+    assert Path(out["cosim"]) == build / "falcon_cosim" and Path(out["cosim"]).is_file()
+    assert Path(out["elf"]) == build / "falcon_fw_115200_quad.elf"
+    assert Path(out["elf"]).is_file() and (build / "falcon_sim").is_file()
+    assert out["motors"] == 3 and out["t"] >= 0  # the board answered
 
 
 def test_checkout_layout():
