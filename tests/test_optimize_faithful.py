@@ -147,6 +147,7 @@ def test_cli_joint_limits_option():
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1200)  # 150-205 s measured at load 8-10; the default is 600 s
 def test_full_table2_equals_the_independent_algorithm1(cloud):
     # 196,020 sets x 10,954 points, faithful mode (no joint ranges); about a minute on 2 cores.
     res = grid_search(BASE, TABLE2, cloud)

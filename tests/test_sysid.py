@@ -70,6 +70,7 @@ def cosimulated_log(tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1200)  # 150-205 s measured at load 8-10; the default is 600 s
 def test_sysid_recovers_the_perturbed_plant(cosimulated_log, tmp_path, capsys):
     log, latency = cosimulated_log
     # 8 ms link + telemetry transfer (the command follows the telemetry) + firmware tick
