@@ -204,6 +204,15 @@ def test_missing_files_are_named(monkeypatch, tmp_path):
     assert resources.firmware_build_dir() == (tmp_path / "build").resolve()
 
 
+def test_missing_toolchain_is_named(monkeypatch, tmp_path):
+    from falcon_twin.backends.emulator import TOOLCHAIN_PACKAGES, EmulatorError, ensure_built
+
+    monkeypatch.setenv("PATH", str(tmp_path))  # no make, no avr-gcc
+    with pytest.raises(EmulatorError, match="missing make, avr-gcc") as err:
+        ensure_built()
+    assert TOOLCHAIN_PACKAGES in str(err.value)
+
+
 def test_one_home_for_project_paths():
     """No module but falcon_twin/resources.py finds project files from its own location."""
     offenders = []

@@ -82,7 +82,8 @@ class CoSimulationError(RuntimeError):
 
 
 def build_cosim() -> Path:
-    """Builds the firmware (``scripts/build-firmware.sh``) and ``falcon_cosim``; returns the
+    """Builds the firmware (:func:`~falcon_twin.backends.emulator.ensure_built`) and
+    ``falcon_cosim`` into :func:`~falcon_twin.resources.firmware_build_dir`; returns the
     host's path. A no-op when nothing changed."""
     ensure_built()
     source, build_dir = resources.firmware_dir(), resources.firmware_build_dir()
