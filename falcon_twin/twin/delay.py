@@ -47,6 +47,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import signal
 
+from falcon_twin.plant import pwm_duty
+
 __all__ = ["DelayEstimate", "correlation_curve", "peak", "delay_in_window", "estimate_delay",
            "CommandDelay", "command_delay", "drive_gain", "drive_damping", "PipelineReference",
            "pipeline_reference"]
@@ -512,15 +514,6 @@ class PipelineReference:
                 for k, v in self.__dict__.items()}
 
 
-def _plant_duty(pwm: np.ndarray) -> np.ndarray:
-    """What the co-simulation's PWM reader reports for a register value (``analogWrite``:
-    0 and 255 drive the pin, else fast PWM with duty ``(OCR + 1) / 256``;
-    ``firmware/sim/board_pins.h``)."""
-    a = np.abs(pwm)
-    duty = np.where(a == 0, 0.0, np.where(a >= 255, 1.0, (a + 1) / 256.0))
-    return np.sign(pwm) * duty
-
-
 def _decoded(chunks):
     """``(time, message)`` for every valid frame in ``chunks`` of ``(time, bytes)`` (a
     direction of the co-simulation's recorded link); undecodable frames are skipped."""
@@ -595,7 +588,7 @@ def pipeline_reference(cosim, *, after: float = 0.0) -> PipelineReference:
         changed = np.abs(pwm - cmds[k - 1][1]) >= 1
         if not changed.any():
             continue
-        want = _plant_duty(pwm)
+        want = pwm_duty(pwm)  # what the co-simulation's PWM reader reports
         j0 = int(np.searchsorted(hs, when - 1e-9))
         hit = None
         for j in range(max(j0, 1), min(j0 + 200, len(hs))):

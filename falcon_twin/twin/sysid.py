@@ -55,6 +55,7 @@ from mujoco import sysid
 from falcon_twin.logs import RunLog, RunLogWriter
 from falcon_twin.model import build, names
 from falcon_twin.params import FalconParams
+from falcon_twin.plant import duty_to_pwm, pwm_duty
 from falcon_twin.replay.pose import poses_from_theta1
 
 __all__ = ["SysidResult", "identify", "firmware_duty", "measured_angles", "simulate_log",
@@ -82,12 +83,10 @@ def _settled(model: mujoco.MjModel, state: np.ndarray, duration: float) -> np.nd
 
 
 def firmware_duty(command) -> np.ndarray:
-    """Duty the firmware applies for a commanded duty in [-1, 1]: Arduino ``analogWrite`` of
-    ``k = round(255 |u|)``, fast PWM ``(k + 1) / 256`` for ``0 < k < 255``, 0 and 1 at the ends."""
-    u = np.clip(np.asarray(command, dtype=float), -1.0, 1.0)
-    k = np.round(np.abs(u) * 255.0)
-    duty = np.where(k <= 0, 0.0, np.where(k >= 255, 1.0, (k + 1.0) / 256.0))
-    return np.sign(u) * duty
+    """Duty the firmware applies for a commanded duty in [-1, 1]: the host's SET_PWM
+    ``k = round(255 u)`` (:func:`~falcon_twin.plant.duty_to_pwm`) through the board's
+    ``analogWrite`` (:func:`~falcon_twin.plant.pwm_duty`)."""
+    return pwm_duty(duty_to_pwm(command))
 
 
 def measured_angles(theta1, start, quadrature: bool) -> np.ndarray:
