@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import sys
 import sysconfig
+import tarfile
 import textwrap
 import zipfile
 from pathlib import Path
@@ -33,8 +34,8 @@ FIRMWARE_FILES = ("Makefile", "core/protocol.h", "core/controller.cpp", "avr/hal
 
 
 @pytest.fixture(scope="module")
-def wheel(tmp_path_factory) -> Path:
-    """The wheel built from a copy of the sources (so no build/ of the checkout is reused)."""
+def sources(tmp_path_factory) -> Path:
+    """A copy of the source tree (so no build/ of the checkout is reused)."""
     src = tmp_path_factory.mktemp("src")
     skip = shutil.ignore_patterns("build", "__pycache__", "*.egg-info", "*.pyc")
     for name in SOURCES:
@@ -43,10 +44,17 @@ def wheel(tmp_path_factory) -> Path:
             shutil.copytree(path, src / name, ignore=skip)
         else:
             shutil.copy2(path, src / name)
+    return src
+
+
+@pytest.fixture(scope="module")
+def wheel(sources, tmp_path_factory) -> Path:
+    """The wheel built from the copy of the sources."""
     out = tmp_path_factory.mktemp("wheel")
     proc = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--no-build-isolation",
-         "--no-index", "-q", "-w", str(out)], capture_output=True, text=True)
+        [sys.executable, "-m", "pip", "wheel", str(sources), "--no-deps",
+         "--no-build-isolation", "--no-index", "-q", "-w", str(out)],
+        capture_output=True, text=True)
     assert proc.returncode == 0, f"pip wheel failed:\n{proc.stdout}\n{proc.stderr}"
     (path,) = out.glob("falcon_twin-*.whl")
     return path
@@ -69,6 +77,21 @@ def test_wheel_contents(wheel):
         f"falcon_twin-{falcon_twin.__version__}.dist-info/METADATA").decode()
     assert f"Version: {falcon_twin.__version__}\n" in meta  # one version string
     assert re.search(r"^Requires-Dist: mujoco\[sysid\]>=4", meta, re.M), "MuJoCo 4 bound"
+
+
+def test_sdist_carries_what_the_wheel_copies(sources, tmp_path):
+    """MANIFEST.in: a wheel built from the sdist gets the models and the firmware too."""
+    proc = subprocess.run(
+        [sys.executable, "-c", "import sys; from setuptools import build_meta; "
+         "print(build_meta.build_sdist(sys.argv[1]))", str(tmp_path)],
+        cwd=sources, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    with tarfile.open(tmp_path / proc.stdout.split()[-1]) as tar:
+        names = {n.split("/", 1)[1] for n in tar.getnames() if "/" in n}
+    assert {"setup.py", "MANIFEST.in", "falcon_twin/py.typed"} <= names
+    assert {f"models/{p}.xml" for p in PRESETS} <= names
+    assert {f"firmware/{rel}" for rel in FIRMWARE_FILES} <= names
+    assert not [n for n in names if n.startswith("firmware/build")]
 
 
 # Run by a Python that sees the installed copy and the venv's packages, never the checkout.
