@@ -237,3 +237,29 @@ def test_fast_usable_decides_as_workspace_usable(preset):
     expected = workspace.usable(p, x)
     assert 0.05 < expected.mean() < 0.95
     np.testing.assert_array_equal(FastUsable(p)(p, x), expected)
+
+
+@pytest.mark.parametrize("preset", ["original", "novint"])
+@pytest.mark.parametrize("family", ["ellipse", "random", "point_to_point"])
+def test_compiled_references_draw_as_make_reference(preset, family):
+    """The compiled draw (FastReferences) makes make_reference's generator calls in the same
+    order and its references equal the plain ones bit for bit: on the step times, on the
+    usable check's samples and off both grids."""
+    from falcon_twin.envs import references
+    from falcon_twin.envs.track_fast import TrackRobots
+    from falcon_twin.envs.track_v0 import track_settings
+
+    s = track_settings(preset)
+    rob = TrackRobots(s, 1)
+    off = np.random.default_rng(0).uniform(0.0, 3.0 * s.duration, 40)
+    for seed in range(40):
+        r_plain, r_fast = np.random.default_rng(seed), np.random.default_rng(seed)
+        ref = references.make_reference(family, s.params, r_plain, s.duration, start=rob.start)
+        fast = rob.draws.draw(family, r_fast)
+        assert r_plain.integers(1 << 62) == r_fast.integers(1 << 62)  # same draws consumed
+        assert fast.duration == ref.duration
+        for x, y in zip(ref(rob.step_grid[:, 0]), fast.fill(rob.step_grid), strict=True):
+            np.testing.assert_array_equal(x, y)
+        for t in (rob.draws.check_grid[:, 0], off, 0.4):
+            for x, y in zip(ref(t), fast(t), strict=True):
+                np.testing.assert_array_equal(x, y)

@@ -28,10 +28,11 @@ from concurrent.futures import ThreadPoolExecutor
 import numba
 import numpy as np
 
-from falcon_twin import kinematics, workspace
+from falcon_twin import kinematics
 from falcon_twin.control import kernels
 from falcon_twin.control.controller import PlatformEstimator
-from falcon_twin.envs.references import FAMILIES, home_position, make_reference
+from falcon_twin.envs.references import FAMILIES, home_position
+from falcon_twin.envs.references_fast import FastReferences, FastUsable, make_grid
 from falcon_twin.plant import fast
 from falcon_twin.plant.batch import BatchPlant
 
@@ -43,86 +44,6 @@ FAST_BACKEND_KWARGS = ("encoder", "pwm", "mass_model", "probe", "home", "timeste
 _PLANT_KWARGS = ("mass_model", "probe", "home", "timestep", "integrator", "model_kwargs")
 MIXED = "mixed"
 _FIRST_BLOCK = 32  # reference rows sampled when an episode starts
-
-@numba.njit(cache=True)
-def _usable(lim, kin, xyz, z_min, det_margin, mode_sign, out):
-    # falcon_twin.workspace.usable point by point: the batch IGM of kinematics.inverse (its
-    # wrapping and joint-range tests), A_r of kinematics.constraint_matrices (eqs 24-26) and
-    # its determinant; lim: theta1, theta2 - theta1, theta3 ranges (lo, hi) x 3
-    # kin: a, b, c, d, r, s, pv0, cos phi (3), sin phi (3)
-    a, b, c, d, r, s, pv0 = kin[0], kin[1], kin[2], kin[3], kin[4], kin[5], kin[6]
-    A = np.empty((3, 3))
-    for m in range(xyz.shape[0]):
-        x, y, z = xyz[m, 0], xyz[m, 1], xyz[m, 2]
-        ok = z > z_min
-        for i in range(3):
-            if not ok:
-                break
-            cp, sp = kin[7 + i], kin[10 + i]
-            pu = cp * x + sp * y - r  # eq 8
-            pv = -sp * x + cp * y + pv0  # eq 8
-            arg3 = (pv - s) / b  # eq 9
-            if not abs(arg3) <= 1.0:
-                ok = False
-                break
-            th3 = np.arccos(arg3)  # eq 9
-            K = 2.0 * d + b * np.sin(th3)
-            X = pu + c
-            rho = np.hypot(X, z)
-            arg1 = (rho**2 + a**2 - K**2) / (2.0 * a * rho)  # ERRATA E3 closed form of eq 12
-            if not (abs(arg1) <= 1.0 and rho > 0):
-                ok = False
-                break
-            th1 = np.arctan2(z, X) - np.arccos(arg1)  # ERRATA E3
-            th1 = -np.remainder(-th1 + np.pi, 2.0 * np.pi) + np.pi  # to (-pi, pi]
-            th2 = np.arctan2(z - a * np.sin(th1), X - a * np.cos(th1))  # eq 13, ERRATA E2
-            rel = np.remainder(th2 - th1 + np.pi, 2.0 * np.pi) - np.pi
-            if not (lim[0] <= th1 <= lim[1] and lim[2] <= rel <= lim[3]
-                    and lim[4] <= th3 <= lim[5]):
-                ok = False
-                break
-            s2, c2 = np.sin(th2), np.cos(th2)
-            s3, c3 = np.sin(th3), np.cos(th3)
-            A[i, 0] = c2 * s3 * cp - c3 * sp  # eq 24
-            A[i, 1] = c2 * s3 * sp + c3 * cp  # eq 25
-            A[i, 2] = s2 * s3  # eq 26
-        if ok:  # det A_r by cofactors (the reference: np.linalg.det, LU; equal to rounding)
-            det = (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
-                   - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
-                   + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
-            ok = np.sign(det) == mode_sign and abs(det) >= det_margin
-        out[m] = ok
-    return out
-
-
-class FastUsable:
-    """:func:`falcon_twin.workspace.usable` of one robot, compiled (the same operations point
-    by point; a decision can differ only for a point within rounding of a boundary).
-    ``usable(params, xyz, *, z_min, det_margin, mode_sign)`` as the original; ``params`` must
-    be the robot it was made for."""
-
-    def __init__(self, params) -> None:
-        self.params = params
-        self.kin = _kin(params)
-        self.lim = np.array([*params.theta1_range, *params.theta2_rel_range,
-                             *params.theta3_range], dtype=float)
-
-    def __call__(self, params, xyz, *, z_min: float = 0.0,
-                 det_margin: float = workspace.DET_MARGIN, mode_sign: float | None = None):
-        if params is not self.params and params != self.params:
-            raise ValueError("FastUsable called with another robot's parameters")
-        xyz = np.asarray(xyz, dtype=float)
-        pts = np.ascontiguousarray(xyz.reshape(-1, 3))
-        sign = workspace._mode_sign(params) if mode_sign is None else float(mode_sign)
-        out = np.empty(len(pts), dtype=np.bool_)
-        _usable(self.lim, self.kin, pts, float(z_min), float(det_margin), sign, out)
-        return out.reshape(xyz.shape[:-1])
-
-
-def _kin(p) -> np.ndarray:
-    return np.array([p.a, p.b, p.c, p.d, p.r, p.s, p.pv0,
-                     *[math.cos(v) for v in p.phi], *[math.sin(v) for v in p.phi]])
-
 
 def _finish(active, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok,
             ref_x, ref_v, plant_out, a, settings, obs_low, obs_high, theta1, theta1_dot,
@@ -212,6 +133,34 @@ def _prepare(actions, action, duty, duty_limit, active, k, filled):
     return short
 
 
+@numba.njit(cache=True)
+def _restart(r, qpos, platform_qpos, start, home_theta1, ref_x, ref_v, obs_low, obs_high,
+             hist, k, xyz_est, theta1, theta1_dot, x_true, obs, error, error_est):
+    # robot r after homing, its reference sampled: the state of a new episode (counts 0, the
+    # estimate after homing), the first observation (np.clip of the concatenated values) and
+    # the errors (as np.linalg.norm, BLAS dot)
+    hist[r] = 0
+    k[r] = 0
+    d = np.empty(3)
+    for i in range(3):
+        xyz_est[r, i] = start[i]
+        theta1[r, i] = home_theta1[i]
+        theta1_dot[r, i] = 0.0
+        x_true[r, i] = qpos[platform_qpos + i]
+    for i in range(3):
+        obs[r, i] = min(max(theta1[r, i], obs_low[i]), obs_high[i])
+        obs[r, 3 + i] = min(max(0.0, obs_low[3 + i]), obs_high[3 + i])
+        obs[r, 6 + i] = min(max(start[i], obs_low[6 + i]), obs_high[6 + i])
+        obs[r, 9 + i] = min(max(ref_x[r, 0, i], obs_low[9 + i]), obs_high[9 + i])
+        obs[r, 12 + i] = min(max(ref_v[r, 0, i], obs_low[12 + i]), obs_high[12 + i])
+    for i in range(3):
+        d[i] = x_true[r, i] - ref_x[r, 0, i]
+    error[r] = math.sqrt(np.dot(d, d))
+    for i in range(3):
+        d[i] = start[i] - ref_x[r, 0, i]
+    error_est[r] = math.sqrt(np.dot(d, d))
+
+
 class TrackRobots:
     """``n`` Track-v0 robots (see the module docstring); ``settings`` is a
     :class:`~falcon_twin.envs.track_v0.TrackSettings`. Arrays are ``(n, ...)``; after
@@ -255,6 +204,9 @@ class TrackRobots:
         # the workspace home, one update at the home angles)
         est = PlatformEstimator(p, home_position(p))
         self.start = est.update(self.home_theta1 + np.zeros(3) / self.cpr)
+        # the references, drawn and evaluated compiled; the step times' grid up to n_steps
+        self.draws = FastReferences(p, s.duration, self.start, self.usable)
+        self.step_grid = make_grid(np.arange(0, s.n_steps + 1) * s.control_period, s.duration)
         self._settings = np.array([s.max_error, s.error_scale, s.effort_weight, s.worst,
                                    s.n_steps], dtype=float)
         n = self.n
@@ -292,22 +244,14 @@ class TrackRobots:
             raise ValueError(f"options['family'] must be one of {', '.join(FAMILIES)}, "
                              f"got {family!r}")
         self.plant.home_one(r)
-        self.hist[r] = 0
-        self.k[r] = 0
-        self.xyz_est[r] = self.start
-        self.theta1[r] = self.home_theta1
-        self.theta1_dot[r] = 0.0
-        self.x_true[r] = self.plant.datas[r].qpos[self.plant.index.platform_qpos:][:3]
-        ref = make_reference(family, s.params, rng, s.duration, start=self.start,
-                             usable=self.usable)
+        ref = self.draws.draw(family, rng)  # make_reference(family, ..., start=self.start)
         self.references[r], self.families[r] = ref, family
         self.filled[r] = 0
         self._sample(r, _FIRST_BLOCK)
-        obs = np.concatenate([self.theta1[r], self.theta1_dot[r], self.start, self.ref_x[r, 0],
-                              self.ref_v[r, 0]])
-        self.obs[r] = np.clip(obs, s.obs_low, s.obs_high)
-        self.error[r] = float(np.linalg.norm(self.x_true[r] - self.ref_x[r, 0]))
-        self.error_estimated[r] = float(np.linalg.norm(self.start - self.ref_x[r, 0]))
+        _restart(r, self.plant.datas[r].qpos, self.plant.index.platform_qpos, self.start,
+                 self.home_theta1, self.ref_x, self.ref_v, s.obs_low, s.obs_high, self.hist,
+                 self.k, self.xyz_est, self.theta1, self.theta1_dot, self.x_true, self.obs,
+                 self.error, self.error_estimated)
         return self.obs[r]
 
     # -- all robots -----------------------------------------------------------------------
@@ -346,9 +290,10 @@ class TrackRobots:
 
     def _compiled(self, act) -> None:
         s = self.settings
-        if self.threads is not None:  # numba's thread count is per calling thread
-            numba.set_num_threads(self.threads)
-        numba.set_parallel_chunksize(self.chunksize)
+        if self.n > 1:  # one robot steps serially (BatchPlant); 10-20 us a call saved
+            if self.threads is not None:  # numba's thread count is per calling thread
+                numba.set_num_threads(self.threads)
+            numba.set_parallel_chunksize(self.chunksize)
         out = self.plant.advance(self.substeps, act)
         self._finish(act, self.k, self.plant.counts, self.hist, self.window,
                      s.control_period, self.cpr, self.home_theta1, self.kin, self.xyz_est,
@@ -371,8 +316,12 @@ class TrackRobots:
         stop = start + rows
         if stop > self.ref_x.shape[1]:
             self._allocate(max(stop, 2 * self.ref_x.shape[1]))
-        t = np.arange(start, stop) * self.settings.control_period
-        self.ref_x[r, start:stop], self.ref_v[r, start:stop] = self.references[r](t)
+        if stop <= len(self.step_grid):
+            grid = self.step_grid[start:stop]
+        else:
+            grid = make_grid(np.arange(start, stop) * self.settings.control_period,
+                             self.settings.duration)
+        self.references[r].fill(grid, self.ref_x[r, start:stop], self.ref_v[r, start:stop])
         self.filled[r] = stop
 
     def _fallback(self, robots) -> None:
