@@ -103,12 +103,9 @@
 
   <contact>
     <pair geom1="base_plate" geom2="rod1a_geom" condim="1" solref="0.002" solimp="0.99 0.9999"/>
-    <pair geom1="base_plate" geom2="rod1b_geom" condim="1" solref="0.002" solimp="0.99 0.9999"/>
     <pair geom1="base_plate" geom2="platform_disc" condim="1" solref="0.002" solimp="0.99 0.9999"/>
     <pair geom1="base_plate" geom2="rod2a_geom" condim="1" solref="0.002" solimp="0.99 0.9999"/>
-    <pair geom1="base_plate" geom2="rod2b_geom" condim="1" solref="0.002" solimp="0.99 0.9999"/>
     <pair geom1="base_plate" geom2="rod3a_geom" condim="1" solref="0.002" solimp="0.99 0.9999"/>
-    <pair geom1="base_plate" geom2="rod3b_geom" condim="1" solref="0.002" solimp="0.99 0.9999"/>
   </contact>
 
   <equality>

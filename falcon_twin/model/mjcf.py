@@ -364,8 +364,11 @@ def build(
         if j.type == mujoco.mjtJoint.mjJNT_HINGE:
             j.solref_limit = [2.0 * timestep, LIMIT_DAMPRATIO]
             j.solimp_limit = list(LIMIT_SOLIMP)
-    for i in names.LEGS:  # the base plate stops the rods and the platform (frictionless)
-        for geom in (*(names.rod_geom(i, w) for w in names.RODS),
+    # The base plate stops the platform and rod a of every parallelogram (frictionless; rod b
+    # runs parallel 2d beside it: its pairs cost 6 % of the step and the plate's radius keeps
+    # every rod clear of it within the stops anyway)
+    for i in names.LEGS:
+        for geom in (names.rod_geom(i, names.RODS[0]),
                      *((names.PLATFORM_GEOM,) if i == names.LEGS[0] else ())):
             spec.add_pair(geomname1=names.BASE_PLATE, geomname2=geom, condim=1,
                           solref=[2.0 * timestep, LIMIT_DAMPRATIO], solimp=list(LIMIT_SOLIMP))
