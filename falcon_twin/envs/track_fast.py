@@ -13,11 +13,13 @@ observation. ``TrackEnv`` (one robot) and :class:`~falcon_twin.envs.track_vec.Tr
 (``n`` robots) both run on it; ``tests/test_envs_vec.py`` replays episodes recorded on the plain
 path and compares observations and rewards.
 
-The reference of an episode is drawn as before (:func:`falcon_twin.envs.references.
-make_reference` with the robot's generator) and sampled at the step times ``k control_period``
-in blocks (32 steps when the episode starts, then twice as many each time the robot reaches the
-end of what is sampled; a sampled trajectory equals its per-step calls exactly); the kernel
-reads the table.
+The reference of an episode is drawn from the robot's generator by
+:class:`~falcon_twin.envs.references_fast.FastReferences` (the draws, references and values of
+:func:`falcon_twin.envs.references.make_reference`, compiled) and sampled at the step times
+``k control_period`` in blocks (32 steps when the episode starts, then twice as many each time
+the robot reaches the end of what is sampled; a sampled trajectory equals its per-step calls
+exactly); the kernel reads the table. A reset is the physics' keyframe reset, one compiled
+draw (its usable check is most of it) and one compiled call for the first observation.
 """
 
 from __future__ import annotations
