@@ -6,10 +6,10 @@ The drop-and-drive acceptance (``falcon_twin.experiments.working_mode.check_desi
 unpowered drops under gravity from random usable poses (within the model's stops) and open-loop
 random PWM (+-15 % duty redrawn every 50 ms) from home, batched with ``mujoco.rollout``:
 
-- default run: the three presets and 2 random accepted designs in Table 2's box, 12 drops of
-  0.6 s and one 2 s PWM run each;
-- slow run (``-m slow``): the three presets and 20 random accepted designs, 200 drops of 0.6 s
-  and two 5 s PWM runs each (about 4 minutes on 2 cores).
+- default run: the three presets, the designer's saved pick (models/designs/pick.toml) and 2
+  random accepted designs in Table 2's box, 12 drops of 0.6 s and one 2 s PWM run each;
+- slow run (``-m slow``): the presets, the pick and 20 random accepted designs, 200 drops of
+  0.6 s and two 5 s PWM runs each (about 4 minutes on 2 cores).
 
 Asserted at every step: the sign of ``det A_r`` of the simulated joint angles is the home's; the
 platform within 1e-4 m of ``kinematics.forward`` of the motor angles (every 20 ms); no stop
@@ -23,6 +23,7 @@ misfit 8e-5 m (the issue's goal is 1e-5 m; measured up to 6.1e-5 m, at stop impa
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -35,7 +36,9 @@ from falcon_twin.model import stops as stops_module
 from falcon_twin.model.mjcf import PLATE_TOP
 from falcon_twin.params import PRESETS, FalconParams
 
-_PRESETS = [FalconParams.preset(p) for p in sorted(PRESETS)]
+#: the designer's saved pick (models/designs/pick.toml), driven like the presets
+_DESIGN_PICK = Path(__file__).resolve().parents[1] / "models" / "designs" / "pick.toml"
+_PRESETS = [FalconParams.preset(p) for p in sorted(PRESETS)] + [FalconParams.load(_DESIGN_PICK)]
 
 
 @functools.cache
