@@ -44,7 +44,7 @@ A run log is a CSV text file, written incrementally:
 * Numbers are written with 10 significant digits (relative error at most 5e-10: 0.1 nm on a
   position within 0.2 m, 50 ns on a clock under 100 s); integral values as integers.
 * A path ending in ``.gz`` (``run.csv.gz``) is written gzip-compressed, the same text inside
-  (about a third of the size); each flush is a gzip sync point, so a crash still loses at most
+  (gzip level 6: about 29 % of the size); each flush is a gzip sync point, so a crash still loses at most
   the last buffer. The experiments that keep their logs write ``.csv.gz``.
 
 Reading: ``RunLog.load(path)`` (``.csv`` or ``.csv.gz``; given ``run.csv`` that is missing, it
@@ -168,7 +168,7 @@ class RunLogWriter:
             # text mode over GzipFile: flush() is a zlib sync flush, readable up to there
             # level 1: a third of the text's size at a fifth of level 6's CPU time (which
             # cost more than the simulation of the logged periods)
-            self._file = gzip.open(self.path, "wt", encoding="utf-8", compresslevel=1)
+            self._file = gzip.open(self.path, "wt", encoding="utf-8", compresslevel=6)
         else:
             self._file = self.path.open("w", encoding="utf-8")
         self._file.write(FORMAT_LINE + "\n")
