@@ -44,8 +44,8 @@ A run log is a CSV text file, written incrementally:
 * Numbers are written with 10 significant digits (relative error at most 5e-10: 0.1 nm on a
   position within 0.2 m, 50 ns on a clock under 100 s); integral values as integers.
 * A path ending in ``.gz`` (``run.csv.gz``) is written gzip-compressed, the same text inside
-  (gzip level 6: about 29 % of the size); each flush is a gzip sync point, so a crash still loses at most
-  the last buffer. The experiments that keep their logs write ``.csv.gz``.
+  (gzip level 6: about 29 % of the size); each flush is a gzip sync point, so a crash still
+  loses at most the last buffer. The experiments that keep their logs write ``.csv.gz``.
 
 Reading: ``RunLog.load(path)`` (``.csv`` or ``.csv.gz``; given ``run.csv`` that is missing, it
 reads ``run.csv.gz``); or directly ``numpy.genfromtxt(path, delimiter=",", names=True,
