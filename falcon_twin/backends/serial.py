@@ -332,7 +332,6 @@ class SerialBackend(Backend):
         if self.hello.n_motors != 3:
             raise ProtocolVersionError(f"the board drives {self.hello.n_motors} motors, expected 3")
         self._check_encoder(self.hello)
-        self._hello_seen = 0
         if self.hello.reset_flags & 0x08:
             warnings.warn(
                 f"the board on {self._where()} was reset by its hardware watchdog (its loop "
@@ -345,6 +344,10 @@ class SerialBackend(Backend):
             self._request(P.SetGains(0x07, *self.gains))
         count = self._telemetry_count  # frames come in order: the next one is configured
         self._wait_for("telemetry", lambda: self._telemetry_count > count, self.link_timeout)
+        # A board slow to start (a bootloader, an emulator compiling its plant) answers every
+        # HELLO request queued meanwhile: those HELLOs precede the ACKs above, so they are
+        # answers, not a reset. A reset from now on is one.
+        self._hello_seen = 0
 
     def _check_encoder(self, hello: P.Hello) -> None:
         want = "quadrature" if self.params.encoder_quadrature else "single"
