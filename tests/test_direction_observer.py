@@ -98,10 +98,10 @@ def _cosim(rest_time):
 
 
 def test_hold_for_ten_seconds_on_the_cosimulation():
-    """The README's hold figure (experiments/observer.py): the single-channel firmware in
+    """The docs' hold figure (experiments/observer.py): the single-channel firmware in
     simavr with the board's latch rest at 0 (a reversed command applied after one tick at
     zero), the observer on the host: the platform held for 10 s of board time against gravity,
-    the estimate within 3 mm (README: 0.6-2.3 mm: a leg creeping down inside the friction band
+    the estimate within 3 mm (docs: 0.6-2.3 mm: a leg creeping down inside the friction band
     while the model's net torque points up gets edges counted upward until its sensor switches);
     the fall the board's homing leaves (about 4 rad/s at the sensors) is caught within 8 mm
     (7.04) and the hold is within the 3 mm goal from 1 s on (0.7-2.4)."""
@@ -117,8 +117,8 @@ def test_hold_for_ten_seconds_on_the_cosimulation():
 
 @pytest.mark.slow
 def test_ellipse_on_the_cosimulation():
-    """The README's ellipse figure: the Fig 19 ellipse under PID on the single build with the
-    board's rest 0 and the observer, RMSE after the lead-in under 2 mm (README: 0.37-0.90 mm), the
+    """The docs' ellipse figure: the Fig 19 ellipse under PID on the single build with the
+    board's rest 0 and the observer, RMSE after the lead-in under 2 mm (docs: 0.37-0.90 mm), the
     estimate within 3 mm (0.60-2.10 mm)."""
     from falcon_twin.control import thesis_ellipse, with_lead_in
     from falcon_twin.experiments.ellipse import FORCE_LIMIT, GAINS, LEAD_IN

@@ -184,7 +184,7 @@ def test_design_pid_on_single_channel_encoders_fails_and_exits_non_zero(tmp_path
 def test_the_demo_runs_the_prototype_encoders_with_the_direction_observer():
     """The demo's single-channel case: the original robot's PID on the prototype's own
     single-channel encoders, angles from the host's direction observer and the board's latch
-    at rest 0 (the README's figure: RMSE 0.17/0.57/0.41 mm, estimate within 1.3 mm); the same
+    at rest 0 (the docs' figure: RMSE 0.17/0.57/0.41 mm, estimate within 1.3 mm); the same
     case with the latch alone e-stops."""
     case = [c for c in ellipse.default_cases() if c.observer]
     assert len(case) == 1 and case[0].encoders == "preset" and case[0].preset == "original"

@@ -42,7 +42,7 @@ def test_covered_poses_are_usable(optimized):
 
 
 def test_the_lumped_robot_gives_way_at_the_analytic_force(optimized):
-    """Published (README, `falcon-twin force-check --preset optimized --poses 3`): the
+    """Published (docs/guidance.md, `falcon-twin force-check --preset optimized --poses 3`): the
     lumped model gives way at 0.99-1.04 x the analytic figure; the realistic one at 0.81-0.92
     x (its knee pieces add gravity torque eq 42 does not have)."""
     poses = fc.covered_poses(optimized, 3)[[2]]  # the weakest of the three, 0.81 N

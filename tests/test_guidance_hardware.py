@@ -1,7 +1,7 @@
 """The guidance controller unchanged on the hardware path: the emulated board (real firmware
 under simavr) driving the MuJoCo plant, perforations marked by a pedal instead of the simulated
 operator. With the prototype's single-channel encoders the estimate drifts under gravity (see
-the README), so this checks the plumbing and the pedal, not the targeting error."""
+the docs), so this checks the plumbing and the pedal, not the targeting error."""
 
 from __future__ import annotations
 

@@ -245,7 +245,7 @@ def test_guidance_field_on_the_simulator_moves_toward_target():
 def test_guidance_on_the_designers_pick_below_1mm():
     """The designer's pick (a design nobody had driven before it was saved) guided to the
     first targets of the 12-core plan about its home: published 0.11 mm mean error over the
-    12 targets (README, ``falcon-twin guidance --robot models/designs/pick.toml``)."""
+    12 targets (docs/guidance.md, ``falcon-twin guidance --robot models/designs/pick.toml``)."""
     p = FalconParams.resolve(str(DESIGN_PICK))
     plan = twelve_core(params=p).subset(3)
     guided = run_one(p, plan, "guidance", seed=5)

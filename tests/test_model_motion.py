@@ -7,7 +7,7 @@ fed forward through the inverse motor model. The feedback keeps the platform ins
 usable workspace (peak joint speeds about 8 rad/s). Open-loop random PWM drives the robot
 into its stops at 15-20 rad/s, where the implicitfast loop drift exceeds 1e-5 m (it grows
 with speed squared), and for the optimized design through the parallel singularity into
-another assembly mode (README, "Model and simulator").
+another assembly mode (docs/model.md, "Model and simulator").
 
 Checked at every physics step: platform rotation < 1e-4 rad, largest loop misfit < 1e-5 m;
 and the platform position within 1e-4 m of ``kinematics.forward`` of the simulated motor

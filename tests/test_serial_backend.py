@@ -172,7 +172,7 @@ def test_no_count_lost_at_20_khz_edges_on_all_three_encoders(board):
     with SerialBackend(board.port, PARAMS, mode="pwm") as robot:
         robot.home()
         c0, e0 = at_rest(robot, board)
-        # duty 0.42: about 20,700 rising edges/s each, above the 20 kHz the README states and
+        # duty 0.42: about 20,700 rising edges/s each, above the 20 kHz the docs state and
         # below the rate where the three encoder interrupts starve the board's main loop
         # (near 25 kHz, firmware/README.md), where telemetry and setpoints start to be lost
         robot.write(Command.pwm([0.42, 0.42, 0.42]))

@@ -121,7 +121,7 @@ def _ellipse(args) -> int:
     from falcon_twin.experiments import ellipse
 
     # the co-simulation at 1 ms oscillates (P e-stops, PID 2.5 mm RMSE); at 2 ms it tracks
-    # as the simulator does (README, honest results)
+    # as the simulator does (docs: twin.md, honest results)
     dt = args.control_period or {"sim": 1e-3, "hil": 2e-3}.get(args.backend, 5e-3)
     params = _params(args)
     robot = params.name if params is not None else None

@@ -50,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_workspace)
 
     p = sub.add_parser(
-        "demo", help="the main headless job (README): the thesis's Fig 19 ellipse experiment",
+        "demo", help="the main headless job: the thesis's Fig 19 ellipse experiment",
         description="The original Falcon under P, PD and PID force control, then the optimized "
                     "robot, on the MuJoCo simulator; prints RMSE and lag, writes plots and data.")
     p.add_argument("--out", default="results/ellipse", help="results folder")

@@ -433,7 +433,7 @@ def format_report(metrics: dict) -> str:
 
 
 def demo(out: str | Path | None = None, *, progress: bool = False) -> int:
-    """The README's main job: the thesis sequence on the simulator, report printed, plots in
+    """The main job (README): the thesis sequence on the simulator, report printed, plots in
     ``out`` (default ``results/ellipse``). Returns 1 when a case failed, else 0."""
     metrics = run_experiment(out, progress=progress)
     print(format_report(metrics))
