@@ -19,11 +19,13 @@ import struct
 from dataclasses import dataclass
 from typing import ClassVar
 
+import numpy as np
+
 __all__ = [
     "Frame", "FrameParser", "ParserCounters", "ProtocolError", "crc16", "encode_frame",
     "encode", "decode", "HelloReq", "SetMode", "SetVelocity", "SetPwm", "SetGains", "Home",
     "SetConfig", "ClearFaults", "Ping", "GetCounters", "HangForTest", "Hello", "Telemetry",
-    "Ack", "Pong", "Counters", "MESSAGES",
+    "Ack", "Pong", "Counters", "MESSAGES", "pwm_duty",
 ]
 
 # ---- constants mirrored from firmware/core/protocol.h ------------------------------------
@@ -116,6 +118,18 @@ DEFAULT_REST_MS = 30
 CONTROL_PERIOD_US = 2000
 PWM_MAX = 255
 MAX_VELOCITY = 100000.0
+
+
+def pwm_duty(pwm) -> np.ndarray:
+    """The signed duty in [-1, 1] a board pwm ``(...)`` in ``[-255, 255]`` puts on the motor:
+    Arduino ``analogWrite`` of ``|pwm|`` (0: pin low, 255: pin high, else 8-bit fast PWM of
+    duty ``(OCR + 1) / 256``; ``firmware/sim/board_pins.h`` reads it back the same way), the
+    sign on the direction pin."""
+    pwm = np.asarray(pwm)
+    a = np.abs(pwm)
+    duty = np.where(a == 0, 0.0, np.where(a >= PWM_MAX, 1.0, (a + 1.0) / 256.0))
+    return np.sign(pwm) * duty
+
 
 MODE_NAMES = {MODE_IDLE: "idle", MODE_PWM: "pwm", MODE_VELOCITY: "velocity",
               MODE_HOMING: "homing"}

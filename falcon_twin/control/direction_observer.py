@@ -59,12 +59,12 @@ from falcon_twin import dynamics, motor
 from falcon_twin.backends.base import State
 from falcon_twin.control.pointkin import PointKinematics
 from falcon_twin.params import FalconParams
+from falcon_twin.protocol import pwm_duty
 
 __all__ = ["DirectionObserver", "applied_duty", "SENSOR_BITS"]
 
 #: status bits of the homing sensors in the board's telemetry (protocol STATUS_SENSOR0..2)
 SENSOR_BITS = (0x0010, 0x0020, 0x0040)
-_PWM_MAX = 255  # the board's PWM full scale (protocol PWM_MAX)
 
 
 def applied_duty(state: State) -> np.ndarray | None:
@@ -74,9 +74,7 @@ def applied_duty(state: State) -> np.ndarray | None:
     force; None when none is known (an on-board velocity loop that does not report it)."""
     pwm = state.extra.get("pwm")
     if pwm is not None:
-        k = np.abs(np.asarray(pwm, dtype=float))
-        duty = np.where(k <= 0, 0.0, np.where(k >= _PWM_MAX, 1.0, (k + 1.0) / 256.0))
-        return np.sign(np.asarray(pwm, dtype=float)) * duty
+        return pwm_duty(np.asarray(pwm, dtype=float))
     duty = state.extra.get("duty")
     if duty is not None:
         return np.asarray(duty, dtype=float)

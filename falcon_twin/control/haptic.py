@@ -183,13 +183,7 @@ class HapticController(Controller):
         if status == 4:
             hit = table.lookup(t)
             x_ref, v_ref = self.trajectory(t) if hit is None else hit[:2]
-            accepted = self.safety.target(x_ref, time=t)
-            if accepted is None:  # refused: hold the last accepted target
-                x_ref, v_ref = self._target, np.zeros(3)
-            else:
-                if not np.array_equal(accepted, x_ref):
-                    v_ref = np.zeros(3)
-                x_ref = accepted
+            x_ref, v_ref = self._accept(x_ref, v_ref, t)
             status = kernels.haptic_period(
                 self._P, self.pid._state, est._history, est._meta, w, state.counts, theta,
                 x_ref, v_ref, platform.xyz, platform.jacobian, row, self._W)
@@ -217,20 +211,23 @@ class HapticController(Controller):
             self.safety.passed()
         return Command.pwm(duty)
 
+    def _accept(self, x_ref, v_ref, t):
+        """The reference the safety layer accepts: a refused one holds the last accepted
+        target at rest, a clipped one is held at rest where it was clipped."""
+        accepted = self.safety.target(x_ref, time=t)
+        if accepted is None:  # refused: hold the last accepted target
+            return self._target, np.zeros(3)
+        if not np.array_equal(accepted, x_ref):
+            v_ref = np.zeros(3)
+        return accepted, v_ref
+
     def update(self, state: State) -> Command:
         if self._log is not None:
             return self._update_fast(state)
         t = state.time - self._t0
         if self.safety.estopped:  # latched: no more work, motors off
             return Command.pwm(np.zeros(3))
-        x_ref, v_ref = self.trajectory(t)
-        accepted = self.safety.target(x_ref, time=t)
-        if accepted is None:  # refused: hold the last accepted target
-            x_ref, v_ref = self._target, np.zeros(3)
-        else:
-            if not np.array_equal(accepted, x_ref):
-                v_ref = np.zeros(3)
-            x_ref = accepted
+        x_ref, v_ref = self._accept(*self.trajectory(t), t)
         self._target = x_ref
         if self.observer is None:
             w = self.estimator.update(state.counts)

@@ -49,7 +49,7 @@ from typing import NamedTuple
 import numpy as np
 
 from falcon_twin.encoder import DirectionLatch
-from falcon_twin.protocol import (
+from falcon_twin.protocol import (  # pwm_duty: the board's analogWrite stage
     CONTROL_PERIOD_US,
     DEFAULT_REST_MS,
     MAX_VELOCITY,
@@ -58,6 +58,7 @@ from falcon_twin.protocol import (
     MODE_PWM,
     MODE_VELOCITY,
     PWM_MAX,
+    pwm_duty,
 )
 
 __all__ = ["BoardGains", "BoardVelocityLoop", "DEFAULT_GAINS", "WINDOW", "pwm_duty"]
@@ -84,17 +85,6 @@ class BoardGains(NamedTuple):
 
 # kDefaultGains of firmware/core/controller.cpp (the Falcon motor model of firmware/README.md)
 DEFAULT_GAINS = BoardGains(0.01, 0.2, 0.0, 0.005)
-
-
-def pwm_duty(pwm) -> np.ndarray:
-    """The signed duty in [-1, 1] a board pwm ``(...)`` in ``[-255, 255]`` puts on the motor:
-    Arduino ``analogWrite`` of ``|pwm|`` (0: pin low, 255: pin high, else 8-bit fast PWM of
-    duty ``(OCR + 1) / 256``; ``firmware/sim/board_pins.h`` reads it back the same way), the
-    sign on the direction pin."""
-    pwm = np.asarray(pwm)
-    a = np.abs(pwm)
-    duty = np.where(a == 0, 0.0, np.where(a >= PWM_MAX, 1.0, (a + 1.0) / 256.0))
-    return np.sign(pwm) * duty
 
 
 def _round_pwm(u: np.ndarray) -> np.ndarray:
