@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from falcon_twin import FalconParams
+from falcon_twin.control.gains import HAND_TUNED
 from falcon_twin.experiments import ellipse
 from falcon_twin.guidance.experiment import _plan_for, hardware_report, run_on_backend
 from falcon_twin.logs import RunLog
@@ -48,7 +49,7 @@ def main(argv=None) -> int:
           f"{'PASS' if goal else 'FAIL'}")
     ok &= goal
 
-    g = ellipse.GAINS
+    g = HAND_TUNED
     cases = [ellipse.Case("original P", "original", g["kp"]),
              ellipse.Case("original PD", "original", g["kp"], kd=g["kd"]),
              ellipse.Case("original PID", "original", g["kp"], kd=g["kd"], ki=g["ki"])]

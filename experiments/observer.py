@@ -42,7 +42,9 @@ from falcon_twin.control import (
     thesis_ellipse,
     with_lead_in,
 )
-from falcon_twin.experiments.ellipse import FORCE_LIMIT, GAINS, LEAD_IN
+from falcon_twin.control.gains import FORCE_LIMIT
+from falcon_twin.control.gains import HAND_TUNED as GAINS
+from falcon_twin.experiments.ellipse import LEAD_IN
 
 CONTROL_PERIOD = 0.002  # s: the board's control tick; at 1 ms its telemetry falls behind
 SETTLE = (0.2, 1.0)  # s after the start of a hold: its error is also given from these on

@@ -5,6 +5,7 @@ import pytest
 
 from falcon_twin import FalconParams, kinematics
 from falcon_twin.cli import main
+from falcon_twin.control.gains import HAND_TUNED
 from falcon_twin.logs import RunLog, RunLogWriter
 from falcon_twin.model import home_position
 from falcon_twin.twin.compare import compare, delay_between, write_report
@@ -130,7 +131,7 @@ def test_p_behind_pid_on_the_simulator(tmp_path, capsys):
     old estimator (joint velocities over the whole log, lead-in included) said -105 ms."""
     from falcon_twin.experiments import ellipse
 
-    g = ellipse.GAINS
+    g = HAND_TUNED
     lags = {}
     for case in (ellipse.Case("P", "original", g["kp"]),
                  ellipse.Case("PID", "original", g["kp"], kd=g["kd"], ki=g["ki"])):

@@ -121,7 +121,9 @@ def test_ellipse_on_the_cosimulation():
     board's rest 0 and the observer, RMSE after the lead-in under 2 mm (docs: 0.37-0.90 mm), the
     estimate within 3 mm (0.60-2.10 mm)."""
     from falcon_twin.control import thesis_ellipse, with_lead_in
-    from falcon_twin.experiments.ellipse import FORCE_LIMIT, GAINS, LEAD_IN
+    from falcon_twin.control.gains import FORCE_LIMIT
+    from falcon_twin.control.gains import HAND_TUNED as GAINS
+    from falcon_twin.experiments.ellipse import LEAD_IN
 
     robot, p = _cosim(0.0)
     safety = SafetyLayer(p, SafetyConfig(fixture=default_fixture(p)))

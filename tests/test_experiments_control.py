@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from falcon_twin import FalconParams
+from falcon_twin.control.gains import HAND_TUNED
 from falcon_twin.experiments import ellipse
 
 #: Stated bound for the optimized robot under the haptic PID (Fig 18 with D and I), half a turn
@@ -22,7 +23,7 @@ LAG_BOUND_S = 0.020
 @pytest.fixture(scope="module")
 def optimized_pid():
     p = FalconParams.preset("optimized")
-    case = ellipse.Case("optimized PID", "optimized", **{k: ellipse.GAINS[k]
+    case = ellipse.Case("optimized PID", "optimized", **{k: HAND_TUNED[k]
                                                           for k in ("kp", "kd", "ki")})
     return ellipse.run_case(case, p, periods=0.5)
 
@@ -43,7 +44,7 @@ def test_p_only_lags_and_d_i_reduce_it():
     """Thesis 6.2: P alone trails the reference; the I term removes most of the lag (the
     simulated lag comes from dry friction, which D cannot cancel) and the gravity sag."""
     p = FalconParams.preset("original")
-    g = ellipse.GAINS
+    g = HAND_TUNED
     res = {}
     for case in (ellipse.Case("P", "original", g["kp"]),
                  ellipse.Case("PD", "original", g["kp"], kd=g["kd"]),
@@ -90,8 +91,8 @@ def test_position_loop_tracks_the_ellipse():
 
 
 def test_ellipse_experiment_writes_results(tmp_path):
-    cases = [ellipse.Case("optimized P", "optimized", ellipse.GAINS["kp"]),
-             ellipse.Case("optimized PID single-channel", "optimized", ellipse.GAINS["kp"],
+    cases = [ellipse.Case("optimized P", "optimized", HAND_TUNED["kp"]),
+             ellipse.Case("optimized PID single-channel", "optimized", HAND_TUNED["kp"],
                           encoders="preset", expected_failure=ellipse.SINGLE_CHANNEL_LIMIT)]
     m = ellipse.run_experiment(tmp_path, cases=cases, periods=0.25)
     saved = json.loads((tmp_path / "metrics.json").read_text())
@@ -118,7 +119,7 @@ def test_single_channel_encoders_run_away_and_the_safety_layer_stops():
     direction: the estimate runs off and the safety layer must stop the robot."""
     p = FalconParams.preset("optimized")
     assert not p.encoder_quadrature
-    case = ellipse.Case("single", "optimized", **{k: ellipse.GAINS[k]
+    case = ellipse.Case("single", "optimized", **{k: HAND_TUNED[k]
                                                    for k in ("kp", "kd", "ki")},
                         encoders="preset")
     log, m = ellipse.run_case(case, p, periods=0.5)
@@ -157,7 +158,7 @@ def test_run_outcome_catches_a_lost_estimate_without_an_e_stop():
     from falcon_twin.experiments.common import run_outcome
 
     p = FalconParams.preset("optimized")
-    case = ellipse.Case("P", "optimized", ellipse.GAINS["kp"])
+    case = ellipse.Case("P", "optimized", HAND_TUNED["kp"])
     log, m = ellipse.run_case(case, p, periods=0.05)
     assert m["status"] == "ok" and m["max_estimate_error_mm"] < 1.0
     tight = run_outcome(log, estimate_limit=1e-5)

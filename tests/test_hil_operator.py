@@ -7,6 +7,7 @@ import pytest
 
 from falcon_twin import FalconParams
 from falcon_twin.backends.hil import CoSimulation, CoSimulationError, build_cosim
+from falcon_twin.control.gains import HAND_TUNED
 from falcon_twin.model import ModelIndex, build, names
 
 PARAMS = FalconParams.preset("original")
@@ -78,7 +79,7 @@ def test_ellipse_on_the_cosimulation_meets_the_acceptance():
     At the co-simulation's 2 ms control period (at 1 ms the loops oscillate and P e-stops)."""
     from falcon_twin.experiments import ellipse
 
-    g = ellipse.GAINS
+    g = HAND_TUNED
     cases = [ellipse.Case("P", "original", g["kp"]),
              ellipse.Case("PD", "original", g["kp"], kd=g["kd"]),
              ellipse.Case("PID", "original", g["kp"], kd=g["kd"], ki=g["ki"])]
@@ -104,7 +105,7 @@ def test_compare_finds_the_pipeline_delay_of_the_cosimulation(tmp_path):
     from falcon_twin.twin.compare import compare
     from falcon_twin.twin.delay import pipeline_reference
 
-    g = ellipse.GAINS
+    g = HAND_TUNED
     case = ellipse.Case("PID", "original", g["kp"], kd=g["kd"], ki=g["ki"])
     assert ellipse.run_case(case, PARAMS, periods=0.5, log_path=tmp_path / "sim.csv")[1][
         "status"] == "ok"

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from falcon_twin import FalconParams, kinematics
+from falcon_twin.control.gains import HAND_TUNED
 from falcon_twin.experiments import ellipse
 from falcon_twin.experiments.results import write_index
 from falcon_twin.logs import RunLog, RunLogWriter
@@ -193,7 +194,7 @@ def test_demo_results_stay_small_and_load(tmp_path):
     from falcon_twin.replay.replay import log_angles
     from falcon_twin.twin.compare import compare
 
-    case = ellipse.Case("original PID", "original", **{k: ellipse.GAINS[k]
+    case = ellipse.Case("original PID", "original", **{k: HAND_TUNED[k]
                                                        for k in ("kp", "kd", "ki")})
     m = ellipse.run_experiment(tmp_path, cases=[case], periods=0.1)
     logs = sorted(p.name for p in tmp_path.iterdir() if p.suffix in (".gz", ".csv", ".npz"))

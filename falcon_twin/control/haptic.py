@@ -31,6 +31,7 @@ from falcon_twin.backends.base import Command, State
 from falcon_twin.control import drive, kernels
 from falcon_twin.control.controller import Controller, PlatformEstimator, TelemetryLog
 from falcon_twin.control.direction_observer import DirectionObserver
+from falcon_twin.control.gains import FORCE_LIMIT, HAND_TUNED
 from falcon_twin.control.pid import PID
 from falcon_twin.control.safety import SafetyLayer
 from falcon_twin.control.trajectory import PeriodTable, Trajectory
@@ -51,8 +52,10 @@ class HapticController(Controller):
     ----------
     params, dt : the robot and the control period (s).
     trajectory : the reference, ``trajectory(t) -> (x*, x*_dot)`` (m, m/s), ``t`` from reset.
-    kp : N/m; ki : N/(m s); kd : N s/m; scalar or per axis ``(3,)``.
-    force_limit : N, bound on ``|F|`` (norm); also the PID's per-axis output limit.
+    kp : N/m; ki : N/(m s); kd : N s/m; scalar or per axis ``(3,)``; default the hand-tuned
+        set :data:`falcon_twin.control.gains.HAND_TUNED` (200 N/m, 2000 N/(m s), 20 N s/m).
+    force_limit : N, bound on ``|F|`` (norm); also the PID's per-axis output limit; default
+        :data:`falcon_twin.control.gains.FORCE_LIMIT` (10 N).
     torque_limit : N m per joint (default the driver's current limit).
     gravity_compensation : add ``G(theta)`` (eq 42) to the torques.
     safety : the safety layer (default: one with default limits and no fixture).
@@ -70,10 +73,10 @@ class HapticController(Controller):
         dt: float,
         trajectory: Trajectory,
         *,
-        kp=300.0,
-        ki=0.0,
-        kd=0.0,
-        force_limit: float = 10.0,
+        kp=HAND_TUNED["kp"],
+        ki=HAND_TUNED["ki"],
+        kd=HAND_TUNED["kd"],
+        force_limit: float = FORCE_LIMIT,
         torque_limit: float | None = None,
         gravity_compensation: bool = False,
         derivative_on: str = "error",

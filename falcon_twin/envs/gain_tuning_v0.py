@@ -38,7 +38,8 @@ errors as ``max_error``. Never terminates; truncated after ``segments`` steps.
 
 Arguments: ``preset`` or ``params_file`` (wins), ``families`` (tuple of reference families),
 ``segment_duration`` (s), ``segments`` (steps per episode), ``control_period`` (s),
-``force_limit`` (N, default the ellipse experiment's), ``gravity_compensation``,
+``force_limit`` (N, default :data:`falcon_twin.control.gains.FORCE_LIMIT`, the ellipse
+experiment's), ``gravity_compensation``,
 ``saturation_weight`` (mm), ``instability_penalty`` (mm), ``max_error`` (m), ``encoder``
 (SimBackend's encoder model, default ``"quadrature"``: the Fig 18 controller ran on the
 original Falcon's board, which reads its encoders in quadrature, thesis 6.1 and NOTES;
@@ -66,6 +67,7 @@ from falcon_twin.control import (
     SafetyLayer,
     default_fixture,
 )
+from falcon_twin.control.gains import FORCE_LIMIT
 from falcon_twin.control.trajectory import Trajectory
 from falcon_twin.envs import gains as gain_box
 from falcon_twin.envs.base import make_sim, resolve_robot
@@ -79,12 +81,6 @@ _ERROR_CAP_MM = 1000.0
 #: moves a continuous reference slower than 1000 m/s by less than _CHECK_MARGIN (m)
 _CHECK_DT = 1e-9
 _CHECK_MARGIN = 1e-6
-
-
-def _default_force_limit() -> float:
-    from falcon_twin.experiments.ellipse import FORCE_LIMIT
-
-    return float(FORCE_LIMIT)
 
 
 def run_segment(
@@ -304,7 +300,7 @@ class GainTuningEnv(gym.Env):
         self.segment_duration = float(segment_duration)
         self.segments = int(segments)
         self.control_period = float(control_period)
-        self.force_limit = _default_force_limit() if force_limit is None else float(force_limit)
+        self.force_limit = float(FORCE_LIMIT if force_limit is None else force_limit)
         if not self.force_limit > 0:
             raise ValueError(f"force_limit must be positive, got {force_limit!r}")
         self.gravity_compensation = bool(gravity_compensation)

@@ -4,8 +4,8 @@ small TOML file that holds a tuned set.
 The controller is :class:`~falcon_twin.control.haptic.HapticController`,
 ``F = K_p (x* - x) + K_i int (x* - x) dt + K_d (x*_dot - x_dot)`` (Fig 18 with the D and I terms
 proposed in 6.2), the controller of the ellipse experiment
-(:mod:`falcon_twin.experiments.ellipse`). Its hand-tuned defaults are that experiment's
-``GAINS``.
+(:mod:`falcon_twin.experiments.ellipse`). Its hand-tuned gains, where tuning starts, are
+:data:`falcon_twin.control.gains.HAND_TUNED`.
 
 The gains live in a log-scaled box (:data:`BOUNDS`): a normalised action ``a`` in [-1, 1]
 maps to ``g = exp(log lo + (a + 1) / 2 (log hi - log lo))`` (:func:`from_action`), so equal
@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from falcon_twin.control.gains import HAND_TUNED
+
 __all__ = [
     "GAIN_NAMES",
     "UNITS",
@@ -54,10 +56,9 @@ BOUNDS = {"kp": (20.0, 20000.0), "ki": (10.0, 100000.0), "kd": (0.2, 200.0)}
 
 
 def hand_tuned() -> dict[str, float]:
-    """The hand-tuned defaults: ``GAINS`` of the ellipse experiment (kp, ki, kd)."""
-    from falcon_twin.experiments.ellipse import GAINS
-
-    return {k: float(GAINS[k]) for k in GAIN_NAMES}
+    """The hand-tuned gains :data:`falcon_twin.control.gains.HAND_TUNED` in the order of
+    :data:`GAIN_NAMES` (kp, ki, kd), SI."""
+    return {k: float(HAND_TUNED[k]) for k in GAIN_NAMES}
 
 
 def _log_bounds() -> tuple[np.ndarray, np.ndarray]:

@@ -279,14 +279,14 @@ def _segment_reward(spec_key: str, spec: dict, seed: int, k: int, action: np.nda
 
 def _run(params, traj, gains, duration, skip, control_period, force_limit, encoder,
          backend_kwargs) -> dict:
-    from falcon_twin.envs.gain_tuning_v0 import _default_force_limit
+    from falcon_twin.control.gains import FORCE_LIMIT
 
     backend = make_sim(params, control_period, **{"encoder": encoder, **(backend_kwargs or {})})
     try:
         backend.home()
         return run_segment(
             backend, params, traj, gains, duration=duration, skip=skip,
-            force_limit=_default_force_limit() if force_limit is None else force_limit,
+            force_limit=FORCE_LIMIT if force_limit is None else force_limit,
         )
     finally:
         backend.close()

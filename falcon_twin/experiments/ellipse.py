@@ -51,6 +51,7 @@ from falcon_twin.control import (
     thesis_ellipse,
     with_lead_in,
 )
+from falcon_twin.control.gains import FORCE_LIMIT, HAND_TUNED
 from falcon_twin.experiments.common import (
     encoder_mode,
     failed,
@@ -65,7 +66,6 @@ from falcon_twin.params import FalconParams
 from falcon_twin.twin.delay import delay_in_window
 
 __all__ = [
-    "GAINS",
     "Case",
     "default_cases",
     "quadrature_encoders",
@@ -76,10 +76,6 @@ __all__ = [
     "format_report",
     ]
 
-#: Cartesian gains of the cases (N/m, N s/m, N/(m s)); "determined experimentally" in the
-#: thesis (6.1), chosen here as a stiffness a Falcon renders comfortably.
-GAINS = {"kp": 200.0, "kd": 20.0, "ki": 2000.0}
-FORCE_LIMIT = 10.0  # N, about the Falcon's peak force
 SINGLE_CHANNEL_LIMIT = ("the prototype's single-channel encoders count a sagging arm in the "
                         "commanded direction (thesis 5.4): the estimate runs off")
 LEAD_IN = 2.0  # s
@@ -121,7 +117,7 @@ def default_cases(presets=("original", "optimized"), gains=None, *,
     :func:`run_experiment` loads presets by name unless it is given ``params``."""
     if encoders not in ("quadrature", "preset"):
         raise ValueError(f"encoders must be 'quadrature' or 'preset', got {encoders!r}")
-    g = {**GAINS, **(gains or {})}
+    g = {**HAND_TUNED, **(gains or {})}
     cases = []
     for k, preset in enumerate(presets):
         cases.append(Case(f"{preset} P", preset, g["kp"], encoders=encoders))
@@ -301,7 +297,7 @@ def run_experiment(
     metrics = {
         "reference": "X* = 40 cos(0.5 t), Y* = 40 sin(0.5 t), Z* = 0.05 sin(0.5 t) mm about "
                      "the workspace centre (thesis 6.2, Fig 19)",
-        "gains": GAINS, "force_limit_N": FORCE_LIMIT, "lead_in_s": LEAD_IN,
+        "gains": dict(HAND_TUNED), "force_limit_N": FORCE_LIMIT, "lead_in_s": LEAD_IN,
         "backend": backend, "control_period_s": control_period, "periods": periods,
         "cases": results,
     }
