@@ -11,9 +11,11 @@ every physics step the plant feeds the motor shaft angles to the encoder model
 the latched commanded direction of thesis 5.4; the task writes the duty as is, without the
 firmware's direction latch that SimBackend can run in pwm mode); the task
 turns the counts into angles (Fig 20, ``encodersToAngles``), estimates the joint velocity from
-them (:class:`~falcon_twin.control.velocity_loop.VelocityEstimator`) and the platform position
+them as SimBackend does for Track-v0 (the counts differentiated over ``velocity_window``,
+:data:`VELOCITY_WINDOW`, unfiltered: :class:`~falcon_twin.control.velocity_loop.
+VelocityEstimator` with ``tau = 0``) and the platform position
 by forward geometry, and draws the references of :mod:`falcon_twin.envs.references` from its
-own random generator.
+own random generator (seeded from dm_control's ``random``).
 
 Action spec ``BoundedArray((3,), float64, -1, 1)``: PWM duty of motors 1-3 over ``duty_limit``.
 
@@ -29,9 +31,15 @@ key                  shape  what                                           unit
 ``reference_rate``   (3,)   reference velocity x*_dot                      m/s
 ===================  =====  =============================================  ======
 
-Reward and termination as in Track-v0: ``-min(e, max_error) / error_scale -
-effort_weight * mean(a^2)`` with ``e`` the true distance to the reference; an episode ends with
-discount 0 when ``e > max_error`` and after ``duration`` s (time limit, discount 1).
+The task is :mod:`falcon_twin.envs.tracking`'s, the one Track-v0 runs: the same argument
+checks and defaults, observation parts and bounds (``BoundedArray`` specs, the observations
+clipped into them), the reference drawn the same way and read at ``k control_period``, and the
+reward of :func:`~falcon_twin.envs.tracking.outcome`: ``-min(e, max_error) / error_scale -
+effort_weight * mean(a^2)`` with ``e`` the true distance to the reference, and on a terminating
+step the remaining steps at the worst rate (:meth:`TrackingTask.reward_terms` gives the
+terms). An episode ends with discount 0 when it terminates (``e > max_error``, or a
+non-finite position) and with discount 1 when it is truncated after ``duration`` s
+(``n_steps`` steps; a terminating last step has discount 0).
 """
 
 from __future__ import annotations
@@ -49,16 +57,18 @@ from dm_env import specs
 from falcon_twin import model
 from falcon_twin.control.controller import PlatformEstimator
 from falcon_twin.control.velocity_loop import VelocityEstimator, counts_to_angle
+from falcon_twin.envs import tracking
 from falcon_twin.envs.base import resolve_robot
-from falcon_twin.envs.references import FAMILIES, make_reference
+from falcon_twin.envs.tracking import tracking_spec
 from falcon_twin.model import names
 from falcon_twin.params import FalconParams
 from falcon_twin.plant import Plant
 
-__all__ = ["Physics", "TrackingTask", "load"]
+__all__ = ["Physics", "TrackingTask", "load", "VELOCITY_WINDOW"]
 
-_MIXED = "mixed"
-
+#: s, the count history of the joint-velocity observation: SimBackend's default
+#: ``velocity_window``, what Track-v0 observes (tests/test_envs_dm.py steps both side by side)
+VELOCITY_WINDOW = 0.01
 
 class Physics(dm_mujoco.Physics):
     """dm_control physics of the generated Falcon model, with named accessors; stepping, the
@@ -121,35 +131,41 @@ class Physics(dm_mujoco.Physics):
 
 
 class TrackingTask(base.Task):
-    """Track a reference with motor duties; see the module docstring."""
+    """The tracking task of :mod:`falcon_twin.envs.tracking` as a dm_control task; see the
+    module docstring. ``task`` is its :class:`~falcon_twin.envs.tracking.TrackingSpec`."""
 
     def __init__(
         self,
         params: FalconParams,
         *,
-        family: str = _MIXED,
-        duration: float = 2.0,
-        control_period: float = 0.005,
-        duty_limit: float = 1.0,
-        error_scale: float = 0.01,
-        effort_weight: float = 0.05,
-        max_error: float = 0.05,
+        family: str = tracking.MIXED,
+        duration: float = tracking.DURATION,
+        control_period: float = tracking.CONTROL_PERIOD,
+        duty_limit: float = tracking.DUTY_LIMIT,
+        error_scale: float = tracking.ERROR_SCALE,
+        effort_weight: float = tracking.EFFORT_WEIGHT,
+        max_error: float = tracking.MAX_ERROR,
+        velocity_window: float = VELOCITY_WINDOW,
         random=None,
     ) -> None:
-        if family not in (*FAMILIES, _MIXED):
-            raise ValueError(f"family must be one of {', '.join((*FAMILIES, _MIXED))}, "
-                             f"got {family!r}")
-        if not 0 < duty_limit <= 1:
-            raise ValueError(f"duty_limit must lie in (0, 1], got {duty_limit!r}")
+        self.task = task = tracking_spec(
+            params, family=family, duration=duration, control_period=control_period,
+            duty_limit=duty_limit, error_scale=error_scale, effort_weight=effort_weight,
+            max_error=max_error)
+        if not velocity_window >= task.control_period:
+            raise ValueError(f"velocity_window must be at least one control period "
+                             f"({task.control_period} s), got {velocity_window!r}")
+        self.velocity_window = float(velocity_window)
         super().__init__(random=random)
         self.params = params
-        self.family = family
-        self.duration = float(duration)
-        self.control_period = float(control_period)
-        self.duty_limit = float(duty_limit)
-        self.error_scale = float(error_scale)
-        self.effort_weight = float(effort_weight)
-        self.max_error = float(max_error)
+        self.family = task.family
+        self.duration = task.duration
+        self.control_period = task.control_period
+        self.duty_limit = task.duty_limit
+        self.error_scale = task.error_scale
+        self.effort_weight = task.effort_weight
+        self.max_error = task.max_error
+        self.n_steps = task.n_steps
         self.reference = None
         self._action = np.zeros(3)
 
@@ -157,18 +173,22 @@ class TrackingTask(base.Task):
     def initialize_episode(self, physics: Physics) -> None:
         physics.reset_to_home()
         rng = np.random.default_rng(self.random.randint(2**31 - 1))
-        family = self.family
-        if family == _MIXED:
-            family = FAMILIES[int(rng.integers(len(FAMILIES)))]
+        family = self.task.episode_family(rng)
         self.episode_family = family
         self._theta0 = physics.home_theta1
-        self._t0 = float(physics.data.time)
-        self._velocity = VelocityEstimator(self.params, self.control_period)
+        # the counts differentiated over velocity_window, unfiltered: SimBackend's estimate
+        window = max(1, int(round(self.velocity_window / self.control_period)))
+        self._velocity = VelocityEstimator(self.params, self.control_period, window=window,
+                                           tau=0.0)
         self._action = np.zeros(3)
+        self._k = 0
+        self._outcome = None
         self._read_encoders(physics)
         self._platform = PlatformEstimator(self.params)
-        start = self._platform.update(self._theta)
-        self.reference = make_reference(family, self.params, rng, self.duration, start=start)
+        self._xyz = self._platform.update(self._theta)
+        self.reference = self.task.draw_reference(rng, family, self._xyz)
+        self._ref = self.reference(0.0)
+        self._error = self._true_error(physics)
 
     def before_step(self, action, physics: Physics) -> None:
         a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
@@ -176,12 +196,22 @@ class TrackingTask(base.Task):
         physics.set_control(a * self.duty_limit)
 
     def after_step(self, physics: Physics) -> None:
+        self._k += 1
         self._read_encoders(physics)
+        self._xyz = self._platform.update(self._theta)
+        self._ref = self.reference(self.task.time(self._k))
+        self._error = self._true_error(physics)
+        self._outcome = self.task.outcome(self._error, not math.isfinite(self._error), self._k,
+                                          self._action)
 
     def _read_encoders(self, physics: Physics) -> None:
         counts = physics.counts()
         self._theta = counts_to_angle(self.params, counts, self._theta0)  # Fig 20
         self._theta_dot = self._velocity.update(counts)
+
+    def _true_error(self, physics: Physics) -> float:
+        e = float(np.linalg.norm(physics.platform_position() - self._ref[0]))
+        return e if math.isfinite(e) else math.inf
 
     # -- specs and signals --------------------------------------------------------------
     def action_spec(self, physics: Physics):
@@ -189,37 +219,38 @@ class TrackingTask(base.Task):
 
     def observation_spec(self, physics: Physics):
         return collections.OrderedDict(
-            (key, specs.Array((3,), np.float64, name=key))
-            for key in ("theta1", "theta1_dot", "platform", "reference", "reference_rate")
+            (key, specs.BoundedArray((3,), np.float64, *self.task.bounds(key), name=key))
+            for key in tracking.OBSERVATION_KEYS
         )
 
-    def _time(self, physics: Physics) -> float:
-        return float(physics.data.time) - self._t0
-
     def get_observation(self, physics: Physics):
-        x_ref, v_ref = self.reference(self._time(physics))
-        obs = collections.OrderedDict()
-        obs["theta1"] = self._theta.copy()
-        obs["theta1_dot"] = self._theta_dot.copy()
-        obs["platform"] = self._platform.update(self._theta)
-        obs["reference"] = x_ref
-        obs["reference_rate"] = v_ref
-        return obs
+        flat = self.task.observation(self._theta, self._theta_dot, self._xyz, *self._ref)
+        return collections.OrderedDict(
+            (key, flat[3 * i:3 * i + 3].copy())
+            for i, key in enumerate(tracking.OBSERVATION_KEYS))
 
     def error(self, physics: Physics) -> float:
-        """True distance (m) between the platform and the reference."""
-        x_ref, _ = self.reference(self._time(physics))
-        e = float(np.linalg.norm(physics.platform_position() - x_ref))
-        return e if math.isfinite(e) else math.inf
+        """True distance (m) between the platform and the reference after the last step
+        (``inf`` when the position is not finite)."""
+        return self._error
+
+    def reward_terms(self) -> dict:
+        """The terms of the last step's reward (:func:`falcon_twin.envs.tracking.outcome`):
+        ``reward_error``, ``reward_effort``, ``reward_termination``."""
+        if self._outcome is None:
+            raise RuntimeError("no step since the reset")
+        return dict(zip(("reward_error", "reward_effort", "reward_termination"),
+                        self._outcome[1:4], strict=True))
 
     def get_reward(self, physics: Physics) -> float:
-        e = self.error(physics)
-        return (-min(e, self.max_error) / self.error_scale
-                - self.effort_weight * float(np.mean(self._action**2)))
+        return float(self._outcome[0])
 
     def get_termination(self, physics: Physics):
-        if self.error(physics) > self.max_error:
+        _, _, _, _, terminated, truncated = self._outcome
+        if terminated:
             return 0.0  # discount 0: the episode failed
+        if truncated:
+            return 1.0  # the task's time limit: discount 1
         return None
 
 
@@ -227,8 +258,8 @@ def load(
     preset: str = "original",
     params_file: str | None = None,
     *,
-    duration: float = 2.0,
-    control_period: float = 0.005,
+    duration: float = tracking.DURATION,
+    control_period: float = tracking.CONTROL_PERIOD,
     random=None,
     encoder: str = "quadrature",
     environment_kwargs: dict | None = None,
@@ -237,7 +268,9 @@ def load(
 ) -> control.Environment:
     """The tracking task of ``preset`` (or the parameter file ``params_file``) as a
     :class:`dm_control.rl.control.Environment`; ``random`` seeds the task (an int or a
-    ``numpy.random.RandomState``), ``task_kwargs`` go to :class:`TrackingTask`."""
+    ``numpy.random.RandomState``), ``task_kwargs`` go to :class:`TrackingTask`. The task ends
+    its episodes itself (:meth:`TrackingTask.get_termination`), so the environment has no
+    ``time_limit`` of its own."""
     p = resolve_robot(preset, params_file, params)
     physics = Physics.from_params(p, encoder=encoder)
     steps = control_period / physics.timestep()
@@ -246,6 +279,5 @@ def load(
                          f"steps of {physics.timestep()} s")
     task = TrackingTask(p, duration=duration, control_period=control_period, random=random,
                         **task_kwargs)
-    return control.Environment(physics, task, time_limit=duration,
-                               control_timestep=control_period,
+    return control.Environment(physics, task, control_timestep=control_period,
                                **(environment_kwargs or {}))

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from falcon_twin import workspace
+from falcon_twin import kinematics, workspace
 from falcon_twin.control.trajectory import (
     Hold,
     MinimumJerk,
@@ -47,8 +47,7 @@ __all__ = [
     "random_smooth",
     "point_to_point",
     "make_reference",
-    "home_position",
-    "ReferenceError",
+    "NoUsableReferenceError",
 ]
 
 FAMILIES = ("ellipse", "random", "point_to_point")
@@ -60,7 +59,7 @@ _CHECK_RATE = 50.0
 _MAX_DRAWS = 50
 
 
-class ReferenceError(ValueError):
+class NoUsableReferenceError(ValueError):
     """No reference of the requested family stays inside the usable workspace."""
 
 
@@ -103,23 +102,15 @@ class RandomSmooth(Trajectory):
 
 
 @functools.lru_cache(maxsize=32)
-def _home_and_sign(params: FalconParams) -> tuple[np.ndarray, float]:
-    """The workspace home and the sign of det A_r there (the working assembly mode)."""
-    from falcon_twin import kinematics
-
-    home = workspace.home_position(params)
-    home.setflags(write=False)
-    return home, float(np.sign(kinematics.det_Ar(params, home)))
-
-
-def home_position(params: FalconParams) -> np.ndarray:
-    """:func:`falcon_twin.workspace.home_position`, computed once per parameter set."""
-    return _home_and_sign(params)[0].copy()
+def _mode_sign(params: FalconParams) -> float:
+    """The sign of det A_r at the workspace home (the working assembly mode), computed once per
+    parameter set (the usable checks of every draw take it)."""
+    return float(np.sign(kinematics.det_Ar(params, workspace.home_position(params))))
 
 
 def _start(params: FalconParams, start) -> np.ndarray:
     if start is None:
-        return home_position(params)
+        return workspace.home_position(params)
     x = np.asarray(start, dtype=float)
     if x.shape != (3,) or not np.all(np.isfinite(x)):
         raise ValueError(f"start must be a finite point of shape (3,), got {start!r}")
@@ -139,8 +130,8 @@ def biopsy_targets(
     """``n`` biopsy targets ``(n, 3)`` m, uniform in the ball of ``radius`` about ``center``
     (default the workspace home),
     each usable (:func:`falcon_twin.workspace.usable`) and at least ``min_separation`` from the
-    previous target (so every move is a real move). Raises :class:`ReferenceError` when the
-    ball holds too few usable points. ``usable``: the test, ``workspace.usable`` or a
+    previous target (so every move is a real move). Raises :class:`NoUsableReferenceError`
+    when the ball holds too few usable points. ``usable``: the test, ``workspace.usable`` or a
     function of the same signature (a compiled one)."""
     if not (isinstance(n, int | np.integer) and n >= 1):
         raise ValueError(f"n must be a positive integer, got {n!r}")
@@ -154,14 +145,14 @@ def biopsy_targets(
         d *= (radius * rng.uniform(size=(64, 1)) ** (1 / 3)) / np.linalg.norm(d, axis=1,
                                                                               keepdims=True)
         cand = home + d
-        ok = usable(params, cand, mode_sign=_home_and_sign(params)[1])
+        ok = usable(params, cand, mode_sign=_mode_sign(params))
         for p in cand[ok]:
             if np.linalg.norm(p - last) >= min_separation:
                 out.append(p)
                 last = p
                 if len(out) == n:
                     return np.array(out)
-    raise ReferenceError(
+    raise NoUsableReferenceError(
         f"found only {len(out)} of {n} usable biopsy targets within {radius * 1e3:.0f} mm of "
         f"home for parameters {params.name!r}: use a smaller radius"
     )
@@ -174,7 +165,8 @@ def ellipse_reference(
     """Fig 19 ellipse about the workspace home (thesis 6.2) at a random start phase, entered
     from ``start`` by a minimum-jerk lead-in of ``lead_in`` s."""
     phase = float(rng.uniform(0.0, 2 * math.pi))
-    ellipse = thesis_ellipse(params, phase=phase, periods=1.0, center=home_position(params))
+    ellipse = thesis_ellipse(params, phase=phase, periods=1.0,
+                             center=workspace.home_position(params))
     return with_lead_in(ellipse, _start(params, start), lead_in)
 
 
@@ -241,7 +233,7 @@ def make_reference(
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be positive and finite, got {duration!r}")
     t = np.linspace(0.0, duration, max(2, int(duration * _CHECK_RATE) + 1))
-    sign = _home_and_sign(params)[1]
+    sign = _mode_sign(params)
     if family == "point_to_point":
         kwargs = {**kwargs, "usable": usable}
     for _ in range(_MAX_DRAWS):
@@ -249,7 +241,7 @@ def make_reference(
         x, _ = traj(t)
         if np.all(usable(params, x, mode_sign=sign)):
             return traj
-    raise ReferenceError(
+    raise NoUsableReferenceError(
         f"no {family!r} reference of {duration} s stayed in the usable workspace of "
         f"{params.name!r} in {_MAX_DRAWS} draws"
     )

@@ -31,9 +31,8 @@ from falcon_twin.envs import references as plain
 from falcon_twin.envs.references import (
     DEFAULT_RADIUS,
     FAMILIES,
-    ReferenceError,
-    _home_and_sign,
-    home_position,
+    NoUsableReferenceError,
+    _mode_sign,
 )
 
 __all__ = ["FastUsable", "FastReferences", "CompiledReference"]
@@ -278,8 +277,8 @@ class FastReferences:
         self.params, self.duration = params, float(duration)
         self.start = np.array(start, dtype=float)
         self.usable = FastUsable(params) if usable is None else usable
-        self.home = home_position(params)
-        self.sign = _home_and_sign(params)[1]
+        self.home = workspace.home_position(params)
+        self.sign = _mode_sign(params)
         self.margin = float(workspace.DET_MARGIN)
         t = np.linspace(0.0, duration, max(2, int(duration * plain._CHECK_RATE) + 1))
         self.check_grid = make_grid(t, self.duration)  # make_reference's samples
@@ -303,7 +302,7 @@ class FastReferences:
             if _check(kind, spec, self.check_grid, u.lim, u.kin, self.margin, self.sign,
                       self._xs, self._vs, self._ok):
                 return CompiledReference(family, spec, duration, self.duration)
-        raise ReferenceError(
+        raise NoUsableReferenceError(
             f"no {family!r} reference of {self.duration} s stayed in the usable workspace of "
             f"{self.params.name!r} in {plain._MAX_DRAWS} draws"
         )
@@ -339,7 +338,7 @@ class FastReferences:
                             self._cand_ok, targets, count)
             if count == n + 1:
                 return np.concatenate([[n], start, targets[1:].ravel()]), math.inf
-        raise ReferenceError(
+        raise NoUsableReferenceError(
             f"found only {count - 1} of {n} usable biopsy targets within "
             f"{DEFAULT_RADIUS * 1e3:.0f} mm of home for parameters {self.params.name!r}: use a "
             "smaller radius"

@@ -30,28 +30,33 @@ from concurrent.futures import ThreadPoolExecutor
 import numba
 import numpy as np
 
-from falcon_twin import kinematics
+from falcon_twin import kinematics, workspace
 from falcon_twin.control import kernels
 from falcon_twin.control.controller import PlatformEstimator
-from falcon_twin.envs.references import FAMILIES, home_position
+from falcon_twin.envs import tracking
 from falcon_twin.envs.references_fast import FastReferences, FastUsable, make_grid
 from falcon_twin.plant import fast
 from falcon_twin.plant.batch import BatchPlant
 
-__all__ = ["TrackRobots", "FastUsable", "FAST_BACKEND_KWARGS"]
+__all__ = ["TrackRobots", "FastUsable", "FAST_BACKEND_KWARGS", "REWARD_KEYS"]
+
+#: the reward terms of Track-v0's ``info`` after a step (falcon_twin.envs.tracking.outcome)
+REWARD_KEYS = ("reward_error", "reward_effort", "reward_termination")
 
 #: SimBackend keywords the compiled path runs as SimBackend does (others take the plain path)
 FAST_BACKEND_KWARGS = ("encoder", "pwm", "mass_model", "probe", "home", "timestep",
                        "integrator", "model_kwargs", "velocity_window")
 _PLANT_KWARGS = ("mass_model", "probe", "home", "timestep", "integrator", "model_kwargs")
-MIXED = "mixed"
 _FIRST_BLOCK = 32  # reference rows sampled when an episode starts
+#: the task's reward terms and ends (falcon_twin.envs.tracking.outcome), compiled
+_outcome = numba.njit(cache=True, nogil=True)(tracking.outcome)
 
 def _finish(active, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok,
             ref_x, ref_v, plant_out, a, settings, obs_low, obs_high, theta1, theta1_dot,
-            x_true, obs, reward, terminated, truncated, error, error_est, scratch):
+            x_true, obs, reward, terminated, truncated, error, error_est, terms, scratch):
     # After the physics of one control period, per active robot: what TrackEnv.step computes
-    # (SimBackend._step/_read, PlatformEstimator.update, the reward, the observation)
+    # (SimBackend._step/_read, PlatformEstimator.update, the task's outcome, the observation);
+    # terms (n, 3): reward_error, reward_effort, reward_termination
     max_error, error_scale, effort_weight, worst, n_steps = (
         settings[0], settings[1], settings[2], settings[3], settings[4])
     size = hist.shape[1]
@@ -89,20 +94,13 @@ def _finish(active, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est,
         for i in range(3):
             d[i] = x_true[r, i] - ref_x[r, kr, i]
         error[r] = math.sqrt(np.dot(d, d))  # as np.linalg.norm (BLAS dot)
-        e = error[r] if not failed else math.inf
         for i in range(3):
             d[i] = xyz_est[r, i] - ref_x[r, kr, i]
         error_est[r] = math.sqrt(np.dot(d, d))
-        rew = -min(e, max_error) / error_scale
-        # effort: np.mean(a**2), summed left to right
-        rew -= effort_weight * (((a[r, 0] * a[r, 0] + a[r, 1] * a[r, 1]) + a[r, 2] * a[r, 2])
-                                / 3.0)
-        term = failed or e > max_error
-        if term:
-            rew -= worst * (n_steps - kr)  # the rest at the worst rate
+        rew, terms[r, 0], terms[r, 1], terms[r, 2], terminated[r], truncated[r] = _outcome(
+            error[r], failed, kr, a[r, 0], a[r, 1], a[r, 2], max_error, error_scale,
+            effort_weight, worst, n_steps)
         reward[r] = rew
-        terminated[r] = term
-        truncated[r] = kr >= n_steps and not term
         for i in range(3):
             obs[r, i] = min(max(theta1[r, i], obs_low[i]), obs_high[i])
             obs[r, 3 + i] = min(max(theta1_dot[r, i], obs_low[3 + i]), obs_high[3 + i])
@@ -204,7 +202,7 @@ class TrackRobots:
         self.home_theta1 = self.plant.home_theta1.copy()
         # The estimate after homing: counts 0, so always the same (PlatformEstimator from
         # the workspace home, one update at the home angles)
-        est = PlatformEstimator(p, home_position(p))
+        est = PlatformEstimator(p, workspace.home_position(p))
         self.start = est.update(self.home_theta1 + np.zeros(3) / self.cpr)
         # the references, drawn and evaluated compiled; the step times' grid up to n_steps
         self.draws = FastReferences(p, s.duration, self.start, self.usable)
@@ -227,6 +225,7 @@ class TrackRobots:
         self.truncated = np.zeros(n, dtype=bool)
         self.error = np.zeros(n)
         self.error_estimated = np.zeros(n)
+        self.reward_terms = np.zeros((n, 3))  # reward_error, reward_effort, reward_termination
         self.action = np.zeros((n, 3))
         self.references = [None] * n
         self.families = [None] * n
@@ -240,11 +239,7 @@ class TrackRobots:
         :data:`~falcon_twin.envs.references.FAMILIES` or ``"mixed"``) and return its first
         observation (15,) float32."""
         s = self.settings
-        if family == MIXED:
-            family = FAMILIES[int(rng.integers(len(FAMILIES)))]
-        if family not in FAMILIES:
-            raise ValueError(f"options['family'] must be one of {', '.join(FAMILIES)}, "
-                             f"got {family!r}")
+        family = s.episode_family(rng, family)
         self.plant.home_one(r)
         ref = self.draws.draw(family, rng)  # make_reference(family, ..., start=self.start)
         self.references[r], self.families[r] = ref, family
@@ -284,6 +279,18 @@ class TrackRobots:
         if not self.fk_ok.all():
             self._fallback(np.flatnonzero(~self.fk_ok & act))
 
+    def info(self, r: int, rewards: bool = False) -> dict:
+        """Track-v0's ``info`` of robot ``r`` (``time`` s, ``family``, ``error``,
+        ``error_estimated`` m, ``platform_xyz``, ``x_ref`` m; with ``rewards``, after a step,
+        the reward terms ``reward_error``, ``reward_effort``, ``reward_termination``)."""
+        k = int(self.k[r])
+        out = {"time": self.settings.time(k), "family": self.families[r],
+               "error": float(self.error[r]), "error_estimated": float(self.error_estimated[r]),
+               "platform_xyz": self.x_true[r].copy(), "x_ref": self.ref_x[r, k].copy()}
+        if rewards:
+            out.update(zip(REWARD_KEYS, (float(v) for v in self.reward_terms[r]), strict=True))
+        return out
+
     def close(self) -> None:
         """Stop the worker thread of :meth:`step` (``during``), if one was started."""
         if self._worker is not None:
@@ -302,7 +309,7 @@ class TrackRobots:
                      self.fk_ok, self.ref_x, self.ref_v, out, self.action, self._settings,
                      s.obs_low, s.obs_high, self.theta1, self.theta1_dot, self.x_true,
                      self.obs, self.reward, self.terminated, self.truncated, self.error,
-                     self.error_estimated, self._scratch)
+                     self.error_estimated, self.reward_terms, self._scratch)
 
     def _allocate(self, rows: int) -> None:
         x, v = np.zeros((self.n, rows, 3)), np.zeros((self.n, rows, 3))

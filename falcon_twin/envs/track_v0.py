@@ -17,6 +17,10 @@ index  action                                range       unit
        ``duty_limit`` (``u = a duty_limit``)             (duty 1 = +30 V, thesis 5.2)
 =====  ====================================  ==========  ================================
 
+The task (observation, reward, termination, truncation, references) is
+:mod:`falcon_twin.envs.tracking`'s, which the dm_env version shares; here it is wrapped in
+Gymnasium's spaces and ``info``.
+
 Observation space ``Box((15,), float32)``, SI units:
 
 =====  ===================================================  =====================  ======
@@ -33,10 +37,22 @@ index  observation                                          range               
 ``v_max = 1`` m/s; velocities are clipped into the box.
 
 Reward per step, with ``e`` the distance (m) between the true platform position and the
-reference: ``-min(e, max_error) / error_scale - effort_weight * mean(a^2)``.
+reference, the sum of the terms that ``info`` holds (as Gymnasium's MuJoCo envs give
+``reward_ctrl``): ``info["reward_error"] = -min(e, max_error) / error_scale``,
+``info["reward_effort"] = -effort_weight * mean(a^2)`` and ``info["reward_termination"]``.
 The episode ends (``terminated``) when ``e`` exceeds ``max_error`` or the simulation fails;
-the remaining steps are then charged at the worst rate, so ending early never pays. It is
-truncated after ``duration`` s.
+the remaining steps are then charged at the worst rate (``reward_termination``, 0 otherwise),
+so ending early never pays. It is truncated after ``duration`` s (``n_steps`` steps, also when
+the last step terminates). ``info`` also holds ``time`` (s), ``family``, ``error`` and
+``error_estimated`` (m, the true and the estimated platform position against the reference),
+``platform_xyz`` and ``x_ref`` (m).
+
+Registered with ``max_episode_steps=400`` (:data:`~falcon_twin.envs.tracking.
+MAX_EPISODE_STEPS`, the default 2 s at 5 ms), so ``gym.make`` wraps the env in ``TimeLimit``,
+whose truncation at step 400 is the env's own with the default ``duration`` and
+``control_period`` (``TimeLimit`` only sets ``truncated``; observations and rewards are the
+env's). With a longer episode, give ``gym.make(..., max_episode_steps=round(duration /
+control_period))``, or ``-1`` for no ``TimeLimit``; a shorter one truncates itself first.
 
 Arguments: ``preset`` (robot preset) or ``params_file`` (TOML parameter file, wins), ``family``
 (one of ``ellipse``, ``random``, ``point_to_point`` or ``mixed``: drawn per episode),
@@ -63,82 +79,50 @@ on the same compiled path.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from falcon_twin import motor
+from falcon_twin import workspace
 from falcon_twin.backends.base import BackendError, Command
 from falcon_twin.control.controller import PlatformEstimator
+from falcon_twin.envs import tracking
 from falcon_twin.envs.base import OffscreenRenderer, make_sim, resolve_robot
-from falcon_twin.envs.references import FAMILIES, home_position, make_reference
 from falcon_twin.envs.track_fast import FAST_BACKEND_KWARGS, TrackRobots
-from falcon_twin.params import FalconParams
+from falcon_twin.envs.tracking import TrackingSpec, tracking_spec
 
 __all__ = ["TrackEnv", "TrackSettings", "track_settings"]
 
-_MIXED = "mixed"
-
-
 @dataclass(frozen=True)
-class TrackSettings:
-    """The checked arguments of a Track-v0 env and what follows from them (spaces, bounds)."""
+class TrackSettings(TrackingSpec):
+    """The checked arguments of a Track-v0 env: the tracking task (a
+    :class:`~falcon_twin.envs.tracking.TrackingSpec`) with the simulator's keywords and the
+    Gymnasium spaces."""
 
-    params: FalconParams
-    family: str
-    duration: float
-    control_period: float
-    duty_limit: float
-    error_scale: float
-    effort_weight: float
-    max_error: float
-    n_steps: int
     backend_kwargs: dict
     action_space: spaces.Box
     observation_space: spaces.Box
-    obs_low: np.ndarray
-    obs_high: np.ndarray
-    worst: float  # the reward of one step at the worst rate (termination charge)
 
 
-def track_settings(preset="original", params_file=None, *, family=_MIXED, duration=2.0,
-                   control_period=0.005, duty_limit=1.0, error_scale=0.01, effort_weight=0.05,
-                   max_error=0.05, encoder="quadrature", backend_kwargs=None,
-                   params=None) -> TrackSettings:
+def track_settings(preset="original", params_file=None, *, family=tracking.MIXED,
+                   duration=tracking.DURATION, control_period=tracking.CONTROL_PERIOD,
+                   duty_limit=tracking.DUTY_LIMIT, error_scale=tracking.ERROR_SCALE,
+                   effort_weight=tracking.EFFORT_WEIGHT, max_error=tracking.MAX_ERROR,
+                   encoder="quadrature", backend_kwargs=None, params=None) -> TrackSettings:
     """:class:`TrackSettings` of the arguments of :class:`TrackEnv` (``ValueError`` on bad
     ones)."""
-    if family not in (*FAMILIES, _MIXED):
-        raise ValueError(f"family must be one of {', '.join((*FAMILIES, _MIXED))}, "
-                         f"got {family!r}")
-    for name, value in (("duration", duration), ("control_period", control_period),
-                        ("error_scale", error_scale), ("max_error", max_error)):
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be positive and finite, got {value!r}")
-    if not 0 < duty_limit <= 1:
-        raise ValueError(f"duty_limit must lie in (0, 1], got {duty_limit!r}")
-    if not effort_weight >= 0:
-        raise ValueError(f"effort_weight must be non-negative, got {effort_weight!r}")
-    p = resolve_robot(preset, params_file, params)
-    reach = p.a + p.b + 2 * p.d + abs(p.r - p.c)
-    w_max = 2.0 * motor.no_load_speed(p)
-    lo_th, hi_th = p.theta1_range
-    pos_lo, pos_hi = [-reach, -reach, -reach], [reach, reach, 2 * reach]
-    low = np.array([lo_th - 0.1] * 3 + [-w_max] * 3 + pos_lo * 2 + [-1.0] * 3)
-    high = np.array([hi_th + 0.1] * 3 + [w_max] * 3 + pos_hi * 2 + [1.0] * 3)
+    task = tracking_spec(resolve_robot(preset, params_file, params), family=family,
+                         duration=duration, control_period=control_period,
+                         duty_limit=duty_limit, error_scale=error_scale,
+                         effort_weight=effort_weight, max_error=max_error)
     return TrackSettings(
-        params=p, family=family, duration=float(duration),
-        control_period=float(control_period), duty_limit=float(duty_limit),
-        error_scale=float(error_scale), effort_weight=float(effort_weight),
-        max_error=float(max_error), n_steps=int(round(float(duration) / float(control_period))),
+        **{f.name: getattr(task, f.name) for f in fields(task)},
         backend_kwargs={"encoder": encoder, "pwm": "ideal", **(backend_kwargs or {})},
         action_space=spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32),
-        observation_space=spaces.Box(low.astype(np.float32), high.astype(np.float32),
-                                     dtype=np.float32),
-        obs_low=low, obs_high=high,
-        worst=float(max_error) / float(error_scale) + float(effort_weight))
+        observation_space=spaces.Box(task.obs_low.astype(np.float32),
+                                     task.obs_high.astype(np.float32), dtype=np.float32))
 
 
 class TrackEnv(gym.Env):
@@ -151,13 +135,13 @@ class TrackEnv(gym.Env):
         preset: str = "original",
         params_file: str | None = None,
         *,
-        family: str = _MIXED,
-        duration: float = 2.0,
-        control_period: float = 0.005,
-        duty_limit: float = 1.0,
-        error_scale: float = 0.01,
-        effort_weight: float = 0.05,
-        max_error: float = 0.05,
+        family: str = tracking.MIXED,
+        duration: float = tracking.DURATION,
+        control_period: float = tracking.CONTROL_PERIOD,
+        duty_limit: float = tracking.DUTY_LIMIT,
+        error_scale: float = tracking.ERROR_SCALE,
+        effort_weight: float = tracking.EFFORT_WEIGHT,
+        max_error: float = tracking.MAX_ERROR,
         render_mode: str | None = None,
         width: int = 320,
         height: int = 240,
@@ -173,23 +157,21 @@ class TrackEnv(gym.Env):
                            error_scale=error_scale, effort_weight=effort_weight,
                            max_error=max_error, encoder=encoder,
                            backend_kwargs=backend_kwargs, params=params)
-        self.settings = s
-        self.params = s.params
-        self.family = s.family
-        self.duration = s.duration
-        self.control_period = s.control_period
-        self.duty_limit = s.duty_limit
-        self.error_scale = s.error_scale
-        self.effort_weight = s.effort_weight
-        self.max_error = s.max_error
+        self.settings = self.task = task = s
+        self.params = task.params
+        self.family = task.family
+        self.duration = task.duration
+        self.control_period = task.control_period
+        self.duty_limit = task.duty_limit
+        self.error_scale = task.error_scale
+        self.effort_weight = task.effort_weight
+        self.max_error = task.max_error
         self.render_mode = render_mode
         self.width, self.height = int(width), int(height)
-        self.n_steps = s.n_steps
+        self.n_steps = task.n_steps
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_period))}
         self.action_space = s.action_space
         self.observation_space = s.observation_space
-        self._obs_low, self._obs_high = s.obs_low, s.obs_high
-        self._worst = s.worst
 
         compiled = (isinstance(s.backend_kwargs.get("encoder"), str)
                     and set(s.backend_kwargs) <= set(FAST_BACKEND_KWARGS))
@@ -216,18 +198,13 @@ class TrackEnv(gym.Env):
         family = (options or {}).get("family", self.family)
         if self._robots is not None:
             return self._reset_fast(family)
-        if family == _MIXED:
-            family = FAMILIES[int(self.np_random.integers(len(FAMILIES)))]
-        if family not in FAMILIES:
-            raise ValueError(f"options['family'] must be one of {', '.join(FAMILIES)}, "
-                             f"got {family!r}")
+        family = self.task.episode_family(self.np_random, family)
         state = self.backend.home()
-        self.estimator = PlatformEstimator(self.params, self._start_guess(state))
+        self.estimator = PlatformEstimator(self.params, workspace.home_position(self.params))
         start = self.estimator.update(state.theta1)
-        self.reference = make_reference(family, self.params, self.np_random, self.duration,
-                                        start=start)
+        self.reference = self.task.draw_reference(self.np_random, family, start)
         self.episode_family = family
-        self._state, self._k, self._t0 = state, 0, state.time
+        self._state, self._k = state, 0
         ref = self.reference(0.0)
         return self._observation(state, start, ref), self._info(state, start, ref)
 
@@ -247,16 +224,13 @@ class TrackEnv(gym.Env):
             state, failed = self._state, True
         self._state = state
         x_est = self.estimator.update(state.theta1) if not failed else self.estimator.xyz
-        ref = self.reference(self._time(state))
+        ref = self.reference(self.task.time(self._k))
         info = self._info(state, x_est, ref)
-        error = info["error"] if not failed else math.inf
-        reward = -min(error, self.max_error) / self.error_scale
-        reward -= self.effort_weight * float(np.mean(a**2))
-        terminated = bool(failed or error > self.max_error)
-        if terminated:
-            reward -= self._worst * (self.n_steps - self._k)  # the rest at the worst rate
-        truncated = bool(self._k >= self.n_steps and not terminated)
-        return self._observation(state, x_est, ref), float(reward), terminated, truncated, info
+        reward, r_error, r_effort, r_end, terminated, truncated = self.task.outcome(
+            info["error"], failed, self._k, a)
+        info.update(reward_error=r_error, reward_effort=r_effort, reward_termination=r_end)
+        return (self._observation(state, x_est, ref), float(reward), bool(terminated),
+                bool(truncated), info)
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -284,43 +258,26 @@ class TrackEnv(gym.Env):
         obs = rob.reset_robot(0, self.np_random, family).copy()
         self.reference, self.episode_family = rob.references[0], rob.families[0]
         self._k = 0
-        return obs, self._info_fast()
+        return obs, rob.info(0)
 
     def _step_fast(self, action):
         rob = self._robots
         rob.step(np.asarray(action, dtype=float).reshape(1, 3))
         self._k = int(rob.k[0])
         return (rob.obs[0].copy(), float(rob.reward[0]), bool(rob.terminated[0]),
-                bool(rob.truncated[0]), self._info_fast())
-
-    def _info_fast(self) -> dict:
-        rob = self._robots
-        return {
-            "time": self._k * self.control_period,
-            "family": self.episode_family,
-            "error": float(rob.error[0]),
-            "error_estimated": float(rob.error_estimated[0]),
-            "platform_xyz": rob.x_true[0].copy(),
-            "x_ref": rob.ref_x[0, self._k].copy(),
-        }
+                bool(rob.truncated[0]), rob.info(0, rewards=True))
 
     # -- helpers ------------------------------------------------------------------------
-    def _start_guess(self, state) -> np.ndarray:
-        return home_position(self.params)
-
-    def _time(self, state) -> float:
-        return self._k * self.control_period
-
     def _observation(self, state, x_est, ref) -> np.ndarray:
         x_ref, v_ref = ref
-        obs = np.concatenate([state.theta1, state.theta1_dot, x_est, x_ref, v_ref])
-        return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
+        obs = self.task.observation(state.theta1, state.theta1_dot, x_est, x_ref, v_ref)
+        return obs.astype(np.float32)
 
     def _info(self, state, x_est, ref) -> dict:
         x_ref, _ = ref
         x_true = np.asarray(state.platform_xyz, dtype=float)
         return {
-            "time": self._time(state),
+            "time": self.task.time(self._k),
             "family": self.episode_family,
             "error": float(np.linalg.norm(x_true - x_ref)),
             "error_estimated": float(np.linalg.norm(x_est - x_ref)),

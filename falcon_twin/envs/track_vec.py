@@ -24,8 +24,14 @@ hold the last ones (masked by ``info["_final_obs"]``); in ``DISABLED`` the calle
 robots with ``reset(options={"reset_mask": ...})`` before stepping them again.
 
 ``info`` holds, per robot, the keys of Track-v0's info as arrays (``time`` s, ``family``,
-``error`` and ``error_estimated`` m, ``platform_xyz`` and ``x_ref`` ``(num_envs, 3)`` m), each
-with its ``"_" + key`` mask (all True), as ``SyncVectorEnv`` would gather them.
+``error`` and ``error_estimated`` m, ``platform_xyz`` and ``x_ref`` ``(num_envs, 3)`` m; after
+a step the reward terms ``reward_error``, ``reward_effort``, ``reward_termination``), each
+with its ``"_" + key`` mask, as ``SyncVectorEnv`` would gather them: all True, except the
+reward terms' of the robots that a ``NEXT_STEP`` step reset (no reward of theirs, 0 there).
+
+``max_episode_steps`` (which ``gym.make_vec`` passes from the registration, 400): each robot
+is also truncated when it reaches that many steps, as ``gym.make`` wraps one Track-v0 in
+``TimeLimit``; None: only the task's own truncation after ``duration``.
 
 ``threads``: numba threads (default: all cores, ``numba.config.NUMBA_NUM_THREADS``);
 ``chunksize``: robots per chunk handed to a free thread (0: numba's static split into equal
@@ -40,12 +46,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from falcon_twin.envs.track_fast import FAST_BACKEND_KWARGS, TrackRobots
+from falcon_twin.envs.track_fast import FAST_BACKEND_KWARGS, REWARD_KEYS, TrackRobots
 from falcon_twin.envs.track_v0 import track_settings
 
 __all__ = ["TrackVecEnv"]
-
-_INFO_KEYS = ("time", "family", "error", "error_estimated", "platform_xyz", "x_ref")
 
 
 class TrackVecEnv(VectorEnv):
@@ -57,9 +61,14 @@ class TrackVecEnv(VectorEnv):
     def __init__(self, num_envs: int, preset: str = "original", params_file=None, *,
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
                  threads: int | None = None, chunksize: int = 0,
-                 render_mode: str | None = None, **kwargs) -> None:
+                 render_mode: str | None = None, max_episode_steps: int | None = None,
+                 **kwargs) -> None:
         if not (isinstance(num_envs, int | np.integer) and num_envs >= 1):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if max_episode_steps is not None and not (
+                isinstance(max_episode_steps, int | np.integer) and max_episode_steps >= 1):
+            raise ValueError(f"max_episode_steps must be None or a positive integer, got "
+                             f"{max_episode_steps!r}")
         if render_mode is not None:
             raise ValueError(f"TrackVecEnv does not render; render_mode must be None, got "
                              f"{render_mode!r} (render one robot with gym.make)")
@@ -84,6 +93,7 @@ class TrackVecEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.params, self.family = s.params, s.family
         self.control_period, self.n_steps = s.control_period, s.n_steps
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.single_action_space = s.action_space
         self.single_observation_space = s.observation_space
         self.action_space = batch_space(s.action_space, self.num_envs)
@@ -142,11 +152,15 @@ class TrackVecEnv(VectorEnv):
                     for i in waiting:
                         self._reset_robot(int(i), None, self.family)
                 rob.step(actions, ~self._ended, during=resets)
+                self._time_limit()
                 rob.reward[waiting] = 0.0
+                rob.reward_terms[waiting] = 0.0
                 rob.terminated[waiting] = False
                 rob.truncated[waiting] = False
+                infos = self._reset_masks(waiting)
             else:
                 rob.step(actions)
+                self._time_limit()
         elif self.autoreset_mode == AutoresetMode.DISABLED:
             if self._ended.any():
                 raise RuntimeError(
@@ -154,15 +168,17 @@ class TrackVecEnv(VectorEnv):
                     "reset them (options={'reset_mask': ...}) before stepping "
                     "(autoreset_mode DISABLED)")
             rob.step(actions)
+            self._time_limit()
         else:  # SAME_STEP
             rob.step(actions)
+            self._time_limit()
             done = np.flatnonzero(rob.terminated | rob.truncated)
             if len(done):
                 final_obs = np.empty(self.num_envs, dtype=object)
                 final_info = np.empty(self.num_envs, dtype=object)
                 for i in done:
                     final_obs[i] = rob.obs[i].copy()
-                    final_info[i] = self._info_of(int(i))
+                    final_info[i] = rob.info(int(i), rewards=True)
                 for i in done:
                     self._reset_robot(int(i), None, self.family)
                 mask = np.zeros(self.num_envs, dtype=bool)
@@ -173,7 +189,7 @@ class TrackVecEnv(VectorEnv):
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
             self._ended[:] = False
         return (rob.obs.copy(), rob.reward.copy(), rob.terminated.copy(),
-                rob.truncated.copy(), {**self._infos(), **infos})
+                rob.truncated.copy(), {**self._infos(rewards=True), **infos})
 
     def close_extras(self, **kwargs) -> None:
         if self.robots is not None:
@@ -191,14 +207,19 @@ class TrackVecEnv(VectorEnv):
             self._rngs[i], self._seeds[i] = seeding.np_random(seed)
         self.robots.reset_robot(i, self._rngs[i], family)
 
-    def _info_of(self, i: int) -> dict:
-        rob = self.robots
-        k = int(rob.k[i])
-        return {"time": k * self.control_period, "family": rob.families[i],
-                "error": float(rob.error[i]), "error_estimated": float(rob.error_estimated[i]),
-                "platform_xyz": rob.x_true[i].copy(), "x_ref": rob.ref_x[i, k].copy()}
+    def _time_limit(self) -> None:
+        # gym.make's TimeLimit around each Track-v0 robot (max_episode_steps, which
+        # gym.make_vec passes from the registration): truncated once k reaches it
+        if self.max_episode_steps is not None:
+            self.robots.truncated |= self.robots.k >= self.max_episode_steps
 
-    def _infos(self) -> dict:
+    def _reset_masks(self, robots) -> dict:
+        # robots reset within a step have no reward terms: their masks are False
+        mask = np.ones(self.num_envs, dtype=bool)
+        mask[robots] = False
+        return {"_" + key: mask.copy() for key in REWARD_KEYS}
+
+    def _infos(self, rewards: bool = False) -> dict:
         rob = self.robots
         rows = np.arange(self.num_envs)
         family = np.empty(self.num_envs, dtype=object)
@@ -211,8 +232,10 @@ class TrackVecEnv(VectorEnv):
             "platform_xyz": rob.x_true.copy(),
             "x_ref": rob.ref_x[rows, rob.k],
         }
+        if rewards:
+            values.update(zip(REWARD_KEYS, rob.reward_terms.T.copy(), strict=True))
         out = {}
-        for key in _INFO_KEYS:
+        for key in values:
             out[key] = values[key]
             out["_" + key] = self._mask.copy()
         return out
