@@ -26,17 +26,15 @@ def test_action_box_is_log_scaled_and_round_trips():
         gain_box.from_action(np.zeros(2))
 
 
-def test_hand_tuned_defaults_run_the_ellipse_pid_and_track_a_segment():
-    """The gains tuning starts from are the ellipse experiment's PID case, and they hold a
-    GainTuning-v0 segment of each family: stable, unsaturated, within a few millimetres."""
+def test_hand_tuned_gains_track_a_segment():
+    """The gains tuning starts from (control.gains.HAND_TUNED, which the ellipse experiment's
+    PID case imports too) hold a GainTuning-v0 segment of each family: stable, unsaturated,
+    within a few millimetres."""
     import gymnasium as gym
 
     import falcon_twin.envs  # noqa: F401
-    from falcon_twin.experiments.ellipse import default_cases
 
     g = gain_box.hand_tuned()
-    pid = [c for c in default_cases(("original",)) if c.label == "original PID"][0]
-    assert (pid.kp, pid.ki, pid.kd) == (g["kp"], g["ki"], g["kd"])
     env = gym.make("FalconTwin/GainTuning-v0", segment_duration=0.6, segments=2)
     try:
         env.reset(seed=3)
