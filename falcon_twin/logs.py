@@ -59,6 +59,7 @@ import gzip
 import json
 import math
 import subprocess
+import warnings
 import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -68,7 +69,8 @@ import numpy as np
 from falcon_twin import __version__, resources
 from falcon_twin.params import FalconParams
 
-__all__ = ["COLUMNS", "FORMAT_LINE", "RunLog", "RunLogWriter", "code_revision", "read_text"]
+__all__ = ["COLUMNS", "FORMAT_LINE", "RunLog", "RunLogWriter", "TruncatedLogWarning",
+           "code_revision", "read_text"]
 
 FORMAT_LINE = "# falcon-twin run log v1"
 META_AFTER = "# meta+: "  # metadata after rows (RunLogWriter.add_meta)
@@ -264,19 +266,39 @@ def _fmt(v) -> str:
 
 def read_text(path) -> str:
     """The text of a run log, plain or gzip-compressed (told by its first bytes, not its name).
-    A gzip stream cut short (a crash mid-write) gives the text up to its last flush."""
-    raw = Path(path).read_bytes()
+    A gzip stream cut short (a crash mid-write) gives the text up to its last flush. A file that
+    is not text (binary data, corrupt gzip) raises ``ValueError`` naming the file and line."""
+    path = Path(path)
+    raw = path.read_bytes()
     if raw[:2] != b"\x1f\x8b":
-        return raw.decode("utf-8")
+        return _decode(raw, path)
     out, d = [], zlib.decompressobj(wbits=31)
-    while raw:
-        out.append(d.decompress(raw))
-        if not d.eof:  # ended early: what the last sync flush made readable
-            out.append(d.flush())
-            break
-        raw = d.unused_data  # several members (appended gzip streams)
-        d = zlib.decompressobj(wbits=31)
-    return b"".join(out).decode("utf-8", errors="replace")
+    try:
+        while raw:
+            out.append(d.decompress(raw))
+            if not d.eof:  # ended early: what the last sync flush made readable
+                out.append(d.flush())
+                break
+            raw = d.unused_data  # several members (appended gzip streams)
+            d = zlib.decompressobj(wbits=31)
+    except zlib.error as exc:
+        text = _decode(b"".join(out), path, errors="replace")
+        raise ValueError(f"{path}: corrupt gzip data after line {text.count(chr(10))} of the "
+                         f"log ({exc})") from None
+    return _decode(b"".join(out), path)
+
+
+def _decode(raw: bytes, path: Path, errors: str = "strict") -> str:
+    try:
+        return raw.decode("utf-8", errors=errors)
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise ValueError(f"{path}: not a text run log: binary data at line {line} (byte "
+                         f"{exc.start})") from None
+
+
+class TruncatedLogWarning(UserWarning):
+    """A run log whose last row was cut short (a crash mid-write): the row is dropped."""
 
 
 def _json_default(obj):
@@ -299,8 +321,10 @@ class RunLog:
     @classmethod
     def load(cls, path) -> RunLog:
         """Read a run log (``.csv`` or ``.csv.gz``, see the module docstring); a truncated
-        last line (crash mid-write) is dropped and counted in ``meta["truncated_rows"]``;
-        anything else malformed raises ``ValueError``."""
+        last line (crash mid-write) is dropped, counted in ``meta["truncated_rows"]`` and
+        reported by a :class:`TruncatedLogWarning` naming the file and line; anything else
+        malformed (binary data, a short or non-numeric row) raises ``ValueError`` naming the
+        file, the row and its line."""
         path = Path(path)
         packed = path.with_name(path.name + ".gz")
         if not path.is_file() and path.suffix != ".gz" and packed.is_file():
@@ -319,29 +343,39 @@ class RunLog:
         names = header.split(",")
         if names not in (COLUMNS, COLUMNS[:-1]):  # before host_time: COLUMNS[:-1]
             raise ValueError(f"{path}: unexpected columns {header[:80]!r}...")
-        raw = [ln for ln in body.split("\n") if ln]
-        lines = [ln for ln in raw if not ln.startswith("#")]
-        for ln in raw:
+        # (file line number, text) of the rows; the body starts on line 4
+        raw = [(n, ln) for n, ln in enumerate(body.split("\n"), start=4) if ln]
+        lines = [(n, ln) for n, ln in raw if not ln.startswith("#")]
+        for n, ln in raw:
             if ln.startswith(META_AFTER):
                 try:
                     meta.update(json.loads(ln[len(META_AFTER):]))
                 except json.JSONDecodeError:
-                    pass  # cut short by a crash
+                    if (n, ln) != raw[-1]:
+                        raise ValueError(f"{path}: line {n}: metadata is not valid JSON"
+                                         ) from None
+                    warnings.warn(f"{path}: the metadata of the last line ({n}) was cut short "
+                                  "(a crash mid-write?); ignored", TruncatedLogWarning,
+                                  stacklevel=2)
         cut = not body.endswith("\n") and raw[-1] is lines[-1] if lines else False
         truncated = 0
-        if lines and (len(lines[-1].split(",")) != len(names) or cut):
-            lines.pop()
+        if lines and (len(lines[-1][1].split(",")) != len(names) or cut):
+            n, last = lines.pop()
             truncated = 1
+            warnings.warn(f"{path}: the last row (line {n}, {len(last.split(','))} of "
+                          f"{len(names)} fields) was cut short (a crash mid-write?); dropped, "
+                          f"{len(lines)} rows read", TruncatedLogWarning, stacklevel=2)
         rows = np.full((len(lines), len(COLUMNS)), np.nan)
-        for k, line in enumerate(lines):
+        for k, (n, line) in enumerate(lines):
             parts = line.split(",")
             if len(parts) != len(names):
-                raise ValueError(f"{path}: row {k + 1} has {len(parts)} fields, "
+                raise ValueError(f"{path}: row {k + 1} (line {n}) has {len(parts)} fields, "
                                  f"expected {len(names)}")
             try:
                 rows[k, :len(names)] = [float(p) for p in parts]
             except ValueError:
-                raise ValueError(f"{path}: row {k + 1} holds a non-number: {line[:80]!r}") from None
+                raise ValueError(f"{path}: row {k + 1} (line {n}) holds a non-number: "
+                                 f"{line[:80]!r}") from None
         data = np.rec.fromarrays(rows.T, names=COLUMNS) if len(lines) else np.recarray(
             0, dtype=[(c, float) for c in COLUMNS]
         )

@@ -24,6 +24,7 @@ Only ``a, b, 2d, r - c, pv0 - s`` affect the kinematics (ERRATA E4).
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -135,13 +136,13 @@ class FalconParams:
             values = getattr(self, f.name)
             for v in values if isinstance(values, tuple) else (values,):
                 if not math.isfinite(v):
-                    raise ValueError(f"{f.name} must be finite, got {values!r}")
+                    raise _FieldError(f.name, values, "must be finite")
         for name in _POSITIVE_FIELDS:
             if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+                raise _FieldError(name, getattr(self, name), "must be positive")
         for name in _NONNEGATIVE_FIELDS:
             if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be non-negative, got {getattr(self, name)!r}")
+                raise _FieldError(name, getattr(self, name), "must be non-negative")
         if len(self.phi) != 3:
             raise ValueError(f"phi must hold three leg angles, got {self.phi!r}")
         wrapped = [math.remainder(p, 2 * math.pi) for p in self.phi]
@@ -155,10 +156,11 @@ class FalconParams:
         for name in _RANGE_FIELDS:
             lo, hi = getattr(self, name)
             if not lo < hi:
-                raise ValueError(f"{name} must be (low, high) with low < high, got {(lo, hi)!r}")
+                raise _FieldError(name, (lo, hi), "must be (low, high) with low < high")
         lo, hi = self.theta3_range
         if lo < 0 or hi > math.pi:
-            raise ValueError(f"theta3_range must lie within [0, pi], got {(lo, hi)!r}")
+            raise _FieldError("theta3_range", (lo, hi), "must lie within [0, pi]",
+                              "must lie within [0, 180] deg")
 
     # -- derived quantities -----------------------------------------------------------------
     @property
@@ -209,8 +211,15 @@ class FalconParams:
 
     @classmethod
     def from_toml(cls, text: str) -> FalconParams:
-        """Parse TOML text written by :meth:`to_toml` (mm, deg); sections are optional."""
-        data = tomllib.loads(text)
+        """Parse TOML text written by :meth:`to_toml` (mm, deg); sections are optional.
+        Invalid values raise ``ValueError`` in the file's units (mm, deg)."""
+        return cls._from_file_mapping(tomllib.loads(text))
+
+    @classmethod
+    def _from_file_mapping(cls, data: dict) -> FalconParams:
+        """The parameters of a file's tables (TOML or JSON: the layout of :meth:`to_toml`)."""
+        if not isinstance(data, dict):
+            raise ValueError(f"a parameter file holds a table of parameters, got {data!r}")
         flat: dict = {}
         for key, value in data.items():
             if isinstance(value, dict):
@@ -223,7 +232,10 @@ class FalconParams:
                 flat[key] = value
         name = flat.pop("name", "custom")
         _check_keys(flat)
-        return cls(name=str(name), **{k: _from_file_units(k, v) for k, v in flat.items()})
+        try:
+            return cls(name=str(name), **{k: _from_file_units(k, v) for k, v in flat.items()})
+        except _FieldError as exc:
+            raise ValueError(exc.in_file_units()) from None
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
@@ -232,17 +244,30 @@ class FalconParams:
 
     @classmethod
     def load(cls, path: str | Path) -> FalconParams:
+        """A parameter file: TOML (:meth:`to_toml`'s layout) or, ending in ``.json``, the same
+        tables as JSON; mm and degrees. Errors name the file and speak its units."""
         path = Path(path)
         try:
-            return cls.from_toml(path.read_text())
+            text = path.read_text(encoding="utf-8")
+            if path.suffix.lower() == ".json":
+                return cls._from_file_mapping(json.loads(text))
+            return cls.from_toml(text)
+        except UnicodeDecodeError:
+            raise ValueError(f"{path}: not a text file (parameter files are TOML or JSON)"
+                             ) from None
         except tomllib.TOMLDecodeError as exc:
             raise ValueError(f"{path}: not valid TOML: {exc}") from None
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: not valid JSON: {exc}") from None
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None
 
     @classmethod
     def resolve(cls, spec: str | Path | FalconParams) -> FalconParams:
-        """A preset name, a TOML file path, or a FalconParams (returned as is)."""
+        """The one preset-or-file resolver (``--robot PRESET_OR_FILE`` on the command line): a
+        preset name (:data:`PRESETS`), a parameter file (:meth:`load`: TOML or JSON, mm and
+        degrees), or a FalconParams (returned as is). Anything else raises ``ValueError``
+        naming the presets."""
         if isinstance(spec, FalconParams):
             return spec
         if str(spec) in PRESETS:
@@ -252,6 +277,25 @@ class FalconParams:
         raise ValueError(
             f"{str(spec)!r} is neither a preset ({', '.join(sorted(PRESETS))}) nor a file"
         )
+
+
+class _FieldError(ValueError):
+    """An invalid field: the message in SI (as constructed), :meth:`in_file_units` in the
+    units of a parameter file (mm, deg)."""
+
+    def __init__(self, name: str, value, rule: str, file_rule: str | None = None) -> None:
+        self.name, self.value, self.rule, self.file_rule = name, value, rule, file_rule or rule
+        super().__init__(f"{name} {rule}, got {value!r}")
+
+    def in_file_units(self) -> str:
+        value = self.value
+        if self.name in _LENGTH_FIELDS:
+            shown = f"{_format(round(value * 1000.0, 10))} mm"
+        elif self.name in _ANGLE_FIELDS or self.name in _RANGE_FIELDS:
+            shown = f"{_format([round(math.degrees(v), 10) for v in value])} deg"
+        else:
+            shown = repr(value)
+        return f"{self.name} {self.file_rule}, got {shown}"
 
 
 def _check_keys(mapping: dict) -> None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from falcon_twin import FalconParams
-from falcon_twin.logs import COLUMNS, RunLog, RunLogWriter
+from falcon_twin.logs import COLUMNS, RunLog, RunLogWriter, TruncatedLogWarning
 
 
 def _write(path, n, params, **kw):
@@ -65,8 +65,28 @@ def test_truncated_last_line_is_dropped_and_counted(tmp_path):
     path = _write(tmp_path / "run.csv", 10, FalconParams())
     text = path.read_text()
     path.write_text(text[: text.rstrip("\n").rfind(",")])  # cut the last row mid-way
-    log = RunLog.load(path)
+    with pytest.warns(TruncatedLogWarning, match=r"run.csv: the last row \(line 13, 2\d of "
+                      r"\d+ fields\) was cut short"):
+        log = RunLog.load(path)
     assert len(log) == 9 and log.meta["truncated_rows"] == 1
+
+
+def test_a_binary_or_corrupt_file_names_its_file_and_line(tmp_path):
+    path = _write(tmp_path / "run.csv", 10, FalconParams())
+    raw = path.read_bytes()
+    at = raw.index(b"\n", raw.index(b"\ntime,") + 1) + 1  # the first data row, line 4
+    (tmp_path / "bin.csv").write_bytes(raw[:at] + b"\xff\xfe\x00\x89PNG" + raw[at:])
+    with pytest.raises(ValueError, match=r"bin.csv: not a text run log: binary data at line 4"):
+        RunLog.load(tmp_path / "bin.csv")
+    packed = _write(tmp_path / "run.csv.gz", 300, FalconParams()).read_bytes()
+    (tmp_path / "bad.csv.gz").write_bytes(packed[:200] + bytes(64) + packed[264:])
+    with pytest.raises(ValueError, match=r"bad.csv.gz: corrupt gzip data after line \d+"):
+        RunLog.load(tmp_path / "bad.csv.gz")
+    lines = path.read_text().splitlines()
+    lines[6] = lines[6][:20]  # a short row that is not the last: an error, not a drop
+    (tmp_path / "short.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(ValueError, match=r"short.csv: row 4 \(line 7\) has 5 fields, expected 28"):
+        RunLog.load(tmp_path / "short.csv")
 
 
 def test_bad_logs_are_clear_errors(tmp_path):
@@ -80,7 +100,7 @@ def test_bad_logs_are_clear_errors(tmp_path):
     lines = path.read_text().splitlines()
     lines[4] = lines[4].replace("0.1", "zz", 1)
     bad.write_text("\n".join(lines) + "\n")
-    with pytest.raises(ValueError, match="row 2 holds a non-number"):
+    with pytest.raises(ValueError, match=r"bad.csv: row 2 \(line 5\) holds a non-number"):
         RunLog.load(bad)
     with pytest.raises(ValueError, match="mode must be one of"):
         RunLogWriter(tmp_path / "x.csv", FalconParams(), backend="sim").append(

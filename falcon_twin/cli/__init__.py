@@ -3,7 +3,10 @@
 Each area of the project owns one module in this package with a
 ``register(subparsers)`` function that adds its sub-commands; the modules are
 listed in ``COMMAND_MODULES`` and imported lazily, so a broken or slow area
-never stops the others from starting.
+never stops the others from starting. The options every command shares (``--robot``,
+``--out``, ``--quiet``, times and their units, ``--encoder``, ``--scheduler``) and the
+argument types that refuse NaN and negative values are defined once, in
+:mod:`falcon_twin.cli.common`.
 """
 
 from __future__ import annotations
@@ -11,8 +14,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
 from falcon_twin import __version__
+from falcon_twin.cli.common import Parser
 
 # Order is the order of ``falcon-twin --help``.
 COMMAND_MODULES = [
@@ -29,7 +34,7 @@ COMMAND_MODULES = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="falcon-twin",
         description="Simulation and digital twin of the re-optimized Novint Falcon biopsy robot.",
     )
@@ -37,17 +42,43 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    for leaf in _leaves(parser):  # an unknown option is reported by the command it follows
+        leaf.set_defaults(_parser=leaf)
     return parser
 
 
+def _leaves(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+    """The parsers of the commands that run (``ik``, ``model show``, ...)."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        return [parser]
+    return [leaf for sub in subs[0].choices.values() for leaf in _leaves(sub)]
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run ``falcon-twin ARGV``; returns the exit code (0 ok, 1 a run that FAILED, 2 bad
+    arguments or input: one line on stderr). Warnings (a run log cut short) are one line too."""
     parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except (ValueError, ConnectionError, RuntimeError, FileNotFoundError) as exc:
-        print(f"falcon-twin {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        args._parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    prog = f"falcon-twin {args.command}"
+
+    shown = warnings.showwarning
+
+    def one_line(message, category, *rest, **kw) -> None:
+        if issubclass(category, DeprecationWarning | PendingDeprecationWarning):
+            shown(message, category, *rest, **kw)  # a library's, for its developers
+        else:
+            print(f"{prog}: warning: {message}", file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = one_line
+        try:
+            return int(args.func(args) or 0)
+        except (ValueError, ConnectionError, RuntimeError, OSError) as exc:
+            print(f"{prog}: error: {exc}", file=sys.stderr)
+            return 2
 
 
 if __name__ == "__main__":

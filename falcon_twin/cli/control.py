@@ -9,15 +9,20 @@ from __future__ import annotations
 
 import argparse
 
-from falcon_twin.params import PRESETS
+from falcon_twin.cli.common import (
+    add_encoder_argument,
+    add_out_argument,
+    add_quiet_argument,
+    add_robot_argument,
+    finite_float,
+    ms,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+)
 
-
-def _robot(parser: argparse.ArgumentParser, default: str | None) -> None:
-    group = parser.add_mutually_exclusive_group()
-    group.add_argument("--preset", default=default, choices=sorted(PRESETS),
-                       help=f"robot preset (default: {default or 'see above'})")
-    group.add_argument("--params", default=None, metavar="FILE",
-                       help="robot parameter file (TOML, mm and degrees)")
+# --encoder robot is the experiments' "preset" (the robot's own encoders)
+_ENCODER = {"quadrature": "quadrature", "robot": "preset"}
 
 
 def _backend(parser: argparse.ArgumentParser, choices=("sim", "serial", "hil")) -> None:
@@ -51,58 +56,59 @@ def live_view(args):
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "ellipse", help="thesis Fig 19: the ellipse under P, PD and PID force control",
-        description="Without --preset/--params: the original robot under P, PD and PID, then "
-                    "the optimized robot under P and PID. With one: P, PD and PID on it.")
-    _robot(p, None)
-    p.add_argument("--out", default=None, help="results folder (default results/ellipse)")
+        description="Without --robot: the original robot under P, PD and PID, then the "
+                    "optimized robot under P and PID. With one: P, PD and PID on it.")
+    add_robot_argument(p, None)
+    add_out_argument(p, "results/ellipse")
     _backend(p)
-    p.add_argument("--periods", type=float, default=1.0, help="ellipse turns (1 turn = 12.6 s)")
-    p.add_argument("--control-period", type=float, default=None,
-                   help="s (default 0.001 on the simulator, 0.002 on the co-simulation, 0.005 "
-                        "over serial)")
-    p.add_argument("--progress", action="store_true", help="show a progress bar")
+    p.add_argument("--periods", type=positive_float, default=1.0,
+                   help="ellipse turns (1 turn = 12.6 s)")
+    p.add_argument("--control-period-ms", type=positive_float, default=None, metavar="MS",
+                   help="control period, ms (default 1 on the simulator, 2 on the "
+                        "co-simulation, 5 over serial)")
+    add_quiet_argument(p)
     p.add_argument("--gains", default=None, metavar="FILE",
                    help="PID gains file written by 'falcon-twin tune' (default: hand-tuned)")
-    p.add_argument("--encoders", default="quadrature", choices=("quadrature", "preset"),
-                   help="quadrature (1280 counts/turn, default; plus one case on the "
-                        "prototype's single-channel encoders with the host's direction "
-                        "observer) or every case on the preset's own encoders (the board's "
-                        "latch alone)")
+    add_encoder_argument(p, ("quadrature", "robot"),
+                         help="quadrature: 1280 counts/turn, plus one case on the prototype's "
+                              "single-channel encoders with the host's direction observer; "
+                              "robot: every case on the robot's own encoders (the board's "
+                              "latch alone)")
     add_live_arguments(p)
     p.set_defaults(func=_ellipse)
 
     p = sub.add_parser("validate-dynamics",
                        help="eq 39 against the lumped (bound 1 %%) and realistic MJCF")
-    _robot(p, "original")
-    p.add_argument("--out", default=None,
-                   help="results folder (default results/validate_dynamics)")
+    add_robot_argument(p)
+    add_out_argument(p, "results/validate_dynamics")
     _backend(p, choices=("sim",))
-    p.add_argument("--duration", type=float, default=3.0, help="s of excitation")
-    p.add_argument("--seed", type=int, default=0, help="seed of the multi-sine phases")
+    p.add_argument("--duration", type=positive_float, default=3.0, help="s of excitation")
+    p.add_argument("--seed", type=nonnegative_int, default=0,
+                   help="seed of the multi-sine phases")
     p.set_defaults(func=_validate)
 
     p = sub.add_parser("design-pid",
                        help="joint-velocity PI from the linear joint model, vs the simulator")
-    _robot(p, "original")
-    p.add_argument("--out", default=None, help="results folder (default results/design_pid)")
+    add_robot_argument(p)
+    add_out_argument(p, "results/design_pid")
     _backend(p)
-    p.add_argument("--phase-margin", type=float, default=60.0, help="deg (default 60)")
-    p.add_argument("--gain-margin", type=float, default=10.0, help="dB (default 10)")
-    p.add_argument("--encoders", default="quadrature", choices=("quadrature", "preset"),
-                   help="quadrature (1280 counts/turn, default) or the preset's own (the "
-                        "prototype's single channel runs away under gravity)")
+    p.add_argument("--phase-margin", type=positive_float, default=60.0, help="deg (default 60)")
+    p.add_argument("--gain-margin", type=positive_float, default=10.0, help="dB (default 10)")
+    add_encoder_argument(p, ("quadrature", "robot"),
+                         help="quadrature: 1280 counts/turn; robot: the robot's own (the "
+                              "prototype's single channel runs away under gravity)")
     p.add_argument("--mass-model", default="realistic", choices=("realistic", "lumped"),
                    help="simulated robot (lumped: no dry friction, the linear model's case)")
     p.set_defaults(func=_design)
 
     p = sub.add_parser("force-check",
                        help="the force the motors render, pushed in simulation vs eq 21/42")
-    _robot(p, "original")
-    p.add_argument("--out", default=None, help="results folder (default results/force_check)")
-    p.add_argument("--poses", type=int, default=4,
+    add_robot_argument(p)
+    add_out_argument(p, "results/force_check")
+    p.add_argument("--poses", type=positive_int, default=4,
                    help="covered poses of the cloud to push at (default 4)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the pose draw")
-    p.add_argument("--cloud-z", type=float, default=None,
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the pose draw")
+    p.add_argument("--cloud-z", type=finite_float, default=None, metavar="MM",
                    help="mm, the cloud's mounting offset along z (eq 45; default the robot "
                         "file's mount_z, 100 for the presets)")
     p.add_argument("--probe-payload", action="store_true",
@@ -111,19 +117,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_force_check)
 
 
-def _params(args):
-    from falcon_twin.experiments.common import resolve_params
-
-    return resolve_params(args.preset, args.params)
-
-
 def _ellipse(args) -> int:
     from falcon_twin.experiments import ellipse
 
     # the co-simulation at 1 ms oscillates (P e-stops, PID 2.5 mm RMSE); at 2 ms it tracks
     # as the simulator does (docs: twin.md, honest results)
-    dt = args.control_period or {"sim": 1e-3, "hil": 2e-3}.get(args.backend, 5e-3)
-    params = _params(args)
+    dt = ms(args.control_period_ms) or {"sim": 1e-3, "hil": 2e-3}.get(args.backend, 5e-3)
+    params = args.robot
     robot = params.name if params is not None else None
     presets = (robot,) if robot is not None else ("original", "optimized")
     gains = None
@@ -131,12 +131,12 @@ def _ellipse(args) -> int:
         from falcon_twin.envs.gains import load_gains
 
         gains = load_gains(args.gains, robot=robot)
-    cases = ellipse.default_cases(presets, gains=gains, encoders=args.encoders)
+    cases = ellipse.default_cases(presets, gains=gains, encoders=_ENCODER[args.encoder])
     with live_view(args) as live:
         metrics = ellipse.run_experiment(args.out, cases=cases, params=params,
                                          backend=args.backend, port=args.port,
                                          periods=args.periods, control_period=dt,
-                                         progress=args.progress, live=live)
+                                         progress=not args.quiet, live=live)
     print(ellipse.format_report(metrics))
     return 1 if metrics["status"] == "failed" else 0
 
@@ -144,7 +144,7 @@ def _ellipse(args) -> int:
 def _validate(args) -> int:
     from falcon_twin.experiments import validate_dynamics
 
-    metrics = validate_dynamics.run(_params(args), args.out, duration=args.duration,
+    metrics = validate_dynamics.run(args.robot, args.out, duration=args.duration,
                                     seed=args.seed)
     print(validate_dynamics.format_report(metrics))
     return 0 if metrics["lumped"]["passed"] else 1
@@ -153,26 +153,20 @@ def _validate(args) -> int:
 def _design(args) -> int:
     from falcon_twin.experiments import design_pid
 
-    metrics = design_pid.run_experiment(_params(args), args.out,
+    metrics = design_pid.run_experiment(args.robot, args.out,
                                         phase_margin=args.phase_margin,
                                         gain_margin=args.gain_margin, backend=args.backend,
-                                        port=args.port, encoders=args.encoders,
+                                        port=args.port, encoders=_ENCODER[args.encoder],
                                         mass_model=args.mass_model)
     print(design_pid.format_report(metrics))
     return 1 if metrics["status"] == "failed" else 0
 
 
 def _force_check(args) -> int:
-    import math
-
     from falcon_twin.experiments import force_check
 
-    if args.cloud_z is not None and not math.isfinite(args.cloud_z):
-        raise ValueError(f"--cloud-z must be a finite number of mm, got {args.cloud_z!r}")
-    if args.poses < 1:
-        raise ValueError(f"--poses must be at least 1, got {args.poses}")
     cloud_z = None if args.cloud_z is None else args.cloud_z * 1e-3
-    params = _params(args)
+    params = args.robot
     payload = params.probe_mass if args.probe_payload else 0.0
     metrics = force_check.run_experiment(params, args.out, n_poses=args.poses,
                                          seed=args.seed, cloud_z=cloud_z, payload=payload)

@@ -9,7 +9,16 @@ import argparse
 import sys
 from pathlib import Path
 
-from falcon_twin.params import PRESETS, FalconParams
+from falcon_twin.cli.common import (
+    add_out_argument,
+    add_quiet_argument,
+    add_robot_argument,
+    add_scheduler_argument,
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,43 +31,40 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "z 50-400 mm, knee_max 110-175 deg")
     p.add_argument("--cloud", default=None, metavar="FILE",
                    help="tracker export (.csv or .npz, mm); default: the SYNTHETIC cloud")
-    group = p.add_mutually_exclusive_group()
-    group.add_argument("--preset", default=None, choices=sorted(PRESETS),
-                       help="base robot: drive, c, s, phi, crank stops (default original)")
-    group.add_argument("--params", default=None, metavar="FILE", help="base robot file (TOML)")
-    p.add_argument("--designs", type=int, default=20000, help="designs evaluated (20000)")
-    p.add_argument("--pop", type=int, default=200, help="NSGA-II population (200)")
-    p.add_argument("--focus", type=int, default=10000,
+    add_robot_argument(p, help="base robot: drive, c, s, phi, crank stops")
+    p.add_argument("--designs", type=positive_int, default=20000,
+                   help="designs evaluated (20000)")
+    p.add_argument("--pop", type=positive_int, default=200, help="NSGA-II population (200)")
+    p.add_argument("--focus", type=nonnegative_int, default=10000,
                    help="then designs of a run focused on the goal: coverage and a + b as "
                         "constraints, force and reach as objectives (10000; 0: none)")
-    p.add_argument("--collapse", type=float, default=95.0,
+    p.add_argument("--collapse", type=positive_float, default=95.0,
                    help="a design whose coverage falls below this percentage under other "
                         "seeds, a left-out patient or a 20 mm misplacement is flagged (95)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--det-margin", type=float, default=0.05,
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--det-margin", type=nonnegative_float, default=0.05,
                    help="singularity margin on |det A_r| for a covered pose (0.05)")
-    p.add_argument("--force", type=float, default=4.0,
+    p.add_argument("--force", type=positive_float, default=4.0,
                    help="target force in every direction, N (goal 4)")
-    p.add_argument("--torque", type=float, default=None,
+    p.add_argument("--torque", type=positive_float, default=None,
                    help="joint torque of the motors, N m (default: the base's drive, 0.463)")
     p.add_argument("--no-probe", action="store_true",
                    help="the platform does not carry the TRUS probe's weight")
-    p.add_argument("--region-margin", type=float, default=25.0,
+    p.add_argument("--region-margin", type=nonnegative_float, default=25.0, metavar="MM",
                    help="hazard check: the cloud's box widened by this, mm (25)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="Dask scheduler (tcp://host:port): evaluate on its workers, one numba "
-                        "thread each")
-    p.add_argument("--threads", type=int, default=None, help="local kernel threads (all)")
+    add_scheduler_argument(p, "the designs (one numba thread per worker)")
+    p.add_argument("--threads", type=positive_int, default=None,
+                   help="local kernel threads (all)")
     p.add_argument("--front", default=None, metavar="FILE",
                    help="with --index: an existing front.json (no new run)")
-    p.add_argument("--index", type=int, default=None,
+    p.add_argument("--index", type=nonnegative_int, default=None,
                    help="save front design K as design_K.toml with its maps (needs --front, or "
                         "runs first)")
-    p.add_argument("--workspace-spacing", type=float, default=None, metavar="MM",
+    p.add_argument("--workspace-spacing", type=positive_float, default=None, metavar="MM",
                    help="grid spacing of the Fig 12 workspaces, mm (default: reach / 60)")
     p.add_argument("--no-robustness", action="store_true", help="skip the robustness checks")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--out", default="results/design", help="output folder (results/design)")
+    add_quiet_argument(p)
+    add_out_argument(p, "results/design", "output folder")
     p.set_defaults(func=_design)
 
 
@@ -122,8 +128,7 @@ def _design(args) -> int:
         print(f"wrote {out / f'design_{args.index}.toml'}, {files.get('maps')}, "
               f"{files.get('fig12')}")
         return 0
-    base = (FalconParams.load(args.params) if args.params
-            else FalconParams.preset(args.preset or "original"))
+    base = args.robot
     space = load_space(args.bounds, base=base)
     if args.no_probe:
         space = replace(space, rules=replace(space.rules, probe=False))
@@ -133,7 +138,7 @@ def _design(args) -> int:
           f"joint; {'with' if space.rules.probe else 'without'} the probe's weight")
     summary = report.run_designer(space, xyz, designer, out, n_designs=args.designs,
                                   pop_size=args.pop, seed=args.seed,
-                                  progress=not args.no_progress,
+                                  progress=not args.quiet,
                                   robust=not args.no_robustness, cloud_label=cloud.label(),
                                   focus=args.focus, collapse=args.collapse / 100.0,
                                   spacing=spacing)

@@ -5,7 +5,7 @@
 (``gains_<robot>.toml``, loaded by :func:`falcon_twin.envs.gains.load_gains`) and a
 ``metrics.json``, and prints the held-out RMSE of the hand-tuned and the tuned gains and the
 tuning's evaluations per second. The evaluations' segments run on a process pool of
-``--workers`` processes (default one per core), or on a Dask cluster with ``--address``; the
+``--workers`` processes (default one per core), or on a Dask cluster with ``--scheduler``; the
 robots are tuned side by side on it. Results are those of ``--workers 1`` (the reference run
 in this process).
 """
@@ -16,7 +16,17 @@ import argparse
 import math
 import time
 
-from falcon_twin.params import PRESETS
+from falcon_twin.cli.common import (
+    add_out_argument,
+    add_quiet_argument,
+    add_robot_argument,
+    add_scheduler_argument,
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    robots,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -26,42 +36,28 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "hand-tuned defaults, on random smooth paths and point-to-point moves "
                     "between biopsy targets; checked on held-out ones, and on the Fig 19 "
                     "ellipse.")
-    group = p.add_mutually_exclusive_group()
-    group.add_argument("--preset", nargs="+", default=None, choices=sorted(PRESETS),
-                       help="robots to tune (default: original optimized)")
-    group.add_argument("--params", default=None, metavar="FILE",
-                       help="robot parameter file (TOML, mm and degrees)")
-    p.add_argument("--out", default=None, help="results folder (default results/tune)")
-    p.add_argument("--maxfev", type=int, default=40,
+    add_robot_argument(p, None, repeatable=True, shown="original and optimized",
+                       help="robot to tune")
+    add_out_argument(p, "results/tune")
+    p.add_argument("--maxfev", type=positive_int, default=40,
                    help="evaluations per robot (default 40)")
-    p.add_argument("--segments", type=int, default=3,
+    p.add_argument("--segments", type=positive_int, default=3,
                    help="training segments per evaluation (default 3)")
-    p.add_argument("--segment-duration", type=float, default=2.0,
+    p.add_argument("--segment-duration", type=positive_float, default=2.0,
                    help="s per training segment (default 2)")
-    p.add_argument("--heldout-duration", type=float, default=4.0,
+    p.add_argument("--heldout-duration", type=positive_float, default=4.0,
                    help="s of each held-out reference (default 4)")
-    p.add_argument("--ellipse-duration", type=float, default=2 * math.pi / 0.5,
+    p.add_argument("--ellipse-duration", type=nonnegative_float, default=2 * math.pi / 0.5,
                    help="s of the Fig 19 ellipse reported after its lead-in (default one "
                         "turn, 12.6 s; 0 skips it)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the training segments")
-    p.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+    p.add_argument("--seed", type=nonnegative_int, default=0,
+                   help="seed of the training segments")
+    p.add_argument("--workers", type=positive_int, default=None, metavar="N",
                    help="processes that run the evaluations' segments (default: one per core; "
-                        "1 runs them in this process); ignored with --address")
-    p.add_argument("--address", default=None, metavar="tcp://HOST:PORT",
-                   help="Dask scheduler: run the segments on that cluster instead (workers "
-                        "need falcon_twin installed; pip install 'falcon_twin[distributed]')")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+                        "1 runs them in this process); ignored with --scheduler")
+    add_scheduler_argument(p, "the segments")
+    add_quiet_argument(p)
     p.set_defaults(func=_tune)
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive whole number, got {text!r}")
-    return value
 
 
 def _tune(args) -> int:
@@ -70,16 +66,16 @@ def _tune(args) -> int:
     from falcon_twin.envs.tuning import default_workers, process_pool, tune_robot
     from falcon_twin.experiments.results import results_dir, write_index, write_json
 
-    robots = [args.params] if args.params else (args.preset or ["original", "optimized"])
+    tuned = robots(args.robot)
     folder = results_dir(args.out, "tune")
     workers = default_workers() if args.workers is None else args.workers
     client = executor = None
-    if args.address:
+    if args.scheduler:
         from falcon_twin.optimize.distributed import connect
 
-        client = connect(args.address)
+        client = connect(args.scheduler)
         executor = client.get_executor(pure=False)
-        where = f"the Dask cluster at {args.address}"
+        where = f"the Dask cluster at {args.scheduler}"
     elif workers > 1:
         executor = process_pool(workers)
         where = f"{workers} worker processes"
@@ -92,16 +88,16 @@ def _tune(args) -> int:
                           ellipse_duration=args.ellipse_duration or None,
                           maxfev=args.maxfev, segments=args.segments,
                           segment_duration=args.segment_duration, seed=args.seed,
-                          progress=not args.no_progress, progress_position=i,
+                          progress=not args.quiet, progress_position=i,
                           executor=executor)
 
     t0 = time.perf_counter()
     try:
         if executor is None:
-            results = [one(ir) for ir in enumerate(robots)]
+            results = [one(ir) for ir in enumerate(tuned)]
         else:  # the robots side by side: their segments fill the workers together
-            with ThreadPoolExecutor(len(robots)) as threads:
-                results = list(threads.map(one, enumerate(robots)))
+            with ThreadPoolExecutor(len(tuned)) as threads:
+                results = list(threads.map(one, enumerate(tuned)))
     finally:
         if client is not None:
             client.close()
@@ -117,7 +113,7 @@ def _tune(args) -> int:
           + " evaluations/s")
     unstable = [r["robot"] for r in results if r["heldout_tuned"]["unstable"]]
     metrics = {"robots": results, "status": "failed" if unstable else "ok",
-               "workers": None if args.address else workers, "address": args.address,
+               "workers": None if args.scheduler else workers, "address": args.scheduler,
                "wall_seconds": wall}
     write_json(folder / "metrics.json", metrics)
     write_index(folder, title="tune: PID gains tuned on the gym env, checked on held-out "

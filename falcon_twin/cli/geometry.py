@@ -11,8 +11,16 @@ from pathlib import Path
 import numpy as np
 
 from falcon_twin import kinematics
-from falcon_twin.cli.common import add_params_argument, finite_float, params_from_args
-from falcon_twin.params import PRESETS, FalconParams
+from falcon_twin.cli.common import (
+    add_out_argument,
+    add_quiet_argument,
+    add_robot_argument,
+    finite_float,
+    positive_float,
+    robot,
+    robots,
+)
+from falcon_twin.params import FalconParams
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,46 +28,47 @@ def register(sub: argparse._SubParsersAction) -> None:
     # one positional per value: argparse on Python 3.11 cannot format a tuple metavar
     for axis in "xyz":
         p.add_argument(axis, type=finite_float, help=f"platform {axis}, mm")
-    add_params_argument(p)
+    add_robot_argument(p)
     p.add_argument("--no-limits", action="store_true", help="do not check the joint limits")
     p.set_defaults(func=_ik)
 
     p = sub.add_parser("fk", help="forward geometry: actuated angles (deg) -> position (mm)")
     for k in (1, 2, 3):
         p.add_argument(f"t{k}", type=finite_float, help=f"theta1 of leg {k}, degrees")
-    add_params_argument(p)
+    add_robot_argument(p)
     p.set_defaults(func=_fk)
 
     p = sub.add_parser("params", help="show or write a parameter set")
     psub = p.add_subparsers(dest="params_command", metavar="ACTION", required=True)
     q = psub.add_parser("show", help="print a preset or file as TOML (mm, deg)")
-    q.add_argument("name", help="preset name or TOML file")
+    q.add_argument("robot", type=robot, metavar="PRESET_OR_FILE",
+                   help="preset name or parameter file (TOML or JSON)")
     q.set_defaults(func=_params_show)
     q = psub.add_parser("write", help="write a preset to a TOML file (mm, deg)")
-    q.add_argument("name", help="preset name or TOML file")
+    q.add_argument("robot", type=robot, metavar="PRESET_OR_FILE",
+                   help="preset name or parameter file (TOML or JSON)")
     q.add_argument("file", help="output TOML file")
     q.set_defaults(func=_params_write)
 
     p = sub.add_parser("workspace", help="plot and print the usable workspace of designs")
-    p.add_argument("--preset", action="append", choices=sorted(PRESETS), default=None,
-                   help="preset to include (repeat for several; default original and optimized)")
-    p.add_argument("--params", action="append", default=None, metavar="FILE",
-                   help="parameter file to include (repeatable)")
-    p.add_argument("--out", default="results/workspace/workspace.png", help="output PNG")
-    p.add_argument("--spacing", type=float, default=None, help="grid spacing in mm")
+    add_robot_argument(p, None, repeatable=True, shown="original and optimized",
+                       help="robot to include")
+    add_out_argument(p, "results/workspace", "folder of workspace.png")
+    p.add_argument("--spacing", type=positive_float, default=None, metavar="MM",
+                   help="grid spacing in mm (default: reach / 60)")
     p.set_defaults(func=_workspace)
 
     p = sub.add_parser(
         "demo", help="the main headless job: the thesis's Fig 19 ellipse experiment",
         description="The original Falcon under P, PD and PID force control, then the optimized "
                     "robot, on the MuJoCo simulator; prints RMSE and lag, writes plots and data.")
-    p.add_argument("--out", default="results/ellipse", help="results folder")
-    p.add_argument("--progress", action="store_true", help="show a progress bar")
+    add_out_argument(p, "results/ellipse")
+    add_quiet_argument(p)
     p.set_defaults(func=_demo)
 
 
 def _ik(args) -> int:
-    params = params_from_args(args)
+    params = args.robot
     mm = [args.x, args.y, args.z]
     xyz = np.array(mm) * 1e-3
     res = kinematics.inverse_point(params, xyz, check_limits=not args.no_limits)
@@ -70,7 +79,7 @@ def _ik(args) -> int:
 
 
 def _fk(args) -> int:
-    params = params_from_args(args)
+    params = args.robot
     deg = [args.t1, args.t2, args.t3]
     xyz = kinematics.forward_point(params, np.radians(deg))
     print(f"robot {params.name}, theta1 = ({', '.join(f'{v:g}' for v in deg)}) deg")
@@ -79,20 +88,14 @@ def _fk(args) -> int:
 
 
 def _params_show(args) -> int:
-    print(FalconParams.resolve(args.name).to_toml(), end="")
+    print(args.robot.to_toml(), end="")
     return 0
 
 
 def _params_write(args) -> int:
-    path = FalconParams.resolve(args.name).save(args.file)
+    path = args.robot.save(args.file)
     print(f"wrote {path}")
     return 0
-
-
-def _designs(args) -> list[FalconParams]:
-    designs = [FalconParams.preset(n) for n in (args.preset or [])]
-    designs += [FalconParams.load(f) for f in (args.params or [])]
-    return designs or [FalconParams.preset("original"), FalconParams.preset("optimized")]
 
 
 def workspace_report(designs: list[FalconParams], out: str | Path, spacing_mm=None) -> str:
@@ -117,11 +120,11 @@ def workspace_report(designs: list[FalconParams], out: str | Path, spacing_mm=No
 
 
 def _workspace(args) -> int:
-    print(workspace_report(_designs(args), args.out, args.spacing))
+    print(workspace_report(robots(args.robot), Path(args.out) / "workspace.png", args.spacing))
     return 0
 
 
 def _demo(args) -> int:
     from falcon_twin.experiments.ellipse import demo
 
-    return demo(args.out, progress=args.progress)
+    return demo(args.out, progress=not args.quiet)

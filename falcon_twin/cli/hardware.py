@@ -16,6 +16,7 @@ import numpy as np
 
 from falcon_twin.backends.base import Command
 from falcon_twin.backends.serial import SerialBackend
+from falcon_twin.cli.common import positive_float, positive_int
 from falcon_twin.params import FalconParams
 
 __all__ = ["register", "check"]
@@ -29,11 +30,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     where.add_argument("--port", help="serial port of the board, e.g. /dev/ttyACM0")
     where.add_argument("--emulator", action="store_true",
                        help="check the emulated board (firmware in simavr) instead")
-    q.add_argument("--baud", type=int, default=1_000_000,
+    q.add_argument("--baud", type=positive_int, default=1_000_000,
                    help="baud rate of the firmware build (default 1000000)")
-    q.add_argument("--speed", type=float, default=60.0,
+    q.add_argument("--speed", type=positive_float, default=60.0,
                    help="joint speed of the motor test, deg/s (default 60)")
-    q.add_argument("--duration", type=float, default=0.3,
+    q.add_argument("--duration", type=positive_float, default=0.3,
                    help="seconds per direction of the motor test (default 0.3)")
     q.add_argument("--no-motors", action="store_true", help="skip the motor test")
     q.set_defaults(func=_check)

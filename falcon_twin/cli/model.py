@@ -11,7 +11,8 @@ import mujoco
 import numpy as np
 
 from falcon_twin import workspace
-from falcon_twin.params import PRESETS, FalconParams
+from falcon_twin.cli.common import positive_float, robot
+from falcon_twin.params import PRESETS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,14 +22,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--out", default=None, metavar="DIR",
                    help="output folder (default: the checkout's models/; required for an "
                         "installed package)")
-    q.add_argument("--preset", action="append", choices=sorted(PRESETS), default=None,
-                   help="only this preset (repeatable)")
+    q.add_argument("--robot", action="append", choices=sorted(PRESETS), default=None,
+                   metavar="PRESET",
+                   help=f"only this preset ({', '.join(sorted(PRESETS))}; repeatable; "
+                        "default all)")
     q.set_defaults(func=_write)
     q = msub.add_parser("show", help="DOF, constraints, masses and workspace of a model")
-    q.add_argument("name", help="preset name or parameter file (TOML, mm and degrees)")
+    q.add_argument("robot", type=robot, metavar="PRESET_OR_FILE",
+                   help="preset name or parameter file (TOML or JSON, mm and degrees)")
     q.add_argument("--mass-model", default="realistic", choices=["realistic", "lumped"])
     q.add_argument("--probe", action="store_true", help="with the TRUS probe (thesis 5.1)")
-    q.add_argument("--spacing", type=float, default=None, metavar="MM",
+    q.add_argument("--spacing", type=positive_float, default=None, metavar="MM",
                    help="workspace grid spacing in mm (default: reach / 40)")
     q.set_defaults(func=_show)
 
@@ -36,7 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _write(args: argparse.Namespace) -> int:
     from falcon_twin.model.files import write_models
 
-    for path in write_models(args.out, args.preset):
+    for path in write_models(args.out, args.robot):
         print(f"wrote {path}")
     return 0
 
@@ -44,7 +48,7 @@ def _write(args: argparse.Namespace) -> int:
 def _show(args: argparse.Namespace) -> int:
     from falcon_twin.model import ModelIndex, build, home_pose, loop_jacobian, mobility, names
 
-    params = FalconParams.resolve(args.name)
+    params = args.robot
     model = build(params, args.mass_model, args.probe).compile()
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key(names.HOME_KEY).id)

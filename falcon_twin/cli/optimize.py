@@ -14,7 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
-from falcon_twin.params import PRESETS, FalconParams
+from falcon_twin.cli.common import (
+    add_out_argument,
+    add_quiet_argument,
+    add_robot_argument,
+    add_scheduler_argument,
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+)
 
 _MM = 1e-3
 
@@ -40,9 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     csub = p.add_subparsers(dest="cloud_command", metavar="ACTION", required=True)
     q = csub.add_parser("generate", help="write the SYNTHETIC cloud to a .csv or .npz file")
     q.add_argument("out", help="output file (.csv or .npz)")
-    q.add_argument("--seed", type=int, default=2017)
-    q.add_argument("--poses", type=int, default=10954)
-    q.add_argument("--patients", type=int, default=22)
+    q.add_argument("--seed", type=nonnegative_int, default=2017)
+    q.add_argument("--poses", type=positive_int, default=10954)
+    q.add_argument("--patients", type=positive_int, default=22)
     q.set_defaults(func=_cloud_generate)
     q = csub.add_parser("info", help="print size, mean frame (eq 4) and base-frame extents")
     _add_cloud_argument(q)
@@ -50,12 +59,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     q = csub.add_parser("plot", help="draw the cloud with probe axes and the average frame "
                                      "(Fig 3)")
     _add_cloud_argument(q)
-    q.add_argument("--patient", type=int, default=None, help="one patient (default: all)")
-    q.add_argument("--every", type=int, default=8, help="draw the axes of every k-th pose")
+    q.add_argument("--patient", type=nonnegative_int, default=None,
+                   help="one patient (default: all)")
+    q.add_argument("--every", type=positive_int, default=8,
+                   help="draw the axes of every k-th pose")
     q.add_argument("--color", default="patient", choices=("patient", "exam_time"),
                    help="colour the poses by patient (default) or by the time within each "
                         "patient's exam")
-    q.add_argument("--out", default="results/cloud/cloud.png", help="output PNG")
+    add_out_argument(q, "results/cloud", "folder of cloud.png")
     q.set_defaults(func=_cloud_plot)
 
     p = sub.add_parser("optimize", help="Algorithm 1 (faithful) and the well-posed optimisation "
@@ -65,28 +76,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mode", choices=("faithful", "wellposed", "both"), default="both",
                    help="selection rule(s); both share one grid pass (default both)")
     _add_cloud_argument(p)
-    group = p.add_mutually_exclusive_group()
-    group.add_argument("--preset", default=None, choices=sorted(PRESETS),
-                       help="base robot: c, s, phi and joint ranges are kept (default original)")
-    group.add_argument("--params", default=None, metavar="FILE", help="base robot file (TOML)")
+    add_robot_argument(p, help="base robot: c, s, phi and joint ranges are kept")
     p.add_argument("--joint-limits", action=argparse.BooleanOptionalAction, default=None,
                    help="count a point only inside the base robot's joint ranges; default: "
                         "off in faithful mode (Algorithm 1 as the thesis states it: the "
                         "inverse model exists for every leg), on in well-posed mode")
-    p.add_argument("--refine", type=int, default=1,
+    p.add_argument("--refine", type=nonnegative_int, default=1,
                    help="refinement steps around the faithful winner (section 4.4; default 1)")
-    p.add_argument("--coverage", type=float, default=99.0,
+    p.add_argument("--coverage", type=positive_float, default=99.0,
                    help="well-posed: minimum good points, percent of the cloud (default 99)")
-    p.add_argument("--det-margin", type=float, default=0.05,
+    p.add_argument("--det-margin", type=nonnegative_float, default=0.05,
                    help="well-posed: singularity margin on |det A_r| (default 0.05)")
-    p.add_argument("--top-k", type=int, default=3, help="grid sets to polish (default 3)")
-    p.add_argument("--maxiter", type=int, default=40,
+    p.add_argument("--top-k", type=positive_int, default=3,
+                   help="grid sets to polish (default 3)")
+    p.add_argument("--maxiter", type=positive_int, default=40,
                    help="differential evolution generations per polish (default 40)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="Dask scheduler address (tcp://host:port): run the grid on that cluster")
-    p.add_argument("--threads", type=int, default=None, help="kernel threads (default: all)")
-    p.add_argument("--out", default="results/optimize", help="output folder")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_scheduler_argument(p, "the grid")
+    p.add_argument("--threads", type=positive_int, default=None,
+                   help="kernel threads (default: all)")
+    add_out_argument(p, "results/optimize", "output folder")
+    add_quiet_argument(p)
     p.add_argument("--no-workspace", action="store_true",
                    help="skip the workspace extents and Fig 12 in the report")
     p.set_defaults(func=_optimize)
@@ -127,7 +136,7 @@ def _cloud_plot(args) -> int:
     from falcon_twin.data.plot import plot_cloud
 
     cloud = _load_cloud(args)
-    path = plot_cloud(cloud, args.out, patient=args.patient, every=args.every,
+    path = plot_cloud(cloud, Path(args.out) / "cloud.png", patient=args.patient, every=args.every,
                       color_by=args.color)
     print(f"wrote {path}")
     return 0
@@ -149,11 +158,8 @@ def _optimize(args) -> int:
 
     if not 0 < args.coverage <= 100:
         raise ValueError(f"--coverage must be a percentage in (0, 100], got {args.coverage}")
-    if args.refine < 0:
-        raise ValueError(f"--refine must be >= 0, got {args.refine}")
     set_threads(args.threads)
-    base = (FalconParams.load(args.params) if args.params
-            else FalconParams.preset(args.preset or "original"))
+    base = args.robot
     grid = resolve_grid(args.grid)
     cloud = _load_cloud(args)
     # The searches get the cloud with its probe orientations (DesignCloud); xyz for the rest.
@@ -169,7 +175,7 @@ def _optimize(args) -> int:
     coverage = args.coverage / 100.0
     print(cloud.label())
     print(grid.describe() + f" x {len(xyz):,} points = {grid.size * len(xyz):.3g} evaluations")
-    kw = dict(coverage=coverage, det_margin=args.det_margin, progress=not args.no_progress,
+    kw = dict(coverage=coverage, det_margin=args.det_margin, progress=not args.quiet,
               client=client, cloud_label=cloud.label())
     # Joint ranges: off in faithful mode, on in well-posed mode, unless --[no-]joint-limits.
     limits = {"faithful": False if args.joint_limits is None else args.joint_limits,

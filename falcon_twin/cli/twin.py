@@ -14,7 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
-from falcon_twin.cli.common import add_params_argument, params_from_args
+from falcon_twin.cli.common import (
+    add_out_argument,
+    add_quiet_argument,
+    add_robot_argument,
+    ms,
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,13 +41,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("log2", type=Path, nargs="?", default=None, help="second log (ghost)")
     p.add_argument("--html", type=Path, default=None, metavar="FILE",
                    help="write a self-contained page instead of serving")
-    p.add_argument("--fps", type=float, default=30.0, help="frames per second of log time")
+    p.add_argument("--fps", type=positive_float, default=30.0,
+                   help="frames per second of log time")
     p.add_argument("--probe", action="store_true", default=None,
                    help="draw the TRUS probe (default: the log's metadata)")
     p.add_argument("--host", default="127.0.0.1",
                    help="address the server listens on (default 127.0.0.1: this machine "
                         "only; 0.0.0.0 shows the run log to the whole network)")
-    p.add_argument("--port", type=int, default=None,
+    p.add_argument("--port", type=positive_int, default=None,
                    help="web server port (default: the first free one from 7000)")
     p.set_defaults(func=_replay)
 
@@ -54,8 +64,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "error plots (PNG) and a one-page HTML report.")
     p.add_argument("sim_log", type=Path, help="simulated run log")
     p.add_argument("real_log", type=Path, help="real (or co-simulated) run log")
-    p.add_argument("--out", type=Path, default=Path("results/compare"), help="report folder")
-    p.add_argument("--max-delay", type=float, default=200.0, help="ms searched (default 200)")
+    add_out_argument(p, "results/compare", "report folder")
+    p.add_argument("--max-delay-ms", type=positive_float, default=200.0, metavar="MS",
+                   help="largest delay searched, ms (default 200)")
     p.add_argument("--clock", choices=("auto", "absolute", "start"), default="auto",
                    help="absolute: the logs' time stamps as they are; start: each log from its "
                         "first row (two runs of one reference); auto (default): start when "
@@ -70,29 +81,36 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "pseudo-terminal, paced to real time. Prints 'PTY /dev/pts/N'; connect "
                     "with --backend serial --port /dev/pts/N, or use --backend hil in "
                     "Python (falcon_twin.backends.hil.HilBackend).")
-    add_params_argument(p)  # the plant
-    p.add_argument("--link-delay", type=float, default=0.0, help="ms from host to MCU")
+    add_robot_argument(p, help="robot of the plant (and the firmware's build)")
+    p.add_argument("--link-delay-ms", type=nonnegative_float, default=0.0, metavar="MS",
+                   help="delay from host to MCU, ms (default 0)")
     p.add_argument("--baud", type=int, default=1_000_000, choices=(115200, 1_000_000))
-    p.add_argument("--speed", type=float, default=1.0, help="1 = real time, 0 = free-running")
-    p.add_argument("--duration", type=float, default=None, help="emulated s (default: forever)")
+    p.add_argument("--speed", type=nonnegative_float, default=1.0,
+                   help="1 = real time, 0 = free-running")
+    p.add_argument("--duration", type=positive_float, default=None,
+                   help="emulated s (default: forever)")
     p.set_defaults(func=_hil)
 
     p = sub.add_parser(
         "excite", help="record a sysid excitation run (open-loop PWM episodes)",
         description="Homes the robot and runs open-loop PWM episodes from rest on the lower "
                     "stops (falcon_twin.twin.excite), writing the run log for falcon-twin "
-                    "sysid. --backend hil co-simulates the firmware with a plant that may "
-                    "differ from --preset/--params (--plant-params, --link-delay).")
-    p.add_argument("out", type=Path, help="run log to write (CSV)")
+                    "sysid (--out DIR/excitation.csv). --backend hil co-simulates the "
+                    "firmware with a plant that may differ from --robot (--plant, "
+                    "--link-delay-ms).")
+    add_out_argument(p, "results/excite", "folder of the run log excitation.csv")
     p.add_argument("--backend", choices=("hil", "serial"), default="hil")
     p.add_argument("--port", default=None, help="serial port for --backend serial")
-    add_params_argument(p)  # the nominal robot
-    p.add_argument("--plant-params", default=None, metavar="FILE|PRESET",
-                   help="co-simulated plant (default: the nominal robot)")
-    p.add_argument("--link-delay", type=float, default=0.0, help="ms, --backend hil")
-    p.add_argument("--episodes", type=int, default=16)
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--control-period", type=float, default=5.0, help="ms (default 5)")
+    add_robot_argument(p, help="the nominal robot")
+    add_robot_argument(p, None, flag="--plant", shown="the nominal robot",
+                       help="co-simulated plant, --backend hil")
+    p.add_argument("--link-delay-ms", type=nonnegative_float, default=0.0, metavar="MS",
+                   help="delay from host to MCU, ms, --backend hil (default 0)")
+    p.add_argument("--episodes", type=positive_int, default=16,
+                   help="excitation episodes (default 16)")
+    p.add_argument("--seed", type=nonnegative_int, default=1)
+    p.add_argument("--control-period-ms", type=positive_float, default=5.0, metavar="MS",
+                   help="control period, ms (default 5)")
     p.set_defaults(func=_excite)
 
     p = sub.add_parser(
@@ -102,13 +120,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "mujoco.sysid, writes identified.toml (FalconParams), sysid.json, "
                     "report.md, the open-loop replays before and after (sim_before.csv, "
                     "sim_after.csv) and their compare reports.")
-    p.add_argument("real_log", type=Path, help="excitation run log (PWM commands)")
-    p.add_argument("--out", type=Path, default=Path("results/sysid"), help="output folder")
-    p.add_argument("--params", default=None, metavar="FILE|PRESET",
-                   help="nominal robot (default: the log's parameters)")
-    p.add_argument("--max-iters", type=int, default=20, help="optimizer iterations")
+    p.add_argument("real_log", type=Path,
+                   help="excitation run log (falcon-twin excite: PWM episodes)")
+    add_out_argument(p, "results/sysid", "output folder (the optimiser's log: optimizer.log)")
+    add_robot_argument(p, None, shown="the log's parameters", help="nominal robot")
+    p.add_argument("--max-iters", type=positive_int, default=20, help="optimizer iterations")
     p.add_argument("--initial", choices=("stops", "measured"), default="stops",
                    help="initial pose of every episode (default: on the lower stops)")
+    add_quiet_argument(p)
     p.set_defaults(func=_sysid)
 
 
@@ -151,7 +170,7 @@ def _compare(args) -> int:
     from falcon_twin.twin.compare import compare, write_report
 
     sim, real = RunLog.load(args.sim_log), RunLog.load(args.real_log)
-    result = compare(sim, real, max_delay=args.max_delay / 1000.0, clock=args.clock)
+    result = compare(sim, real, max_delay=ms(args.max_delay_ms), clock=args.clock)
     report = write_report(result, args.out, sim_meta=sim.meta, real_meta=real.meta)
     rmse = ", ".join(f"{v:.3f}" for v in np.degrees(result.rmse_joint))
     est = result.delay_estimate
@@ -174,8 +193,7 @@ def _compare(args) -> int:
 def _hil(args) -> int:
     from falcon_twin.backends.hil import CoSimulation, serve_pty
 
-    params = params_from_args(args)
-    cosim = CoSimulation(params, baudrate=args.baud, link_delay=args.link_delay / 1000.0)
+    cosim = CoSimulation(args.robot, baudrate=args.baud, link_delay=ms(args.link_delay_ms))
 
     def ready(path: str) -> None:
         print(f"PTY {path}", flush=True)
@@ -189,23 +207,57 @@ def _hil(args) -> int:
 
 def _sysid(args) -> int:
     from falcon_twin.logs import RunLog
-    from falcon_twin.params import FalconParams
     from falcon_twin.twin import sysid
 
     log = RunLog.load(args.real_log)
-    nominal = FalconParams.resolve(args.params) if args.params else None
-    result = sysid.identify(log, params=nominal, max_iters=args.max_iters,
-                            initial=args.initial)
-    summary = sysid.before_after(log, result, args.out)
-    report = sysid.write_report(result, args.out, comparison=summary)
-    _sysid_index(args.out, result, summary)
+    if log.meta.get("experiment") != "sysid-excitation" and not log.meta.get("episodes"):
+        raise ValueError(f"{log.path} is not an excitation run (its experiment: "
+                         f"{log.meta.get('experiment')!r}); record one with falcon-twin excite")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    chatter = out / "optimizer.log"  # the optimiser's per-iteration lines, not stdout
+    budget = max(3, args.max_iters // 2) + args.max_iters  # stage 1 + stage 2 (sysid.identify)
+    with chatter.open("w", encoding="utf-8") as file, _IterationBar(
+            file, budget, args.quiet) as stream:
+        result = sysid.identify(log, params=args.robot, max_iters=args.max_iters,
+                                initial=args.initial, output=stream)
+    summary = sysid.before_after(log, result, out)
+    report = sysid.write_report(result, out, comparison=summary)
+    _sysid_index(out, result, summary)
     f = result.factors
     print(f"I_m x{f['armature']:.3f}, c_d x{f['damping']:.3f}, coulomb_friction "
           f"x{f['frictionloss']:.3f}, delay {result.delay * 1e3:.2f} ms")
     print(f"open-loop replay RMSE {summary['rmse_before_deg']:.3f} deg nominal -> "
           f"{summary['rmse_after_deg']:.3f} deg identified "
-          f"({summary['improvement']:.1f}x); report: {report}")
+          f"({summary['improvement']:.1f}x); report: {report}; optimiser log: {chatter}")
     return 0
+
+
+class _IterationBar:
+    """A text stream for the optimiser's lines: writes them to ``file`` and advances a tqdm
+    bar (stderr) by one per ``iter:`` line; ``quiet``: the file only."""
+
+    def __init__(self, file, total: int, quiet: bool) -> None:
+        self.file, self.bar = file, None
+        if not quiet:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc="sysid", unit="iter")
+
+    def write(self, text: str) -> int:
+        if self.bar is not None:
+            self.bar.update(text.count("iter:"))
+        return self.file.write(text)
+
+    def flush(self) -> None:
+        self.file.flush()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _sysid_index(out, result, summary: dict) -> None:
@@ -225,17 +277,15 @@ def _sysid_index(out, result, summary: dict) -> None:
 
 
 def _excite(args) -> int:
-    from falcon_twin.params import FalconParams
     from falcon_twin.twin.excite import run_excitation
 
-    params = params_from_args(args)
-    period = args.control_period / 1000.0
+    params = args.robot
+    period = ms(args.control_period_ms)
     if args.backend == "hil":
         from falcon_twin.backends.hil import HilBackend
 
-        plant = FalconParams.resolve(args.plant_params) if args.plant_params else params
-        robot = HilBackend(params, plant_params=plant, link_delay=args.link_delay / 1000.0,
-                           mode="pwm", control_period=period)
+        robot = HilBackend(params, plant_params=args.plant or params,
+                           link_delay=ms(args.link_delay_ms), mode="pwm", control_period=period)
     else:
         from falcon_twin.backends.serial import SerialBackend
 
@@ -243,7 +293,7 @@ def _excite(args) -> int:
             raise ValueError("--backend serial needs --port (for example /dev/ttyACM0)")
         robot = SerialBackend(args.port, params, mode="pwm", control_period=period)
     with robot:
-        path = run_excitation(robot, args.out, episodes=args.episodes, seed=args.seed,
-                              backend=args.backend)
+        path = run_excitation(robot, Path(args.out) / "excitation.csv", episodes=args.episodes,
+                              seed=args.seed, backend=args.backend)
     print(f"wrote {path}")
     return 0

@@ -449,9 +449,9 @@ def format_report(report: dict) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", action="append", default=None, metavar="PRESET_OR_FILE",
-                        help="robot preset or parameter file (repeatable; default original "
-                             "and optimized)")
+    from falcon_twin.cli import common as c
+
+    c.add_robot_argument(parser, None, repeatable=True, shown="original and optimized")
     parser.add_argument("--mode", action="append", choices=MODES, default=None,
                         help="guidance mode (repeatable; default all)")
     parser.add_argument("--plan", default=None, metavar="FILE",
@@ -461,26 +461,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="where the 12-core template goes: the robot's home position, or "
                              "the centroid of the (synthetic) biopsy pose cloud in the base "
                              "frame shifted by --cloud-z (default home)")
-    parser.add_argument("--cloud-z", type=float, default=100.0, metavar="MM",
+    parser.add_argument("--cloud-z", type=c.finite_float, default=100.0, metavar="MM",
                         help="the optimisation's z shift of the cloud, mm (eq 45; default 100)")
-    parser.add_argument("--targets", type=int, default=None, metavar="N",
+    parser.add_argument("--targets", type=c.positive_int, default=None, metavar="N",
                         help="run only the first N targets of the plan")
-    parser.add_argument("--seed", type=int, default=0, help="operator seed (default 0)")
-    parser.add_argument("--bias", nargs=3, type=float, default=None, metavar=("X", "Y", "Z"),
+    parser.add_argument("--seed", type=c.nonnegative_int, default=0,
+                        help="operator seed (default 0)")
+    # three metavars: argparse formats a tuple metavar for an option (not for a positional)
+    parser.add_argument("--bias", nargs=3, type=c.finite_float, default=None,
+                        metavar=("X", "Y", "Z"),
                         help="operator aiming bias, mm (default 6 -4 5.5)")
-    parser.add_argument("--hand-stiffness", type=float, default=None, metavar="N_PER_M",
+    parser.add_argument("--hand-stiffness", type=c.positive_float, default=None,
+                        metavar="N_PER_M",
                         help="operator hand stiffness, N/m (default 300)")
-    parser.add_argument("--tremor", type=float, default=None, metavar="MM",
+    parser.add_argument("--tremor", type=c.nonnegative_float, default=None, metavar="MM",
                         help="tremor RMS per axis, mm (default 0.15)")
-    parser.add_argument("--guidance-stiffness", type=float, default=None, metavar="N_PER_M",
+    parser.add_argument("--guidance-stiffness", type=c.nonnegative_float, default=None,
+                        metavar="N_PER_M",
                         help="guidance field stiffness, N/m (default 3000)")
-    parser.add_argument("--guidance-integral", type=float, default=None, metavar="N_PER_MS",
+    parser.add_argument("--guidance-integral", type=c.nonnegative_float, default=None,
+                        metavar="N_PER_MS",
                         help="guidance integral gain within the capture radius, N/(m s) "
                              "(default 2e4; 0 = pure spring-damper)")
-    parser.add_argument("--encoder", choices=ENCODERS, default="quadrature",
-                        help="encoder model of the simulator (default quadrature; 'single' is "
-                             "the thesis prototype, unusable for co-manipulation)")
-    parser.add_argument("--out", default=None, help="results folder (default results/guidance)")
+    c.add_encoder_argument(parser, help="single is the thesis prototype's, unusable for "
+                                        "co-manipulation")
+    c.add_out_argument(parser, "results/guidance")
     parser.add_argument("--no-run-logs", action="store_true",
                         help="do not write the CSV run logs")
     parser.add_argument("--replay", action="store_true",
@@ -491,13 +496,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "the robot; Enter marks a perforation) or hil (the emulated board "
                              "driving the MuJoCo plant, one robot and mode, the simulated "
                              "operator pushing the plant)")
-    parser.add_argument("--jobs", type=int, default=None, metavar="N",
+    parser.add_argument("--workers", type=c.positive_int, default=None, metavar="N",
                         help="processes the simulator's runs are spread over (default one per "
                              "core; 1 runs them in turn); the results are the same")
     parser.add_argument("--port", default=None, help="serial port for --backend serial")
-    parser.add_argument("--pedal-period", type=float, default=None, metavar="S",
+    parser.add_argument("--pedal-period", type=c.positive_float, default=None, metavar="S",
                         help="with serial: press the pedal every S seconds instead of Enter; "
                              "with hil: a timed pedal instead of the simulated operator")
+    c.add_quiet_argument(parser)
 
 
 def run_from_args(args: argparse.Namespace) -> int:
@@ -517,10 +523,8 @@ def run_from_args(args: argparse.Namespace) -> int:
     if args.guidance_integral is not None:
         fchanges["guidance_integral"] = args.guidance_integral
     fx = dataclasses.replace(fx, **fchanges) if fchanges else fx
-    if args.targets is not None and args.targets < 1:
-        raise ValueError(f"--targets must be at least 1, got {args.targets}")
-    if args.jobs is not None and args.jobs < 1:
-        raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
+    # --encoder robot: the robot's own encoders, this module's "auto"
+    args.encoder = "auto" if args.encoder == "robot" else args.encoder
     if args.backend != "sim":
         return _run_on_hardware(args, fx, op)
     with _live_view(args) as live:
@@ -529,7 +533,8 @@ def run_from_args(args: argparse.Namespace) -> int:
             plan_file=args.plan, n_targets=args.targets, center=args.center,
             cloud_z=args.cloud_z * 1e-3, seed=args.seed, operator=op,
             fixtures=fx, encoder=args.encoder, out=args.out, run_logs=not args.no_run_logs,
-            replay=args.replay, progress=sys.stderr, live=live, workers=args.jobs,
+            replay=args.replay, progress=None if args.quiet else sys.stderr, live=live,
+            workers=args.workers,
         )
     print(format_report(report))
     return 1 if report["status"] == "failed" else 0

@@ -42,22 +42,27 @@ def start(host: str = DEFAULT_HOST, port: int | None = None
                             start_new_session=True)
     urls: dict[str, str] = {}
     deadline = time.monotonic() + _START_TIMEOUT
-    while len(urls) < 2:
-        line = proc.stdout.readline().decode("utf-8", "replace").strip()
-        if "=" in line:
-            key, value = line.split("=", 1)
-            urls[key] = value
-        if proc.poll() is not None or time.monotonic() > deadline:
-            stop(proc)
-            err = proc.stderr.read().decode("utf-8", "replace")[-2000:]
-            raise RuntimeError(f"the meshcat server did not start on {host!r}: {err.strip()}")
+    try:
+        while len(urls) < 2:
+            line = proc.stdout.readline().decode("utf-8", "replace").strip()
+            if "=" in line:
+                key, value = line.split("=", 1)
+                urls[key] = value
+            if proc.poll() is not None or time.monotonic() > deadline:
+                stop(proc, close=False)
+                err = proc.stderr.read().decode("utf-8", "replace")[-2000:]
+                raise RuntimeError(f"the meshcat server did not start on {host!r}: "
+                                   f"{err.strip()}")
+    except BaseException:  # also Ctrl-C or SIGTERM (as KeyboardInterrupt) while starting
+        stop(proc)
+        raise
     proc.stdout.close()
     return proc, urls["zmq_url"], urls["web_url"]
 
 
-def stop(proc: subprocess.Popen, timeout: float = 5.0) -> None:
+def stop(proc: subprocess.Popen, timeout: float = 5.0, close: bool = True) -> None:
     """Ends the server's process group: SIGTERM, SIGKILL if it is still there after
-    ``timeout`` s."""
+    ``timeout`` s; ``close``: also its pipes."""
     if proc.poll() is None:
         try:
             os.killpg(proc.pid, signal.SIGTERM)
@@ -71,7 +76,7 @@ def stop(proc: subprocess.Popen, timeout: float = 5.0) -> None:
             except ProcessLookupError:
                 pass
             proc.wait()
-    for f in (proc.stdout, proc.stderr):
+    for f in (proc.stdout, proc.stderr) if close else ():
         if f is not None and not f.closed:
             f.close()
 

@@ -47,6 +47,7 @@ import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TextIO
 
 import mujoco
 import numpy as np
@@ -343,12 +344,14 @@ def identify(log: RunLog, *, params: FalconParams | None = None, mass_model: str
              initial: str = "stops", max_iters: int = 30, delay0: float | None = None,
              max_delay: float = 0.04, verbose: bool = False, reject_outliers: bool = True,
              reject_factor: float = 3.0, common_mode: bool = True,
-             max_skew: float = 0.003) -> SysidResult:
+             max_skew: float = 0.003, output: TextIO | None = None) -> SysidResult:
     """Identifies rotor inertia, viscous damping, dry friction and the link delay from an
     excitation log (see the module docstring). ``params`` is the nominal robot (default: the
     log's); the result's ``params`` is it with ``I_m``, ``c_d`` and ``coulomb_friction``
     replaced. ``common_mode`` fits the mean of the three encoder angles (module docstring);
-    otherwise every leg, with legs 2 and 3 allowed ``max_skew`` s of extra delay."""
+    otherwise every leg, with legs 2 and 3 allowed ``max_skew`` s of extra delay. ``output``:
+    the stream the optimiser's per-iteration lines (``iter: ...``) go to (default: stdout, as
+    :func:`mujoco.minimize.least_squares` prints them)."""
     nominal = params if params is not None else log.params
     mass_model = mass_model or log.meta.get("mass_model", "realistic")
     # Stage 1: dry friction and delay only (the dominant, well-conditioned pair), inertia and
@@ -372,11 +375,11 @@ def identify(log: RunLog, *, params: FalconParams | None = None, mass_model: str
         scan = np.arange(0.0, max_delay * 1e3 + 1e-9, 2.0)
         cost = [stage1.rms(_vector(stage1, delay_ms=d)) for d in scan]
         stage1.params["delay_ms"].value[:] = scan[int(np.argmin(cost))]
-    opt1, _ = _fit(stage1, max(3, max_iters // 2), verbose)
+    opt1, _ = _fit(stage1, max(3, max_iters // 2), verbose, output)
     start = {k: float(opt1[k].value[0]) for k in (*_FACTORS, "delay_ms", *_SKEWS)}
     prob = _Problem(log, nominal, mass_model, initial, delay0 or 0.0, max_delay, start=start,
                     spans=spans, **opts)
-    opt, result = _fit(prob, max_iters, verbose)
+    opt, result = _fit(prob, max_iters, verbose, output)
     if reject_outliers and len(prob.episodes) >= 4:
         # An episode the model cannot follow (a leg left resting away from its stop, so the
         # next start is not the assumed pose) is dropped once and the fit repeated.
@@ -390,7 +393,8 @@ def identify(log: RunLog, *, params: FalconParams | None = None, mass_model: str
                             start=start, **opts)
             rms0 = prob.rms(_vector(prob, armature=1.0, damping=1.0, frictionloss=1.0,
                                     delay_ms=(delay0 or 0.0) * 1e3, skew2_ms=0.0, skew3_ms=0.0))
-            opt, result = _fit(prob, max(3, max_iters // 2), verbose)  # starts near the optimum
+            # starts near the optimum
+            opt, result = _fit(prob, max(3, max_iters // 2), verbose, output)
     factors = {k: float(opt[k].value[0]) for k in _FACTORS}
     delays = channel_delays(opt)
     delay = float(np.mean(delays))  # the link delay: the mean over the three motors
@@ -420,14 +424,15 @@ def _vector(prob: _Problem, **values) -> np.ndarray:
     return p.as_vector()
 
 
-def _fit(prob: _Problem, max_iters: int, verbose: bool):
+def _fit(prob: _Problem, max_iters: int, verbose: bool, output: TextIO | None = None):
     root = logging.getLogger()
     level = root.level
     if not verbose:
         root.setLevel(logging.WARNING)
     try:
         return sysid.optimize(initial_params=prob.params, residual_fn=prob.residual_fn,
-                              optimizer="mujoco", verbose=verbose, max_iters=max_iters)
+                              optimizer="mujoco", verbose=verbose, max_iters=max_iters,
+                              output=output)
     finally:
         root.setLevel(level)
 

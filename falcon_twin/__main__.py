@@ -1,0 +1,7 @@
+"""``python -m falcon_twin ARGS``: the ``falcon-twin`` command line."""
+
+import sys
+
+from falcon_twin.cli import main
+
+sys.exit(main())
