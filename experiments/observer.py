@@ -31,6 +31,7 @@ import time
 import numpy as np
 
 from falcon_twin import FalconParams, kinematics
+from falcon_twin.cli.common import robot as robot_argument
 from falcon_twin.control import (
     DirectionObserver,
     HapticController,
@@ -196,7 +197,8 @@ def format_row(task: str, label: str, r: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--backend", choices=("hil", "sim"), default="hil")
-    ap.add_argument("--preset", default="original")
+    ap.add_argument("--robot", type=robot_argument, default="original", metavar="PRESET_OR_FILE",
+                    help="robot: a preset or a parameter file (default original)")
     ap.add_argument("--hold", type=float, default=10.0, help="hold duration, s (board time)")
     ap.add_argument("--periods", type=float, default=1.0, help="ellipse periods")
     ap.add_argument("--targets", type=int, default=3, help="guidance: first targets of the plan")
@@ -206,7 +208,7 @@ def main(argv=None) -> int:
     ap.add_argument("--gravity-compensation", action="store_true",
                     help="hold and ellipse: add the model's gravity torques (eq 42)")
     args = ap.parse_args(argv)
-    params = FalconParams.preset(args.preset)
+    params = args.robot
     tasks = [t for t in args.tasks.split(",") if t]
     for t in tasks:
         if t not in TASKS:

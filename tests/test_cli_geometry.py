@@ -6,7 +6,7 @@ from falcon_twin.cli import main
 
 
 def test_ik_prints_degrees(capsys):
-    assert main(["ik", "0", "0", "110", "--preset", "novint"]) == 0
+    assert main(["ik", "0", "0", "110", "--robot", "novint"]) == 0
     out = capsys.readouterr().out
     th1 = np.degrees(kinematics.inverse(FalconParams.preset("novint"), [0, 0, 0.11]).theta1)
     assert f"{th1[0]:9.4f}" in out and "theta3" in out
@@ -32,14 +32,16 @@ def test_params_show_and_write(tmp_path, capsys):
     out = tmp_path / "opt.toml"
     assert main(["params", "write", "optimized", str(out)]) == 0
     assert FalconParams.load(out) == FalconParams.preset("optimized")
-    assert main(["ik", "0", "0", "200", "--params", str(out)]) == 0
-    assert main(["params", "show", "nonsense"]) == 2
+    assert main(["ik", "0", "0", "200", "--robot", str(out)]) == 0
+    with pytest.raises(SystemExit) as e:  # refused by the argument's type: exit 2
+        main(["params", "show", "nonsense"])
+    assert e.value.code == 2 and "neither a preset" in capsys.readouterr().err
 
 
 def test_workspace_plot_and_extents(tmp_path, capsys):
-    png = tmp_path / "ws.png"
-    assert main(["workspace", "--preset", "original", "--preset", "optimized",
-                 "--out", str(png), "--spacing", "8"]) == 0
+    png = tmp_path / "workspace.png"
+    assert main(["workspace", "--robot", "original", "--robot", "optimized",
+                 "--out", str(tmp_path), "--spacing", "8"]) == 0
     out = capsys.readouterr().out
     assert png.stat().st_size > 10_000
     assert out.count("thesis:") == 2 and "optimized" in out

@@ -234,7 +234,7 @@ def test_cli_design_writes_a_loadable_pick(tmp_path):
 
     out = tmp_path / "d"
     rc = main(["design", "--designs", "80", "--pop", "20", "--focus", "40", "--no-robustness",
-               "--no-progress", "--workspace-spacing", "12", "--out", str(out)])
+               "--quiet", "--workspace-spacing", "12", "--out", str(out)])
     assert rc == 0
     pick = FalconParams.load(out / "pick.toml")
     front = json.loads((out / "front.json").read_text(),

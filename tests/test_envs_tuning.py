@@ -115,7 +115,7 @@ def _cli_tune(folder, workers: int, maxfev: int = 3) -> str:
     with contextlib.redirect_stdout(buf):
         rc = cli.main(["tune", "--out", str(folder), "--maxfev", str(maxfev), "--segments", "2",
                        "--segment-duration", "0.2", "--heldout-duration", "0.3",
-                       "--ellipse-duration", "0.3", "--no-progress", "--workers", str(workers)])
+                       "--ellipse-duration", "0.3", "--quiet", "--workers", str(workers)])
     assert rc == 0, buf.getvalue()
     return buf.getvalue()
 

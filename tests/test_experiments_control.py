@@ -136,7 +136,7 @@ def test_an_ellipse_that_e_stops_fails_and_the_cli_exits_non_zero(tmp_path, caps
     metrics.json records it, and the command exits 1."""
     from falcon_twin.cli import main
 
-    rc = main(["ellipse", "--preset", "optimized", "--encoders", "preset", "--periods", "0.05",
+    rc = main(["ellipse", "--robot", "optimized", "--encoder", "robot", "--periods", "0.05",
                "--out", str(tmp_path)])
     out = capsys.readouterr().out
     assert rc == 1
@@ -170,7 +170,7 @@ def test_design_pid_on_single_channel_encoders_fails_and_exits_non_zero(tmp_path
     estimate runs off, the safety layer stops the run; no step figures are reported."""
     from falcon_twin.cli import main
 
-    rc = main(["design-pid", "--encoders", "preset", "--out", str(tmp_path)])
+    rc = main(["design-pid", "--encoder", "robot", "--out", str(tmp_path)])
     out = capsys.readouterr().out
     assert rc == 1
     saved = json.loads((tmp_path / "metrics.json").read_text())

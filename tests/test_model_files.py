@@ -47,7 +47,7 @@ def test_compare_models_sees_a_small_change():
 
 
 def test_cli_write_and_show(tmp_path, capsys):
-    assert main(["model", "write", "--out", str(tmp_path), "--preset", "novint"]) == 0
+    assert main(["model", "write", "--out", str(tmp_path), "--robot", "novint"]) == 0
     assert (tmp_path / "novint.xml").is_file()
     assert not list(tmp_path.glob("original.xml"))
     assert main(["model", "show", "original"]) == 0
@@ -57,7 +57,9 @@ def test_cli_write_and_show(tmp_path, capsys):
     assert "workspace extents" in out
     assert main(["model", "show", "optimized", "--probe"]) == 0
     assert "DOF left by the loops: 5" in capsys.readouterr().out
-    assert main(["model", "show", "no-such-preset"]) == 2
+    with pytest.raises(SystemExit) as e:  # refused by the argument's type
+        main(["model", "show", "no-such-preset"])
+    assert e.value.code == 2 and "neither a preset" in capsys.readouterr().err
 
 
 def test_write_models_returns_the_paths(tmp_path):

@@ -189,7 +189,7 @@ def test_cli_optimize_and_cloud(tmp_path, capsys):
     assert main(["cloud", "generate", str(cloud), "--poses", "600", "--patients", "3"]) == 0
     out = tmp_path / "o"
     assert main(["optimize", "--grid", str(grid), "--cloud", str(cloud), "--out", str(out),
-                 "--coverage", "50", "--top-k", "1", "--maxiter", "3", "--no-progress",
+                 "--coverage", "50", "--top-k", "1", "--maxiter", "3", "--quiet",
                  "--no-workspace", "--refine", "1"]) == 0
     text = capsys.readouterr().out
     assert "SYNTHETIC" in text and "faithful winner" in text and "well-posed polished" in text
@@ -207,8 +207,9 @@ def test_cli_optimize_and_cloud(tmp_path, capsys):
     assert (out / "fig10_g_faithful.png").stat().st_size > 0
     index = (out / "index.html").read_text()
     assert '<img src="fig10_g_faithful.png"' in index and "thesis optimum" in index
-    assert main(["cloud", "plot", "--cloud", str(cloud), "--out", str(tmp_path / "c.png")]) == 0
-    assert main(["optimize", "--grid", "nogrid", "--no-progress"]) == 2
+    assert main(["cloud", "plot", "--cloud", str(cloud), "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "cloud.png").stat().st_size > 0
+    assert main(["optimize", "--grid", "nogrid", "--quiet"]) == 2
     assert "neither a grid preset" in capsys.readouterr().err
 
 

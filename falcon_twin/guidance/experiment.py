@@ -603,11 +603,16 @@ def _live_view(args: argparse.Namespace):
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    from falcon_twin.cli.common import Parser
+
+    parser = Parser(
         prog="guidance", description="Co-manipulation guidance: the biopsy plan under every "
         "guidance mode with a simulated operator, original and optimized robot.")
     add_arguments(parser)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0), or a bad argument (2: one line on stderr)
+        return int(exc.code or 0)
     try:
         return run_from_args(args)
     except (ValueError, RuntimeError, FileNotFoundError) as exc:
