@@ -18,7 +18,7 @@ import pytest
 
 from falcon_twin.cli import build_parser, common, main
 from falcon_twin.logs import RunLogWriter
-from falcon_twin.params import FalconParams
+from falcon_twin.params import PRESETS, FalconParams
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -117,9 +117,9 @@ def test_the_grammar_is_one():
     for command, parser in LEAVES.items():
         flags = {f for a in parser._actions for f in a.option_strings}
         assert not flags & old, (command, flags & old)
-        robots = [a for a in parser._actions if "--robot" in a.option_strings]
-        if robots:
-            assert robots[0].type in (common.robot, None), command
+        for a in parser._actions:  # robots through the one resolver (model write: presets)
+            if "--robot" in a.option_strings or a.metavar == "PRESET_OR_FILE":
+                assert a.type is common.robot or set(a.choices) <= set(PRESETS), command
         if "--encoder" in flags:
             enc = next(a for a in parser._actions if "--encoder" in a.option_strings)
             assert set(enc.choices) <= set(common.ENCODERS), command

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from falcon_twin.params import FalconParams
+from falcon_twin.cli.common import add_robot_argument
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -26,8 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_from_args)
 
     q = sub.add_parser("guidance-plan", help="write the 12-core template or check a plan file")
-    q.add_argument("--robot", default="original", metavar="PRESET_OR_FILE",
-                   help="robot preset or parameter file (default original)")
+    add_robot_argument(q)
     q.add_argument("--check", default=None, metavar="FILE",
                    help="plan file (TOML or CSV, mm) to validate against the robot")
     q.add_argument("--write", default=None, metavar="FILE",
@@ -40,7 +39,7 @@ def _plan(args: argparse.Namespace) -> int:
     from falcon_twin.guidance.plan import BiopsyPlan, load_plan, twelve_core, validate_plan
     from falcon_twin.guidance.run import default_regions
 
-    params = FalconParams.resolve(args.robot)
+    params = args.robot
     if args.check is None and args.write is None:
         raise ValueError("guidance-plan needs --check FILE or --write FILE")
     if args.write is not None:

@@ -111,6 +111,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=nonnegative_int, default=1)
     p.add_argument("--control-period-ms", type=positive_float, default=5.0, metavar="MS",
                    help="control period, ms (default 5)")
+    add_quiet_argument(p)
     p.set_defaults(func=_excite)
 
     p = sub.add_parser(
@@ -292,8 +293,48 @@ def _excite(args) -> int:
         if args.port is None:
             raise ValueError("--backend serial needs --port (for example /dev/ttyACM0)")
         robot = SerialBackend(args.port, params, mode="pwm", control_period=period)
-    with robot:
-        path = run_excitation(robot, Path(args.out) / "excitation.csv", episodes=args.episodes,
+    with robot, _StepBar(robot, _excitation_periods(args.episodes, period), args.quiet) as bar:
+        path = run_excitation(bar, Path(args.out) / "excitation.csv", episodes=args.episodes,
                               seed=args.seed, backend=args.backend)
     print(f"wrote {path}")
     return 0
+
+
+def _excitation_periods(episodes: int, period: float) -> int:
+    """Control periods of :func:`~falcon_twin.twin.excite.run_excitation` at its default
+    phase durations: the rest before the first episode and ``episodes`` episodes."""
+    import inspect
+
+    from falcon_twin.twin.excite import run_excitation
+
+    d = {k: v.default for k, v in inspect.signature(run_excitation).parameters.items()}
+    n = {k: max(1, int(round(d[k] / period))) for k in ("lift", "drop", "reset", "settle")}
+    return n["reset"] + n["settle"] + episodes * sum(n.values())
+
+
+class _StepBar:
+    """An open backend whose ``step`` also advances a tqdm bar (stderr; none when ``quiet``);
+    everything else is the backend's."""
+
+    def __init__(self, backend, total: int, quiet: bool) -> None:
+        self._backend, self._bar = backend, None
+        if not quiet:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, desc="excite", unit="period")
+
+    def step(self):
+        state = self._backend.step()
+        if self._bar is not None:
+            self._bar.update()
+        return state
+
+    def __getattr__(self, name):
+        return getattr(self._backend, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._bar is not None:
+            self._bar.close()
