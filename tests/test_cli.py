@@ -234,3 +234,25 @@ def _ppid(pid: int) -> int | None:
     except OSError:
         return None
     return int(stat.rsplit(")", 1)[1].split()[1])
+
+
+def test_sysid_chatter_goes_to_the_stream_given_not_stdout(tmp_path, capsys):
+    """The optimiser's per-iteration lines (mujoco.minimize) go where sysid.identify is told
+    (falcon-twin sysid: DIR/optimizer.log), never to stdout."""
+    import io
+
+    from falcon_twin.backends.sim import SimBackend
+    from falcon_twin.logs import RunLog
+    from falcon_twin.twin import sysid
+    from falcon_twin.twin.excite import run_excitation
+
+    path = tmp_path / "exc.csv"
+    with SimBackend(FalconParams.preset("original"), control_period=0.005) as robot:
+        run_excitation(robot, path, episodes=2, seed=1, backend="sim", lift=0.2, drop=0.3)
+    capsys.readouterr()
+    stream = io.StringIO()
+    result = sysid.identify(RunLog.load(path), max_iters=1, output=stream)
+    out = capsys.readouterr().out
+    assert "iter:" not in out and out == ""
+    # stage 1 (at most 3 iterations) and stage 2 (1): a line each, "iter: k ..."
+    assert 2 <= stream.getvalue().count("iter:") <= 4 and result.iterations >= 1

@@ -7,6 +7,7 @@ load only when a command runs.
 from __future__ import annotations
 
 import argparse
+import logging
 import signal
 import sys
 import time
@@ -220,8 +221,16 @@ def _sysid(args) -> int:
     budget = max(3, args.max_iters // 2) + args.max_iters  # stage 1 + stage 2 (sysid.identify)
     with chatter.open("w", encoding="utf-8") as file, _IterationBar(
             file, budget, args.quiet) as stream:
-        result = sysid.identify(log, params=args.robot, max_iters=args.max_iters,
-                                initial=args.initial, output=stream)
+        # mujoco.sysid's warnings (logging) go to the same file, not the terminal
+        handler = logging.StreamHandler(file)
+        handler.setFormatter(logging.Formatter("%(levelname)s:%(name)s: %(message)s"))
+        root = logging.getLogger()
+        root.addHandler(handler)
+        try:
+            result = sysid.identify(log, params=args.robot, max_iters=args.max_iters,
+                                    initial=args.initial, output=stream)
+        finally:
+            root.removeHandler(handler)
     summary = sysid.before_after(log, result, out)
     report = sysid.write_report(result, out, comparison=summary)
     _sysid_index(out, result, summary)
