@@ -58,7 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "ellipse", help="thesis Fig 19: the ellipse under P, PD and PID force control",
         description="Without --robot: the original robot under P, PD and PID, then the "
                     "optimized robot under P and PID. With one: P, PD and PID on it.")
-    add_robot_argument(p, None)
+    add_robot_argument(p, None, shown="the original, then the optimized robot")
     add_out_argument(p, "results/ellipse")
     _backend(p)
     p.add_argument("--periods", type=positive_float, default=1.0,

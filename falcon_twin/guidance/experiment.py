@@ -467,7 +467,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run only the first N targets of the plan")
     parser.add_argument("--seed", type=c.nonnegative_int, default=0,
                         help="operator seed (default 0)")
-    # three metavars: argparse formats a tuple metavar for an option (not for a positional)
     parser.add_argument("--bias", nargs=3, type=c.finite_float, default=None,
                         metavar=("X", "Y", "Z"),
                         help="operator aiming bias, mm (default 6 -4 5.5)")
