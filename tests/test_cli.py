@@ -256,3 +256,19 @@ def test_sysid_chatter_goes_to_the_stream_given_not_stdout(tmp_path, capsys):
     assert "iter:" not in out and out == ""
     # stage 1 (at most 3 iterations) and stage 2 (1): a line each, "iter: k ..."
     assert 2 <= stream.getvalue().count("iter:") <= 4 and result.iterations >= 1
+
+
+def test_excite_shows_a_progress_bar_unless_quiet(tmp_path, capsys):
+    """falcon-twin excite on the co-simulation: a tqdm bar over its control periods on
+    stderr, the run log in --out; --quiet: nothing on stderr."""
+    from falcon_twin.logs import RunLog
+
+    code, out, err = _run(["excite", "--episodes", "1", "--out", str(tmp_path / "a")], capsys)
+    assert code == 0, err
+    assert "excite: 100%" in err and "410/410" in err  # 0.6 s of rest + 1.45 s, 5 ms periods
+    log = RunLog.load(tmp_path / "a" / "excitation.csv")
+    assert log.meta["experiment"] == "sysid-excitation" and len(log.meta["episodes"]) == 1
+    assert len(log) == 410
+    code, out, err = _run(["excite", "--episodes", "1", "--quiet", "--out", str(tmp_path / "b"),
+                           "--link-delay-ms", "4"], capsys)
+    assert code == 0 and err == "" and out.startswith("wrote ")
