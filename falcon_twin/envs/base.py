@@ -21,20 +21,20 @@ __all__ = ["resolve_robot", "make_sim", "OffscreenRenderer"]
 
 def resolve_robot(preset: str | None = "original", params_file: str | Path | None = None,
                   params: FalconParams | None = None) -> FalconParams:
-    """The robot of an env: ``params`` if given, else the file ``params_file`` (TOML, mm and
-    degrees), else the preset ``preset``. Bad names and files raise ``ValueError``."""
+    """The robot of an env: ``params`` if given, else the file ``params_file`` (TOML or JSON,
+    mm and degrees), else the preset ``preset``, through :meth:`FalconParams.resolve`. Bad
+    names and files raise ``ValueError``."""
     if params is not None:
         if not isinstance(params, FalconParams):
             raise ValueError(f"params must be a FalconParams, got {type(params).__name__}")
         return params
     if params_file is not None:
-        path = Path(params_file)
-        if not path.is_file():
-            raise ValueError(f"params_file {str(path)!r} does not exist")
-        return FalconParams.load(path)
+        if not Path(params_file).is_file():
+            raise ValueError(f"params_file {str(params_file)!r} does not exist")
+        return FalconParams.resolve(Path(params_file))
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; valid presets: {', '.join(sorted(PRESETS))}")
-    return FalconParams.preset(preset)
+    return FalconParams.resolve(preset)
 
 
 def make_sim(params: FalconParams, control_period: float, **kwargs):
