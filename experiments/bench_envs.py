@@ -182,7 +182,8 @@ def gain_tuning_figures(presets=("original", "optimized"), *, evaluations: int =
 
     from falcon_twin.envs import gains as gain_box
     from falcon_twin.envs.gain_tuning_v0 import run_segment_reference
-    from falcon_twin.envs.tuning import default_workers, process_pool, tune
+    from falcon_twin.experiments.parallel import default_workers
+    from falcon_twin.experiments.tune import process_pool, tune
     from falcon_twin.params import FalconParams
 
     workers = default_workers() if workers is None else workers

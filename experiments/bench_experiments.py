@@ -36,7 +36,7 @@ def _demo(folder: Path, workers):
 
 
 def _guidance(folder: Path, workers):
-    from falcon_twin.guidance.experiment import run_experiment
+    from falcon_twin.experiments.guidance import run_experiment
 
     m = run_experiment(out=folder, workers=workers)
     sim = sum(r["duration_s"] for e in m["robots"].values() for r in e["modes"].values())

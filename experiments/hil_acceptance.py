@@ -23,7 +23,7 @@ import numpy as np
 
 from falcon_twin import FalconParams
 from falcon_twin.experiments import ellipse
-from falcon_twin.guidance.experiment import _plan_for, hardware_report, run_on_backend
+from falcon_twin.experiments.guidance import _plan_for, hardware_report, run_on_backend
 from falcon_twin.logs import RunLog
 from falcon_twin.twin.compare import compare
 from falcon_twin.twin.delay import pipeline_reference

@@ -80,7 +80,7 @@ def run_guidance(params: FalconParams, backend: str, encoder: str, observer: boo
     """The guidance plan's first ``targets`` targets (guidance mode, the simulated operator
     pushing the plant) with the controller of ``falcon-twin guidance``, the observer's angles
     in place of the board's where asked; figures as :func:`run_variant`."""
-    from falcon_twin.guidance.experiment import _plan_for
+    from falcon_twin.experiments.guidance import _plan_for
     from falcon_twin.guidance.operator import OperatorConfig, SimulatedOperator
     from falcon_twin.guidance.run import make_controller, run_plan
 

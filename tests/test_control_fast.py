@@ -341,7 +341,7 @@ def test_ellipse_cases_over_two_processes_give_the_serial_results(tmp_path):
 
 
 def test_guidance_runs_over_two_processes_give_the_serial_results(tmp_path):
-    from falcon_twin.guidance.experiment import run_experiment
+    from falcon_twin.experiments.guidance import run_experiment
 
     kw = dict(robots=("original",), modes=("transparent", "guidance"), n_targets=2,
               plots=False, run_logs=False)

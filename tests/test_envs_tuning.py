@@ -167,7 +167,7 @@ def test_cli_tune_refuses_zero_workers(capsys):
 @pytest.mark.parametrize("robot", ["original", "optimized"])
 def test_tuned_gains_cut_heldout_rmse_by_30_percent(robot, tmp_path):
     """Tuned on random paths and biopsy point-to-point moves, checked on held-out ones."""
-    from falcon_twin.envs.tuning import tune_robot
+    from falcon_twin.experiments.tune import tune_robot
 
     r = tune_robot(robot, tmp_path, heldout_duration=2.0, ellipse_duration=None, maxfev=10,
                    segments=2, segment_duration=1.0, seed=0, progress=False)
@@ -244,7 +244,7 @@ TINY = dict(segments=3, segment_duration=0.25, seed=1, maxfev=6, progress=False)
 
 @pytest.fixture(scope="module")
 def serial_tuning():
-    from falcon_twin.envs.tuning import tune
+    from falcon_twin.experiments.tune import tune
     from falcon_twin.params import FalconParams
 
     return tune(FalconParams.preset("original"), **TINY)
@@ -275,7 +275,7 @@ def test_tune_reports_its_start_and_a_reproducible_best(serial_tuning):
 
 
 def test_tune_is_deterministic_for_a_seed(serial_tuning):
-    from falcon_twin.envs.tuning import tune
+    from falcon_twin.experiments.tune import tune
     from falcon_twin.params import FalconParams
 
     again = tune(FalconParams.preset("original"), **{**TINY, "maxfev": 3})
@@ -285,7 +285,7 @@ def test_tune_is_deterministic_for_a_seed(serial_tuning):
 
 
 def test_tune_on_two_worker_processes_equals_the_serial_run(serial_tuning):
-    from falcon_twin.envs.tuning import tune
+    from falcon_twin.experiments.tune import tune
     from falcon_twin.params import FalconParams
 
     res = tune(FalconParams.preset("original"), workers=2, **TINY)
@@ -301,7 +301,7 @@ def test_tune_on_a_dask_cluster_equals_the_serial_run(serial_tuning, processes):
     and their arguments pickled, as on a remote cluster)."""
     from distributed import Client, LocalCluster
 
-    from falcon_twin.envs.tuning import tune
+    from falcon_twin.experiments.tune import tune
     from falcon_twin.params import FalconParams
 
     cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=processes,
@@ -318,7 +318,7 @@ def test_tune_on_a_dask_cluster_equals_the_serial_run(serial_tuning, processes):
 
 
 def test_tune_rejects_bad_workers():
-    from falcon_twin.envs.tuning import process_pool, tune
+    from falcon_twin.experiments.tune import process_pool, tune
     from falcon_twin.params import FalconParams
 
     with pytest.raises(ValueError, match="workers must be a positive integer"):
@@ -350,7 +350,7 @@ def test_pool_workers_run_one_thread_each():
 
     import numba
 
-    from falcon_twin.envs.tuning import process_pool
+    from falcon_twin.experiments.tune import process_pool
 
     names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
     ours = {k: os.environ.get(k) for k in names}

@@ -9,7 +9,7 @@ import pytest
 
 from falcon_twin import FalconParams
 from falcon_twin.cli import main
-from falcon_twin.guidance.experiment import run_on_backend, timed_pedal
+from falcon_twin.experiments.guidance import run_on_backend, timed_pedal
 from falcon_twin.guidance.plan import twelve_core
 from falcon_twin.logs import RunLog
 

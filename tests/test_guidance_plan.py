@@ -141,7 +141,7 @@ def test_bad_paths_and_targets(tmp_path):
 
 def test_template_about_the_pose_cloud_is_usable():
     from falcon_twin.data import default_cloud_xyz
-    from falcon_twin.guidance.experiment import _plan_for, template_center
+    from falcon_twin.experiments.guidance import _plan_for, template_center
 
     p = FalconParams.preset("original")
     c = template_center(p, "cloud", cloud_z=0.1)

@@ -8,7 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from falcon_twin import cli
 from falcon_twin.backends.sim import SimBackend
+from falcon_twin.experiments.guidance import run_one
 from falcon_twin.guidance import (
     BoxRegion,
     ForbiddenWalls,
@@ -24,8 +26,6 @@ from falcon_twin.guidance import (
     run_plan,
     twelve_core,
 )
-from falcon_twin.guidance.experiment import main as experiment_main
-from falcon_twin.guidance.experiment import run_one
 from falcon_twin.params import FalconParams
 
 DT = 1e-3
@@ -208,8 +208,8 @@ def test_cli_experiment_writes_metrics_plots_and_run_logs(tmp_path):
     from falcon_twin.logs import RunLog
 
     out = tmp_path / "res"
-    rc = experiment_main(["--robot", "optimized", "--mode", "transparent", "--mode", "hold",
-                          "--targets", "2", "--out", str(out)])
+    rc = cli.main(["guidance", "--robot", "optimized", "--mode", "transparent", "--mode",
+                   "hold", "--targets", "2", "--out", str(out)])
     assert rc == 0
     report = json.loads((out / "metrics.json").read_text())
     modes = report["robots"]["optimized"]["modes"]
@@ -224,7 +224,7 @@ def test_cli_experiment_writes_metrics_plots_and_run_logs(tmp_path):
     assert np.isfinite(log.xyz_true).all()
     targets = np.asarray(log.meta["targets_mm"]) * 1e-3
     assert np.allclose(log.reference[0], targets[0])
-    assert experiment_main(["--targets", "0"]) == 2  # bad input: a clear error, exit 2
+    assert cli.main(["guidance", "--targets", "0"]) == 2  # bad input: a clear error, exit 2
 
 
 def test_guidance_field_on_the_simulator_moves_toward_target():

@@ -60,7 +60,7 @@ def test_guidance_on_the_cosimulation_reaches_the_first_four_targets():
     """Issue 12 acceptance: quadrature build, the simulated operator pushing the MuJoCo plant,
     mean targeting error below 1 mm on the first four targets of the 12-core plan (measured on
     the plant's truth; 0.54 mm when written)."""
-    from falcon_twin.guidance.experiment import _plan_for, run_on_backend
+    from falcon_twin.experiments.guidance import _plan_for, run_on_backend
 
     plan, regions = _plan_for(PARAMS, None, 4)
     run = run_on_backend(PARAMS, plan, "guidance", "hil", encoder="quadrature", regions=regions)

@@ -224,8 +224,8 @@ def test_guidance_paths_mark_a_failed_run_and_share_one_legend(tmp_path, monkeyp
     """The hold mode on the prototype's single-channel encoders misses its target (a real
     failure of the run, not a staged one): its panels are titled FAILED with the reason;
     one legend for the figure, outside the panels, naming every mode's path."""
+    from falcon_twin.experiments.guidance import run_one
     from falcon_twin.guidance import plots as gplots
-    from falcon_twin.guidance.experiment import run_one
     from falcon_twin.guidance.plan import twelve_core
 
     p = FalconParams.preset("original")

@@ -165,7 +165,7 @@ def test_cli_replay_stops_its_server_on_sigterm(params, tmp_path):
 
 
 def test_guidance_metadata_is_drawn_and_old_logs_load(params, tmp_path):
-    from falcon_twin.guidance.experiment import _perforations_meta, _scene_meta
+    from falcon_twin.experiments.guidance import _perforations_meta, _scene_meta
     from falcon_twin.guidance.plan import twelve_core
     from falcon_twin.guidance.run import default_regions
     from falcon_twin.replay.replay import scene_perforations, scene_regions, scene_targets

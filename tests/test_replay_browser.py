@@ -99,7 +99,7 @@ def test_replay_page_in_headless_chromium(tmp_path):
 def guidance_log(path, params, n=1000, dt=0.002):
     """A guidance-like run: the platform lags a circle (a tracking error that varies), with
     the targets, regions and perforations the guidance experiment records."""
-    from falcon_twin.guidance.experiment import _region_json
+    from falcon_twin.experiments.guidance import _region_json
     from falcon_twin.guidance.fixtures import HalfSpaceRegion, SphereRegion
 
     home = home_position(params)

@@ -88,7 +88,7 @@ def test_hook_leaves_the_run_unchanged():
 
 
 def test_guidance_hook_leaves_the_run_unchanged():
-    from falcon_twin.guidance.experiment import template_center
+    from falcon_twin.experiments.guidance import template_center
     from falcon_twin.guidance.operator import SimulatedOperator
     from falcon_twin.guidance.plan import twelve_core
     from falcon_twin.guidance.run import make_controller, run_plan

@@ -1,16 +1,29 @@
-"""CLI of the guidance area: ``falcon-twin guidance`` (the co-manipulation experiment) and
-``falcon-twin guidance-plan`` (write or check a biopsy plan). Millimetres on the command line."""
+"""CLI of the guidance area: ``falcon-twin guidance`` (the co-manipulation experiment,
+:mod:`falcon_twin.experiments.guidance`) and ``falcon-twin guidance-plan`` (write or check a
+biopsy plan). Millimetres on the command line."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import sys
 
+from falcon_twin.cli.control import add_live_arguments, live_view
+from falcon_twin.experiments.guidance import (
+    CENTERS,
+    ENCODERS,
+    format_report,
+    hardware_report,
+    run_experiment,
+    run_hardware,
+    timed_pedal,
+)
+from falcon_twin.guidance.operator import OperatorConfig
+from falcon_twin.guidance.run import MODES, FixtureConfig
 from falcon_twin.params import FalconParams
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from falcon_twin.guidance.experiment import add_arguments, run_from_args
-
     p = sub.add_parser(
         "guidance",
         help="virtual-fixture guidance over a biopsy plan with a simulated operator",
@@ -20,8 +33,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         "metrics.json, plots and run logs to the results folder.",
     )
     add_arguments(p)
-    from falcon_twin.cli.control import add_live_arguments
-
     add_live_arguments(p)
     p.set_defaults(func=run_from_args)
 
@@ -57,3 +68,107 @@ def _plan(args: argparse.Namespace) -> int:
         for t in plan:
             print(f"  {t.name:<14} {t.position_mm}")
     return 0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robot", action="append", default=None, metavar="PRESET_OR_FILE",
+                        help="robot preset or parameter file (repeatable; default original "
+                             "and optimized)")
+    parser.add_argument("--mode", action="append", choices=MODES, default=None,
+                        help="guidance mode (repeatable; default all)")
+    parser.add_argument("--plan", default=None, metavar="FILE",
+                        help="biopsy plan, TOML or CSV in mm (default: the 12-core template "
+                             "about each robot's home position)")
+    parser.add_argument("--center", choices=CENTERS, default="home",
+                        help="where the 12-core template goes: the robot's home position, or "
+                             "the centroid of the (synthetic) biopsy pose cloud in the base "
+                             "frame shifted by --cloud-z (default home)")
+    parser.add_argument("--cloud-z", type=float, default=100.0, metavar="MM",
+                        help="the optimisation's z shift of the cloud, mm (eq 45; default 100)")
+    parser.add_argument("--targets", type=int, default=None, metavar="N",
+                        help="run only the first N targets of the plan")
+    parser.add_argument("--seed", type=int, default=0, help="operator seed (default 0)")
+    parser.add_argument("--bias", nargs=3, type=float, default=None, metavar=("X", "Y", "Z"),
+                        help="operator aiming bias, mm (default 6 -4 5.5)")
+    parser.add_argument("--hand-stiffness", type=float, default=None, metavar="N_PER_M",
+                        help="operator hand stiffness, N/m (default 300)")
+    parser.add_argument("--tremor", type=float, default=None, metavar="MM",
+                        help="tremor RMS per axis, mm (default 0.15)")
+    parser.add_argument("--guidance-stiffness", type=float, default=None, metavar="N_PER_M",
+                        help="guidance field stiffness, N/m (default 3000)")
+    parser.add_argument("--guidance-integral", type=float, default=None, metavar="N_PER_MS",
+                        help="guidance integral gain within the capture radius, N/(m s) "
+                             "(default 2e4; 0 = pure spring-damper)")
+    parser.add_argument("--encoder", choices=ENCODERS, default="quadrature",
+                        help="encoder model of the simulator (default quadrature; 'single' is "
+                             "the thesis prototype, unusable for co-manipulation)")
+    parser.add_argument("--out", default=None, help="results folder (default results/guidance)")
+    parser.add_argument("--no-run-logs", action="store_true",
+                        help="do not write the CSV run logs")
+    parser.add_argument("--replay", action="store_true",
+                        help="also write meshcat replay pages (guidance run, transparent ghost)")
+    parser.add_argument("--backend", default="sim", choices=("sim", "serial", "hil"),
+                        help="sim (default: the simulated operator, every mode), serial (the "
+                             "same controller on the prototype, one robot and mode, a person at "
+                             "the robot; Enter marks a perforation) or hil (the emulated board "
+                             "driving the MuJoCo plant, one robot and mode, the simulated "
+                             "operator pushing the plant)")
+    parser.add_argument("--jobs", type=int, default=None, metavar="N",
+                        help="processes the simulator's runs are spread over (default one per "
+                             "core; 1 runs them in turn); the results are the same")
+    parser.add_argument("--port", default=None, help="serial port for --backend serial")
+    parser.add_argument("--pedal-period", type=float, default=None, metavar="S",
+                        help="with serial: press the pedal every S seconds instead of Enter; "
+                             "with hil: a timed pedal instead of the simulated operator")
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    op = OperatorConfig()
+    changes = {}
+    if args.bias is not None:
+        changes["bias"] = tuple(v * 1e-3 for v in args.bias)
+    if args.hand_stiffness is not None:
+        changes["stiffness"] = args.hand_stiffness
+    if args.tremor is not None:
+        changes["tremor_rms"] = args.tremor * 1e-3
+    op = op.replace(**changes) if changes else op
+    fx = FixtureConfig()
+    fchanges = {}
+    if args.guidance_stiffness is not None:
+        fchanges["guidance_stiffness"] = args.guidance_stiffness
+    if args.guidance_integral is not None:
+        fchanges["guidance_integral"] = args.guidance_integral
+    fx = dataclasses.replace(fx, **fchanges) if fchanges else fx
+    if args.targets is not None and args.targets < 1:
+        raise ValueError(f"--targets must be at least 1, got {args.targets}")
+    if args.jobs is not None and args.jobs < 1:
+        raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
+    if args.backend != "sim":
+        return _run_on_hardware(args, fx, op)
+    with live_view(args) as live:
+        report = run_experiment(
+            tuple(args.robot or ("original", "optimized")), tuple(args.mode or MODES),
+            plan_file=args.plan, n_targets=args.targets, center=args.center,
+            cloud_z=args.cloud_z * 1e-3, seed=args.seed, operator=op,
+            fixtures=fx, encoder=args.encoder, out=args.out, run_logs=not args.no_run_logs,
+            replay=args.replay, progress=sys.stderr, live=live, workers=args.jobs,
+        )
+    print(format_report(report))
+    return 1 if report["status"] == "failed" else 0
+
+
+def _run_on_hardware(args: argparse.Namespace, fixtures: FixtureConfig,
+                     operator: OperatorConfig | None = None) -> int:
+    robots, modes = args.robot or ["original"], args.mode or ["guidance"]
+    if len(robots) != 1 or len(modes) != 1:
+        raise ValueError(f"--backend {args.backend} runs one --robot and one --mode at a time")
+    pedal = timed_pedal(args.pedal_period) if args.pedal_period else None
+    with live_view(args) as live:
+        run, metrics = run_hardware(
+            robots[0], modes[0], args.backend, plan_file=args.plan, n_targets=args.targets,
+            center=args.center, cloud_z=args.cloud_z * 1e-3, port=args.port, pedal=pedal,
+            fixtures=fixtures, operator=operator, seed=args.seed, encoder=args.encoder,
+            out=args.out, run_logs=not args.no_run_logs, live=live, progress=sys.stderr)
+    print(hardware_report(run, args.backend))
+    print(f"results in {metrics['folder']}/")
+    return 1 if metrics["status"] == "failed" else 0

@@ -6,13 +6,7 @@ Millimetres on the command line and in the files a person reads; SI inside.
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 import sys
-import time
-from pathlib import Path
-
-import numpy as np
 
 from falcon_twin.params import PRESETS, FalconParams
 
@@ -134,155 +128,22 @@ def _cloud_plot(args) -> int:
 
 
 def _optimize(args) -> int:
-    from falcon_twin.data import design_cloud
-    from falcon_twin.optimize import grid_search, refine_grid, resolve_grid
-    from falcon_twin.optimize.kernel import set_threads
-    from falcon_twin.optimize.plots import plot_by_parameter
-    from falcon_twin.optimize.report import (
-        THESIS_OPTIMUM_Z,
-        design_row,
-        format_rows,
-        thesis_optimum,
-        write_report,
-    )
-    from falcon_twin.optimize.wellposed import wellposed_optimize
+    from falcon_twin.experiments.optimize import format_report, run_experiment
+    from falcon_twin.optimize import resolve_grid
 
     if not 0 < args.coverage <= 100:
         raise ValueError(f"--coverage must be a percentage in (0, 100], got {args.coverage}")
     if args.refine < 0:
         raise ValueError(f"--refine must be >= 0, got {args.refine}")
-    set_threads(args.threads)
     base = (FalconParams.load(args.params) if args.params
             else FalconParams.preset(args.preset or "original"))
     grid = resolve_grid(args.grid)
-    cloud = _load_cloud(args)
-    # The searches get the cloud with its probe orientations (DesignCloud); xyz for the rest.
-    dcloud = design_cloud(cloud)
-    xyz = np.asarray(dcloud)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    client = None
-    if args.scheduler:
-        from falcon_twin.optimize.distributed import connect
-
-        client = connect(args.scheduler)
-    coverage = args.coverage / 100.0
-    print(cloud.label())
-    print(grid.describe() + f" x {len(xyz):,} points = {grid.size * len(xyz):.3g} evaluations")
-    kw = dict(coverage=coverage, det_margin=args.det_margin, progress=not args.no_progress,
-              client=client, cloud_label=cloud.label())
-    # Joint ranges: off in faithful mode, on in well-posed mode, unless --[no-]joint-limits.
-    limits = {"faithful": False if args.joint_limits is None else args.joint_limits,
-              "wellposed": True if args.joint_limits is None else args.joint_limits}
-    passes: dict = {}
-    summary: dict = {"cloud": cloud.label(), "grid": grid.describe(), "base": base.name,
-                     "grid_seconds": {}, "joint_limits": {}}
-    for m in ("wellposed", "faithful"):
-        if args.mode not in (m, "both"):
-            continue
-        shared = [r for r in passes.values() if r.joint_limits == limits[m]]
-        if shared and m == "faithful":  # the well-posed pass holds the faithful quantities
-            passes[m] = shared[0]
-        else:
-            t0 = time.perf_counter()
-            passes[m] = grid_search(base, grid, dcloud, mode=m, joint_limits=limits[m], **kw)
-            dt = time.perf_counter() - t0
-            summary["grid_seconds"][m] = dt
-            print(f"grid pass ({m}, joint ranges {'on' if limits[m] else 'off'}): {dt:.2f} s "
-                  f"({grid.size * len(xyz) / dt:.3g} evaluations/s)")
-        summary["joint_limits"][m] = limits[m]
-        passes[m].save(out / f"{grid.name}_{m}.npz")
-    rows = [design_row("original", base, THESIS_OPTIMUM_Z, xyz, det_margin=args.det_margin,
-                       workspace=not args.no_workspace),
-            design_row("thesis optimum", thesis_optimum(base), THESIS_OPTIMUM_Z, xyz,
-                       det_margin=args.det_margin, workspace=not args.no_workspace)]
-    rows[0]["label"] = f"{base.name} (z=100)"
-    if args.mode in ("faithful", "both"):
-        res = passes["faithful"]
-        fig = plot_by_parameter(res, out / f"fig10_{grid.name}_faithful.png", mode="faithful")
-        stages = [res]
-        for i in range(args.refine):
-            prev = stages[-1]
-            k = prev.best_index("faithful")
-            g = refine_grid(prev.grid, prev.grid.point(k), name=f"{grid.name}-r{i + 1}")
-            stages.append(grid_search(base, g, xyz, mode="faithful",
-                                      joint_limits=limits["faithful"],
-                                      **{**kw, "progress": False}))
-            plot_by_parameter(stages[-1], out / f"fig11_{g.name}_faithful.png",
-                              mode="faithful")
-        best = max(stages, key=lambda s: float(s.mean_w.ravel()[s.best_index("faithful")]))
-        k = best.best_index("faithful")
-        winner = best.params(k, name=f"faithful-{grid.name}")
-        z = best.grid.point(k)["z"]
-        winner.save(out / "faithful_winner.toml")
-        summary["faithful"] = {**best.summary(k), "stage": best.grid.name,
-                               "stages": [s.summary(s.best_index("faithful")) for s in stages]}
-        rows.append(design_row("faithful winner", winner, z, xyz, det_margin=args.det_margin,
-                               workspace=not args.no_workspace))
-        print(f"faithful winner ({best.grid.name}): " + _describe(summary["faithful"]))
-        print(f"  wrote {out / 'faithful_winner.toml'} and {fig}")
-    if args.mode in ("wellposed", "both"):
-        res = passes["wellposed"]
-        fig = plot_by_parameter(res, out / f"fig10_{grid.name}_wellposed.png",
-                                mode="wellposed")
-        wp = wellposed_optimize(base, xyz, grid, search=res, top_k=args.top_k,
-                                maxiter=args.maxiter)
-        winner = wp.params(name=f"wellposed-{grid.name}")
-        winner.save(out / "wellposed_winner.toml")
-        b = wp.best
-        summary["wellposed"] = {
-            "grid_best": res.summary(res.best_index("wellposed")),
-            "polished": [{"start_mm": {k: v / _MM for k, v in p.start.items()},
-                          "x_mm": {k: v / _MM for k, v in p.x.items()},
-                          "start": p.start_details._asdict(), "end": p.details._asdict(),
-                          "nfev": p.nfev, "message": p.message} for p in wp.polished],
-            "winner_mm": {k: v / _MM for k, v in b.x.items()},
-        }
-        rows.append(design_row("well-posed winner", winner, wp.z, xyz,
-                               det_margin=args.det_margin, workspace=not args.no_workspace))
-        print("well-posed grid best: " + _describe(summary["wellposed"]["grid_best"]))
-        print("well-posed polished: " + ", ".join(f"{k}={v / _MM:.2f}" for k, v in b.x.items())
-              + f" mm; mean 1/cond {b.details.mean_inv_cond:.4f}, good {b.details.good}")
-        print(f"  wrote {out / 'wellposed_winner.toml'} and {fig}")
-    header = (f"{cloud.label()}\n{grid.describe()}; coverage {coverage:.2%}, det margin "
-              f"{args.det_margin}; thesis: optimum reached 10938 of 10954 (99.85%) of its "
-              "(unpublished) cloud; Fig 12 extents x, y [-150, 150] mm, z [0, 250] mm")
-    write_report(rows, out / "report.json", header=header)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
-    print()
-    print(format_rows(rows))
-    spaces, clouds = [], []
-    for i, r in enumerate(rows):
-        if "_workspace" not in r:
-            continue
-        # Names the workspace plot knows draw the thesis's Fig 12 extents beside them.
-        name = {0: "original", 1: "optimized"}.get(i, r["label"])
-        ws = r["_workspace"]
-        spaces.append(dataclasses.replace(ws, params=ws.params.replace(name=name)))
-        clouds.append(xyz + np.array([0.0, 0.0, r["z_mm"] * _MM]))  # Algorithm 1 line 9
-    if spaces:
-        from falcon_twin.plots.workspace import plot_workspaces
-
-        fig12 = plot_workspaces(spaces, out / "fig12_workspaces.png", clouds=clouds)
-        print(f"wrote {fig12} (thesis Fig 12 extents dashed)")
-    from falcon_twin.experiments.results import write_index
-
-    write_index(out, title=f"optimize: {grid.describe()}", metrics=summary,
-                tables={"designs": [{k: v for k, v in r.items() if not k.startswith("_")}
-                                    for r in rows]})
-    print(f"wrote {out / 'report.json'}, {out / 'report.txt'}, {out / 'summary.json'}, "
-          f"{out / 'index.html'}")
-    if client is not None:
-        client.close()
+    result = run_experiment(
+        base, grid, _load_cloud(args), mode=args.mode, joint_limits=args.joint_limits,
+        refine=args.refine, coverage=args.coverage / 100.0, det_margin=args.det_margin,
+        top_k=args.top_k, maxiter=args.maxiter, scheduler=args.scheduler,
+        threads=args.threads, out=args.out, progress=not args.no_progress,
+        workspace=not args.no_workspace, stream=sys.stdout)
+    print(format_report(result))
     sys.stdout.flush()
     return 0
-
-
-def _describe(s: dict) -> str:
-    lengths = ", ".join(f"{n}={s[n + '_mm']:g}" for n in ("a", "b", "d", "r", "pv0", "z"))
-    text = f"{lengths} mm; reached {s['reached']} ({s['reached_fraction']:.2%}), mean w " \
-           f"{s['mean_w']:.4g}"
-    if "good" in s:
-        text += f"; good {s['good']}, mean 1/cond {s['mean_inv_cond']:.4f}, " \
-                f"min |det A_r| {s['min_abs_det_Ar']:.3g}"
-    return text

@@ -46,7 +46,7 @@ original Falcon's board, which reads its encoders in quadrature, thesis 6.1 and 
 ``step`` puts the segment's figures in ``info``. The references an episode steps through do
 not depend on the actions: :meth:`GainTuningEnv.segment_references` draws them for a seed and
 :meth:`GainTuningEnv.evaluate_segment` runs one, with the figures of ``step`` (how
-:func:`falcon_twin.envs.tuning.tune` runs segments on other processes).
+:func:`falcon_twin.experiments.tune.tune` runs segments on other processes).
 """
 
 from __future__ import annotations

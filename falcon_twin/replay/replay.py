@@ -10,7 +10,7 @@
   error ``|platform - reference|`` at that instant (:data:`ERROR_COLORS`, colour bar on the
   page; a plain blue line when the log has no reference);
 - guidance runs (metadata ``targets``, ``regions``, ``perforations``, written by
-  :mod:`falcon_twin.guidance.experiment`): ``/targets`` (black balls, the probe axis through
+  :mod:`falcon_twin.experiments.guidance`): ``/targets`` (black balls, the probe axis through
   each as a rod), ``/regions`` (translucent red: balls, boxes, a slab on the forbidden side of
   a half-space), ``/perforations`` (magenta balls, each appearing at its time). Older logs
   with ``targets_mm`` only show the targets without axes.

@@ -24,6 +24,11 @@ smooth path drawn with a seed the tuning never uses (:func:`heldout_rmse`). The 
 ellipse (6.2, after the ellipse experiment's 2 s lead-in) is reported too
 (:func:`ellipse_rmse`): it is slow (20 mm/s), and the hand-tuned gains already follow it to a
 few tenths of a millimetre, close to the error the encoder quantisation alone leaves.
+
+:func:`run_experiment` is ``falcon-twin tune``: every robot tuned (side by side on one pool of
+``workers`` processes, or on a Dask cluster at ``address``), one gains file per robot
+(``gains_<robot>.toml``, loaded by :func:`falcon_twin.envs.gains.load_gains`), ``metrics.json``
+and ``index.html``; its results are those of ``workers=1`` (the reference run in this process).
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ import os
 import pickle
 import threading
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -49,10 +54,12 @@ from falcon_twin.envs import gains as gain_box
 from falcon_twin.envs.base import make_sim, resolve_robot
 from falcon_twin.envs.gain_tuning_v0 import run_segment
 from falcon_twin.envs.references import make_reference
+from falcon_twin.experiments.parallel import default_workers
+from falcon_twin.experiments.results import results_dir, write_index, write_json
 from falcon_twin.params import FalconParams
 
-__all__ = ["TuneResult", "tune", "process_pool", "default_workers", "warm_up", "heldout_rmse",
-           "ellipse_rmse", "tune_robot", "ENV_ID"]
+__all__ = ["TuneResult", "tune", "process_pool", "warm_up", "heldout_rmse", "ellipse_rmse",
+           "tune_robot", "run_experiment", "format_report", "ENV_ID"]
 
 ENV_ID = "FalconTwin/GainTuning-v0"
 HELDOUT_LEAD_IN = 2.0  # s, the ellipse experiment's LEAD_IN
@@ -189,14 +196,6 @@ _ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THR
                "NUMBA_NUM_THREADS": "1"}
 
 
-def default_workers() -> int:
-    """The cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not on Linux
-        return os.cpu_count() or 1
-
-
 def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
     """A :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes (default
     :func:`default_workers`) for :func:`tune`, each with one BLAS, OpenMP and numba thread.
@@ -212,7 +211,7 @@ def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
         ctx = multiprocessing.get_context("forkserver")
     except ValueError:  # pragma: no cover - no forkserver (Windows): plain spawned workers
         return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
-    ctx.set_forkserver_preload(["falcon_twin.envs._forkserver_warmup"])  # calls warm_up()
+    ctx.set_forkserver_preload(["falcon_twin.experiments._forkserver_warmup"])  # calls warm_up()
     saved = {k: os.environ.get(k) for k in _ONE_THREAD}
     os.environ.update(_ONE_THREAD)
     try:
@@ -407,3 +406,111 @@ def tune_robot(
         "optimiser_status": res.status, "heldout_default": before, "heldout_tuned": after,
         "heldout_rmse_cut_percent": cut, "gains_file": str(path), **ellipse,
     }
+
+
+def run_experiment(
+    robots=("original", "optimized"),
+    out: str | Path | None = None,
+    *,
+    maxfev: int = 40,
+    segments: int = 3,
+    segment_duration: float = 2.0,
+    heldout_duration: float = 4.0,
+    ellipse_duration: float | None = 2 * math.pi / 0.5,
+    seed: int = 0,
+    workers: int | None = None,
+    address: str | None = None,
+    progress: bool = True,
+) -> dict:
+    """Tune every robot of ``robots`` (presets, parameter files or FalconParams) with
+    :func:`tune_robot`; write their gains files, ``metrics.json`` and ``index.html`` to ``out``
+    (default ``results/tune``) and return the metrics (with ``folder``): ``robots`` (one
+    :func:`tune_robot` record each), ``status`` (``"failed"`` when a robot's tuned gains are
+    unstable on a held-out reference, listed in ``unstable``), ``workers``, ``address`` and
+    ``wall_seconds``. The evaluations' segments run on a :func:`process_pool` of ``workers``
+    processes (default one per core; 1: in this process) or, with ``address``, on that Dask
+    cluster; the robots are tuned side by side on it."""
+    robots = list(robots)
+    folder = results_dir(out, "tune")
+    workers = default_workers() if workers is None else workers
+    client = executor = None
+    if address:
+        from falcon_twin.optimize.distributed import connect
+
+        client = connect(address)
+        executor = client.get_executor(pure=False)
+    elif workers > 1:
+        executor = process_pool(workers)
+
+    def one(i_robot):
+        i, robot = i_robot
+        return tune_robot(robot, folder, heldout_duration=heldout_duration,
+                          ellipse_duration=ellipse_duration, maxfev=maxfev,
+                          segments=segments, segment_duration=segment_duration, seed=seed,
+                          progress=progress, progress_position=i, executor=executor)
+
+    t0 = time.perf_counter()
+    try:
+        if executor is None:
+            results = [one(ir) for ir in enumerate(robots)]
+        else:  # the robots side by side: their segments fill the workers together
+            with ThreadPoolExecutor(len(robots)) as threads:
+                results = list(threads.map(one, enumerate(robots)))
+    finally:
+        if client is not None:
+            client.close()
+        elif executor is not None:
+            executor.shutdown(cancel_futures=True)
+    wall = time.perf_counter() - t0
+    unstable = [r["robot"] for r in results if r["heldout_tuned"]["unstable"]]
+    metrics = {"robots": results, "status": "failed" if unstable else "ok",
+               "workers": None if address else workers, "address": address,
+               "wall_seconds": wall}
+    write_json(folder / "metrics.json", metrics)
+    write_index(folder, title="tune: PID gains tuned on the gym env, checked on held-out "
+                              "references", metrics=metrics, tables={"robots": results})
+    return {**metrics, "unstable": unstable, "folder": str(folder)}
+
+
+def _robot_report(r: dict) -> str:
+    g, d = r["gains"], r["default_gains"]
+    before, after = r["heldout_default"], r["heldout_tuned"]
+    return "\n".join([
+        f"{r['robot']}: {r['evaluations']} evaluations in {r['tune_seconds']:.1f} s "
+        f"({r['evaluations_per_second']:.3f} evaluations/s; {r['optimiser_status']})",
+        f"  hand-tuned kp {d['kp']:.1f} N/m, ki {d['ki']:.1f} N/(m s), kd {d['kd']:.2f} N s/m",
+        f"  tuned      kp {g['kp']:.1f} N/m, ki {g['ki']:.1f} N/(m s), kd {g['kd']:.2f} N s/m",
+        f"  training cost {r['default_training_cost_mm']:.3f} -> {r['training_cost_mm']:.3f} mm",
+        f"  held-out RMSE (biopsy point-to-point, random path) {before['rmse_norm_mm']:.3f} "
+        f"-> {after['rmse_norm_mm']:.3f} mm ({r['heldout_rmse_cut_percent']:.0f} % less)"
+        + ("  UNSTABLE" if after["unstable"] else ""),
+        *([f"  Fig 19 ellipse RMSE {r['ellipse_default']['rmse_norm_mm']:.3f} -> "
+           f"{r['ellipse_tuned']['rmse_norm_mm']:.3f} mm"] if "ellipse_tuned" in r else []),
+        f"  gains file {r['gains_file']}",
+    ])
+
+
+def format_report(metrics: dict) -> str:
+    """The report of :func:`run_experiment`: per robot the gains, costs and held-out RMSE
+    before and after, the tuning's evaluations per second and where they ran, the folder, and
+    FAILED with the unstable robots."""
+    results = metrics["robots"]
+    if metrics["address"]:
+        where = f"the Dask cluster at {metrics['address']}"
+    elif metrics["workers"] > 1:
+        where = f"{metrics['workers']} worker processes"
+    else:
+        where = "this process"
+    evaluations = sum(r["evaluations"] for r in results)
+    lines = [_robot_report(r) for r in results]
+    lines.append(f"tuning: {evaluations} evaluations in {metrics['wall_seconds']:.1f} s with the "
+                 f"held-out checks ({where}); tuning alone "
+                 + ", ".join(f"{r['robot']} {r['evaluations_per_second']:.3f}" for r in results)
+                 + " evaluations/s")
+    if "folder" in metrics:
+        lines.append(f"gains files and metrics.json in {metrics['folder']}/")
+    unstable = [r["robot"] for r in results if r["heldout_tuned"]["unstable"]]
+    if unstable:  # a tuned controller that e-stops or runs off on a held-out reference
+        lines.append(f"FAILED: the tuned gains of {', '.join(unstable)} are unstable on a "
+                     "held-out reference")
+    return "\n".join(lines)

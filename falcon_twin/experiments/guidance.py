@@ -25,7 +25,6 @@ the transparent run as a ghost.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 from pathlib import Path
@@ -48,8 +47,8 @@ from falcon_twin.guidance.run import (
 from falcon_twin.params import FalconParams
 
 __all__ = ["REFERENCE", "ENCODERS", "CENTERS", "template_center", "run_one", "run_experiment",
-           "run_on_backend", "backend_params", "hardware_report", "checks", "format_report",
-           "main", "add_arguments"]
+           "run_on_backend", "run_hardware", "backend_params", "hardware_report", "checks",
+           "format_report", "enter_pedal", "timed_pedal"]
 
 #: the published phantom-study figures quoted in issue 9 (mean targeting error, mm)
 REFERENCE = {"freehand_mm": 9.0, "robot_guidance_mm": 1.0,
@@ -448,93 +447,6 @@ def format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", action="append", default=None, metavar="PRESET_OR_FILE",
-                        help="robot preset or parameter file (repeatable; default original "
-                             "and optimized)")
-    parser.add_argument("--mode", action="append", choices=MODES, default=None,
-                        help="guidance mode (repeatable; default all)")
-    parser.add_argument("--plan", default=None, metavar="FILE",
-                        help="biopsy plan, TOML or CSV in mm (default: the 12-core template "
-                             "about each robot's home position)")
-    parser.add_argument("--center", choices=CENTERS, default="home",
-                        help="where the 12-core template goes: the robot's home position, or "
-                             "the centroid of the (synthetic) biopsy pose cloud in the base "
-                             "frame shifted by --cloud-z (default home)")
-    parser.add_argument("--cloud-z", type=float, default=100.0, metavar="MM",
-                        help="the optimisation's z shift of the cloud, mm (eq 45; default 100)")
-    parser.add_argument("--targets", type=int, default=None, metavar="N",
-                        help="run only the first N targets of the plan")
-    parser.add_argument("--seed", type=int, default=0, help="operator seed (default 0)")
-    parser.add_argument("--bias", nargs=3, type=float, default=None, metavar=("X", "Y", "Z"),
-                        help="operator aiming bias, mm (default 6 -4 5.5)")
-    parser.add_argument("--hand-stiffness", type=float, default=None, metavar="N_PER_M",
-                        help="operator hand stiffness, N/m (default 300)")
-    parser.add_argument("--tremor", type=float, default=None, metavar="MM",
-                        help="tremor RMS per axis, mm (default 0.15)")
-    parser.add_argument("--guidance-stiffness", type=float, default=None, metavar="N_PER_M",
-                        help="guidance field stiffness, N/m (default 3000)")
-    parser.add_argument("--guidance-integral", type=float, default=None, metavar="N_PER_MS",
-                        help="guidance integral gain within the capture radius, N/(m s) "
-                             "(default 2e4; 0 = pure spring-damper)")
-    parser.add_argument("--encoder", choices=ENCODERS, default="quadrature",
-                        help="encoder model of the simulator (default quadrature; 'single' is "
-                             "the thesis prototype, unusable for co-manipulation)")
-    parser.add_argument("--out", default=None, help="results folder (default results/guidance)")
-    parser.add_argument("--no-run-logs", action="store_true",
-                        help="do not write the CSV run logs")
-    parser.add_argument("--replay", action="store_true",
-                        help="also write meshcat replay pages (guidance run, transparent ghost)")
-    parser.add_argument("--backend", default="sim", choices=("sim", "serial", "hil"),
-                        help="sim (default: the simulated operator, every mode), serial (the "
-                             "same controller on the prototype, one robot and mode, a person at "
-                             "the robot; Enter marks a perforation) or hil (the emulated board "
-                             "driving the MuJoCo plant, one robot and mode, the simulated "
-                             "operator pushing the plant)")
-    parser.add_argument("--jobs", type=int, default=None, metavar="N",
-                        help="processes the simulator's runs are spread over (default one per "
-                             "core; 1 runs them in turn); the results are the same")
-    parser.add_argument("--port", default=None, help="serial port for --backend serial")
-    parser.add_argument("--pedal-period", type=float, default=None, metavar="S",
-                        help="with serial: press the pedal every S seconds instead of Enter; "
-                             "with hil: a timed pedal instead of the simulated operator")
-
-
-def run_from_args(args: argparse.Namespace) -> int:
-    op = OperatorConfig()
-    changes = {}
-    if args.bias is not None:
-        changes["bias"] = tuple(v * 1e-3 for v in args.bias)
-    if args.hand_stiffness is not None:
-        changes["stiffness"] = args.hand_stiffness
-    if args.tremor is not None:
-        changes["tremor_rms"] = args.tremor * 1e-3
-    op = op.replace(**changes) if changes else op
-    fx = FixtureConfig()
-    fchanges = {}
-    if args.guidance_stiffness is not None:
-        fchanges["guidance_stiffness"] = args.guidance_stiffness
-    if args.guidance_integral is not None:
-        fchanges["guidance_integral"] = args.guidance_integral
-    fx = dataclasses.replace(fx, **fchanges) if fchanges else fx
-    if args.targets is not None and args.targets < 1:
-        raise ValueError(f"--targets must be at least 1, got {args.targets}")
-    if args.jobs is not None and args.jobs < 1:
-        raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
-    if args.backend != "sim":
-        return _run_on_hardware(args, fx, op)
-    with _live_view(args) as live:
-        report = run_experiment(
-            tuple(args.robot or ("original", "optimized")), tuple(args.mode or MODES),
-            plan_file=args.plan, n_targets=args.targets, center=args.center,
-            cloud_z=args.cloud_z * 1e-3, seed=args.seed, operator=op,
-            fixtures=fx, encoder=args.encoder, out=args.out, run_logs=not args.no_run_logs,
-            replay=args.replay, progress=sys.stderr, live=live, workers=args.jobs,
-        )
-    print(format_report(report))
-    return 1 if report["status"] == "failed" else 0
-
-
 def hardware_report(run: PlanRun, backend: str) -> str:
     """What a guidance run on serial/hil measured: targeting error per perforation and region
     clearance (on the plant's truth on the co-simulation, on the estimate on hardware), and
@@ -561,50 +473,33 @@ def hardware_report(run: PlanRun, backend: str) -> str:
     return "\n".join(lines)
 
 
-def _run_on_hardware(args: argparse.Namespace, fixtures: FixtureConfig,
-                     operator: OperatorConfig | None = None) -> int:
-    robots, modes = args.robot or ["original"], args.mode or ["guidance"]
-    if len(robots) != 1 or len(modes) != 1:
-        raise ValueError(f"--backend {args.backend} runs one --robot and one --mode at a time")
-    params = FalconParams.resolve(robots[0])
-    plan, regions = _plan_for(params, args.plan, args.targets, args.center, args.cloud_z * 1e-3)
-    pedal = timed_pedal(args.pedal_period) if args.pedal_period else None
-    if pedal is None and args.backend != "hil":
-        print(f"{len(plan)} targets; press Enter at each perforation", file=sys.stderr)
-    folder = results_dir(args.out, "guidance")
-    log = (None if args.no_run_logs
-           else folder / f"{params.name}_{modes[0]}_{args.backend}.csv.gz")
-    with _live_view(args) as live:
-        if live is not None:
-            live.begin(params, f"{params.name} / {modes[0]} ({args.backend})",
-                       targets=plan.positions)
-        run = run_on_backend(params, plan, modes[0], args.backend, port=args.port,
-                             pedal=pedal, fixtures=fixtures, regions=regions, log_path=log,
-                             operator=operator, seed=args.seed, encoder=args.encoder,
-                             on_period=None if live is None else live.update)
+def run_hardware(robot: str | Path | FalconParams, mode: str, backend: str, *,
+                 plan_file: str | Path | None = None, n_targets: int | None = None,
+                 center: str = "home", cloud_z: float = 0.1, port: str | None = None,
+                 pedal=None, fixtures: FixtureConfig | None = None,
+                 operator: OperatorConfig | None = None, seed: int = 0,
+                 encoder: str = "auto", out: str | Path | None = None,
+                 run_logs: bool = True, live=None, progress=None) -> tuple[PlanRun, dict]:
+    """The guidance experiment on ``backend`` (``"serial"`` or ``"hil"``, :func:`run_on_backend`)
+    for one robot (a preset, a parameter file or a FalconParams) and one mode; writes
+    ``metrics_<backend>.json`` and (``run_logs``) the run log ``<robot>_<mode>_<backend>.csv.gz``
+    to the results folder (``out``, default ``results/guidance``). ``pedal(state) -> bool``
+    marks each perforation (None: the simulated operator on ``"hil"``, Enter on stdin on
+    ``"serial"``, announced on ``progress``). ``live``: an open
+    :class:`falcon_twin.replay.live.LiveView`. Returns the run and its metrics (the metrics
+    carry ``folder``)."""
+    params = robot if isinstance(robot, FalconParams) else FalconParams.resolve(str(robot))
+    plan, regions = _plan_for(params, plan_file, n_targets, center, cloud_z)
+    if pedal is None and backend != "hil" and progress is not None:
+        print(f"{len(plan)} targets; press Enter at each perforation", file=progress)
+    folder = results_dir(out, "guidance")
+    log = folder / f"{params.name}_{mode}_{backend}.csv.gz" if run_logs else None
+    if live is not None:
+        live.begin(params, f"{params.name} / {mode} ({backend})", targets=plan.positions)
+    run = run_on_backend(params, plan, mode, backend, port=port, pedal=pedal,
+                         fixtures=fixtures, regions=regions, log_path=log, operator=operator,
+                         seed=seed, encoder=encoder,
+                         on_period=None if live is None else live.update)
     metrics = run.metrics()
-    write_json(folder / f"metrics_{args.backend}.json", metrics)
-    print(hardware_report(run, args.backend))
-    print(f"results in {folder}/")
-    return 1 if metrics["status"] == "failed" else 0
-
-
-def _live_view(args: argparse.Namespace):
-    """The live view of ``--live`` (``falcon-twin guidance``), else a null context."""
-    from falcon_twin.replay.live import optional
-
-    return optional(getattr(args, "live", False),
-                    host=getattr(args, "live_host", "127.0.0.1"))
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="guidance", description="Co-manipulation guidance: the biopsy plan under every "
-        "guidance mode with a simulated operator, original and optimized robot.")
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    try:
-        return run_from_args(args)
-    except (ValueError, RuntimeError, FileNotFoundError) as exc:
-        print(f"guidance: error: {exc}", file=sys.stderr)
-        return 2
+    write_json(folder / f"metrics_{backend}.json", metrics)
+    return run, {**metrics, "folder": str(folder)}
