@@ -329,11 +329,11 @@ def test_tune_rejects_bad_workers():
 
 @pytest.mark.slow
 def test_bench_gain_tuning_runs_and_checks_identity(capsys):
-    """Smoke test of experiments/bench_envs.py --gain-tuning on tiny settings (it cannot rot)."""
+    """Smoke test of benchmarks/bench_envs.py --gain-tuning on tiny settings (it cannot rot)."""
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "experiments" / "bench_envs.py"
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_envs.py"
     spec = importlib.util.spec_from_file_location("bench_envs", path)
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)

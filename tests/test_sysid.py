@@ -97,9 +97,9 @@ def test_sysid_recovers_the_perturbed_plant(cosimulated_log, tmp_path, capsys):
     assert "link delay" in report.read_text()
     data = json.loads((tmp_path / "out" / "sysid.json").read_text())
     assert data["comparison"]["improvement"] == pytest.approx(summary["improvement"])
-    from falcon_twin.cli.twin import _sysid_index
+    from falcon_twin.experiments.sysid import write_sysid_index
 
-    _sysid_index(tmp_path / "out", result, summary)
+    write_sysid_index(tmp_path / "out", result, summary)
     index = (tmp_path / "out" / "index.html").read_text()
     assert 'href="compare_after/report.html"' in index and "coulomb_friction" in index
     print("COMPARE", summary)

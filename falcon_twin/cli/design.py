@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from falcon_twin.params import PRESETS, FalconParams
 
@@ -62,27 +61,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_design)
 
 
-def _designer(args, space, xyz, label, orientations=None):
-    from falcon_twin.optimize.design.problem import Designer, Settings
-
-    settings = Settings(det_margin=args.det_margin, f_target=args.force, tau_max=args.torque,
-                        region_margin=args.region_margin * 1e-3)
-    client = None
-    if args.scheduler:
-        from falcon_twin.optimize.distributed import connect
-
-        client = connect(args.scheduler)
-    return Designer(space, xyz, settings, client=client, seed=args.seed,
-                    orientations=orientations), client
-
-
 def _design(args) -> int:
-    from dataclasses import replace
-
-    from falcon_twin.data import load_cloud, synthetic_cloud, to_base_frame
-    from falcon_twin.optimize.design import report
-    from falcon_twin.optimize.design.space import load_space
-    from falcon_twin.optimize.kernel import set_threads
+    from falcon_twin.data import load_cloud
+    from falcon_twin.experiments import design
 
     if args.designs < 1 or args.pop < 4 or args.focus < 0:
         raise ValueError(f"--designs must be >= 1, --pop >= 4 and --focus >= 0, got "
@@ -91,60 +72,30 @@ def _design(args) -> int:
         raise ValueError(f"--collapse must be a percentage in (0, 100], got {args.collapse}")
     if not args.force > 0:
         raise ValueError(f"--force must be positive (N), got {args.force}")
-    set_threads(args.threads)
     spacing = None if args.workspace_spacing is None else args.workspace_spacing * 1e-3
     if spacing is not None and not spacing > 0:
         raise ValueError(f"--workspace-spacing must be positive (mm), got {args.workspace_spacing}")
-    cloud = synthetic_cloud() if args.cloud is None else load_cloud(args.cloud)
-    xyz, R = to_base_frame(cloud)
-    out = Path(args.out)
+    cloud = None if args.cloud is None else load_cloud(args.cloud)
     if args.front is not None:
         if args.index is None:
             raise ValueError("--front needs --index K (the front design to save)")
-        from dataclasses import fields
+        saved = design.save_front_design(args.front, args.index, cloud=cloud, seed=args.seed,
+                                         spacing=spacing, out=args.out, threads=args.threads)
+        from falcon_twin.optimize.design.report import describe
 
-        from falcon_twin.optimize.design.problem import Designer, Settings
-
-        space, rows, saved = report.load_front(args.front)
-        if not 0 <= args.index < len(rows):
-            raise ValueError(f"--index {args.index} is not on the front (0..{len(rows) - 1})")
-        # the front's own settings (margins, motors, target), not this command line's
-        kw = {f.name: saved[f.name] for f in fields(Settings) if f.name in saved}
-        kw["gravity"] = tuple(kw.get("gravity", (0.0, 0.0, -9.81)))
-        designer = Designer(space, xyz, Settings(**kw), seed=args.seed)
-        x = report.row_vector(space, rows[args.index])
-        params = report.save_design(space, x, out / f"design_{args.index}.toml",
-                                    name=f"design-{args.index}")
-        files = report._figures(out, space, designer, params, xyz, f"design_{args.index}",
-                                spacing)
-        row = designer.evaluate_params(params)
-        print(f"front #{args.index}: " + report.describe(row))
-        print(f"wrote {out / f'design_{args.index}.toml'}, {files.get('maps')}, "
-              f"{files.get('fig12')}")
+        print(f"front #{args.index}: " + describe(saved["row"]))
+        print(f"wrote {saved['path']}, {saved['files'].get('maps')}, "
+              f"{saved['files'].get('fig12')}")
         return 0
     base = (FalconParams.load(args.params) if args.params
             else FalconParams.preset(args.preset or "original"))
-    space = load_space(args.bounds, base=base)
-    if args.no_probe:
-        space = replace(space, rules=replace(space.rules, probe=False))
-    designer, client = _designer(args, space, xyz, cloud.label(), R)
-    print(cloud.label())
-    print(f"design space: {', '.join(space.names)}; motors {designer.tau_max:.3f} N m at the "
-          f"joint; {'with' if space.rules.probe else 'without'} the probe's weight")
-    summary = report.run_designer(space, xyz, designer, out, n_designs=args.designs,
-                                  pop_size=args.pop, seed=args.seed,
-                                  progress=not args.no_progress,
-                                  robust=not args.no_robustness, cloud_label=cloud.label(),
-                                  focus=args.focus, collapse=args.collapse / 100.0,
-                                  spacing=spacing)
-    if args.index is not None:
-        space2, rows, _ = report.load_front(out / "front.json")
-        if not 0 <= args.index < len(rows):
-            raise ValueError(f"--index {args.index} is not on the front (0..{len(rows) - 1})")
-        report.save_design(space2, report.row_vector(space2, rows[args.index]),
-                           out / f"design_{args.index}.toml", name=f"design-{args.index}")
-        print(f"wrote {out / f'design_{args.index}.toml'}")
-    if client is not None:
-        client.close()
+    summary = design.run_experiment(
+        base, bounds=args.bounds, cloud=cloud, designs=args.designs, pop=args.pop,
+        focus=args.focus, collapse=args.collapse / 100.0, seed=args.seed,
+        det_margin=args.det_margin, force=args.force, torque=args.torque,
+        probe=not args.no_probe, region_margin=args.region_margin * 1e-3,
+        scheduler=args.scheduler, threads=args.threads, spacing=spacing,
+        robustness=not args.no_robustness, progress=not args.no_progress, out=args.out,
+        index=args.index, stream=sys.stdout)
     sys.stdout.flush()
     return 0 if summary["front_size"] else 1

@@ -188,62 +188,31 @@ def _hil(args) -> int:
 
 
 def _sysid(args) -> int:
-    from falcon_twin.logs import RunLog
+    from falcon_twin.experiments.sysid import run_sysid
     from falcon_twin.params import FalconParams
-    from falcon_twin.twin import sysid
 
-    log = RunLog.load(args.real_log)
     nominal = FalconParams.resolve(args.params) if args.params else None
-    result = sysid.identify(log, params=nominal, max_iters=args.max_iters,
-                            initial=args.initial)
-    summary = sysid.before_after(log, result, args.out)
-    report = sysid.write_report(result, args.out, comparison=summary)
-    _sysid_index(args.out, result, summary)
+    run = run_sysid(args.real_log, args.out, params=nominal, max_iters=args.max_iters,
+                    initial=args.initial)
+    result, summary = run["result"], run["comparison"]
     f = result.factors
     print(f"I_m x{f['armature']:.3f}, c_d x{f['damping']:.3f}, coulomb_friction "
           f"x{f['frictionloss']:.3f}, delay {result.delay * 1e3:.2f} ms")
     print(f"open-loop replay RMSE {summary['rmse_before_deg']:.3f} deg nominal -> "
           f"{summary['rmse_after_deg']:.3f} deg identified "
-          f"({summary['improvement']:.1f}x); report: {report}")
+          f"({summary['improvement']:.1f}x); report: {run['report']}")
     return 0
 
 
-def _sysid_index(out, result, summary: dict) -> None:
-    """``index.html`` of a sysid folder: the parameters and links to its reports."""
-    from falcon_twin.experiments.results import write_index
-    from falcon_twin.twin.sysid import _FACTORS
-
-    out = Path(out)
-    rows = [{"parameter": f, "nominal": getattr(result.nominal, f),
-             "identified": getattr(result.params, f), "factor": result.factors[kind]}
-            for kind, f in _FACTORS.items()]
-    rows.append({"parameter": "link delay [ms]", "identified": result.delay * 1e3})
-    write_index(out, title="sysid: drive parameters and link delay identified from a log",
-                metrics=summary, tables={"parameters": rows}, plots=[],
-                links=[f"{d}/report.html" for d in ("compare_before", "compare_after")
-                       if (out / d / "report.html").is_file()])
-
-
 def _excite(args) -> int:
+    from falcon_twin.experiments.sysid import run_excite
     from falcon_twin.params import FalconParams
-    from falcon_twin.twin.excite import run_excitation
 
     params = params_from_args(args)
-    period = args.control_period / 1000.0
-    if args.backend == "hil":
-        from falcon_twin.backends.hil import HilBackend
-
-        plant = FalconParams.resolve(args.plant_params) if args.plant_params else params
-        robot = HilBackend(params, plant_params=plant, link_delay=args.link_delay / 1000.0,
-                           mode="pwm", control_period=period)
-    else:
-        from falcon_twin.backends.serial import SerialBackend
-
-        if args.port is None:
-            raise ValueError("--backend serial needs --port (for example /dev/ttyACM0)")
-        robot = SerialBackend(args.port, params, mode="pwm", control_period=period)
-    with robot:
-        path = run_excitation(robot, args.out, episodes=args.episodes, seed=args.seed,
-                              backend=args.backend)
+    plant = FalconParams.resolve(args.plant_params) if args.plant_params else None
+    path = run_excite(params, args.out, backend=args.backend, port=args.port,
+                      plant_params=plant, link_delay=args.link_delay / 1000.0,
+                      episodes=args.episodes, seed=args.seed,
+                      control_period=args.control_period / 1000.0)
     print(f"wrote {path}")
     return 0

@@ -16,13 +16,12 @@ prints.
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
-from falcon_twin.experiments.results import write_index
+from falcon_twin.experiments.results import write_index, write_json
 from falcon_twin.params import FalconParams
 
 __all__ = ["MODES", "run_experiment", "format_report", "describe"]
@@ -190,7 +189,7 @@ def run_experiment(
               f"{det_margin}; thesis: optimum reached 10938 of 10954 (99.85%) of its "
               "(unpublished) cloud; Fig 12 extents x, y [-150, 150] mm, z [0, 250] mm")
     write_report(rows, out / "report.json", header=header)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    write_json(out / "summary.json", summary)
     spaces, clouds = [], []
     for i, r in enumerate(rows):
         if "_workspace" not in r:

@@ -1,4 +1,5 @@
-"""Results folders: one per experiment run, with a metrics JSON, data files and plots."""
+"""Results folders: one per experiment run, with a metrics JSON (strict: :func:`write_json`),
+data files, plots and an ``index.html`` page (:func:`write_index`)."""
 
 from __future__ import annotations
 
@@ -37,8 +38,12 @@ def to_jsonable(value):
 
 
 def write_json(path: str | Path, data: dict) -> Path:
+    """``data`` as strict JSON (:func:`to_jsonable`: numpy to plain Python, non-finite floats
+    to null; anything non-finite left raises ``ValueError``), indented; returns the path. Every
+    experiment's ``metrics.json`` (and the designer's front, pick and summary) is written
+    here."""
     path = Path(path)
-    path.write_text(json.dumps(to_jsonable(data), indent=2, sort_keys=False) + "\n")
+    path.write_text(json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
     return path
 
 

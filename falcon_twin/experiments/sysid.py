@@ -1,0 +1,88 @@
+"""The system-identification experiments of the digital twin: record an excitation run
+(``falcon-twin excite``) and identify the drive parameters and the link delay from it
+(``falcon-twin sysid``).
+
+:func:`run_excite` builds the backend (the co-simulated firmware with a plant that may differ
+from the nominal robot, or the prototype over serial) and runs
+:func:`falcon_twin.twin.excite.run_excitation`; :func:`run_sysid` fits the log
+(:func:`falcon_twin.twin.sysid.identify`), replays it open loop before and after
+(:func:`~falcon_twin.twin.sysid.before_after`) and writes the folder: ``identified.toml``,
+``sysid.json``, ``report.md``, the replays and their compare reports, and ``index.html``
+(:func:`write_sysid_index`). Times in s.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from falcon_twin.experiments.results import write_index
+from falcon_twin.params import FalconParams
+
+__all__ = ["run_excite", "run_sysid", "write_sysid_index", "EXCITE_BACKENDS"]
+
+EXCITE_BACKENDS = ("hil", "serial")
+
+
+def run_excite(params: FalconParams, out: str | Path, *, backend: str = "hil",
+               port: str | None = None, plant_params: FalconParams | None = None,
+               link_delay: float = 0.0, episodes: int = 16, seed: int = 1,
+               control_period: float = 5e-3) -> Path:
+    """Record an excitation run of the nominal robot ``params`` to the run log ``out``:
+    ``episodes`` open-loop PWM episodes from rest on the lower stops (seeded by ``seed``) at
+    ``control_period`` s. ``backend`` ``"hil"``: the firmware co-simulated with the plant
+    ``plant_params`` (default ``params``) behind a link of ``link_delay`` s; ``"serial"``: the
+    prototype on ``port``. Returns the log's path."""
+    from falcon_twin.twin.excite import run_excitation
+
+    if backend not in EXCITE_BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(EXCITE_BACKENDS)}, got "
+                         f"{backend!r}")
+    if backend == "hil":
+        from falcon_twin.backends.hil import HilBackend
+
+        robot = HilBackend(params, plant_params=plant_params or params, link_delay=link_delay,
+                           mode="pwm", control_period=control_period)
+    else:
+        from falcon_twin.backends.serial import SerialBackend
+
+        if port is None:
+            raise ValueError("--backend serial needs --port (for example /dev/ttyACM0)")
+        robot = SerialBackend(port, params, mode="pwm", control_period=control_period)
+    with robot:
+        return run_excitation(robot, out, episodes=episodes, seed=seed, backend=backend)
+
+
+def run_sysid(log, out: str | Path, *, params: FalconParams | None = None,
+              max_iters: int = 20, initial: str = "stops") -> dict:
+    """Identify the drive parameters and link delay from the excitation run ``log`` (a
+    RunLog or its path) starting from ``params`` (None: the log's own), at most ``max_iters``
+    optimiser iterations, every episode starting from ``initial`` (``"stops"`` or
+    ``"measured"``); write the folder ``out``. Returns ``{"result", "comparison",
+    "report"}``: the :class:`~falcon_twin.twin.sysid.SysidResult`, the open-loop replay
+    RMSE before and after (:func:`~falcon_twin.twin.sysid.before_after`) and the report's
+    path."""
+    from falcon_twin.logs import RunLog
+    from falcon_twin.twin import sysid
+
+    if not isinstance(log, RunLog):
+        log = RunLog.load(log)
+    result = sysid.identify(log, params=params, max_iters=max_iters, initial=initial)
+    summary = sysid.before_after(log, result, out)
+    report = sysid.write_report(result, out, comparison=summary)
+    write_sysid_index(out, result, summary)
+    return {"result": result, "comparison": summary, "report": report}
+
+
+def write_sysid_index(out, result, summary: dict) -> Path:
+    """``index.html`` of a sysid folder: the parameters and links to its reports."""
+    from falcon_twin.twin.sysid import _FACTORS
+
+    out = Path(out)
+    rows = [{"parameter": f, "nominal": getattr(result.nominal, f),
+             "identified": getattr(result.params, f), "factor": result.factors[kind]}
+            for kind, f in _FACTORS.items()]
+    rows.append({"parameter": "link delay [ms]", "identified": result.delay * 1e3})
+    return write_index(out, title="sysid: drive parameters and link delay identified from a log",
+                       metrics=summary, tables={"parameters": rows}, plots=[],
+                       links=[f"{d}/report.html" for d in ("compare_before", "compare_after")
+                              if (out / d / "report.html").is_file()])
