@@ -25,7 +25,7 @@ demo: setup
 	$(BIN)/falcon-twin demo
 
 lint: $(STAMP)
-	$(BIN)/ruff check falcon_twin tests experiments
+	$(BIN)/ruff check falcon_twin tests experiments benchmarks
 
 test: setup lint
 	$(BIN)/python -m pytest -q

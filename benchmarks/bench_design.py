@@ -14,7 +14,7 @@ design:
 Wall time depends on what else runs on the machine; the CPU time of this process is printed
 beside it. Exit status 1 (FAILED) when the run takes longer than ``--goal`` seconds.
 
-    .venv/bin/python experiments/bench_design.py [--designs 20000] [--dask 2] [--goal 120]
+    .venv/bin/python benchmarks/bench_design.py [--designs 20000] [--dask 2] [--goal 120]
 """
 
 from __future__ import annotations

@@ -6,13 +6,13 @@ wall time each (after a short warm-up). Track-v0 steps 5 physics steps of 1 ms p
 (control period 5 ms) plus the encoder-based platform estimate and the reference; Reacher-v5
 steps 2 physics steps of 10 ms. Reacher-v5 needs ``gymnasium[mujoco]`` (in the dev extra).
 
-    .venv/bin/python experiments/bench_envs.py [--seconds 5] [--preset original]
+    .venv/bin/python benchmarks/bench_envs.py [--seconds 5] [--preset original]
 
 ``--gain-tuning`` measures GainTuning-v0 instead: evaluations per second of the plain loop
 (before) and of the env, and of ``tune`` in one process and on a pool of ``--workers``
 processes (:func:`gain_tuning_figures`):
 
-    .venv/bin/python experiments/bench_envs.py --gain-tuning [--evaluations 6] [--workers 2]
+    .venv/bin/python benchmarks/bench_envs.py --gain-tuning [--evaluations 6] [--workers 2]
 
 The Track-v0 figures alternate the envs in ``--rounds`` rounds (the median of the per-round
 ratios; the machine is shared) and add the plain path (``fast=False``, the code before the
@@ -21,7 +21,7 @@ env steps/s of ``TrackVecEnv(N)`` with random actions and NEXT_STEP autoreset, a
 physics-only limit ``cores x physics steps/s / physics steps per env step``, the physics rate
 measured in the same rounds on one core (MuJoCo's ``mj_step`` through the compiled plant):
 
-    .venv/bin/python experiments/bench_envs.py --vector 64 [--seconds 5]
+    .venv/bin/python benchmarks/bench_envs.py --vector 64 [--seconds 5]
 """
 
 from __future__ import annotations

@@ -10,6 +10,10 @@ the cores as the CLI does (``--workers 1``: in turn). Printed per experiment: wa
 the goal, CPU time (this process and its workers), simulated seconds and their ratio to the wall
 time, and the load average before and after: on the shared 2-core machine the wall clock also
 measures the other jobs, the CPU time does not. No test asserts these figures.
+``--periods P`` (ellipse turns of the demo) and ``--targets N`` (the first N targets of the
+guidance plan) shorten the runs; the goals are those of the full runs (the defaults).
+
+    .venv/bin/python benchmarks/bench_experiments.py [demo] [guidance] [--workers N]
 """
 
 import argparse
@@ -27,18 +31,18 @@ def _cpu() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def _demo(folder: Path, workers):
+def _demo(folder: Path, workers, args):
     from falcon_twin.experiments import ellipse
 
-    m = ellipse.run_experiment(folder, workers=workers)
+    m = ellipse.run_experiment(folder, workers=workers, periods=args.periods)
     sim = sum(r.get("steps", 0) for r in m["cases"]) * m["control_period_s"]
     return m["status"], sim
 
 
-def _guidance(folder: Path, workers):
+def _guidance(folder: Path, workers, args):
     from falcon_twin.experiments.guidance import run_experiment
 
-    m = run_experiment(out=folder, workers=workers)
+    m = run_experiment(out=folder, workers=workers, n_targets=args.targets)
     sim = sum(r["duration_s"] for e in m["robots"].values() for r in e["modes"].values())
     return m["status"], sim
 
@@ -48,7 +52,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("which", nargs="*", help="demo, guidance (default both)")
     ap.add_argument("--workers", type=int, default=None,
                     help="processes (default one per core; 1: the runs in turn)")
+    ap.add_argument("--periods", type=float, default=1.0,
+                    help="demo: ellipse turns per case (default 1, the demo's)")
+    ap.add_argument("--targets", type=int, default=None, metavar="N",
+                    help="guidance: the first N targets of the plan (default all 12)")
     args = ap.parse_args(argv)
+    if not args.periods > 0:
+        ap.error(f"--periods must be positive, got {args.periods}")
+    if args.targets is not None and args.targets < 1:
+        ap.error(f"--targets must be at least 1, got {args.targets}")
     goals = {"demo": 15.0, "guidance": 45.0}
     runners = {"demo": _demo, "guidance": _guidance}
     failed = False
@@ -58,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         load0 = os.getloadavg()[0]
         with tempfile.TemporaryDirectory() as tmp:
             w0, c0 = time.perf_counter(), _cpu()
-            status, sim = runners[name](Path(tmp), args.workers)
+            status, sim = runners[name](Path(tmp), args.workers, args)
             wall, cpu = time.perf_counter() - w0, _cpu() - c0
         load1 = os.getloadavg()[0]
         verdict = "within" if wall < goals[name] else "OVER"

@@ -3,11 +3,14 @@
 Prints, for the bare lockstep (MCU running its idle loop and telemetry, plant stepping) and for
 the HilBackend under a 200 Hz PWM command stream: emulated seconds per wall second (the
 real-time factor) and the wall time per 1 ms slice, split into MuJoCo and the rest (pipe and
-emulated MCU).
+emulated MCU). ``--seconds S``: emulated seconds per figure (default 3).
+
+    .venv/bin/python benchmarks/bench_hil.py [--seconds 3]
 """
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import mujoco
@@ -45,7 +48,12 @@ def backend(params: FalconParams, seconds: float) -> float:
         return (robot.cosim.time - t_emu) / wall
 
 
-def main(seconds: float = 3.0) -> None:
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=3.0, help="emulated s per figure")
+    seconds = ap.parse_args(argv).seconds
+    if not seconds > 0:
+        ap.error(f"--seconds must be positive, got {seconds}")
     params = FalconParams.preset("original")
     per_slice, physics = bare(params, seconds)
     print(f"bare lockstep: {per_slice * 1e6:.0f} us per 1 ms slice "
@@ -53,7 +61,8 @@ def main(seconds: float = 3.0) -> None:
           f" us): real-time factor {1e-3 / per_slice:.2f}")
     print(f"HilBackend, 200 Hz PWM commands over the emulated UART: real-time factor "
           f"{backend(params, seconds):.2f}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

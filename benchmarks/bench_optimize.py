@@ -15,7 +15,7 @@ depends on what else runs: the load average at the start and the CPU time of thi
 per thread are printed beside it (on a busy machine the wall time can be twice the CPU time
 per thread). A missed goal prints FAILED with the figures and exits 1.
 
-    .venv/bin/python experiments/bench_optimize.py [--sets 40] [--threads 2] [--no-full]
+    .venv/bin/python benchmarks/bench_optimize.py [--sets 40] [--threads 2] [--no-full]
 """
 
 from __future__ import annotations

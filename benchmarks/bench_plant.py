@@ -17,7 +17,7 @@ period; the backend alone should cost little more than ``mj_step``. Prints what 
 for the controller, and FAILED (exit 1) when ``SimBackend`` write + step (compiled) alone takes
 the whole 3x, so that no controller could meet the goal.
 
-    .venv/bin/python experiments/bench_plant.py [--steps 3000] [--rounds 7]
+    .venv/bin/python benchmarks/bench_plant.py [--steps 3000] [--rounds 7]
 """
 
 from __future__ import annotations

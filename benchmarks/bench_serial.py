@@ -6,7 +6,7 @@ pseudo-terminal (``firmware/README.md``); the PC side is :class:`SerialBackend` 
 A real Uno adds the USB-serial chip's latency, which the pseudo-terminal does not have (not
 measured here).
 
-    .venv/bin/python experiments/bench_serial.py [--pings 500] [--seconds 2]
+    .venv/bin/python benchmarks/bench_serial.py [--pings 500] [--seconds 2]
 
 The closed-loop figures (cycles per firmware second, round trip p50/p99) are the link-rate
 goals of the firmware README: >= 250/s at 115200 and >= 1000/s at 1 Mbaud.

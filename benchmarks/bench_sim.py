@@ -4,10 +4,12 @@ then ``mujoco.rollout`` on 1 and 2 threads and the Python SimBackend loop.
 
 Target (issue 3): the closed-loop model at >= 100x real time at a 1 ms step on one core.
 Steps are timed with ``mujoco.rollout`` (C loop, no Python per step) on one thread, best of
-``--repeats``; a plain Python ``mj_step`` loop is printed beside it. Wall time depends on what
-else runs on the machine: CPU time of the process is printed too.
+``--repeats``; a plain Python ``mj_step`` loop is printed beside it (a quarter of the steps),
+and the Python loops of Reacher-v5's ``env.step`` (a quarter) and of ``SimBackend.step`` (a
+tenth). Wall time depends on what else runs on the machine: CPU time of the process is printed
+too.
 
-    .venv/bin/python experiments/bench_sim.py [--preset original] [--steps 20000] [--repeats 3]
+    .venv/bin/python benchmarks/bench_sim.py [--preset original] [--steps 20000] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -180,8 +182,8 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"mujoco.rollout, closed-loop model, 8 rollouts of {args.steps // 4} steps (wall): "
           f"1 thread {one:.0f} steps/s, 2 threads {two:.0f} steps/s, scaling {two / one:.2f}x; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    env_rate = env_step_rate()
-    backend = backend_rate(params)
+    env_rate = env_step_rate(max(1, args.steps // 4))
+    backend = backend_rate(params, max(1, args.steps // 10))
     print(f"Python loops: Reacher-v5 env.step {env_rate:.0f}/s (2 physics steps each); "
           f"SimBackend.step (1 ms period) {backend:.0f}/s = {backend * 1e-3:.1f}x real time")
     cpu = time.process_time() - cpu0

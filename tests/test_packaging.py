@@ -71,7 +71,8 @@ def test_wheel_contents(wheel):
         assert f"falcon_twin/_data/firmware/{rel}" in names, rel
     # sources only: no build products of the checkout, no tests or caches
     assert not [n for n in names if "/build/" in n or n.endswith((".elf", ".hex", ".o"))]
-    assert not [n for n in names if n.startswith(("tests/", "experiments/", "models/"))]
+    assert not [n for n in names
+                if n.startswith(("tests/", "experiments/", "benchmarks/", "models/"))]
     assert not [n for n in names if "__pycache__" in n]
     meta = zipfile.ZipFile(wheel).read(
         f"falcon_twin-{falcon_twin.__version__}.dist-info/METADATA").decode()
