@@ -11,22 +11,15 @@ driving the MuJoCo plant with gravity), quadrature build, original robot:
    within 2 ms), also with 8 ms more on the link; and the positions' lag, apart.
 
 Run from the repository root: ``.venv/bin/python experiments/hil_acceptance.py [--periods P]``;
-exits 1 when a goal is missed (each figure is printed either way).
+exits 1 when a goal is missed (each figure is printed either way). The runs:
+:func:`falcon_twin.experiments.hil_acceptance.run_acceptance`.
 """
 
 import argparse
 import sys
-import tempfile
 from pathlib import Path
 
-import numpy as np
-
-from falcon_twin import FalconParams
-from falcon_twin.experiments import ellipse
-from falcon_twin.experiments.guidance import _plan_for, hardware_report, run_on_backend
-from falcon_twin.logs import RunLog
-from falcon_twin.twin.compare import compare
-from falcon_twin.twin.delay import pipeline_reference
+from falcon_twin.experiments.hil_acceptance import run_acceptance
 
 
 def main(argv=None) -> int:
@@ -34,79 +27,7 @@ def main(argv=None) -> int:
     parser.add_argument("--periods", type=float, default=1.0, help="ellipse turns (default 1)")
     parser.add_argument("--out", type=Path, default=None, help="folder for the run logs")
     args = parser.parse_args(argv)
-    out = args.out or Path(tempfile.mkdtemp(prefix="hil_acceptance_"))
-    out.mkdir(parents=True, exist_ok=True)
-    p = FalconParams.preset("original")
-    ok = True
-
-    plan, regions = _plan_for(p, None, 4)
-    run = run_on_backend(p, plan, "guidance", "hil", encoder="quadrature", regions=regions)
-    m = run.metrics()
-    print(hardware_report(run, "hil"))
-    goal = m["status"] == "ok" and m["error_mean_mm"] < 1.0
-    print(f"guidance, first 4 targets: mean error {m['error_mean_mm']:.2f} mm (goal < 1 mm) "
-          f"{'PASS' if goal else 'FAIL'}")
-    ok &= goal
-
-    g = ellipse.GAINS
-    cases = [ellipse.Case("original P", "original", g["kp"]),
-             ellipse.Case("original PD", "original", g["kp"], kd=g["kd"]),
-             ellipse.Case("original PID", "original", g["kp"], kd=g["kd"], ki=g["ki"])]
-    hil = {}
-    cosims = {}
-
-    def recorder(key):
-        def hook(robot):
-            robot.cosim.record = True
-            cosims[key] = robot.cosim
-        return hook
-
-    for case in cases:
-        _, hil[case.label] = ellipse.run_case(
-            case, p, backend="hil", periods=args.periods, control_period=2e-3,
-            log_path=out / f"hil_{case.label.split()[-1]}.csv",
-            on_backend=recorder(0.0) if case is cases[2] else None)
-    _, late = ellipse.run_case(cases[2], p, backend="hil", periods=args.periods,
-                               control_period=2e-3, log_path=out / "hil_PID_link8ms.csv",
-                               on_backend=recorder(0.008), link_delay=0.008)
-    _, sim = ellipse.run_case(cases[2], p, periods=args.periods, log_path=out / "sim_PID.csv")
-    print("ellipse on the co-simulation (quadrature build), original robot:")
-    for label, r in hil.items():
-        if r["status"] == "failed":
-            print(f"  {label}: FAILED at t = {r['time_s']:.3f} s: {r['reason']}")
-            ok = False
-            continue
-        rmse = float(np.hypot(r["rmse_mm"]["x"], r["rmse_mm"]["y"]))
-        est = r["max_estimate_error_mm"]
-        print(f"  {label}: RMSE xy {rmse:.2f} mm, z {r['rmse_mm']['z']:.2f} mm; estimate within "
-              f"{est:.2f} mm of the truth (goal 0.5 mm) {'PASS' if est <= 0.5 else 'FAIL'}")
-        ok &= est <= 0.5
-    pid = hil["original PID"]
-    if pid["status"] == "ok" and sim["status"] == "ok":
-        ratio = (np.linalg.norm(list(pid["rmse_mm"].values()))
-                 / np.linalg.norm(list(sim["rmse_mm"].values())))
-        print(f"  PID RMSE co-simulation / simulator: {ratio:.1f} (goal <= 2) "
-              f"{'PASS' if ratio <= 2 else 'FAIL'}")
-        ok &= ratio <= 2
-    for link, name, run in ((0.0, "hil_PID.csv", pid), (0.008, "hil_PID_link8ms.csv", late)):
-        if run["status"] != "ok" or sim["status"] != "ok":
-            print(f"compare, link delay {link * 1e3:.0f} ms: FAILED: a run failed "
-                  f"({run.get('reason') or sim.get('reason')})")
-            ok = False
-            continue
-        ref = pipeline_reference(cosims[link])
-        c = compare(RunLog.load(out / "sim_PID.csv"), RunLog.load(out / name))
-        err = abs(c.pipeline_delay - ref.total[0])
-        print(f"compare sim vs co-simulation PID, link delay {link * 1e3:.0f} ms: pipeline "
-              f"delay {c.pipeline_delay * 1e3:.2f} ms (confidence {c.pipeline_confidence:.0%}; "
-              f"{c.pipeline_method}); from the co-simulation's records {ref.total[0] * 1e3:.2f} "
-              f"+- {ref.total[1] * 1e3:.2f} ms (sensing {ref.sensing[0] * 1e3:.2f}, actuation "
-              f"{ref.actuation[0] * 1e3:.2f} ms, {ref.commands} setpoints); error "
-              f"{err * 1e3:.2f} ms (goal 2 ms) {'PASS' if err <= 2e-3 else 'FAIL'}; positions' "
-              f"lag {c.delay * 1e3:.2f} ms (confidence {c.confidence:.0%})")
-        ok &= err <= 2e-3
-    print(f"run logs in {out}/")
-    return 0 if ok else 1
+    return 0 if run_acceptance(args.periods, args.out, stream=sys.stdout)["passed"] else 1
 
 
 if __name__ == "__main__":

@@ -171,7 +171,7 @@ def test_bench_experiments(tmp_path):
     """The demo and guidance on short runs (the speed goals are the full runs'; OVER is
     printed, not failed); exit 1 only when a run fails, which is a bug."""
     rc, out = _run(tmp_path, "bench_experiments.py", "--periods", "0.05", "--targets", "1",
-                   "--workers", "2")
+                   "--workers", "1")
     assert rc == 0, out
     for name, goal in (("demo", 15), ("guidance", 45)):
         _lines(out, rf"^{name}\s+wall\s+# s \((within|OVER) the {goal} s goal\)\s+CPU\s+# s"

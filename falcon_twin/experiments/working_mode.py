@@ -12,6 +12,9 @@ runs of open-loop random PWM from home (uniform +-``amp`` duty on each motor, re
 - the largest loop misfit (framepos sensors on both balls of every loop), every step;
 - how far any joint passes its stop (deg) during the drops (the first starts at home);
 - the lowest platform z (the base plate's top is at ``PLATE_TOP``).
+
+:func:`run_experiment` runs that check on the presets and random designs of Table 2's box
+(``experiments/working_mode.py``) against the goals of issue 15, part 3 (:data:`GOALS`).
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ from falcon_twin.model import AssemblyError, ModelIndex, build, names, qpos_from
 from falcon_twin.model.stops import working_stops
 from falcon_twin.params import FalconParams
 
-__all__ = ["TABLE2_BOX", "ModeReport", "random_designs", "check_design"]
+__all__ = ["TABLE2_BOX", "GOALS", "ModeReport", "random_designs", "check_design",
+           "run_experiment", "format_goals"]
 
 #: Table 2's box of the thesis (m); c, s, phi and the joint ranges are the original's
 TABLE2_BOX = {"a": (0.06, 0.15), "b": (0.06, 0.30), "d": (0.01, 0.04), "r": (0.02, 0.15),
@@ -185,3 +189,73 @@ def check_design(
         overshoot_deg=float(over_d.max()), overshoot_home_deg=float(over_d[0]),
         z_min=min(z_d, z_p),
     )
+
+
+#: issue 15, part 3: what every design must do in the drops and the PWM runs
+GOALS = ("never the other assembly mode", "platform within 1e-4 m of forward",
+         "no stop passed by more than 1 deg in a drop", "loop misfit under 1e-5 m")
+
+
+def run_experiment(n_random: int = 20, *, seed: int = 15, n_drops: int = 200,
+                   drop_s: float = 0.6, n_pwm: int = 2, pwm_s: float = 5.0,
+                   stream=None) -> dict:
+    """:func:`check_design` on every preset and ``n_random`` random designs of Table 2's box
+    (:func:`random_designs` with ``seed``; those ``model.build`` refuses are listed), then
+    :data:`GOALS` over them. Returns ``{"rows", "goals", "worst", "refused", "seconds"}``: one
+    row per design (:class:`ModeReport` fields, the stops :func:`~falcon_twin.model.
+    working_stops` moved, the base plate's radius, m), each goal met or not, the worst
+    figures, the refused designs (name, reason) and the run's wall time (s). The table is
+    printed to ``stream`` (None: silent) a row as each design is done."""
+    import time
+
+    from falcon_twin.model.mjcf import plate_radius
+    from falcon_twin.params import PRESETS
+
+    def say(line: str) -> None:
+        if stream is not None:
+            print(line, file=stream, flush=True)
+
+    t0 = time.perf_counter()
+    designs = [FalconParams.preset(p) for p in sorted(PRESETS)]
+    extra, refused = random_designs(n_random, seed=seed)
+    designs += extra
+    say(f"{len(extra)} random designs accepted by model.build, {len(refused)} refused")
+    for p, why in refused:
+        say(f"  refused {p.name}: {why}")
+    rows = []
+    say(f"{'design':12s} {'a b d r pv0 (mm)':22s} {'plate':>5s} {'left':>4s} {'fk drop':>8s} "
+        f"{'fk pwm':>8s} {'mis drop':>8s} {'mis pwm':>8s} {'over':>5s} {'home':>5s} "
+        f"{'z min':>6s}  stops moved")
+    for p in designs:
+        r = check_design(p, n_drops=n_drops, drop_s=drop_s, n_pwm=n_pwm, pwm_s=pwm_s)
+        stops = working_stops(p)
+        geo = " ".join(f"{getattr(p, k) * 1e3:.0f}" for k in ("a", "b", "d", "r", "pv0"))
+        say(f"{p.name:12s} {geo:22s} {plate_radius(stops.params) * 1e3:5.0f} "
+            f"{r.left_mode:4d} {r.fk_err_drop:8.1e} {r.fk_err_pwm:8.1e} {r.misfit_drop:8.1e} "
+            f"{r.misfit_pwm:8.1e} {r.overshoot_deg:5.2f} {r.overshoot_home_deg:5.2f} "
+            f"{r.z_min * 1e3:6.1f}  {'; '.join(stops.changes) or '-'}")
+        rows.append({**r.as_dict(), "stops_moved": list(stops.changes),
+                     "plate_radius": plate_radius(stops.params)})
+    say("(fk: |platform - kinematics.forward(theta1)| m; mis: largest loop misfit m; over/home: "
+        "deg past a stop in the drops / the drop from home; z min: lowest platform z mm; "
+        "plate: base plate radius mm)")
+    met = (all(r["left_mode"] == 0 for r in rows),
+           all(max(r["fk_err_drop"], r["fk_err_pwm"]) < 1e-4 for r in rows),
+           all(r["overshoot_deg"] <= 1.0 for r in rows),
+           all(max(r["misfit_drop"], r["misfit_pwm"]) < 1e-5 for r in rows))
+    worst = {k: float(np.max([r[k] for r in rows])) for k in
+             ("fk_err_drop", "fk_err_pwm", "misfit_drop", "misfit_pwm", "overshoot_deg")}
+    return {"rows": rows, "goals": dict(zip(GOALS, met, strict=True)), "worst": worst,
+            "refused": [(p.name, why) for p, why in refused],
+            "seconds": time.perf_counter() - t0}
+
+
+def format_goals(result: dict) -> str:
+    """Each goal met or not, the worst figures and the time; FAILED with the goals missed."""
+    lines = [f"  {goal}: {'met' if met else 'NOT met'}" for goal, met in result["goals"].items()]
+    lines.append(f"  worst: {', '.join(f'{k} {v:.3g}' for k, v in result['worst'].items())}; "
+                 f"{result['seconds']:.0f} s")
+    missed = [g for g, m in result["goals"].items() if not m]
+    if missed:
+        lines.append(f"FAILED: {'; '.join(missed)}")
+    return "\n".join(lines)
