@@ -20,13 +20,13 @@ beside it. Exit status 1 (FAILED) when the run takes longer than ``--goal`` seco
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
 from falcon_twin.data import default_cloud_xyz
+from falcon_twin.experiments.results import write_json
 from falcon_twin.optimize.design import Designer, load_space, run_nsga2
 from falcon_twin.optimize.design.report import numpy_check
 from falcon_twin.optimize.kernel import set_threads
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     res["goal_seconds"] = args.goal
     res["passed"] = ok
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(res, indent=2, allow_nan=False) + "\n")
+    write_json(args.out, res)
     print(("PASSED" if ok else "FAILED") + f": {fr.n_evaluated} designs in {fr.seconds:.1f} s "
           f"(goal {args.goal:.0f} s); wrote {args.out}")
     return 0 if ok else 1

@@ -21,7 +21,6 @@ per thread). A missed goal prints FAILED with the figures and exits 1.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -30,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from falcon_twin.data import default_cloud_xyz
+from falcon_twin.experiments.results import write_json
 from falcon_twin.optimize import TABLE2, grid_search
 from falcon_twin.optimize.kernel import evaluate_designs, set_threads
 from falcon_twin.optimize.reference import design_params, reference_terms
@@ -137,7 +137,7 @@ def main(argv: list[str] | None = None) -> dict:
     result["failed"] = failed
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=2))
+    write_json(path, result)
     print(f"wrote {path}")
     for f in failed:
         print(f"FAILED: {f}")

@@ -15,7 +15,6 @@ too.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 
@@ -25,6 +24,7 @@ from mujoco import rollout
 
 from falcon_twin import dynamics, motor
 from falcon_twin.backends import Command, SimBackend
+from falcon_twin.experiments.results import write_json
 from falcon_twin.model import build, home_position, names
 from falcon_twin.params import PRESETS, FalconParams
 
@@ -192,8 +192,7 @@ def main(argv: list[str] | None = None) -> dict:
               "rollout_scaling": two / one, "reacher_env_steps_per_s": env_rate,
               "simbackend_steps_per_s": backend}
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=2)
+        write_json(args.json, result)
     return result
 
 

@@ -16,9 +16,9 @@ missed.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
+from falcon_twin.experiments.results import write_json
 from falcon_twin.experiments.working_mode import format_goals, run_experiment
 
 
@@ -37,8 +37,7 @@ def main(argv: list[str] | None = None) -> int:
                             stream=sys.stdout)
     print(format_goals(result))
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump({k: result[k] for k in ("rows", "goals", "worst")}, f, indent=2)
+        write_json(args.json, {k: result[k] for k in ("rows", "goals", "worst")})
     return 0 if all(result["goals"].values()) else 1
 
 
