@@ -29,15 +29,25 @@ BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 _NUMBER = r"[-+]?[\d,]+(?:\.\d+)?(?:e[-+]?\d+)?"
 
 
-def _run(tmp_path: Path, script: str, *args: str, timeout: float = 300) -> tuple[int, str]:
+#: the emulated board missed the serial handshake's 500 ms (seen at load 10+ with three
+#: emulators side by side): the machine, not the benchmark; such a run is tried once more
+_BOARD_TOO_SLOW = "LinkLostError: no ACK of SetMode"
+
+
+def _run(tmp_path: Path, script: str, *args: str, timeout: float = 300,
+         emulator: bool = False) -> tuple[int, str]:
     """Run ``benchmarks/<script> args`` from ``tmp_path`` with this test's falcon_twin on the
-    path; returns the exit status and stdout (stderr must hold no traceback)."""
+    path; returns the exit status and stdout (stderr must hold no traceback). ``emulator``:
+    a run whose board missed the handshake (:data:`_BOARD_TOO_SLOW`) is run once more."""
     env = dict(os.environ)
     package_root = str(Path(falcon_twin.__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
     env.setdefault("MPLBACKEND", "Agg")
-    proc = subprocess.run([sys.executable, str(BENCHMARKS / script), *args], cwd=tmp_path,
-                          env=env, capture_output=True, text=True, timeout=timeout)
+    for attempt in range(2 if emulator else 1):
+        proc = subprocess.run([sys.executable, str(BENCHMARKS / script), *args], cwd=tmp_path,
+                              env=env, capture_output=True, text=True, timeout=timeout)
+        if not (emulator and attempt == 0 and _BOARD_TOO_SLOW in proc.stderr):
+            break
     assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
     return proc.returncode, proc.stdout
 
@@ -118,7 +128,7 @@ def test_bench_design(tmp_path):
 
 
 def test_bench_hil(tmp_path):
-    rc, out = _run(tmp_path, "bench_hil.py", "--seconds", "0.2")
+    rc, out = _run(tmp_path, "bench_hil.py", "--seconds", "0.2", emulator=True)
     assert rc == 0, out
     _lines(out, r"^bare lockstep: # us per 1 ms slice \(MuJoCo # us, pipe \+ emulated MCU # "
                 r"us\): real-time factor #$",
@@ -126,7 +136,8 @@ def test_bench_hil(tmp_path):
 
 
 def test_bench_serial(tmp_path):
-    rc, out = _run(tmp_path, "bench_serial.py", "--pings", "10", "--seconds", "0.1")
+    rc, out = _run(tmp_path, "bench_serial.py", "--pings", "10", "--seconds", "0.1",
+                   emulator=True)
     _speed_goal(rc, out, r"FAILED: closed-loop rate below the goal: ")
     for baud in ("115200", "1000000"):
         _lines(out, rf"^{baud} baud \(emulator at # x real time")
