@@ -34,8 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
+from falcon_twin import workspace as ws_mod
+from falcon_twin.data import synthetic_cloud, to_base_frame
 from falcon_twin.experiments.results import write_index, write_json
 from falcon_twin.optimize.design.evaluate import point_maps
+from falcon_twin.optimize.design.plots import plot_front, plot_maps
 from falcon_twin.optimize.design.problem import (
     Designer,
     FrontResult,
@@ -55,9 +58,12 @@ from falcon_twin.optimize.design.report import (
     save_design,
     unit,
 )
-from falcon_twin.optimize.design.space import DesignSpace
+from falcon_twin.optimize.design.robustness import robust_pick, robustness
+from falcon_twin.optimize.design.space import DesignSpace, load_space
+from falcon_twin.optimize.kernel import set_threads
 from falcon_twin.optimize.report import THESIS_OPTIMUM_Z as _THESIS_Z
 from falcon_twin.params import FalconParams
+from falcon_twin.plots.workspace import plot_workspaces
 
 __all__ = ["run_experiment", "save_front_design", "run_designer", "figures"]
 
@@ -70,8 +76,6 @@ def _say(stream, line: str) -> None:
 
 
 def _base_frame_cloud(cloud):
-    from falcon_twin.data import synthetic_cloud, to_base_frame
-
     cloud = synthetic_cloud() if cloud is None else cloud
     xyz, R = to_base_frame(cloud)
     return cloud, xyz, R
@@ -115,11 +119,6 @@ def run_experiment(
     ``design_K.toml``. Writes the results folder ``out``; returns the designer's summary
     (``front_size`` 0 when no design made the front). Progress lines go to ``stream`` (None:
     silent)."""
-    from dataclasses import replace
-
-    from falcon_twin.optimize.design.space import load_space
-    from falcon_twin.optimize.kernel import set_threads
-
     if designs < 1 or pop < 4 or focus < 0:
         raise ValueError(f"designs must be >= 1, pop >= 4 and focus >= 0, got {designs}, "
                          f"{pop}, {focus}")
@@ -134,7 +133,7 @@ def run_experiment(
     out = Path(out)
     space = load_space(bounds, base=base)
     if not probe:
-        space = replace(space, rules=replace(space.rules, probe=False))
+        space = dataclasses.replace(space, rules=dataclasses.replace(space.rules, probe=False))
     settings = Settings(det_margin=det_margin, f_target=force, tau_max=torque,
                         region_margin=region_margin)
     client = None
@@ -174,10 +173,6 @@ def save_front_design(front: str | Path, index: int, *, cloud=None, seed: int = 
     settings (margins, motors, target) on ``cloud`` (None: the SYNTHETIC cloud). Returns
     ``{"row", "params", "path", "files"}``: the design's figures, its FalconParams, the file
     and the figures' paths."""
-    from dataclasses import fields
-
-    from falcon_twin.optimize.kernel import set_threads
-
     if spacing is not None and not spacing > 0:
         raise ValueError(f"spacing must be positive (m), got {spacing}")
     set_threads(threads)
@@ -187,7 +182,7 @@ def save_front_design(front: str | Path, index: int, *, cloud=None, seed: int = 
     if not 0 <= index < len(rows):
         raise ValueError(f"index {index} is not on the front (0..{len(rows) - 1})")
     # the front's own settings (margins, motors, target), not the caller's
-    kw = {f.name: saved[f.name] for f in fields(Settings) if f.name in saved}
+    kw = {f.name: saved[f.name] for f in dataclasses.fields(Settings) if f.name in saved}
     kw["gravity"] = tuple(kw.get("gravity", (0.0, 0.0, -9.81)))
     designer = Designer(space, xyz, Settings(**kw), seed=seed)
     x = row_vector(space, rows[index])
@@ -204,10 +199,6 @@ def figures(out: Path, space, designer, params, cloud_xyz, label,
     ``fig12_<label>.png`` (thesis Fig 12: the presets' and ``params``' usable workspaces with
     the cloud inside each, grid ``spacing`` m) in ``out``; returns their paths (``maps``,
     ``fig12``) and any workspace that could not be sampled (``workspace_errors``)."""
-    from falcon_twin import workspace as ws_mod
-    from falcon_twin.optimize.design.plots import plot_maps
-    from falcon_twin.plots.workspace import plot_workspaces
-
     P = pack_params(params, probe=space.rules.probe)
     s = designer.settings
     maps = point_maps(cloud_xyz, P, det_margin=s.det_margin, gravity=s.gravity,
@@ -239,9 +230,6 @@ def run_designer(space: DesignSpace, cloud_xyz, designer: Designer, out, *,
     the front and its figure, the pick and its files in ``out`` (the table in the module
     docstring; every JSON strict: non-finite numbers become null). Lines go to ``log``.
     Returns the summary written to ``summary.json``."""
-    from falcon_twin.optimize.design.plots import plot_front
-    from falcon_twin.optimize.design.robustness import robust_pick, robustness
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     initial = [space.vector(FalconParams.preset(n), _THESIS_Z) for n in ("original", "optimized")]

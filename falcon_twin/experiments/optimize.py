@@ -21,8 +21,21 @@ from pathlib import Path
 
 import numpy as np
 
+from falcon_twin.data import design_cloud, synthetic_cloud
 from falcon_twin.experiments.results import write_index, write_json
+from falcon_twin.optimize import grid_search, refine_grid, resolve_grid
+from falcon_twin.optimize.kernel import set_threads
+from falcon_twin.optimize.plots import plot_by_parameter
+from falcon_twin.optimize.report import (
+    THESIS_OPTIMUM_Z,
+    design_row,
+    format_rows,
+    thesis_optimum,
+    write_report,
+)
+from falcon_twin.optimize.wellposed import wellposed_optimize
 from falcon_twin.params import FalconParams
+from falcon_twin.plots.workspace import plot_workspaces
 
 __all__ = ["MODES", "run_experiment", "format_report", "describe"]
 
@@ -65,18 +78,6 @@ def run_experiment(
     ``scheduler``: a Dask scheduler address the grid runs on; ``threads``: kernel threads (None:
     all). Progress lines (the cloud, the grid, each pass's time, the winners) go to ``stream``
     (a text file; None: silent)."""
-    from falcon_twin.data import design_cloud, synthetic_cloud
-    from falcon_twin.optimize import grid_search, refine_grid, resolve_grid
-    from falcon_twin.optimize.kernel import set_threads
-    from falcon_twin.optimize.plots import plot_by_parameter
-    from falcon_twin.optimize.report import (
-        THESIS_OPTIMUM_Z,
-        design_row,
-        thesis_optimum,
-        write_report,
-    )
-    from falcon_twin.optimize.wellposed import wellposed_optimize
-
     if mode not in MODES:
         raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
     if not 0 < coverage <= 1:
@@ -201,8 +202,6 @@ def run_experiment(
         clouds.append(xyz + np.array([0.0, 0.0, r["z_mm"] * _MM]))  # Algorithm 1 line 9
     fig12 = None
     if spaces:
-        from falcon_twin.plots.workspace import plot_workspaces
-
         fig12 = plot_workspaces(spaces, out / "fig12_workspaces.png", clouds=clouds)
     write_index(out, title=f"optimize: {grid.describe()}", metrics=summary,
                 tables={"designs": [{k: v for k, v in r.items() if not k.startswith("_")}
@@ -212,8 +211,6 @@ def run_experiment(
 
 def format_report(result: dict) -> str:
     """The side-by-side table of :func:`run_experiment`'s designs and the files it wrote."""
-    from falcon_twin.optimize.report import format_rows
-
     out = result["out"]
     lines = ["", format_rows(result["rows"])]
     if result["fig12"] is not None:

@@ -15,8 +15,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from falcon_twin.backends.hil import HilBackend
+from falcon_twin.backends.serial import SerialBackend
 from falcon_twin.experiments.results import write_index
+from falcon_twin.logs import RunLog
 from falcon_twin.params import FalconParams
+from falcon_twin.twin import sysid
+from falcon_twin.twin.excite import run_excitation
 
 __all__ = ["run_excite", "run_sysid", "write_sysid_index", "EXCITE_BACKENDS"]
 
@@ -32,19 +37,13 @@ def run_excite(params: FalconParams, out: str | Path, *, backend: str = "hil",
     ``control_period`` s. ``backend`` ``"hil"``: the firmware co-simulated with the plant
     ``plant_params`` (default ``params``) behind a link of ``link_delay`` s; ``"serial"``: the
     prototype on ``port``. Returns the log's path."""
-    from falcon_twin.twin.excite import run_excitation
-
     if backend not in EXCITE_BACKENDS:
         raise ValueError(f"backend must be one of {', '.join(EXCITE_BACKENDS)}, got "
                          f"{backend!r}")
     if backend == "hil":
-        from falcon_twin.backends.hil import HilBackend
-
         robot = HilBackend(params, plant_params=plant_params or params, link_delay=link_delay,
                            mode="pwm", control_period=control_period)
     else:
-        from falcon_twin.backends.serial import SerialBackend
-
         if port is None:
             raise ValueError("--backend serial needs --port (for example /dev/ttyACM0)")
         robot = SerialBackend(port, params, mode="pwm", control_period=control_period)
@@ -61,9 +60,6 @@ def run_sysid(log, out: str | Path, *, params: FalconParams | None = None,
     "report"}``: the :class:`~falcon_twin.twin.sysid.SysidResult`, the open-loop replay
     RMSE before and after (:func:`~falcon_twin.twin.sysid.before_after`) and the report's
     path."""
-    from falcon_twin.logs import RunLog
-    from falcon_twin.twin import sysid
-
     if not isinstance(log, RunLog):
         log = RunLog.load(log)
     result = sysid.identify(log, params=params, max_iters=max_iters, initial=initial)
@@ -75,12 +71,10 @@ def run_sysid(log, out: str | Path, *, params: FalconParams | None = None,
 
 def write_sysid_index(out, result, summary: dict) -> Path:
     """``index.html`` of a sysid folder: the parameters and links to its reports."""
-    from falcon_twin.twin.sysid import _FACTORS
-
     out = Path(out)
     rows = [{"parameter": f, "nominal": getattr(result.nominal, f),
              "identified": getattr(result.params, f), "factor": result.factors[kind]}
-            for kind, f in _FACTORS.items()]
+            for kind, f in sysid._FACTORS.items()]
     rows.append({"parameter": "link delay [ms]", "identified": result.delay * 1e3})
     return write_index(out, title="sysid: drive parameters and link delay identified from a log",
                        metrics=summary, tables={"parameters": rows}, plots=[],
