@@ -7,7 +7,6 @@ load only when a command runs.
 from __future__ import annotations
 
 import argparse
-import logging
 import signal
 import sys
 import time
@@ -208,142 +207,28 @@ def _hil(args) -> int:
 
 
 def _sysid(args) -> int:
-    from falcon_twin.logs import RunLog
-    from falcon_twin.twin import sysid
+    from falcon_twin.experiments.sysid import run_sysid
 
-    log = RunLog.load(args.real_log)
-    if log.meta.get("experiment") != "sysid-excitation" and not log.meta.get("episodes"):
-        raise ValueError(f"{log.path} is not an excitation run (its experiment: "
-                         f"{log.meta.get('experiment')!r}); record one with falcon-twin excite")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    chatter = out / "optimizer.log"  # the optimiser's per-iteration lines, not stdout
-    budget = max(3, args.max_iters // 2) + args.max_iters  # stage 1 + stage 2 (sysid.identify)
-    with chatter.open("w", encoding="utf-8") as file, _IterationBar(
-            file, budget, args.quiet) as stream:
-        # mujoco.sysid's warnings (logging) go to the same file, not the terminal
-        handler = logging.StreamHandler(file)
-        handler.setFormatter(logging.Formatter("%(levelname)s:%(name)s: %(message)s"))
-        root = logging.getLogger()
-        root.addHandler(handler)
-        try:
-            result = sysid.identify(log, params=args.robot, max_iters=args.max_iters,
-                                    initial=args.initial, output=stream)
-        finally:
-            root.removeHandler(handler)
-    summary = sysid.before_after(log, result, out)
-    report = sysid.write_report(result, out, comparison=summary)
-    _sysid_index(out, result, summary)
+    run = run_sysid(args.real_log, args.out, params=args.robot, max_iters=args.max_iters,
+                    initial=args.initial, progress=not args.quiet)
+    result, summary = run["result"], run["comparison"]
     f = result.factors
     print(f"I_m x{f['armature']:.3f}, c_d x{f['damping']:.3f}, coulomb_friction "
           f"x{f['frictionloss']:.3f}, delay {result.delay * 1e3:.2f} ms")
     print(f"open-loop replay RMSE {summary['rmse_before_deg']:.3f} deg nominal -> "
           f"{summary['rmse_after_deg']:.3f} deg identified "
-          f"({summary['improvement']:.1f}x); report: {report}; optimiser log: {chatter}")
+          f"({summary['improvement']:.1f}x); report: {run['report']}; optimiser log: "
+          f"{run['optimizer_log']}")
     return 0
-
-
-class _IterationBar:
-    """A text stream for the optimiser's lines: writes them to ``file`` and advances a tqdm
-    bar (stderr) by one per ``iter:`` line; ``quiet``: the file only."""
-
-    def __init__(self, file, total: int, quiet: bool) -> None:
-        self.file, self.bar = file, None
-        if not quiet:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, desc="sysid", unit="iter")
-
-    def write(self, text: str) -> int:
-        if self.bar is not None:
-            self.bar.update(text.count("iter:"))
-        return self.file.write(text)
-
-    def flush(self) -> None:
-        self.file.flush()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
-def _sysid_index(out, result, summary: dict) -> None:
-    """``index.html`` of a sysid folder: the parameters and links to its reports."""
-    from falcon_twin.experiments.results import write_index
-    from falcon_twin.twin.sysid import _FACTORS
-
-    out = Path(out)
-    rows = [{"parameter": f, "nominal": getattr(result.nominal, f),
-             "identified": getattr(result.params, f), "factor": result.factors[kind]}
-            for kind, f in _FACTORS.items()]
-    rows.append({"parameter": "link delay [ms]", "identified": result.delay * 1e3})
-    write_index(out, title="sysid: drive parameters and link delay identified from a log",
-                metrics=summary, tables={"parameters": rows}, plots=[],
-                links=[f"{d}/report.html" for d in ("compare_before", "compare_after")
-                       if (out / d / "report.html").is_file()])
 
 
 def _excite(args) -> int:
-    from falcon_twin.twin.excite import run_excitation
+    from falcon_twin.experiments.sysid import run_excite
 
-    params = args.robot
-    period = ms(args.control_period_ms)
-    if args.backend == "hil":
-        from falcon_twin.backends.hil import HilBackend
-
-        robot = HilBackend(params, plant_params=args.plant or params,
-                           link_delay=ms(args.link_delay_ms), mode="pwm", control_period=period)
-    else:
-        from falcon_twin.backends.serial import SerialBackend
-
-        if args.port is None:
-            raise ValueError("--backend serial needs --port (for example /dev/ttyACM0)")
-        robot = SerialBackend(args.port, params, mode="pwm", control_period=period)
-    with robot, _StepBar(robot, _excitation_periods(args.episodes, period), args.quiet) as bar:
-        path = run_excitation(bar, Path(args.out) / "excitation.csv", episodes=args.episodes,
-                              seed=args.seed, backend=args.backend)
+    path = run_excite(args.robot, Path(args.out) / "excitation.csv", backend=args.backend,
+                      port=args.port, plant_params=args.plant,
+                      link_delay=ms(args.link_delay_ms), episodes=args.episodes,
+                      seed=args.seed, control_period=ms(args.control_period_ms),
+                      progress=not args.quiet)
     print(f"wrote {path}")
     return 0
-
-
-def _excitation_periods(episodes: int, period: float) -> int:
-    """Control periods of :func:`~falcon_twin.twin.excite.run_excitation` at its default
-    phase durations: the rest before the first episode and ``episodes`` episodes."""
-    import inspect
-
-    from falcon_twin.twin.excite import run_excitation
-
-    d = {k: v.default for k, v in inspect.signature(run_excitation).parameters.items()}
-    n = {k: max(1, int(round(d[k] / period))) for k in ("lift", "drop", "reset", "settle")}
-    return n["reset"] + n["settle"] + episodes * sum(n.values())
-
-
-class _StepBar:
-    """An open backend whose ``step`` also advances a tqdm bar (stderr; none when ``quiet``);
-    everything else is the backend's."""
-
-    def __init__(self, backend, total: int, quiet: bool) -> None:
-        self._backend, self._bar = backend, None
-        if not quiet:
-            from tqdm import tqdm
-
-            self._bar = tqdm(total=total, desc="excite", unit="period")
-
-    def step(self):
-        state = self._backend.step()
-        if self._bar is not None:
-            self._bar.update()
-        return state
-
-    def __getattr__(self, name):
-        return getattr(self._backend, name)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._bar is not None:
-            self._bar.close()
