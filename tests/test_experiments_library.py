@@ -135,17 +135,19 @@ def test_excite_then_sysid_through_the_commands(tmp_path, capsys):
     from falcon_twin import cli
     from falcon_twin.logs import RunLog
 
-    log = tmp_path / "excite.csv"
-    assert cli.main(["excite", str(log), "--episodes", "2", "--link-delay", "4"]) == 0
+    log = tmp_path / "excitation.csv"
+    assert cli.main(["excite", "--out", str(tmp_path), "--episodes", "2", "--link-delay-ms", "4",
+                     "--quiet"]) == 0
     assert f"wrote {log}" in capsys.readouterr().out
     run = RunLog.load(log)
     assert run.meta["backend"] == "hil" and len(run.meta["episodes"]) == 2
     out = tmp_path / "sysid"
-    assert cli.main(["sysid", str(log), "--out", str(out), "--max-iters", "2"]) == 0
+    assert cli.main(["sysid", str(log), "--out", str(out), "--max-iters", "2", "--quiet"]) == 0
     text = capsys.readouterr().out
     assert re.search(r"^I_m x[\d.]+, c_d x[\d.]+, coulomb_friction x[\d.]+, delay [\d.]+ ms$",
                      text, re.M), text
-    assert "open-loop replay RMSE" in text
+    assert "open-loop replay RMSE" in text and "iter:" not in text  # the chatter: in the log
+    assert "iter:" in (out / "optimizer.log").read_text()
     FalconParams.load(out / "identified.toml")
     index = (out / "index.html").read_text()
     assert "coulomb_friction" in index and "link delay [ms]" in index
