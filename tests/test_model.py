@@ -137,7 +137,9 @@ def test_lumped_masses_follow_section_3_4():
 
 @pytest.mark.parametrize("preset", PRESET_NAMES)
 def test_lumped_gravity_torques_equal_eq42(preset):
-    """N^T qfrc_bias over the loops' motion basis equals dynamics.gravity (eq 42) at 100 poses."""
+    """N^T qfrc_bias over the loops' motion basis equals dynamics.gravity (eq 42) at 100 poses
+    (docs/model.md publishes the worst relative error: measured 1.4e-6 on original and novint,
+    5.0e-7 on optimized)."""
     params = FalconParams.preset(preset)
     model = build(params, "lumped").compile()
     data = mujoco.MjData(model)
@@ -148,7 +150,7 @@ def test_lumped_gravity_torques_equal_eq42(preset):
         set_pose(model, data, params, xyz)
         tau = gravity_torques(model, data)
         worst = max(worst, np.max(np.abs(tau - g)) / np.max(np.abs(g)))
-    assert worst < 1e-4
+    assert worst < 3e-6, worst
 
 
 def test_realistic_gravity_differs_from_lumped_by_the_neglected_masses():
@@ -258,7 +260,8 @@ def test_random_link_lengths_build_or_raise():
 
 @pytest.mark.parametrize("preset", PRESET_NAMES)
 def test_lumped_mass_matrix_equals_eq40(preset):
-    """N^T M N of the lumped tree (armature included) equals dynamics.mass_matrix (eq 40)."""
+    """N^T M N of the lumped tree (armature included) equals dynamics.mass_matrix (eq 40) at 20
+    poses (docs/model.md: measured 5.0-5.7e-7 relative)."""
     params = FalconParams.preset(preset)
     model = build(params, "lumped").compile()
     data = mujoco.MjData(model)
@@ -271,7 +274,7 @@ def test_lumped_mass_matrix_equals_eq40(preset):
         mujoco.mj_fullM(model, data, M)
         N = motion_basis(model, data)
         worst = max(worst, np.max(np.abs(N.T @ M @ N - ref)) / np.max(np.abs(ref)))
-    assert worst < 1e-5
+    assert worst < 1.5e-6, worst
 
 
 def test_qpos_from_angles_reproduces_the_home_keyframe(preset):

@@ -84,7 +84,7 @@ def test_random_commands_keep_the_loops_closed(preset, mass_model):
 def test_lumped_trajectory_matches_the_analytic_dynamics():
     """0.15 s under constant PWM (the cranks stay below their stops): the lumped model (RK4,
     1 ms) follows eq 39 integrated by
-    scipy (forward_dynamics, motor law of falcon_twin.motor) to a few microradians; the
+    scipy (forward_dynamics, motor law of falcon_twin.motor) to 1.3e-6 rad (measured); the
     default implicitfast step is first order in the timestep (about 1.6e-3 rad here)."""
     from scipy.integrate import solve_ivp
 
@@ -111,4 +111,4 @@ def test_lumped_trajectory_matches_the_analytic_dynamics():
     sol = solve_ivp(rhs, (0.0, T), y0, t_eval=t, rtol=1e-10, atol=1e-12)
     assert sol.success
     assert np.ptp(sim, axis=0).max() > 0.5  # a real motion, about 0.7 rad
-    assert np.max(np.abs(sol.y[:3].T - sim)) < 2e-5
+    assert np.max(np.abs(sol.y[:3].T - sim)) < 4e-6  # docs/model.md: measured 1.3e-6 rad
