@@ -165,14 +165,15 @@ def test_cli_tune_refuses_zero_workers(capsys):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("robot", ["original", "optimized"])
-def test_tuned_gains_cut_heldout_rmse_by_30_percent(robot, tmp_path):
-    """Tuned on random paths and biopsy point-to-point moves, checked on held-out ones."""
+def test_tuned_gains_cut_heldout_rmse_by_75_percent(robot, tmp_path):
+    """Tuned on random paths and biopsy point-to-point moves, checked on held-out ones
+    (docs/envs.md publishes the cut of these settings: measured 88 % original, 85 % optimized)."""
     from falcon_twin.envs.tuning import tune_robot
 
     r = tune_robot(robot, tmp_path, heldout_duration=2.0, ellipse_duration=None, maxfev=10,
                    segments=2, segment_duration=1.0, seed=0, progress=False)
     assert not r["heldout_tuned"]["unstable"], r["heldout_tuned"]["reason"]
-    assert r["heldout_rmse_cut_percent"] >= 30.0, r
+    assert r["heldout_rmse_cut_percent"] >= 75.0, r
     assert gain_box.load_gains(r["gains_file"], robot=robot) == pytest.approx(r["gains"])
 
 
@@ -256,10 +257,13 @@ def test_tune_reports_its_start_and_a_reproducible_best(serial_tuning):
     import gymnasium as gym
 
     import falcon_twin.envs  # noqa: F401
+    from falcon_twin.experiments.ellipse import default_cases
 
     res = serial_tuning
     assert res.evaluations == len(res.history) == TINY["maxfev"] - 1
-    assert res.history[0][0] == pytest.approx(gain_box.hand_tuned(), rel=1e-6)
+    pid = [c for c in default_cases(("original",)) if c.label == "original PID"][0]
+    assert res.history[0][0] == pytest.approx({"kp": pid.kp, "ki": pid.ki, "kd": pid.kd},
+                                              rel=1e-6)  # the ellipse's PID case
     assert res.default_cost == res.history[0][1]
     costs = [c for _, c in res.history]
     assert res.cost == min(costs) and len(set(costs)) == len(costs)  # every point is new

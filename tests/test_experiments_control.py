@@ -11,12 +11,12 @@ import pytest
 from falcon_twin import FalconParams
 from falcon_twin.experiments import ellipse
 
-#: Stated bound for the optimized robot under the haptic PID (Fig 18 with D and I), half a turn
-#: of the Fig 19 ellipse after the 2 s lead-in, true platform position: RMSE below 1 mm on
-#: every axis and lag below 20 ms. (Measured about 0.1 mm in x and y and 0.3 mm in z: the
-#: controller regulates the encoder-based estimate, whose resolution is about 0.25 mm here.)
-RMSE_BOUND_MM = 1.0
-LAG_BOUND_S = 0.020
+#: Bound for the optimized robot under the haptic PID (Fig 18 with D and I), half a turn of the
+#: Fig 19 ellipse after the 2 s lead-in, true platform position: RMSE below 0.15 mm on every
+#: axis and lag below 3 ms. Measured 0.056 / 0.071 / 0.033 mm and 0.7 ms; the demo's full turn
+#: publishes 0.05 / 0.06 / 0.03 mm and 1.3 ms (docs/control.md, guarded by tests/test_demo.py).
+RMSE_BOUND_MM = 0.15
+LAG_BOUND_S = 0.003
 
 
 @pytest.fixture(scope="module")
@@ -49,11 +49,13 @@ def test_p_only_lags_and_d_i_reduce_it():
                  ellipse.Case("PD", "original", g["kp"], kd=g["kd"]),
                  ellipse.Case("PID", "original", g["kp"], kd=g["kd"], ki=g["ki"])):
         res[case.label] = ellipse.run_case(case, p, periods=0.5)[1]
-    assert res["P"]["lag_mean_s"] > 0.015  # a visible delay with P only
-    assert res["PD"]["lag_mean_s"] < res["P"]["lag_mean_s"]
-    assert res["PID"]["lag_mean_s"] < 0.3 * res["P"]["lag_mean_s"]
-    assert res["P"]["mean_error_mm"]["z"] < -3.0  # sag under gravity, no compensation
-    assert abs(res["PID"]["mean_error_mm"]["z"]) < 1.0
+    # measured on half a turn: lag P 36.1, PD 34.9, PID 2.2 ms; mean z error P -9.8, PID
+    # +0.010 mm (the demo's full turn publishes 38.7, 35.7 and 2.8 ms: docs/control.md)
+    assert res["P"]["lag_mean_s"] > 0.030  # a visible delay with P only
+    assert res["PD"]["lag_mean_s"] < 0.99 * res["P"]["lag_mean_s"]  # D: a little less
+    assert res["PID"]["lag_mean_s"] < 0.12 * res["P"]["lag_mean_s"]  # I: most of it gone
+    assert res["P"]["mean_error_mm"]["z"] < -8.0  # sag under gravity, no compensation
+    assert abs(res["PID"]["mean_error_mm"]["z"]) < 0.1
 
 
 def test_position_loop_tracks_the_ellipse():
@@ -184,15 +186,17 @@ def test_design_pid_on_single_channel_encoders_fails_and_exits_non_zero(tmp_path
 def test_the_demo_runs_the_prototype_encoders_with_the_direction_observer():
     """The demo's single-channel case: the original robot's PID on the prototype's own
     single-channel encoders, angles from the host's direction observer and the board's latch
-    at rest 0 (the docs' figure: RMSE 0.17/0.57/0.41 mm, estimate within 1.3 mm); the same
-    case with the latch alone e-stops."""
+    at rest 0 (half a turn; measured RMSE 0.16 / 0.69 / 0.15 mm, estimate within 1.08 mm; the
+    demo's full turn, docs/control.md, is guarded by tests/test_demo.py); the same case with
+    the latch alone e-stops."""
     case = [c for c in ellipse.default_cases() if c.observer]
     assert len(case) == 1 and case[0].encoders == "preset" and case[0].preset == "original"
     p = FalconParams.preset("original")
     _, m = ellipse.run_case(case[0], p, periods=0.5)
     assert m["status"] == "ok" and m["encoder_mode"] == "single", m
-    assert max(m["rmse_mm"]["x"], m["rmse_mm"]["y"]) < 1.0, m["rmse_mm"]
-    assert m["max_estimate_error_mm"] < 2.5
+    assert max(m["rmse_mm"]["x"], m["rmse_mm"]["y"]) < 0.9, m["rmse_mm"]
+    assert m["rmse_mm"]["z"] < 0.3, m["rmse_mm"]
+    assert m["max_estimate_error_mm"] < 1.6
     latch = dataclasses.replace(case[0], observer=False)
     _, m = ellipse.run_case(latch, p, periods=0.5)
     assert m["status"] == "failed" and m["reason"].startswith("emergency stop")
