@@ -253,7 +253,6 @@ def test_cli_design_writes_a_loadable_pick(tmp_path):
 
 @pytest.mark.slow
 def test_dask_workers_give_the_local_figures(cloud):
-    pytest.importorskip("distributed")
     from falcon_twin.optimize.distributed import local_cluster
 
     space = load_space()

@@ -155,7 +155,6 @@ def test_wellposed_polish_never_ends_worse(cloud):
 
 @pytest.mark.slow
 def test_dask_local_cluster_gives_identical_results(cloud):
-    pytest.importorskip("distributed")
     from falcon_twin.optimize.distributed import local_cluster
 
     grid = TABLE3
@@ -173,7 +172,6 @@ def test_dask_local_cluster_gives_identical_results(cloud):
 
 
 def test_connect_to_a_missing_scheduler_is_a_connection_error():
-    pytest.importorskip("distributed")
     from falcon_twin.optimize.distributed import connect
 
     with pytest.raises(ConnectionError, match="tcp://127.0.0.1:1"):
