@@ -11,6 +11,7 @@ import subprocess
 import sys
 import textwrap
 import threading
+import time
 
 import matplotlib.image as mpimg
 import numpy as np
@@ -174,6 +175,16 @@ _POSE = """(function () {
 })()"""
 _HUD = ('[document.getElementById("fl-run").textContent, '
         'document.getElementById("fl-time").textContent]')
+PAGE_DEADLINE = 60.0  # s of wall time a loaded machine's browser gets to catch up
+
+
+def _shown_time(text) -> float | None:
+    """The backend time in the HUD's "t = 0.250 s (backend time); ..." (None before one)."""
+    head = (text or "").partition(" s (backend time)")[0]
+    try:
+        return float(head.removeprefix("t = "))
+    except ValueError:
+        return None
 ROD_RGB = np.array([0.85, 0.55, 0.15])  # falcon_twin.model.mjcf rods
 
 
@@ -190,13 +201,20 @@ def test_live_page_in_headless_chromium(tmp_path):
     live.begin(params, "ellipse PID")
     pid = live.server_pid
     try:
+        def hook(state, telemetry=None):
+            result["last"] = (state, telemetry)
+            return live.update(state, telemetry)
+
         def control():
-            result["log"] = _ellipse_run(params, on_period=live.update)
+            result["log"] = _ellipse_run(params, on_period=hook)
 
         async def script(page):
-            for _ in range(400):  # the page connects, then the server sends the scene
-                if await page.evaluate(_POSE.replace("{body}", "crank1")) is not None:
-                    break
+            # the page connects, then the server sends the scene: wait for it (a loaded
+            # machine's Chromium may take many seconds), with a deadline that says so
+            deadline = time.monotonic() + PAGE_DEADLINE
+            while await page.evaluate(_POSE.replace("{body}", "crank1")) is None:
+                if time.monotonic() > deadline:
+                    raise AssertionError(f"the live page had no robot after {PAGE_DEADLINE} s")
                 await page.pump(0.05)
             await page.pump(0.5)
             before = {b: await page.evaluate(_POSE.replace("{body}", b))
@@ -208,7 +226,24 @@ def test_live_page_in_headless_chromium(tmp_path):
             while worker.is_alive():
                 await page.pump(0.05)
             worker.join()
-            await page.pump(0.5)  # the last updates reach the page
+            # The run's last periods may be pending (at most fps draws per wall second; close
+            # draws the pending one): one more update with the last period, 1/fps later, draws
+            # it. Then wait until the page shows it: under load the browser lags the server by
+            # more than any fixed pause (a 0.5 s pause failed with two copies of this test).
+            await page.pump(1.0 / live.fps + 0.01)
+            assert live.update(*result["last"])
+            t_end = float(result["last"][0].time)
+            deadline = time.monotonic() + PAGE_DEADLINE
+            pose = None
+            while True:
+                shown = _shown_time((await page.evaluate(_HUD))[1])
+                now = await page.evaluate(_POSE.replace("{body}", "platform"))
+                if shown is not None and abs(shown - t_end) < 0.006 and now == pose:
+                    break  # the last period's clock, and its pose applied
+                if time.monotonic() > deadline:
+                    break  # the assertions below say what the page showed
+                pose = now
+                await page.pump(0.2)
             after = {b: await page.evaluate(_POSE.replace("{body}", b))
                      for b in ("crank1", "platform")}
             hud1 = await page.evaluate(_HUD)
@@ -232,8 +267,8 @@ def test_live_page_in_headless_chromium(tmp_path):
     t_end = float(result["log"]["time"][-1])
     shown, _, where = hud[1][1].partition(" s (backend time); robot at ")
     assert where == "the plant's true position"
-    # the page is at most one frame (1/fps of backend time, the run paced) behind the run
-    assert t_end - 1.0 / live.fps - 0.01 <= float(shown.removeprefix("t = ")) <= t_end + 0.005
+    # the page shows the run's last period (the HUD prints the time to 0.01 s)
+    assert float(shown.removeprefix("t = ")) == pytest.approx(t_end, abs=0.006)
     assert hud[0][1] != hud[1][1]
     a, b = _image(shot0), _image(shot1)
     for img in (a, b):

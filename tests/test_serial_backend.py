@@ -25,6 +25,12 @@ from falcon_twin.params import FalconParams
 
 PARAMS = FalconParams()
 CPR = PARAMS.counts_per_radian
+#: The link settings of the tests that are not about the link's timeouts: the longest
+#: watchdog the board takes and a 2 s telemetry timeout. The emulated board runs in real time
+#: and the defaults (0.1 s, 0.5 s) tripped when a loaded 2-core machine descheduled the test
+#: process for longer (two copies of this file at once failed 3-4 tests with "the board's link
+#: watchdog tripped"); the watchdog and link-drop tests set their own.
+TOLERANT = {"watchdog": 0.5, "link_timeout": 2.0}
 
 
 @pytest.fixture
@@ -81,7 +87,7 @@ def stop_and_settle(robot: SerialBackend, board: EmulatedBoard, steps: int = 60)
 
 
 def test_hello_version_and_idle_board(board):
-    with SerialBackend(board.port, PARAMS) as robot:
+    with SerialBackend(board.port, PARAMS, **TOLERANT) as robot:
         assert robot.hello.protocol_version == P.VERSION
         assert robot.hello.firmware_version == f"{P.FW_MAJOR}.{P.FW_MINOR}.{P.FW_PATCH}"
         assert robot.hello.n_motors == 3
@@ -92,7 +98,7 @@ def test_hello_version_and_idle_board(board):
 
 def test_homing_zeroes_the_counts_at_the_sensors(board):
     before = board.state()
-    with SerialBackend(board.port, PARAMS) as robot:
+    with SerialBackend(board.port, PARAMS, **TOLERANT) as robot:
         s = robot.home()
         after = board.state()
         assert s.extra["status_bits"] & 0x07 == 0x07  # all three homed
@@ -109,7 +115,7 @@ def test_homing_zeroes_the_counts_at_the_sensors(board):
 
 
 def test_pwm_mode_sets_the_duty_pins(board):
-    with SerialBackend(board.port, PARAMS, mode="pwm") as robot:
+    with SerialBackend(board.port, PARAMS, mode="pwm", **TOLERANT) as robot:
         applied = robot.write(Command.pwm([0.2, -0.31, 0.5]))
         np.testing.assert_allclose(applied.value, np.round([51, -79, 128]) / 255)
         for _ in range(50):  # a reversal waits for rest: give it time
@@ -127,7 +133,7 @@ def test_velocity_setpoints_reach_the_pwm_pins_and_the_loop_settles_within_5_per
     target = np.array([3.0, -2.0, 4.0])  # rad/s at the joint
     # The longest link watchdog: this test is about the loop, and a PC descheduled for
     # 0.1 s by a loaded machine would trip the default one (the board runs in real time).
-    with SerialBackend(board.port, PARAMS, watchdog=0.5) as robot:
+    with SerialBackend(board.port, PARAMS, **TOLERANT) as robot:
         robot.home()
         robot.write(Command.velocity(target))
         # at least 1 s of firmware time to settle (a step waits for new telemetry; on a
@@ -155,7 +161,7 @@ def test_velocity_setpoints_reach_the_pwm_pins_and_the_loop_settles_within_5_per
 
 
 def test_counts_equal_the_true_edges_through_reversals(board):
-    with SerialBackend(board.port, PARAMS) as robot:
+    with SerialBackend(board.port, PARAMS, **TOLERANT) as robot:
         robot.home()
         # compare changes from a rest state on (the legs cross their sensors on the way)
         c0, e0 = at_rest(robot, board)
@@ -169,7 +175,7 @@ def test_counts_equal_the_true_edges_through_reversals(board):
 
 @pytest.mark.slow
 def test_no_count_lost_at_20_khz_edges_on_all_three_encoders(board):
-    with SerialBackend(board.port, PARAMS, mode="pwm") as robot:
+    with SerialBackend(board.port, PARAMS, mode="pwm", **TOLERANT) as robot:
         robot.home()
         c0, e0 = at_rest(robot, board)
         # duty 0.42: about 20,700 rising edges/s each, above the 20 kHz the docs state and
@@ -200,7 +206,7 @@ def test_no_count_lost_at_20_khz_edges_on_all_three_encoders(board):
 
 def test_corrupt_and_truncated_frames_are_counted_and_never_executed(board):
     rng = np.random.default_rng(11)
-    with SerialBackend(board.port, PARAMS, mode="pwm") as robot:
+    with SerialBackend(board.port, PARAMS, mode="pwm", **TOLERANT) as robot:
         robot.write(Command.pwm([0.0, 0.0, 0.0]))
         robot.step()
         c0 = robot.counters()
@@ -244,10 +250,11 @@ def test_corrupt_and_truncated_frames_are_counted_and_never_executed(board):
 
 
 def test_link_drop_stops_the_motors_within_the_watchdog_and_reconnect_works(board):
-    # A 0.25 s watchdog: a PC descheduled for 0.1 s on a loaded machine would trip the
-    # default one before the cut (the board runs in real time); the bound is the same.
-    watchdog = 0.25
-    robot = SerialBackend(board.port, PARAMS, watchdog=watchdog, link_timeout=0.4)
+    # The longest watchdog (0.5 s) and telemetry timeout of TOLERANT: a PC descheduled on a
+    # loaded machine would trip shorter ones before the cut (the board runs in real time);
+    # the bound is the same.
+    watchdog = TOLERANT["watchdog"]
+    robot = SerialBackend(board.port, PARAMS, **TOLERANT)
     robot.open()
     try:
         robot.home()
@@ -281,7 +288,7 @@ def test_link_drop_stops_the_motors_within_the_watchdog_and_reconnect_works(boar
 
 
 def test_a_board_reset_mid_run_is_reported_and_reconnecting_rehomes(board):
-    robot = SerialBackend(board.port, PARAMS)
+    robot = SerialBackend(board.port, PARAMS, **TOLERANT)
     robot.open()
     try:
         robot.home()
@@ -301,10 +308,11 @@ def test_a_board_reset_mid_run_is_reported_and_reconnecting_rehomes(board):
 
 def test_watchdog_fault_raises_a_clear_error_when_the_pc_stalls(board):
     with SerialBackend(board.port, PARAMS, watchdog=0.05) as robot:
-        robot.write(Command.velocity([0.5, 0.5, 0.5]))
-        robot.step()
-        time.sleep(0.3)  # the PC stalls: no command for six watchdog periods
+        # inside the raises block: a loaded machine may stall the test before the sleep too
         with pytest.raises(LinkLostError, match="watchdog tripped"):
+            robot.write(Command.velocity([0.5, 0.5, 0.5]))
+            robot.step()
+            time.sleep(0.3)  # the PC stalls: no command for six watchdog periods
             for _ in range(20):
                 robot.step()
 
@@ -360,7 +368,7 @@ def test_bad_arguments_are_rejected():
 
 
 def test_refused_command_raises(board):
-    with SerialBackend(board.port, PARAMS) as robot:
+    with SerialBackend(board.port, PARAMS, **TOLERANT) as robot:
         with pytest.raises(BoardRefusedError, match="bad value"):
             robot._request(P.SetConfig(1, 10, 30))  # watchdog below the firmware's 10 ms
 
@@ -391,7 +399,7 @@ def test_one_controller_unchanged_drives_sim_and_serial_backends(board):
         sim_target, sim_states = move_joints(sim, offset, 2.0)
         home = sim.home_theta1.copy()
         true_final = sim_states[-1].true_theta1
-    with SerialBackend(board.port, PARAMS, control_period=0.005) as robot:
+    with SerialBackend(board.port, PARAMS, control_period=0.005, **TOLERANT) as robot:
         np.testing.assert_allclose(robot.home_theta1, home)  # both home to the model's pose
         ser_target, ser_states = move_joints(robot, offset, 2.0)
     np.testing.assert_allclose(sim_target, ser_target, atol=3 / CPR)  # same start (homed)
@@ -407,7 +415,7 @@ def test_one_controller_unchanged_drives_sim_and_serial_backends(board):
 def test_the_hardware_watchdog_resets_a_hung_board():
     # the test build of the same firmware understands HANG_FOR_TEST: its loop spins forever
     with EmulatedBoard(PARAMS, test_hooks=True) as board:
-        robot = SerialBackend(board.port, PARAMS)
+        robot = SerialBackend(board.port, PARAMS, **TOLERANT)
         robot.open()
         try:
             run(robot, Command.velocity([1.0, 1.0, 1.0]), 20)
@@ -431,17 +439,19 @@ def test_the_hardware_watchdog_resets_a_hung_board():
 def test_opening_the_port_resets_the_board_like_an_uno():
     with EmulatedBoard(PARAMS, reset_on_open=True) as board:
         assert board.state()["resets"] == 0
-        with SerialBackend(board.port, PARAMS) as robot:  # the hello comes after the reset
+        # the hello comes after the reset
+        with SerialBackend(board.port, PARAMS, **TOLERANT) as robot:
             assert board.state()["resets"] == 1
             assert robot.hello.protocol_version == P.VERSION
             assert robot.home().extra["status_bits"] & 0x07 == 0x07
-        with SerialBackend(board.port, PARAMS) as robot:  # reopening resets it again
+        # reopening resets it again
+        with SerialBackend(board.port, PARAMS, **TOLERANT) as robot:
             assert board.state()["resets"] == 2
             assert robot.read().extra["status_bits"] & 0x07 == 0  # homing is lost
 
 
 def test_a_refused_setpoint_raises_with_the_reason(board):
-    with SerialBackend(board.port, PARAMS) as robot:
+    with SerialBackend(board.port, PARAMS, **TOLERANT) as robot:
         robot.write(Command.velocity([0.1, 0.1, 0.1]))
         robot.step()
         robot._request(P.SetMode(P.MODE_PWM))  # behind the backend's back
@@ -454,7 +464,8 @@ def test_a_late_refusal_is_not_taken_for_a_later_frame_with_the_same_seq(board):
     """Sequence numbers wrap after 256 frames: the BAD_MODE ACK of a homing keep-alive that
     came after the homing ended must not be matched to the setpoint that reuses its number
     (seen as a false "the board refused the SetPwm command: bad mode" in long runs)."""
-    with SerialBackend(board.port, PARAMS, mode="pwm", control_period=0.002) as robot:
+    with SerialBackend(board.port, PARAMS, mode="pwm", control_period=0.002,
+                       **TOLERANT) as robot:
         robot.home()
         robot._send(P.Home(0, 0.0, 0))  # a keep-alive after the end: refused, BAD_MODE
         robot.write(Command.pwm(np.zeros(3)))
