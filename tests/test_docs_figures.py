@@ -1,15 +1,9 @@
 """scripts/docs_figures.py: the tables the docs publish are written from metrics.json files."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("docs_figures", ROOT / "scripts" / "docs_figures.py")
-docs_figures = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(docs_figures)
+from repo_scripts import ROOT, docs_figures
 
 
 def _case(label, status="ok", **extra):
@@ -105,3 +99,34 @@ def test_tune_table_rows():
     assert ("| original | 4935 N/m, 79794 N/(m s), 20.0 N s/m | 39 | 1.90 -> 0.0871 "
             "| 1.50 -> 0.0861 (94 % less), FAILED: unstable | 0.133 -> 0.0950 |") in text
     assert "147 s" in text
+
+
+def test_sysid_table_rows_and_the_published_block_parses():
+    m = {"factors": {"frictionloss": 1.2961, "armature": 0.7938, "damping": 1.4934},
+         "delay_ms": 9.12, "residual_rms_rad": {"before": 0.0042, "after": 0.00131},
+         "truth": {"factors": {"frictionloss": 1.3, "armature": 0.8, "damping": 1.4},
+                   "link_delay_ms": 8.0},
+         "acceptance": {"pipeline_latency_ms": 11.1, "seed": 1, "max_iters": 12},
+         "episodes_fitted": [[0, 1]] * 16, "episodes_rejected": [],
+         "comparison": {"rmse_before_deg": 6.19, "rmse_after_deg": 0.573, "improvement": 10.8}}
+    text = docs_figures.sysid_table(m, "results/sysid_acceptance/sysid.json")
+    assert "| coulomb_friction factor | 1.30 | 1.296 | -0.3 % |" in text
+    assert "| I_m factor | 0.80 | 0.794 | -0.8 % |" in text
+    assert "| c_d factor | 1.40 | 1.493 | +6.7 % |" in text
+    assert "| delay | 8 ms link, whole pipeline measured 11.1 ms | 9.1 ms | |" in text
+    assert "| fit residual (encoder angles) | | 4.20 -> 1.31 mrad | |" in text
+    assert "| replay RMSE, nominal -> identified | | 6.19 -> 0.57 deg (10.8x) | |" in text
+    assert "16 episodes fitted, 0 left out" in text
+    rows = docs_figures.table_rows(text)
+    assert [r[0] for r in rows][:3] == list(docs_figures.SYSID_ROWS.values())
+
+
+def test_published_blocks_are_found_and_their_tables_parse():
+    """The tests that compare fresh runs with the docs read these blocks (tests/test_demo.py,
+    tests/test_sysid.py)."""
+    rows = docs_figures.table_rows(docs_figures.published("ellipse"))
+    assert len(rows) == 6 and all(len(r) == 4 for r in rows)
+    assert {r[0] for r in docs_figures.table_rows(docs_figures.published("sysid"))} >= \
+        set(docs_figures.SYSID_ROWS.values())
+    with pytest.raises(LookupError, match="figures:nope"):
+        docs_figures.published("nope")

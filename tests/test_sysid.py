@@ -2,21 +2,19 @@
 with a deliberately perturbed plant: +40 % damping, +30 % dry friction, -20 % rotor inertia
 and an 8 ms link delay."""
 
-import json
 
 import numpy as np
 import pytest
+from repo_scripts import docs_figures, load
 
 from falcon_twin import FalconParams
 from falcon_twin.cli import main
 from falcon_twin.logs import RunLog
 from falcon_twin.twin import sysid
-from falcon_twin.twin.excite import episode_duties, run_excitation
+from falcon_twin.twin.excite import episode_duties
 
-NOMINAL = FalconParams.preset("original")
-TRUTH = NOMINAL.replace(c_d=1.4 * NOMINAL.c_d, coulomb_friction=1.3 * NOMINAL.coulomb_friction,
-                        I_m=0.8 * NOMINAL.I_m)
-LINK_DELAY = 0.008
+acceptance = load("experiments/sysid_acceptance.py")  # the acceptance run: one definition
+NOMINAL, LINK_DELAY = acceptance.NOMINAL, acceptance.LINK_DELAY
 
 
 def test_firmware_duty_and_sensor_model():
@@ -32,41 +30,16 @@ def test_firmware_duty_and_sensor_model():
     assert u.shape == (200, 3) and u.min() >= 0.0
 
 
-def _pipeline_latency(log, history) -> float:
-    """Measured command-to-plant delay (s) of the co-simulation: for every command change,
-    from the start of the period the log assigns it to (the previous row's time) to the slice
-    where the plant first received it."""
-    ht = np.array([h[0] for h in history])
-    hd = np.array([h[1] for h in history])
-    t, cmd = log.time, log.command
-    lat = []
-    for k in range(1, len(t)):
-        if np.allclose(cmd[k], cmd[k - 1]):
-            continue
-        want = sysid.firmware_duty(cmd[k])
-        later = np.flatnonzero((ht >= t[k - 1]) & np.all(np.isclose(hd, want), axis=1))
-        if later.size:
-            lat.append(ht[later[0]] - t[k - 1])
-    return float(np.median(lat))
-
-
 @pytest.fixture(scope="module")
 def cosimulated_log(tmp_path_factory):
-    from falcon_twin.backends.hil import HilBackend, build_cosim
+    from falcon_twin.backends.hil import build_cosim
 
     try:
         build_cosim()
     except Exception as exc:
         pytest.fail(f"firmware/co-simulation build failed (make test installs the "
                     f"toolchain): {exc}")
-    path = tmp_path_factory.mktemp("sysid") / "real.csv"
-    robot = HilBackend(NOMINAL, plant_params=TRUTH, link_delay=LINK_DELAY, mode="pwm",
-                       control_period=0.005)
-    robot.cosim.record = True
-    with robot:
-        run_excitation(robot, path, seed=1, backend="hil")  # 16 common-mode episodes
-        latency = _pipeline_latency(RunLog.load(path), robot.cosim.history)
-    return RunLog.load(path), latency
+    return acceptance.excite(tmp_path_factory.mktemp("sysid") / "real.csv")
 
 
 @pytest.mark.slow
@@ -75,34 +48,58 @@ def test_sysid_recovers_the_perturbed_plant(cosimulated_log, tmp_path, capsys):
     log, latency = cosimulated_log
     # 8 ms link + telemetry transfer (the command follows the telemetry) + firmware tick
     assert LINK_DELAY < latency < LINK_DELAY + 0.007
-    result = sysid.identify(log, max_iters=12)
+    result, data = acceptance.identify(log, latency, tmp_path / "out")
     f = result.factors
     print("SYSID", f, result.delay, latency, result.rms_before, result.rms_after,
           result.extra["rejected"], result.extra["interval95"])
-    # the issue's 10 %, for all three (truth: 0.8, 1.4, 1.3 times the nominal)
-    assert f["frictionloss"] == pytest.approx(1.3, rel=0.10)
-    assert f["armature"] == pytest.approx(0.8, rel=0.10)
+    # against the truth (0.8, 1.4, 1.3 times the nominal), near what docs/twin.md publishes
+    # (friction -0.3 %, I_m -0.8 %, c_d +6.7 %: the damping is the least certain, -6.9 % to
+    # +1.9 % over other seeds); the issue asked for 10 % on all three
+    assert f["frictionloss"] == pytest.approx(1.3, rel=0.02)
+    assert f["armature"] == pytest.approx(0.8, rel=0.03)
     assert f["damping"] == pytest.approx(1.4, rel=0.10)
     # The fitted delay is an effective one: at least the injected link delay, at most the
     # whole measured command-to-plant pipeline (+10 %).
     assert LINK_DELAY <= result.delay <= 1.1 * latency
-    assert result.rms_after < result.rms_before / 3
+    assert result.rms_after < min(result.rms_before / 3, 2e-3)  # published 1.35 mrad
     assert result.params.coulomb_friction == pytest.approx(f["frictionloss"]
                                                            * NOMINAL.coulomb_friction)
-    # compare's RMSE of the open-loop replay: nominal drive vs identified
-    summary = sysid.before_after(log, result, tmp_path / "out")
-    assert summary["improvement"] >= 3.0
-    report = sysid.write_report(result, tmp_path / "out", comparison=summary)
+    # compare's RMSE of the open-loop replay: nominal drive vs identified (published 64x;
+    # 10.8x before compare aligned the runs by the one delay estimator, twin/delay.py)
+    summary = data["comparison"]
+    assert summary["improvement"] >= 30.0
+    report = tmp_path / "out" / "report.md"
     assert FalconParams.load(tmp_path / "out" / "identified.toml") == result.params
     assert "link delay" in report.read_text()
-    data = json.loads((tmp_path / "out" / "sysid.json").read_text())
-    assert data["comparison"]["improvement"] == pytest.approx(summary["improvement"])
+    assert data["factors"] == pytest.approx(f) and data["truth"]["factors"]["damping"] == 1.4
+    assert data["acceptance"]["pipeline_latency_ms"] == pytest.approx(latency * 1e3)
+    # the run reproduces the table docs/twin.md publishes (scripts/docs_figures.py writes it
+    # from experiments/sysid_acceptance.py's sysid.json): the factors to 2 %, the delay to
+    # 1 ms, the replay's improvement to 20 %
+    pub = _published_sysid()
+    for kind in ("frictionloss", "armature", "damping"):
+        assert f[kind] == pytest.approx(pub[kind], rel=0.02), (kind, f[kind], pub[kind])
+    assert result.delay * 1e3 == pytest.approx(pub["delay_ms"], abs=1.0)
+    assert summary["improvement"] == pytest.approx(pub["improvement"], rel=0.2)
     from falcon_twin.cli.twin import _sysid_index
 
     _sysid_index(tmp_path / "out", result, summary)
     index = (tmp_path / "out" / "index.html").read_text()
     assert 'href="compare_after/report.html"' in index and "coulomb_friction" in index
     print("COMPARE", summary)
+
+
+def _published_sysid() -> dict:
+    """The figures of docs/twin.md's ``figures:sysid`` block (identified factors, delay in ms,
+    the replay's improvement)."""
+    rows = {r[0]: r for r in docs_figures.table_rows(docs_figures.published("sysid"))}
+    out = {}
+    for kind, name in docs_figures.SYSID_ROWS.items():
+        out[kind] = float(rows[name][2].split()[0])
+    out["delay_ms"] = float(rows["delay"][2].split()[0])
+    out["improvement"] = float(rows["replay RMSE, nominal -> identified"][2]
+                               .split("(")[1].split("x")[0])
+    return out
 
 
 def test_sysid_rejects_a_velocity_log(tmp_path):
