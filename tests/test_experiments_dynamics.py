@@ -19,9 +19,11 @@ def test_lumped_model_within_bound_and_realistic_differs(params):
     res = vd.compare(params, ex)
     assert ex.limit_rows == 0  # the excitation never touched a joint stop
     assert np.min(res["excursion_deg"]) > 1.0  # and really moved the robot
-    assert res["rel_rms_error"] < vd.BOUND
+    # docs/control.md publishes 0.70 % (the 3 s default run; bound 1 %) and 15 % for the
+    # realistic model; this 1.5 s run measures 0.59 % and 15.1 %
+    assert res["rel_rms_error"] < min(vd.BOUND, 0.008)
     real = vd.compare(params, vd.excite(params, "realistic", duration=1.5, seed=3))
-    assert real["rel_rms_error"] > 3 * res["rel_rms_error"]
+    assert real["rel_rms_error"] == pytest.approx(0.15, abs=0.02)
 
 
 def test_a_wrong_model_fails_the_bound(params):
