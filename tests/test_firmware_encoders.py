@@ -12,6 +12,7 @@ import subprocess
 
 import numpy as np
 import pytest
+from emulated import TOLERANT
 
 from falcon_twin import protocol as P
 from falcon_twin.backends import Command
@@ -90,7 +91,7 @@ def test_native_core_tests_pass_on_the_quadrature_build():
 def test_hello_reports_the_encoder_build(encoder):
     p = board_params(FalconParams(), encoder)
     assert encoder_slots(p) == 320  # the prototype's disks, whichever build
-    with EmulatedBoard(p) as board, SerialBackend(board.port, p) as robot:
+    with EmulatedBoard(p) as board, SerialBackend(board.port, p, **TOLERANT) as robot:
         assert robot.hello.encoder == encoder
         assert robot.hello.counts_per_turn == FIRMWARE_COUNTS_PER_TURN[encoder]
         assert robot.board_encoder == encoder
@@ -98,7 +99,7 @@ def test_hello_reports_the_encoder_build(encoder):
 
 
 def test_quadrature_counts_equal_the_true_edges_through_reversals():
-    with EmulatedBoard(QUAD) as board, SerialBackend(board.port, QUAD) as robot:
+    with EmulatedBoard(QUAD) as board, SerialBackend(board.port, QUAD, **TOLERANT) as robot:
         robot.home()
         c0, e0 = at_rest(robot, board, "quadrature")
         # no direction latch: each reversal is applied at once, mid-motion
@@ -117,7 +118,7 @@ def test_a_leg_back_driven_against_its_command(encoder, capsys):
     hand) drives it backward: the quadrature build counts the true motion, the single build
     counts every edge in the latched (commanded) direction, the wrong way."""
     p = board_params(FalconParams(), encoder)
-    with EmulatedBoard(p) as board, SerialBackend(board.port, p, mode="pwm") as robot:
+    with EmulatedBoard(p) as board, SerialBackend(board.port, p, mode="pwm", **TOLERANT) as robot:
         run(robot, Command.pwm([0.0, 0.0, 0.0]), 5)  # at rest; the latch starts at +1
         c0, e0 = at_rest(robot, board, encoder)
         rising0 = board.state()["motors"][0]["rising"]

@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+from emulated import TOLERANT
 
 from falcon_twin import protocol as P
 from falcon_twin.backends import Backend, Command
@@ -25,12 +26,6 @@ from falcon_twin.params import FalconParams
 
 PARAMS = FalconParams()
 CPR = PARAMS.counts_per_radian
-#: The link settings of the tests that are not about the link's timeouts: the longest
-#: watchdog the board takes and a 2 s telemetry timeout. The emulated board runs in real time
-#: and the defaults (0.1 s, 0.5 s) tripped when a loaded 2-core machine descheduled the test
-#: process for longer (two copies of this file at once failed 3-4 tests with "the board's link
-#: watchdog tripped"); the watchdog and link-drop tests set their own.
-TOLERANT = {"watchdog": 0.5, "link_timeout": 2.0}
 
 
 @pytest.fixture
