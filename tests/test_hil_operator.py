@@ -58,8 +58,9 @@ def test_external_force_is_the_plants_xfrc_applied():
 @pytest.mark.slow
 def test_guidance_on_the_cosimulation_reaches_the_first_four_targets():
     """Issue 12 acceptance: quadrature build, the simulated operator pushing the MuJoCo plant,
-    mean targeting error below 1 mm on the first four targets of the 12-core plan (measured on
-    the plant's truth; 0.54 mm when written)."""
+    mean targeting error on the first four targets of the 12-core plan, measured on the plant's
+    truth: the issue's goal 1 mm, bounded at 0.3 mm (0.54 mm when written; 0.097 mm measured
+    on 2026-12-17, docs/twin.md)."""
     from falcon_twin.guidance.experiment import _plan_for, run_on_backend
 
     plan, regions = _plan_for(PARAMS, None, 4)
@@ -67,14 +68,15 @@ def test_guidance_on_the_cosimulation_reaches_the_first_four_targets():
     m = run.metrics()
     assert m["encoder_mode"] == "quadrature" and m["measured_on"] == "truth"
     assert m["status"] == "ok", m.get("reason")
-    assert m["perforations"] == 4 and m["error_mean_mm"] < 1.0
+    assert m["perforations"] == 4 and m["error_mean_mm"] < 0.3
     assert m["peak_operator_force_N"] > 1.0  # the hand really pushed the plant
 
 
 @pytest.mark.slow
 def test_ellipse_on_the_cosimulation_meets_the_acceptance():
     """Issue 12 acceptance: quadrature build, P, PD and PID on the original robot without
-    e-stop; PID's RMSE within 2x of the simulator's; the estimate within 0.5 mm of the truth.
+    e-stop; PID's RMSE within 2x of the simulator's (bounded at 1.3x: measured 0.90, 1.05,
+    0.93x on x, y, z); the estimate within 0.5 mm of the truth (measured 0.31, 0.20, 0.21 mm).
     At the co-simulation's 2 ms control period (at 1 ms the loops oscillate and P e-stops)."""
     from falcon_twin.experiments import ellipse
 
@@ -89,7 +91,7 @@ def test_ellipse_on_the_cosimulation_meets_the_acceptance():
         assert m["max_estimate_error_mm"] <= 0.5, label
     sim = ellipse.run_case(cases[2], PARAMS, periods=0.5)[1]
     for axis in "xyz":
-        assert hil["PID"]["rmse_mm"][axis] <= 2 * max(sim["rmse_mm"][axis], 0.05), axis
+        assert hil["PID"]["rmse_mm"][axis] <= 1.3 * max(sim["rmse_mm"][axis], 0.05), axis
 
 
 @pytest.mark.slow
