@@ -7,7 +7,6 @@ import re
 
 import numpy as np
 import pytest
-from repo_scripts import ROOT
 
 from falcon_twin.data import default_cloud_xyz
 from falcon_twin.optimize.report import THESIS_OPTIMUM_Z, design_row, thesis_optimum
@@ -15,10 +14,11 @@ from falcon_twin.params import FalconParams
 
 
 def _optimize_report() -> dict[str, dict[str, str]]:
-    """docs/optimisation.md's ``optimize-report`` block (``falcon-twin optimize`` report.txt
-    on the SYNTHETIC cloud): column label -> row title -> cell."""
-    text = (ROOT / "docs" / "optimisation.md").read_text()
-    body = re.search(r"<!-- optimize-report -->\s*```text\n(.*?)```", text, re.S).group(1)
+    """docs/optimisation.md's ``figures:optimize`` block (``falcon-twin optimize``'s report on
+    the SYNTHETIC cloud): column label -> row title -> cell."""
+    from repo_scripts import docs_figures
+
+    body = re.search(r"```text\n(.*?)```", docs_figures.published("optimize"), re.S).group(1)
     lines = body.rstrip("\n").split("\n")
     labels = re.split(r"\s{2,}", lines[0].strip())
     table: dict[str, dict[str, str]] = {label: {} for label in labels}
