@@ -12,7 +12,8 @@ random PWM (+-15 % duty redrawn every 50 ms) from home, batched with ``mujoco.ro
   0.6 s and two 5 s PWM runs each (about 4 minutes on 2 cores).
 
 Asserted at every step: the sign of ``det A_r`` of the simulated joint angles is the home's; the
-platform within 1e-4 m of ``kinematics.forward`` of the motor angles (every 20 ms); no stop
+platform within 1e-4 m of ``kinematics.forward`` of the motor angles in the drops and 5e-5 m
+under PWM (every 20 ms; docs/model.md publishes 1.0e-4 and 2.5e-5 m); no stop
 passed by more than 1 deg in the drop from home; the platform above the base plate. Bounded
 looser than the issue asks, because at the 1 ms step they are not met: a stop passed by up to
 1.5 deg in drops from random poses (measured up to 1.2 deg: a crank reaching its stop at
@@ -148,7 +149,8 @@ def test_the_base_plate_stops_the_platform():
 def _check(params, **kw):
     r = check_design(params, **kw)
     assert r.left_mode == 0, r
-    assert r.fk_err_drop < 1e-4 and r.fk_err_pwm < 1e-4, r
+    # docs/model.md: within 2.5e-5 m under PWM, 1.0e-4 m in the drops (all designs, slow run)
+    assert r.fk_err_drop < 1e-4 and r.fk_err_pwm < 5e-5, r
     assert r.overshoot_home_deg < 1.0, r
     assert r.overshoot_deg < 1.5, r
     assert max(r.misfit_drop, r.misfit_pwm) < 8e-5, r
