@@ -147,3 +147,20 @@ def test_optimize_table_is_the_report_of_falcon_twin_optimize(tmp_path):
     fence = text.split("```text\n")[1].split("```")[0]
     assert fence.rstrip("\n") == path.with_suffix(".txt").read_text().split("\n\n", 1)[1] \
         .rstrip("\n")
+
+
+def test_bench_optimize_table_names_the_run_and_its_load():
+    """A machine-dependent figure says which run and under what load it was measured."""
+    p = {"joint_limits": False, "wall_s": 18.85, "cpu_s": 8.55, "cpu_per_thread_s": 4.27,
+         "reference_estimate_s": 8290.0, "goal_wall_s": 8.0}
+    m = {"threads": 2, "load_average_1min_at_start": 6.86, "kernel_evals_per_cpu_s": 1.94e8,
+         "kernel_evals_per_s": 7.7e7, "reference_evals_per_s": 2.59e5, "ratio": 297.3,
+         "reference_sets": 240, "counts_equal": True, "max_rel_cost_difference": 1.9e-12,
+         "table2_faithful": p}
+    text = docs_figures.bench_optimize_table(m, "results/bench_optimize.json")
+    assert "on 2 threads, load average 6.9 at its start" in text
+    assert "| kernel / reference (wall) | 297x |" in text
+    assert ("| full Table 2, faithful pass | 18.9 s wall (FAILED) (goal 8 s), 8.6 s CPU = 4.3 s "
+            "per thread; the reference would need 8.3e+03 s |") in text
+    assert "load not recorded" in docs_figures.bench_optimize_table(
+        {k: v for k, v in m.items() if k != "load_average_1min_at_start"}, "x")
