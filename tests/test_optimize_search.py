@@ -136,7 +136,11 @@ def test_wellposed_selection_respects_coverage_and_margin(cloud):
         strict.best_index()
 
 
-def test_wellposed_polish_never_ends_worse(cloud):
+def test_wellposed_polish_improves_on_its_grid_starts(cloud):
+    """The polish falls back to its start when differential evolution ends worse, so "never
+    worse than the start" holds by construction; asserted instead: here it really improves
+    on both starts (measured mean 1/cond 0.6735 -> 0.6765 and 0.6714 -> 0.6727) and moves
+    off the grid point, inside the grid's range."""
     from falcon_twin.optimize.wellposed import wellposed_optimize
 
     grid = Grid.from_ranges_mm("s", a=[120, 140], b=[140, 180], d=[20, 30], r=[70, 90],
@@ -145,7 +149,8 @@ def test_wellposed_polish_never_ends_worse(cloud):
     assert len(wp.polished) == 2
     for p in wp.polished:
         assert p.details.good >= 0.9 * len(cloud)
-        assert p.details.mean_inv_cond >= p.start_details.mean_inv_cond
+        assert p.details.mean_inv_cond > p.start_details.mean_inv_cond
+        assert p.x != p.start
         for n, (lo, hi) in zip("abdr", [(0.12, 0.14), (0.14, 0.18), (0.02, 0.03),
                                         (0.07, 0.09)], strict=True):
             assert lo - 1e-12 <= p.x[n] <= hi + 1e-12  # inside the grid's range
@@ -221,7 +226,8 @@ def test_report_rows_compare_designs(tmp_path, cloud):
 
     opt = thesis_optimum(BASE)
     assert (opt.a, opt.b, opt.d, opt.r, opt.pv0) == (0.14, 0.14, 0.03, 0.09, 0.05)
-    assert THESIS_OPTIMUM_Z == 0.1  # ERRATA E10
+    # (THESIS_OPTIMUM_Z, ERRATA E10: the published reach of the optimum at it is checked in
+    # tests/test_published_figures.py)
     row = design_row("thesis", opt, THESIS_OPTIMUM_Z, cloud)
     d = cost_details(opt, cloud, 0.1)
     assert row["reached"] == d.reached and row["good"] == d.good
