@@ -41,7 +41,7 @@ def test_e1_printed_l2_fails_and_the_corrected_one_gives_the_igm(preset):
     th_printed, _ = _theta1_eq12(preset, ik, pu, pw, l2_printed)
     assert np.abs(_wrap(th_fixed - ik.theta1)).max() < 1e-9
     wrong = ~(np.abs(_wrap(th_printed - ik.theta1)) < 1e-6)  # NaN counts as wrong
-    assert wrong.mean() > 0.9  # measured 99.7-99.8 % of leg solutions, 23-39 % of them NaN
+    assert wrong.mean() > 0.99  # measured 99.7-99.8 % of leg solutions, 23-39 % of them NaN
 
 
 def test_e2_plain_arctan_gets_the_knee_angle_wrong_where_cos_theta2_is_negative(preset):
@@ -50,7 +50,7 @@ def test_e2_plain_arctan_gets_the_knee_angle_wrong_where_cos_theta2_is_negative(
     th2_printed = np.arctan((pw - a * np.sin(ik.theta1)) / (pu - a * np.cos(ik.theta1) + c))
     wrong = np.abs(_wrap(th2_printed - ik.theta2)) > 1e-6
     np.testing.assert_array_equal(wrong, np.cos(ik.theta2) < 0)
-    assert wrong.mean() > 0.5  # measured 98-100 % of leg solutions
+    assert wrong.mean() > 0.95  # measured 98-100 % of leg solutions
 
 
 def test_e3_both_roots_close_the_leg_but_only_the_minus_root_is_knee_outward(preset):
@@ -91,7 +91,8 @@ def test_e4_printed_sign_of_s_loses_a_quarter_of_a_central_cube():
     cube = np.stack(np.meshgrid(g, g, g + 0.11, indexing="ij"), -1).reshape(-1, 3)
     right = kinematics.inverse(orig, cube).reachable.mean()
     printed = kinematics.inverse(orig.replace(s=-orig.s), cube).reachable.mean()
-    assert right > 0.9 and printed < right - 0.2
+    assert right == pytest.approx(0.948, abs=5e-4)  # docs/errata.md, a 15^3 grid
+    assert printed == pytest.approx(0.676, abs=5e-4)
 
 
 def _trajectory(params, h=1e-5):

@@ -26,6 +26,15 @@ def test_lumped_model_within_bound_and_realistic_differs(params):
     assert real["rel_rms_error"] == pytest.approx(0.15, abs=0.02)
 
 
+def test_optimized_lumped_model_near_its_published_error():
+    """docs/control.md: 0.08 % for the optimized robot (3 s default run); this 1.5 s run
+    measures 0.069 %."""
+    p = FalconParams.preset("optimized")
+    ex = vd.excite(p, "lumped", duration=1.5, seed=3)
+    assert ex.limit_rows == 0
+    assert vd.compare(p, ex)["rel_rms_error"] < 0.0015
+
+
 def test_a_wrong_model_fails_the_bound(params):
     """The comparison is sensitive: eq 39 with a 10 % heavier platform misses the bound."""
     ex = vd.excite(params, "lumped", duration=1.5, seed=3)
