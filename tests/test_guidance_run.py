@@ -196,10 +196,12 @@ def test_guidance_below_1mm_while_transparent_shows_the_bias():
     guided = run_one(p, plan, "guidance", seed=3)
     assert free.completed and guided.completed
     m_free, m_guided = free.metrics(), guided.metrics()
-    assert m_guided["error_mean_mm"] < 1.0
-    assert m_free["error_mean_mm"] > 6.0
+    # measured 0.139 mm guided, 9.12 mm transparent, its mean error vector 14 % off the bias
+    # (the full plan's published figures: 0.082 and 8.797 mm, docs/guidance.md)
+    assert m_guided["error_mean_mm"] < 0.3
+    assert m_free["error_mean_mm"] > 8.0
     vec = np.asarray(m_free["mean_error_vector_mm"]) * 1e-3
-    assert np.linalg.norm(vec - bias) < 0.3 * np.linalg.norm(bias)  # the bias, not noise
+    assert np.linalg.norm(vec - bias) < 0.2 * np.linalg.norm(bias)  # the bias, not noise
     assert m_guided["fixture_work_positive_J"] > 0  # the fixture did lead the probe
     assert m_guided["peak_fixture_force_N"] <= 6.0 + 1e-9  # its cap
 
@@ -251,4 +253,4 @@ def test_guidance_on_the_designers_pick_below_1mm():
     guided = run_one(p, plan, "guidance", seed=5)
     assert guided.completed
     m = guided.metrics()
-    assert m["error_mean_mm"] < 0.3
+    assert m["error_mean_mm"] < 0.2  # measured 0.108 mm
