@@ -118,8 +118,8 @@ def test_hold_for_ten_seconds_on_the_cosimulation():
 @pytest.mark.slow
 def test_ellipse_on_the_cosimulation():
     """The docs' ellipse figure: the Fig 19 ellipse under PID on the single build with the
-    board's rest 0 and the observer, RMSE after the lead-in under 2 mm (docs: 0.37-0.90 mm), the
-    estimate within 3 mm (0.60-2.10 mm)."""
+    board's rest 0 and the observer, RMSE after the lead-in under 1.2 mm (docs: 0.37-0.90 mm;
+    measured 0.78 mm on 2026-12-17), the estimate within 3 mm (0.60-2.10 mm; measured 1.65)."""
     from falcon_twin.control import thesis_ellipse, with_lead_in
     from falcon_twin.experiments.ellipse import FORCE_LIMIT, GAINS, LEAD_IN
 
@@ -137,4 +137,4 @@ def test_ellipse_on_the_cosimulation():
     est = np.linalg.norm(log["x_est"] - log["platform_xyz"], axis=1) * 1e3
     err = np.linalg.norm(log["platform_xyz"] - log["x_ref"], axis=1)[t >= LEAD_IN] * 1e3
     assert est.max() < 3.0
-    assert np.sqrt(np.mean(err**2)) < 2.0
+    assert np.sqrt(np.mean(err**2)) < 1.2
