@@ -97,10 +97,11 @@ def test_ellipse_on_the_cosimulation_meets_the_acceptance():
 @pytest.mark.slow
 def test_compare_finds_the_pipeline_delay_of_the_cosimulation(tmp_path):
     """Issue 12 acceptance: compare of the simulator's and the co-simulation's PID ellipse logs
-    (half a turn, quadrature build) reports the co-simulation's pipeline delay within 2 ms of
-    the one measured from the co-simulation's own records; with 8 ms more on the link too, so
-    that an estimator blind to the latency fails. (Written: reference 3.2 and 10.7 ms, compare
-    2.8 and 10.1 ms; the positions' lag -1.2 and -10.9 ms.)"""
+    (half a turn, quadrature build) reports the co-simulation's pipeline delay within 1 ms of
+    the one measured from the co-simulation's own records (the issue's goal: 2 ms); with 8 ms
+    more on the link too, so that an estimator blind to the latency fails. (Measured on
+    2026-12-17: reference 2.20 and 10.40 ms, compare 1.59 and 9.82 ms; the positions' lag -1.0
+    and -6.7 ms. Written earlier: reference 3.2 and 10.7 ms, compare 2.8 and 10.1 ms.)"""
     from falcon_twin.experiments import ellipse
     from falcon_twin.logs import RunLog
     from falcon_twin.twin.compare import compare
@@ -128,7 +129,7 @@ def test_compare_finds_the_pipeline_delay_of_the_cosimulation(tmp_path):
         r = compare(sim, RunLog.load(path))
         assert r.pipeline_delay is not None and r.pipeline_method
         found.append((r.pipeline_delay, ref.total[0], r.delay))
-        assert abs(r.pipeline_delay - ref.total[0]) <= 2e-3, (link_delay, r.pipeline_delay,
+        assert abs(r.pipeline_delay - ref.total[0]) <= 1e-3, (link_delay, r.pipeline_delay,
                                                                ref.to_dict())
-    # the added link delay shows in the estimate as in the reference
-    assert abs((found[1][0] - found[0][0]) - (found[1][1] - found[0][1])) <= 2e-3, found
+    # the added link delay shows in the estimate as in the reference (measured 0.03 ms apart)
+    assert abs((found[1][0] - found[0][0]) - (found[1][1] - found[0][1])) <= 0.5e-3, found
