@@ -59,8 +59,9 @@ def test_external_force_is_the_plants_xfrc_applied():
 @pytest.mark.slow
 def test_guidance_on_the_cosimulation_reaches_the_first_four_targets():
     """Issue 12 acceptance: quadrature build, the simulated operator pushing the MuJoCo plant,
-    mean targeting error below 1 mm on the first four targets of the 12-core plan (measured on
-    the plant's truth; 0.54 mm when written)."""
+    mean targeting error on the first four targets of the 12-core plan, measured on the plant's
+    truth: the issue's goal 1 mm, bounded at 0.3 mm (0.54 mm when written; 0.097 mm measured
+    on 2026-12-17, docs/twin.md)."""
     from falcon_twin.experiments.guidance import _plan_for, run_on_backend
 
     plan, regions = _plan_for(PARAMS, None, 4)
@@ -68,14 +69,15 @@ def test_guidance_on_the_cosimulation_reaches_the_first_four_targets():
     m = run.metrics()
     assert m["encoder_mode"] == "quadrature" and m["measured_on"] == "truth"
     assert m["status"] == "ok", m.get("reason")
-    assert m["perforations"] == 4 and m["error_mean_mm"] < 1.0
+    assert m["perforations"] == 4 and m["error_mean_mm"] < 0.3
     assert m["peak_operator_force_N"] > 1.0  # the hand really pushed the plant
 
 
 @pytest.mark.slow
 def test_ellipse_on_the_cosimulation_meets_the_acceptance():
     """Issue 12 acceptance: quadrature build, P, PD and PID on the original robot without
-    e-stop; PID's RMSE within 2x of the simulator's; the estimate within 0.5 mm of the truth.
+    e-stop; PID's RMSE within 2x of the simulator's (bounded at 1.3x: measured 0.90, 1.05,
+    0.93x on x, y, z); the estimate within 0.5 mm of the truth (measured 0.31, 0.20, 0.21 mm).
     At the co-simulation's 2 ms control period (at 1 ms the loops oscillate and P e-stops)."""
     from falcon_twin.experiments import ellipse
 
@@ -90,16 +92,17 @@ def test_ellipse_on_the_cosimulation_meets_the_acceptance():
         assert m["max_estimate_error_mm"] <= 0.5, label
     sim = ellipse.run_case(cases[2], PARAMS, periods=0.5)[1]
     for axis in "xyz":
-        assert hil["PID"]["rmse_mm"][axis] <= 2 * max(sim["rmse_mm"][axis], 0.05), axis
+        assert hil["PID"]["rmse_mm"][axis] <= 1.3 * max(sim["rmse_mm"][axis], 0.05), axis
 
 
 @pytest.mark.slow
 def test_compare_finds_the_pipeline_delay_of_the_cosimulation(tmp_path):
     """Issue 12 acceptance: compare of the simulator's and the co-simulation's PID ellipse logs
-    (half a turn, quadrature build) reports the co-simulation's pipeline delay within 2 ms of
-    the one measured from the co-simulation's own records; with 8 ms more on the link too, so
-    that an estimator blind to the latency fails. (Written: reference 3.2 and 10.7 ms, compare
-    2.8 and 10.1 ms; the positions' lag -1.2 and -10.9 ms.)"""
+    (half a turn, quadrature build) reports the co-simulation's pipeline delay within 1 ms of
+    the one measured from the co-simulation's own records (the issue's goal: 2 ms); with 8 ms
+    more on the link too, so that an estimator blind to the latency fails. (Measured on
+    2026-12-17: reference 2.20 and 10.40 ms, compare 1.59 and 9.82 ms; the positions' lag -1.0
+    and -6.7 ms. Written earlier: reference 3.2 and 10.7 ms, compare 2.8 and 10.1 ms.)"""
     from falcon_twin.experiments import ellipse
     from falcon_twin.logs import RunLog
     from falcon_twin.twin.compare import compare
@@ -127,7 +130,7 @@ def test_compare_finds_the_pipeline_delay_of_the_cosimulation(tmp_path):
         r = compare(sim, RunLog.load(path))
         assert r.pipeline_delay is not None and r.pipeline_method
         found.append((r.pipeline_delay, ref.total[0], r.delay))
-        assert abs(r.pipeline_delay - ref.total[0]) <= 2e-3, (link_delay, r.pipeline_delay,
+        assert abs(r.pipeline_delay - ref.total[0]) <= 1e-3, (link_delay, r.pipeline_delay,
                                                                ref.to_dict())
-    # the added link delay shows in the estimate as in the reference
-    assert abs((found[1][0] - found[0][0]) - (found[1][1] - found[0][1])) <= 2e-3, found
+    # the added link delay shows in the estimate as in the reference (measured 0.03 ms apart)
+    assert abs((found[1][0] - found[0][0]) - (found[1][1] - found[0][1])) <= 0.5e-3, found
