@@ -6,7 +6,7 @@ wall time each (after a short warm-up). Track-v0 steps 5 physics steps of 1 ms p
 (control period 5 ms) plus the encoder-based platform estimate and the reference; Reacher-v5
 steps 2 physics steps of 10 ms. Reacher-v5 needs ``gymnasium[mujoco]`` (in the dev extra).
 
-    .venv/bin/python benchmarks/bench_envs.py [--seconds 5] [--preset original]
+    .venv/bin/python benchmarks/bench_envs.py [--seconds 5] [--robot original]
 
 ``--gain-tuning`` measures GainTuning-v0 instead: evaluations per second of the plain loop
 (before) and of the env, and of ``tune`` in one process and on a pool of ``--workers``
@@ -40,6 +40,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import gymnasium as gym  # noqa: E402
 
 import falcon_twin.envs  # noqa: E402, F401  (registers FalconTwin/*)
+from falcon_twin.cli.common import add_robot_argument  # noqa: E402
 
 
 def steps_per_second(env: gym.Env, seconds: float, seed: int = 0) -> tuple[float, int]:
@@ -62,7 +63,7 @@ def steps_per_second(env: gym.Env, seconds: float, seed: int = 0) -> tuple[float
             return n / elapsed, n
 
 
-def track_figures(preset: str, seconds: float, rounds: int = 5) -> dict:
+def track_figures(params, seconds: float, rounds: int = 5) -> dict:
     """Env steps/s of Track-v0 (compiled and plain path) and Reacher-v5, alternated over
     ``rounds`` rounds of ``seconds / rounds`` s each; medians and the median ratio. Also
     Track-v0's physics alone (its five ``mj_step`` per env step, compiled, nothing else) as
@@ -71,8 +72,8 @@ def track_figures(preset: str, seconds: float, rounds: int = 5) -> dict:
 
     import numpy as np
 
-    envs = {"track": gym.make("FalconTwin/Track-v0", preset=preset),
-            "plain": gym.make("FalconTwin/Track-v0", preset=preset, fast=False),
+    envs = {"track": gym.make("FalconTwin/Track-v0", params=params),
+            "plain": gym.make("FalconTwin/Track-v0", params=params, fast=False),
             "reacher": gym.make("Reacher-v5")}
     rates = {k: [] for k in envs}
     rates["physics"] = []
@@ -100,7 +101,7 @@ def track_figures(preset: str, seconds: float, rounds: int = 5) -> dict:
     return out
 
 
-def vector_figures(n: int, seconds: float, preset: str = "original", rounds: int = 3,
+def vector_figures(n: int, seconds: float, params=None, rounds: int = 3,
                    seed: int = 0) -> dict:
     """Env steps/s of ``TrackVecEnv(n)`` (random actions, NEXT_STEP autoreset) and the
     physics-only limit in the same rounds: ``cores * physics_rate / substeps`` with
@@ -115,7 +116,7 @@ def vector_figures(n: int, seconds: float, preset: str = "original", rounds: int
     from falcon_twin.envs.track_vec import TrackVecEnv
     from falcon_twin.plant.batch import BatchPlant
 
-    env = TrackVecEnv(n, preset=preset)
+    env = TrackVecEnv(n, params=params)
     substeps = env.robots.substeps
     one = BatchPlant(env.params, 1, parallel=False)
     many = BatchPlant(env.params, n)
@@ -310,7 +311,7 @@ def print_gain_tuning(f: dict, presets, segments: int, segment_duration: float) 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="wall time per env")
-    parser.add_argument("--preset", default="original", help="robot of Track-v0")
+    add_robot_argument(parser, help="robot of Track-v0")
     parser.add_argument("--gain-tuning", action="store_true",
                         help="instead: GainTuning-v0 evaluations/s (gain_tuning_figures)")
     parser.add_argument("--evaluations", type=int, default=6,
@@ -323,8 +324,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="instead: the batched env of N robots against the physics limit")
     args = parser.parse_args(argv)
     if args.vector is not None:
-        f = vector_figures(args.vector, args.seconds, args.preset)
-        print(f"TrackVecEnv, {f['n']} robots ({args.preset}), random actions, NEXT_STEP "
+        f = vector_figures(args.vector, args.seconds, args.robot)
+        print(f"TrackVecEnv, {f['n']} robots ({args.robot.name}), random actions, NEXT_STEP "
               f"autoreset (an episode every {f['episode_steps']:.0f} env steps): "
               f"{f['vec']:,.0f} env steps/s")
         print(f"physics-only limit: {f['cores']} cores x {f['physics_rate']:,.0f} physics "
@@ -351,9 +352,10 @@ def main(argv: list[str] | None = None) -> int:
     except (gym.error.DependencyNotInstalled, ImportError) as exc:
         print(f"Reacher-v5 unavailable: {exc} (pip install 'gymnasium[mujoco]')")
         return 1
-    f = track_figures(args.preset, 3 * args.seconds, args.rounds)
+    f = track_figures(args.robot, 3 * args.seconds, args.rounds)
     dt = 0.005
-    print(f"Track-v0 ({args.preset}, {dt * 1e3:.0f} ms per step): {f['track']:,.0f} env steps/s, "
+    print(f"Track-v0 ({args.robot.name}, {dt * 1e3:.0f} ms per step): {f['track']:,.0f} env "
+          "steps/s, "
           f"real-time factor {f['track'] * dt:.1f} (plain path, fast=False: "
           f"{f['plain']:,.0f}; {f['track'] / f['plain']:.1f}x)")
     print(f"Reacher-v5 (20 ms per step): {f['reacher']:,.0f} env steps/s")

@@ -9,7 +9,7 @@ and the Python loops of Reacher-v5's ``env.step`` (a quarter) and of ``SimBacken
 tenth). Wall time depends on what else runs on the machine: CPU time of the process is printed
 too.
 
-    .venv/bin/python benchmarks/bench_sim.py [--preset original] [--steps 20000] [--repeats 3]
+    .venv/bin/python benchmarks/bench_sim.py [--robot original] [--steps 20000] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -24,9 +24,10 @@ from mujoco import rollout
 
 from falcon_twin import dynamics, motor
 from falcon_twin.backends import Command, SimBackend
+from falcon_twin.cli.common import add_robot_argument
 from falcon_twin.experiments.results import write_json
 from falcon_twin.model import build, home_position, names
-from falcon_twin.params import PRESETS, FalconParams
+from falcon_twin.params import FalconParams
 
 
 def _initial_state(model: mujoco.MjModel, key: int | None) -> np.ndarray:
@@ -125,12 +126,12 @@ def backend_rate(params: FalconParams, n: int = 2000) -> float:
 
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--preset", default="original", choices=sorted(PRESETS))
+    add_robot_argument(ap)
     ap.add_argument("--steps", type=int, default=20000, help="steps per timed rollout")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", default=None, metavar="FILE", help="also write the figures here")
     args = ap.parse_args(argv)
-    params = FalconParams.preset(args.preset)
+    params = args.robot
     cpu0 = time.process_time()
 
     # Hold the robot near home: eq 42's gravity torques through the inverse motor model,
@@ -158,7 +159,7 @@ def main(argv: list[str] | None = None) -> dict:
             "realtime_factor_cpu": cpu_rate * model.opt.timestep,
         })
 
-    print(f"physics steps per second, one thread ({args.preset} preset, "
+    print(f"physics steps per second, one thread ({params.name}, "
           f"{args.steps} steps, best of {args.repeats}, os.cpu_count() = {os.cpu_count()}):")
     print(f"  {'model':24s} {'nv':>3s} {'neq':>3s} {'dt ms':>6s} {'rollout':>10s} "
           f"{'per CPU s':>10s} {'py loop':>10s} {'x real time':>11s} {'(CPU)':>7s}")

@@ -7,7 +7,7 @@ without it the script says so and exits with status 2. Observations are normalis
 training statistics, frozen. The zero-action policy leaves the motors unpowered: gravity pulls
 the platform off the reference until the episode ends.
 
-    .venv/bin/python experiments/train_ppo.py [--timesteps 20000] [--preset original]
+    .venv/bin/python experiments/train_ppo.py [--timesteps 20000] [--robot original]
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 import falcon_twin.envs  # noqa: F401  (registers FalconTwin/*)
+from falcon_twin.cli.common import add_robot_argument
 
 ENV_ID = "FalconTwin/Track-v0"
 
@@ -61,7 +62,7 @@ def train(timesteps: int, env_kwargs: dict, seed: int = 0, n_envs: int = 2):
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--timesteps", type=int, default=20000, help="PPO env steps")
-    parser.add_argument("--preset", default="original", help="robot preset")
+    add_robot_argument(parser)
     parser.add_argument("--duration", type=float, default=1.0, help="s per episode")
     parser.add_argument("--episodes", type=int, default=5, help="evaluation episodes")
     parser.add_argument("--seed", type=int, default=0)
@@ -71,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError:
         print("train_ppo needs stable-baselines3: pip install -e '.[rl]'", file=sys.stderr)
         return 2
-    env_kwargs = {"preset": args.preset, "duration": args.duration}
+    env_kwargs = {"params": args.robot, "duration": args.duration}
     model, venv = train(args.timesteps, env_kwargs, seed=args.seed)
     seeds = 10_000 + np.arange(args.episodes)  # evaluation episodes unseen in training
 
@@ -81,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
 
     learned_ret = episode_returns(learned, env_kwargs, seeds, obs_filter=venv.normalize_obs)
     zero_ret = episode_returns(lambda obs: np.zeros(3, dtype=np.float32), env_kwargs, seeds)
-    print(f"PPO on {ENV_ID} ({args.preset}, {args.duration} s episodes), "
+    print(f"PPO on {ENV_ID} ({args.robot.name}, {args.duration} s episodes), "
           f"{args.timesteps} training steps")
     print(f"  learned policy return: {learned_ret.mean():9.1f} +- {learned_ret.std():.1f} "
           f"over {args.episodes} episodes")

@@ -8,7 +8,7 @@ import numpy as np
 from falcon_twin.backends.base import Backend
 from falcon_twin.params import FalconParams
 
-__all__ = ["BACKENDS", "make_backend", "resolve_params", "quadrature_encoders", "with_encoders",
+__all__ = ["BACKENDS", "make_backend", "quadrature_encoders", "with_encoders",
            "encoder_mode", "failed", "run_outcome", "ESTIMATE_LOST", "DIVERGED"]
 
 BACKENDS = ("sim", "serial", "hil")
@@ -46,15 +46,6 @@ def make_backend(
     # The controllers here write PWM duties; the board runs in its PWM pass-through mode.
     kwargs.setdefault("mode", "pwm")
     return SerialBackend(port, params, control_period=control_period, **kwargs)
-
-
-def resolve_params(preset: str | None, params_file: str | None) -> FalconParams | None:
-    """``--params FILE`` wins over ``--preset NAME``; None when neither is given."""
-    if params_file:
-        return FalconParams.load(params_file)
-    if preset:
-        return FalconParams.preset(preset)
-    return None
 
 
 def quadrature_encoders(params: FalconParams) -> FalconParams:
