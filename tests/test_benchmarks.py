@@ -102,7 +102,7 @@ def test_bench_sim(tmp_path):
     rc, out = _run(tmp_path, "bench_sim.py", "--steps", "400", "--repeats", "1",
                    "--json", "sim.json")
     assert rc == 0, out
-    _lines(out, r"^physics steps per second, one thread \(original preset, 400 steps",
+    _lines(out, r"^physics steps per second, one thread \(original, 400 steps",
            r"^  Falcon, closed loops\s+18\s+\d+\s+1\.00(\s+#){5}$",
            r"^  Falcon tree, no loops\s+18\s+0", r"^  Reacher-v5\s+",
            r"ratios \(per CPU second and physics step\): closed/tree #, closed/Reacher-v5 #",
