@@ -105,7 +105,6 @@ class HapticController(Controller):
         self.platform = PlatformEstimator(params)
         self.observer = observer
         self.fast = bool(fast)
-        self._t0 = 0.0
         self._target = None
 
     @property
@@ -146,15 +145,12 @@ class HapticController(Controller):
                                       self._gains, self._modes, self._est,
                                       (self._table.dt, self._table.tol))
 
-    def reset(self, state: State) -> None:
-        self._t0 = state.time
+    def start(self, state: State) -> None:
         self.pid.reset()
-        self.estimator.reset()
-        self.platform = PlatformEstimator(params=self.params)
-        self.platform.update(state.theta1 if self.observer is None else self.observer.reset(state))
         self._target = self.platform.xyz.copy()
         self.trajectory = self._template.bind_start(self._target)  # open lead-in starts here
         self._log = TelemetryLog(_LAYOUT, scratch=3) if self._fast_ready() else None
+        self._fast = self._log is not None
 
     def _update_fast(self, state: State) -> Command:
         """:meth:`update` through the compiled kernels; the same steps in the same order."""
@@ -221,21 +217,11 @@ class HapticController(Controller):
             v_ref = np.zeros(3)
         return accepted, v_ref
 
-    def update(self, state: State) -> Command:
-        if self._log is not None:
-            return self._update_fast(state)
-        t = state.time - self._t0
-        if self.safety.estopped:  # latched: no more work, motors off
-            return Command.pwm(np.zeros(3))
+    def law(self, t, state, angles, x, w):
+        """Fig 18 with the D and I terms of 6.2: the accepted reference, the PID force, its
+        torques and the drive's duty (the plain path)."""
         x_ref, v_ref = self._accept(*self.trajectory(t), t)
         self._target = x_ref
-        if self.observer is None:
-            w = self.estimator.update(state.counts)
-            self.platform_angles = np.asarray(state.theta1, dtype=float)
-        else:  # single-channel encoders: the model decides each edge's direction
-            self.platform_angles = self.observer.update(state)
-            w = self.observer.theta1_dot
-        x = self.platform.update(self.platform_angles)
         J = self.platform.jacobian
         v = J @ w  # eq 21
         if self.derivative_on == "error":
@@ -253,13 +239,8 @@ class HapticController(Controller):
                 tau = tau + G
         tau = np.clip(tau, -self.torque_limit, self.torque_limit)
         duty = drive.torque_to_duty(self.params, tau, w)  # thesis 5.2, inverted
-        if not self.platform.ok:
-            xyz_for_safety = np.full(3, np.nan)
-        else:
-            xyz_for_safety = x
-        duty = self.safety.duty(duty, w, xyz=xyz_for_safety, jacobian=J, time=t)
         self.telemetry = {
             "x_ref": x_ref, "v_ref": v_ref, "x_est": x, "force": F, "tau": tau,
-            "theta1_dot_est": w, "theta1_est": self.platform_angles,
+            "theta1_dot_est": w, "theta1_est": angles,
         }
-        return Command.pwm(duty)
+        return duty, w

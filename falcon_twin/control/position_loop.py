@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from falcon_twin import dynamics
-from falcon_twin.backends.base import Command, State
+from falcon_twin.backends.base import State
 from falcon_twin.control import drive
 from falcon_twin.control.controller import Controller, PlatformEstimator
 from falcon_twin.control.pointkin import PointKinematics
@@ -76,22 +76,18 @@ class PositionLoop(Controller):
         self.safety = safety or SafetyLayer(params)
         self.platform = PlatformEstimator(params)
         self.kin = PointKinematics(params)
-        self._t0 = 0.0
         self._theta_ref = np.zeros(3)
         self._target = np.zeros(3)
 
-    def reset(self, state: State) -> None:
-        self._t0 = state.time
+    def start(self, state: State) -> None:
         self.velocity_loop.reset()
-        self.platform = PlatformEstimator(self.params)
-        self._target = self.platform.update(state.theta1)
+        self._target = self.platform.xyz.copy()
         self.trajectory = self._template.bind_start(self._target)  # open lead-in starts here
         self._theta_ref = np.asarray(state.theta1, dtype=float).copy()
 
-    def update(self, state: State) -> Command:
-        t = state.time - self._t0
-        if self.safety.estopped:  # latched: no more work, motors off
-            return Command.pwm(np.zeros(3))
+    def law(self, t, state, angles, x, w):
+        """Fig 20: the accepted target through the IGM to joint references, the joint-velocity
+        references, the velocity loop (it measures the rates) with the gravity feed-forward."""
         x_ref, v_ref = self.trajectory(t)
         accepted = self.safety.target(x_ref, time=t)
         if accepted is not None and not np.array_equal(accepted, x_ref):
@@ -110,18 +106,13 @@ class PositionLoop(Controller):
             w_ff = (np.array(ik.A) @ v_ref) / np.array(ik.B)
         else:
             w_ff = np.zeros(3)
-        theta = np.asarray(state.theta1, dtype=float)
-        w_ref = w_ff + self.k_position * (theta_ref - theta)
-        x = self.platform.update(theta)
+        w_ref = w_ff + self.k_position * (theta_ref - angles)
         ff = gravity_duty(self.params, x, self.kin) if self.gravity_feedforward else 0.0
         duty = self.velocity_loop.update(state.counts, w_ref, feedforward=ff)
         w = self.velocity_loop.velocity
-        J = self.platform.jacobian
-        xyz = x if self.platform.ok else np.full(3, np.nan)
-        duty = self.safety.duty(duty, w, xyz=xyz, jacobian=J, time=t)
         self._target, self._theta_ref = x_ref, theta_ref
         self.telemetry = {
             "x_ref": x_ref, "v_ref": v_ref, "x_est": x, "theta_ref": theta_ref,
             "w_ref": w_ref, "theta1_dot_est": w,
         }
-        return Command.pwm(duty)
+        return duty, w

@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from falcon_twin.backends.base import Command, State
+from falcon_twin.backends.base import State
 from falcon_twin.control.controller import Controller, PlatformEstimator
 from falcon_twin.control.drive import back_emf_duty, torque_to_duty
 from falcon_twin.control.pid import PID
@@ -184,28 +184,18 @@ class VelocityController(Controller):
         self.gravity_feedforward = bool(gravity_feedforward)
         self.safety = safety or SafetyLayer(params)
         self.platform = PlatformEstimator(params)
-        self._t0 = 0.0
 
-    def reset(self, state: State) -> None:
-        self._t0 = state.time
+    def start(self, state: State) -> None:
         self.loop.reset()
-        self.platform = PlatformEstimator(self.params)
-        self.platform.update(state.theta1)
 
-    def update(self, state: State) -> Command:
-        t = state.time - self._t0
-        if self.safety.estopped:  # latched: no more work, motors off
-            return Command.pwm(np.zeros(3))
+    def law(self, t, state, angles, x, w):
         w_ref = np.broadcast_to(np.asarray(self.reference(t), dtype=float), (3,))
         ff = 0.0
-        x = self.platform.update(state.theta1)
         if self.gravity_feedforward:
             G = self.platform.kin.gravity(x)
             if G is not None:
                 ff = torque_to_duty(self.params, G, np.zeros(3))  # eq 42 through thesis 5.2
         duty = self.loop.update(state.counts, w_ref, feedforward=ff)
         w = self.loop.velocity
-        xyz = x if self.platform.ok else np.full(3, np.nan)
-        duty = self.safety.duty(duty, w, xyz=xyz, jacobian=self.platform.jacobian, time=t)
         self.telemetry = {"w_ref": w_ref.copy(), "theta1_dot_est": w, "x_est": x}
-        return Command.pwm(duty)
+        return duty, w

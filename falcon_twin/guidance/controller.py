@@ -100,7 +100,13 @@ class GuidanceController(Controller):
         velocity (as in :class:`~falcon_twin.control.haptic.HapticController`).
     fast : the compiled path where it applies (no observer, the package's estimator, a
         sphere, box or no safety fixture); False: the plain reference code every period.
+
+    After an emergency stop the laws go on (their telemetry is recorded) while the safety
+    layer holds the motors off.
     """
+
+    log_reference = "target"  # the current target is the reference of a run log
+    idle_when_stopped = False
 
     def __init__(
         self,
@@ -143,10 +149,8 @@ class GuidanceController(Controller):
         self.platform = PlatformEstimator(params)
         self.kin = PointKinematics(params)
         self.index = 0
-        self._t0 = 0.0
         self._x = self.platform.xyz.copy()
         self.fast = bool(fast)
-        self._fast = False
 
     @property
     def laws(self) -> list[ForceLaw]:
@@ -161,12 +165,8 @@ class GuidanceController(Controller):
         """The current target (m), None after the last one."""
         return None if self.finished else self.targets[self.index]
 
-    def reset(self, state: State) -> None:
-        self._t0 = state.time
-        self.estimator.reset()
-        self.platform = PlatformEstimator(self.params)
-        self._x = self.platform.update(
-            state.theta1 if self.observer is None else self.observer.reset(state))
+    def start(self, state: State) -> None:
+        self._x = self.platform.xyz.copy()
         for law in self.laws:
             law.reset()
         self.index = 0
@@ -224,17 +224,9 @@ class GuidanceController(Controller):
         scale = _headroom(tau_comp, tau_fix, self.torque_limit)
         return tau_comp + scale * tau_fix, scale
 
-    def update(self, state: State) -> Command:
-        if self._fast:
-            return self._update_fast(state)
-        t = state.time - self._t0
-        if self.observer is None:
-            w = self.estimator.update(state.counts)
-            angles = state.theta1
-        else:  # single-channel encoders: the model decides each edge's direction
-            angles = self.observer.update(state)
-            w = self.observer.theta1_dot
-        x = self.platform.update(angles)
+    def law(self, t, state, angles, x, w):
+        """Steps 2 to 4 before the safety layer: the fixture forces, the torques with the
+        compensations, the duty (the plain path)."""
         self._x = x
         J = self.platform.jacobian
         v = J @ w  # eq 21
@@ -242,10 +234,8 @@ class GuidanceController(Controller):
         F = F_target + F_wall
         tau, scale = self._torques(x, J, w, F)
         duty = drive.torque_to_duty(self.params, tau, w)  # thesis 5.2, inverted
-        xyz_safe = x if self.platform.ok else np.full(3, np.nan)
-        duty = self.safety.duty(duty, w, xyz=xyz_safe, jacobian=J, time=t)
         self._telemetry(x, v, F, F_target, F_wall, tau, scale * F)
-        return Command.pwm(duty)
+        return duty, w
 
     def _telemetry(self, x, v, F, F_target, F_wall, tau, rendered) -> None:
         target = self.target if not self.finished else np.full(3, np.nan)
