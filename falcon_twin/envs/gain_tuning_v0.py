@@ -58,7 +58,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
-from falcon_twin.backends.base import BackendError, Command
+from falcon_twin.backends.base import BackendError
 from falcon_twin.control import (
     HapticController,
     PlatformEstimator,
@@ -66,6 +66,7 @@ from falcon_twin.control import (
     SafetyLayer,
     default_fixture,
 )
+from falcon_twin.control.controller import run
 from falcon_twin.control.trajectory import Trajectory
 from falcon_twin.envs import gains as gain_box
 from falcon_twin.envs.base import make_sim, resolve_robot
@@ -113,8 +114,7 @@ def run_segment(
     period: the reference for the error check is evaluated for all periods at once, on the
     grid ``k dt``; where the period's time is within :data:`_CHECK_DT` of ``k dt`` and the
     error is :data:`_CHECK_MARGIN` short of ``max_error``, the exact check (the reference at
-    the period's own time) would pass too and is skipped. Norms are plain dot products and
-    the duties are reduced after the run."""
+    the period's own time) would pass too and is skipped. Norms are plain dot products."""
     safety = SafetyLayer(params, safety_config or _safety_config(params))
     dt = backend.control_period
     ctrl = _controller(params, dt, trajectory, gains, force_limit, gravity_compensation,
@@ -122,42 +122,22 @@ def run_segment(
     n = int(round(duration / dt))
     grid, _ = trajectory(np.arange(n) * dt)  # the reference at the periods k dt, at once
     near = max_error - _CHECK_MARGIN
-    x = np.empty((n, 3))
-    t = np.empty(n)
-    force = np.empty(n)
-    duty = np.empty((n, 3))
-    reason = ""
-    state = backend.read()
-    t0 = state.time
-    ctrl.reset(state)
-    try:  # the loop of run_segment_reference
-        for k in range(n):
-            cmd = ctrl.update(state)
-            applied = backend.write(cmd)
-            tk = state.time - t0
-            xk = state.platform_xyz
-            t[k], x[k] = tk, xk
-            f = ctrl.telemetry["force"]
-            force[k] = math.sqrt(f.dot(f))  # np.linalg.norm of a vector, its own arithmetic
-            duty[k] = applied.value
-            if safety.estopped:
-                reason = "emergency stop of the safety layer"
-                break
-            e = xk - grid[k]
-            if not (abs(tk - k * dt) <= _CHECK_DT and math.sqrt(e.dot(e)) < near):
-                e = xk - trajectory(tk)[0]  # the exact check of run_segment_reference
-                if not math.sqrt(e.dot(e)) <= max_error:  # also for a non-finite position
-                    reason = ("non-finite platform position" if not np.isfinite(xk).all()
-                              else f"left the reference by more than {max_error * 1e3:.0f} mm")
-                    break
-            state = backend.step()
-    except BackendError as exc:
-        reason = f"simulation failed: {exc}"
-    finally:
-        backend.write(Command.pwm(np.zeros(3)))
-    if reason:  # an unstable run counts as if it sat at max_error all along
-        return _unstable(max_error, reason)
-    return _figures(trajectory, t, x, force, np.abs(duty).max(axis=1), skip, force_limit)
+    period = iter(range(n))
+    t0 = backend.read().time
+
+    def left(state, _telemetry):  # the exact check of run_segment_reference, mostly skipped
+        k = next(period)
+        tk = state.time - t0
+        xk = state.platform_xyz
+        e = xk - grid[k]
+        if abs(tk - k * dt) <= _CHECK_DT and math.sqrt(e.dot(e)) < near:
+            return None
+        e = xk - trajectory(tk)[0]
+        if not math.sqrt(e.dot(e)) <= max_error:  # also for a non-finite position
+            return _left(xk, max_error)
+        return None
+
+    return _segment(backend, ctrl, trajectory, duration, left, skip, force_limit, max_error)
 
 
 def run_segment_reference(
@@ -173,43 +153,43 @@ def run_segment_reference(
     max_error: float = 0.05,
     safety_config: SafetyConfig | None = None,
 ) -> dict:
-    """The plain per-period loop of :func:`run_segment` (same arguments and figures), kept as
-    the readable reference that the fast path is tested against."""
+    """:func:`run_segment` (same arguments and figures) with the plain error check every
+    period, kept as the readable reference that its shortcut is tested against."""
     safety = SafetyLayer(params, safety_config or SafetyConfig(fixture=default_fixture(params)))
     ctrl = _controller(params, backend.control_period, trajectory, gains, force_limit,
                        gravity_compensation, safety)
-    n = int(round(duration / backend.control_period))
-    x = np.empty((n, 3))
-    t = np.empty(n)
-    force = np.empty(n)
-    duty = np.empty(n)
-    reason = ""
-    state = backend.read()
-    t0 = state.time
-    ctrl.reset(state)
-    try:  # the loop of falcon_twin.control.run, stopped early once the run has failed
-        for k in range(n):
-            cmd = ctrl.update(state)
-            applied = backend.write(cmd)
-            t[k], x[k] = state.time - t0, state.platform_xyz
-            force[k] = np.linalg.norm(ctrl.telemetry["force"])
-            duty[k] = np.max(np.abs(applied.value))
-            if safety.estopped:
-                reason = "emergency stop of the safety layer"
-            elif not np.all(np.isfinite(x[k])):
-                reason = "non-finite platform position"
-            elif np.linalg.norm(x[k] - trajectory(t[k])[0]) > max_error:
-                reason = f"left the reference by more than {max_error * 1e3:.0f} mm"
-            if reason:
-                break
-            state = backend.step()
+    t0 = backend.read().time
+
+    def left(state, _telemetry):
+        x = state.platform_xyz
+        if not np.all(np.isfinite(x)) or np.linalg.norm(x - trajectory(state.time - t0)[0]) \
+                > max_error:
+            return _left(x, max_error)
+        return None
+
+    return _segment(backend, ctrl, trajectory, duration, left, skip, force_limit, max_error)
+
+
+def _left(x, max_error: float) -> str:
+    """The reason a run stopped on leaving the reference."""
+    if not np.isfinite(x).all():
+        return "non-finite platform position"
+    return f"left the reference by more than {max_error * 1e3:.0f} mm"
+
+
+def _segment(backend, ctrl, trajectory, duration, until, skip, force_limit, max_error) -> dict:
+    """The run of a segment (:func:`falcon_twin.control.run` from the backend's state, ended
+    by the emergency stop or ``until``) and its figures."""
+    try:
+        log = run(backend, ctrl, duration, home=False, until=until)
     except BackendError as exc:
-        reason = f"simulation failed: {exc}"
-    finally:
-        backend.write(Command.pwm(np.zeros(3)))
-    if reason:  # an unstable run counts as if it sat at max_error all along
-        return _unstable(max_error, reason)
-    return _figures(trajectory, t, x, force, duty, skip, force_limit)
+        return _unstable(max_error, f"simulation failed: {exc}")
+    if log.stop_reason:  # an unstable run counts as if it sat at max_error all along
+        return _unstable(max_error, log.stop_reason)
+    t = log["time"] - log["time"][0]
+    force = np.linalg.norm(log["force"], axis=1)
+    duty = np.abs(log["applied"]).max(axis=1)
+    return _figures(trajectory, t, log["platform_xyz"], force, duty, skip, force_limit)
 
 
 def _safety_config(params: FalconParams) -> SafetyConfig:

@@ -23,13 +23,13 @@ interface (``read``/``write``/``step``).
 from __future__ import annotations
 
 import math
-import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from falcon_twin.backends.base import Backend, Command, State
+from falcon_twin.backends.base import Backend, State
+from falcon_twin.control.controller import RunData, run
 from falcon_twin.control.safety import SafetyLayer
 from falcon_twin.guidance.controller import GuidanceController
 from falcon_twin.guidance.fixtures import (
@@ -155,26 +155,24 @@ def make_controller(
     )
 
 
-@dataclass
-class PlanRun:
-    """One plan under one mode: per-perforation results and the recorded series (SI).
+@dataclass(kw_only=True)
+class PlanRun(RunData):
+    """One plan under one mode: the run's record (:class:`~falcon_twin.control.RunData`),
+    per-perforation results and the plan's figures (SI).
 
-    ``data`` holds one row per control period: ``time``, ``x_true`` (sim only, else NaN),
-    ``x_est``, ``target``, ``force`` (the fixture force the laws asked for),
-    ``force_rendered`` (after scaling into the torque headroom), ``force_operator`` (sim only),
-    ``hold_engaged``, ``index``.
+    ``data`` holds one row per control period: ``time`` (s from the start of the run),
+    ``x_true`` (sim only, else NaN), ``x_est``, ``target``, ``force`` (the fixture force the
+    laws asked for), ``force_rendered`` (after scaling into the torque headroom),
+    ``force_operator`` (sim only), ``hold_engaged``, ``index``.
     """
 
     mode: str
-    params: FalconParams
     plan: BiopsyPlan
     perforation_index: np.ndarray  # (k,) int
     perforation_time: np.ndarray  # (k,) s
     perforation_xyz: np.ndarray  # (k, 3) m, true position on a simulator, else the estimate
     reach_time: np.ndarray  # (k,) s, from the start of the reach to the perforation
-    data: dict[str, np.ndarray] = field(default_factory=dict)
     completed: bool = False
-    wall_time: float = 0.0
     safety_counts: dict = field(default_factory=dict)
     regions: list[Region] = field(default_factory=list)
     #: ``(k, 3)`` m, the controller's estimate (forward geometry of the encoders) at each
@@ -326,6 +324,10 @@ def run_plan(
     current target). ``on_period(state, telemetry)`` is called once per period after it is
     recorded (the live view, :class:`falcon_twin.replay.live.LiveView`); it must not change
     either. The motors are stopped (zero duty) when the run ends or fails.
+
+    The period loop is :func:`falcon_twin.control.run` (no stop at an emergency stop: the run
+    goes on with the motors off, and the outcome reports it); the operator, the perforations
+    and the end of the plan are its ``on_period`` and ``until``.
     """
     if (operator is None) == (trigger is None):
         raise ValueError("run_plan needs exactly one of operator (simulator) or trigger")
@@ -334,76 +336,17 @@ def run_plan(
         raise ValueError(f"max_duration must be positive, got {max_duration!r}")
     hand = PlatformForce(backend) if operator is not None else None
     state = backend.home() if home else backend.read()
-    controller.reset(state)
-    t0 = state.time
-    dt = backend.control_period
-    x_prev = None
     if operator is not None:
         if state.platform_xyz is None:
             raise ValueError("the simulated operator needs a simulator backend (State."
                              "platform_xyz is None)")
         operator.reset(state.time, state.platform_xyz)
-    n_max = int(round(max_duration / dt))
-    cols = {key: np.zeros(n_max) if key in ("time", "hold_engaged", "index")
-            else np.full((n_max, 3), np.nan)
-            for key in ("time", "x_true", "x_est", "target", "force", "force_rendered",
-                        "force_operator", "hold_engaged", "index")}  # one row per period
-    rows = 0
-    perf_idx, perf_t, perf_x, perf_est, perf_reach = [], [], [], [], []
-    reach_start = state.time
-    start = _time.perf_counter()
-    nan3 = np.full(3, np.nan)
+    events = _Perforations(controller, plan, operator, trigger, hand, state.time,
+                           backend.control_period, on_period)
     try:
-        for _ in range(n_max):
-            cmd = controller.update(state)
-            backend.write(cmd)
-            tel = controller.telemetry
-            x_true = state.platform_xyz if state.platform_xyz is not None else nan3
-            f_op = nan3
-            event_xyz = None
-            if operator is not None:
-                if state.platform_xyz is None:
-                    raise ValueError("the simulated operator needs the true platform position "
-                                     "(State.platform_xyz), which only a simulator reports")
-                x_hand = np.asarray(state.platform_xyz, dtype=float)
-                v_hand = (np.zeros(3) if x_prev is None else (x_hand - x_prev) / dt)
-                x_prev = x_hand
-                f_op, event = operator.update(state.time, x_hand, v_hand, dt)
-                hand.apply(f_op)
-                if event is not None:
-                    event_xyz, reach_start = event.position, event.reach_start
-            elif trigger(state):
-                # where the probe is: the plant's truth where the backend has it
-                event_xyz = (tel["x_est"] if state.platform_xyz is None
-                             else state.platform_xyz)
-            k = rows
-            rows += 1
-            cols["time"][k] = state.time - t0
-            cols["x_true"][k] = x_true
-            cols["force_operator"][k] = f_op
-            for key in ("x_est", "target", "force", "force_rendered", "hold_engaged", "index"):
-                cols[key][k] = tel[key]
-            if log is not None:
-                log.record(state, reference=tel["target"], xyz_estimate=tel["x_est"])
-            if on_period is not None:
-                on_period(state, tel)
-            if event_xyz is not None:
-                perf_idx.append(controller.index)
-                perf_t.append(state.time - t0)
-                perf_x.append(np.asarray(event_xyz, dtype=float))
-                perf_est.append(np.asarray(tel["x_est"], dtype=float))
-                perf_reach.append(state.time - reach_start)
-                reach_start = state.time
-                if operator is None:
-                    controller.advance()  # the pedal: done with this target
-            while operator is not None and controller.index < min(operator.index,
-                                                                  len(plan)):
-                controller.advance()  # the firing is over: on to the operator's next target
-            if controller.finished and (operator is None or operator.done):
-                break
-            state = backend.step()
+        rec = run(backend, controller, max_duration, home=False, until=events.finished,
+                  on_period=events.period, stop_on_estop=False, log=log)
     finally:
-        backend.write(Command.pwm(np.zeros(3)))
         if hand is not None:
             hand.clear()
     safety = controller.safety
@@ -411,19 +354,84 @@ def run_plan(
     if safety.estopped:
         when = next((e.time for e in safety.events if e.kind == "estop"), None)
         estop = {"time_s": when, "reason": safety.estop_reason}
+    d = rec.data
+    n = len(d["time"])
+    nan3 = np.full((n, 3), np.nan)
+    data = {"time": d["time"] - events.t0, "x_true": d.get("platform_xyz", nan3),
+            "x_est": d["x_est"], "target": d["target"], "force": d["force"],
+            "force_rendered": d["force_rendered"],
+            "force_operator": np.array(events.force_operator).reshape(n, 3),
+            "hold_engaged": d["hold_engaged"].astype(float),
+            "index": d["index"].astype(float)}
     return PlanRun(
-        mode=mode,
         params=controller.params,
+        data=data,
+        wall_time=rec.wall_time,
+        mode=mode,
         plan=plan,
-        perforation_index=np.asarray(perf_idx, dtype=int),
-        perforation_time=np.asarray(perf_t),
-        perforation_xyz=np.asarray(perf_x).reshape(-1, 3),
-        reach_time=np.asarray(perf_reach),
-        data={k: v[:rows].copy() for k, v in cols.items()},
+        perforation_index=np.asarray(events.index, dtype=int),
+        perforation_time=np.asarray(events.time),
+        perforation_xyz=np.asarray(events.xyz).reshape(-1, 3),
+        reach_time=np.asarray(events.reach),
         completed=controller.finished,
-        wall_time=_time.perf_counter() - start,
         safety_counts=dict(controller.safety.counts),
         regions=list(controller.walls.regions) if controller.walls is not None else [],
-        perforation_est=np.asarray(perf_est).reshape(-1, 3),
+        perforation_est=np.asarray(events.est).reshape(-1, 3),
         estop=estop,
     )
+
+
+class _Perforations:
+    """The per-period part of :func:`run_plan` (the ``on_period`` and ``until`` of
+    :func:`falcon_twin.control.run`): the simulated operator's force on the platform or the
+    trigger, the perforations, the advance to the next target, the end of the plan."""
+
+    def __init__(self, controller, plan, operator, trigger, hand, t0, dt, on_period):
+        self.controller, self.plan, self.operator, self.trigger = controller, plan, operator, \
+            trigger
+        self.hand, self.t0, self.dt, self.on_period = hand, t0, dt, on_period
+        self.x_prev = None
+        self.reach_start = t0
+        self.force_operator: list[np.ndarray] = []
+        self.index, self.time, self.xyz, self.est, self.reach = [], [], [], [], []
+
+    def period(self, state: State, tel: dict) -> None:
+        operator, controller = self.operator, self.controller
+        f_op = _NAN3
+        event_xyz = None
+        if operator is not None:
+            if state.platform_xyz is None:
+                raise ValueError("the simulated operator needs the true platform position "
+                                 "(State.platform_xyz), which only a simulator reports")
+            x_hand = np.asarray(state.platform_xyz, dtype=float)
+            v_hand = (np.zeros(3) if self.x_prev is None else (x_hand - self.x_prev) / self.dt)
+            self.x_prev = x_hand
+            f_op, event = operator.update(state.time, x_hand, v_hand, self.dt)
+            self.hand.apply(f_op)
+            if event is not None:
+                event_xyz, self.reach_start = event.position, event.reach_start
+        elif self.trigger(state):
+            # where the probe is: the plant's truth where the backend has it
+            event_xyz = tel["x_est"] if state.platform_xyz is None else state.platform_xyz
+        self.force_operator.append(f_op)
+        if self.on_period is not None:
+            self.on_period(state, tel)
+        if event_xyz is not None:
+            self.index.append(controller.index)
+            self.time.append(state.time - self.t0)
+            self.xyz.append(np.asarray(event_xyz, dtype=float))
+            self.est.append(np.asarray(tel["x_est"], dtype=float))
+            self.reach.append(state.time - self.reach_start)
+            self.reach_start = state.time
+            if operator is None:
+                controller.advance()  # the pedal: done with this target
+        while operator is not None and controller.index < min(operator.index, len(self.plan)):
+            controller.advance()  # the firing is over: on to the operator's next target
+
+    def finished(self, state: State, tel: dict) -> str | None:
+        if self.controller.finished and (self.operator is None or self.operator.done):
+            return "plan completed"
+        return None
+
+
+_NAN3 = np.full(3, np.nan)
