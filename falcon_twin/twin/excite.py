@@ -32,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from falcon_twin.backends.base import Backend, Command
+from falcon_twin.backends.base import Backend
+from falcon_twin.control.controller import OpenLoop, run
 from falcon_twin.logs import RunLogWriter
 
 __all__ = ["episode_duties", "step_duties", "run_excitation"]
@@ -92,36 +93,31 @@ def run_excitation(robot: Backend, path, *, episodes: int = 16, seed: int = 1,
     dt = backend.control_period
     steps = {k: max(1, int(round(v / dt))) for k, v in
              (("lift", lift), ("drop", drop), ("reset", reset), ("settle", settle))}
-    backend.home()
-    spans: list[list[float]] = []
+    # the whole command table, phase by phase; ends[i]: the period at which phase i is over
+    phases = [np.zeros((steps["reset"] + steps["settle"], 3))]  # at rest on the stops
+    for _ in range(episodes):
+        if shape == "steps":
+            lift_u = step_duties(steps["lift"], dt, rng, base=base, amplitude=amplitude,
+                                 own=own, segments=segments)
+        else:
+            lift_u = episode_duties(steps["lift"], dt, rng, base=base, amplitude=amplitude,
+                                    own=own)
+        phases += [lift_u, np.zeros((steps["drop"], 3)),
+                   np.full((steps["reset"], 3), -abs(reset_duty)), np.zeros((steps["settle"], 3))]
+    ends = np.cumsum([len(u) for u in phases])
+    # one more (zero) period: the state after the last command is logged too
+    duties = np.concatenate(phases + [np.zeros((1, 3))])
     settings = dict(episodes=episodes, seed=seed, base=base, amplitude=amplitude, own=own,
                     lift=lift, drop=drop, reset=reset, reset_duty=reset_duty, settle=settle,
                     shape=shape, segments=segments, fit_tail=fit_tail)
     with RunLogWriter(path, backend.params, backend=meta.pop("backend", type(backend).__name__),
                       experiment="sysid-excitation", excitation=settings, **meta) as log:
-
-        def run(duties) -> float:
-            state = None
-            for u in duties:
-                backend.write(Command.pwm(u))
-                state = backend.step()
-                log.record(state)
-            return state.time
-
-        t = run(np.zeros((steps["reset"] + steps["settle"], 3)))  # at rest on the stops
-        for _ in range(episodes):
-            if shape == "steps":
-                lift_u = step_duties(steps["lift"], dt, rng, base=base, amplitude=amplitude,
-                                     own=own, segments=segments)
-            else:
-                lift_u = episode_duties(steps["lift"], dt, rng, base=base, amplitude=amplitude,
-                                        own=own)
-            start = t
-            t_lift = run(lift_u)
-            t = run(np.zeros((steps["drop"], 3)))
-            spans.append([start, t if fit_tail is None else t_lift + fit_tail])
-            run(np.full((steps["reset"], 3), -abs(reset_duty)))
-            t = run(np.zeros((steps["settle"], 3)))
+        rec = run(backend, OpenLoop(backend.params, dt, duties), len(duties) * dt, log=log)
+    t = rec["time"]
+    spans = []  # the lift and drop of each episode, [start, end] s
+    for e in range(episodes):
+        start, t_lift, t_drop = (t[ends[4 * e + k]] for k in range(3))
+        spans.append([float(start), float(t_drop if fit_tail is None else t_lift + fit_tail)])
     _set_meta(path, episodes=spans, excitation_start=spans[0][0])
     return Path(path)
 
