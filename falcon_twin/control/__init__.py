@@ -2,7 +2,7 @@
 the safety layer and reference trajectories. They see only the Backend interface
 (:mod:`falcon_twin.backends.base`), so the same objects drive the simulator and the hardware."""
 
-from falcon_twin.control.controller import Controller, PlatformEstimator, RunData, run
+from falcon_twin.control.controller import Controller, OpenLoop, PlatformEstimator, RunData, run
 from falcon_twin.control.direction_observer import DirectionObserver
 from falcon_twin.control.drive import back_emf_duty, duty_to_torque, torque_limit, torque_to_duty
 from falcon_twin.control.haptic import HapticController
@@ -59,6 +59,7 @@ __all__ = [
     "thesis_ellipse",
     "with_lead_in",
     "Controller",
+    "OpenLoop",
     "PlatformEstimator",
     "DirectionObserver",
     "RunData",
