@@ -55,6 +55,10 @@ from falcon_twin.protocol import DEFAULT_REST_MS, MODE_VELOCITY, PWM_MAX
 
 __all__ = ["SimBackend"]
 
+#: ``extra["holding"]`` without a direction latch (read-only, shared)
+_NOT_HOLDING = np.zeros(3, dtype=bool)
+_NOT_HOLDING.flags.writeable = False
+
 
 @numba.njit(cache=True)
 def _readout(counts, history, steps, window, home, cpr, period, out):
@@ -287,7 +291,7 @@ class SimBackend(Backend):
         if self._command.mode == "velocity":
             return self._board.holding.copy()
         if self._latch is None:
-            return np.zeros(3, dtype=bool)
+            return _NOT_HOLDING  # read-only: one array for every period
         return self._latch.holding.copy()
 
     def _read(self) -> State:

@@ -400,7 +400,7 @@ def run(
 class _Recorder:
     """The per-period records of :func:`run`: references to each period's arrays (the backend
     hands out fresh ones, and so do the controllers' telemetry dicts), stacked once at the
-    end."""
+    end (appending a reference and stacking costs less than writing rows into arrays)."""
 
     def __init__(self, state: State, *, telemetry: bool) -> None:
         keys = ["time", "counts", "theta1", "duty", "applied"]
@@ -411,6 +411,7 @@ class _Recorder:
         self.lists: dict[str, list] = {key: [] for key in keys}
         self._put = [self.lists[key].append for key in keys]
         self._telemetry = telemetry
+        self._tel: list | None = None  # (key, append) of each telemetry key, from period 0
 
     def row(self, state: State, cmd: Command, applied: Command, telemetry) -> None:
         put = self._put
@@ -425,8 +426,18 @@ class _Recorder:
         if self._xyz:
             put[-1](state.platform_xyz)
         if self._telemetry:
-            for key, value in telemetry.items():
-                self.lists.setdefault(key, []).append(np.asarray(value))
+            tel = self._tel
+            if tel is None or len(telemetry) != len(tel):
+                tel = self._telemetry_keys(telemetry)
+            for key, append in tel:
+                append(telemetry[key])
+
+    def _telemetry_keys(self, telemetry: dict) -> list:
+        if self._tel is not None:
+            raise ValueError(f"the controller's telemetry keys changed during the run: "
+                             f"{sorted(k for k, _ in self._tel)} then {sorted(telemetry)}")
+        self._tel = [(key, self.lists.setdefault(key, []).append) for key in telemetry]
+        return self._tel
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {}

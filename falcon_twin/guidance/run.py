@@ -367,6 +367,7 @@ def run_plan(
         params=controller.params,
         data=data,
         wall_time=rec.wall_time,
+        stop_reason=rec.stop_reason,
         mode=mode,
         plan=plan,
         perforation_index=np.asarray(events.index, dtype=int),
