@@ -110,3 +110,21 @@ def test_a_controller_without_a_law_says_so(robot):
 
     with pytest.raises(NotImplementedError, match="Empty implements neither law"):
         run(robot, Empty(), 0.01)
+
+
+def test_the_backends_fast_state_is_a_state(robot):
+    """SimBackend reads through State._of (no per-field frozen setattr): the same object as the
+    dataclass constructor builds, still frozen; a missing field is refused."""
+    import dataclasses
+
+    from falcon_twin.backends.base import State
+
+    s = robot.home()
+    fields = {f.name: getattr(s, f.name) for f in dataclasses.fields(State)}
+    assert repr(State(**fields)) == repr(s) and type(s) is State
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.time = 1.0
+    assert dataclasses.replace(s, time=2.0).time == 2.0
+    fields.pop("extra")
+    with pytest.raises(TypeError, match="all 10 fields"):
+        State._of(**fields)

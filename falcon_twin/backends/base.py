@@ -49,6 +49,20 @@ class State:
     platform_xyz: np.ndarray | None = None  # m, simulator ground truth, base frame
     extra: dict = field(default_factory=dict)  # backend-specific telemetry (counters, ...)
 
+    @classmethod
+    def _of(cls, **fields) -> State:
+        """``State(**fields)`` with every field given, for a backend's per-period read: the
+        same object without the frozen dataclass's field-by-field ``object.__setattr__``
+        (two thirds of the cost of building it, about 1 us a control period)."""
+        if len(fields) != _STATE_FIELDS:
+            raise TypeError(f"State._of needs all {_STATE_FIELDS} fields, got {sorted(fields)}")
+        state = object.__new__(cls)
+        state.__dict__.update(fields)
+        return state
+
+
+_STATE_FIELDS = len(State.__dataclass_fields__)
+
 
 @dataclass(frozen=True)
 class Command:

@@ -302,7 +302,7 @@ class SimBackend(Backend):
             theta1_dot = self._estimate_velocity()
         else:
             theta1, theta1_dot = view[:3], view[3:]
-        return State(
+        return State._of(
             time=s.time,
             counts=s.counts,
             theta1=theta1,

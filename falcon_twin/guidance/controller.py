@@ -81,7 +81,8 @@ def force_capacity(params: FalconParams, xyz, *, torque_limit: float | None = No
 
 
 class GuidanceController(Controller):
-    """Renders virtual fixtures along a list of targets.
+    """Renders virtual fixtures along a list of targets. After an emergency stop the laws go on
+    (their telemetry is recorded) while the safety layer holds the motors off.
 
     Parameters
     ----------
@@ -100,9 +101,6 @@ class GuidanceController(Controller):
         velocity (as in :class:`~falcon_twin.control.haptic.HapticController`).
     fast : the compiled path where it applies (no observer, the package's estimator, a
         sphere, box or no safety fixture); False: the plain reference code every period.
-
-    After an emergency stop the laws go on (their telemetry is recorded) while the safety
-    layer holds the motors off.
     """
 
     log_reference = "target"  # the current target is the reference of a run log
