@@ -265,10 +265,11 @@ def test_excite_shows_a_progress_bar_unless_quiet(tmp_path, capsys):
 
     code, out, err = _run(["excite", "--episodes", "1", "--out", str(tmp_path / "a")], capsys)
     assert code == 0, err
-    assert "excite: 100%" in err and "410/410" in err  # 0.6 s of rest + 1.45 s, 5 ms periods
+    # 0.6 s of rest + 1.45 s at 5 ms, and the period after the last command
+    assert "excite: 100%" in err and "411/411" in err
     log = RunLog.load(tmp_path / "a" / "excitation.csv")
     assert log.meta["experiment"] == "sysid-excitation" and len(log.meta["episodes"]) == 1
-    assert len(log) == 410
+    assert len(log) == 411
     code, out, err = _run(["excite", "--episodes", "1", "--quiet", "--out", str(tmp_path / "b"),
                            "--link-delay-ms", "4"], capsys)
     assert code == 0 and err == "" and out.startswith("wrote ")
