@@ -13,7 +13,6 @@ from the nominal robot, or the prototype over serial) and runs
 
 from __future__ import annotations
 
-import inspect
 import logging
 from pathlib import Path
 
@@ -52,42 +51,9 @@ def run_excite(params: FalconParams, out: str | Path, *, backend: str = "hil",
         if port is None:
             raise ValueError("--backend serial needs --port (for example /dev/ttyACM0)")
         robot = SerialBackend(port, params, mode="pwm", control_period=control_period)
-    total = excitation_periods(episodes, control_period)
-    with robot, _StepBar(robot, total, progress) as stepped:
-        return run_excitation(stepped, out, episodes=episodes, seed=seed, backend=backend)
-
-
-def excitation_periods(episodes: int, period: float) -> int:
-    """Control periods of :func:`~falcon_twin.twin.excite.run_excitation` at its default
-    phase durations: the rest before the first episode and ``episodes`` episodes."""
-    d = {k: v.default for k, v in inspect.signature(run_excitation).parameters.items()}
-    n = {k: max(1, int(round(d[k] / period))) for k in ("lift", "drop", "reset", "settle")}
-    return n["reset"] + n["settle"] + episodes * sum(n.values())
-
-
-class _StepBar:
-    """An open backend whose ``step`` also advances a tqdm bar (stderr; none unless
-    ``progress``); everything else is the backend's."""
-
-    def __init__(self, backend, total: int, progress: bool) -> None:
-        self._backend = backend
-        self._bar = tqdm(total=total, desc="excite", unit="period") if progress else None
-
-    def step(self):
-        state = self._backend.step()
-        if self._bar is not None:
-            self._bar.update()
-        return state
-
-    def __getattr__(self, name):
-        return getattr(self._backend, name)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._bar is not None:
-            self._bar.close()
+    with robot:
+        return run_excitation(robot, out, episodes=episodes, seed=seed, backend=backend,
+                              progress=progress)
 
 
 def run_sysid(log, out: str | Path, *, params: FalconParams | None = None,

@@ -32,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from falcon_twin.backends.base import Backend, Command
+from falcon_twin.backends.base import Backend
+from falcon_twin.control.controller import OpenLoop, run
 from falcon_twin.logs import RunLogWriter
 
 __all__ = ["episode_duties", "step_duties", "run_excitation"]
@@ -72,12 +73,14 @@ def run_excitation(robot: Backend, path, *, episodes: int = 16, seed: int = 1,
                    base: float = 0.085, amplitude: float = 0.035, own: float = 0.0,
                    lift: float = 0.35, drop: float = 0.5, reset: float = 0.35,
                    reset_duty: float = 0.15, settle: float = 0.25, shape: str = "multisine",
-                   segments: int = 3, fit_tail: float | None = None, **meta) -> Path:
+                   segments: int = 3, fit_tail: float | None = None, progress: bool = False,
+                   **meta) -> Path:
     """Homes ``robot`` (an open backend, PWM commands), runs ``episodes`` episodes (see the module
     docstring) and writes the run log to ``path``; returns the path. ``shape`` is the lift's
     duty: ``"multisine"`` (:func:`episode_duties`) or ``"steps"`` (:func:`step_duties`,
     ``segments`` levels). ``fit_tail`` (s): the fitted span ends this long into the drop (None:
-    the whole drop; the fall onto the stops is sensitive to the pose it starts from)."""
+    the whole drop; the fall onto the stops is sensitive to the pose it starts from).
+    ``progress``: a tqdm bar of the control periods on stderr."""
     if shape not in ("multisine", "steps"):
         raise ValueError(f"shape must be 'multisine' or 'steps', got {shape!r}")
     if fit_tail is not None and not 0 < fit_tail <= drop:
@@ -92,36 +95,32 @@ def run_excitation(robot: Backend, path, *, episodes: int = 16, seed: int = 1,
     dt = backend.control_period
     steps = {k: max(1, int(round(v / dt))) for k, v in
              (("lift", lift), ("drop", drop), ("reset", reset), ("settle", settle))}
-    backend.home()
-    spans: list[list[float]] = []
+    # the whole command table, phase by phase; ends[i]: the period at which phase i is over
+    phases = [np.zeros((steps["reset"] + steps["settle"], 3))]  # at rest on the stops
+    for _ in range(episodes):
+        if shape == "steps":
+            lift_u = step_duties(steps["lift"], dt, rng, base=base, amplitude=amplitude,
+                                 own=own, segments=segments)
+        else:
+            lift_u = episode_duties(steps["lift"], dt, rng, base=base, amplitude=amplitude,
+                                    own=own)
+        phases += [lift_u, np.zeros((steps["drop"], 3)),
+                   np.full((steps["reset"], 3), -abs(reset_duty)), np.zeros((steps["settle"], 3))]
+    ends = np.cumsum([len(u) for u in phases])
+    # one more (zero) period: the state after the last command is logged too
+    duties = np.concatenate(phases + [np.zeros((1, 3))])
     settings = dict(episodes=episodes, seed=seed, base=base, amplitude=amplitude, own=own,
                     lift=lift, drop=drop, reset=reset, reset_duty=reset_duty, settle=settle,
                     shape=shape, segments=segments, fit_tail=fit_tail)
     with RunLogWriter(path, backend.params, backend=meta.pop("backend", type(backend).__name__),
                       experiment="sysid-excitation", excitation=settings, **meta) as log:
-
-        def run(duties) -> float:
-            state = None
-            for u in duties:
-                backend.write(Command.pwm(u))
-                state = backend.step()
-                log.record(state)
-            return state.time
-
-        t = run(np.zeros((steps["reset"] + steps["settle"], 3)))  # at rest on the stops
-        for _ in range(episodes):
-            if shape == "steps":
-                lift_u = step_duties(steps["lift"], dt, rng, base=base, amplitude=amplitude,
-                                     own=own, segments=segments)
-            else:
-                lift_u = episode_duties(steps["lift"], dt, rng, base=base, amplitude=amplitude,
-                                        own=own)
-            start = t
-            t_lift = run(lift_u)
-            t = run(np.zeros((steps["drop"], 3)))
-            spans.append([start, t if fit_tail is None else t_lift + fit_tail])
-            run(np.full((steps["reset"], 3), -abs(reset_duty)))
-            t = run(np.zeros((steps["settle"], 3)))
+        rec = run(backend, OpenLoop(backend.params, dt, duties), len(duties) * dt, log=log,
+                  progress="excite" if progress else False)
+    t = rec["time"]
+    spans = []  # the lift and drop of each episode, [start, end] s
+    for e in range(episodes):
+        start, t_lift, t_drop = (t[ends[4 * e + k]] for k in range(3))
+        spans.append([float(start), float(t_drop if fit_tail is None else t_lift + fit_tail)])
     _set_meta(path, episodes=spans, excitation_start=spans[0][0])
     return Path(path)
 
