@@ -29,9 +29,9 @@ from falcon_twin.control import (
     thesis_ellipse,
     with_lead_in,
 )
-from falcon_twin.control.pointkin import PointKinematics
 from falcon_twin.control.trajectory import PeriodTable
 from falcon_twin.experiments.common import quadrature_encoders
+from falcon_twin.pointkin import PointKinematics
 
 TOL = 1e-9
 ORIGINAL = quadrature_encoders(FalconParams.preset("original"))

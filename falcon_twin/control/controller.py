@@ -17,8 +17,8 @@ import numpy as np
 
 from falcon_twin import kinematics
 from falcon_twin.backends.base import Backend, Command, State
-from falcon_twin.control.pointkin import PointKinematics
 from falcon_twin.params import FalconParams
+from falcon_twin.pointkin import PointKinematics
 
 __all__ = ["Controller", "PlatformEstimator", "RunData", "TelemetryLog", "run"]
 
@@ -27,7 +27,7 @@ class PlatformEstimator:
     """Platform position and Jacobian from measured angles by forward geometry (ERRATA,
     forward geometry), warm-started with the previous solution.
 
-    The fast scalar Newton of :class:`~falcon_twin.control.pointkin.PointKinematics` runs
+    The fast scalar Newton of :class:`~falcon_twin.pointkin.PointKinematics` runs
     first; if it fails the batch :func:`falcon_twin.kinematics.forward` retries from the
     previous solution. When both fail the last good position is kept and ``ok`` is False.
     ``xyz`` (3,) and ``jacobian`` (3, 3) are updated in place (the compiled

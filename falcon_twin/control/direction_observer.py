@@ -57,8 +57,8 @@ import numpy as np
 
 from falcon_twin import dynamics, motor
 from falcon_twin.backends.base import State
-from falcon_twin.control.pointkin import PointKinematics
 from falcon_twin.params import FalconParams
+from falcon_twin.pointkin import PointKinematics
 from falcon_twin.protocol import pwm_duty
 
 __all__ = ["DirectionObserver", "applied_duty", "SENSOR_BITS"]

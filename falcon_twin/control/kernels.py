@@ -1,6 +1,6 @@
 """Compiled per-period kernels of the controller math (numba), the fast path of the control loop.
 
-The readable references are the plain classes: :class:`~falcon_twin.control.pointkin.
+The readable references are the plain classes: :class:`~falcon_twin.pointkin.
 PointKinematics` (IGM, ``A_r``, ``B``, forward geometry by Newton, gravity),
 :class:`~falcon_twin.control.velocity_loop.VelocityEstimator`, :class:`~falcon_twin.control.pid.
 PID`, :mod:`falcon_twin.control.drive` and the pass-through test of :class:`~falcon_twin.control.

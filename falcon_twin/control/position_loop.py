@@ -19,11 +19,11 @@ from falcon_twin import dynamics
 from falcon_twin.backends.base import Command, State
 from falcon_twin.control import drive
 from falcon_twin.control.controller import Controller, PlatformEstimator
-from falcon_twin.control.pointkin import PointKinematics
 from falcon_twin.control.safety import SafetyLayer
 from falcon_twin.control.trajectory import Trajectory
 from falcon_twin.control.velocity_loop import VelocityLoop
 from falcon_twin.params import FalconParams
+from falcon_twin.pointkin import PointKinematics
 
 __all__ = ["PositionLoop", "gravity_duty"]
 

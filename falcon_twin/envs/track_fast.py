@@ -6,7 +6,7 @@ path computes through :class:`~falcon_twin.backends.sim.SimBackend`: the encoder
 estimate (counts differentiated over ``velocity_window``), the angles from the counts, the
 platform position by forward geometry warm-started at the previous one (the compiled Newton
 :func:`falcon_twin.control.kernels.track`, which returns the floats of
-:meth:`falcon_twin.control.pointkin.PointKinematics.track`; the batch
+:meth:`falcon_twin.pointkin.PointKinematics.track`; the batch
 :func:`falcon_twin.kinematics.forward` stays the fallback when it fails, as in
 :class:`~falcon_twin.control.controller.PlatformEstimator`), the reference, the reward and the
 observation. ``TrackEnv`` (one robot) and :class:`~falcon_twin.envs.track_vec.TrackVecEnv`

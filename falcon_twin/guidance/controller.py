@@ -31,7 +31,6 @@ from falcon_twin import dynamics, kinematics
 from falcon_twin.backends.base import Command, State
 from falcon_twin.control import drive, kernels
 from falcon_twin.control.controller import Controller, PlatformEstimator
-from falcon_twin.control.pointkin import PointKinematics
 from falcon_twin.control.safety import SafetyLayer
 from falcon_twin.control.velocity_loop import VelocityEstimator
 from falcon_twin.guidance.fixtures import (
@@ -41,6 +40,7 @@ from falcon_twin.guidance.fixtures import (
     Hold,
 )
 from falcon_twin.params import FalconParams
+from falcon_twin.pointkin import PointKinematics
 
 __all__ = ["GuidanceController", "friction_torque", "force_capacity"]
 

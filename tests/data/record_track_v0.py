@@ -24,8 +24,8 @@ import numpy as np
 
 import falcon_twin.envs  # noqa: F401
 from falcon_twin import FalconParams, motor
-from falcon_twin.control.pointkin import PointKinematics
 from falcon_twin.model import build
+from falcon_twin.pointkin import PointKinematics
 
 OUT = Path(__file__).with_name("track_v0_episodes.npz")
 

@@ -18,6 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from falcon_twin.dynamics import GRAVITY
 from falcon_twin.params import FalconParams
 
 __all__ = ["PointKinematics", "PointIK"]
@@ -122,9 +123,11 @@ class PointKinematics:
             return None
         return np.array([[inv[r][c] * B[c] for c in range(3)] for r in range(3)])
 
-    def gravity(self, xyz, g: float = 9.81) -> np.ndarray | None:
-        """Gravity torques ``G`` (3,) N m for gravity ``(0, 0, -g)`` (eq 42 with ERRATA):
-        ``a g (m_a/2 + m_b) cos th1_i + m_p g (J^T e_z)_i``; None if unreachable."""
+    def gravity(self, xyz, gravity=GRAVITY) -> np.ndarray | None:
+        """Gravity torques ``G`` (3,) N m (eq 42 with ERRATA) for the gravity vector ``gravity``
+        (3,) m/s^2 of the base frame, as :func:`falcon_twin.dynamics.gravity` takes it; None if
+        unreachable. For the default ``(0, 0, -g)``:
+        ``a g (m_a/2 + m_b) cos th1_i + m_p g (J^T e_z)_i``."""
         ik = self.inverse(xyz)
         if ik is None:
             return None
@@ -132,10 +135,20 @@ class PointKinematics:
         if inv is None:
             return None
         pr = self.params
-        crank = pr.a * g * (0.5 * pr.m_a + pr.m_b)  # eq 42, first term
-        # (J^T e_z)_i = J[2][i] = inv[2][i] B_i (eq 21)
-        return np.array([crank * math.cos(ik.theta1[i]) + pr.m_p * g * inv[2][i] * ik.B[i]
-                         for i in range(3)])  # eq 42
+        gx, gy, gz = float(gravity[0]), float(gravity[1]), float(gravity[2])
+        crank_z = pr.a * -gz * (0.5 * pr.m_a + pr.m_b)  # eq 42, first term, along -z
+        crank_xy = pr.a * (0.5 * pr.m_a + pr.m_b)  # eq 42, first term, in the base plane
+        out = []
+        for i, (cp, sp) in enumerate(self._legs):
+            t1 = ik.theta1[i]
+            # crank tip moves on R(phi)^T (-sin th1, 0, cos th1) (eqs 5, 7, 8); the terms in gx, gy
+            # are exactly zero for the default gravity, so its torques are those of -z alone
+            g_crank = crank_z * math.cos(t1) + crank_xy * math.sin(t1) * (cp * gx + sp * gy)
+            # -m_p (J^T gravity)_i with J[r][i] = inv[r][i] B_i (eq 21)
+            g_plat = (pr.m_p * -gz * inv[2][i] * ik.B[i]
+                      - pr.m_p * (gx * inv[0][i] + gy * inv[1][i]) * ik.B[i])
+            out.append(g_crank + g_plat)  # eq 42
+        return np.array(out)
 
     def track(self, theta1, guess, *, tol: float = 1e-12, max_iter: int = 8):
         """Forward geometry from ``guess``: ``(xyz (3,), J (3, 3))`` or None when Newton

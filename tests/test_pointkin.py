@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from conftest import random_usable_points
 
-from falcon_twin import kinematics
-from falcon_twin.control.pointkin import PointKinematics
+from falcon_twin import dynamics, kinematics
+from falcon_twin.pointkin import PointKinematics
 
 
 def test_inverse_and_jacobian_match_reference(preset):
@@ -51,9 +51,28 @@ def test_track_reports_failure_instead_of_wrong_answer(preset):
 
 
 def test_gravity_matches_eq42_reference(preset):
-    from falcon_twin import dynamics
-
     kin = PointKinematics(preset)
     for p in random_usable_points(preset, 20, seed=8):
         np.testing.assert_allclose(kin.gravity(p), dynamics.gravity(preset, xyz=p),
                                    rtol=1e-10, atol=1e-14)
+
+
+@pytest.mark.parametrize("gravity", [(9.81, 0.0, 0.0), (0.0, -9.81, 0.0), (2.0, -3.0, -8.9)])
+def test_gravity_honours_a_tilted_gravity_vector(preset, gravity):
+    """A robot mounted on a wall or a tilted stand: the scalar torques follow the batch eq 42
+    for any gravity direction, not only -z."""
+    kin = PointKinematics(preset)
+    pts = random_usable_points(preset, 20, seed=9)
+    ref = dynamics.gravity(preset, xyz=pts, gravity=gravity)
+    for k, p in enumerate(pts):
+        G = kin.gravity(p, gravity=gravity)
+        np.testing.assert_allclose(G, ref[k], rtol=1e-10, atol=1e-14)
+    # and the tilted torques are not the -z ones (the direction reaches the result)
+    assert not np.allclose(kin.gravity(pts[0], gravity=gravity), kin.gravity(pts[0]))
+
+
+def test_default_gravity_is_dynamics_default(preset):
+    kin = PointKinematics(preset)
+    p = random_usable_points(preset, 1, seed=10)[0]
+    np.testing.assert_array_equal(kin.gravity(p), kin.gravity(p, gravity=dynamics.GRAVITY))
+    np.testing.assert_array_equal(kin.gravity(p, gravity=(0.0, 0.0, -9.81)), kin.gravity(p))
