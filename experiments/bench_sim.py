@@ -21,10 +21,12 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from falcon_twin import dynamics, motor
+from falcon_twin import dynamics
 from falcon_twin.backends import Command, SimBackend
-from falcon_twin.model import build, home_position, names
+from falcon_twin.control import drive
+from falcon_twin.model import build, names
 from falcon_twin.params import PRESETS, FalconParams
+from falcon_twin.workspace import home_position
 
 
 def _initial_state(model: mujoco.MjModel, key: int | None) -> np.ndarray:
@@ -133,8 +135,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     # Hold the robot near home: eq 42's gravity torques through the inverse motor model,
     # plus slow sines of +-0.05 duty, so the loops work under load and in motion.
-    hold = motor.duty_for_torque(params, dynamics.gravity(params, xyz=home_position(params)),
-                                 np.zeros(3))
+    hold = drive.torque_to_duty(params, dynamics.gravity(params, xyz=home_position(params)),
+                                np.zeros(3))
     closed = build(params).compile()
     tree = build(params, loops=False).compile()
     reacher, reacher_name = reacher_model()

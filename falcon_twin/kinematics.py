@@ -12,6 +12,7 @@ Every function is vectorised over any leading batch shape and imports numpy only
 from __future__ import annotations
 
 import functools
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -36,6 +37,8 @@ __all__ = [
     "condition_number",
     "det_Ar",
     "default_guess",
+    "wrap_angle",
+    "wrap_angle_scalar",
 ]
 
 
@@ -45,6 +48,20 @@ class UnreachableError(ValueError):
 
 class NotConvergedError(RuntimeError):
     """Forward geometry did not converge for some actuated angles."""
+
+
+def wrap_angle(angle):
+    """Angles wrapped to ``[-pi, pi)``, rad, any shape (the one angle wrap of the package; the
+    joint limits, the knee angle ``theta2 - theta1`` and angle differences use it)."""
+    return np.remainder(angle + np.pi, 2.0 * np.pi) - np.pi
+
+
+def wrap_angle_scalar(angle: float) -> float:
+    """:func:`wrap_angle` of one float in scalar ``math``, for the control loop
+    (:mod:`falcon_twin.pointkin`) and its compiled kernels: the same range ``[-pi, pi)``; the
+    two agree to rounding (a few 1e-16 rad)."""
+    return angle - 2.0 * math.pi * math.floor((angle + math.pi) / (2.0 * math.pi))
+
 
 
 class IKResult(NamedTuple):
@@ -117,7 +134,7 @@ def inverse(params: FalconParams, xyz) -> IKResult:
         arg1 = (rho**2 + a**2 - K**2) / (2.0 * a * rho)  # ERRATA E3 closed form of eq 12
         ok1 = ok3 & (np.abs(arg1) <= 1.0) & (rho > 0)
         th1 = np.arctan2(pw, X) - np.arccos(np.where(ok1, arg1, np.nan))  # ERRATA E3
-        th1 = -np.remainder(-th1 + np.pi, 2.0 * np.pi) + np.pi  # wrap to (-pi, pi] (ERRATA E3)
+        th1 = -wrap_angle(-th1)  # wrap to (-pi, pi] (ERRATA E3)
         th2 = np.arctan2(pw - a * np.sin(th1), X - a * np.cos(th1))  # eq 13 with ERRATA E2
     leg_ok = ok1
     reachable = np.all(leg_ok, axis=-1)
@@ -126,7 +143,7 @@ def inverse(params: FalconParams, xyz) -> IKResult:
     th2 = np.where(nan, np.nan, th2)
     th3 = np.where(nan, np.nan, th3)
     leg_lim = leg_ok & _within(th1, params.theta1_range) & _within(th3, params.theta3_range)
-    rel = np.remainder(th2 - th1 + np.pi, 2.0 * np.pi) - np.pi
+    rel = wrap_angle(th2 - th1)
     leg_lim &= _within(rel, params.theta2_rel_range)
     within = reachable & np.all(leg_lim, axis=-1)
     return IKResult(th1, th2, th3, reachable, within, leg_ok, leg_lim)
@@ -164,7 +181,7 @@ def inverse_point(params: FalconParams, xyz, *, check_limits: bool = True) -> IK
                 f"(eq 12, arccos argument outside [-1, 1])"
             )
     if check_limits and not res.within_limits:
-        rel = np.remainder(res.theta2 - res.theta1 + np.pi, 2 * np.pi) - np.pi
+        rel = wrap_angle(res.theta2 - res.theta1)
         for i in range(3):
             for label, value, rng in (
                 ("theta1", res.theta1[i], params.theta1_range),
@@ -254,7 +271,7 @@ def forward(
         pr = p0[retry].copy()
         alive = np.ones(retry.size, dtype=bool)
         for k in range(1, n_steps + 1):
-            target = th_start + _angle_diff(th[retry], th_start) * (k / n_steps)
+            target = th_start + wrap_angle(th[retry] - th_start) * (k / n_steps)
             pr, conv_k, it_k = _newton(
                 params, target, pr, sign0[retry], alive, tol, max_iter, max_step
             )
@@ -278,7 +295,7 @@ def _newton(params, th, p_start, sign0, active, tol, max_iter, max_step):
         if idx.size == 0:
             break
         ik = inverse(params, p[idx])
-        res = _angle_diff(th[idx], ik.theta1)
+        res = wrap_angle(th[idx] - ik.theta1)
         done = np.max(np.abs(res), axis=-1) < tol
         converged[idx[done]] = True
         active[idx[done]] = False
@@ -351,10 +368,6 @@ def _start(params: FalconParams) -> np.ndarray:
 
 #: singularity margin on |det A_r| of the home point (the usable workspace's, eqs 22-26)
 HOME_DET_MARGIN = 0.05
-
-
-def _angle_diff(target: np.ndarray, value: np.ndarray) -> np.ndarray:
-    return np.remainder(target - value + np.pi, 2.0 * np.pi) - np.pi
 
 
 def forward_point(params: FalconParams, theta1, guess=None) -> np.ndarray:

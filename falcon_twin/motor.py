@@ -13,6 +13,9 @@ friction of the motor reach the joint multiplied by ``cable_ratio**2``, ``cable_
 ``cable_ratio`` respectively (ERRATA, dynamics). Inductance is neglected (electrical time
 constant far below the 1 ms control period).
 
+The inverse, the duty for a wanted joint torque, is the controllers':
+:func:`falcon_twin.control.drive.torque_to_duty` (the one inverse drive model).
+
 The MuJoCo model realises the same law exactly with an affine actuator (see
 :func:`actuator_parameters`), so the back-EMF is integrated implicitly.
 
@@ -38,7 +41,6 @@ __all__ = [
     "joint_damping",
     "joint_frictionloss",
     "no_load_speed",
-    "duty_for_torque",
 ]
 
 
@@ -62,16 +64,6 @@ def motor_torque(params: FalconParams, duty, theta1_dot) -> np.ndarray:
 def joint_torque(params: FalconParams, duty, theta1_dot) -> np.ndarray:
     """Torque the motor applies at the actuated joint theta1 (N m), through the cable ratio."""
     return params.cable_ratio * motor_torque(params, duty, theta1_dot)
-
-
-def duty_for_torque(params: FalconParams, joint_torque, theta1_dot) -> np.ndarray:
-    """The PWM duty that makes the motor apply ``joint_torque`` (N m at the joint) at joint
-    speed ``theta1_dot`` (inverse of :func:`joint_torque`), clipped to [-1, 1]; torques beyond
-    the current limit cannot be reached."""
-    i = np.asarray(joint_torque, dtype=float) / (params.cable_ratio * params.k_t)
-    omega_m = params.cable_ratio * np.asarray(theta1_dot, dtype=float)
-    v = params.R_m * i + params.k_t * omega_m  # V = R i + k_e omega (5.2)
-    return np.clip(v / params.supply_voltage, -1.0, 1.0)
 
 
 def no_load_speed(params: FalconParams) -> float:

@@ -19,6 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 from falcon_twin.dynamics import GRAVITY
+from falcon_twin.kinematics import wrap_angle_scalar
 from falcon_twin.params import FalconParams
 
 __all__ = ["PointKinematics", "PointIK"]
@@ -32,10 +33,6 @@ class PointIK(NamedTuple):
     theta3: list
     A: list
     B: list
-
-
-def _wrap(angle: float) -> float:
-    return angle - 2.0 * math.pi * math.floor((angle + math.pi) / (2.0 * math.pi))
 
 
 class PointKinematics:
@@ -71,7 +68,7 @@ class PointKinematics:
             arg1 = (rho * rho + pr.a * pr.a - K * K) / (2.0 * pr.a * rho)  # ERRATA E3
             if not -1.0 <= arg1 <= 1.0:
                 return None
-            t1 = _wrap(math.atan2(z, X) - math.acos(arg1))  # ERRATA E3, wrapped
+            t1 = wrap_angle_scalar(math.atan2(z, X) - math.acos(arg1))  # ERRATA E3, wrapped
             t2 = math.atan2(z - pr.a * math.sin(t1), X - pr.a * math.cos(t1))  # eq 13, E2
             s2, c2 = math.sin(t2), math.cos(t2)
             A[i][0] = c2 * s3 * cp - c3 * sp  # eq 24
@@ -85,7 +82,7 @@ class PointKinematics:
         """Every joint inside its range (the parameters' theta1, theta2 - theta1, theta3)."""
         pr = self.params
         for i in range(3):
-            rel = _wrap(ik.theta2[i] - ik.theta1[i])
+            rel = wrap_angle_scalar(ik.theta2[i] - ik.theta1[i])
             if not (pr.theta1_range[0] <= ik.theta1[i] <= pr.theta1_range[1]
                     and pr.theta2_rel_range[0] <= rel <= pr.theta2_rel_range[1]
                     and pr.theta3_range[0] <= ik.theta3[i] <= pr.theta3_range[1]):
@@ -163,7 +160,7 @@ class PointKinematics:
         if inv is None:
             return None
         for _ in range(max_iter):
-            d = [_wrap(target[i] - th[i]) for i in range(3)]
+            d = [wrap_angle_scalar(target[i] - th[i]) for i in range(3)]
             if max(abs(v) for v in d) < tol:
                 break
             step = [sum(inv[r][c] * B[c] * d[c] for c in range(3)) for r in range(3)]  # eq 21
@@ -176,7 +173,7 @@ class PointKinematics:
             if inv is None or det * det0 <= 0.0:
                 return None
         else:
-            d = [_wrap(target[i] - th[i]) for i in range(3)]
+            d = [wrap_angle_scalar(target[i] - th[i]) for i in range(3)]
             if max(abs(v) for v in d) >= max(tol, 1e-9):
                 return None
         J = np.array([[inv[r][c] * B[c] for c in range(3)] for r in range(3)])

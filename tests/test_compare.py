@@ -6,9 +6,9 @@ import pytest
 from falcon_twin import FalconParams, kinematics
 from falcon_twin.cli import main
 from falcon_twin.logs import RunLog, RunLogWriter
-from falcon_twin.model import home_position
 from falcon_twin.twin.compare import compare, delay_between, write_report
 from falcon_twin.twin.delay import estimate_delay
+from falcon_twin.workspace import home_position
 
 PARAMS = FalconParams.preset("original")
 

@@ -45,6 +45,21 @@ def test_torque_to_duty_respects_current_limit(params):
     np.testing.assert_allclose(motor.joint_torque(params, duty, np.zeros(2)), [lim, -lim])
 
 
+def test_torque_beyond_the_limit_gets_the_limit_torques_duty(params):
+    """The documented clipping order: torque to the current limit first, then duty to [-1, 1]."""
+    lim = drive.torque_limit(params)
+    w = np.array([0.0, 3.0, -3.0, 0.0, 50.0, -50.0])
+    tau = np.array([10.0, 10.0, -10.0, -10.0, 10.0, -10.0])
+    duty = drive.torque_to_duty(params, tau, w)
+    np.testing.assert_array_equal(duty, drive.torque_to_duty(params, np.sign(tau) * lim, w))
+    unclipped = (params.R_m * tau / (params.cable_ratio * params.k_t)) / params.supply_voltage
+    assert np.all(np.abs(duty[:4]) < np.abs(unclipped[:4]))  # not the duty of 10 N m
+    assert np.all(np.abs(duty) <= 1.0)
+    fast = motor.no_load_speed(params)
+    np.testing.assert_array_equal(drive.torque_to_duty(params, [lim, -lim], [fast, -fast]),
+                                  [1.0, -1.0])  # the back-EMF needs the whole supply
+
+
 # -- limits ----------------------------------------------------------------------------------
 def test_duty_limit_clips_and_reports(params):
     safety = SafetyLayer(params, SafetyConfig(duty_limit=0.3))

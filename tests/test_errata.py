@@ -9,10 +9,6 @@ from conftest import random_usable_points
 from falcon_twin import FalconParams, kinematics, workspace
 
 
-def _wrap(x):
-    return np.angle(np.exp(1j * x))
-
-
 def _legs(params, n, seed):
     pts = random_usable_points(params, n, seed=seed)
     ik = kinematics.inverse(params, pts)
@@ -39,8 +35,8 @@ def test_e1_printed_l2_fails_and_the_corrected_one_gives_the_igm(preset):
     l2_fixed = pw**2 + pu**2 + 2 * c * pu - K**2 + 2 * a * pu + (a + c) ** 2  # E1
     th_fixed, _ = _theta1_eq12(preset, ik, pu, pw, l2_fixed)
     th_printed, _ = _theta1_eq12(preset, ik, pu, pw, l2_printed)
-    assert np.abs(_wrap(th_fixed - ik.theta1)).max() < 1e-9
-    wrong = ~(np.abs(_wrap(th_printed - ik.theta1)) < 1e-6)  # NaN counts as wrong
+    assert np.abs(kinematics.wrap_angle(th_fixed - ik.theta1)).max() < 1e-9
+    wrong = ~(np.abs(kinematics.wrap_angle(th_printed - ik.theta1)) < 1e-6)  # NaN counts as wrong
     assert wrong.mean() > 0.9  # measured 99.7-99.8 % of leg solutions, 23-39 % of them NaN
 
 
@@ -48,7 +44,7 @@ def test_e2_plain_arctan_gets_the_knee_angle_wrong_where_cos_theta2_is_negative(
     _, ik, pu, _, pw = _legs(preset, 1000, seed=22)
     a, c = preset.a, preset.c
     th2_printed = np.arctan((pw - a * np.sin(ik.theta1)) / (pu - a * np.cos(ik.theta1) + c))
-    wrong = np.abs(_wrap(th2_printed - ik.theta2)) > 1e-6
+    wrong = np.abs(kinematics.wrap_angle(th2_printed - ik.theta2)) > 1e-6
     np.testing.assert_array_equal(wrong, np.cos(ik.theta2) < 0)
     assert wrong.mean() > 0.5  # measured 98-100 % of leg solutions
 

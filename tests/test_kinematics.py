@@ -160,3 +160,19 @@ def test_libnifalcon_reference_angle():
     th1 = kinematics.inverse(FalconParams.preset("novint"), [0.0, 0.0, 0.11]).theta1
     assert np.all(np.abs(np.degrees(th1) - 16.0) < 1.0)
     assert math.isclose(float(np.ptp(th1)), 0.0, abs_tol=1e-12)
+
+
+def test_wrap_angle_range_period_and_scalar_form():
+    """The one angle wrap: [-pi, pi), 2 pi periodic, identity inside; the scalar form agrees."""
+    rng = np.random.default_rng(11)
+    a = np.concatenate([rng.uniform(-40.0, 40.0, 2000), [-np.pi, np.pi, 0.0, 3.0, -3.0]])
+    w = kinematics.wrap_angle(a)
+    assert np.all(w >= -np.pi) and np.all(w < np.pi)
+    np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
+    np.testing.assert_allclose(np.sin(w), np.sin(a), atol=1e-12)
+    inside = np.abs(a) < 3.0
+    np.testing.assert_array_equal(w[inside], a[inside])
+    assert kinematics.wrap_angle(np.pi) == -np.pi
+    s = np.array([kinematics.wrap_angle_scalar(float(v)) for v in a])
+    assert np.all(s >= -np.pi) and np.all(s < np.pi)
+    np.testing.assert_allclose(s, w, rtol=0, atol=1e-14)

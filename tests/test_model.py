@@ -13,7 +13,6 @@ from falcon_twin.model import (
     ModelIndex,
     build,
     gravity_torques,
-    home_position,
     loop_misfit,
     mobility,
     motion_basis,
@@ -22,6 +21,7 @@ from falcon_twin.model import (
 from falcon_twin.model.mjcf import EQ_DAMPRATIO
 from falcon_twin.model.stops import working_stops
 from falcon_twin.params import PRESETS, FalconParams
+from falcon_twin.workspace import home_position
 
 PRESET_NAMES = sorted(PRESETS)
 
@@ -41,7 +41,7 @@ def set_pose(model, data, params, xyz):
     for i in names.LEGS:
         k = i - 1
         q[model.joint(names.motor_joint(i)).qposadr[0]] = ik.theta1[k]
-        rel = np.remainder(ik.theta2[k] - ik.theta1[k] + np.pi, 2 * np.pi) - np.pi
+        rel = kinematics.wrap_angle(ik.theta2[k] - ik.theta1[k])
         q[model.joint(names.knee_joint(i)).qposadr[0]] = rel
         for w in names.RODS:
             q[model.joint(names.rod_joint(i, w)).qposadr[0]] = ik.theta3[k]
@@ -73,8 +73,7 @@ def test_home_keyframe_is_the_analytic_pose(preset, mass_model):
     np.testing.assert_allclose(data.qpos[idx.motor_qpos], ik.theta1, atol=1e-12, rtol=0)
     for i in names.LEGS:
         rel = data.qpos[model.joint(names.knee_joint(i)).qposadr[0]]
-        assert abs(np.remainder(rel - (ik.theta2[i - 1] - ik.theta1[i - 1]) + np.pi, 2 * np.pi)
-                   - np.pi) < 1e-12
+        assert abs(kinematics.wrap_angle(rel - (ik.theta2[i - 1] - ik.theta1[i - 1]))) < 1e-12
         for w in names.RODS:
             th3 = data.qpos[model.joint(names.rod_joint(i, w)).qposadr[0]]
             assert abs(th3 - ik.theta3[i - 1]) < 1e-12
@@ -278,7 +277,8 @@ def test_qpos_from_angles_reproduces_the_home_keyframe(preset):
     """The one mapping from thesis angles to model joints (used by SimBackend.set_pose and the
     replay) gives exactly the generator's keyframe at home."""
     from falcon_twin import kinematics
-    from falcon_twin.model import compile_model, home_position, qpos_from_angles
+    from falcon_twin.model import compile_model, qpos_from_angles
+    from falcon_twin.workspace import home_position
 
     for probe in (False, True):
         model = compile_model(preset, probe=probe)

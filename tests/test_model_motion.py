@@ -20,9 +20,10 @@ import numpy as np
 import pytest
 
 from falcon_twin import dynamics, kinematics, motor, workspace
-from falcon_twin.model import home_position
+from falcon_twin.control import drive
 from falcon_twin.params import PRESETS, FalconParams
 from falcon_twin.plant import Plant
+from falcon_twin.workspace import home_position
 
 
 def random_motion(params, plant, seconds=5.0, seed=0, kp=0.8, kd=0.03, noise=0.1, speed=0.25):
@@ -53,7 +54,7 @@ def random_motion(params, plant, seconds=5.0, seed=0, kp=0.8, kd=0.03, noise=0.1
         target = kinematics.inverse(params, point).theta1
         q, qd = s.theta1, s.theta1_dot
         g = dynamics.gravity(params, xyz=s.platform_xyz)
-        duty = motor.duty_for_torque(params, g, qd) + kp * (target - q) - kd * qd + u_noise
+        duty = drive.torque_to_duty(params, g, qd) + kp * (target - q) - kd * qd + u_noise
         plant.write(np.clip(duty, -1.0, 1.0))
         s = plant.step(1)  # truth of the state after the step, positions recomputed
         misfit[k] = s.loop_misfit

@@ -9,10 +9,11 @@ import pytest
 from falcon_twin import kinematics, motor
 from falcon_twin.backends import Command, SimBackend
 from falcon_twin.encoder import QuadratureEncoder
-from falcon_twin.model import home_position, names
+from falcon_twin.model import names
 from falcon_twin.params import FalconParams
 from falcon_twin.plant import BoardVelocityLoop, DivergenceError, Plant, duty_to_pwm, pwm_duty
 from falcon_twin.protocol import MODE_VELOCITY
+from falcon_twin.workspace import home_position
 
 
 def _duties(n, seed=0, hold=20, amp=0.4):

@@ -110,8 +110,8 @@ def _log(path, t, theta1, **meta):
 
 
 def test_compare_report_names_the_cases_and_shows_both_errors(tmp_path):
-    from falcon_twin.model import home_position
     from falcon_twin.twin.compare import compare, write_report
+    from falcon_twin.workspace import home_position
 
     params = FalconParams.preset("original")
     t = np.arange(0, 3, 0.002)

@@ -10,8 +10,8 @@ import pytest
 
 from falcon_twin import FalconParams, kinematics
 from falcon_twin.logs import RunLog, RunLogWriter
-from falcon_twin.model import home_position
 from falcon_twin.replay import write_html
+from falcon_twin.workspace import home_position
 
 
 @pytest.fixture(autouse=True)

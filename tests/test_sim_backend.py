@@ -13,8 +13,8 @@ from falcon_twin.encoder import (
     SingleChannelEncoder,
     make_encoder,
 )
-from falcon_twin.model import home_position
 from falcon_twin.params import FalconParams
+from falcon_twin.workspace import home_position
 
 
 @pytest.fixture(scope="module")

@@ -7,9 +7,15 @@ the duty that produces the joint torque ``tau`` at joint speed ``w``,
 
     u = (R_m tau / (n k_t) + k_t n w) / V,
 
-clipped to [-1, 1] (the current limit is respected by first clipping ``tau`` to
-``n k_t i_max``). The tests check that ``motor.joint_torque(torque_to_duty(tau, w), w) == tau``
-wherever neither limit is active.
+This is the package's one inverse drive model. Its two clippings, in this order:
+
+1. ``tau`` to ``+-n k_t i_max`` (:func:`torque_limit`): a torque beyond the driver's current
+   limit gets the duty of the limit torque, not a larger duty that the driver would cut (the
+   motor model's torque is the same either way; the duty, the PWM count and the heat are not);
+2. the duty to [-1, 1]: at high back-EMF the limit torque may need more than the supply.
+
+The tests check that ``motor.joint_torque(torque_to_duty(tau, w), w) == tau`` wherever neither
+limit is active, and that a torque beyond the limit gives the limit torque's duty.
 """
 
 from __future__ import annotations

@@ -32,6 +32,7 @@ import math
 import numba
 import numpy as np
 
+from falcon_twin.kinematics import wrap_angle_scalar
 from falcon_twin.params import FalconParams
 
 __all__ = [
@@ -53,8 +54,6 @@ __all__ = [
 ]
 
 _jit = numba.njit(cache=True, nogil=True)
-
-TWO_PI = 2.0 * math.pi
 
 
 def pack_kinematics(params: FalconParams) -> np.ndarray:
@@ -89,9 +88,7 @@ def pack_safety(safety) -> np.ndarray:
     return None
 
 
-@_jit
-def _wrap(angle):
-    return angle - TWO_PI * math.floor((angle + math.pi) / TWO_PI)
+_wrap = _jit(wrap_angle_scalar)  # the package's one angle wrap, [-pi, pi)
 
 
 @_jit

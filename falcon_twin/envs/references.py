@@ -38,6 +38,7 @@ from falcon_twin.control.trajectory import (
     with_lead_in,
 )
 from falcon_twin.params import FalconParams
+from falcon_twin.workspace import home_position
 
 __all__ = [
     "FAMILIES",
@@ -47,7 +48,6 @@ __all__ = [
     "random_smooth",
     "point_to_point",
     "make_reference",
-    "home_position",
     "ReferenceError",
 ]
 
@@ -110,11 +110,6 @@ def _home_and_sign(params: FalconParams) -> tuple[np.ndarray, float]:
     home = workspace.home_position(params)
     home.setflags(write=False)
     return home, float(np.sign(kinematics.det_Ar(params, home)))
-
-
-def home_position(params: FalconParams) -> np.ndarray:
-    """:func:`falcon_twin.workspace.home_position`, computed once per parameter set."""
-    return _home_and_sign(params)[0].copy()
 
 
 def _start(params: FalconParams, start) -> np.ndarray:

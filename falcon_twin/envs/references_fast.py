@@ -33,8 +33,8 @@ from falcon_twin.envs.references import (
     FAMILIES,
     ReferenceError,
     _home_and_sign,
-    home_position,
 )
+from falcon_twin.workspace import home_position
 
 __all__ = ["FastUsable", "FastReferences", "CompiledReference"]
 

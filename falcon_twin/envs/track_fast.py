@@ -33,10 +33,11 @@ import numpy as np
 from falcon_twin import kinematics
 from falcon_twin.control import kernels
 from falcon_twin.control.controller import PlatformEstimator
-from falcon_twin.envs.references import FAMILIES, home_position
+from falcon_twin.envs.references import FAMILIES
 from falcon_twin.envs.references_fast import FastReferences, FastUsable, make_grid
 from falcon_twin.plant import fast
 from falcon_twin.plant.batch import BatchPlant
+from falcon_twin.workspace import home_position
 
 __all__ = ["TrackRobots", "FastUsable", "FAST_BACKEND_KWARGS"]
 

@@ -74,9 +74,10 @@ from falcon_twin import motor
 from falcon_twin.backends.base import BackendError, Command
 from falcon_twin.control.controller import PlatformEstimator
 from falcon_twin.envs.base import OffscreenRenderer, make_sim, resolve_robot
-from falcon_twin.envs.references import FAMILIES, home_position, make_reference
+from falcon_twin.envs.references import FAMILIES, make_reference
 from falcon_twin.envs.track_fast import FAST_BACKEND_KWARGS, TrackRobots
 from falcon_twin.params import FalconParams
+from falcon_twin.workspace import home_position
 
 __all__ = ["TrackEnv", "TrackSettings", "track_settings"]
 

@@ -15,7 +15,7 @@ from falcon_twin.model.analysis import (
     platform_rotation,
     set_platform_force,
 )
-from falcon_twin.model.home import AssemblyError, HomePose, home_pose, home_position
+from falcon_twin.model.home import AssemblyError, HomePose, home_pose
 from falcon_twin.model.mjcf import MASS_MODELS, build, compile_model, leg_geometry
 from falcon_twin.model.pose import qpos_from_angles
 from falcon_twin.model.stops import WorkingStops, working_stops
@@ -29,7 +29,6 @@ __all__ = [
     "AssemblyError",
     "HomePose",
     "home_pose",
-    "home_position",
     "qpos_from_angles",
     "WorkingStops",
     "working_stops",

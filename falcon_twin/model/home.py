@@ -16,7 +16,7 @@ import numpy as np
 from falcon_twin import kinematics, workspace
 from falcon_twin.params import FalconParams
 
-__all__ = ["AssemblyError", "HomePose", "home_position", "home_pose", "DET_MARGIN", "B_MARGIN"]
+__all__ = ["AssemblyError", "HomePose", "home_pose", "DET_MARGIN", "B_MARGIN"]
 
 #: smallest ``|det A_r|`` accepted at home (the usable workspace's margin, eqs 22-26)
 DET_MARGIN = workspace.DET_MARGIN
@@ -41,21 +41,17 @@ class HomePose(NamedTuple):
     B: np.ndarray
 
 
-def home_position(params: FalconParams) -> np.ndarray:
-    """The home platform position ``(3,)`` m: :func:`falcon_twin.workspace.home_position`
-    (the midpoint of the longest usable stretch of the axis ``(0, 0, z)``). Raises
-    :class:`AssemblyError` when the axis has no usable point."""
-    try:
-        return np.asarray(workspace.home_position(params), dtype=float)
-    except ValueError as exc:
-        raise AssemblyError(f"no home position: {exc}") from None
-
-
 def home_pose(params: FalconParams, xyz=None) -> HomePose:
     """Analytic pose (IGM, eqs 8-13 with ERRATA E1-E3) at ``xyz`` (default
-    :func:`home_position`). Raises :class:`AssemblyError` naming the parameter and the reason
-    when a leg cannot close, a joint range is violated or the pose is singular."""
-    xyz = home_position(params) if xyz is None else np.asarray(xyz, dtype=float)
+    :func:`falcon_twin.workspace.home_position`). Raises :class:`AssemblyError` naming the
+    parameter and the reason when the axis has no home, a leg cannot close, a joint range is
+    violated or the pose is singular."""
+    if xyz is None:
+        try:
+            xyz = workspace.home_position(params)
+        except ValueError as exc:
+            raise AssemblyError(f"no home position: {exc}") from None
+    xyz = np.asarray(xyz, dtype=float)
     if xyz.shape != (3,) or not np.all(np.isfinite(xyz)):
         raise AssemblyError(f"home must be a finite point of shape (3,), got {xyz!r}")
     try:

@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from falcon_twin import kinematics, motor
+from falcon_twin import kinematics, motor, workspace
 from falcon_twin.model import names
-from falcon_twin.model.home import AssemblyError, HomePose, home_pose, home_position
+from falcon_twin.model.home import AssemblyError, HomePose, home_pose
 from falcon_twin.model.stops import PLATE_TOP, working_stops
 from falcon_twin.params import FalconParams
 
@@ -193,7 +193,7 @@ def build(
     probe : add the TRUS probe (thesis 5.1): a passive spherical joint without roll (two
         hinges) on the platform and a probe body, 2 more DOF.
     home : platform position (3,) m of the keyframe; default
-        :func:`falcon_twin.model.home.home_position`.
+        :func:`falcon_twin.workspace.home_position`.
     timestep : physics step (s); the loops' ``solref`` is ``2 * timestep`` (NOTES).
     loops : False leaves the loops open (same tree, no equality constraints; benchmarks).
     knee_mass : mass of each knee piece in the realistic model, kg (default ``m_b / 2``).
@@ -227,7 +227,7 @@ def build(
     # home is the given design's (workspace.home_position), within those stops.
     given = params
     params = working_stops(given).params
-    pose = home_pose(params, home_position(given) if home is None else home)
+    pose = home_pose(params, workspace.home_position(given) if home is None else home)
     legs = leg_geometry(params, pose)
     p = pose.xyz
     plate_r = plate_radius(params)
@@ -284,7 +284,7 @@ def build(
         knee = crank.add_body(name=names.knee(i), pos=leg.B - leg.O)
         knee.add_joint(
             name=names.knee_joint(i), type=mujoco.mjtJoint.mjJNT_HINGE, axis=-leg.v,
-            ref=_wrap(th2 - th1), range=params.theta2_rel_range,
+            ref=float(kinematics.wrap_angle(th2 - th1)), range=params.theta2_rel_range,
         )
         arm = leg.C - leg.B
         if lumped:  # massless in thesis 3.4; its children carry the inertia of its motion
@@ -295,7 +295,7 @@ def build(
         _capsule(knee, np.zeros(3), arm, 0.005, _KNEE_RGBA)
         _capsule(knee, arm - params.d * leg.v, arm + params.d * leg.v, 0.004, _KNEE_RGBA)
 
-        qpos += [th1, _wrap(th2 - th1)]
+        qpos += [th1, float(kinematics.wrap_angle(th2 - th1))]
         for which, base, end in zip(names.RODS, leg.rod_base, leg.rod_end, strict=True):
             rod = knee.add_body(name=names.rod(i, which), pos=base - leg.B)
             # one stop per parallelogram: the loops hold rod b parallel to rod a, and a second,
@@ -440,10 +440,6 @@ def plate_radius(params: FalconParams) -> float:
                 rho = np.hypot(q[..., 0], q[..., 1])[below].min()
                 radius = min(radius, rho - _ROD_RADIUS - _PLATE_CLEARANCE)
     return max(radius, 0.0)
-
-
-def _wrap(angle: float) -> float:
-    return float(np.remainder(angle + np.pi, 2.0 * np.pi) - np.pi)
 
 
 def _verify(spec: mujoco.MjSpec, params: FalconParams, probe: bool, loops: bool) -> None:

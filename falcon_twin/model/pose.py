@@ -11,13 +11,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from falcon_twin.kinematics import wrap_angle
 from falcon_twin.model import names
 
 __all__ = ["qpos_from_angles"]
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    return np.remainder(angle + np.pi, 2.0 * np.pi) - np.pi
 
 
 def qpos_from_angles(model: mujoco.MjModel, xyz, theta1, theta2, theta3) -> np.ndarray:
@@ -28,7 +25,7 @@ def qpos_from_angles(model: mujoco.MjModel, xyz, theta1, theta2, theta3) -> np.n
     qpos = np.tile(model.qpos0, (xyz.shape[0], 1))
     for k, leg in enumerate(names.LEGS):
         qpos[:, model.joint(names.motor_joint(leg)).qposadr[0]] = th1[:, k]
-        qpos[:, model.joint(names.knee_joint(leg)).qposadr[0]] = _wrap(th2[:, k] - th1[:, k])
+        qpos[:, model.joint(names.knee_joint(leg)).qposadr[0]] = wrap_angle(th2[:, k] - th1[:, k])
         for which in names.RODS:
             qpos[:, model.joint(names.rod_joint(leg, which)).qposadr[0]] = th3[:, k]
     adr = model.joint(names.PLATFORM_JOINT).qposadr[0]

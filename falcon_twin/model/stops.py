@@ -69,7 +69,7 @@ class WorkingStops:
 
 
 def _extremes(params: FalconParams, ik: kinematics.IKResult) -> np.ndarray:
-    rel = np.remainder(ik.theta2 - ik.theta1 + np.pi, 2.0 * np.pi) - np.pi
+    rel = kinematics.wrap_angle(ik.theta2 - ik.theta1)
     cols = []
     for ang in (ik.theta1, rel, ik.theta3):
         cols += [-ang.min(axis=-1), ang.max(axis=-1)]

@@ -199,7 +199,7 @@ class LiveView:
             self.vis[name].delete()
         for name in ("reference", "estimate"):
             self.vis[name].set_property("visible", False)
-        from falcon_twin.model import home_position
+        from falcon_twin.workspace import home_position
 
         self._send(self._pose(home_position(params)))  # until the first period arrives
         n_targets = 0
@@ -278,7 +278,7 @@ class LiveView:
         import meshcat.transformations as mtf
         import mujoco
 
-        from falcon_twin.model import home_position
+        from falcon_twin.workspace import home_position
 
         data = mujoco.MjData(model)
         data.qpos[:] = _home_qpos(model, self._params, home_position(self._params))

@@ -17,8 +17,9 @@ import mujoco
 import numpy as np
 
 from falcon_twin import kinematics
-from falcon_twin.model import home_position, qpos_from_angles
+from falcon_twin.model import qpos_from_angles
 from falcon_twin.params import FalconParams
+from falcon_twin.workspace import home_position
 
 __all__ = ["PoseFrames", "poses_from_theta1", "qpos_from_angles"]  # qpos_from_angles: re-export
 

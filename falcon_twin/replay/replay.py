@@ -46,10 +46,11 @@ import numpy as np
 
 from falcon_twin import kinematics
 from falcon_twin.logs import RunLog
-from falcon_twin.model import compile_model, home_position
+from falcon_twin.model import compile_model
 from falcon_twin.replay import server
 from falcon_twin.replay.pose import poses_from_theta1
 from falcon_twin.replay.scene import add_model, body_path, body_transforms
+from falcon_twin.workspace import home_position
 
 __all__ = ["build", "write_html", "shutdown", "frame_times", "log_angles", "GHOST_OPACITY",
            "tracking_error", "error_colors", "ERROR_COLORS", "VIEWS", "page_url",

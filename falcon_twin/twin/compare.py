@@ -125,7 +125,7 @@ class CompareResult:
 
 
 def _fk(log: RunLog, theta1: np.ndarray) -> np.ndarray:
-    from falcon_twin.model import home_position
+    from falcon_twin.workspace import home_position
 
     return kinematics.forward(log.params, theta1, guess=home_position(log.params)).xyz
 

@@ -255,7 +255,8 @@ def drive_gain(params, theta1, *, mass_model: str = "realistic") -> np.ndarray:
     import mujoco
 
     from falcon_twin import kinematics
-    from falcon_twin.model import ModelIndex, build, home_position, qpos_from_angles
+    from falcon_twin.model import ModelIndex, build, qpos_from_angles
+    from falcon_twin.workspace import home_position
 
     theta1 = np.atleast_2d(np.asarray(theta1, dtype=float))
     m = build(params, mass_model).compile()

@@ -23,7 +23,8 @@ import mujoco
 import numpy as np
 
 import falcon_twin.envs  # noqa: F401
-from falcon_twin import FalconParams, motor
+from falcon_twin import FalconParams
+from falcon_twin.control import drive
 from falcon_twin.model import build
 from falcon_twin.pointkin import PointKinematics
 
@@ -56,7 +57,7 @@ def _pd(env, obs, rng):
     v = J @ th_dot
     f = 400.0 * (x_ref - x) + 8.0 * (v_ref - v)  # N
     tau = g + J.T @ f
-    duty = motor.duty_for_torque(u.params, tau, th_dot.astype(float)) / u.duty_limit
+    duty = drive.torque_to_duty(u.params, tau, th_dot.astype(float)) / u.duty_limit
     return np.clip(duty + 0.05 * rng.standard_normal(3), -1, 1).astype(np.float32)
 
 
