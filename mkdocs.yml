@@ -38,7 +38,7 @@ nav:
       - Parameters: api/params.md
       - Kinematics: api/kinematics.md
       - Dynamics: api/dynamics.md
-      - Workspace: api/workspace.md
+      - Workspace and regions: api/workspace.md
       - Drive and sensing: api/drive.md
       - Model: api/model.md
       - Plant: api/plant.md

@@ -33,8 +33,8 @@ import numpy as np
 from falcon_twin import FalconParams, kinematics
 from falcon_twin.control import (
     DirectionObserver,
+    Dwell,
     HapticController,
-    Hold,
     SafetyConfig,
     SafetyLayer,
     default_fixture,
@@ -130,7 +130,7 @@ def run_variant(task: str, params: FalconParams, backend: str, encoder: str,
             state = robot.home()
             if task == "hold":
                 x0 = kinematics.forward(p, state.theta1 - state.counts / p.counts_per_radian).xyz
-                traj, duration = Hold(x0), hold
+                traj, duration = Dwell(x0), hold
             else:
                 ellipse = thesis_ellipse(p, periods=periods)
                 traj = with_lead_in(ellipse, None, LEAD_IN)

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Region", "Sphere", "Box", "HalfSpace", "norm"]
+__all__ = ["Region", "Sphere", "Box", "HalfSpace", "norm", "finite_point"]
 
 
 def norm(v: np.ndarray) -> float:
@@ -37,7 +37,9 @@ def norm(v: np.ndarray) -> float:
     return math.sqrt(v.dot(v))
 
 
-def _point(name: str, value) -> np.ndarray:
+def finite_point(name: str, value) -> np.ndarray:
+    """``value`` as a float point (3,) m; ``ValueError`` naming ``name`` unless it is three
+    finite numbers."""
     p = np.asarray(value, dtype=float)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise ValueError(f"{name} must be a finite point of shape (3,), got {value!r}")
@@ -69,7 +71,7 @@ class Sphere(Region):
     radius: float
 
     def __post_init__(self):
-        object.__setattr__(self, "center", _point("sphere center", self.center))
+        object.__setattr__(self, "center", finite_point("sphere center", self.center))
         r = float(self.radius)
         if not (math.isfinite(r) and r > 0):
             raise ValueError(f"sphere radius must be positive, got {self.radius!r}")
@@ -87,7 +89,8 @@ class Sphere(Region):
         return np.linalg.norm(np.asarray(x, dtype=float) - self.center, axis=-1) <= self.radius
 
     def project(self, x) -> np.ndarray:
-        """The nearest point of the ball to each of ``x`` (..., 3): itself when inside."""
+        """The nearest point of the ball to each of ``x`` (..., 3): itself when inside, else on
+        the surface (to rounding: :meth:`contains` may say False by 1e-18 m)."""
         d = np.asarray(x, dtype=float) - self.center
         n = np.linalg.norm(d, axis=-1, keepdims=True)
         scale = np.minimum(1.0, self.radius / np.maximum(n, 1e-300))
@@ -124,7 +127,7 @@ class Box(Region):
     high: np.ndarray
 
     def __post_init__(self):
-        lo, hi = _point("box low", self.low), _point("box high", self.high)
+        lo, hi = finite_point("box low", self.low), finite_point("box high", self.high)
         if np.any(lo >= hi):
             raise ValueError(f"box must have low < high on every axis, got low {lo.tolist()}, "
                              f"high {hi.tolist()}")
@@ -197,8 +200,8 @@ class HalfSpace(Region):
     normal_out: np.ndarray
 
     def __post_init__(self):
-        object.__setattr__(self, "point", _point("half-space point", self.point))
-        n = _point("half-space normal", self.normal_out)
+        object.__setattr__(self, "point", finite_point("half-space point", self.point))
+        n = finite_point("half-space normal", self.normal_out)
         length = norm(n)
         if length < 1e-12:
             raise ValueError(f"half-space normal must be non-zero, got {n.tolist()}")

@@ -89,7 +89,7 @@ def test_trajectory_bad_input():
     with pytest.raises(ValueError, match="center"):
         trajectory.Ellipse(center=[0.0, 0.0])
     with pytest.raises(ValueError, match="infinite duration"):
-        trajectory.Sequence((trajectory.Hold(np.zeros(3)), trajectory.Hold(np.zeros(3))))
+        trajectory.Sequence((trajectory.Dwell(np.zeros(3)), trajectory.Dwell(np.zeros(3))))
 
 
 def test_open_lead_in_binds_to_the_measured_start(params):

@@ -20,7 +20,6 @@ from falcon_twin.control import (
     HapticController,
     SafetyConfig,
     SafetyLayer,
-    SphereFixture,
     VelocityEstimator,
     default_fixture,
     drive,
@@ -32,6 +31,7 @@ from falcon_twin.control import (
 from falcon_twin.control.trajectory import PeriodTable
 from falcon_twin.experiments.common import quadrature_encoders
 from falcon_twin.pointkin import PointKinematics
+from falcon_twin.regions import Sphere
 
 TOL = 1e-9
 ORIGINAL = quadrature_encoders(FalconParams.preset("original"))
@@ -205,7 +205,7 @@ def test_haptic_fast_path_hands_interventions_to_the_plain_layer(mode):
     p = ORIGINAL
     home = workspace.home_position(p)
     traj = with_lead_in(thesis_ellipse(p), None, 0.5)
-    cfg = SafetyConfig(fixture=SphereFixture(home, 0.012), torque_limit=0.15,
+    cfg = SafetyConfig(fixture=Sphere(home, 0.012), torque_limit=0.15,
                        fixture_mode=mode)
     make = _haptic(p, traj, cfg)
     states = _record(p, make, 2500)

@@ -7,14 +7,13 @@ import pytest
 
 from falcon_twin import FalconParams, kinematics, motor, workspace
 from falcon_twin.control import (
-    BoxFixture,
     SafetyConfig,
     SafetyLayer,
-    SphereFixture,
     check_fixture,
     default_fixture,
     drive,
 )
+from falcon_twin.regions import Box, HalfSpace, Sphere
 
 
 @pytest.fixture(scope="module")
@@ -123,10 +122,10 @@ def test_events_are_logged_once_per_episode(params, caplog):
 # -- fixtures --------------------------------------------------------------------------------
 def test_fixture_outside_the_usable_workspace_is_rejected(params, home):
     with pytest.raises(ValueError, match="usable workspace"):
-        SafetyLayer(params, SafetyConfig(fixture=SphereFixture(home, 0.5)))
+        SafetyLayer(params, SafetyConfig(fixture=Sphere(home, 0.5)))
     with pytest.raises(ValueError, match="usable workspace"):
-        check_fixture(params, BoxFixture(home - [0.2, 0.2, 0.01], home + [0.2, 0.2, 0.01]))
-    check_fixture(params, BoxFixture(home - [0.03, 0.03, 0.02], home + [0.03, 0.03, 0.02]))
+        check_fixture(params, Box(home - [0.2, 0.2, 0.01], home + [0.2, 0.2, 0.01]))
+    check_fixture(params, Box(home - [0.03, 0.03, 0.02], home + [0.03, 0.03, 0.02]))
 
 
 def test_default_fixture_is_usable_and_holds_the_thesis_ellipse(params, home):
@@ -137,8 +136,8 @@ def test_default_fixture_is_usable_and_holds_the_thesis_ellipse(params, home):
 
 @pytest.mark.parametrize("shape", ["box", "sphere"])
 def test_targets_outside_are_clipped_or_refused(params, home, shape):
-    f = (BoxFixture(home - 0.03, home + 0.03) if shape == "box"
-         else SphereFixture(home, 0.03))
+    f = (Box(home - 0.03, home + 0.03) if shape == "box"
+         else Sphere(home, 0.03))
     clip = SafetyLayer(params, SafetyConfig(fixture=f, fixture_mode="clip"))
     refuse = SafetyLayer(params, SafetyConfig(fixture=f, fixture_mode="refuse"))
     inside = home + [0.01, 0.0, 0.0]
@@ -152,7 +151,7 @@ def test_targets_outside_are_clipped_or_refused(params, home, shape):
 
 
 def test_force_pushing_out_of_the_fixture_is_removed(params, home):
-    f = SphereFixture(home, 0.03)
+    f = Sphere(home, 0.03)
     safety = SafetyLayer(params, SafetyConfig(fixture=f, fixture_mode="clip"))
     x = home + [0.03, 0.0, 0.0]  # on the boundary, outward normal +x
     J = kinematics.jacobian(params, xyz=x)
@@ -168,7 +167,7 @@ def test_force_pushing_out_of_the_fixture_is_removed(params, home):
 
 
 def test_refuse_mode_zeroes_a_force_pushing_out(params, home):
-    f = BoxFixture(home - 0.03, home + 0.03)
+    f = Box(home - 0.03, home + 0.03)
     safety = SafetyLayer(params, SafetyConfig(fixture=f, fixture_mode="refuse"))
     x = home + [0.0, 0.0, 0.031]  # just beyond the top face
     J = kinematics.jacobian(params, xyz=x)
@@ -180,7 +179,7 @@ def test_refuse_mode_zeroes_a_force_pushing_out(params, home):
 
 
 def test_far_outside_the_fixture_stops(params, home):
-    f = SphereFixture(home, 0.03)
+    f = Sphere(home, 0.03)
     safety = SafetyLayer(params, SafetyConfig(fixture=f, estop_margin=0.01))
     x = home + [0.0, 0.045, 0.0]
     out = safety.duty([0.1, 0.1, 0.1], np.zeros(3), xyz=x,
@@ -196,6 +195,7 @@ def test_far_outside_the_fixture_stops(params, home):
         ({"torque_limit": -1.0}, "torque_limit"),
         ({"joint_velocity_limit": 10.0, "estop_velocity": 5.0}, "estop_velocity"),
         ({"fixture_mode": "ignore"}, "fixture_mode"),
+        ({"fixture": HalfSpace((0, 0, 0.1), (0, 0, 1))}, "bounded region"),
     ],
 )
 def test_bad_config_raises(kwargs, match):

@@ -10,8 +10,8 @@ from falcon_twin.backends.base import Command, State
 from falcon_twin.backends.sim import SimBackend
 from falcon_twin.control import (
     DirectionObserver,
+    Dwell,
     HapticController,
-    Hold,
     SafetyConfig,
     SafetyLayer,
     default_fixture,
@@ -67,7 +67,7 @@ def _hold(robot, observer, duration):
     state = robot.home()
     x0 = kinematics.forward(PARAMS, state.theta1 - state.counts * PITCH).xyz
     safety = SafetyLayer(PARAMS, SafetyConfig(fixture=default_fixture(PARAMS)))
-    ctrl = HapticController(PARAMS, robot.control_period, Hold(x0), kp=200.0, kd=20.0,
+    ctrl = HapticController(PARAMS, robot.control_period, Dwell(x0), kp=200.0, kd=20.0,
                             ki=2000.0, force_limit=10.0, safety=safety, observer=observer)
     log = run(robot, ctrl, duration, home=False)
     t = log["time"] - log["time"][0]

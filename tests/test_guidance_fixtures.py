@@ -9,16 +9,14 @@ from falcon_twin.backends.base import State
 from falcon_twin.control import SafetyLayer, drive
 from falcon_twin.control.velocity_loop import angle_to_counts
 from falcon_twin.guidance import (
-    BoxRegion,
     ForbiddenWalls,
     GuidanceController,
     GuidanceField,
-    HalfSpaceRegion,
-    Hold,
-    SphereRegion,
+    HoldAtTarget,
     Transparent,
 )
 from falcon_twin.params import FalconParams
+from falcon_twin.regions import Box, HalfSpace, Sphere
 
 DT = 1e-3
 RNG_SEED = 1234
@@ -86,9 +84,9 @@ def _numeric_gradient(region, x, h=1e-7):
 
 
 @pytest.mark.parametrize("region", [
-    SphereRegion([0.0, 0.0, 0.12], 0.01),
-    BoxRegion([-0.01, -0.02, 0.1], [0.01, 0.0, 0.13]),
-    HalfSpaceRegion([0.0, 0.0, 0.14], [0.0, 0.0, -1.0]),
+    Sphere([0.0, 0.0, 0.12], 0.01),
+    Box([-0.01, -0.02, 0.1], [0.01, 0.0, 0.13]),
+    HalfSpace([0.0, 0.0, 0.14], [0.0, 0.0, -1.0]),
 ])
 def test_region_distance_and_outward_normal(region):
     rng = np.random.default_rng(RNG_SEED)
@@ -105,7 +103,7 @@ def test_region_distance_and_outward_normal(region):
 
 def test_walls_push_out_of_regions_and_respect_cap():
     rng = np.random.default_rng(RNG_SEED)
-    regions = [SphereRegion([0.0, 0.0, 0.12], 0.01), HalfSpaceRegion([0, 0, 0.15], [0, 0, -1])]
+    regions = [Sphere([0.0, 0.0, 0.12], 0.01), HalfSpace([0, 0, 0.15], [0, 0, -1])]
     walls = ForbiddenWalls(regions, stiffness=4000.0, thickness=0.003, damping=20.0,
                            lookahead=0.0, force_limit=9.0)
     for x in np.array([0.0, 0.0, 0.13]) + rng.uniform(-0.03, 0.03, (2000, 3)):
@@ -140,7 +138,7 @@ def test_walls_push_out_of_regions_and_respect_cap():
 
 def test_hold_engages_holds_and_releases():
     target = np.array([0.0, 0.0, 0.12])
-    h = Hold(stiffness=3000.0, damping=0.0, integral=0.0, capture_radius=0.0015,
+    h = HoldAtTarget(stiffness=3000.0, damping=0.0, integral=0.0, capture_radius=0.0015,
              capture_time=0.01, release_force=4.0, release_time=0.005, force_limit=6.0)
     h.set_target(target, target + [0.02, 0, 0])
     assert np.array_equal(h.force(target + [0.01, 0, 0], np.zeros(3), DT), np.zeros(3))
@@ -165,7 +163,7 @@ def test_hold_engages_holds_and_releases():
         h.force(nxt, np.zeros(3), DT)
     assert h.engaged and np.array_equal(h.anchor, nxt)
     with pytest.raises(ValueError, match="release_force"):
-        Hold(release_force=8.0, force_limit=6.0)
+        HoldAtTarget(release_force=8.0, force_limit=6.0)
 
 
 def _state_at(params, xyz):

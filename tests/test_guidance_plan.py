@@ -167,12 +167,12 @@ def test_guidance_plan_cli(tmp_path, capsys):
 
 
 def test_forbidden_regions_in_plan_files(tmp_path, original):
-    from falcon_twin.guidance import BoxRegion, HalfSpaceRegion, SphereRegion
+    from falcon_twin.regions import Box, HalfSpace, Sphere
 
     base = twelve_core(params=original)
     c = base.positions.mean(axis=0)
-    regions = (SphereRegion(c + [0, 0, 0.006], 0.002), BoxRegion(c - 0.05, c - 0.04),
-               HalfSpaceRegion(c + [0, 0, 0.02], [0.0, 0.0, -2.0]))
+    regions = (Sphere(c + [0, 0, 0.006], 0.002), Box(c - 0.05, c - 0.04),
+               HalfSpace(c + [0, 0, 0.02], [0.0, 0.0, -2.0]))
     plan = BiopsyPlan(base.targets, "with regions", regions=regions)
     back = load_plan(plan.save(tmp_path / "p.toml"))
     assert [type(r) for r in back.regions] == [type(r) for r in regions]
@@ -184,10 +184,10 @@ def test_forbidden_regions_in_plan_files(tmp_path, original):
     with pytest.raises(PlanError, match="CSV cannot"):
         plan.save(tmp_path / "p.csv")
     # a target inside a region is an error naming the target and the region
-    inside = BiopsyPlan(base.targets, regions=(SphereRegion(base[4].position, 0.001),))
+    inside = BiopsyPlan(base.targets, regions=(Sphere(base[4].position, 0.001),))
     problems = check_plan(inside, original)
     assert [p.name for p in problems] == [base[4].name]
-    assert "inside forbidden region 1 (SphereRegion" in problems[0].reason
+    assert "inside forbidden region 1 (Sphere" in problems[0].reason
 
 
 @pytest.mark.parametrize("region, match", [

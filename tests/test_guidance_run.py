@@ -10,15 +10,12 @@ import pytest
 
 from falcon_twin.backends.sim import SimBackend
 from falcon_twin.guidance import (
-    BoxRegion,
     ForbiddenWalls,
     GuidanceController,
     GuidanceField,
-    HalfSpaceRegion,
     OperatorConfig,
     PlatformForce,
     SimulatedOperator,
-    SphereRegion,
     force_capacity,
     make_controller,
     run_plan,
@@ -27,6 +24,7 @@ from falcon_twin.guidance import (
 from falcon_twin.guidance.experiment import main as experiment_main
 from falcon_twin.guidance.experiment import run_one
 from falcon_twin.params import FalconParams
+from falcon_twin.regions import Box, HalfSpace, Sphere
 
 DT = 1e-3
 #: the designer's pick (``falcon-twin design``, models/README.md), driven like the presets
@@ -151,9 +149,9 @@ def _random_operator_run(robot, seed, duration, capacity_fraction):
         state = be.home()
         home = state.platform_xyz.copy()
         regions = [
-            SphereRegion(home + [0.012, 0.0, 0.0], 0.004),
-            HalfSpaceRegion(home + [0.0, 0.0, 0.012], [0.0, 0.0, -1.0]),
-            BoxRegion(home + [-0.03, -0.01, -0.01], home + [-0.014, 0.01, 0.01]),
+            Sphere(home + [0.012, 0.0, 0.0], 0.004),
+            HalfSpace(home + [0.0, 0.0, 0.012], [0.0, 0.0, -1.0]),
+            Box(home + [-0.03, -0.01, -0.01], home + [-0.014, 0.01, 0.01]),
         ]
         walls = ForbiddenWalls(regions)
         c = GuidanceController(p, be.control_period, home[None], walls=walls)

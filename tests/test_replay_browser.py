@@ -100,7 +100,7 @@ def guidance_log(path, params, n=1000, dt=0.002):
     """A guidance-like run: the platform lags a circle (a tracking error that varies), with
     the targets, regions and perforations the guidance experiment records."""
     from falcon_twin.guidance.experiment import _region_json
-    from falcon_twin.guidance.fixtures import HalfSpaceRegion, SphereRegion
+    from falcon_twin.regions import HalfSpace, Sphere
 
     home = home_position(params)
     t = np.arange(n) * dt
@@ -109,8 +109,8 @@ def guidance_log(path, params, n=1000, dt=0.002):
     x = home + np.stack([0.02 * np.cos(w * t - 0.3), 0.02 * np.sin(w * t - 0.3), 0 * t], -1)
     th = kinematics.inverse(params, x).theta1
     targets = home + np.array([[0.02, 0.0, 0.0], [0.0, 0.02, 0.0], [-0.02, 0.0, 0.0]])
-    regions = [HalfSpaceRegion(point=home + [0, 0, 0.01], normal_out=(0.0, 0.0, -1.0)),
-               SphereRegion(center=home + [0.005, 0.0, 0.0], radius=0.004)]
+    regions = [HalfSpace(point=home + [0, 0, 0.01], normal_out=(0.0, 0.0, -1.0)),
+               Sphere(center=home + [0.005, 0.0, 0.0], radius=0.004)]
     meta = {"experiment": "guidance", "mode": "guidance",
             "targets": {"names": ["A", "B", "C"], "positions_mm": (targets * 1e3).tolist(),
                         "axes": [[0.17, 0.0, 0.98], [0.0, 0.0, 1.0], [-0.17, 0.0, 0.98]]},

@@ -9,17 +9,15 @@ from falcon_twin.control.haptic import HapticController
 from falcon_twin.control.pid import PID
 from falcon_twin.control.position_loop import PositionLoop, gravity_duty
 from falcon_twin.control.safety import (
-    BoxFixture,
     SafetyConfig,
     SafetyEvent,
     SafetyLayer,
-    SphereFixture,
     check_fixture,
     default_fixture,
 )
 from falcon_twin.control.trajectory import (
+    Dwell,
     Ellipse,
-    Hold,
     MinimumJerk,
     Sequence,
     Trajectory,
@@ -47,12 +45,10 @@ __all__ = [
     "SafetyLayer",
     "SafetyConfig",
     "SafetyEvent",
-    "BoxFixture",
-    "SphereFixture",
     "check_fixture",
     "default_fixture",
     "Trajectory",
-    "Hold",
+    "Dwell",
     "Ellipse",
     "MinimumJerk",
     "Sequence",

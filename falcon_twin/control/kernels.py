@@ -34,6 +34,7 @@ import numpy as np
 
 from falcon_twin.kinematics import wrap_angle_scalar
 from falcon_twin.params import FalconParams
+from falcon_twin.regions import Box, Sphere
 
 __all__ = [
     "pack_kinematics",
@@ -73,17 +74,15 @@ def pack_drive(params: FalconParams) -> np.ndarray:
 def pack_safety(safety) -> np.ndarray:
     """``Z`` of the module docstring for a :class:`~falcon_twin.control.safety.SafetyLayer`;
     None when its fixture is of a kind the kernel does not know (then the plain layer runs)."""
-    from falcon_twin.control.safety import BoxFixture, SphereFixture
-
     cfg = safety.config
     head = [cfg.estop_velocity, cfg.joint_velocity_limit, cfg.duty_limit, safety.torque_limit]
     f = cfg.fixture
     if f is None:
         return np.array([*head, 0.0, cfg.estop_margin, 0, 0, 0, 0, 0, 0], dtype=float)
-    if type(f) is SphereFixture:
+    if type(f) is Sphere:
         return np.array([*head, 1.0, cfg.estop_margin, *f.center, f.radius, 0, 0],
                         dtype=float)
-    if type(f) is BoxFixture:
+    if type(f) is Box:
         return np.array([*head, 2.0, cfg.estop_margin, *f.low, *f.high], dtype=float)
     return None
 

@@ -8,9 +8,11 @@ Checks, in the order they are applied to a duty command (:meth:`SafetyLayer.duty
 2. **Joint velocity limit**: a motor faster than ``joint_velocity_limit`` may not be driven
    further in its direction of motion; its torque is cut to zero (the duty that balances the
    back-EMF) or reversed.
-3. **Workspace fixture**: a :class:`BoxFixture` or :class:`SphereFixture` inside the usable,
-   non-singular workspace (:func:`falcon_twin.workspace.usable`). Targets outside are projected
-   onto it (``mode="clip"``) or refused (``mode="refuse"``). With the platform at or outside the
+3. **Workspace fixture**: a :class:`~falcon_twin.regions.Box` or
+   :class:`~falcon_twin.regions.Sphere` (the package's one region geometry, which guidance's
+   forbidden regions also use) inside the usable, non-singular workspace
+   (:func:`falcon_twin.workspace.usable`). Targets outside are projected onto it
+   (``mode="clip"``) or refused (``mode="refuse"``). With the platform at or outside the
    fixture, the part of the commanded Cartesian force ``F = J^-T tau`` (eq 21, ``tau = J^T F``)
    that pushes outwards is removed (clip) or the whole command is replaced by zero torque
    (refuse).
@@ -32,11 +34,11 @@ import numpy as np
 
 from falcon_twin import workspace
 from falcon_twin.control import drive
+from falcon_twin.control.kernels import pack_safety
 from falcon_twin.params import FalconParams
+from falcon_twin.regions import Box, Sphere
 
 __all__ = [
-    "BoxFixture",
-    "SphereFixture",
     "SafetyConfig",
     "SafetyEvent",
     "SafetyLayer",
@@ -55,108 +57,7 @@ class SafetyEvent(NamedTuple):
     detail: str
 
 
-@dataclass(frozen=True)
-class BoxFixture:
-    """Axis-aligned box ``low <= x <= high`` (m, base frame)."""
-
-    low: np.ndarray
-    high: np.ndarray
-
-    def __post_init__(self):
-        lo = np.asarray(self.low, dtype=float)
-        hi = np.asarray(self.high, dtype=float)
-        if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite(lo) & np.isfinite(hi)):
-            raise ValueError(f"box corners must be finite (3,) points, got {self.low!r}, "
-                             f"{self.high!r}")
-        if np.any(lo >= hi):
-            raise ValueError(f"box must have low < high on every axis, got {lo!r}, {hi!r}")
-        object.__setattr__(self, "low", lo)
-        object.__setattr__(self, "high", hi)
-
-    def contains(self, x) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
-        return np.all((x >= self.low) & (x <= self.high), axis=-1)
-
-    def project(self, x) -> np.ndarray:
-        return np.clip(np.asarray(x, dtype=float), self.low, self.high)
-
-    def distance_outside(self, x) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
-        return np.linalg.norm(x - self.project(x), axis=-1)
-
-    def outward_normals(self, x, tol: float = 0.0) -> np.ndarray:
-        """Unit outward normals ``(k, 3)`` of the faces ``x`` touches or lies beyond."""
-        x = np.asarray(x, dtype=float)
-        rows = []
-        for axis in range(3):
-            if x[axis] >= self.high[axis] - tol:
-                rows.append(np.eye(3)[axis])
-            if x[axis] <= self.low[axis] + tol:
-                rows.append(-np.eye(3)[axis])
-        return np.array(rows).reshape(-1, 3)
-
-    def surface_samples(self, n: int = 7) -> np.ndarray:
-        g = np.linspace(0.0, 1.0, n)
-        U, V = np.meshgrid(g, g, indexing="ij")
-        pts = []
-        for axis in range(3):
-            others = [i for i in range(3) if i != axis]
-            for side in (self.low[axis], self.high[axis]):
-                p = np.empty((U.size, 3))
-                p[:, axis] = side
-                p[:, others[0]] = self.low[others[0]] + U.ravel() * np.ptp(
-                    [self.low[others[0]], self.high[others[0]]])
-                p[:, others[1]] = self.low[others[1]] + V.ravel() * np.ptp(
-                    [self.low[others[1]], self.high[others[1]]])
-                pts.append(p)
-        return np.concatenate(pts)
-
-
-@dataclass(frozen=True)
-class SphereFixture:
-    """Ball ``|x - center| <= radius`` (m)."""
-
-    center: np.ndarray
-    radius: float
-
-    def __post_init__(self):
-        c = np.asarray(self.center, dtype=float)
-        if c.shape != (3,) or not np.all(np.isfinite(c)):
-            raise ValueError(f"sphere center must be a finite (3,) point, got {self.center!r}")
-        if not (np.isfinite(self.radius) and self.radius > 0):
-            raise ValueError(f"sphere radius must be positive, got {self.radius!r}")
-        object.__setattr__(self, "center", c)
-        object.__setattr__(self, "radius", float(self.radius))
-
-    def contains(self, x) -> np.ndarray:
-        return np.linalg.norm(np.asarray(x, dtype=float) - self.center, axis=-1) <= self.radius
-
-    def project(self, x) -> np.ndarray:
-        d = np.asarray(x, dtype=float) - self.center
-        n = np.linalg.norm(d, axis=-1, keepdims=True)
-        scale = np.minimum(1.0, self.radius / np.maximum(n, 1e-300))
-        return self.center + d * scale
-
-    def distance_outside(self, x) -> np.ndarray:
-        d = np.linalg.norm(np.asarray(x, dtype=float) - self.center, axis=-1)
-        return np.maximum(d - self.radius, 0.0)
-
-    def outward_normals(self, x, tol: float = 0.0) -> np.ndarray:
-        d = np.asarray(x, dtype=float) - self.center
-        n = np.linalg.norm(d)
-        if n < self.radius - tol or n == 0:
-            return np.zeros((0, 3))
-        return (d / n)[None]
-
-    def surface_samples(self, n: int = 12) -> np.ndarray:
-        u = np.linspace(0, np.pi, n)
-        v = np.linspace(0, 2 * np.pi, 2 * n, endpoint=False)
-        U, V = np.meshgrid(u, v, indexing="ij")
-        dirs = np.stack([np.sin(U) * np.cos(V), np.sin(U) * np.sin(V), np.cos(U)], -1)
-        return self.center + self.radius * dirs.reshape(-1, 3)
-
-
-Fixture = BoxFixture | SphereFixture
+Fixture = Box | Sphere
 
 
 def check_fixture(params: FalconParams, fixture: Fixture) -> None:
@@ -173,13 +74,13 @@ def check_fixture(params: FalconParams, fixture: Fixture) -> None:
         )
 
 
-def default_fixture(params: FalconParams, *, max_radius: float = 0.1) -> SphereFixture:
+def default_fixture(params: FalconParams, *, max_radius: float = 0.1) -> Sphere:
     """The largest sphere about ``workspace.home_position`` (5 mm steps, at most
     ``max_radius``) that passes :func:`check_fixture`."""
     home = workspace.home_position(params)
     best = None
     for r in np.arange(0.005, max_radius + 1e-9, 0.005):
-        f = SphereFixture(home, float(r))
+        f = Sphere(home, float(r))
         if not np.all(workspace.usable(params, f.surface_samples())):
             break
         best = f
@@ -213,6 +114,9 @@ class SafetyConfig:
         if not self.estop_velocity >= self.joint_velocity_limit:
             raise ValueError(
                 f"estop_velocity must be >= joint_velocity_limit, got {self.estop_velocity!r}")
+        if self.fixture is not None and not isinstance(self.fixture, (Box, Sphere)):
+            raise ValueError(f"fixture must be a falcon_twin.regions.Box or Sphere (a bounded "
+                             f"region), got {self.fixture!r}")
         if self.fixture_mode not in ("clip", "refuse"):
             raise ValueError(f"fixture_mode must be 'clip' or 'refuse', got "
                              f"{self.fixture_mode!r}")
@@ -314,8 +218,6 @@ class SafetyLayer:
         """The constants of :func:`falcon_twin.control.kernels.safety_passes` (None for a
         fixture kind the kernel does not know: then :meth:`duty` decides every period)."""
         if not hasattr(self, "_packed"):
-            from falcon_twin.control.kernels import pack_safety
-
             self._packed = pack_safety(self)
         return self._packed
 

@@ -21,7 +21,7 @@ from falcon_twin.params import FalconParams
 
 __all__ = [
     "Trajectory",
-    "Hold",
+    "Dwell",
     "Ellipse",
     "MinimumJerk",
     "Sequence",
@@ -63,8 +63,9 @@ def _point(name: str, value) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class Hold(Trajectory):
-    """Stay at ``point`` (m)."""
+class Dwell(Trajectory):
+    """Stay at ``point`` (m) for ``duration`` s (a constant reference; the guidance force law
+    that locks at a target is :class:`falcon_twin.guidance.fixtures.HoldAtTarget`)."""
 
     point: np.ndarray
     duration: float = math.inf
@@ -221,7 +222,7 @@ def _boundaries(traj: Trajectory, offset: float = 0.0) -> list[float] | None:
                 return None
             out += [offset + float(start), *inner]
         return out
-    if type(traj) in (Hold, Ellipse, MinimumJerk):
+    if type(traj) in (Dwell, Ellipse, MinimumJerk):
         return []
     return None
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from falcon_twin import workspace
 from falcon_twin.control.trajectory import (
-    Hold,
+    Dwell,
     MinimumJerk,
     Sequence,
     Trajectory,
@@ -214,9 +214,9 @@ def point_to_point(
     targets = biopsy_targets(params, rng, n, radius=radius, center=start, usable=usable)
     pieces: list[Trajectory] = []
     for p in targets:
-        pieces += [MinimumJerk(start, p, move_time), Hold(p, dwell)]
+        pieces += [MinimumJerk(start, p, move_time), Dwell(p, dwell)]
         start = p
-    pieces.append(Hold(start))
+    pieces.append(Dwell(start))
     return Sequence(tuple(pieces))
 
 

@@ -26,7 +26,7 @@ import numba
 import numpy as np
 
 from falcon_twin import workspace
-from falcon_twin.control.trajectory import Hold, MinimumJerk, Sequence, Trajectory
+from falcon_twin.control.trajectory import Dwell, MinimumJerk, Sequence, Trajectory
 from falcon_twin.envs import references as plain
 from falcon_twin.envs.references import (
     DEFAULT_RADIUS,
@@ -146,8 +146,8 @@ def make_grid(t, duration: float) -> np.ndarray:
                            (_G_PI, None, _MOVE)):
         if seq is None:  # point_to_point's Sequence of moves and holds
             n = _p2p_pieces(duration)
-            starts = Sequence(tuple([MinimumJerk(zero, zero, _MOVE), Hold(zero, _DWELL)] * n)
-                              + (Hold(zero),))._starts
+            starts = Sequence(tuple([MinimumJerk(zero, zero, _MOVE), Dwell(zero, _DWELL)] * n)
+                              + (Dwell(zero),))._starts
         else:  # with_lead_in's Sequence: the lead-in, then the ellipse
             starts = np.asarray(seq)
         idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(starts) - 1)
@@ -195,7 +195,7 @@ def _evaluate(kind, spec, g, out_x, out_v):
                         f, fd = f + term, fd + dterm
                 out_x[j, i] = spec[i] + r * f
                 out_v[j, i] = rd * f + r * fd
-        else:  # Sequence of MinimumJerk(P[m-1], P[m]), Hold(P[m]) ..., Hold(P[n-1])
+        else:  # Sequence of MinimumJerk(P[m-1], P[m]), Dwell(P[m]) ..., Dwell(P[n-1])
             n = int(spec[0])
             piece = int(g[j, 7])
             m = min(piece // 2, n - 1)

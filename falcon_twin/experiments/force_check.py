@@ -32,7 +32,7 @@ from falcon_twin import dynamics, kinematics, workspace
 from falcon_twin.backends.sim import SimBackend
 from falcon_twin.control import SafetyConfig, SafetyLayer, drive, run
 from falcon_twin.guidance.controller import GuidanceController
-from falcon_twin.guidance.fixtures import Hold
+from falcon_twin.guidance.fixtures import HoldAtTarget
 from falcon_twin.params import FalconParams
 
 __all__ = [
@@ -141,8 +141,9 @@ def push_until_give_way(params: FalconParams, xyz, direction=None, *, settle: fl
     # a soft hold with integral action: stiff enough to take the push without moving, soft
     # enough that a count of the encoders (up to ~1 mm of platform at poor poses) is a
     # fraction of the capacity, or the hold chatters at the torque limit by itself
-    hold = Hold(stiffness=hold_stiffness, damping=0.01 * hold_stiffness, integral=hold_integral,
-                capture_time=0.0, capture_radius=0.01, release_force=1e3, force_limit=2e3)
+    hold = HoldAtTarget(stiffness=hold_stiffness, damping=0.01 * hold_stiffness,
+                        integral=hold_integral, capture_time=0.0, capture_radius=0.01,
+                        release_force=1e3, force_limit=2e3)
     # no velocity limit or e-stop in the way of the measurement: the run is only simulated
     safety = SafetyLayer(params, SafetyConfig(joint_velocity_limit=1e3, estop_velocity=1e3))
     dt = control_period

@@ -11,14 +11,10 @@ pipeline and safety layer using only the Backend interface;
 
 from falcon_twin.guidance.controller import GuidanceController, force_capacity, friction_torque
 from falcon_twin.guidance.fixtures import (
-    BoxRegion,
     ForbiddenWalls,
     ForceLaw,
     GuidanceField,
-    HalfSpaceRegion,
-    Hold,
-    Region,
-    SphereRegion,
+    HoldAtTarget,
     Transparent,
     cap,
 )
@@ -60,11 +56,7 @@ __all__ = [
     "Transparent",
     "GuidanceField",
     "ForbiddenWalls",
-    "Hold",
-    "Region",
-    "SphereRegion",
-    "BoxRegion",
-    "HalfSpaceRegion",
+    "HoldAtTarget",
     "cap",
     "GuidanceController",
     "friction_torque",

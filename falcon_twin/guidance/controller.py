@@ -37,7 +37,7 @@ from falcon_twin.guidance.fixtures import (
     ForbiddenWalls,
     ForceLaw,
     GuidanceField,
-    Hold,
+    HoldAtTarget,
 )
 from falcon_twin.params import FalconParams
 from falcon_twin.pointkin import PointKinematics
@@ -109,7 +109,7 @@ class GuidanceController(Controller):
         targets,
         *,
         guidance: GuidanceField | None = None,
-        hold: Hold | None = None,
+        hold: HoldAtTarget | None = None,
         walls: ForbiddenWalls | None = None,
         gravity_compensation: bool = True,
         friction_compensation: float = 0.8,

@@ -17,44 +17,34 @@ law                       force
 :class:`ForbiddenWalls`   per region, ``(k (delta - s - T v_in) - b v_in) n`` with ``s`` the
                           signed distance to the region, ``n`` its outward normal,
                           ``v_in = min(v.n, 0)``, ``delta`` the wall thickness, ``T`` a lookahead
-:class:`Hold`             once reached (within ``capture_radius`` for ``capture_time``):
+:class:`HoldAtTarget`     once reached (within ``capture_radius`` for ``capture_time``):
                           ``k (x* - x) + k_i int (x* - x) - b v``; released when the holding force
                           (the estimate of the operator's push, there being no force sensor)
                           exceeds ``release_force`` for ``release_time``
 ========================  ========================================================================
 
-Forbidden regions: :class:`SphereRegion`, :class:`BoxRegion`, :class:`HalfSpaceRegion`, each
-with ``signed_distance(x)`` (m; negative inside the region) and ``normal(x)`` (unit, pointing
-out of the region).
+Forbidden regions are :mod:`falcon_twin.regions` (``Sphere``, ``Box``, ``HalfSpace``, the shapes
+the safety layer's fixture also takes), each with ``signed_distance(x)`` (m; negative inside the
+region) and ``normal(x)`` (unit, pointing out of the region).
 """
 
 from __future__ import annotations
 
 import abc
 import math
-from dataclasses import dataclass
 
 import numpy as np
+
+from falcon_twin.regions import Region, finite_point, norm
 
 __all__ = [
     "ForceLaw",
     "Transparent",
     "GuidanceField",
     "ForbiddenWalls",
-    "Hold",
-    "Region",
-    "SphereRegion",
-    "BoxRegion",
-    "HalfSpaceRegion",
+    "HoldAtTarget",
     "cap",
-    "norm",
 ]
-
-
-def norm(v: np.ndarray) -> float:
-    """Euclidean norm of a float vector ``(n,)``: ``numpy.linalg.norm``'s own
-    ``sqrt(v . v)``, the same number without its per-call overhead (the laws run each period)."""
-    return math.sqrt(v.dot(v))
 
 
 def cap(F: np.ndarray, limit: float) -> np.ndarray:
@@ -70,13 +60,6 @@ def _positive(name: str, value: float, *, zero_ok: bool = False) -> float:
         raise ValueError(f"{name} must be {'non-negative' if zero_ok else 'positive'}, "
                          f"got {value!r}")
     return value
-
-
-def _point(name: str, value) -> np.ndarray:
-    p = np.asarray(value, dtype=float)
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
-        raise ValueError(f"{name} must be a finite point of shape (3,), got {value!r}")
-    return p
 
 
 class ForceLaw(abc.ABC):
@@ -140,8 +123,8 @@ class GuidanceField(ForceLaw):
         self._int = np.zeros(3)
 
     def set_target(self, target, start) -> None:
-        self.target = _point("target", target)
-        d = self.target - _point("start", start)
+        self.target = finite_point("target", target)
+        d = self.target - finite_point("start", start)
         n = float(norm(d))
         self.direction = d / n if n > 1e-6 else None
         self._int = np.zeros(3)
@@ -163,96 +146,6 @@ class GuidanceField(ForceLaw):
                 self._int = np.zeros(3)
             F = F + self._int
         return cap(F, self.force_limit)
-
-
-# -- forbidden regions ---------------------------------------------------------------------
-class Region(abc.ABC):
-    """A closed region the probe must stay out of."""
-
-    @abc.abstractmethod
-    def signed_distance(self, x: np.ndarray) -> float:
-        """m from ``x`` to the region's surface; negative inside."""
-
-    @abc.abstractmethod
-    def normal(self, x: np.ndarray) -> np.ndarray:
-        """Unit vector at ``x`` pointing out of the region (the direction to push)."""
-
-    def contains(self, x) -> bool:
-        return self.signed_distance(np.asarray(x, dtype=float)) < 0.0
-
-
-@dataclass(frozen=True)
-class SphereRegion(Region):
-    """Ball ``|x - center| <= radius`` (m)."""
-
-    center: np.ndarray
-    radius: float
-
-    def __post_init__(self):
-        object.__setattr__(self, "center", _point("sphere center", self.center))
-        object.__setattr__(self, "radius", _positive("sphere radius", self.radius))
-
-    def signed_distance(self, x):
-        return float(norm(x - self.center) - self.radius)
-
-    def normal(self, x):
-        d = x - self.center
-        n = float(norm(d))
-        return d / n if n > 1e-12 else np.array([0.0, 0.0, 1.0])
-
-
-@dataclass(frozen=True)
-class BoxRegion(Region):
-    """Axis-aligned box ``low <= x <= high`` (m)."""
-
-    low: np.ndarray
-    high: np.ndarray
-
-    def __post_init__(self):
-        lo, hi = _point("box low", self.low), _point("box high", self.high)
-        if np.any(lo >= hi):
-            raise ValueError(f"box must have low < high on every axis, got low {lo.tolist()}, "
-                             f"high {hi.tolist()}")
-        object.__setattr__(self, "low", lo)
-        object.__setattr__(self, "high", hi)
-
-    def signed_distance(self, x):
-        q = np.maximum(self.low - x, x - self.high)  # per-axis distance outside (> 0) / inside
-        outside = norm(np.maximum(q, 0.0))
-        return float(outside if outside > 0 else q.max())
-
-    def normal(self, x):
-        q = np.maximum(self.low - x, x - self.high)
-        if np.any(q > 0):
-            d = x - np.clip(x, self.low, self.high)
-            return d / norm(d)
-        axis = int(np.argmax(q))  # nearest face from inside
-        n = np.zeros(3)
-        n[axis] = 1.0 if (x[axis] - self.high[axis]) >= (self.low[axis] - x[axis]) else -1.0
-        return n
-
-
-@dataclass(frozen=True)
-class HalfSpaceRegion(Region):
-    """Half-space ``(x - point) . normal_out < 0``: everything on the far side of the plane
-    through ``point`` from ``normal_out`` (unit after normalisation)."""
-
-    point: np.ndarray
-    normal_out: np.ndarray
-
-    def __post_init__(self):
-        object.__setattr__(self, "point", _point("half-space point", self.point))
-        n = _point("half-space normal", self.normal_out)
-        length = norm(n)
-        if length < 1e-12:
-            raise ValueError(f"half-space normal must be non-zero, got {n.tolist()}")
-        object.__setattr__(self, "normal_out", n / length)
-
-    def signed_distance(self, x):
-        return float((x - self.point) @ self.normal_out)
-
-    def normal(self, x):
-        return self.normal_out.copy()
 
 
 class ForbiddenWalls(ForceLaw):
@@ -300,8 +193,9 @@ class ForbiddenWalls(ForceLaw):
         return min((r.signed_distance(x) for r in self.regions), default=math.inf)
 
 
-class Hold(ForceLaw):
-    """Lock at the target once reached; released by an operator push above a threshold.
+class HoldAtTarget(ForceLaw):
+    """Lock at the target once reached; released by an operator push above a threshold (the
+    constant reference trajectory is :class:`falcon_twin.control.trajectory.Dwell`).
 
     Engages when the platform has stayed within ``capture_radius`` of the current target for
     ``capture_time`` (a speed test would need a velocity far cleaner than the encoders give).
@@ -340,7 +234,7 @@ class Hold(ForceLaw):
         self._near = 0.0
 
     def set_target(self, target, start) -> None:
-        self.target = _point("target", target)
+        self.target = finite_point("target", target)
         self.spent = False
 
     def force(self, x, v, dt):

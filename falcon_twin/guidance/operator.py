@@ -44,7 +44,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from falcon_twin.guidance.fixtures import norm
+from falcon_twin.regions import norm
 
 __all__ = ["OperatorConfig", "SimulatedOperator", "PlatformForce", "Perforation"]
 

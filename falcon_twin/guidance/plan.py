@@ -49,8 +49,8 @@ from pathlib import Path
 import numpy as np
 
 from falcon_twin import kinematics, workspace
-from falcon_twin.guidance.fixtures import BoxRegion, HalfSpaceRegion, Region, SphereRegion
 from falcon_twin.params import FalconParams
+from falcon_twin.regions import Box, HalfSpace, Region, Sphere
 
 __all__ = [
     "PlanError",
@@ -329,12 +329,12 @@ def _region_from_toml(k: int, row: dict) -> Region:
             r = row["radius"]
             if isinstance(r, bool) or not isinstance(r, int | float):
                 raise PlanError(f"{label} (sphere): radius must be a number (mm), got {r!r}")
-            return SphereRegion(_mm_vector(f"{label} center", row["center"]) * 1e-3, r * 1e-3)
+            return Sphere(_mm_vector(f"{label} center", row["center"]) * 1e-3, r * 1e-3)
         if kind == "box":
-            return BoxRegion(_mm_vector(f"{label} low", row["low"]) * 1e-3,
-                             _mm_vector(f"{label} high", row["high"]) * 1e-3)
-        return HalfSpaceRegion(_mm_vector(f"{label} point", row["point"]) * 1e-3,
-                               _mm_vector(f"{label} normal", row["normal"]))
+            return Box(_mm_vector(f"{label} low", row["low"]) * 1e-3,
+                       _mm_vector(f"{label} high", row["high"]) * 1e-3)
+        return HalfSpace(_mm_vector(f"{label} point", row["point"]) * 1e-3,
+                         _mm_vector(f"{label} normal", row["normal"]))
     except PlanError:
         raise
     except ValueError as exc:
@@ -345,12 +345,12 @@ def _region_to_toml(r: Region) -> list[tuple[str, str]]:
     def mm(v):
         return "[" + ", ".join(repr(round(float(x) * 1e3, 6)) for x in v) + "]"
 
-    if isinstance(r, SphereRegion):
+    if isinstance(r, Sphere):
         return [("type", '"sphere"'), ("center", mm(r.center)),
                 ("radius", repr(round(r.radius * 1e3, 6)))]
-    if isinstance(r, BoxRegion):
+    if isinstance(r, Box):
         return [("type", '"box"'), ("low", mm(r.low)), ("high", mm(r.high))]
-    if isinstance(r, HalfSpaceRegion):
+    if isinstance(r, HalfSpace):
         return [("type", '"halfspace"'), ("point", mm(r.point)),
                 ("normal", "[" + ", ".join(repr(round(float(x), 9)) for x in r.normal_out)
                  + "]")]

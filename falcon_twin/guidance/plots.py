@@ -5,6 +5,7 @@ Headless (Agg). Inputs are :class:`~falcon_twin.guidance.run.PlanRun` objects; l
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -13,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from falcon_twin.guidance.fixtures import HalfSpaceRegion, SphereRegion  # noqa: E402
+from falcon_twin.regions import HalfSpace, Sphere  # noqa: E402
 
 __all__ = ["plot_paths", "plot_errors"]
 
@@ -33,11 +34,11 @@ def _save(fig, path) -> Path:
 
 def _draw_regions(ax, regions, i: int, j: int) -> None:
     for r in regions:
-        if isinstance(r, SphereRegion):
+        if isinstance(r, Sphere):
             c = r.center * 1e3
             ax.add_patch(plt.Circle((c[i], c[j]), r.radius * 1e3, color="tab:red", alpha=0.25,
                                     lw=0, label="forbidden region (sphere)"))
-        elif isinstance(r, HalfSpaceRegion) and abs(r.normal_out[j]) > 0.99:
+        elif isinstance(r, HalfSpace) and abs(r.normal_out[j]) > 0.99:
             lim = r.point[j] * 1e3
             ax.axhline(lim, color="tab:red", alpha=0.5, lw=1, ls="--",
                        label="forbidden half-space boundary")
@@ -76,8 +77,6 @@ def plot_paths(runs: dict, path) -> Path:
             mean = f"{err.mean():.2f} mm" if len(err) else "n/a"
             view = "x-z" if col == 0 else "x-y"
             if outcome["status"] == "failed":
-                import textwrap
-
                 # the reason under the title, outside the data
                 why = "\n".join(textwrap.wrap(str(outcome.get("reason", "")), 70))
                 ax.set_title(f"FAILED {res.params.name} / {mode} ({view})\n{why}",

@@ -8,8 +8,8 @@ mode             fixtures
 ===============  ==============================================================================
 ``transparent``  none: gravity and friction compensation only
 ``guidance``     :class:`~falcon_twin.guidance.fixtures.GuidanceField` to the current target
-``hold``         the guidance field, and :class:`~falcon_twin.guidance.fixtures.Hold` at the
-                 target once reached (released by the operator's push)
+``hold``         the guidance field, and :class:`~falcon_twin.guidance.fixtures.HoldAtTarget`
+                 at the target once reached (released by the operator's push)
 ``forbidden``    :class:`~falcon_twin.guidance.fixtures.ForbiddenWalls` around the regions only
 ===============  ==============================================================================
 
@@ -35,14 +35,12 @@ from falcon_twin.guidance.controller import GuidanceController
 from falcon_twin.guidance.fixtures import (
     ForbiddenWalls,
     GuidanceField,
-    HalfSpaceRegion,
-    Hold,
-    Region,
-    SphereRegion,
+    HoldAtTarget,
 )
 from falcon_twin.guidance.operator import PlatformForce, SimulatedOperator
 from falcon_twin.guidance.plan import BiopsyPlan
 from falcon_twin.params import FalconParams
+from falcon_twin.regions import HalfSpace, Region, Sphere
 
 __all__ = [
     "MODES",
@@ -92,8 +90,8 @@ class FixtureConfig:
             capture_radius=self.guidance_capture_radius, force_limit=self.guidance_force_limit,
         )
 
-    def hold(self) -> Hold:
-        return Hold(
+    def hold(self) -> HoldAtTarget:
+        return HoldAtTarget(
             stiffness=self.hold_stiffness, damping=self.hold_damping,
             integral=self.hold_integral, capture_radius=self.hold_capture_radius,
             capture_time=self.hold_capture_time,
@@ -121,8 +119,8 @@ def default_regions(plan: BiopsyPlan, *, depth_margin: float = 0.004,
     center = 0.5 * (pos.min(axis=0) + pos.max(axis=0))
     center[1] = float(np.median(pos[:, 1]))
     return [
-        HalfSpaceRegion(point=(0.0, 0.0, z_max), normal_out=(0.0, 0.0, -1.0)),
-        SphereRegion(center=center + np.asarray(core_offset, dtype=float), radius=core_radius),
+        HalfSpace(point=(0.0, 0.0, z_max), normal_out=(0.0, 0.0, -1.0)),
+        Sphere(center=center + np.asarray(core_offset, dtype=float), radius=core_radius),
     ]
 
 
