@@ -10,8 +10,8 @@ import pytest
 from falcon_twin import FalconParams, kinematics
 from falcon_twin.cli import main
 from falcon_twin.logs import RunLog, RunLogWriter
-from falcon_twin.model import compile_model, loop_misfit, names
-from falcon_twin.replay import frame_times, poses_from_theta1
+from falcon_twin.model import compile_model, loop_misfit, names, poses_from_theta1
+from falcon_twin.replay import frame_times
 from falcon_twin.replay.scene import _Y_TO_Z, body_transforms
 from falcon_twin.workspace import home_position
 

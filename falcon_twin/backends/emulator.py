@@ -35,6 +35,8 @@ from pathlib import Path
 import numpy as np
 
 from falcon_twin import resources
+from falcon_twin.backends.base import Command
+from falcon_twin.backends.serial import LinkLostError, SerialBackend
 from falcon_twin.params import FalconParams
 
 __all__ = [
@@ -303,9 +305,6 @@ def edge_rate_sweep(encoder: str, duties, *, motors=(0, 1, 2), params: FalconPar
     board stopped answering or its link watchdog (0.5 s) tripped, its loop starved by the
     interrupt (the sweep ends there). All times are emulated. Stops after the first level that
     lost a count when ``stop_at_first_loss``."""
-    from falcon_twin.backends.base import Command
-    from falcon_twin.backends.serial import LinkLostError, SerialBackend
-
     p = board_params(params if params is not None else FalconParams(), encoder)
     truth_key = "a_edges" if encoder == "quadrature" else "edges"
     scale = np.zeros(3)

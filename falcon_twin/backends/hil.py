@@ -35,8 +35,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import struct
 import subprocess
+import time
+import tty
 from collections import deque
 from pathlib import Path
 
@@ -442,10 +445,6 @@ def serve_pty(cosim: CoSimulation, *, speed: float = 1.0, duration: float | None
     until interrupted): any serial client (``SerialBackend(port=...)``, a terminal) talks to
     the firmware on it. ``speed`` 1.0 paces emulated time to the wall clock, 0 runs free.
     ``on_ready(path)`` is called with the pty's path once it exists."""
-    import os
-    import time
-    import tty
-
     master, slave = os.openpty()
     tty.setraw(slave)
     os.set_blocking(master, False)

@@ -29,6 +29,7 @@ import numpy as np
 
 from falcon_twin import protocol as P
 from falcon_twin.backends.base import Backend, BackendError, Command, State
+from falcon_twin.model import home_pose  # analytic IGM at the workspace's home
 from falcon_twin.params import FalconParams
 
 __all__ = ["SerialBackend", "LinkLostError", "ProtocolVersionError", "BoardRefusedError",
@@ -130,8 +131,6 @@ class SerialBackend(Backend):
         if home_velocity == 0 or not np.isfinite(home_velocity):
             raise ValueError(f"home_velocity must be finite and non-zero, got {home_velocity!r}")
         if home_theta1 is None:
-            from falcon_twin.model import home_pose  # analytic IGM at the workspace's home
-
             home_theta1 = home_pose(self.params).theta1
         home_theta1 = np.asarray(home_theta1, dtype=float)
         if home_theta1.shape != (3,) or not np.all(np.isfinite(home_theta1)):

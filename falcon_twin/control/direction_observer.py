@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from falcon_twin import dynamics, motor
+from falcon_twin import dynamics, kinematics, motor
 from falcon_twin.backends.base import State
 from falcon_twin.params import FalconParams
 from falcon_twin.pointkin import PointKinematics
@@ -204,8 +204,6 @@ class DirectionObserver:
         return self.theta1.copy()
 
     def _kin_guess(self) -> np.ndarray:
-        from falcon_twin import kinematics
-
         return kinematics.forward(self.params, self.theta1).xyz
 
     def _sensors(self, state: State) -> np.ndarray | None:

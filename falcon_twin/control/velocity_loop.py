@@ -19,6 +19,7 @@ from falcon_twin.backends.base import Command, State
 from falcon_twin.control.controller import Controller, PlatformEstimator
 from falcon_twin.control.drive import back_emf_duty, torque_to_duty
 from falcon_twin.control.pid import PID
+from falcon_twin.control.safety import SafetyLayer
 from falcon_twin.params import FalconParams
 
 __all__ = [
@@ -174,8 +175,6 @@ class VelocityController(Controller):
         gravity_feedforward: bool = True,
         safety=None,
     ) -> None:
-        from falcon_twin.control.safety import SafetyLayer
-
         super().__init__()
         self.params = params
         self.dt = float(dt)

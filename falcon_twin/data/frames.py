@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from falcon_twin.data.cloud import PoseCloud
-from falcon_twin.data.quaternion import mean_quaternion, to_matrix
+from falcon_twin.data.quaternion import from_matrix, mean_quaternion, to_matrix
 
 __all__ = ["Frame", "DesignCloud", "average_frame", "base_frame", "design_cloud",
            "to_base_frame"]
@@ -54,8 +54,6 @@ def base_frame(cloud: PoseCloud, *, align_xy: bool = True) -> Frame:
     about its ``z`` axis so that ``x`` follows the largest ``xy`` spread of the positions.
     The sign of the new ``x`` is chosen so the cloud's third moment along it is >= 0 and ``y``
     completes a right-handed frame, so the result does not depend on the tracker's placement."""
-    from falcon_twin.data.quaternion import from_matrix
-
     avg = average_frame(cloud)
     if not align_xy:
         return avg

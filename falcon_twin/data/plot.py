@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -67,7 +68,6 @@ def plot_cloud(cloud: PoseCloud, path: str | Path, *, patient: int | None = None
         setter(c - span, c + span)
     who = "all patients" if patient is None else f"patient {patient}"
     colour = "colour: patient" if color_by == "patient" else "colour: time within each exam"
-    import textwrap
 
     fig.suptitle("\n".join(textwrap.wrap(cloud.label(), 90))
                  + f"\n{who}, base frame = average frame (eq 4), its axes x/y/z in "

@@ -7,6 +7,7 @@ A quaternion ``q`` maps vectors from the probe (marker) frame into the tracker f
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 __all__ = ["QuaternionError", "normalize", "to_matrix", "from_matrix", "mean_quaternion"]
 
@@ -55,8 +56,6 @@ def to_matrix(q) -> np.ndarray:
 
 def from_matrix(R) -> np.ndarray:
     """Unit quaternions ``(..., 4)``, scalar first with ``eta >= 0``, of rotation matrices."""
-    from scipy.spatial.transform import Rotation
-
     R = np.asarray(R, dtype=float)
     q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat(scalar_first=True)
     q = np.where(q[:, :1] < 0, -q, q)

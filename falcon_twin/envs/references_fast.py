@@ -25,7 +25,7 @@ import math
 import numba
 import numpy as np
 
-from falcon_twin import workspace
+from falcon_twin import kinematics, workspace
 from falcon_twin.control.trajectory import Dwell, MinimumJerk, Sequence, Trajectory
 from falcon_twin.envs import references as plain
 from falcon_twin.envs.references import (
@@ -47,6 +47,8 @@ _KIND = {name: i for i, name in enumerate(FAMILIES)}  # ellipse 0, random 1, poi
 # columns of a grid: t; ellipse piece, time in it, lead-in shape, rate; random ramp, rate;
 # point-to-point piece, time in it, move shape, rate
 _G_T, _G_EI, _G_ET, _G_ES, _G_ER, _G_RR, _G_RD, _G_PI, _G_PT, _G_PS, _G_PR = range(11)
+
+_wrap = numba.njit(cache=True)(kinematics.wrap_angle)  # the package's one angle wrap
 
 
 @numba.njit(cache=True)
@@ -79,9 +81,9 @@ def _usable(lim, kin, xyz, z_min, det_margin, mode_sign, out):
                 ok = False
                 break
             th1 = np.arctan2(z, X) - np.arccos(arg1)  # ERRATA E3
-            th1 = -np.remainder(-th1 + np.pi, 2.0 * np.pi) + np.pi  # to (-pi, pi]
+            th1 = -_wrap(-th1)  # to (-pi, pi], as kinematics.inverse
             th2 = np.arctan2(z - a * np.sin(th1), X - a * np.cos(th1))  # eq 13, ERRATA E2
-            rel = np.remainder(th2 - th1 + np.pi, 2.0 * np.pi) - np.pi
+            rel = _wrap(th2 - th1)
             if not (lim[0] <= th1 <= lim[1] and lim[2] <= rel <= lim[3]
                     and lim[4] <= th3 <= lim[5]):
                 ok = False

@@ -17,7 +17,7 @@ from falcon_twin.model.analysis import (
 )
 from falcon_twin.model.home import AssemblyError, HomePose, home_pose
 from falcon_twin.model.mjcf import MASS_MODELS, build, compile_model, leg_geometry
-from falcon_twin.model.pose import qpos_from_angles
+from falcon_twin.model.pose import PoseFrames, poses_from_theta1, qpos_from_angles
 from falcon_twin.model.stops import WorkingStops, working_stops
 
 __all__ = [
@@ -30,6 +30,8 @@ __all__ = [
     "HomePose",
     "home_pose",
     "qpos_from_angles",
+    "PoseFrames",
+    "poses_from_theta1",
     "WorkingStops",
     "working_stops",
     "ModelIndex",

@@ -30,8 +30,9 @@ import numpy as np
 
 from falcon_twin import kinematics, motor, workspace
 from falcon_twin.model import names
+from falcon_twin.model.analysis import loop_misfit, mobility
 from falcon_twin.model.home import AssemblyError, HomePose, home_pose
-from falcon_twin.model.stops import PLATE_TOP, working_stops
+from falcon_twin.model.stops import PLATE_TOP, _sample, _widened, working_stops
 from falcon_twin.params import FalconParams
 
 __all__ = [
@@ -402,8 +403,6 @@ def plate_radius(params: FalconParams) -> float:
     angles; the platform in front of the plate): then that point's distance from the axis,
     minus the rod's radius and a 2 mm clearance. The plate stops the platform, never a rod
     within the stops."""
-    from falcon_twin.model.stops import _sample, _widened
-
     radius = params.r + 0.02
     pts = _sample(_widened(params, np.deg2rad(1.0)))
     # the corners of the crank stops and random crank angles within them, by forward geometry
@@ -444,8 +443,6 @@ def plate_radius(params: FalconParams) -> float:
 
 def _verify(spec: mujoco.MjSpec, params: FalconParams, probe: bool, loops: bool) -> None:
     """Compile once and check the loops close at ``home`` and leave the expected mobility."""
-    from falcon_twin.model.analysis import loop_misfit, mobility
-
     model = spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key(names.HOME_KEY).id)

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from falcon_twin import kinematics, workspace
+from falcon_twin.model.home import AssemblyError
 from falcon_twin.params import FalconParams
 
 __all__ = ["STOP_DET", "STOP_CLEARANCE", "PLATE_TOP", "WorkingStops", "working_stops"]
@@ -110,8 +111,6 @@ def _sample(params: FalconParams) -> np.ndarray:
 def _peel(c, Xb, Xg, x_home, db, pb, params, home):
     """Move bounds ``c`` (6,) until no row of ``Xb`` lies within them widened by the clearance
     (module docstring); raises AssemblyError when the home blocks every move."""
-    from falcon_twin.model.home import AssemblyError
-
     while True:
         threat = np.all(Xb <= c + STOP_CLEARANCE, axis=-1)
         if not threat.any():
@@ -149,8 +148,6 @@ def working_stops(params: FalconParams) -> WorkingStops:
     """The joint stops of ``params`` that keep it in its working assembly mode (module
     docstring). Raises ``ValueError`` naming the configuration (mm, deg) when no such stops
     keep the home point."""
-    from falcon_twin.model.home import AssemblyError
-
     try:
         home = workspace.home_position(params)
     except ValueError as exc:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from falcon_twin import workspace as ws_mod
 from falcon_twin.optimize.cost import cost_details
 from falcon_twin.optimize.search import DEFAULT_DET_MARGIN
 from falcon_twin.params import FalconParams
@@ -47,8 +48,6 @@ def design_row(label: str, params: FalconParams, z: float, cloud_xyz, *,
            "mean_inv_cond_good": d.mean_inv_cond, "min_abs_det_Ar": d.min_abs_det,
            "det_margin": det_margin}
     if workspace:
-        from falcon_twin import workspace as ws_mod
-
         try:
             ws = ws_mod.sample(params)
             ext = ws.extents()

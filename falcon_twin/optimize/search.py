@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from falcon_twin.data.frames import DesignCloud
 from falcon_twin.optimize.grid import PARAM_NAMES, Grid, resolve_grid
@@ -234,8 +235,6 @@ def grid_search(
     pieces: list[GridOutput] = [None] * len(starts)  # type: ignore[list-item]
     bar = None
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=grid.size, unit="set", unit_scale=True, desc=f"{grid.name} ({mode})")
     args = (grid.z, wellposed, det_margin, min_good, joint_limits)
     if client is None:
@@ -244,7 +243,7 @@ def grid_search(
             if bar is not None:
                 bar.update(len(designs[s:s + chunk]) * grid.z.size)
     else:
-        from distributed import as_completed
+        from distributed import as_completed  # deferred: dask is the optional cluster extra
 
         cloud_f = client.scatter(cloud_xyz, broadcast=True)
         futures = {client.submit(_evaluate_chunk, base, cloud_f, designs[s:s + chunk], *args,

@@ -5,6 +5,7 @@ Headless (Agg). Inputs are the arrays the experiments produce; lengths are drawn
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -117,8 +118,6 @@ def _reason(failed: dict | None, label: str) -> str:
 
 
 def _wrap(text: str, width: int) -> str:
-    import textwrap
-
     return "\n".join(textwrap.wrap(text, width)) or text
 
 

@@ -1,6 +1,5 @@
 """Replays of run logs in meshcat (browser), from the compiled MuJoCo model."""
 
-from falcon_twin.replay.pose import PoseFrames, poses_from_theta1, qpos_from_angles
 from falcon_twin.replay.replay import (
     GHOST_OPACITY,
     build,
@@ -14,7 +13,7 @@ from falcon_twin.replay.replay import (
 from falcon_twin.replay.scene import add_model, body_transforms
 
 __all__ = [
-    "PoseFrames", "poses_from_theta1", "qpos_from_angles", "build", "write_html",
+    "build", "write_html",
     "frame_times", "log_angles", "GHOST_OPACITY", "add_model", "body_transforms", "page_url",
     "shutdown", "tracking_error",
 ]

@@ -43,10 +43,19 @@ import sys
 import threading
 import time
 import warnings
+from pathlib import Path
 
+import mujoco
 import numpy as np
 
+from falcon_twin import kinematics
+from falcon_twin.model import compile_model, qpos_from_angles
+from falcon_twin.replay import server
 from falcon_twin.replay.server import DEFAULT_HOST
+from falcon_twin.workspace import home_position
+
+# meshcat, zmq, umsgpack and replay.scene (which imports meshcat) are imported in the methods
+# that draw: the viewer's libraries are heavy and a run without a view never needs them.
 
 __all__ = ["LiveView", "optional", "DEFAULT_HOST", "DEFAULT_FPS"]
 
@@ -108,8 +117,6 @@ class LiveView:
         import meshcat
         import zmq
 
-        from falcon_twin.replay import server
-
         self._proc, zmq_url, self.url = server.start(self.host, self.port)
         atexit.register(self.close)
         self._atexit = True
@@ -148,8 +155,6 @@ class LiveView:
             self._dealer = None
         proc, self._proc = self._proc, None
         if proc is not None:
-            from falcon_twin.replay import server
-
             server.stop(proc)
         if self._old_sigterm is not None:
             with contextlib.suppress(ValueError):  # not in the main thread any more
@@ -178,7 +183,6 @@ class LiveView:
         ``(k, 3)`` m, and restarts the pacing clock at the run's first period."""
         self._require()
         self._flush()
-        from falcon_twin.model import compile_model
         from falcon_twin.replay.scene import add_model, body_path
 
         model = compile_model(params, probe=probe)
@@ -199,7 +203,6 @@ class LiveView:
             self.vis[name].delete()
         for name in ("reference", "estimate"):
             self.vis[name].set_property("visible", False)
-        from falcon_twin.workspace import home_position
 
         self._send(self._pose(home_position(params)))  # until the first period arrives
         n_targets = 0
@@ -266,7 +269,6 @@ class LiveView:
         vis["estimate"].set_object(mg.Sphere(0.0016), _on_top(ESTIMATE_COLOR))
         for name in ("reference", "estimate"):
             vis[name].set_property("visible", False)
-        from falcon_twin.replay import server
 
         server.set_page(vis, _page())
         self.url = self.url.rstrip("/") + "/" + server.PAGE_PATH.rsplit("/", 1)[-1]
@@ -276,9 +278,6 @@ class LiveView:
         :data:`ROBOT_FRACTION` of the frame's height. meshcat's camera node is y up:
         ``(x, y, z)_camera = (x, z, -y)_world``; its parent is the orbit's centre."""
         import meshcat.transformations as mtf
-        import mujoco
-
-        from falcon_twin.workspace import home_position
 
         data = mujoco.MjData(model)
         data.qpos[:] = _home_qpos(model, self._params, home_position(self._params))
@@ -315,7 +314,6 @@ class LiveView:
             return snap["truth"]
         if snap["estimate"] is not None:
             return snap["estimate"]
-        from falcon_twin import kinematics
 
         guess = self._xyz_guess if self._xyz_guess is not None else kinematics.default_guess(
             self._params)
@@ -360,8 +358,6 @@ class LiveView:
         empty where ``xyz`` is None or out of reach."""
         import meshcat.commands as mc
 
-        from falcon_twin import kinematics
-        from falcon_twin.model import qpos_from_angles
         from falcon_twin.replay.scene import body_transforms
 
         if xyz is None or not np.all(np.isfinite(xyz)):
@@ -416,9 +412,6 @@ def _on_top(color: int, opacity: float = 0.95):
 
 
 def _home_qpos(model, params, xyz) -> np.ndarray:
-    from falcon_twin import kinematics
-    from falcon_twin.model import qpos_from_angles
-
     ik = kinematics.inverse(params, xyz)
     return qpos_from_angles(model, xyz, ik.theta1, ik.theta2, ik.theta3)[0]
 
@@ -470,8 +463,6 @@ _HUD = """
 def _page() -> str:
     """meshcat's viewer page (it connects to the server's websocket) with the live view's
     run label, clock and legend on top."""
-    from pathlib import Path
-
     from meshcat.servers.zmqserver import VIEWER_HTML, VIEWER_ROOT
 
     html = (Path(VIEWER_ROOT) / VIEWER_HTML).read_text(encoding="utf-8")

@@ -46,9 +46,8 @@ import numpy as np
 
 from falcon_twin import kinematics
 from falcon_twin.logs import RunLog
-from falcon_twin.model import compile_model
+from falcon_twin.model import compile_model, poses_from_theta1
 from falcon_twin.replay import server
-from falcon_twin.replay.pose import poses_from_theta1
 from falcon_twin.replay.scene import add_model, body_path, body_transforms
 from falcon_twin.workspace import home_position
 

@@ -86,6 +86,7 @@ def set_page(vis, html: str) -> None:
 
 
 def _bridge_class():
+    # deferred: meshcat and tornado are heavy, only the viewer server needs them
     import tornado.web
     from meshcat.servers import zmqserver as zs
 
@@ -142,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--parent", type=int, default=None,
                         help="exit when this process is gone")
     args = parser.parse_args(argv)
-    import tornado.ioloop
+    import tornado.ioloop  # deferred: the viewer server only
 
     bridge = _bridge_class()(args.host, args.port)
     print(f"zmq_url={bridge.zmq_url}")

@@ -38,6 +38,7 @@ import numpy as np
 from falcon_twin import kinematics
 from falcon_twin.logs import RunLog
 from falcon_twin.twin.delay import DelayEstimate, command_delay, estimate_delay
+from falcon_twin.workspace import home_position
 
 __all__ = ["CompareResult", "delay_between", "pipeline_between", "compare", "write_report"]
 
@@ -125,8 +126,6 @@ class CompareResult:
 
 
 def _fk(log: RunLog, theta1: np.ndarray) -> np.ndarray:
-    from falcon_twin.workspace import home_position
-
     return kinematics.forward(log.params, theta1, guess=home_position(log.params)).xyz
 
 
@@ -302,7 +301,7 @@ def _plots(result: CompareResult, out: Path, names: tuple[str, str] = ("sim", "r
            ) -> list[Path]:
     """``joints.png`` and ``cartesian.png``: unaligned (left column) and aligned (right
     column) side by side, the error below each, legends under the panels."""
-    import matplotlib
+    import matplotlib  # deferred: only the report's figures need matplotlib (heavy)
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

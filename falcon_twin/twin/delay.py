@@ -44,10 +44,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 from scipy import signal
 
+from falcon_twin import kinematics
+from falcon_twin import protocol as P
+from falcon_twin.logs import RunLog
+from falcon_twin.model import ModelIndex, build, qpos_from_angles
 from falcon_twin.plant import pwm_duty
+from falcon_twin.workspace import home_position
 
 __all__ = ["DelayEstimate", "correlation_curve", "peak", "delay_in_window", "estimate_delay",
            "CommandDelay", "command_delay", "drive_gain", "drive_damping", "PipelineReference",
@@ -252,12 +258,6 @@ def drive_gain(params, theta1, *, mass_model: str = "realistic") -> np.ndarray:
     poses of the actuated angles ``theta1 (N, 3)``, from the MuJoCo model of the robot (its
     actuators are the DC motor law, linear in the duty: ``qacc(ctrl = e_j) - qacc(ctrl = 0)``
     at rest is column ``j``, eq 39-42 solved by the simulator's constrained dynamics)."""
-    import mujoco
-
-    from falcon_twin import kinematics
-    from falcon_twin.model import ModelIndex, build, qpos_from_angles
-    from falcon_twin.workspace import home_position
-
     theta1 = np.atleast_2d(np.asarray(theta1, dtype=float))
     m = build(params, mass_model).compile()
     d = mujoco.MjData(m)
@@ -284,8 +284,6 @@ def drive_damping(params, mass_model: str = "realistic") -> float:
     """``kappa``: PWM duty per joint rad/s that the motor's back-EMF and the joint's viscous
     damping take off the command (the model's actuator bias and ``dof_damping`` over its
     gain): the drive accelerates the joints by ``B (u - kappa theta')``."""
-    from falcon_twin.model import ModelIndex, build
-
     m = build(params, mass_model).compile()
     idx = ModelIndex.of(m)
     gear = float(m.actuator_gear[0, 0])
@@ -414,8 +412,6 @@ def command_delay(log, *, max_delay: float = 0.03, step: float = 2.5e-4,
     the quantisation of the counts swamps much of a smooth run's signal; the confidence says
     so). ``"auto"``: truth where the log has it.
     """
-    from falcon_twin.logs import RunLog
-
     if not isinstance(log, RunLog):
         raise TypeError(f"command_delay takes a RunLog, got {type(log).__name__}")
     if method not in ("auto", "truth", "encoders"):
@@ -518,8 +514,6 @@ class PipelineReference:
 def _decoded(chunks):
     """``(time, message)`` for every valid frame in ``chunks`` of ``(time, bytes)`` (a
     direction of the co-simulation's recorded link); undecodable frames are skipped."""
-    from falcon_twin import protocol as P
-
     parser = P.FrameParser()
     for when, data in chunks:
         for f in parser.feed(data):
@@ -546,8 +540,6 @@ def pipeline_reference(cosim, *, after: float = 0.0) -> PipelineReference:
       value, on a motor where the setpoint changed.
 
     ``after``: only setpoints written after this emulated time (s)."""
-    from falcon_twin import protocol as P
-
     if not cosim.history or not cosim.received or not cosim.sent:
         raise ValueError("the co-simulation recorded nothing: set cosim.record = True before "
                          "the run")

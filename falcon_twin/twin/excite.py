@@ -28,6 +28,7 @@ co-simulation, prototype) runs the same command sequence.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -128,8 +129,6 @@ def run_excitation(robot: Backend, path, *, episodes: int = 16, seed: int = 1,
 
 def _set_meta(path, **items) -> None:
     """Adds keys to a finished log's metadata line (rewrites line 2)."""
-    import json
-
     path = Path(path)
     head, meta_line, rest = path.read_text(encoding="utf-8").split("\n", 2)
     meta = json.loads(meta_line[len("# meta: "):])

@@ -50,13 +50,14 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from mujoco import sysid
+from mujoco import rollout, sysid
 
 from falcon_twin.logs import RunLog, RunLogWriter
-from falcon_twin.model import build, names
+from falcon_twin.model import build, names, poses_from_theta1
 from falcon_twin.params import FalconParams
 from falcon_twin.plant import duty_to_pwm, pwm_duty
-from falcon_twin.replay.pose import poses_from_theta1
+from falcon_twin.twin.compare import compare
+from falcon_twin.twin.compare import write_report as compare_report
 
 __all__ = ["SysidResult", "identify", "firmware_duty", "measured_angles", "simulate_log",
            "fitted_rows", "episodes", "write_report", "before_after", "ENCODER_SENSORS"]
@@ -74,8 +75,6 @@ def channel_delays(pd) -> np.ndarray:
 
 def _settled(model: mujoco.MjModel, state: np.ndarray, duration: float) -> np.ndarray:
     """``state`` after ``duration`` s with the motors off (the pose the robot rests in)."""
-    from mujoco import rollout
-
     n = max(1, int(round(duration / model.opt.timestep)))
     st, _ = rollout.rollout(model, mujoco.MjData(model), state[None],
                             np.zeros((1, n, model.nu)))
@@ -469,8 +468,6 @@ def fitted_rows(log: RunLog, path) -> RunLog:
 
 
 def _true_angles(prob: _Problem, ep: _Data, delay: float) -> np.ndarray:
-    from mujoco import rollout
-
     model = prob.ms.gt_model
     data = mujoco.MjData(model)
     ctrl = ep.control_at(delay, prob.dt)
@@ -490,9 +487,6 @@ def before_after(log: RunLog, result: SysidResult, out) -> dict:
     identified one, and compares both with the log (:mod:`falcon_twin.twin.compare`);
     writes ``sim_before.csv``, ``sim_after.csv``, ``real_fitted.csv`` and the two compare
     reports into ``out``. Returns the RMSE (deg, mean over the joints) before and after."""
-    from falcon_twin.twin.compare import compare
-    from falcon_twin.twin.compare import write_report as compare_report
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     spans = result.extra.get("fitted")

@@ -30,7 +30,10 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
+from scipy.stats import qmc
+from tqdm import tqdm
 
 from falcon_twin.optimize.design.evaluate import METRICS, evaluate_packed, pack
 from falcon_twin.optimize.design.space import DesignSpace
@@ -94,8 +97,6 @@ class DesignTable(dict):
 def _evaluate_chunk(cloud_xyz, hazard_xyz, P, settings, tau_max, one_thread):
     # Top level so that Dask ships it by reference; a Dask worker runs one numba thread.
     if one_thread:
-        import numba
-
         numba.set_num_threads(1)
     return evaluate_packed(cloud_xyz, hazard_xyz, P, det_margin=settings.det_margin,
                            gravity=settings.gravity, tau_max=tau_max,
@@ -105,8 +106,6 @@ def _evaluate_chunk(cloud_xyz, hazard_xyz, P, settings, tau_max, one_thread):
 def hazard_points(cloud_xyz, n: int, margin: float, seed: int = 0) -> np.ndarray:
     """Quasi-random samples (scrambled Sobol) of the cloud's box widened by ``margin`` (m),
     ``(n, 3)`` in the cloud's frame (each design adds its ``z``)."""
-    from scipy.stats import qmc
-
     lo = np.min(cloud_xyz, axis=0) - margin
     hi = np.max(cloud_xyz, axis=0) + margin
     u = qmc.Sobol(3, scramble=True, seed=seed).random(max(int(n), 1))
@@ -244,6 +243,7 @@ class FrontResult:
 
 def non_dominated(F: np.ndarray) -> np.ndarray:
     """Indices of the non-dominated rows of ``F`` (minimisation), via pymoo."""
+    # deferred: pymoo is heavy, only the NSGA-II search needs it
     from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 
     if len(F) == 0:
@@ -277,8 +277,6 @@ def run_nsga2(designer: Designer, *, n_designs: int = 20000, pop_size: int = 200
     space = designer.space
     bar = None
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=n_designs + max(0, focus), unit="design", desc="NSGA-II")
     t0 = time.perf_counter()
     if initial:
@@ -316,7 +314,7 @@ def run_nsga2(designer: Designer, *, n_designs: int = 20000, pop_size: int = 200
 
 def _minimize(designer, objectives, n_obj, n_constr, sampling, pop_size, n_designs, seed, bar):
     from pymoo.algorithms.moo.nsga2 import NSGA2
-    from pymoo.core.problem import Problem
+    from pymoo.core.problem import Problem  # deferred: pymoo (heavy)
     from pymoo.operators.sampling.lhs import LHS
     from pymoo.optimize import minimize
 

@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from falcon_twin.experiments.results import to_jsonable
+from falcon_twin import dynamics, kinematics, workspace
+from falcon_twin.experiments.results import to_jsonable, write_index
 from falcon_twin.optimize.design.evaluate import point_maps
 from falcon_twin.optimize.design.problem import (
     GOAL,
@@ -40,7 +41,9 @@ from falcon_twin.optimize.design.problem import (
     run_nsga2,
     torque_verdict,
 )
+from falcon_twin.optimize.design.robustness import robust_pick, robustness
 from falcon_twin.optimize.design.space import _ANGLES, DesignSpace, Rules, parse_space
+from falcon_twin.optimize.report import thesis_optimum
 from falcon_twin.params import FalconParams
 
 __all__ = ["write_json_strict", "front_rows", "load_front", "save_design", "preset_rows",
@@ -110,8 +113,6 @@ def preset_rows(designer: Designer, zs=None) -> dict[str, dict]:
     """The thesis's two robots (their own joint ranges and masses) at the thesis's z, the
     thesis's lengths on the original's ranges and masses (as in Algorithm 1), and the
     optimized robot at the z that covers most of this cloud."""
-    from falcon_twin.optimize.report import thesis_optimum
-
     rows = {}
     for name in ("original", "optimized"):
         p = FalconParams.preset(name)
@@ -137,8 +138,6 @@ def numpy_check(params: FalconParams, cloud_xyz, designer: Designer, *,
     :mod:`falcon_twin.dynamics` (numpy, no kernel), for the record; and ``dense`` uniform
     samples of the covered region (the cloud's box at ``z`` widened by the region margin)
     checked for configurations of the other assembly mode within the joint ranges."""
-    from falcon_twin import dynamics, kinematics, workspace
-
     x = np.asarray(cloud_xyz) + np.array([0.0, 0.0, params.mount_z])
     s = designer.settings
     m_extra = params.probe_mass if designer.space.rules.probe else 0.0
@@ -187,7 +186,7 @@ def describe(row: dict) -> str:
 
 def _figures(out: Path, space, designer, params, cloud_xyz, label,
              spacing: float | None = None) -> dict:
-    from falcon_twin import workspace as ws_mod
+    # deferred: the figures need matplotlib (heavy), the tables do not
     from falcon_twin.optimize.design.plots import plot_maps
     from falcon_twin.plots.workspace import plot_workspaces
 
@@ -202,7 +201,7 @@ def _figures(out: Path, space, designer, params, cloud_xyz, label,
     for p, z in ((FalconParams.preset("original"), _THESIS_Z),
                  (FalconParams.preset("optimized"), _THESIS_Z), (params, params.mount_z)):
         try:
-            ws = ws_mod.sample(p, spacing=spacing)
+            ws = workspace.sample(p, spacing=spacing)
         except ValueError as exc:
             files.setdefault("workspace_errors", []).append(f"{p.name}: {exc}")
             continue
@@ -219,8 +218,7 @@ def run_designer(space: DesignSpace, cloud_xyz, designer: Designer, out, *,
                  focus: int = 10000, collapse: float = 0.95, spacing: float | None = None,
                  log=print) -> dict:
     """NSGA-II, the front and its figure, the pick and its files (see the module docstring)."""
-    from falcon_twin.optimize.design.plots import plot_front
-    from falcon_twin.optimize.design.robustness import robust_pick, robustness
+    from falcon_twin.optimize.design.plots import plot_front  # deferred: matplotlib (heavy)
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -298,7 +296,6 @@ def run_designer(space: DesignSpace, cloud_xyz, designer: Designer, out, *,
                "robustness_flagged": None if robust_out is None else robust_out["flagged"],
                "settings": settings}
     write_json_strict(out / "summary.json", summary)
-    from falcon_twin.experiments.results import write_index
 
     status = "goal met" if verdict["met"] else (
         f"goal not met: {s.f_target:g} N everywhere needs "

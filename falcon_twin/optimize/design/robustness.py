@@ -15,6 +15,7 @@ flagged; :func:`robust_pick` uses the same cases to choose among the front's can
 from __future__ import annotations
 
 import itertools
+from dataclasses import replace
 
 import numpy as np
 
@@ -92,8 +93,6 @@ def case_clouds(cloud: PoseCloud | None = None, seeds=DEFAULT_SEEDS,
 
 def case_coverage(designer: Designer, X, cases) -> np.ndarray:
     """Coverage ``(n, n_cases)`` of the designs ``X`` in every case of :func:`case_clouds`."""
-    from dataclasses import replace
-
     X = np.atleast_2d(np.asarray(X, dtype=float))
     settings = replace(designer.settings, hazard_samples=1)
     out = []
