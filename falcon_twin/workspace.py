@@ -15,6 +15,7 @@ Positions are metres in the base frame; extents are ``(min, max)`` per axis.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,7 +50,10 @@ def home_position(params: FalconParams) -> np.ndarray:
     return kinematics.default_guess(params)
 
 
-def _mode_sign(params: FalconParams) -> float:
+@functools.lru_cache(maxsize=32)
+def working_mode_sign(params: FalconParams) -> float:
+    """The sign of det A_r at :func:`home_position`: the working assembly mode, computed once
+    per parameter set (every usable check of a robot takes it)."""
     return float(np.sign(kinematics.det_Ar(params, home_position(params))))
 
 
@@ -66,7 +70,7 @@ def usable(
     ik = kinematics.inverse(params, xyz)
     A, _ = kinematics.constraint_matrices(params, ik)
     det = np.linalg.det(np.where(ik.reachable[..., None, None], A, np.eye(3)))
-    sign = _mode_sign(params) if mode_sign is None else mode_sign
+    sign = working_mode_sign(params) if mode_sign is None else mode_sign
     return (
         ik.within_limits
         & (xyz[..., 2] > z_min)

@@ -1,6 +1,6 @@
 """Compiled per-period kernels of the controller math (numba), the fast path of the control loop.
 
-The readable references are the plain classes: :class:`~falcon_twin.control.pointkin.
+The readable references are the plain classes: :class:`~falcon_twin.pointkin.
 PointKinematics` (IGM, ``A_r``, ``B``, forward geometry by Newton, gravity),
 :class:`~falcon_twin.control.velocity_loop.VelocityEstimator`, :class:`~falcon_twin.control.pid.
 PID`, :mod:`falcon_twin.control.drive` and the pass-through test of :class:`~falcon_twin.control.
@@ -32,7 +32,9 @@ import math
 import numba
 import numpy as np
 
+from falcon_twin.kinematics import wrap_angle_scalar
 from falcon_twin.params import FalconParams
+from falcon_twin.regions import Box, Sphere
 
 __all__ = [
     "pack_kinematics",
@@ -54,8 +56,6 @@ __all__ = [
 
 _jit = numba.njit(cache=True, nogil=True)
 
-TWO_PI = 2.0 * math.pi
-
 
 def pack_kinematics(params: FalconParams) -> np.ndarray:
     """``K`` (16,) of the module docstring."""
@@ -74,24 +74,20 @@ def pack_drive(params: FalconParams) -> np.ndarray:
 def pack_safety(safety) -> np.ndarray:
     """``Z`` of the module docstring for a :class:`~falcon_twin.control.safety.SafetyLayer`;
     None when its fixture is of a kind the kernel does not know (then the plain layer runs)."""
-    from falcon_twin.control.safety import BoxFixture, SphereFixture
-
     cfg = safety.config
     head = [cfg.estop_velocity, cfg.joint_velocity_limit, cfg.duty_limit, safety.torque_limit]
     f = cfg.fixture
     if f is None:
         return np.array([*head, 0.0, cfg.estop_margin, 0, 0, 0, 0, 0, 0], dtype=float)
-    if type(f) is SphereFixture:
+    if type(f) is Sphere:
         return np.array([*head, 1.0, cfg.estop_margin, *f.center, f.radius, 0, 0],
                         dtype=float)
-    if type(f) is BoxFixture:
+    if type(f) is Box:
         return np.array([*head, 2.0, cfg.estop_margin, *f.low, *f.high], dtype=float)
     return None
 
 
-@_jit
-def _wrap(angle):
-    return angle - TWO_PI * math.floor((angle + math.pi) / TWO_PI)
+_wrap = _jit(wrap_angle_scalar)  # the package's one angle wrap, [-pi, pi)
 
 
 @_jit

@@ -22,15 +22,14 @@ family             what it is
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from falcon_twin import kinematics, workspace
+from falcon_twin import workspace
 from falcon_twin.control.trajectory import (
-    Hold,
+    Dwell,
     MinimumJerk,
     Sequence,
     Trajectory,
@@ -101,13 +100,6 @@ class RandomSmooth(Trajectory):
         return self.center + r[:, None] * f, r_dot[:, None] * f + r[:, None] * f_dot
 
 
-@functools.lru_cache(maxsize=32)
-def _mode_sign(params: FalconParams) -> float:
-    """The sign of det A_r at the workspace home (the working assembly mode), computed once per
-    parameter set (the usable checks of every draw take it)."""
-    return float(np.sign(kinematics.det_Ar(params, workspace.home_position(params))))
-
-
 def _start(params: FalconParams, start) -> np.ndarray:
     if start is None:
         return workspace.home_position(params)
@@ -145,7 +137,7 @@ def biopsy_targets(
         d *= (radius * rng.uniform(size=(64, 1)) ** (1 / 3)) / np.linalg.norm(d, axis=1,
                                                                               keepdims=True)
         cand = home + d
-        ok = usable(params, cand, mode_sign=_mode_sign(params))
+        ok = usable(params, cand, mode_sign=workspace.working_mode_sign(params))
         for p in cand[ok]:
             if np.linalg.norm(p - last) >= min_separation:
                 out.append(p)
@@ -211,9 +203,9 @@ def point_to_point(
     targets = biopsy_targets(params, rng, n, radius=radius, center=start, usable=usable)
     pieces: list[Trajectory] = []
     for p in targets:
-        pieces += [MinimumJerk(start, p, move_time), Hold(p, dwell)]
+        pieces += [MinimumJerk(start, p, move_time), Dwell(p, dwell)]
         start = p
-    pieces.append(Hold(start))
+    pieces.append(Dwell(start))
     return Sequence(tuple(pieces))
 
 
@@ -233,7 +225,7 @@ def make_reference(
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be positive and finite, got {duration!r}")
     t = np.linspace(0.0, duration, max(2, int(duration * _CHECK_RATE) + 1))
-    sign = _mode_sign(params)
+    sign = workspace.working_mode_sign(params)
     if family == "point_to_point":
         kwargs = {**kwargs, "usable": usable}
     for _ in range(_MAX_DRAWS):

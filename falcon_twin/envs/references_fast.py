@@ -25,14 +25,13 @@ import math
 import numba
 import numpy as np
 
-from falcon_twin import workspace
-from falcon_twin.control.trajectory import Hold, MinimumJerk, Sequence, Trajectory
+from falcon_twin import kinematics, workspace
+from falcon_twin.control.trajectory import Dwell, MinimumJerk, Sequence, Trajectory
 from falcon_twin.envs import references as plain
 from falcon_twin.envs.references import (
     DEFAULT_RADIUS,
     FAMILIES,
     NoUsableReferenceError,
-    _mode_sign,
 )
 
 __all__ = ["FastUsable", "FastReferences", "CompiledReference"]
@@ -46,6 +45,8 @@ _KIND = {name: i for i, name in enumerate(FAMILIES)}  # ellipse 0, random 1, poi
 # columns of a grid: t; ellipse piece, time in it, lead-in shape, rate; random ramp, rate;
 # point-to-point piece, time in it, move shape, rate
 _G_T, _G_EI, _G_ET, _G_ES, _G_ER, _G_RR, _G_RD, _G_PI, _G_PT, _G_PS, _G_PR = range(11)
+
+_wrap = numba.njit(cache=True)(kinematics.wrap_angle)  # the package's one angle wrap
 
 
 @numba.njit(cache=True)
@@ -78,9 +79,9 @@ def _usable(lim, kin, xyz, z_min, det_margin, mode_sign, out):
                 ok = False
                 break
             th1 = np.arctan2(z, X) - np.arccos(arg1)  # ERRATA E3
-            th1 = -np.remainder(-th1 + np.pi, 2.0 * np.pi) + np.pi  # to (-pi, pi]
+            th1 = -_wrap(-th1)  # to (-pi, pi], as kinematics.inverse
             th2 = np.arctan2(z - a * np.sin(th1), X - a * np.cos(th1))  # eq 13, ERRATA E2
-            rel = np.remainder(th2 - th1 + np.pi, 2.0 * np.pi) - np.pi
+            rel = _wrap(th2 - th1)
             if not (lim[0] <= th1 <= lim[1] and lim[2] <= rel <= lim[3]
                     and lim[4] <= th3 <= lim[5]):
                 ok = False
@@ -122,7 +123,7 @@ class FastUsable:
             raise ValueError("FastUsable called with another robot's parameters")
         xyz = np.asarray(xyz, dtype=float)
         pts = np.ascontiguousarray(xyz.reshape(-1, 3))
-        sign = workspace._mode_sign(params) if mode_sign is None else float(mode_sign)
+        sign = workspace.working_mode_sign(params) if mode_sign is None else float(mode_sign)
         out = np.empty(len(pts), dtype=np.bool_)
         _usable(self.lim, self.kin, pts, float(z_min), float(det_margin), sign, out)
         return out.reshape(xyz.shape[:-1])
@@ -145,8 +146,8 @@ def make_grid(t, duration: float) -> np.ndarray:
                            (_G_PI, None, _MOVE)):
         if seq is None:  # point_to_point's Sequence of moves and holds
             n = _p2p_pieces(duration)
-            starts = Sequence(tuple([MinimumJerk(zero, zero, _MOVE), Hold(zero, _DWELL)] * n)
-                              + (Hold(zero),))._starts
+            starts = Sequence(tuple([MinimumJerk(zero, zero, _MOVE), Dwell(zero, _DWELL)] * n)
+                              + (Dwell(zero),))._starts
         else:  # with_lead_in's Sequence: the lead-in, then the ellipse
             starts = np.asarray(seq)
         idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(starts) - 1)
@@ -194,7 +195,7 @@ def _evaluate(kind, spec, g, out_x, out_v):
                         f, fd = f + term, fd + dterm
                 out_x[j, i] = spec[i] + r * f
                 out_v[j, i] = rd * f + r * fd
-        else:  # Sequence of MinimumJerk(P[m-1], P[m]), Hold(P[m]) ..., Hold(P[n-1])
+        else:  # Sequence of MinimumJerk(P[m-1], P[m]), Dwell(P[m]) ..., Dwell(P[n-1])
             n = int(spec[0])
             piece = int(g[j, 7])
             m = min(piece // 2, n - 1)
@@ -278,7 +279,7 @@ class FastReferences:
         self.start = np.array(start, dtype=float)
         self.usable = FastUsable(params) if usable is None else usable
         self.home = workspace.home_position(params)
-        self.sign = _mode_sign(params)
+        self.sign = workspace.working_mode_sign(params)
         self.margin = float(workspace.DET_MARGIN)
         t = np.linspace(0.0, duration, max(2, int(duration * plain._CHECK_RATE) + 1))
         self.check_grid = make_grid(t, self.duration)  # make_reference's samples

@@ -31,16 +31,16 @@ from falcon_twin import dynamics, kinematics
 from falcon_twin.backends.base import Command, State
 from falcon_twin.control import drive, kernels
 from falcon_twin.control.controller import Controller, PlatformEstimator
-from falcon_twin.control.pointkin import PointKinematics
 from falcon_twin.control.safety import SafetyLayer
 from falcon_twin.control.velocity_loop import VelocityEstimator
 from falcon_twin.guidance.fixtures import (
     ForbiddenWalls,
     ForceLaw,
     GuidanceField,
-    Hold,
+    HoldAtTarget,
 )
 from falcon_twin.params import FalconParams
+from falcon_twin.pointkin import PointKinematics
 
 __all__ = ["GuidanceController", "friction_torque", "force_capacity"]
 
@@ -113,7 +113,7 @@ class GuidanceController(Controller):
         targets,
         *,
         guidance: GuidanceField | None = None,
-        hold: Hold | None = None,
+        hold: HoldAtTarget | None = None,
         walls: ForbiddenWalls | None = None,
         gravity_compensation: bool = True,
         friction_compensation: float = 0.8,

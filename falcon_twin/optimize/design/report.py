@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from falcon_twin import dynamics, kinematics, workspace
 from falcon_twin.optimize.design.problem import (
     GOAL,
     Designer,
@@ -20,7 +21,7 @@ from falcon_twin.optimize.design.problem import (
     pack_params,
 )
 from falcon_twin.optimize.design.space import _ANGLES, DesignSpace, Rules, parse_space
-from falcon_twin.optimize.report import THESIS_OPTIMUM_Z
+from falcon_twin.optimize.report import THESIS_OPTIMUM_Z, thesis_optimum
 from falcon_twin.params import FalconParams
 
 __all__ = ["front_rows", "load_front", "save_design", "preset_rows", "numpy_check",
@@ -83,8 +84,6 @@ def preset_rows(designer: Designer, zs=None) -> dict[str, dict]:
     """The thesis's two robots (their own joint ranges and masses) at the thesis's z, the
     thesis's lengths on the original's ranges and masses (as in Algorithm 1), and the
     optimized robot at the z that covers most of this cloud."""
-    from falcon_twin.optimize.report import thesis_optimum
-
     rows = {}
     for name in ("original", "optimized"):
         p = FalconParams.preset(name)
@@ -110,8 +109,6 @@ def numpy_check(params: FalconParams, cloud_xyz, designer: Designer, *,
     :mod:`falcon_twin.dynamics` (numpy, no kernel), for the record; and ``dense`` uniform
     samples of the covered region (the cloud's box at ``z`` widened by the region margin)
     checked for configurations of the other assembly mode within the joint ranges."""
-    from falcon_twin import dynamics, kinematics, workspace
-
     x = np.asarray(cloud_xyz) + np.array([0.0, 0.0, params.mount_z])
     s = designer.settings
     m_extra = params.probe_mass if designer.space.rules.probe else 0.0

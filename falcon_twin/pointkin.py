@@ -18,6 +18,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from falcon_twin.dynamics import GRAVITY
+from falcon_twin.kinematics import wrap_angle_scalar
 from falcon_twin.params import FalconParams
 
 __all__ = ["PointKinematics", "PointIK"]
@@ -31,10 +33,6 @@ class PointIK(NamedTuple):
     theta3: list
     A: list
     B: list
-
-
-def _wrap(angle: float) -> float:
-    return angle - 2.0 * math.pi * math.floor((angle + math.pi) / (2.0 * math.pi))
 
 
 class PointKinematics:
@@ -70,7 +68,7 @@ class PointKinematics:
             arg1 = (rho * rho + pr.a * pr.a - K * K) / (2.0 * pr.a * rho)  # ERRATA E3
             if not -1.0 <= arg1 <= 1.0:
                 return None
-            t1 = _wrap(math.atan2(z, X) - math.acos(arg1))  # ERRATA E3, wrapped
+            t1 = wrap_angle_scalar(math.atan2(z, X) - math.acos(arg1))  # ERRATA E3, wrapped
             t2 = math.atan2(z - pr.a * math.sin(t1), X - pr.a * math.cos(t1))  # eq 13, E2
             s2, c2 = math.sin(t2), math.cos(t2)
             A[i][0] = c2 * s3 * cp - c3 * sp  # eq 24
@@ -84,7 +82,7 @@ class PointKinematics:
         """Every joint inside its range (the parameters' theta1, theta2 - theta1, theta3)."""
         pr = self.params
         for i in range(3):
-            rel = _wrap(ik.theta2[i] - ik.theta1[i])
+            rel = wrap_angle_scalar(ik.theta2[i] - ik.theta1[i])
             if not (pr.theta1_range[0] <= ik.theta1[i] <= pr.theta1_range[1]
                     and pr.theta2_rel_range[0] <= rel <= pr.theta2_rel_range[1]
                     and pr.theta3_range[0] <= ik.theta3[i] <= pr.theta3_range[1]):
@@ -122,9 +120,11 @@ class PointKinematics:
             return None
         return np.array([[inv[r][c] * B[c] for c in range(3)] for r in range(3)])
 
-    def gravity(self, xyz, g: float = 9.81) -> np.ndarray | None:
-        """Gravity torques ``G`` (3,) N m for gravity ``(0, 0, -g)`` (eq 42 with ERRATA):
-        ``a g (m_a/2 + m_b) cos th1_i + m_p g (J^T e_z)_i``; None if unreachable."""
+    def gravity(self, xyz, gravity=GRAVITY) -> np.ndarray | None:
+        """Gravity torques ``G`` (3,) N m (eq 42 with ERRATA) for the gravity vector ``gravity``
+        (3,) m/s^2 of the base frame, as :func:`falcon_twin.dynamics.gravity` takes it; None if
+        unreachable. For the default ``(0, 0, -g)``:
+        ``a g (m_a/2 + m_b) cos th1_i + m_p g (J^T e_z)_i``."""
         ik = self.inverse(xyz)
         if ik is None:
             return None
@@ -132,10 +132,20 @@ class PointKinematics:
         if inv is None:
             return None
         pr = self.params
-        crank = pr.a * g * (0.5 * pr.m_a + pr.m_b)  # eq 42, first term
-        # (J^T e_z)_i = J[2][i] = inv[2][i] B_i (eq 21)
-        return np.array([crank * math.cos(ik.theta1[i]) + pr.m_p * g * inv[2][i] * ik.B[i]
-                         for i in range(3)])  # eq 42
+        gx, gy, gz = float(gravity[0]), float(gravity[1]), float(gravity[2])
+        crank_z = pr.a * -gz * (0.5 * pr.m_a + pr.m_b)  # eq 42, first term, along -z
+        crank_xy = pr.a * (0.5 * pr.m_a + pr.m_b)  # eq 42, first term, in the base plane
+        out = []
+        for i, (cp, sp) in enumerate(self._legs):
+            t1 = ik.theta1[i]
+            # crank tip moves on R(phi)^T (-sin th1, 0, cos th1) (eqs 5, 7, 8); the terms in gx, gy
+            # are exactly zero for the default gravity, so its torques are those of -z alone
+            g_crank = crank_z * math.cos(t1) + crank_xy * math.sin(t1) * (cp * gx + sp * gy)
+            # -m_p (J^T gravity)_i with J[r][i] = inv[r][i] B_i (eq 21)
+            g_plat = (pr.m_p * -gz * inv[2][i] * ik.B[i]
+                      - pr.m_p * (gx * inv[0][i] + gy * inv[1][i]) * ik.B[i])
+            out.append(g_crank + g_plat)  # eq 42
+        return np.array(out)
 
     def track(self, theta1, guess, *, tol: float = 1e-12, max_iter: int = 8):
         """Forward geometry from ``guess``: ``(xyz (3,), J (3, 3))`` or None when Newton
@@ -150,7 +160,7 @@ class PointKinematics:
         if inv is None:
             return None
         for _ in range(max_iter):
-            d = [_wrap(target[i] - th[i]) for i in range(3)]
+            d = [wrap_angle_scalar(target[i] - th[i]) for i in range(3)]
             if max(abs(v) for v in d) < tol:
                 break
             step = [sum(inv[r][c] * B[c] * d[c] for c in range(3)) for r in range(3)]  # eq 21
@@ -163,7 +173,7 @@ class PointKinematics:
             if inv is None or det * det0 <= 0.0:
                 return None
         else:
-            d = [_wrap(target[i] - th[i]) for i in range(3)]
+            d = [wrap_angle_scalar(target[i] - th[i]) for i in range(3)]
             if max(abs(v) for v in d) >= max(tol, 1e-9):
                 return None
         J = np.array([[inv[r][c] * B[c] for c in range(3)] for r in range(3)])
