@@ -57,7 +57,8 @@ def _leaves(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
 
 def main(argv: list[str] | None = None) -> int:
     """Run ``falcon-twin ARGV``; returns the exit code (0 ok, 1 a run that FAILED, 2 bad
-    arguments or input: one line on stderr). Warnings (a run log cut short) are one line too."""
+    input: one line on stderr). A bad argument exits as argparse does (``SystemExit(2)``,
+    one line on stderr), before anything runs. Warnings (a run log cut short) are one line too."""
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra:
