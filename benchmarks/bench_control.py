@@ -24,6 +24,7 @@ import time
 
 import mujoco
 import numpy as np
+from benchrun import BenchRun, add_json_argument, goal
 
 from falcon_twin import FalconParams, workspace
 from falcon_twin.backends.sim import SimBackend
@@ -38,6 +39,9 @@ from falcon_twin.control import (
     with_lead_in,
 )
 from falcon_twin.experiments.common import quadrature_encoders
+
+#: issue 13's goals for the haptic PID's whole loop: real-time factor, cost in physics periods
+GOAL_REALTIME, GOAL_PHYSICS = 25.0, 3.0
 
 
 def _record_states(robot, ctrl, n):
@@ -77,7 +81,10 @@ def _physics(robot, duties) -> float:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=3.0, help="simulated s per figure")
+    add_json_argument(ap, "control")
     args = ap.parse_args(argv)
+    bench = BenchRun(__file__, argv)
+    rows, goals = [], []
     p = quadrature_encoders(FalconParams.preset("optimized"))
     dt, seconds = 1e-3, args.seconds
     n = int(round(seconds / dt))
@@ -110,6 +117,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:<24} physics {physics * 1e6:6.1f}   {update}   whole loop "
               f"{loop * 1e6:6.1f} = {dt / loop:5.1f}x real time, {loop / physics:4.1f}x the "
               f"physics (physics alone {dt / physics:5.1f}x real time)")
+        rows.append({"controller": name, "physics_us": physics * 1e6,
+                     "update_fast_us": fast * 1e6 if has_fast else None,
+                     "update_plain_us": plain * 1e6, "loop_us": loop * 1e6,
+                     "realtime_factor": dt / loop, "physics_periods": loop / physics,
+                     "physics_realtime_factor": dt / physics})
+        if name.startswith("haptic PID"):
+            goals += [goal(f"{name}, whole loop, real-time factor", dt / loop, ">=",
+                           GOAL_REALTIME, "x real time"),
+                      goal(f"{name}, whole loop, cost in physics periods", loop / physics,
+                           "<=", GOAL_PHYSICS, "x the physics")]
+    bench.write(args.json, {"control_period_s": dt, "encoders": "quadrature",
+                            "robot": p.name, "seconds": seconds, "clock": "CPU",
+                            "controllers": rows}, goals)
     return 0
 
 

@@ -21,12 +21,11 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import numpy as np
+from benchrun import BenchRun, add_json_argument, goal
 
 from falcon_twin.data import default_cloud_xyz
-from falcon_twin.experiments.results import write_json
 from falcon_twin.optimize.design import Designer, load_space, run_nsga2
 from falcon_twin.optimize.design.report import numpy_check
 from falcon_twin.optimize.kernel import set_threads
@@ -39,8 +38,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dask", type=int, default=0, help="also on a local Dask cluster of N "
                                                         "workers x 1 thread (0: skip)")
     ap.add_argument("--goal", type=float, default=120.0, help="seconds allowed for the run")
-    ap.add_argument("--out", default="results/bench_design.json")
+    add_json_argument(ap, "design")
     args = ap.parse_args(argv)
+    bench = BenchRun(__file__, argv)
     xyz = default_cloud_xyz()
     space = load_space()
     threads = set_threads(None)
@@ -100,10 +100,10 @@ def main(argv: list[str] | None = None) -> int:
     ok = fr.seconds <= args.goal
     res["goal_seconds"] = args.goal
     res["passed"] = ok
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    write_json(args.out, res)
+    bench.write(args.json, res, [goal(f"NSGA-II, {fr.n_evaluated} designs, wall time",
+                                      fr.seconds, "<=", args.goal, "s")])
     print(("PASSED" if ok else "FAILED") + f": {fr.n_evaluated} designs in {fr.seconds:.1f} s "
-          f"(goal {args.goal:.0f} s); wrote {args.out}")
+          f"(goal {args.goal:.0f} s); wrote {args.json}")
     return 0 if ok else 1
 
 

@@ -322,7 +322,18 @@ def main(argv: list[str] | None = None) -> int:
                         help="Track-v0 / Reacher-v5 rounds, alternated (default 5)")
     parser.add_argument("--vector", type=int, default=None, metavar="N",
                         help="instead: the batched env of N robots against the physics limit")
+    parser.add_argument("--json", default=None, metavar="FILE",
+                        help="write the figures and their context here (default "
+                             "results/bench_envs.json; with --vector "
+                             "results/bench_envs_vector.json; with --gain-tuning "
+                             "results/bench_envs_gain_tuning.json)")
     args = parser.parse_args(argv)
+    # (imported here: tests load this file as a module without benchmarks/ on the path)
+    from benchrun import BenchRun, goal
+
+    bench = BenchRun(__file__, argv)
+    mode = "vector" if args.vector is not None else "gain_tuning" if args.gain_tuning else ""
+    path = args.json or f"results/bench_envs{'_' + mode if mode else ''}.json"
     if args.vector is not None:
         f = vector_figures(args.vector, args.seconds, args.robot)
         print(f"TrackVecEnv, {f['n']} robots ({args.robot.name}), random actions, NEXT_STEP "
@@ -337,15 +348,20 @@ def main(argv: list[str] | None = None) -> int:
               f"physics' own {f['cpu_physics'] * 1e6:.0f} us ({f['substeps']} mj_step)")
         print(f"fraction of the limit: {f['fraction']:.0%} (goal >= 70 %; load average "
               f"{f['load']:.1f} on {os.cpu_count()} CPUs)")
+        bench.write(path, {"robot": args.robot.name, "seconds": args.seconds, **f},
+                    [goal("TrackVecEnv, fraction of the physics-only limit", f["fraction"],
+                          ">=", 0.7)])
         if f["fraction"] < 0.7:
             print(f"FAILED: {f['fraction']:.0%} of the physics-only limit, below the 70 % goal")
             return 1
         return 0
     if args.gain_tuning:
         presets = ("original", "optimized")
-        return print_gain_tuning(
-            gain_tuning_figures(presets, evaluations=args.evaluations, workers=args.workers),
-            presets, 3, 2.0)
+        f = gain_tuning_figures(presets, evaluations=args.evaluations, workers=args.workers)
+        rc = print_gain_tuning(f, presets, 3, 2.0)
+        bench.write(path, {"presets": list(presets), "segments": 3, "segment_duration_s": 2.0,
+                           **f})
+        return rc
 
     try:
         gym.make("Reacher-v5").close()
@@ -363,6 +379,9 @@ def main(argv: list[str] | None = None) -> int:
           f"rounds: {', '.join(f'{r:.2f}' for r in f['ratios'])})")
     print(f"Track-v0's physics alone (5 mj_step per env step, no sampling, no wrappers): "
           f"{f['physics']:,.0f} env steps/s, {f['physics_ratio']:.2f}x Reacher-v5's whole loop")
+    bench.write(path, {"robot": args.robot.name, "seconds": args.seconds, "rounds": args.rounds,
+                       "step_s": dt, **f},
+                [goal("Track-v0 / Reacher-v5, env steps/s", f["ratio"], ">=", 1.0)])
     if f["ratio"] < 1.0:
         print(f"FAILED: ratio {f['ratio']:.2f}, below the 1.0 goal")
         return 1

@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchrun import BenchRun, add_json_argument, goal
+
 
 def _cpu() -> float:
     own = resource.getrusage(resource.RUSAGE_SELF)
@@ -56,7 +58,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="demo: ellipse turns per case (default 1, the demo's)")
     ap.add_argument("--targets", type=int, default=None, metavar="N",
                     help="guidance: the first N targets of the plan (default all 12)")
+    add_json_argument(ap, "experiments")
     args = ap.parse_args(argv)
+    bench = BenchRun(__file__, argv)
     if not args.periods > 0:
         ap.error(f"--periods must be positive, got {args.periods}")
     if args.targets is not None and args.targets < 1:
@@ -64,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     goals = {"demo": 15.0, "guidance": 45.0}
     runners = {"demo": _demo, "guidance": _guidance}
     failed = False
+    rows, goal_rows = {}, []
     for name in args.which or ["demo", "guidance"]:
         if name not in runners:
             ap.error(f"unknown experiment {name!r}; choose from demo, guidance")
@@ -78,6 +83,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:<9} wall {wall:6.1f} s ({verdict} the {goals[name]:g} s goal)   CPU "
               f"{cpu:6.1f} s   simulated {sim:6.1f} s = {sim / wall:5.1f}x the wall time   "
               f"load {load0:.1f} -> {load1:.1f} on {os.cpu_count()} cores   status {status}")
+        rows[name] = {"wall_s": wall, "cpu_s": cpu, "simulated_s": sim,
+                      "simulated_over_wall": sim / wall, "load_average_1min_start": load0,
+                      "load_average_1min_end": load1, "status": status}
+        full = args.periods == 1.0 if name == "demo" else args.targets is None
+        if full:  # the goals are the full runs'
+            goal_rows.append(goal(f"{name}, wall time", wall, "<=", goals[name], "s",
+                                  met=wall < goals[name]))
+        rows[name]["full_run"] = full
+    bench.write(args.json, {"workers": args.workers, "periods": args.periods,
+                            "targets": args.targets, "experiments": rows}, goal_rows)
     return 1 if failed else 0
 
 

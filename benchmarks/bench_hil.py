@@ -15,6 +15,7 @@ import time
 
 import mujoco
 import numpy as np
+from benchrun import BenchRun, add_json_argument
 
 from falcon_twin import FalconParams
 from falcon_twin.backends.base import Command
@@ -51,16 +52,26 @@ def backend(params: FalconParams, seconds: float) -> float:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=3.0, help="emulated s per figure")
-    seconds = ap.parse_args(argv).seconds
+    add_json_argument(ap, "hil")
+    args = ap.parse_args(argv)
+    seconds = args.seconds
     if not seconds > 0:
         ap.error(f"--seconds must be positive, got {seconds}")
+    bench = BenchRun(__file__, argv)
     params = FalconParams.preset("original")
     per_slice, physics = bare(params, seconds)
     print(f"bare lockstep: {per_slice * 1e6:.0f} us per 1 ms slice "
           f"(MuJoCo {physics * 1e6:.0f} us, pipe + emulated MCU {(per_slice - physics) * 1e6:.0f}"
           f" us): real-time factor {1e-3 / per_slice:.2f}")
+    rtf = backend(params, seconds)
     print(f"HilBackend, 200 Hz PWM commands over the emulated UART: real-time factor "
-          f"{backend(params, seconds):.2f}")
+          f"{rtf:.2f}")
+    bench.write(args.json, {
+        "robot": params.name, "seconds": seconds, "clock": "wall",
+        "bare": {"us_per_slice": per_slice * 1e6, "mujoco_us": physics * 1e6,
+                 "pipe_mcu_us": (per_slice - physics) * 1e6,
+                 "realtime_factor": 1e-3 / per_slice},
+        "backend_pwm_200hz": {"realtime_factor": rtf}})
     return 0
 
 

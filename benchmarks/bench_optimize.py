@@ -24,12 +24,11 @@ import argparse
 import os
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
+from benchrun import BenchRun, add_json_argument, goal
 
 from falcon_twin.data import default_cloud_xyz
-from falcon_twin.experiments.results import write_json
 from falcon_twin.optimize import TABLE2, grid_search
 from falcon_twin.optimize.kernel import evaluate_designs, set_threads
 from falcon_twin.optimize.reference import design_params, reference_terms
@@ -41,12 +40,13 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--sets", type=int, default=40, help="Table 2 designs for the reference")
     ap.add_argument("--threads", type=int, default=None, help="kernel threads (default all)")
     ap.add_argument("--no-full", action="store_true", help="skip the full Table 2 run")
-    ap.add_argument("--out", default="results/bench_optimize.json")
+    add_json_argument(ap, "optimize")
     ap.add_argument("--goal-faithful", type=float, default=8.0,
                     help="wall-time goal of the faithful Table 2 pass, s (default 8)")
     ap.add_argument("--goal-wellposed", type=float, default=12.0,
                     help="wall-time goal of the well-posed Table 2 pass, s (default 12)")
     args = ap.parse_args(argv)
+    bench = BenchRun(__file__, argv)
     threads = set_threads(args.threads)
     base = FalconParams.preset("original")
     xyz = default_cloud_xyz()
@@ -91,7 +91,6 @@ def main(argv: list[str] | None = None) -> dict:
     ref_rate = evals / t_ref
     result = {
         "threads": threads,
-        "load_average_1min_at_start": load,
         "points": n,
         "kernel_evals_per_s": kernel_rate,
         "kernel_evals_per_cpu_s": big.shape[0] * zs.size * n / c_big,
@@ -114,7 +113,7 @@ def main(argv: list[str] | None = None) -> dict:
     failed = []
     if not args.no_full:
         evals = TABLE2.size * n
-        for mode, goal, rate in (("faithful", args.goal_faithful, ref_rate),
+        for mode, goal_s, rate in (("faithful", args.goal_faithful, ref_rate),
                                  ("wellposed", args.goal_wellposed, ref_wp_rate)):
             c0, t = time.process_time(), time.perf_counter()
             res = grid_search(base, TABLE2, xyz, mode=mode)
@@ -122,23 +121,22 @@ def main(argv: list[str] | None = None) -> dict:
             result[f"table2_{mode}"] = {
                 "joint_limits": res.joint_limits, "wall_s": wall, "cpu_s": cpu,
                 "cpu_per_thread_s": cpu / threads, "evals_per_s": evals / wall,
-                "reference_estimate_s": evals / rate, "goal_wall_s": goal}
+                "reference_estimate_s": evals / rate, "goal_wall_s": goal_s}
             print(f"Table 2 {mode} (joint ranges {'on' if res.joint_limits else 'off'}; "
                   f"{TABLE2.size:,} sets x {n:,} points = {evals:.3g}): {wall:.2f} s wall, "
                   f"{cpu:.2f} s CPU = {cpu / threads:.2f} s per thread; the numpy reference at "
                   f"its {mode} rate: {evals / rate:.3g} s ({evals / rate / wall:.0f}x)")
-            if wall > goal:
-                failed.append(f"Table 2 {mode} took {wall:.2f} s wall > goal {goal:g} s "
+            if wall > goal_s:
+                failed.append(f"Table 2 {mode} took {wall:.2f} s wall > goal {goal_s:g} s "
                               f"(CPU per thread {cpu / threads:.2f} s, load average at start "
                               f"{load:.2f})")
     if not (counts_equal and rel <= 1e-9):
         failed.append(f"kernel and reference disagree: counts equal {counts_equal}, max "
                       f"relative cost difference {rel:.2e} > 1e-9")
     result["failed"] = failed
-    path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_json(path, result)
-    print(f"wrote {path}")
+    bench.write(args.json, result, [
+        goal(f"full Table 2, {mode} pass, wall time", p["wall_s"], "<=", p["goal_wall_s"], "s")
+        for mode in ("faithful", "wellposed") if (p := result.get(f"table2_{mode}"))])
     for f in failed:
         print(f"FAILED: {f}")
     return result

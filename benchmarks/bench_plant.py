@@ -28,6 +28,7 @@ import time
 
 import mujoco
 import numpy as np
+from benchrun import BenchRun, add_json_argument, goal
 from mujoco import rollout
 
 from falcon_twin import FalconParams
@@ -48,7 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3000, help="periods per timed round")
     ap.add_argument("--rounds", type=int, default=7)
+    add_json_argument(ap, "plant")
     args = ap.parse_args(argv)
+    bench = BenchRun(__file__, argv)
     params = quadrature_encoders(FalconParams.preset("optimized"))
     n = args.steps
     duties = _duties(n)
@@ -130,6 +133,14 @@ def main(argv: list[str] | None = None) -> int:
           f"{ratio:.2f}x the physics' own time, which leaves the controller "
           f"{(GOAL - ratio) * base * 1e6:.1f} us a period ({GOAL - ratio:.2f}x) for the "
           f"whole loop's {GOAL:g}x goal")
+    bench.write(args.json, {
+        "robot": params.name, "encoders": "quadrature", "period_s": 1e-3, "clock": "CPU",
+        "rounds": args.rounds, "steps": n,
+        "cases": [{"case": name, "us_per_period": t * 1e6, "realtime_factor": 1e-3 / t,
+                   "over_mj_step": t / base} for name, t in best.items()],
+        "compiled_over_reference": speedup, "controller_budget_us": (GOAL - ratio) * base * 1e6,
+    }, [goal("SimBackend write + step, compiled, in mj_step periods", ratio, "<=", GOAL,
+             "x mj_step", met=ratio < GOAL)])
     if ratio >= GOAL:
         print(f"FAILED: SimBackend write + step alone costs {ratio:.2f}x mj_step, the whole "
               f"loop's {GOAL:g}x goal")

@@ -18,6 +18,7 @@ import argparse
 import time
 
 import numpy as np
+from benchrun import BenchRun, add_json_argument, goal
 
 from falcon_twin import protocol as P
 from falcon_twin.backends.base import Command
@@ -137,7 +138,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pings", type=int, default=500)
     parser.add_argument("--seconds", type=float, default=2.0)
+    add_json_argument(parser, "serial")
     args = parser.parse_args(argv)
+    bench = BenchRun(__file__, argv)
     results = {}
     for baud in (115200, 1_000_000):
         with EmulatedBoard(FalconParams(), baudrate=baud) as board:
@@ -175,6 +178,10 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"  round trip PING->PONG over {args.pings}: p50 {p50:.2f} ms, p90 {p90:.2f} ms, "
               f"p99 {p99:.2f} ms, max {rtt.max():.2f} ms")
     print("rates per emulated (firmware) second unless said; PING round trips on the wall clock")
+    bench.write(args.json, {"pings": args.pings, "seconds": args.seconds,
+                            "bauds": {str(b): r for b, r in results.items()}},
+                [goal(f"closed loop at {b} baud, cycles per firmware second", r["loop_per_s"],
+                      ">=", GOAL_HZ[b], "/s", met=r["goal_met"]) for b, r in results.items()])
     failed = [b for b, r in results.items() if not r["goal_met"]]
     if failed:
         print("FAILED: closed-loop rate below the goal: " + "; ".join(

@@ -20,13 +20,13 @@ import time
 
 import mujoco
 import numpy as np
+from benchrun import BenchRun, add_json_argument, goal
 from mujoco import rollout
 
 from falcon_twin import dynamics
 from falcon_twin.backends import Command, SimBackend
 from falcon_twin.cli.common import add_robot_argument
 from falcon_twin.control import drive
-from falcon_twin.experiments.results import write_json
 from falcon_twin.model import build, names
 from falcon_twin.params import FalconParams
 from falcon_twin.workspace import home_position
@@ -131,8 +131,9 @@ def main(argv: list[str] | None = None) -> dict:
     add_robot_argument(ap)
     ap.add_argument("--steps", type=int, default=20000, help="steps per timed rollout")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--json", default=None, metavar="FILE", help="also write the figures here")
+    add_json_argument(ap, "sim")
     args = ap.parse_args(argv)
+    bench = BenchRun(__file__, argv)
     params = args.robot
     cpu0 = time.process_time()
 
@@ -174,10 +175,10 @@ def main(argv: list[str] | None = None) -> dict:
     ratios = {"closed/tree": c / t, "closed/reacher": c / g}
     print(f"  ratios (per CPU second and physics step): closed/tree {ratios['closed/tree']:.2f}, "
           f"closed/Reacher-v5 {ratios['closed/reacher']:.2f}")
-    wall, cpu = rows[0]["realtime_factor"], rows[0]["realtime_factor_cpu"]
-    print(f"  target >= 100x real time at 1 ms on one core: {wall:.0f}x wall, {cpu:.0f}x per CPU "
-          f"second -> {'met' if cpu >= 100 else 'NOT met'} (per CPU second; wall time shares "
-          "the cores with whatever else runs)")
+    wall, cpu_rt = rows[0]["realtime_factor"], rows[0]["realtime_factor_cpu"]
+    print(f"  target >= 100x real time at 1 ms on one core: {wall:.0f}x wall, {cpu_rt:.0f}x per "
+          f"CPU second -> {'met' if cpu_rt >= 100 else 'NOT met'} (per CPU second; wall time "
+          "shares the cores with whatever else runs)")
 
     ctrl = _controls(closed, args.steps // 4, hold, 0.05)
     one, _ = rollout_rate(closed, key, ctrl, nbatch=8, nthread=1, repeats=args.repeats)
@@ -194,8 +195,10 @@ def main(argv: list[str] | None = None) -> dict:
     result = {"rows": rows, "ratios": ratios, "rollout_1_thread": one, "rollout_2_threads": two,
               "rollout_scaling": two / one, "reacher_env_steps_per_s": env_rate,
               "simbackend_steps_per_s": backend}
-    if args.json:
-        write_json(args.json, result)
+    result.update(robot=params.name, steps=args.steps, repeats=args.repeats, cpu_s=cpu)
+    bench.write(args.json, result,
+                [goal("closed-loop model, real-time factor per CPU second at 1 ms", cpu_rt,
+                      ">=", 100.0, "x real time")])
     return result
 
 
