@@ -5,15 +5,20 @@ No timing is asserted. A benchmark with a speed goal (Track-v0 against Reacher-v
 env against the physics limit, SimBackend against mj_step, the serial link's closed-loop rate)
 prints ``FAILED: ...`` and exits 1 when the goal is missed, which a loaded machine may do: that
 exit is accepted only with its FAILED line naming the goal. Any other exit status, a traceback
-or a missing figure line fails the test. ``bench_hil`` and ``bench_serial`` run on the AVR
-emulator (simavr), as the hil tests do. The four quick ones take 45 s together at load 12 on
-the shared 2-core machine (mostly each process's imports and kernel compilation); those over
-~15 s there (the plant and simulator benchmarks, the env benchmarks, the optimiser's kernel
-check, the two long experiments) are marked slow.
+or a missing figure line fails the test. Each run also writes its ``--json`` file (default
+``results/bench_<name>.json``): its context (command, date, CPU count, load average at start
+and end, goals with their verdicts, matching the exit status) is checked, and the docs block
+``scripts/docs_figures.py`` renders from it must name the command and every goal.
+``bench_hil`` and ``bench_serial`` run on the AVR emulator (simavr), as the hil tests do. The
+four quick ones take 45 s together at load 12 on the shared 2-core machine (mostly each
+process's imports and kernel compilation); those over ~15 s there (the plant and simulator
+benchmarks, the env benchmarks, the optimiser's kernel check, the two long experiments) are
+marked slow.
 """
 
 from __future__ import annotations
 
+import datetime
 import json
 import os
 import re
@@ -22,6 +27,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from repo_scripts import docs_figures
 
 import falcon_twin
 
@@ -69,6 +75,42 @@ def _speed_goal(rc: int, out: str, failed: str) -> None:
         assert fails and all(re.match(failed.replace("#", _NUMBER), f) for f in fails), out
 
 
+def _figures(tmp_path: Path, script: str, block: str, rc: int | None = None,
+             path: str | None = None) -> dict:
+    """The JSON ``script`` wrote (``path``, default ``results/bench_<name>.json`` under
+    ``tmp_path``): its context keys checked, its goals' verdicts against the exit status
+    ``rc`` (exit 1 exactly when a goal was missed; None: not checked), and the docs block
+    ``block`` rendered from it."""
+    name = script.removeprefix("bench_").removesuffix(".py")
+    m = json.loads((tmp_path / (path or f"results/bench_{name}.json")).read_text())
+    assert m["command"].startswith(f"benchmarks/{script}"), m["command"]
+    assert m["cpu_count"] == os.cpu_count()
+    assert datetime.datetime.fromisoformat(m["date"]).tzinfo is not None
+    for key in ("load_average_start", "load_average_end"):
+        assert len(m[key]) == 3 and all(v >= 0 for v in m[key]), m[key]
+    for g in m["goals"]:
+        assert set(g) == {"figure", "value", "goal", "op", "unit", "met"}, g
+    if rc is not None:
+        assert (rc == 1) == any(not g["met"] for g in m["goals"]), (rc, m["goals"])
+    text = docs_figures.TABLES[block][1](m, "results/x.json")
+    assert f"`.venv/bin/python {m['command']}`" in text
+    assert f"load average {m['load_average_start'][0]:.1f} at its start" in text
+    for g in m["goals"]:
+        assert g["figure"] in text and ("NOT met" in text) != all(
+            x["met"] for x in m["goals"]), (g, text)
+    return m
+
+
+def test_every_benchmark_has_a_docs_block():
+    """Each benchmark's default JSON has a block in scripts/docs_figures.py and in the docs."""
+    files = {rel for rel, _ in docs_figures.TABLES.values()}
+    for script in sorted(p.stem for p in BENCHMARKS.glob("bench_*.py")):
+        assert f"{script}.json" in files, script
+    for name, (rel, _) in docs_figures.TABLES.items():
+        if rel.startswith("bench_"):
+            docs_figures.published(name)  # LookupError when no page holds it
+
+
 def test_every_benchmark_has_a_smoke_test():
     here = Path(__file__).read_text()
     scripts = sorted(p.name for p in BENCHMARKS.glob("bench_*.py"))
@@ -83,6 +125,10 @@ def test_bench_control(tmp_path):
            r"haptic PID \(Fig 18\)\s+physics\s+# +update fast\s+# plain\s+# \(\s*#x\)\s+"
            r"whole loop\s+# =\s+#x real time,\s+#x the physics",
            r"position loop \(Fig 20\)\s+physics\s+# +update\s+# \(no fast path\)\s+whole loop")
+    m = _figures(tmp_path, "bench_control.py", "bench-control")
+    assert [r["controller"] for r in m["controllers"]] == ["haptic PID (Fig 18)",
+                                                           "position loop (Fig 20)"]
+    assert len(m["goals"]) == 2
 
 
 @pytest.mark.slow
@@ -95,6 +141,8 @@ def test_bench_plant(tmp_path):
                "Plant.step, reference", "SimBackend write + step, compiled",
                "SimBackend write + step, reference")),
            r"SimBackend write \+ step: compiled #x faster than the reference")
+    m = _figures(tmp_path, "bench_plant.py", "bench-plant", rc)
+    assert len(m["cases"]) == 8 and m["rounds"] == 1
 
 
 @pytest.mark.slow
@@ -110,7 +158,7 @@ def test_bench_sim(tmp_path):
            r"(met|NOT met)",
            r"^mujoco\.rollout, closed-loop model, 8 rollouts of 100 steps",
            r"^Python loops: Reacher-v5 env\.step #/s .* SimBackend\.step \(1 ms period\) #/s")
-    figures = json.loads((tmp_path / "sim.json").read_text())
+    figures = _figures(tmp_path, "bench_sim.py", "bench-sim", path="sim.json")
     assert [r["model"] for r in figures["rows"]][:2] == ["Falcon, closed loops",
                                                          "Falcon tree, no loops"]
 
@@ -118,12 +166,12 @@ def test_bench_sim(tmp_path):
 def test_bench_design(tmp_path):
     # the goal is a wall time: set out of reach of any machine, the run must pass
     rc, out = _run(tmp_path, "bench_design.py", "--designs", "40", "--pop", "20",
-                   "--goal", "1e9", "--out", "design.json")
+                   "--goal", "1e9", "--json", "design.json")
     assert rc == 0, out
     _lines(out, r"^numpy models: # designs/s; kernel: # designs/s on 1 thread\(s\)",
            r"kernel / numpy = #x$", r"^NSGA-II, 40 designs: # s wall \(# designs/s\)",
            r"^PASSED: 40 designs in # s")
-    figures = json.loads((tmp_path / "design.json").read_text())
+    figures = _figures(tmp_path, "bench_design.py", "bench-design", rc, path="design.json")
     assert figures["passed"] and figures["nsga2_designs"] == 40
 
 
@@ -133,6 +181,8 @@ def test_bench_hil(tmp_path):
     _lines(out, r"^bare lockstep: # us per 1 ms slice \(MuJoCo # us, pipe \+ emulated MCU # "
                 r"us\): real-time factor #$",
            r"^HilBackend, 200 Hz PWM commands over the emulated UART: real-time factor #$")
+    m = _figures(tmp_path, "bench_hil.py", "bench-hil", rc)
+    assert m["bare"]["realtime_factor"] > 0 and m["goals"] == []
 
 
 def test_bench_serial(tmp_path):
@@ -145,17 +195,20 @@ def test_bench_serial(tmp_path):
            r"velocity commands sent back to back:\s+#/s accepted",
            r"closed loop .*: # cycles per firmware s .* goal >= #/s (met|NOT MET)$",
            r"round trip PING->PONG over 10: p50 # ms, p90 # ms, p99 # ms, max # ms")
+    m = _figures(tmp_path, "bench_serial.py", "bench-serial", rc)
+    assert sorted(m["bauds"]) == ["1000000", "115200"] and len(m["goals"]) == 2
 
 
 @pytest.mark.slow
 def test_bench_optimize(tmp_path):
-    rc, out = _run(tmp_path, "bench_optimize.py", "--sets", "2", "--no-full", "--out",
+    rc, out = _run(tmp_path, "bench_optimize.py", "--sets", "2", "--no-full", "--json",
                    "optimize.json")
     assert rc == 0, out  # without the full Table 2 run no goal is timed: FAILED is a bug
     _lines(out, r"^faithful kernel \(\d+ threads?\): # evaluations/s",
            r"^numpy reference \(1 thread\): # evaluations/s faithful, # well-posed",
            r"^agreement on \d+ sets: counts equal True, max relative cost difference #$")
-    assert json.loads((tmp_path / "optimize.json").read_text())["failed"] == []
+    m = _figures(tmp_path, "bench_optimize.py", "bench-optimize", rc, path="optimize.json")
+    assert m["failed"] == [] and m["goals"] == []  # no full pass: no goal timed
 
 
 @pytest.mark.slow
@@ -166,6 +219,8 @@ def test_bench_envs(tmp_path):
            r"^Reacher-v5 \(20 ms per step\): # env steps/s",
            r"^ratio Track-v0 / Reacher-v5: # \(median of 1 alternated rounds: #\)",
            r"^Track-v0's physics alone .*: # env steps/s, #x Reacher-v5's whole loop")
+    m = _figures(tmp_path, "bench_envs.py", "bench-envs", rc)
+    assert len(m["ratios"]) == 1
 
 
 @pytest.mark.slow
@@ -175,6 +230,9 @@ def test_bench_envs_vector(tmp_path):
     _lines(out, r"^TrackVecEnv, 4 robots \(original\), .*: # env steps/s",
            r"^physics-only limit: \d+ cores x # physics steps/s / 5 per env step = #",
            r"^fraction of the limit: #% \(goal >= 70 %")
+    m = _figures(tmp_path, "bench_envs.py", "bench-envs-vector", rc,
+                 path="results/bench_envs_vector.json")
+    assert m["n"] == 4
 
 
 @pytest.mark.slow
@@ -188,3 +246,21 @@ def test_bench_experiments(tmp_path):
         _lines(out, rf"^{name}\s+wall\s+# s \((within|OVER) the {goal} s goal\)\s+CPU\s+# s"
                     r"\s+simulated\s+# s =\s+#x the wall time\s+load # -> # on \d+ cores\s+"
                     r"status ok$")
+    m = _figures(tmp_path, "bench_experiments.py", "bench-experiments")
+    assert m["goals"] == []  # shortened runs: the goals are the full runs'
+    assert not any(r["full_run"] for r in m["experiments"].values())
+
+
+@pytest.mark.slow
+def test_bench_envs_gain_tuning_json(tmp_path):
+    """``--gain-tuning`` at its smallest settings (one tuner evaluation, one worker) writes
+    its figures where the docs block reads them; its figure functions are smoke-tested in
+    tests/test_envs_tuning.py."""
+    rc, out = _run(tmp_path, "bench_envs.py", "--gain-tuning", "--evaluations", "1",
+                   "--workers", "1", timeout=600)
+    assert rc == 0, out  # exit 1 only when the fast loop or the pool changed a result
+    _lines(out, r"^GainTuning-v0 evaluations/s \(original; one evaluation = 3 segments",
+           r"histories on the pool identical to the serial runs: yes")
+    m = _figures(tmp_path, "bench_envs.py", "bench-envs-gain-tuning", rc,
+                 path="results/bench_envs_gain_tuning.json")
+    assert m["same_cost"] and m["identical"] and m["workers"] == 1
