@@ -502,7 +502,12 @@ def render(text: str, results: Path, missing: set[str]) -> str:
             label = path.resolve().relative_to(ROOT).as_posix()
         except ValueError:
             label = str(path)
-        return f"{m.group(1)}\n{fn(metrics, label)}\n{m.group(4)}"
+        try:
+            body = fn(metrics, label)
+        except KeyError as exc:
+            raise ValueError(f"{path}: no {exc} in it: not the metrics of block {name!r} (an "
+                             "older run? run its command again)") from exc
+        return f"{m.group(1)}\n{body}\n{m.group(4)}"
 
     return _BLOCK.sub(sub, text)
 

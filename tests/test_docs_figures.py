@@ -66,6 +66,10 @@ def test_unknown_block_and_bad_json_are_errors(tmp_path):
     (results / "ellipse" / "metrics.json").write_text("{half")
     with pytest.raises(ValueError, match="not JSON"):
         docs_figures.render("<!-- figures:ellipse --><!-- /figures:ellipse -->", results, set())
+    (results / "bench_hil.json").write_text('{"command": "benchmarks/bench_hil.py"}')
+    with pytest.raises(ValueError, match=r"bench_hil.json: no 'bare' in it: not the metrics"):
+        docs_figures.render("<!-- figures:bench-hil --><!-- /figures:bench-hil -->", results,
+                            set())
 
 
 def test_the_docs_blocks_are_known():
