@@ -417,8 +417,9 @@ def bench_serial_table(m: dict, source: str) -> str:
             lambda r: " / ".join(f"{r['rtt_ms'][q]:.2f}" for q in ("p50", "p90", "p99",
                                                                     "max")))]
     return "\n".join([
-        bench_header(m, source) + f" Real firmware under simavr at real time, {m['seconds']:g} "
-        "s per rate figure; rates per firmware second unless said:", "",
+        bench_header(m, source) + f" Real firmware under simavr, throttled to real time (the first "
+        f"row: how close it kept up), {m['seconds']:g} s per rate figure; rates per firmware "
+        "second unless said:", "",
         *_table(["figure", *(f"{int(b):,} baud" for b in cols)], rows), *goal_lines(m)])
 
 
