@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     res["goal_seconds"] = args.goal
     res["passed"] = ok
     bench.write(args.json, res, [goal(f"NSGA-II, {fr.n_evaluated} designs, wall time",
-                                      fr.seconds, "<=", args.goal, "s")])
+                                      fr.seconds, "<=", args.goal, "s")], say=False)
     print(("PASSED" if ok else "FAILED") + f": {fr.n_evaluated} designs in {fr.seconds:.1f} s "
           f"(goal {args.goal:.0f} s); wrote {args.json}")
     return 0 if ok else 1

@@ -57,13 +57,15 @@ class BenchRun:
             "load_average_start": list(os.getloadavg()),
         }
 
-    def write(self, path: str | Path, figures: dict, goals: list[dict] | None = None) -> Path:
+    def write(self, path: str | Path, figures: dict, goals: list[dict] | None = None, *,
+              say: bool = True) -> Path:
         """The context, the load average now, ``goals`` and ``figures`` to ``path`` (its
-        folder made); prints ``wrote PATH``."""
+        folder made); prints ``wrote PATH`` unless ``say`` is false (the caller says it)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         data = {**self.context, "load_average_end": list(os.getloadavg()),
                 "goals": goals or [], **figures}
         write_json(path, data)
-        print(f"wrote {path}")
+        if say:
+            print(f"wrote {path}")
         return path
