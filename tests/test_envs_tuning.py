@@ -172,6 +172,9 @@ def test_tuned_gains_cut_heldout_rmse_by_75_percent(robot, tmp_path):
                    segments=2, segment_duration=1.0, seed=0, progress=False)
     assert not r["heldout_tuned"]["unstable"], r["heldout_tuned"]["reason"]
     assert r["heldout_rmse_cut_percent"] >= 75.0, r
+    # the published figures of these settings, to the printed percent (the run is seeded)
+    want = {"original": 88.0, "optimized": 85.0}[robot]
+    assert r["heldout_rmse_cut_percent"] == pytest.approx(want, abs=0.5), r
     assert gain_box.load_gains(r["gains_file"], robot=robot) == pytest.approx(r["gains"])
 
 

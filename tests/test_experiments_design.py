@@ -32,3 +32,19 @@ def test_design_pid_simulated_step_close_to_prediction(tmp_path):
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["joints"][0]["gains"]["kp"] == pytest.approx(row["gains"]["kp"])
     assert (tmp_path / "step_responses.png").stat().st_size > 10_000
+
+
+def test_design_pid_lumped_step_gives_the_published_figures(tmp_path):
+    """docs/control.md: ``falcon-twin design-pid --mass-model lumped`` (the linear model's
+    assumptions) gives the original robot's joint 1 step 14 ms rise, 127 ms settling and 15 %
+    overshoot (printed digits; measured 14, 127 ms, 15.3 %); the design itself is the
+    realistic run's (kp 0.058, ki 0.83). About 3 s of CPU."""
+    m = design_pid.run_experiment(FalconParams.preset("original"), tmp_path, joints=(0,),
+                                  mass_model="lumped", plot=False)
+    row = m["joints"][0]
+    assert row["gains"]["kp"] == pytest.approx(0.058, abs=0.0005)
+    assert row["gains"]["ki"] == pytest.approx(0.83, abs=0.005)
+    sim = row["simulated"]
+    assert sim["rise_time_s"] * 1e3 == pytest.approx(14, abs=0.5)
+    assert sim["settling_time_s"] * 1e3 == pytest.approx(127, abs=0.5)
+    assert sim["overshoot_percent"] == pytest.approx(15, abs=0.5)

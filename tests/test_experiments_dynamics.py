@@ -19,7 +19,7 @@ def test_lumped_model_within_bound_and_realistic_differs(params):
     res = vd.compare(params, ex)
     assert ex.limit_rows == 0  # the excitation never touched a joint stop
     assert np.min(res["excursion_deg"]) > 1.0  # and really moved the robot
-    # docs/control.md publishes 0.70 % (the 3 s default run; bound 1 %) and 15 % for the
+    # docs/control.md publishes 0.69 % (the 3 s default run; bound 1 %) and 15 % for the
     # realistic model; this 1.5 s run measures 0.59 % and 15.1 %
     assert res["rel_rms_error"] < min(vd.BOUND, 0.008)
     real = vd.compare(params, vd.excite(params, "realistic", duration=1.5, seed=3))
@@ -51,3 +51,24 @@ def test_run_writes_results_folder(params, tmp_path):
     assert (tmp_path / "torques.png").stat().st_size > 10_000
     data = np.load(tmp_path / "lumped.npz")
     assert data["tau_applied"].shape == data["tau_model"].shape == (1000, 3)
+
+
+@pytest.mark.parametrize("name,lumped,realistic,no_friction,no_knee", [
+    ("original", 0.69, 15, 6.3, 2.7), ("optimized", 0.08, 11, 10.4, 5.1)])
+def test_published_figures_of_the_default_run(tmp_path, name, lumped, realistic, no_friction,
+                                              no_knee):
+    """docs/control.md's validate-dynamics figures (``falcon-twin validate-dynamics`` at its
+    defaults: 3 s, seed 0), percent, to the printed digits: the lumped error (original 0.34 %
+    at a 0.5 ms timestep), the realistic one and its decomposition (without dry friction, then
+    without the knee masses too). About 6 s of CPU per robot."""
+    m = vd.run(FalconParams.preset(name), tmp_path, plot=False,
+               convergence=name == "original")
+    half = {0.69: 0.005, 0.08: 0.005}[lumped]
+    assert m["lumped"]["rel_rms_error"] * 100 == pytest.approx(lumped, abs=half)
+    if name == "original":
+        conv = m["lumped"]["timestep_convergence"]
+        assert conv["0.5 ms"] * 100 == pytest.approx(0.34, abs=0.005)
+    assert m["realistic"]["rel_rms_error"] * 100 == pytest.approx(realistic, abs=0.5)
+    steps = list(m["realistic"]["decomposition_rel_rms_error"].values())
+    assert steps[1] * 100 == pytest.approx(no_friction, abs=0.05)
+    assert steps[2] * 100 == pytest.approx(no_knee, abs=0.05)

@@ -95,6 +95,11 @@ def test_ellipse_on_the_cosimulation_meets_the_acceptance():
         assert hil["PID"]["rmse_mm"][axis] <= 1.3 * max(sim["rmse_mm"][axis], 0.05), axis
 
 
+#: docs/twin.md's table, ms: (compare, the co-simulation's records, positions' lag) at link
+#: delay 0 and 8 ms
+PUBLISHED_PIPELINE_MS = ((1.59, 2.20, -1.0), (9.82, 10.40, -6.7))
+
+
 @pytest.mark.slow
 def test_compare_finds_the_pipeline_delay_of_the_cosimulation(tmp_path):
     """Issue 12 acceptance: compare of the simulator's and the co-simulation's PID ellipse logs
@@ -132,5 +137,11 @@ def test_compare_finds_the_pipeline_delay_of_the_cosimulation(tmp_path):
         found.append((r.pipeline_delay, ref.total[0], r.delay))
         assert abs(r.pipeline_delay - ref.total[0]) <= 1e-3, (link_delay, r.pipeline_delay,
                                                                ref.to_dict())
+    # docs/twin.md's pipeline-delay table (these settings): compare, the records' total and
+    # the positions' lag per link delay, to a fifth of a millisecond (the lag to 0.5 ms)
+    for (est, total, lag), want in zip(found, PUBLISHED_PIPELINE_MS, strict=True):
+        assert est * 1e3 == pytest.approx(want[0], abs=0.2), (found, want)
+        assert total * 1e3 == pytest.approx(want[1], abs=0.2), (found, want)
+        assert lag * 1e3 == pytest.approx(want[2], abs=0.5), (found, want)
     # the added link delay shows in the estimate as in the reference (measured 0.03 ms apart)
     assert abs((found[1][0] - found[0][0]) - (found[1][1] - found[0][1])) <= 0.5e-3, found

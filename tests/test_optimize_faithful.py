@@ -146,13 +146,40 @@ def test_cli_joint_limits_option():
     assert ap.parse_args(["optimize", "--no-joint-limits"]).joint_limits is False
 
 
+@pytest.fixture(scope="module")
+def table2(cloud):
+    """The full Table 2 in faithful mode (no joint ranges): 196,020 sets x 10,954 points,
+    about a minute on 2 cores (the slow tests below share it)."""
+    return grid_search(BASE, TABLE2, cloud)
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(1200)  # 150-205 s measured at load 8-10; the default is 600 s
-def test_full_table2_equals_the_independent_algorithm1(cloud):
-    # 196,020 sets x 10,954 points, faithful mode (no joint ranges); about a minute on 2 cores.
-    res = grid_search(BASE, TABLE2, cloud)
+def test_full_table2_equals_the_independent_algorithm1(cloud, table2):
+    res = table2
     ind = independent.evaluate(BASE, cloud, _designs(TABLE2), TABLE2.z)
     rel, allowance = _check(res.reached.reshape(-1, TABLE2.z.size),
                             res.mean_w.reshape(-1, TABLE2.z.size), ind)
     assert np.count_nonzero(rel > 1e-9) <= 30  # 14 measured (up to 2.1e-8), near a singularity
     assert np.median(rel) < 1e-13
+
+
+@pytest.mark.slow
+def test_faithful_winner_is_the_published_one(cloud, table2):
+    """docs/optimisation.md's faithful winner (``falcon-twin optimize``'s defaults: Table 2,
+    one refinement step around the winner, the better stage wins) from the Table 2 pass
+    above and the refinement grid (729 sets): its lengths and z to the printed 0.1 mm, its
+    mean eq 44 to the printed digits (the column's other figures:
+    tests/test_published_figures.py)."""
+    from test_published_figures import optimize_report
+
+    from falcon_twin.optimize import refine_grid
+
+    refined = grid_search(BASE, refine_grid(TABLE2, TABLE2.point(table2.best_index())), cloud)
+    best = max((table2, refined), key=lambda s: float(s.mean_w.ravel()[s.best_index()]))
+    point = best.grid.point(best.best_index())
+    pub = optimize_report()["faithful winner"]
+    for name in ("a", "b", "d", "r", "pv0", "z"):
+        assert point[name] * 1e3 == pytest.approx(float(pub[f"{name} [mm]"]), abs=0.05), name
+    assert format(float(best.mean_w.ravel()[best.best_index()]), ".4g") == pub[
+        "mean w, no ranges"]

@@ -9,11 +9,16 @@ import numpy as np
 import pytest
 
 from falcon_twin.data import default_cloud_xyz
-from falcon_twin.optimize.report import THESIS_OPTIMUM_Z, design_row, thesis_optimum
+from falcon_twin.optimize.report import (
+    THESIS_OPTIMUM_Z,
+    design_row,
+    format_rows,
+    thesis_optimum,
+)
 from falcon_twin.params import FalconParams
 
 
-def _optimize_report() -> dict[str, dict[str, str]]:
+def optimize_report() -> dict[str, dict[str, str]]:
     """docs/optimisation.md's ``figures:optimize`` block (``falcon-twin optimize``'s report on
     the SYNTHETIC cloud): column label -> row title -> cell."""
     from repo_scripts import docs_figures
@@ -31,30 +36,50 @@ def _optimize_report() -> dict[str, dict[str, str]]:
     return table
 
 
-@pytest.mark.parametrize("label", ["original (z=100)", "thesis optimum"])
-def test_optimize_report_of_the_fixed_designs(label):
-    """The two columns that need no search (the original at z = 100 mm and the thesis's
-    optimum, ERRATA E10's z): point counts exact, the means to the printed digits. (The
-    winners' columns need the full Table 2 search; the workspace rows take minutes.)"""
+def _published_design(pub: dict[str, str]) -> tuple[FalconParams, float]:
+    """The design of a report column: Table 1's original with the column's printed lengths
+    (mm, 0.1 mm digits) and z, metres."""
+    mm = {k: float(pub[f"{k} [mm]"]) * 1e-3 for k in ("a", "b", "d", "r", "pv0", "z")}
+    z = mm.pop("z")
+    return FalconParams.preset("original").replace(**mm), z
+
+
+@pytest.mark.parametrize("label", ["original (z=100)", "thesis optimum", "faithful winner",
+                                   "well-posed winner"])
+def test_optimize_report_columns(label):
+    """Every column of the report, workspace rows included, from its design: the original at
+    z = 100 mm and the thesis's optimum (ERRATA E10's z) are fixed designs and the faithful
+    winner is a Table 2 point (its printed lengths are exact; that the search picks it is
+    tests/test_optimize_faithful.py's full Table 2 run, slow): their column as
+    ``format_rows`` prints it equals the page's, cell for cell. The well-posed winner is
+    printed to 0.1 mm, which moves its figures by up to 0.15 %: counts exact, the rest within
+    0.3 % (0.5 mm on the extents); the polish that finds it is not rerun here. About 4 s a
+    column (the workspace at its default spacing)."""
     base = FalconParams.preset("original")
-    params, z = ((base, 0.100) if label.startswith("original")
-                 else (thesis_optimum(base), THESIS_OPTIMUM_Z))
-    pub = _optimize_report()[label]
-    row = design_row(label, params, z, default_cloud_xyz(), workspace=False)
-    for title, key in (("reached, no ranges", "reached_no_limits"),
-                       ("reached, in ranges", "reached"), ("good points", "good")):
-        assert row[key] == int(pub[title]), title
-    for title, key in (("mean w, no ranges", "mean_w_no_limits"),
-                       ("mean w, in ranges", "mean_w"),
-                       ("mean 1/cond(J), good", "mean_inv_cond_good"),
-                       ("min |det A_r|, reached", "min_abs_det_Ar")):
-        want = float(pub[title])
-        # printed to 3-4 significant digits: half a unit of the last one
-        digits = len(re.sub(r"e.*|^0\.0*|\.", "", pub[title]))
-        assert row[key] == pytest.approx(want, rel=0.5 * 10.0 ** (1 - digits) * 1.01), title
-    for title in ("a [mm]", "b [mm]", "d [mm]", "r [mm]", "pv0 [mm]", "z [mm]"):
-        key = title.split()[0] + "_mm"
-        assert np.isclose(row[key], float(pub[title]), atol=0.05), title
+    pub = optimize_report()[label]
+    if label.startswith("original"):
+        params, z = base, 0.100
+    elif label == "thesis optimum":
+        params, z = thesis_optimum(base), THESIS_OPTIMUM_Z
+    else:
+        params, z = _published_design(pub)
+    row = design_row(label, params, z, default_cloud_xyz())
+    fresh = {line[:24].strip(): line[24:].strip()
+             for line in format_rows([row]).split("\n")[1:]}
+    assert set(fresh) == set(pub)
+    if label != "well-posed winner":
+        assert fresh == pub
+        return
+    for title in ("reached, no ranges", "reached, in ranges", "good points"):
+        assert fresh[title] == pub[title], title
+    for title in ("mean w, no ranges", "mean w, in ranges", "mean 1/cond(J), good",
+                  "min |det A_r|, reached", "workspace volume [L]"):
+        assert float(fresh[title]) == pytest.approx(float(pub[title]), rel=3e-3), title
+    for axis in "xyz":
+        title = f"workspace {axis} [mm]"
+        got = row["workspace_extents_mm"][axis]
+        want = [float(v) for v in pub[title].strip("[]").split(",")]
+        assert got == pytest.approx(want, abs=1.0), title
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +121,71 @@ def test_guidance_reproduces_the_published_table(guidance_run):
             (robot, mode)
         assert got["time_per_target_mean_s"] == pytest.approx(float(per_target), abs=0.03)
         assert got["region_clearance_mm"] == pytest.approx(float(clearance), abs=0.05)
+    # docs/guidance.md, "The optimized robot is weak for its size": 5.5 N and 1.7 N
+    for robot, capacity in (("original", 5.5), ("optimized", 1.7)):
+        got = m["robots"][robot]["force_capacity_N"]["min_over_targets"]
+        assert got == pytest.approx(capacity, abs=0.05), robot
     bias = dict(re.findall(r"(\w+) ([\d.]+) mm", body.split("operator's bias:")[1]))
     for robot, checks in m["checks"].items():
         assert checks["transparent_bias_mm"] == pytest.approx(float(bias[robot]), abs=0.03)
         assert all(v for k, v in checks.items() if isinstance(v, bool)), (robot, checks)
+
+
+def test_guidance_spring_alone_leaves_the_published_share_of_the_bias(tmp_path):
+    """docs/guidance.md: ``falcon-twin guidance --mode guidance --guidance-integral 0`` (the
+    3000 N/m spring against the 300 N/m hand, both robots, operator seed 0) leaves 0.81 mm
+    mean / 0.90 mm max on the original and 0.84 / 1.04 mm on the optimized robot (to the
+    printed digits); about 14 s of CPU."""
+    import contextlib
+    import io
+    import json
+
+    from falcon_twin.cli import main
+
+    with contextlib.redirect_stdout(io.StringIO()) as buf:
+        rc = main(["guidance", "--mode", "guidance", "--guidance-integral", "0",
+                   "--no-run-logs", "--quiet", "--out", str(tmp_path)])
+    assert rc == 0, buf.getvalue()
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    for robot, mean, mx in (("original", 0.81, 0.90), ("optimized", 0.84, 1.04)):
+        got = m["robots"][robot]["modes"]["guidance"]
+        assert got["error_mean_mm"] == pytest.approx(mean, abs=0.006), robot
+        assert got["error_max_mm"] == pytest.approx(mx, abs=0.006), robot
+
+
+def test_designers_pick_and_the_presets_give_the_published_figures():
+    """docs/optimisation.md's designer figures of the shipped pick (models/designs/pick.toml,
+    from ``falcon-twin design``'s default run) and of the thesis's robots, evaluated as that
+    run evaluates them (default settings, the SYNTHETIC cloud in the base frame): coverage
+    99.99 %, force >= 0.81 N (median 2.69 N), 0.52 mm per count, 1/cond >= 0.11, reach
+    289 mm, footprint 318 mm, no other-mode sample; original 68.8 % and optimized 49.6 % at
+    z = 100 mm, 91.6 % at its best z = 145 mm; both negative worst-pose forces. To the printed
+    digits. (The front's 1.71 N / 0.68 N m need the 30,000-design run: not reproduced here.)"""
+    from pathlib import Path
+
+    from falcon_twin.data import synthetic_cloud, to_base_frame
+    from falcon_twin.optimize.design import Designer, Settings, load_space
+    from falcon_twin.optimize.design.report import preset_rows
+
+    xyz, _ = to_base_frame(synthetic_cloud())
+    designer = Designer(load_space(), xyz, Settings())
+    pick = FalconParams.load(Path(__file__).parents[1] / "models" / "designs" / "pick.toml")
+    for name, mm in (("a", 95.3), ("b", 173.8), ("d", 10.1), ("r", 58.7), ("pv0", 24.2),
+                     ("mount_z", 165.6)):
+        assert getattr(pick, name) * 1e3 == pytest.approx(mm, abs=0.05), name
+    assert np.degrees(pick.theta2_rel_range[1]) == pytest.approx(158.9, abs=0.05)
+    row = designer.evaluate_params(pick)
+    assert row["coverage"] * 100 == pytest.approx(99.99, abs=0.005)
+    assert row["force_min_N"] == pytest.approx(0.81, abs=0.005)
+    assert row["force_median_N"] == pytest.approx(2.69, abs=0.005)
+    assert row["step_mm"] == pytest.approx(0.52, abs=0.005)
+    assert row["inv_cond_min"] == pytest.approx(0.11, abs=0.005)
+    assert row["reach_mm"] == pytest.approx(289, abs=0.5)
+    assert row["footprint_mm"] == pytest.approx(318, abs=0.5)
+    assert row["hazard_count"] == 0
+    presets = preset_rows(designer)
+    for label, coverage in (("original (z = 100 mm)", 68.8), ("optimized (z = 100 mm)", 49.6),
+                            ("optimized (best z = 145 mm)", 91.6)):
+        assert presets[label]["coverage"] * 100 == pytest.approx(coverage, abs=0.05), label
+    assert presets["original (z = 100 mm)"]["force_min_N"] < 0
+    assert presets["optimized (z = 100 mm)"]["force_min_N"] < 0
