@@ -158,14 +158,17 @@ def test_designers_pick_and_the_presets_give_the_published_figures():
     from ``falcon-twin design``'s default run) and of the thesis's robots, evaluated as that
     run evaluates them (default settings, the SYNTHETIC cloud in the base frame): coverage
     99.99 %, force >= 0.81 N (median 2.69 N), 0.52 mm per count, 1/cond >= 0.11, reach
-    289 mm, footprint 318 mm, no other-mode sample; original 68.8 % and optimized 49.6 % at
+    289 mm, footprint 318 mm, no other-mode sample (of the default 4096; the run's 1e6
+    re-check is not repeated), the robustness cases; original 68.8 % and optimized 49.6 % at
     z = 100 mm, 91.6 % at its best z = 145 mm; both negative worst-pose forces. To the printed
-    digits. (The front's 1.71 N / 0.68 N m need the 30,000-design run: not reproduced here.)"""
+    digits; about 3 s of CPU. (The front's 1.71 N / 0.68 N m need the 30,000-design run: not
+    reproduced here.)"""
     from pathlib import Path
 
     from falcon_twin.data import synthetic_cloud, to_base_frame
     from falcon_twin.optimize.design import Designer, Settings, load_space
     from falcon_twin.optimize.design.report import preset_rows
+    from falcon_twin.optimize.design.robustness import robustness
 
     xyz, _ = to_base_frame(synthetic_cloud())
     designer = Designer(load_space(), xyz, Settings())
@@ -183,6 +186,12 @@ def test_designers_pick_and_the_presets_give_the_published_figures():
     assert row["reach_mm"] == pytest.approx(289, abs=0.5)
     assert row["footprint_mm"] == pytest.approx(318, abs=0.5)
     assert row["hazard_count"] == 0
+    # the robustness cases the run checks the pick on (5 other seeds, each patient left out,
+    # +-20 mm misplacements): worst 95.2 % (patient 5 left out), force >= 0.36 N when moved
+    robust = robustness(designer.space, designer.settings, pick)
+    assert robust["worst_coverage"] * 100 == pytest.approx(95.2, abs=0.05)
+    assert robust["worst_case"] == "patient 5 left out"
+    assert robust["summary"]["placement"]["force_min_N"] == pytest.approx(0.36, abs=0.005)
     presets = preset_rows(designer)
     for label, coverage in (("original (z = 100 mm)", 68.8), ("optimized (z = 100 mm)", 49.6),
                             ("optimized (best z = 145 mm)", 91.6)):
