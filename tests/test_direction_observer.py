@@ -111,15 +111,20 @@ def test_hold_for_ten_seconds_on_the_cosimulation():
     assert not safety.estopped
     assert t[-1] > 9.9
     assert est.max() < 3.0
-    assert track.max() < 8.0
     assert track[t >= 1.0].max() < 3.0
+    # docs/control.md's rest-0 hold row (this run; deterministic for a firmware build):
+    # estimate 0.87 mm, hold 7.06 / 5.30 / 0.65 mm, to 0.1 mm
+    assert est.max() == pytest.approx(0.87, abs=0.1)
+    assert track.max() == pytest.approx(7.06, abs=0.1)
+    assert track[t >= 0.2].max() == pytest.approx(5.30, abs=0.1)
+    assert track[t >= 1.0].max() == pytest.approx(0.65, abs=0.1)
 
 
 @pytest.mark.slow
 def test_ellipse_on_the_cosimulation():
     """The docs' ellipse figure: the Fig 19 ellipse under PID on the single build with the
-    board's rest 0 and the observer, RMSE after the lead-in under 1.2 mm (docs: 0.37-0.90 mm;
-    measured 0.78 mm on 2026-12-17), the estimate within 3 mm (0.60-2.10 mm; measured 1.65)."""
+    board's rest 0 and the observer, RMSE after the lead-in under 1.2 mm and the estimate
+    within 3 mm; the published row (experiments/observer.py, 2026-12-17) to 0.05-0.1 mm."""
     from falcon_twin.control import thesis_ellipse, with_lead_in
     from falcon_twin.control.gains import FORCE_LIMIT
     from falcon_twin.control.gains import HAND_TUNED as GAINS
@@ -140,3 +145,7 @@ def test_ellipse_on_the_cosimulation():
     err = np.linalg.norm(log["platform_xyz"] - log["x_ref"], axis=1)[t >= LEAD_IN] * 1e3
     assert est.max() < 3.0
     assert np.sqrt(np.mean(err**2)) < 1.2
+    # docs/control.md's rest-0 ellipse row: RMSE 0.78 / max 2.52 mm, estimate 1.65 mm
+    assert np.sqrt(np.mean(err**2)) == pytest.approx(0.78, abs=0.05)
+    assert err.max() == pytest.approx(2.52, abs=0.1)
+    assert est.max() == pytest.approx(1.65, abs=0.1)
