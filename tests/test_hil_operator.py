@@ -62,7 +62,7 @@ def test_guidance_on_the_cosimulation_reaches_the_first_four_targets():
     mean targeting error on the first four targets of the 12-core plan, measured on the plant's
     truth: the issue's goal 1 mm, bounded at 0.3 mm (0.54 mm when written; 0.097 mm measured
     on 2026-12-17, docs/twin.md)."""
-    from falcon_twin.experiments.guidance import _plan_for, run_on_backend
+    from falcon_twin.experiments.guidance import _plan_for, run_on_backend, run_one
 
     plan, regions = _plan_for(PARAMS, None, 4)
     run = run_on_backend(PARAMS, plan, "guidance", "hil", encoder="quadrature", regions=regions)
@@ -71,6 +71,10 @@ def test_guidance_on_the_cosimulation_reaches_the_first_four_targets():
     assert m["status"] == "ok", m.get("reason")
     assert m["perforations"] == 4 and m["error_mean_mm"] < 0.3
     assert m["peak_operator_force_N"] > 1.0  # the hand really pushed the plant
+    # docs/twin.md's figures: 0.097 mm on the co-simulation, 0.058 mm on the simulator
+    assert m["error_mean_mm"] == pytest.approx(0.097, abs=0.01)
+    sim = run_one(PARAMS, plan, "guidance", encoder="quadrature", regions=regions).metrics()
+    assert sim["error_mean_mm"] == pytest.approx(0.058, abs=0.005)
 
 
 @pytest.mark.slow
@@ -90,9 +94,20 @@ def test_ellipse_on_the_cosimulation_meets_the_acceptance():
     for label, m in hil.items():
         assert m["status"] == "ok", (label, m.get("reason"))
         assert m["max_estimate_error_mm"] <= 0.5, label
-    sim = ellipse.run_case(cases[2], PARAMS, periods=0.5)[1]
+    sim = {c.label: ellipse.run_case(c, PARAMS, periods=0.5)[1] for c in (cases[0], cases[2])}
     for axis in "xyz":
-        assert hil["PID"]["rmse_mm"][axis] <= 1.3 * max(sim["rmse_mm"][axis], 0.05), axis
+        assert hil["PID"]["rmse_mm"][axis] <= 1.3 * max(sim["PID"]["rmse_mm"][axis], 0.05), axis
+    # docs/twin.md's table, mm: RMSE x, y, z (P to 0.02 mm, 0.1 on its z; PID to 0.01 mm) and
+    # the estimates' worst error (to 0.02 mm)
+    published = {("hil", "P"): (0.80, 0.92, 9.19), ("sim", "P"): (0.99, 0.97, 9.81),
+                 ("hil", "PID"): (0.09, 0.10, 0.08), ("sim", "PID"): (0.10, 0.10, 0.09)}
+    for (where, label), want in published.items():
+        got = (hil if where == "hil" else sim)[label]["rmse_mm"]
+        tol = (0.02, 0.02, 0.1) if label == "P" else (0.01,) * 3
+        for axis, w, t in zip("xyz", want, tol, strict=True):
+            assert got[axis] == pytest.approx(w, abs=t), (where, label, axis, got)
+    for label, want in (("P", 0.31), ("PD", 0.20), ("PID", 0.21)):
+        assert hil[label]["max_estimate_error_mm"] == pytest.approx(want, abs=0.02), label
 
 
 #: docs/twin.md's table, ms: (compare, the co-simulation's records, positions' lag) at link
