@@ -63,8 +63,7 @@ def test_published_figures_of_the_default_run(tmp_path, name, lumped, realistic,
     without the knee masses too). About 6 s of CPU per robot."""
     m = vd.run(FalconParams.preset(name), tmp_path, plot=False,
                convergence=name == "original")
-    half = {0.69: 0.005, 0.08: 0.005}[lumped]
-    assert m["lumped"]["rel_rms_error"] * 100 == pytest.approx(lumped, abs=half)
+    assert m["lumped"]["rel_rms_error"] * 100 == pytest.approx(lumped, abs=0.005)
     if name == "original":
         conv = m["lumped"]["timestep_convergence"]
         assert conv["0.5 ms"] * 100 == pytest.approx(0.34, abs=0.005)

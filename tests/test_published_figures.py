@@ -1,7 +1,12 @@
 """Figures the docs publish, reproduced by a run and compared with the page itself (so a
-regenerated page and the code cannot drift apart): the optimisation report's fixed designs
-(cheap) and, marked slow, the guidance table. The other long runs have their own files:
-tests/test_demo.py (the Fig 19 table), tests/test_sysid.py (the sysid table)."""
+regenerated page and the code cannot drift apart): every column of the optimisation report,
+the designer's pick, its robustness cases and the presets, the guidance spring alone, and,
+marked slow, the guidance table with the force capacity. The other long runs have their own
+files: tests/test_demo.py (the Fig 19 table), tests/test_sysid.py (the sysid table),
+tests/test_optimize_faithful.py (the faithful winner from the full Table 2),
+tests/test_experiments_dynamics.py and tests/test_experiments_design.py (validate-dynamics,
+design-pid), tests/test_direction_observer.py and tests/test_hil_operator.py (the
+co-simulation tables)."""
 
 import re
 
