@@ -167,3 +167,16 @@ def test_drops_and_random_pwm_keep_the_working_mode(k):
 @pytest.mark.parametrize("k", _designs(20), ids=_name)
 def test_drops_and_random_pwm_keep_the_working_mode_full(k):
     _check(_design(k), n_drops=200, drop_s=0.6, n_pwm=2, pwm_s=5.0, seed=2)
+
+
+def test_cached_stops_keep_the_callers_name():
+    """FalconParams equality ignores the name, so the stops' cache returns the first equal
+    design's result: the name must still be the caller's (a model built for a default-named
+    FalconParams() first once renamed the original preset's model to falcon_custom)."""
+    from falcon_twin.model import build
+
+    custom = FalconParams()  # equal to the original preset, named "custom"
+    assert custom == FalconParams.preset("original") and custom.name != "original"
+    assert build(custom).to_xml().startswith('<mujoco model="falcon_custom">')
+    assert build(FalconParams.preset("original")).to_xml().startswith(
+        '<mujoco model="falcon_original">')

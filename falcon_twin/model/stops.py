@@ -19,6 +19,7 @@ the new stops by :data:`STOP_CLEARANCE`; otherwise the design is refused
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -143,11 +144,19 @@ def _peel(c, Xb, Xg, x_home, db, pb, params, home):
         c[j] = new
 
 
-@functools.lru_cache(maxsize=64)
 def working_stops(params: FalconParams) -> WorkingStops:
     """The joint stops of ``params`` that keep it in its working assembly mode (module
     docstring). Raises ``ValueError`` naming the configuration (mm, deg) when no such stops
     keep the home point."""
+    stops = _working_stops(params)
+    if stops.params.name != params.name:  # the cache is keyed on the design, not its name
+        stops = dataclasses.replace(stops, params=dataclasses.replace(stops.params,
+                                                                      name=params.name))
+    return stops
+
+
+@functools.lru_cache(maxsize=64)
+def _working_stops(params: FalconParams) -> WorkingStops:
     try:
         home = workspace.home_position(params)
     except ValueError as exc:
