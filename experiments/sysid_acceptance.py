@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from falcon_twin import FalconParams
+from falcon_twin.jsonio import write_json
 from falcon_twin.logs import RunLog
 from falcon_twin.twin import sysid
 from falcon_twin.twin.excite import run_excitation
@@ -80,7 +81,7 @@ def identify(log: RunLog, latency: float, out) -> tuple[sysid.SysidResult, dict]
     data = json.loads((out / "sysid.json").read_text())
     data["acceptance"] = {"pipeline_latency_ms": latency * 1e3, "seed": SEED,
                           "max_iters": MAX_ITERS, "excitation_log": str(log.path)}
-    (out / "sysid.json").write_text(json.dumps(data, indent=2) + "\n")
+    write_json(out / "sysid.json", data)
     return result, data
 
 

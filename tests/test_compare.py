@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import strict_json
 
 from falcon_twin import FalconParams, kinematics
 from falcon_twin.cli import main
@@ -77,7 +78,7 @@ def test_aligned_errors_and_report(tmp_path, capsys):
     page = report.read_text()
     assert page.count("data:image/png;base64,") == 2 and "8.4" in page
     assert (tmp_path / "out" / "joints.png").stat().st_size > 10_000
-    assert (tmp_path / "out" / "compare.json").exists()
+    assert strict_json.load(tmp_path / "out" / "compare.json")["delay"] == pytest.approx(r.delay)
 
     assert main(["compare", str(sim.path), str(real.path), "--out", str(tmp_path / "cli")]) == 0
     out = capsys.readouterr().out

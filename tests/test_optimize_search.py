@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+import strict_json
 
 from falcon_twin.data import default_cloud_xyz
 from falcon_twin.optimize import (
@@ -204,7 +205,7 @@ def test_cli_optimize_and_cloud(tmp_path, capsys):
     w = FalconParams.load(out / "faithful_winner.toml")
     assert w.b == pytest.approx(0.140)
     FalconParams.load(out / "wellposed_winner.toml")
-    report = json.loads((out / "report.json").read_text())
+    report = strict_json.load(out / "report.json")
     assert [d["label"] for d in report["designs"]][1:] == ["thesis optimum", "faithful winner",
                                                           "well-posed winner"]
     assert (out / "fig10_g_faithful.png").stat().st_size > 0

@@ -5,6 +5,7 @@ and an 8 ms link delay."""
 
 import numpy as np
 import pytest
+import strict_json
 from repo_scripts import docs_figures, load
 
 from falcon_twin import FalconParams
@@ -87,6 +88,7 @@ def test_sysid_recovers_the_perturbed_plant(cosimulated_log, tmp_path, capsys):
     index = (tmp_path / "out" / "index.html").read_text()
     assert 'href="compare_after/report.html"' in index and "coulomb_friction" in index
     print("COMPARE", summary)
+    assert strict_json.load(tmp_path / "out" / "sysid.json")["factors"] == pytest.approx(f)
 
 
 def _published_sysid() -> dict:

@@ -1,14 +1,15 @@
-"""Results folders: one per experiment run, with a metrics JSON (strict: :func:`write_json`),
+"""Results folders: one per experiment run, with a metrics JSON (strict:
+:func:`falcon_twin.jsonio.write_json`, re-exported here),
 data files, plots and an ``index.html`` page (:func:`write_index`)."""
 
 from __future__ import annotations
 
 import html
-import json
-import math
 from pathlib import Path
 
 import numpy as np
+
+from falcon_twin.jsonio import to_jsonable, write_json  # the one strict writer
 
 __all__ = ["DEFAULT_ROOT", "results_dir", "write_json", "to_jsonable", "write_index"]
 
@@ -19,31 +20,6 @@ def results_dir(out: str | Path | None, name: str) -> Path:
     """``out`` if given, else ``results/<name>``; created if missing."""
     path = Path(out) if out is not None else DEFAULT_ROOT / name
     path.mkdir(parents=True, exist_ok=True)
-    return path
-
-
-def to_jsonable(value):
-    """Numpy scalars and arrays to plain Python; non-finite floats to None (valid JSON)."""
-    if isinstance(value, dict):
-        return {str(k): to_jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [to_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return to_jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return to_jsonable(value.item())
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
-def write_json(path: str | Path, data: dict) -> Path:
-    """``data`` as strict JSON (:func:`to_jsonable`: numpy to plain Python, non-finite floats
-    to null; anything non-finite left raises ``ValueError``), indented; returns the path. Every
-    experiment's ``metrics.json`` (and the designer's front, pick and summary) is written
-    here."""
-    path = Path(path)
-    path.write_text(json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
     return path
 
 

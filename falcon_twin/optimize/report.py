@@ -10,12 +10,12 @@ workspace's extents and volume (:mod:`falcon_twin.workspace`, Fig 12).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from falcon_twin import workspace as ws_mod
+from falcon_twin.jsonio import write_json
 from falcon_twin.optimize.cost import cost_details
 from falcon_twin.optimize.search import DEFAULT_DET_MARGIN
 from falcon_twin.params import FalconParams
@@ -104,7 +104,7 @@ def write_report(rows: list[dict], path: str | Path, *, header: str = "") -> Pat
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
-    path.write_text(json.dumps({"header": header, "designs": clean}, indent=2, default=float))
+    write_json(path, {"header": header, "designs": clean})
     path.with_suffix(".txt").write_text((header + "\n\n" if header else "") + format_rows(rows)
                                         + "\n")
     return path

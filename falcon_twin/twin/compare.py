@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import base64
 import html
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from falcon_twin import kinematics
+from falcon_twin.jsonio import write_json
 from falcon_twin.logs import RunLog
 from falcon_twin.twin.delay import DelayEstimate, command_delay, estimate_delay
 from falcon_twin.workspace import home_position
@@ -409,10 +409,10 @@ def write_report(result: CompareResult, out, *, title: str = "falcon-twin compar
     out.mkdir(parents=True, exist_ok=True)
     names = _names(result, sim_meta, real_meta)
     pngs = _plots(result, out, names)
-    (out / "compare.json").write_text(json.dumps(
-        {**result.to_dict(), "sim_case": _case(sim_meta, result.sim_path),
-         "real_case": _case(real_meta, result.real_path),
-         "unaligned": _unaligned_stats(result)}, indent=2, default=float) + "\n")
+    write_json(out / "compare.json",
+               {**result.to_dict(), "sim_case": _case(sim_meta, result.sim_path),
+                "real_case": _case(real_meta, result.real_path),
+                "unaligned": _unaligned_stats(result)})
     conf = ("" if result.confidence is None else
             f" (confidence {result.confidence:.0%}, velocity check "
             f"{result.delay_estimate['velocity_delay_s'] * 1e3:.2f} ms)")

@@ -43,7 +43,6 @@ others, which the log cannot show): fitted leg by leg, that mode biases inertia 
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,6 +52,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout, sysid
 
+from falcon_twin.jsonio import write_json
 from falcon_twin.logs import RunLog, RunLogWriter
 from falcon_twin.model import build, names, poses_from_theta1
 from falcon_twin.params import FalconParams
@@ -537,7 +537,7 @@ def write_report(result: SysidResult, out, *, truth: dict | None = None,
         summary["truth"] = truth
     if comparison:
         summary["comparison"] = comparison
-    (out / "sysid.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_json(out / "sysid.json", summary)
     lines = ["# falcon-twin sysid", "",
              "| parameter | nominal | identified | factor |", "|---|---|---|---|"]
     for kind, field_ in _FACTORS.items():
