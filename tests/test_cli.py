@@ -208,7 +208,7 @@ def test_replay_frees_its_port_and_children_on_sigterm_as_on_ctrl_c(sig, tmp_pat
             w.append(time=0.01 * k, mode="pwm", command=[0, 0, 0], counts=[0, 0, 0],
                      theta1=np.full(3, 0.01 * k), theta1_dot=[0, 0, 0])
     port = _free_port()
-    cli = subprocess.Popen([sys.executable, "-m", "falcon_twin", "replay", str(path), "--port",
+    cli = subprocess.Popen([sys.executable, "-m", "falcon_twin", "replay", str(path), "--http-port",
                             str(port)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
     try:

@@ -48,8 +48,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--host", default="127.0.0.1",
                    help="address the server listens on (default 127.0.0.1: this machine "
                         "only; 0.0.0.0 shows the run log to the whole network)")
-    p.add_argument("--port", type=positive_int, default=None,
-                   help="web server port (default: the first free one from 7000)")
+    p.add_argument("--http-port", type=positive_int, default=None, metavar="N",
+                   help="web server's TCP port (default: the first free one from 7000); "
+                        "--port is the serial device elsewhere")
     p.set_defaults(func=_replay)
 
     p = sub.add_parser(
@@ -147,7 +148,7 @@ def _replay(args) -> int:
     previous = signal.signal(signal.SIGTERM, interrupt)
     try:
         vis = replay.build(logs, fps=args.fps, probe=args.probe, host=args.host,
-                           port=args.port)
+                           port=args.http_port)
         try:
             print(f"replay at {replay.page_url(vis)}  (meshcat's own page: {vis.url()}; "
                   "Ctrl-C to stop)")
