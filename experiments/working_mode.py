@@ -31,10 +31,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pwm-runs", type=int, default=2)
     ap.add_argument("--pwm-s", type=float, default=5.0)
     ap.add_argument("--json", default=None, metavar="FILE")
+    ap.add_argument("--quiet", action="store_true",
+                    help="no progress bar (default: a progress bar on stderr)")
     args = ap.parse_args(argv)
     result = run_experiment(args.random, seed=args.seed, n_drops=args.drops,
                             drop_s=args.drop_s, n_pwm=args.pwm_runs, pwm_s=args.pwm_s,
-                            stream=sys.stdout)
+                            stream=sys.stdout, progress=not args.quiet)
     print(format_goals(result))
     if args.json:
         write_json(args.json, {k: result[k] for k in ("rows", "goals", "worst")})

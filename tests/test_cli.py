@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -273,3 +274,75 @@ def test_excite_shows_a_progress_bar_unless_quiet(tmp_path, capsys):
     code, out, err = _run(["excite", "--episodes", "1", "--quiet", "--out", str(tmp_path / "b"),
                            "--link-delay-ms", "4"], capsys)
     assert code == 0 and err == "" and out.startswith("wrote ")
+    # sysid on that short log: its iterations run (a bar), then the replay's comparison
+    # refuses one episode; --quiet: the same without the bar (the default's bar: in
+    # test_experiments_library's excite-then-sysid test)
+    sysid = ["sysid", str(tmp_path / "a" / "excitation.csv"), "--max-iters", "1", "--quiet"]
+    code, out, err = _run([*sysid, "--out", str(tmp_path / "s")], capsys)
+    assert code == 2 and "%|" not in err and len(err.strip().splitlines()) == 1, err
+    assert "too short" in err and (tmp_path / "s" / "optimizer.log").exists()
+
+
+def _bar_argv(name: str, tmp_path: Path) -> list[str]:
+    """The smallest run of command ``name`` (a few seconds), into ``tmp_path``."""
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    out = ["--out", str(tmp_path / "out")]
+    if name == "ellipse":  # P, PD, PID on one robot, over the cores: a bar of cases
+        return ["ellipse", "--robot", "original", "--periods", "0.02",
+                "--control-period-ms", "5", *out]
+    if name == "validate-dynamics":
+        return ["validate-dynamics", "--duration", "0.1", *out]
+    if name == "force-check":
+        return ["force-check", "--poses", "1", *out]
+    if name == "guidance":  # two runs over two processes
+        return ["guidance", "--robot", "original", "--mode", "guidance", "--mode",
+                "transparent", "--targets", "1", "--no-run-logs", "--workers", "2", *out]
+    if name == "tune":
+        return ["tune", "--maxfev", "2", "--segments", "1", "--segment-duration", "0.1",
+                "--heldout-duration", "0.1", "--ellipse-duration", "0", "--workers", "1", *out]
+    if name == "optimize":
+        grid = tmp_path / "g.toml"
+        grid.write_text("a = [130]\nb = [140]\nd = [30]\nr = [90]\npv0 = [50]\nz = [100]\n")
+        cloud = tmp_path / "c.npz"
+        assert main(["cloud", "generate", str(cloud), "--poses", "300", "--patients", "2"]) == 0
+        return ["optimize", "--grid", str(grid), "--cloud", str(cloud), "--coverage", "50",
+                "--top-k", "1", "--maxiter", "1", "--no-workspace", "--refine", "0",
+                "--mode", "faithful", *out]
+    if name == "design":
+        return ["design", "--designs", "20", "--pop", "10", "--focus", "0", "--no-robustness",
+                "--workspace-spacing", "20", *out]
+    raise AssertionError(name)
+
+
+#: command -> the tqdm bar's name
+BARS = {"ellipse": "ellipse", "validate-dynamics": "validate-dynamics",
+        "force-check": "force-check", "guidance": "guidance", "tune": "tune original",
+        "optimize": "g (faithful)", "design": "NSGA-II"}
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "design"
+                                  else n for n in BARS])  # design: 50 s a run
+def test_long_jobs_show_a_progress_bar_unless_quiet(name, tmp_path, capsys):
+    """The default run draws a tqdm bar on stderr; --quiet draws none."""
+    code, out, err = _run(_bar_argv(name, tmp_path / "a"), capsys)
+    assert code in (0, 1), err  # 1: a run that FAILED on these tiny settings still ran
+    assert re.search(rf"{re.escape(BARS[name])}: +\d+%\|", err), err
+    code, out, err = _run([*_bar_argv(name, tmp_path / "b"), "--quiet"], capsys)
+    assert code in (0, 1), err
+    assert "%|" not in err, err
+
+
+def test_working_mode_script_shows_a_progress_bar_unless_quiet(capsys):
+    """experiments/working_mode.py (a script, not a command): a bar of the designs on stderr,
+    the table on stdout; --quiet: no bar."""
+    from repo_scripts import load
+
+    script = load("experiments/working_mode.py")
+    tiny = ["--random", "0", "--drops", "1", "--drop-s", "0.05", "--pwm-runs", "1",
+            "--pwm-s", "0.05"]
+    assert script.main(tiny) == 0
+    out, err = capsys.readouterr()
+    assert re.search(r"working-mode: +100%\|", err), err
+    assert "never the other assembly mode: met" in out
+    assert script.main([*tiny, "--quiet"]) == 0
+    assert "%|" not in capsys.readouterr().err

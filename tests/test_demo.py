@@ -24,9 +24,12 @@ def demo_run(tmp_path_factory):
     import io
 
     out = tmp_path_factory.mktemp("demo")
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
+    buf, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(err):
         rc = main(["demo", "--out", str(out)])
+    # the default shows a bar of the six cases as they finish over the cores (--quiet: none,
+    # tests/test_cli.py's ellipse case)
+    assert re.search(r"ellipse: +100%\|.*6/6", err.getvalue()), err.getvalue()
     return rc, buf.getvalue(), out
 
 

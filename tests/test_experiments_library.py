@@ -142,8 +142,9 @@ def test_excite_then_sysid_through_the_commands(tmp_path, capsys):
     run = RunLog.load(log)
     assert run.meta["backend"] == "hil" and len(run.meta["episodes"]) == 2
     out = tmp_path / "sysid"
-    assert cli.main(["sysid", str(log), "--out", str(out), "--max-iters", "2", "--quiet"]) == 0
-    text = capsys.readouterr().out
+    assert cli.main(["sysid", str(log), "--out", str(out), "--max-iters", "2"]) == 0
+    text, err = capsys.readouterr()
+    assert re.search(r"sysid: +\d+%\|", err), err  # the default: a bar of the iterations
     assert re.search(r"^I_m x[\d.]+, c_d x[\d.]+, coulomb_friction x[\d.]+, delay [\d.]+ ms$",
                      text, re.M), text
     assert "open-loop replay RMSE" in text and "iter:" not in text  # the chatter: in the log

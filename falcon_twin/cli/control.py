@@ -85,6 +85,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=positive_float, default=3.0, help="s of excitation")
     p.add_argument("--seed", type=nonnegative_int, default=0,
                    help="seed of the multi-sine phases")
+    add_quiet_argument(p)
     p.set_defaults(func=_validate)
 
     p = sub.add_parser("design-pid",
@@ -114,6 +115,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--probe-payload", action="store_true",
                    help="carry the TRUS probe's mass (probe_mass) at the platform, as the "
                         "designer counts it")
+    add_quiet_argument(p)
     p.set_defaults(func=_force_check)
 
 
@@ -145,7 +147,7 @@ def _validate(args) -> int:
     from falcon_twin.experiments import validate_dynamics
 
     metrics = validate_dynamics.run(args.robot, args.out, duration=args.duration,
-                                    seed=args.seed)
+                                    seed=args.seed, progress=not args.quiet)
     print(validate_dynamics.format_report(metrics))
     return 0 if metrics["lumped"]["passed"] else 1
 
@@ -169,6 +171,7 @@ def _force_check(args) -> int:
     params = args.robot
     payload = params.probe_mass if args.probe_payload else 0.0
     metrics = force_check.run_experiment(params, args.out, n_poses=args.poses,
-                                         seed=args.seed, cloud_z=cloud_z, payload=payload)
+                                         seed=args.seed, cloud_z=cloud_z, payload=payload,
+                                         progress=not args.quiet)
     print(force_check.format_report(metrics))
     return 1 if metrics["status"] == "failed" else 0

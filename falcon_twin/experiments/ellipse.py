@@ -39,6 +39,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from falcon_twin.backends.base import BackendError
 from falcon_twin.control import (
@@ -269,7 +270,9 @@ def run_experiment(
     :class:`falcon_twin.replay.live.LiveView` that shows each case as it runs.
     ``workers``: processes the cases are spread over on the simulator (default one per core;
     1: in turn), with the same results (:func:`falcon_twin.experiments.parallel.map_runs`);
-    a live view, a progress bar or another backend runs them in turn."""
+    a live view or another backend runs them in turn. ``progress``: tqdm bars on stderr, of
+    the control periods of each case when they run in turn, else of the cases as they
+    finish."""
     if cases is None:
         cases = default_cases() if params is None else default_cases((params.name,))
     folder = results_dir(out, "ellipse")
@@ -277,9 +280,9 @@ def run_experiment(
              dict(backend=backend, port=port, periods=periods, control_period=control_period,
                   progress=progress, log_path=folder / f"{case.label.replace(' ', '_')}.csv.gz"))
             for case in cases]
-    if live is not None or backend != "sim" or progress:
-        workers = 1  # one robot, one view, one progress bar: the cases in turn
-    if workers == 1:
+    if live is not None or backend != "sim":
+        workers = 1  # one robot, one view: the cases in turn
+    if workers == 1 or len(jobs) == 1:
         outcomes = []
         for case, p, kw in jobs:
             if live is not None:
@@ -287,8 +290,11 @@ def run_experiment(
             outcomes.append(_case_outcome(case, p, kw, None if live is None else live.update))
     else:  # independent runs over the cores, in the cases' order (:mod:`.parallel`)
         # the direction observer costs about four plain cases: it starts first
-        outcomes = map_runs(_case_job, jobs, workers,
-                            costs=[4.0 if c.observer else 1.0 for c in cases])
+        jobs = [(case, p, {**kw, "progress": False}) for case, p, kw in jobs]  # one bar
+        with tqdm(total=len(jobs), desc="ellipse", unit="case", disable=not progress) as bar:
+            outcomes = map_runs(_case_job, jobs, workers,
+                                costs=[4.0 if c.observer else 1.0 for c in cases],
+                                on_done=lambda _: bar.update())
     results, curves = [], {}
     for case, (m, curve) in zip(cases, outcomes, strict=True):
         results.append(m)

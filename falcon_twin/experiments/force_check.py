@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from tqdm import tqdm
 
 from falcon_twin import dynamics, kinematics, workspace
 from falcon_twin.backends.sim import SimBackend
@@ -205,7 +206,8 @@ def covered_poses(params: FalconParams, n: int, *, cloud_xyz=None,
 
 
 def check_force(params: FalconParams, poses, *, tolerance: float = TOLERANCE,
-                mass_models=("lumped", "realistic"), **push_kwargs) -> dict:
+                mass_models=("lumped", "realistic"), progress: bool = False,
+                **push_kwargs) -> dict:
     """Push at every pose of ``poses`` ``(k, 3)`` m along its weakest direction, on the
     simulator with each of ``mass_models``. The analytic figure is the lumped model's (thesis
     3.4, eq 42), so the lumped simulation is the check: ``status`` is ``"failed"`` (with
@@ -213,14 +215,18 @@ def check_force(params: FalconParams, poses, *, tolerance: float = TOLERANCE,
     tried, or differs from the analytic figure by more than ``tolerance``. The realistic
     model's pushes are reported beside it: its knee pieces and the rods' upper ends away from
     the knee add gravity torque eq 42 does not have, so it gives way earlier where gravity
-    takes much of the torque."""
+    takes much of the torque. ``progress``: a tqdm bar of the pushes on stderr."""
     poses = np.atleast_2d(np.asarray(poses, dtype=float))
     out = {"robot": params.name, "tolerance": tolerance, "give_way_mm": GIVE_WAY * 1e3,
            "models": {}}
     reasons = []
+    bar = tqdm(total=len(mass_models) * len(poses), desc="force-check", unit="push",
+               disable=not progress)
     for mass_model in mass_models:
-        pushes = [push_until_give_way(params, p, mass_model=mass_model, **push_kwargs)
-                  for p in poses]
+        pushes = []
+        for p in poses:
+            pushes.append(push_until_give_way(params, p, mass_model=mass_model, **push_kwargs))
+            bar.update()
         ratios = [p.ratio for p in pushes if p.ratio is not None]
         out["models"][mass_model] = {
             "pushes": [p.to_dict() for p in pushes],
@@ -241,6 +247,7 @@ def check_force(params: FalconParams, poses, *, tolerance: float = TOLERANCE,
                 reasons.append(f"{at}: gave way at {p.give_way_N:.2f} N against the analytic "
                                f"{p.analytic_N:.2f} N ({(p.ratio - 1) * 100:+.1f} %, tolerance "
                                f"{tolerance * 100:.0f} %)")
+    bar.close()
     if "lumped" not in out["models"]:
         reasons.append("the check needs the lumped mass model (the analytic figure's)")
     out["status"] = "failed" if reasons else "ok"

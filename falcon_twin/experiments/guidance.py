@@ -30,6 +30,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from falcon_twin.experiments.parallel import default_workers, map_runs
 from falcon_twin.experiments.results import results_dir, write_index, write_json
@@ -264,7 +265,8 @@ def run_experiment(
     ``live``: an open :class:`falcon_twin.replay.live.LiveView` that shows each run.
     ``workers``: processes the runs are spread over (default one per core; 1: in turn), with
     the same results (:func:`falcon_twin.experiments.parallel.map_runs`); a live view runs
-    them in turn."""
+    them in turn. ``progress``: a text stream (stderr) for a tqdm bar of the runs, advanced
+    as each finishes; None: no bar."""
     for m in modes:
         if m not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}, got {m!r}")
@@ -304,22 +306,21 @@ def run_experiment(
                                                   log_path=log_path, regions=regions)))
     if live is not None:
         workers = 1  # one view: the runs in turn
-    if workers == 1 or len(jobs) == 1:
-        results = []
-        for params, plan, mode, kw in jobs:
-            if progress is not None:
-                print(f"guidance: {params.name} / {mode} ({len(plan)} targets)", file=progress,
-                      flush=True)
-            if live is not None:
-                live.begin(params, f"{params.name} / {mode} (sim)", targets=plan.positions)
-            results.append(run_one(params, plan, mode,
-                                   on_period=None if live is None else live.update, **kw))
-    else:  # independent runs over the cores, in the same order (:mod:`..parallel`)
-        if progress is not None:
-            print(f"guidance: {len(jobs)} runs ({', '.join(sorted(runs))} x "
-                  f"{', '.join(modes)}) over {min(len(jobs), workers or default_workers())} "
-                  "processes", file=progress, flush=True)
-        results = map_runs(_run_job, jobs, workers)
+    # one bar of runs (robot x mode), advanced as each finishes; none without ``progress``
+    with tqdm(total=len(jobs), desc="guidance", unit="run", file=progress,
+              disable=progress is None) as bar:
+        if workers == 1 or len(jobs) == 1:
+            results = []
+            for params, plan, mode, kw in jobs:
+                bar.set_postfix_str(f"{params.name} / {mode}")
+                if live is not None:
+                    live.begin(params, f"{params.name} / {mode} (sim)", targets=plan.positions)
+                results.append(run_one(params, plan, mode,
+                                       on_period=None if live is None else live.update, **kw))
+                bar.update()
+        else:  # independent runs over the cores, in the same order (:mod:`..parallel`)
+            bar.set_postfix_str(f"{min(len(jobs), workers or default_workers())} processes")
+            results = map_runs(_run_job, jobs, workers, on_done=lambda _: bar.update())
     for (params, plan, mode, _), res in zip(jobs, results, strict=True):
         runs[params.name][mode] = res
         entries[params.name]["modes"][mode] = res.metrics()

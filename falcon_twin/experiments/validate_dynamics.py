@@ -27,6 +27,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from tqdm import tqdm
 
 from falcon_twin import dynamics, kinematics
 from falcon_twin.control import drive
@@ -147,11 +148,21 @@ def run(
     convergence: bool = True,
     variants: bool = True,
     plot: bool = True,
+    progress: bool = False,
 ) -> dict:
     """The whole experiment; writes ``metrics.json``, ``lumped.npz``, ``realistic.npz`` and
-    ``torques.png`` into ``out`` (default ``results/validate_dynamics``); returns the metrics."""
+    ``torques.png`` into ``out`` (default ``results/validate_dynamics``); returns the metrics.
+    ``progress``: a tqdm bar of the simulations on stderr."""
     folder = results_dir(out, "validate_dynamics")
-    ex_l = excite(params, "lumped", duration=duration, seed=seed)
+    bar = tqdm(total=2 + 2 * convergence + 2 * variants, desc="validate-dynamics",
+               unit="run", disable=not progress)
+
+    def simulate(*args, **kwargs):  # one simulation (:func:`excite`): the bar advances
+        ex = excite(*args, **kwargs)
+        bar.update()
+        return ex
+
+    ex_l = simulate(params, "lumped", duration=duration, seed=seed)
     res_l = compare(params, ex_l)
     metrics: dict = {
         "params": params.name,
@@ -164,11 +175,11 @@ def run(
     if convergence:
         conv = {}
         for ts in (1e-3, 5e-4):
-            r = compare(params, excite(params, "lumped", duration=duration, seed=seed,
-                                       timestep=ts))
+            r = compare(params, simulate(params, "lumped", duration=duration, seed=seed,
+                                         timestep=ts))
             conv[f"{ts * 1e3:g} ms"] = r["rel_rms_error"]
         metrics["lumped"]["timestep_convergence"] = conv
-    ex_r = excite(params, "realistic", duration=duration, seed=seed)
+    ex_r = simulate(params, "realistic", duration=duration, seed=seed)
     res_r = compare(params, ex_r)
     metrics["realistic"] = _summary(res_r)
     metrics["realistic"]["neglected_terms"] = [
@@ -182,15 +193,16 @@ def run(
         steps = {
             "realistic": res_r["rel_rms_error"],
             "without dry friction": compare(
-                no_fric, excite(no_fric, "realistic", duration=duration, seed=seed)
+                no_fric, simulate(no_fric, "realistic", duration=duration, seed=seed)
             )["rel_rms_error"],
             "without dry friction and knee masses (rod inertia and offset remain)": compare(
                 no_fric,
-                excite(no_fric, "realistic", duration=duration, seed=seed,
-                       knee_mass=NEGLIGIBLE_MASS),
+                simulate(no_fric, "realistic", duration=duration, seed=seed,
+                         knee_mass=NEGLIGIBLE_MASS),
             )["rel_rms_error"],
         }
         metrics["realistic"]["decomposition_rel_rms_error"] = steps
+    bar.close()
     np.savez_compressed(folder / "lumped.npz", **_arrays(ex_l, res_l))
     np.savez_compressed(folder / "realistic.npz", **_arrays(ex_r, res_r))
     if plot:

@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass
 import mujoco
 import numpy as np
 from mujoco import rollout
+from tqdm import tqdm
 
 from falcon_twin import kinematics, workspace
 from falcon_twin.model import AssemblyError, ModelIndex, build, names, qpos_from_angles
@@ -198,14 +199,15 @@ GOALS = ("never the other assembly mode", "platform within 1e-4 m of forward",
 
 def run_experiment(n_random: int = 20, *, seed: int = 15, n_drops: int = 200,
                    drop_s: float = 0.6, n_pwm: int = 2, pwm_s: float = 5.0,
-                   stream=None) -> dict:
+                   stream=None, progress: bool = False) -> dict:
     """:func:`check_design` on every preset and ``n_random`` random designs of Table 2's box
     (:func:`random_designs` with ``seed``; those ``model.build`` refuses are listed), then
     :data:`GOALS` over them. Returns ``{"rows", "goals", "worst", "refused", "seconds"}``: one
     row per design (:class:`ModeReport` fields, the stops :func:`~falcon_twin.model.
     working_stops` moved, the base plate's radius, m), each goal met or not, the worst
     figures, the refused designs (name, reason) and the run's wall time (s). The table is
-    printed to ``stream`` (None: silent) a row as each design is done."""
+    printed to ``stream`` (None: silent) a row as each design is done; ``progress``: a tqdm
+    bar of the designs on stderr."""
     import time
 
     from falcon_twin.model.mjcf import plate_radius
@@ -226,7 +228,7 @@ def run_experiment(n_random: int = 20, *, seed: int = 15, n_drops: int = 200,
     say(f"{'design':12s} {'a b d r pv0 (mm)':22s} {'plate':>5s} {'left':>4s} {'fk drop':>8s} "
         f"{'fk pwm':>8s} {'mis drop':>8s} {'mis pwm':>8s} {'over':>5s} {'home':>5s} "
         f"{'z min':>6s}  stops moved")
-    for p in designs:
+    for p in tqdm(designs, desc="working-mode", unit="design", disable=not progress):
         r = check_design(p, n_drops=n_drops, drop_s=drop_s, n_pwm=n_pwm, pwm_s=pwm_s)
         stops = working_stops(p)
         geo = " ".join(f"{getattr(p, k) * 1e3:.0f}" for k in ("a", "b", "d", "r", "pv0"))
