@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from falcon_twin import FalconParams, kinematics, workspace
+from falcon_twin import FalconParams, dynamics, kinematics, workspace
 from falcon_twin.backends.base import Command
 from falcon_twin.backends.sim import SimBackend
 from falcon_twin.control import (
@@ -57,8 +57,13 @@ def test_kinematics_kernels_equal_pointkin(preset):
         np.testing.assert_allclose(A, ik.A, atol=1e-14)
         np.testing.assert_allclose(B, ik.B, atol=1e-14)
         G = np.empty(3)
-        assert kernels.gravity(K, x, 9.81, G)
+        assert kernels.gravity(K, x, np.array([0.0, 0.0, -9.81]), G)
         np.testing.assert_allclose(G, kin.gravity(x), rtol=1e-12, atol=1e-14)
+        tilted = np.array([1.2, -0.7, -9.7])  # any direction, as model.build takes it
+        assert kernels.gravity(K, x, tilted, G)
+        np.testing.assert_allclose(G, kin.gravity(x, tilted), rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(G, dynamics.gravity(p, xyz=x, gravity=tilted),
+                                   rtol=1e-9, atol=1e-12)
         # forward geometry from a guess 2 mm away, as between two far-apart periods
         guess = x + np.array([0.002, -0.001, 0.0015])
         ref = kin.track(ik.theta1, guess)

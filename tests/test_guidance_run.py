@@ -224,7 +224,9 @@ def test_cli_experiment_writes_metrics_plots_and_run_logs(tmp_path):
     assert np.isfinite(log.xyz_true).all()
     targets = np.asarray(log.meta["targets_mm"]) * 1e-3
     assert np.allclose(log.reference[0], targets[0])
-    assert cli.main(["guidance", "--targets", "0"]) == 2  # bad input: a clear error, exit 2
+    with pytest.raises(SystemExit) as exc:  # bad input: refused by the argument's type
+        cli.main(["guidance", "--targets", "0"])
+    assert exc.value.code == 2
 
 
 def test_guidance_field_on_the_simulator_moves_toward_target():

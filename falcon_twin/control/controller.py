@@ -18,14 +18,27 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from falcon_twin import kinematics
 from falcon_twin.backends.base import Backend, Command, State
+from falcon_twin.control import kernels
+from falcon_twin.logs import RunLogWriter
 from falcon_twin.params import FalconParams
 from falcon_twin.pointkin import PointKinematics
 
 __all__ = ["ESTOP", "Controller", "OpenLoop", "PlatformEstimator", "RunData", "TelemetryLog",
-           "run"]
+           "gravity_vector", "run"]
+
+
+def gravity_vector(gravity) -> tuple[float, float, float]:
+    """The gravity vector ``(3,)`` m/s^2 of the base frame a controller compensates (as
+    :func:`falcon_twin.model.build` and :func:`falcon_twin.dynamics.gravity` take it), as a
+    tuple of floats; ``ValueError`` unless three finite values."""
+    g = np.asarray(gravity, dtype=float)
+    if g.shape != (3,) or not np.all(np.isfinite(g)):
+        raise ValueError(f"gravity must be three finite values in m/s^2, got {gravity!r}")
+    return tuple(float(v) for v in g)
 
 
 class PlatformEstimator:
@@ -68,8 +81,6 @@ class PlatformEstimator:
         batch retry stays plain (``retry_only``: the compiled Newton already failed). Returns
         ``ok``; ``xyz`` and ``jacobian`` hold the result."""
         if self._K is None:
-            from falcon_twin.control import kernels
-
             self._K = kernels.pack_kinematics(self.params)
             self._track = kernels.track
         if not retry_only and self._track(self._K, theta1, self.xyz, self.jacobian, 1e-12, 8):
@@ -350,14 +361,10 @@ def run(
     n = int(round(duration / backend.control_period))
     steps = range(n)
     if progress:
-        from tqdm import tqdm
-
         desc = progress if isinstance(progress, str) else type(controller).__name__
         steps = tqdm(steps, desc=desc, unit="step")
     writer = log
     if log_path is not None:
-        from falcon_twin.logs import RunLogWriter
-
         writer = RunLogWriter(log_path, backend.params, backend=type(backend).__name__,
                               controller=type(controller).__name__, **(log_meta or {}))
     own_log = controller.telemetry_log() is not None  # the controller keeps its telemetry

@@ -29,13 +29,19 @@ import numpy as np
 
 from falcon_twin.backends.base import Command, State
 from falcon_twin.control import drive, kernels
-from falcon_twin.control.controller import Controller, PlatformEstimator, TelemetryLog
+from falcon_twin.control.controller import (
+    Controller,
+    PlatformEstimator,
+    TelemetryLog,
+    gravity_vector,
+)
 from falcon_twin.control.direction_observer import DirectionObserver
 from falcon_twin.control.gains import FORCE_LIMIT, HAND_TUNED
 from falcon_twin.control.pid import PID
 from falcon_twin.control.safety import SafetyLayer
 from falcon_twin.control.trajectory import PeriodTable, Trajectory
 from falcon_twin.control.velocity_loop import VelocityEstimator
+from falcon_twin.dynamics import GRAVITY
 from falcon_twin.params import FalconParams
 
 __all__ = ["HapticController"]
@@ -58,6 +64,9 @@ class HapticController(Controller):
         :data:`falcon_twin.control.gains.FORCE_LIMIT` (10 N).
     torque_limit : N m per joint (default the driver's current limit).
     gravity_compensation : add ``G(theta)`` (eq 42) to the torques.
+    gravity : the gravity vector (3,) m/s^2 of the base frame that ``G`` compensates (default
+        :data:`falcon_twin.dynamics.GRAVITY`, ``(0, 0, -9.81)``; the model's, when
+        :func:`falcon_twin.model.build` was given another).
     safety : the safety layer (default: one with default limits and no fixture).
     estimator : joint-velocity estimator from the counts.
     observer : a :class:`~falcon_twin.control.direction_observer.DirectionObserver` for
@@ -79,6 +88,7 @@ class HapticController(Controller):
         force_limit: float = FORCE_LIMIT,
         torque_limit: float | None = None,
         gravity_compensation: bool = False,
+        gravity=GRAVITY,
         derivative_on: str = "error",
         safety: SafetyLayer | None = None,
         estimator: VelocityEstimator | None = None,
@@ -99,6 +109,7 @@ class HapticController(Controller):
         lim = drive.torque_limit(params)
         self.torque_limit = lim if torque_limit is None else min(float(torque_limit), lim)
         self.gravity_compensation = bool(gravity_compensation)
+        self.gravity = gravity_vector(gravity)
         self.derivative_on = derivative_on
         self.kd = np.broadcast_to(np.asarray(kd, dtype=float), (3,)).copy()
         self.pid = PID(kp, ki, 0.0, dt=dt, n=3,
@@ -134,7 +145,7 @@ class HapticController(Controller):
         self._D = kernels.pack_drive(self.params)
         self._C = np.array([*self.kd, self.force_limit, self.torque_limit,
                             float(self.gravity_compensation),
-                            float(self.derivative_on == "error"), 9.81])
+                            float(self.derivative_on == "error"), *self.gravity])
         self._est = np.array([self.params.counts_per_radian, self.estimator.dt,
                               self.estimator.tau, float(self.observer is None)])
         self._W = np.zeros(42)  # the kernels' work array
@@ -237,7 +248,7 @@ class HapticController(Controller):
             F = F * (self.force_limit / norm)
         tau = J.T @ F  # tau = J^T F (eq 21, ERRATA E5)
         if self.gravity_compensation:
-            G = self.platform.kin.gravity(x)  # eq 42
+            G = self.platform.kin.gravity(x, self.gravity)  # eq 42
             if G is not None:
                 tau = tau + G
         tau = np.clip(tau, -self.torque_limit, self.torque_limit)

@@ -198,22 +198,32 @@ def _track(K, theta1, xyz, J, tol, max_iter, W):
 
 @_jit
 def gravity(K, xyz, g, G):
-    """Gravity torques (eq 42 with ERRATA) ``a g (m_a/2 + m_b) cos th1_i + m_p g (J^T e_z)_i``
-    into ``G`` (3,); False if unreachable. Reference: :meth:`PointKinematics.gravity`."""
-    return _gravity(K, xyz, g, G, np.empty(_SCRATCH))
+    """Gravity torques (eq 42 with ERRATA) for the gravity vector ``g`` (3,) m/s^2 of the
+    base frame into ``G`` (3,); False if unreachable. Along ``(0, 0, -g)``:
+    ``a g (m_a/2 + m_b) cos th1_i + m_p g (J^T e_z)_i``. Reference:
+    :meth:`PointKinematics.gravity`."""
+    return _gravity(K, xyz, g[0], g[1], g[2], G, np.empty(_SCRATCH))
 
 
 @_jit
-def _gravity(K, xyz, g, G, W):
-    """:func:`gravity` with its work arrays in ``W`` (at least 24 floats)."""
+def _gravity(K, xyz, gx, gy, gz, G, W):
+    """:func:`gravity` for the vector ``(gx, gy, gz)``, with its work arrays in ``W`` (at
+    least 24 floats)."""
     th, A, B, inv = W[0:3], W[3:12].reshape((3, 3)), W[12:15], W[15:24].reshape((3, 3))
     if not inverse(K, xyz[0], xyz[1], xyz[2], th, A, B):
         return False
     if _inv3(A, inv) == 0.0:
         return False
-    crank = K[5] * g * (0.5 * K[13] + K[14])  # eq 42, first term
+    g = -gz
+    crank = K[5] * g * (0.5 * K[13] + K[14])  # eq 42, first term, along -z
     for i in range(3):
         G[i] = crank * math.cos(th[i]) + K[15] * g * inv[2, i] * B[i]  # eq 42
+    if gx != 0.0 or gy != 0.0:  # the base-plane components (none: the -z figures as they were)
+        crank_xy = K[5] * (0.5 * K[13] + K[14])  # eq 42, first term, in the base plane
+        for i in range(3):
+            # crank tip moves on R(phi)^T (-sin th1, 0, cos th1) (eqs 5, 7, 8); -m_p (J^T g)_i
+            G[i] += (crank_xy * math.sin(th[i]) * (K[7 + i] * gx + K[10 + i] * gy)
+                     - K[15] * (gx * inv[0, i] + gy * inv[1, i]) * B[i])  # eq 42
     return True
 
 
@@ -347,10 +357,10 @@ def _haptic_act(K, D, Z, C, gains, pid_state, pid_modes, x_ref, v_ref, x, J, w, 
     feed-forward, ``|F|`` saturated, ``tau = J^T F`` (eq 21, ERRATA E5) plus ``G`` (eq 42)
     when asked, clipped, the duty of the drive model (thesis 5.2, inverted), and the safety
     pass-through test. ``C``: kd (3), force limit, torque limit, gravity compensation (0/1),
-    derivative on error (0/1), g. Writes the telemetry ``row``: x_ref, v_ref, x_est, force,
-    tau, theta1_dot_est, theta1_est (``th``) (3 each), then the duty (3). Returns 0 when the
-    safety layer passes the duty unchanged, 1 when the plain layer must decide, 2 when the
-    PID's inputs are not finite (the plain PID raises)."""
+    derivative on error (0/1), the gravity vector (3, m/s^2). Writes the telemetry ``row``:
+    x_ref, v_ref, x_est, force, tau, theta1_dot_est, theta1_est (``th``) (3 each), then the
+    duty (3). Returns 0 when the safety layer passes the duty unchanged, 1 when the plain
+    layer must decide, 2 when the PID's inputs are not finite (the plain PID raises)."""
     v, ff, F, tau, G = W[27:30], W[30:33], W[33:36], W[36:39], W[39:42]
     for r in range(3):
         v[r] = J[r, 0] * w[0] + J[r, 1] * w[1] + J[r, 2] * w[2]  # eq 21
@@ -371,7 +381,7 @@ def _haptic_act(K, D, Z, C, gains, pid_state, pid_modes, x_ref, v_ref, x, J, w, 
     for c in range(3):
         tau[c] = J[0, c] * F[0] + J[1, c] * F[1] + J[2, c] * F[2]  # tau = J^T F (eq 21, E5)
     if C[5] != 0.0:
-        if _gravity(K, x, C[7], G, W):  # eq 42
+        if _gravity(K, x, C[7], C[8], C[9], G, W):  # eq 42
             for i in range(3):
                 tau[i] = tau[i] + G[i]
     tl = C[4]
@@ -397,14 +407,15 @@ def guidance_act(K, D, Z, C, x, J, w, F, ok, row):
     ``n f_c tanh(w / w_s)``, thesis 5.2), clipped to the torque limit; ``tau_fix = J^T F``
     (eq 21, ERRATA E5) scaled as a whole into the headroom; the duty of the drive model and the
     safety pass-through test. ``C``: torque limit, gravity compensation (0/1), friction gain,
-    c_d, f_c, w_s, g. Writes ``row``: tau (3), force_rendered (3), duty (3), scale. Returns 0
-    when the safety layer passes the duty, 1 when the plain layer must decide, 3 when the
-    fast gravity is unreachable here (the plain path uses the batch dynamics)."""
+    c_d, f_c, w_s, the gravity vector (3, m/s^2). Writes ``row``: tau (3), force_rendered
+    (3), duty (3), scale. Returns 0 when the safety layer passes the duty, 1 when the plain
+    layer must decide, 3 when the fast gravity is unreachable here (the plain path uses the
+    batch dynamics)."""
     tl = C[0]
     comp = np.zeros(3)
     if C[1] != 0.0:
         G = np.empty(3)
-        if not gravity(K, x, C[6], G):  # eq 42 (ERRATA)
+        if not gravity(K, x, C[6:9], G):  # eq 42 (ERRATA)
             return 3
         for i in range(3):
             comp[i] = comp[i] + G[i]
@@ -437,12 +448,12 @@ def guidance_act(K, D, Z, C, x, J, w, F, ok, row):
 #: floats of the work array the kernels use instead of allocating
 _SCRATCH = 42
 #: offsets of the packed constants of :func:`haptic_period` (:func:`pack_haptic`)
-_K, _D, _Z, _C, _G, _M, _E, _T, _P = 0, 16, 21, 33, 41, 62, 66, 70, 72
+_K, _D, _Z, _C, _G, _M, _E, _T, _P = 0, 16, 21, 33, 43, 64, 68, 72, 74
 
 
 def pack_haptic(K, D, Z, C, gains, modes, est, table=(1e-3, 1e-9)) -> np.ndarray:
     """The constants of :func:`haptic_period` in one vector: ``K`` (16), ``D`` (5), ``Z``
-    (12), ``C`` (8), the PID's ``gains`` (7, 3) and ``modes`` (4), ``est`` (4), the reference
+    (12), ``C`` (10), the PID's ``gains`` (7, 3) and ``modes`` (4), ``est`` (4), the reference
     table's period and time tolerance (2, :func:`haptic_step`)."""
     P = np.concatenate([K, D, Z, C, np.asarray(gains).reshape(-1), modes, est,
                         table]).astype(float)

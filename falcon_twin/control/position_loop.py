@@ -18,7 +18,7 @@ import numpy as np
 from falcon_twin import dynamics
 from falcon_twin.backends.base import State
 from falcon_twin.control import drive
-from falcon_twin.control.controller import Controller, PlatformEstimator
+from falcon_twin.control.controller import Controller, PlatformEstimator, gravity_vector
 from falcon_twin.control.safety import SafetyLayer
 from falcon_twin.control.trajectory import Trajectory
 from falcon_twin.control.velocity_loop import VelocityLoop
@@ -28,13 +28,15 @@ from falcon_twin.pointkin import PointKinematics
 __all__ = ["PositionLoop", "gravity_duty"]
 
 
-def gravity_duty(params: FalconParams, xyz, kin: PointKinematics | None = None) -> np.ndarray:
-    """Duty that holds the gravity torques ``G`` (eq 42) at standstill (thesis 5.2 inverted);
-    with ``kin`` the scalar fast path computes ``G`` (zero duty where ``xyz`` is unreachable)."""
+def gravity_duty(params: FalconParams, xyz, kin: PointKinematics | None = None, *,
+                 gravity=dynamics.GRAVITY) -> np.ndarray:
+    """Duty that holds the gravity torques ``G`` (eq 42) of the gravity vector ``gravity``
+    (3,) m/s^2 at standstill (thesis 5.2 inverted); with ``kin`` the scalar fast path computes
+    ``G`` (zero duty where ``xyz`` is unreachable)."""
     if kin is None:
-        G = dynamics.gravity(params, xyz=xyz)
+        G = dynamics.gravity(params, xyz=xyz, gravity=gravity)
     else:
-        G = kin.gravity(xyz)
+        G = kin.gravity(xyz, gravity)
         if G is None:
             return np.zeros(3)
     return drive.torque_to_duty(params, G, np.zeros(3))
@@ -50,6 +52,8 @@ class PositionLoop(Controller):
     k_position : 1/s, joint-angle error to velocity-reference gain.
     velocity_loop : the inner loop (default :class:`VelocityLoop` with its default gains).
     gravity_feedforward : add :func:`gravity_duty` at the measured position.
+    gravity : the gravity vector (3,) m/s^2 of the base frame it holds (default
+        :data:`falcon_twin.dynamics.GRAVITY`).
     safety : the safety layer.
     """
 
@@ -62,6 +66,7 @@ class PositionLoop(Controller):
         k_position: float = 20.0,
         velocity_loop: VelocityLoop | None = None,
         gravity_feedforward: bool = True,
+        gravity=dynamics.GRAVITY,
         safety: SafetyLayer | None = None,
     ) -> None:
         super().__init__()
@@ -73,6 +78,7 @@ class PositionLoop(Controller):
         self.k_position = float(k_position)
         self.velocity_loop = velocity_loop or VelocityLoop(params, dt)
         self.gravity_feedforward = bool(gravity_feedforward)
+        self.gravity = gravity_vector(gravity)
         self.safety = safety or SafetyLayer(params)
         self.platform = PlatformEstimator(params)
         self.kin = PointKinematics(params)
@@ -107,7 +113,8 @@ class PositionLoop(Controller):
         else:
             w_ff = np.zeros(3)
         w_ref = w_ff + self.k_position * (theta_ref - angles)
-        ff = gravity_duty(self.params, x, self.kin) if self.gravity_feedforward else 0.0
+        ff = (gravity_duty(self.params, x, self.kin, gravity=self.gravity)
+              if self.gravity_feedforward else 0.0)
         duty = self.velocity_loop.update(state.counts, w_ref, feedforward=ff)
         w = self.velocity_loop.velocity
         self._target, self._theta_ref = x_ref, theta_ref

@@ -16,10 +16,11 @@ from collections.abc import Callable
 import numpy as np
 
 from falcon_twin.backends.base import State
-from falcon_twin.control.controller import Controller, PlatformEstimator
+from falcon_twin.control.controller import Controller, PlatformEstimator, gravity_vector
 from falcon_twin.control.drive import back_emf_duty, torque_to_duty
 from falcon_twin.control.pid import PID
 from falcon_twin.control.safety import SafetyLayer
+from falcon_twin.dynamics import GRAVITY
 from falcon_twin.params import FalconParams
 
 __all__ = [
@@ -163,7 +164,9 @@ class VelocityController(Controller):
     """Joint-velocity references ``w_ref(t)`` (rad/s, ``(3,)``) tracked by a
     :class:`VelocityLoop`, optionally with the gravity feed-forward duty at the measured pose
     (eq 42 through the drive model), through the safety layer. A test-signal controller for
-    steps and sweeps, and the host-side twin of the board's velocity loops (Fig 20)."""
+    steps and sweeps, and the host-side twin of the board's velocity loops (Fig 20).
+    ``gravity``: the gravity vector (3,) m/s^2 of the base frame the feed-forward holds
+    (default :data:`falcon_twin.dynamics.GRAVITY`)."""
 
     def __init__(
         self,
@@ -173,6 +176,7 @@ class VelocityController(Controller):
         *,
         loop: VelocityLoop | None = None,
         gravity_feedforward: bool = True,
+        gravity=GRAVITY,
         safety=None,
     ) -> None:
         super().__init__()
@@ -181,6 +185,7 @@ class VelocityController(Controller):
         self.reference = reference
         self.loop = loop or VelocityLoop(params, dt)
         self.gravity_feedforward = bool(gravity_feedforward)
+        self.gravity = gravity_vector(gravity)
         self.safety = safety or SafetyLayer(params)
         self.platform = PlatformEstimator(params)
 
@@ -191,7 +196,7 @@ class VelocityController(Controller):
         w_ref = np.broadcast_to(np.asarray(self.reference(t), dtype=float), (3,))
         ff = 0.0
         if self.gravity_feedforward:
-            G = self.platform.kin.gravity(x)
+            G = self.platform.kin.gravity(x, self.gravity)  # eq 42
             if G is not None:
                 ff = torque_to_duty(self.params, G, np.zeros(3))  # eq 42 through thesis 5.2
         duty = self.loop.update(state.counts, w_ref, feedforward=ff)

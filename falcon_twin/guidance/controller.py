@@ -30,7 +30,7 @@ import numpy as np
 from falcon_twin import dynamics, kinematics
 from falcon_twin.backends.base import Command, State
 from falcon_twin.control import drive, kernels
-from falcon_twin.control.controller import Controller, PlatformEstimator
+from falcon_twin.control.controller import Controller, PlatformEstimator, gravity_vector
 from falcon_twin.control.safety import SafetyLayer
 from falcon_twin.control.velocity_loop import VelocityEstimator
 from falcon_twin.guidance.fixtures import (
@@ -68,15 +68,17 @@ def _headroom(tau_comp: np.ndarray, tau_fix: np.ndarray, limit: float) -> float:
 
 
 def force_capacity(params: FalconParams, xyz, *, torque_limit: float | None = None,
-                   gravity_compensation: bool = True) -> float:
+                   gravity_compensation: bool = True, gravity=dynamics.GRAVITY) -> float:
     """The largest Cartesian force (N) the motors can render at ``xyz`` in every direction:
     with ``tau = J^T F`` (eq 21) and ``|tau_i| <= limit - |G_i|`` (eq 42 held first), a unit
     direction ``u`` allows ``min_i (limit - |G_i|) / |J_i . u|``, whose worst case over ``u`` is
     ``min_i (limit - |G_i|) / |J_i|`` with ``J_i`` the i-th column of J. A fixture (a wall,
-    a hold) cannot resist an operator push beyond it."""
+    a hold) cannot resist an operator push beyond it. ``gravity``: the gravity vector (3,)
+    m/s^2 of the base frame."""
     lim = drive.torque_limit(params) if torque_limit is None else float(torque_limit)
     J = kinematics.jacobian(params, xyz=np.asarray(xyz, dtype=float))
-    G = np.abs(dynamics.gravity(params, xyz=xyz)) if gravity_compensation else np.zeros(3)
+    G = (np.abs(dynamics.gravity(params, xyz=xyz, gravity=gravity)) if gravity_compensation
+         else np.zeros(3))
     return float(np.min((lim - G) / np.linalg.norm(J, axis=0)))
 
 
@@ -93,6 +95,8 @@ class GuidanceController(Controller):
     walls : forbidden-region walls (None for none), always active.
     gravity_compensation, friction_compensation : the compensations of step 3; the latter is
         a gain in [0, 1] on :func:`friction_torque` (0 disables it).
+    gravity : the gravity vector (3,) m/s^2 of the base frame that the compensation holds
+        (default :data:`falcon_twin.dynamics.GRAVITY`; the model's when built with another).
     torque_limit : N m per joint (default the driver's current limit).
     safety : the safety layer (default: default limits, no workspace fixture).
     estimator : joint-velocity estimator from the counts.
@@ -117,6 +121,7 @@ class GuidanceController(Controller):
         walls: ForbiddenWalls | None = None,
         gravity_compensation: bool = True,
         friction_compensation: float = 0.8,
+        gravity=dynamics.GRAVITY,
         torque_limit: float | None = None,
         safety: SafetyLayer | None = None,
         estimator: VelocityEstimator | None = None,
@@ -139,6 +144,7 @@ class GuidanceController(Controller):
         self.walls = walls
         self.gravity_compensation = bool(gravity_compensation)
         self.friction_compensation = float(friction_compensation)
+        self.gravity = gravity_vector(gravity)
         lim = drive.torque_limit(params)
         self.torque_limit = lim if torque_limit is None else min(float(torque_limit), lim)
         self.safety = safety or SafetyLayer(params)
@@ -178,7 +184,7 @@ class GuidanceController(Controller):
             self._D = kernels.pack_drive(p)
             self._C = np.array([self.torque_limit, float(self.gravity_compensation),
                                 self.friction_compensation, p.c_d, p.coulomb_friction, 0.5,
-                                9.81])
+                                *self.gravity])
             self._cpr = float(p.counts_per_radian)
             self._row = np.zeros(10)
 
@@ -213,8 +219,9 @@ class GuidanceController(Controller):
         ``(tau, scale)``."""
         tau_comp = np.zeros(3)
         if self.gravity_compensation:
-            G = self.kin.gravity(x)  # eq 42 (ERRATA), the fast form of dynamics.gravity
-            tau_comp = tau_comp + (G if G is not None else dynamics.gravity(self.params, xyz=x))
+            G = self.kin.gravity(x, self.gravity)  # eq 42 (ERRATA), the fast dynamics.gravity
+            tau_comp = tau_comp + (G if G is not None else
+                                   dynamics.gravity(self.params, xyz=x, gravity=self.gravity))
         if self.friction_compensation > 0:
             tau_comp = tau_comp + self.friction_compensation * friction_torque(self.params, w)
         tau_comp = np.clip(tau_comp, -self.torque_limit, self.torque_limit)
