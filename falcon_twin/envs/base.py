@@ -12,8 +12,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
+from falcon_twin.backends.sim import SimBackend
 from falcon_twin.params import PRESETS, FalconParams
 
 __all__ = ["resolve_robot", "make_sim", "OffscreenRenderer"]
@@ -39,8 +41,6 @@ def resolve_robot(preset: str | None = "original", params_file: str | Path | Non
 
 def make_sim(params: FalconParams, control_period: float, **kwargs):
     """An open :class:`~falcon_twin.backends.sim.SimBackend` of ``params``."""
-    from falcon_twin.backends.sim import SimBackend
-
     return SimBackend(params, control_period=control_period, **kwargs).open()
 
 
@@ -51,8 +51,6 @@ class OffscreenRenderer:
     :mod:`falcon_twin.envs`)."""
 
     def __init__(self, model, width: int, height: int, lookat, distance: float) -> None:
-        import mujoco
-
         self._mujoco = mujoco
         self.renderer = mujoco.Renderer(model, height=int(height), width=int(width))
         cam = mujoco.MjvCamera()

@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from falcon_twin.backends.base import Backend
+from falcon_twin.backends.sim import SimBackend
+from falcon_twin.encoder import QuadratureEncoder, SingleChannelEncoder
 from falcon_twin.params import FalconParams
 
 __all__ = ["BACKENDS", "make_backend", "quadrature_encoders", "with_encoders",
@@ -31,17 +33,15 @@ def make_backend(
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if backend == "sim":
-        from falcon_twin.backends.sim import SimBackend
-
         return SimBackend(params, control_period=control_period, **kwargs)
     if backend == "hil":
-        from falcon_twin.backends.hil import HilBackend
+        from falcon_twin.backends.hil import HilBackend  # deferred: pyserial, the emulator
 
         kwargs.setdefault("mode", "pwm")
         return HilBackend(params, control_period=control_period, **kwargs)
     if port is None:
         raise ValueError("backend 'serial' needs a port (for example --port /dev/ttyACM0)")
-    from falcon_twin.backends.serial import SerialBackend
+    from falcon_twin.backends.serial import SerialBackend  # deferred: pyserial
 
     # The controllers here write PWM duties; the board runs in its PWM pass-through mode.
     kwargs.setdefault("mode", "pwm")
@@ -64,7 +64,7 @@ def with_encoders(params: FalconParams, encoders: str, backend: str = "sim") -> 
     if encoders not in ("quadrature", "preset"):
         raise ValueError(f"encoders must be 'quadrature' or 'preset', got {encoders!r}")
     if backend in ("serial", "hil"):
-        from falcon_twin.backends.emulator import board_params
+        from falcon_twin.backends.emulator import board_params  # deferred: pyserial
 
         quad = encoders == "quadrature" or params.encoder_quadrature
         return board_params(params, "quadrature" if quad else "single")
@@ -84,8 +84,6 @@ def encoder_mode(backend: Backend) -> str:
         value = getattr(hello, name, None)
         if value is not None:
             return str(value)
-    from falcon_twin.encoder import QuadratureEncoder, SingleChannelEncoder
-
     model = getattr(backend, "_encoder", None)  # SimBackend's encoder model
     if isinstance(model, QuadratureEncoder):
         return "quadrature"

@@ -138,7 +138,7 @@ def run_experiment(
                         region_margin=region_margin)
     client = None
     if scheduler:
-        from falcon_twin.optimize.distributed import connect
+        from falcon_twin.optimize.distributed import connect  # deferred: dask
 
         client = connect(scheduler)
     try:

@@ -165,7 +165,7 @@ def run_experiment(
         "status": "failed" if failures else "ok",
     }
     if plot and curves:
-        from falcon_twin.plots.control import plot_step_responses
+        from falcon_twin.plots.control import plot_step_responses  # deferred: matplotlib
 
         plot_step_responses(curves, folder / "step_responses.png")
         metrics["plots"] = ["step_responses.png"]

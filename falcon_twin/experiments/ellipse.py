@@ -314,6 +314,7 @@ def run_experiment(
         metrics["failed_cases"] = [r["case"]["label"] for r in unexpected]
     metrics["comparison"] = _comparison(results)
     if plot and curves:
+        # deferred: matplotlib
         from falcon_twin.plots.control import plot_tracking, plot_tracking_xy
 
         failed_runs = {r["case"]["label"]: _failure_text(r) for r in results

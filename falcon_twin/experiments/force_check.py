@@ -32,6 +32,8 @@ from tqdm import tqdm
 from falcon_twin import dynamics, kinematics, workspace
 from falcon_twin.backends.sim import SimBackend
 from falcon_twin.control import SafetyConfig, SafetyLayer, drive, run
+from falcon_twin.data import default_cloud_xyz
+from falcon_twin.experiments.results import results_dir, write_index, write_json
 from falcon_twin.guidance.controller import GuidanceController
 from falcon_twin.guidance.fixtures import HoldAtTarget
 from falcon_twin.params import FalconParams
@@ -191,8 +193,6 @@ def covered_poses(params: FalconParams, n: int, *, cloud_xyz=None,
     frame, shifted by the mounting offset ``cloud_z``, default the robot's ``mount_z``, eq 45)
     that the robot covers: usable within its joint ranges in its working mode."""
     if cloud_xyz is None:
-        from falcon_twin.data import default_cloud_xyz
-
         z = params.mount_z if cloud_z is None else float(cloud_z)
         cloud_xyz = default_cloud_xyz() + np.array([0.0, 0.0, z])  # eq 45
     cloud_xyz = np.asarray(cloud_xyz, dtype=float)
@@ -285,8 +285,6 @@ def run_experiment(params: FalconParams, out=None, *, n_poses: int = 4, seed: in
     (:func:`with_payload`); ``metrics.json`` and ``index.html`` in ``out`` (default
     ``results/force_check``)."""
     params = with_payload(params, payload)
-    from falcon_twin.experiments.results import results_dir, write_index, write_json
-
     if poses is None:
         if not (isinstance(n_poses, int) and n_poses >= 1):
             raise ValueError(f"n_poses must be a positive whole number, got {n_poses!r}")

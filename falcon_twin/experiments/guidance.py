@@ -26,12 +26,17 @@ the transparent run as a ghost.
 from __future__ import annotations
 
 import dataclasses
+import select
 import sys
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from falcon_twin import workspace
+from falcon_twin.backends.sim import SimBackend
+from falcon_twin.data import default_cloud_xyz
+from falcon_twin.experiments.common import encoder_mode, make_backend
 from falcon_twin.experiments.parallel import default_workers, map_runs
 from falcon_twin.experiments.results import results_dir, write_index, write_json
 from falcon_twin.guidance.controller import force_capacity
@@ -45,6 +50,7 @@ from falcon_twin.guidance.run import (
     make_controller,
     run_plan,
 )
+from falcon_twin.logs import RunLog, RunLogWriter
 from falcon_twin.params import FalconParams
 
 __all__ = ["REFERENCE", "ENCODERS", "CENTERS", "template_center", "run_one", "run_experiment",
@@ -68,12 +74,8 @@ def template_center(params: FalconParams, center: str = "home", cloud_z: float =
     SYNTHETIC stand-in unless real data replace it) shifted by the optimisation parameter ``z``
     (eq 45, Fig 9; ERRATA E10: 100 mm)."""
     if center == "home":
-        from falcon_twin import workspace
-
         return workspace.home_position(params)
     if center == "cloud":
-        from falcon_twin.data import default_cloud_xyz
-
         return default_cloud_xyz().mean(axis=0) + np.array([0.0, 0.0, cloud_z])  # eq 45
     raise ValueError(f"center must be one of {', '.join(CENTERS)}, got {center!r}")
 
@@ -97,21 +99,15 @@ def run_one(params: FalconParams, plan: BiopsyPlan, mode: str, *, seed: int = 0,
     """One plan under one mode on the simulator with the simulated operator;
     ``on_period(state, telemetry)`` once per period (:func:`~falcon_twin.guidance.run.
     run_plan`)."""
-    from falcon_twin.backends.sim import SimBackend
-
     if encoder not in ENCODERS:
         raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {encoder!r}")
     regions = default_regions(plan) if regions is None else regions
     writer = None
     with SimBackend(params, encoder=encoder) as backend:
-        from falcon_twin.experiments.common import encoder_mode
-
         controller = make_controller(params, backend.control_period, plan, mode,
                                      fixtures=fixtures, regions=regions)
         hand = SimulatedOperator(plan.positions, np.random.default_rng(seed), operator)
         if log_path is not None:
-            from falcon_twin.logs import RunLogWriter
-
             writer = RunLogWriter(log_path, params, backend="sim", experiment="guidance",
                                   mode=mode, plan=plan.name, seed=seed, encoder=encoder,
                                   targets_mm=(plan.positions * 1e3).tolist(),
@@ -133,8 +129,6 @@ def run_one(params: FalconParams, plan: BiopsyPlan, mode: str, *, seed: int = 0,
 def enter_pedal(stream=None):
     """A pedal for the real robot: a perforation is marked when the operator presses Enter
     (a line arrives on ``stream``, default stdin), checked without blocking each period."""
-    import select
-
     stream = sys.stdin if stream is None else stream
 
     def pedal(_state) -> bool:
@@ -171,7 +165,7 @@ def backend_params(params: FalconParams, backend: str, encoder: str = "auto") ->
         raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {encoder!r}")
     if backend == "sim":
         return params
-    from falcon_twin.backends.emulator import board_params
+    from falcon_twin.backends.emulator import board_params  # deferred: pyserial
 
     if encoder == "auto":
         encoder = "quadrature" if params.encoder_quadrature else "single"
@@ -198,8 +192,6 @@ def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: s
     co-simulation (as on the simulator), 5 ms over a real USB serial link.
     ``on_period(state, telemetry)`` once per period (:func:`~falcon_twin.guidance.run.
     run_plan`)."""
-    from falcon_twin.experiments.common import encoder_mode, make_backend
-
     params = backend_params(params, backend, encoder)
     regions = default_regions(plan) if regions is None else regions
     simulated = backend == "hil" and pedal is None
@@ -213,8 +205,6 @@ def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: s
         controller = make_controller(params, robot.control_period, plan, mode,
                                      fixtures=fixtures, regions=regions)
         if log_path is not None:
-            from falcon_twin.logs import RunLogWriter
-
             writer = RunLogWriter(log_path, params, backend=backend, experiment="guidance",
                                   mode=mode, plan=plan.name, encoder_mode=encoder_mode(robot),
                                   operator="simulated" if simulated else "person",
@@ -335,7 +325,7 @@ def run_experiment(
     report["status"] = "failed" if failures else "ok"
     report["failures"] = failures
     if plots:
-        from falcon_twin.guidance.plots import plot_errors, plot_paths
+        from falcon_twin.guidance.plots import plot_errors, plot_paths  # deferred: matplotlib
 
         for name, by_mode in runs.items():
             plot_paths(by_mode, folder / f"paths_{name}.png")
@@ -381,8 +371,7 @@ def _region_json(region) -> dict:
 
 def _replays(folder: Path, runs: dict) -> dict:
     """Meshcat pages: the guidance run animated, the transparent run as a ghost."""
-    from falcon_twin.logs import RunLog
-    from falcon_twin.replay import write_html
+    from falcon_twin.replay import write_html  # deferred: meshcat
 
     pages = {}
     for name, by_mode in runs.items():

@@ -28,6 +28,7 @@ import time
 import numpy as np
 
 from falcon_twin import FalconParams, kinematics
+from falcon_twin.backends.sim import SimBackend
 from falcon_twin.control import (
     DirectionObserver,
     Dwell,
@@ -41,7 +42,11 @@ from falcon_twin.control import (
 )
 from falcon_twin.control.gains import FORCE_LIMIT
 from falcon_twin.control.gains import HAND_TUNED as GAINS
+from falcon_twin.experiments.common import quadrature_encoders
 from falcon_twin.experiments.ellipse import LEAD_IN
+from falcon_twin.experiments.guidance import _plan_for
+from falcon_twin.guidance.operator import OperatorConfig, SimulatedOperator
+from falcon_twin.guidance.run import make_controller, run_plan
 
 __all__ = ["CONTROL_PERIOD", "SETTLE", "LOST", "VARIANTS", "TASKS", "make_robot", "run_guidance",
            "run_variant", "format_row"]
@@ -63,15 +68,12 @@ TASKS = ("hold", "ellipse", "guidance")
 
 def make_robot(params: FalconParams, backend: str, encoder: str, rest_time: float):
     """(robot, params of the build) for one variant."""
-    if backend == "hil":
+    if backend == "hil":  # deferred: pyserial, the emulator
         from falcon_twin.backends.emulator import board_params
         from falcon_twin.backends.hil import HilBackend
 
         p = board_params(params, encoder)
         return HilBackend(p, mode="pwm", control_period=CONTROL_PERIOD, rest_time=rest_time), p
-    from falcon_twin.backends.sim import SimBackend
-    from falcon_twin.experiments.common import quadrature_encoders
-
     p = quadrature_encoders(params) if encoder == "quadrature" else params
     return SimBackend(p, encoder=encoder, control_period=CONTROL_PERIOD,
                       direction_latch=encoder == "single", rest_time=rest_time), p
@@ -82,10 +84,6 @@ def run_guidance(params: FalconParams, backend: str, encoder: str, observer: boo
     """The guidance plan's first ``targets`` targets (guidance mode, the simulated operator
     pushing the plant) with the controller of ``falcon-twin guidance``, the observer's angles
     in place of the board's where asked; figures as :func:`run_variant`."""
-    from falcon_twin.experiments.guidance import _plan_for
-    from falcon_twin.guidance.operator import OperatorConfig, SimulatedOperator
-    from falcon_twin.guidance.run import make_controller, run_plan
-
     robot, p = make_robot(params, backend, encoder, rest_time)
     plan, regions = _plan_for(p, None, targets)
     wall = time.perf_counter()

@@ -100,7 +100,7 @@ def run_experiment(
     out.mkdir(parents=True, exist_ok=True)
     client = None
     if scheduler:
-        from falcon_twin.optimize.distributed import connect
+        from falcon_twin.optimize.distributed import connect  # deferred: dask
 
         client = connect(scheduler)
     try:

@@ -45,10 +45,15 @@ from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import gymnasium as gym
+import numba
 import numpy as np
 from scipy import optimize
+from tqdm import tqdm
 
+import falcon_twin.envs  # noqa: F401  (registers the ids)
 from falcon_twin import workspace
+from falcon_twin.control import PlatformEstimator
 from falcon_twin.control.gains import FORCE_LIMIT
 from falcon_twin.control.trajectory import thesis_ellipse, with_lead_in
 from falcon_twin.envs import gains as gain_box
@@ -109,10 +114,6 @@ def tune(
     call; the vertices of the initial simplex are submitted together. Nelder-Mead asks for
     the same points in the same order and each segment's reward is computed by the same code
     on the same inputs, so the gains, costs and history are those of the reference run."""
-    import gymnasium as gym
-
-    import falcon_twin.envs  # noqa: F401  (registers the ids)
-
     if not (isinstance(maxfev, int) and maxfev >= 2):
         raise ValueError(f"maxfev must be an integer >= 2, got {maxfev!r}")
     if not (isinstance(workers, int) and workers >= 1):
@@ -129,8 +130,6 @@ def tune(
     history: list = []
     bar = None
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=maxfev, desc=f"tune {params.name}", unit="eval",
                    position=progress_position)
 
@@ -230,10 +229,6 @@ def warm_up() -> None:
     """Run one 10 ms GainTuning-v0 segment, so that its compiled kernels are ready in this
     process (the forkserver's, before it forks the pool's workers). A failure is left to the
     workers' first task to report."""
-    import gymnasium as gym
-
-    import falcon_twin.envs  # noqa: F401  (registers the ids)
-
     try:
         env = gym.make(ENV_ID, segments=1, segment_duration=0.01).unwrapped
         try:
@@ -256,16 +251,10 @@ def _segment_reward(spec_key: str, spec: dict, seed: int, k: int, action: np.nda
     if envs is None:
         envs = _WORKER.envs = {}
         try:
-            import numba
-
             numba.set_num_threads(1)
-        except (ImportError, ValueError):  # pragma: no cover - numba is a dependency
+        except ValueError:  # pragma: no cover - a numba without threading layer
             pass
     if spec_key not in envs:
-        import gymnasium as gym
-
-        import falcon_twin.envs  # noqa: F401  (registers the ids)
-
         while len(envs) >= _WORKER_ENVS_KEPT:  # oldest first
             envs.pop(next(iter(envs)))[0].close()
         envs[spec_key] = (gym.make(ENV_ID, **spec).unwrapped, {})
@@ -306,8 +295,6 @@ def heldout_rmse(
     family, drawn from ``numpy.random.default_rng(seed)`` (a seed the tuning does not use), from
     the robot's home. ``rmse_norm_mm`` is the RMS over all of them; ``unstable`` if any was;
     ``per_family`` holds each one's figures. ``encoder`` as in GainTuning-v0."""
-    from falcon_twin.control import PlatformEstimator
-
     backend = make_sim(params, control_period, **{"encoder": encoder, **(backend_kwargs or {})})
     try:  # the robot's start, as the controller measures it
         start = PlatformEstimator(params).update(backend.home().theta1)
@@ -433,7 +420,7 @@ def run_experiment(
     workers = default_workers() if workers is None else workers
     client = executor = None
     if scheduler:
-        from falcon_twin.optimize.distributed import connect
+        from falcon_twin.optimize.distributed import connect  # deferred: dask
 
         client = connect(scheduler)
         executor = client.get_executor(pure=False)

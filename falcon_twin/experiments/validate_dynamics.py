@@ -206,7 +206,7 @@ def run(
     np.savez_compressed(folder / "lumped.npz", **_arrays(ex_l, res_l))
     np.savez_compressed(folder / "realistic.npz", **_arrays(ex_r, res_r))
     if plot:
-        from falcon_twin.plots.control import plot_torque_validation
+        from falcon_twin.plots.control import plot_torque_validation  # deferred: matplotlib
 
         plot_torque_validation(
             {"lumped": (ex_l, res_l), "realistic": (ex_r, res_r)}, folder / "torques.png")

@@ -20,6 +20,7 @@ runs of open-loop random PWM from home (uniform +-``amp`` duty on each motor, re
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import asdict, dataclass
 
 import mujoco
@@ -29,8 +30,9 @@ from tqdm import tqdm
 
 from falcon_twin import kinematics, workspace
 from falcon_twin.model import AssemblyError, ModelIndex, build, names, qpos_from_angles
+from falcon_twin.model.mjcf import plate_radius
 from falcon_twin.model.stops import working_stops
-from falcon_twin.params import FalconParams
+from falcon_twin.params import PRESETS, FalconParams
 
 __all__ = ["TABLE2_BOX", "GOALS", "ModeReport", "random_designs", "check_design",
            "run_experiment", "format_goals"]
@@ -208,11 +210,6 @@ def run_experiment(n_random: int = 20, *, seed: int = 15, n_drops: int = 200,
     figures, the refused designs (name, reason) and the run's wall time (s). The table is
     printed to ``stream`` (None: silent) a row as each design is done; ``progress``: a tqdm
     bar of the designs on stderr."""
-    import time
-
-    from falcon_twin.model.mjcf import plate_radius
-    from falcon_twin.params import PRESETS
-
     def say(line: str) -> None:
         if stream is not None:
             print(line, file=stream, flush=True)
