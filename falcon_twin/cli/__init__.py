@@ -7,6 +7,14 @@ never stops the others from starting. The options every command shares (``--robo
 ``--out``, ``--quiet``, times and their units, ``--encoder``, ``--scheduler``) and the
 argument types that refuse NaN and negative values are defined once, in
 :mod:`falcon_twin.cli.common`.
+
+Imports inside the command functions (``from falcon_twin.experiments import ellipse`` in
+``_ellipse`` and the like) are deliberate: building the parser for ``falcon-twin --help`` or
+a bad argument should not load what only a run needs (the experiments, matplotlib, meshcat,
+dask). It still loads MuJoCo and numba today (0.8-1.2 s on the development machine): the
+modules of ``model`` (MuJoCo), ``hardware`` (the serial backend, through
+:mod:`falcon_twin.backends`) and ``guidance`` (its choices from :mod:`falcon_twin.guidance.run`,
+whose package imports the compiled controller) import them at their top.
 """
 
 from __future__ import annotations
