@@ -26,11 +26,17 @@ the transparent run as a ghost.
 from __future__ import annotations
 
 import dataclasses
+import select
 import sys
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
+from falcon_twin import workspace
+from falcon_twin.backends.sim import SimBackend
+from falcon_twin.data import default_cloud_xyz
+from falcon_twin.experiments.common import encoder_mode, make_backend
 from falcon_twin.experiments.parallel import default_workers, map_runs
 from falcon_twin.experiments.results import results_dir, write_index, write_json
 from falcon_twin.guidance.controller import force_capacity
@@ -44,6 +50,7 @@ from falcon_twin.guidance.run import (
     make_controller,
     run_plan,
 )
+from falcon_twin.logs import RunLog, RunLogWriter
 from falcon_twin.params import FalconParams
 
 __all__ = ["REFERENCE", "ENCODERS", "CENTERS", "template_center", "run_one", "run_experiment",
@@ -67,12 +74,8 @@ def template_center(params: FalconParams, center: str = "home", cloud_z: float =
     SYNTHETIC stand-in unless real data replace it) shifted by the optimisation parameter ``z``
     (eq 45, Fig 9; ERRATA E10: 100 mm)."""
     if center == "home":
-        from falcon_twin import workspace
-
         return workspace.home_position(params)
     if center == "cloud":
-        from falcon_twin.data import default_cloud_xyz
-
         return default_cloud_xyz().mean(axis=0) + np.array([0.0, 0.0, cloud_z])  # eq 45
     raise ValueError(f"center must be one of {', '.join(CENTERS)}, got {center!r}")
 
@@ -96,21 +99,15 @@ def run_one(params: FalconParams, plan: BiopsyPlan, mode: str, *, seed: int = 0,
     """One plan under one mode on the simulator with the simulated operator;
     ``on_period(state, telemetry)`` once per period (:func:`~falcon_twin.guidance.run.
     run_plan`)."""
-    from falcon_twin.backends.sim import SimBackend
-
     if encoder not in ENCODERS:
         raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {encoder!r}")
     regions = default_regions(plan) if regions is None else regions
     writer = None
     with SimBackend(params, encoder=encoder) as backend:
-        from falcon_twin.experiments.common import encoder_mode
-
         controller = make_controller(params, backend.control_period, plan, mode,
                                      fixtures=fixtures, regions=regions)
         hand = SimulatedOperator(plan.positions, np.random.default_rng(seed), operator)
         if log_path is not None:
-            from falcon_twin.logs import RunLogWriter
-
             writer = RunLogWriter(log_path, params, backend="sim", experiment="guidance",
                                   mode=mode, plan=plan.name, seed=seed, encoder=encoder,
                                   targets_mm=(plan.positions * 1e3).tolist(),
@@ -132,8 +129,6 @@ def run_one(params: FalconParams, plan: BiopsyPlan, mode: str, *, seed: int = 0,
 def enter_pedal(stream=None):
     """A pedal for the real robot: a perforation is marked when the operator presses Enter
     (a line arrives on ``stream``, default stdin), checked without blocking each period."""
-    import select
-
     stream = sys.stdin if stream is None else stream
 
     def pedal(_state) -> bool:
@@ -170,7 +165,7 @@ def backend_params(params: FalconParams, backend: str, encoder: str = "auto") ->
         raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {encoder!r}")
     if backend == "sim":
         return params
-    from falcon_twin.backends.emulator import board_params
+    from falcon_twin.backends.emulator import board_params  # deferred: pyserial
 
     if encoder == "auto":
         encoder = "quadrature" if params.encoder_quadrature else "single"
@@ -197,8 +192,6 @@ def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: s
     co-simulation (as on the simulator), 5 ms over a real USB serial link.
     ``on_period(state, telemetry)`` once per period (:func:`~falcon_twin.guidance.run.
     run_plan`)."""
-    from falcon_twin.experiments.common import encoder_mode, make_backend
-
     params = backend_params(params, backend, encoder)
     regions = default_regions(plan) if regions is None else regions
     simulated = backend == "hil" and pedal is None
@@ -212,8 +205,6 @@ def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: s
         controller = make_controller(params, robot.control_period, plan, mode,
                                      fixtures=fixtures, regions=regions)
         if log_path is not None:
-            from falcon_twin.logs import RunLogWriter
-
             writer = RunLogWriter(log_path, params, backend=backend, experiment="guidance",
                                   mode=mode, plan=plan.name, encoder_mode=encoder_mode(robot),
                                   operator="simulated" if simulated else "person",
@@ -264,7 +255,8 @@ def run_experiment(
     ``live``: an open :class:`falcon_twin.replay.live.LiveView` that shows each run.
     ``workers``: processes the runs are spread over (default one per core; 1: in turn), with
     the same results (:func:`falcon_twin.experiments.parallel.map_runs`); a live view runs
-    them in turn."""
+    them in turn. ``progress``: a text stream (stderr) for a tqdm bar of the runs, advanced
+    as each finishes; None: no bar."""
     for m in modes:
         if m not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}, got {m!r}")
@@ -304,22 +296,21 @@ def run_experiment(
                                                   log_path=log_path, regions=regions)))
     if live is not None:
         workers = 1  # one view: the runs in turn
-    if workers == 1 or len(jobs) == 1:
-        results = []
-        for params, plan, mode, kw in jobs:
-            if progress is not None:
-                print(f"guidance: {params.name} / {mode} ({len(plan)} targets)", file=progress,
-                      flush=True)
-            if live is not None:
-                live.begin(params, f"{params.name} / {mode} (sim)", targets=plan.positions)
-            results.append(run_one(params, plan, mode,
-                                   on_period=None if live is None else live.update, **kw))
-    else:  # independent runs over the cores, in the same order (:mod:`..parallel`)
-        if progress is not None:
-            print(f"guidance: {len(jobs)} runs ({', '.join(sorted(runs))} x "
-                  f"{', '.join(modes)}) over {min(len(jobs), workers or default_workers())} "
-                  "processes", file=progress, flush=True)
-        results = map_runs(_run_job, jobs, workers)
+    # one bar of runs (robot x mode), advanced as each finishes; none without ``progress``
+    with tqdm(total=len(jobs), desc="guidance", unit="run", file=progress,
+              disable=progress is None) as bar:
+        if workers == 1 or len(jobs) == 1:
+            results = []
+            for params, plan, mode, kw in jobs:
+                bar.set_postfix_str(f"{params.name} / {mode}")
+                if live is not None:
+                    live.begin(params, f"{params.name} / {mode} (sim)", targets=plan.positions)
+                results.append(run_one(params, plan, mode,
+                                       on_period=None if live is None else live.update, **kw))
+                bar.update()
+        else:  # independent runs over the cores, in the same order (:mod:`..parallel`)
+            bar.set_postfix_str(f"{min(len(jobs), workers or default_workers())} processes")
+            results = map_runs(_run_job, jobs, workers, on_done=lambda _: bar.update())
     for (params, plan, mode, _), res in zip(jobs, results, strict=True):
         runs[params.name][mode] = res
         entries[params.name]["modes"][mode] = res.metrics()
@@ -334,7 +325,7 @@ def run_experiment(
     report["status"] = "failed" if failures else "ok"
     report["failures"] = failures
     if plots:
-        from falcon_twin.guidance.plots import plot_errors, plot_paths
+        from falcon_twin.guidance.plots import plot_errors, plot_paths  # deferred: matplotlib
 
         for name, by_mode in runs.items():
             plot_paths(by_mode, folder / f"paths_{name}.png")
@@ -380,8 +371,7 @@ def _region_json(region) -> dict:
 
 def _replays(folder: Path, runs: dict) -> dict:
     """Meshcat pages: the guidance run animated, the transparent run as a ghost."""
-    from falcon_twin.logs import RunLog
-    from falcon_twin.replay import write_html
+    from falcon_twin.replay import write_html  # deferred: meshcat
 
     pages = {}
     for name, by_mode in runs.items():
