@@ -126,7 +126,7 @@ def test_link_delay(delay):
 
 def test_bad_configuration_is_a_clear_error():
     with pytest.raises(ValueError, match="slice"):
-        CoSimulation(PARAMS, slice=0.0015, timestep=0.001)
+        CoSimulation(PARAMS, time_slice=0.0015, timestep=0.001)
     with pytest.raises(ValueError, match="link_delay"):
         CoSimulation(PARAMS, link_delay=-1.0)
     with pytest.raises(ValueError, match="home_angles"):

@@ -114,7 +114,7 @@ class CoSimulation:
     ----------
     params : the plant (geometry, masses, drive: damping, friction, rotor inertia).
     baudrate : firmware build (1,000,000 or 115200).
-    slice : seconds per lockstep exchange; a whole number of MuJoCo ``timestep``.
+    time_slice : seconds per lockstep exchange; a whole number of MuJoCo ``timestep``.
     timestep : MuJoCo step (s).
     link_delay : seconds between a host writing a byte and the MCU receiving it.
     home_angles : joint angles (3,) rad of the homing sensors' switching points.
@@ -128,17 +128,17 @@ class CoSimulation:
     """
 
     def __init__(self, params: FalconParams, *, baudrate: int = 1_000_000,
-                 slice: float = 0.001, timestep: float = 0.001, link_delay: float = 0.0,
+                 time_slice: float = 0.001, timestep: float = 0.001, link_delay: float = 0.0,
                  home_angles=None, mass_model: str = "realistic", build: bool = True,
                  pin_update: float = 16e-6, encoder: str | None = None) -> None:
-        ratio = slice / timestep
-        if not slice > 0 or abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ValueError(f"slice ({slice!r} s) must be a positive whole multiple of the "
-                             f"timestep ({timestep!r} s)")
+        ratio = time_slice / timestep
+        if not time_slice > 0 or abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(f"time_slice ({time_slice!r} s) must be a positive whole multiple of "
+                             f"the timestep ({timestep!r} s)")
         if not (math.isfinite(link_delay) and link_delay >= 0):
             raise ValueError(f"link_delay must be a non-negative number of s, got {link_delay!r}")
         self.params = params
-        self.slice = float(slice)
+        self.slice = float(time_slice)
         self.timestep = float(timestep)
         self.substeps = int(round(ratio))
         self.link_delay = float(link_delay)
@@ -381,7 +381,7 @@ class HilBackend(SerialBackend):
     params : what the controller believes about the robot (counts per radian, limits).
     plant_params : the co-simulated robot (default ``params``).
     link_delay : s from the PC writing a byte to the MCU receiving it (emulated).
-    slice, timestep, mass_model : of the co-simulation (:class:`CoSimulation`).
+    time_slice, timestep, mass_model : of the co-simulation (:class:`CoSimulation`).
     home_offset : homing sensors this far (rad) below the model's home pose.
     encoder : firmware build to run, ``"single"`` or ``"quadrature"``; None (default) picks
         the one ``params`` describe (``encoder_quadrature``). Forcing the other makes the
@@ -391,13 +391,14 @@ class HilBackend(SerialBackend):
 
     def __init__(self, params: FalconParams | None = None, *,
                  plant_params: FalconParams | None = None, link_delay: float = 0.0,
-                 slice: float = 0.001, timestep: float = 0.001, mass_model: str = "realistic",
+                 time_slice: float = 0.001, timestep: float = 0.001, mass_model: str = "realistic",
                  home_offset: float = 0.15, baudrate: int = 1_000_000, build: bool = True,
                  encoder: str | None = None, **kwargs) -> None:
         params = params if params is not None else FalconParams()
         plant = plant_params if plant_params is not None else params
         home = default_home_angles(params, home_offset)
-        self.cosim = CoSimulation(plant, baudrate=baudrate, slice=slice, timestep=timestep,
+        self.cosim = CoSimulation(plant, baudrate=baudrate, time_slice=time_slice,
+                                  timestep=timestep,
                                   link_delay=link_delay, home_angles=home,
                                   mass_model=mass_model, build=build,
                                   encoder=encoder_of(params) if encoder is None else encoder)
