@@ -311,7 +311,7 @@ def print_gain_tuning(f: dict, presets, segments: int, segment_duration: float) 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="wall time per env")
-    add_robot_argument(parser, help="robot of Track-v0")
+    add_robot_argument(parser, role="robot of Track-v0")
     parser.add_argument("--gain-tuning", action="store_true",
                         help="instead: GainTuning-v0 evaluations/s (gain_tuning_figures)")
     parser.add_argument("--evaluations", type=int, default=6,

@@ -109,12 +109,13 @@ def ms(value: float | None) -> float | None:
 # -- options -----------------------------------------------------------------------------------
 def add_robot_argument(parser: argparse.ArgumentParser, default: str | None = "original", *,
                        repeatable: bool = False, flag: str = "--robot", shown: str | None = None,
-                       help: str = "robot") -> None:
+                       role: str = "robot") -> None:
     """``--robot PRESET_OR_FILE`` (``type=robot``: the parsed value is a FalconParams, or
     ``default`` resolved). ``repeatable``: a list, None when not given (the command's own
-    default). ``shown``: the default as the help names it (default ``default``)."""
+    default). ``shown``: the default as the help names it (default ``default``); ``role``:
+    what the robot is for, as the help opens (default "robot")."""
     presets = ", ".join(sorted(PRESETS))
-    text = (f"{help}: a preset ({presets}) or a parameter file (TOML or JSON, mm and degrees)"
+    text = (f"{role}: a preset ({presets}) or a parameter file (TOML or JSON, mm and degrees)"
             + ("; repeat for several" if repeatable else ""))
     if shown or default:
         text += f" (default {shown or default})"
@@ -152,13 +153,13 @@ def add_scheduler_argument(parser: argparse.ArgumentParser, what: str = "the eva
 
 
 def add_encoder_argument(parser: argparse.ArgumentParser, choices=ENCODERS,
-                         default: str = "quadrature", help: str = "") -> None:
+                         default: str = "quadrature", note: str = "") -> None:
     """``--encoder``: ``quadrature`` (direction from the second channel), ``single`` (the thesis
     prototype's single channel, direction latched from the command) or ``robot`` (as the
     robot's preset or file says); a command offers the values it runs."""
     parser.add_argument("--encoder", default=default, choices=choices,
                         help=f"encoders: {', '.join(choices)} (default {default}; 'robot': as "
-                             f"the robot's preset or file says){'; ' + help if help else ''}")
+                             f"the robot's preset or file says){'; ' + note if note else ''}")
 
 
 def progress_stream(args: argparse.Namespace):

@@ -70,7 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--gains", default=None, metavar="FILE",
                    help="PID gains file written by 'falcon-twin tune' (default: hand-tuned)")
     add_encoder_argument(p, ("quadrature", "robot"),
-                         help="quadrature: 1280 counts/turn, plus one case on the prototype's "
+                         note="quadrature: 1280 counts/turn, plus one case on the prototype's "
                               "single-channel encoders with the host's direction observer; "
                               "robot: every case on the robot's own encoders (the board's "
                               "latch alone)")
@@ -96,7 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--phase-margin", type=positive_float, default=60.0, help="deg (default 60)")
     p.add_argument("--gain-margin", type=positive_float, default=10.0, help="dB (default 10)")
     add_encoder_argument(p, ("quadrature", "robot"),
-                         help="quadrature: 1280 counts/turn; robot: the robot's own (the "
+                         note="quadrature: 1280 counts/turn; robot: the robot's own (the "
                               "prototype's single channel runs away under gravity)")
     p.add_argument("--mass-model", default="realistic", choices=("realistic", "lumped"),
                    help="simulated robot (lumped: no dry friction, the linear model's case)")

@@ -30,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "z 50-400 mm, knee_max 110-175 deg")
     p.add_argument("--cloud", default=None, metavar="FILE",
                    help="tracker export (.csv or .npz, mm); default: the SYNTHETIC cloud")
-    add_robot_argument(p, help="base robot: drive, c, s, phi, crank stops")
+    add_robot_argument(p, role="base robot: drive, c, s, phi, crank stops")
     p.add_argument("--designs", type=positive_int, default=20000,
                    help="designs evaluated (20000)")
     p.add_argument("--pop", type=positive_int, default=200, help="NSGA-II population (200)")

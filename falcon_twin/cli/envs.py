@@ -36,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "between biopsy targets; checked on held-out ones, and on the Fig 19 "
                     "ellipse.")
     add_robot_argument(p, None, repeatable=True, shown="original and optimized",
-                       help="robot to tune")
+                       role="robot to tune")
     add_out_argument(p, "results/tune")
     p.add_argument("--maxfev", type=positive_int, default=40,
                    help="evaluations per robot (default 40)")

@@ -52,7 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("workspace", help="plot and print the usable workspace of designs")
     add_robot_argument(p, None, repeatable=True, shown="original and optimized",
-                       help="robot to include")
+                       role="robot to include")
     add_out_argument(p, "results/workspace", "folder of workspace.png")
     p.add_argument("--spacing", type=positive_float, default=None, metavar="MM",
                    help="grid spacing in mm (default: reach / 60)")

@@ -101,7 +101,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="N_PER_MS",
                         help="guidance integral gain within the capture radius, N/(m s) "
                              "(default 2e4; 0 = pure spring-damper)")
-    c.add_encoder_argument(parser, help="single is the thesis prototype's, unusable for "
+    c.add_encoder_argument(parser, note="single is the thesis prototype's, unusable for "
                                         "co-manipulation")
     c.add_out_argument(parser, "results/guidance")
     parser.add_argument("--no-run-logs", action="store_true",

@@ -71,7 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mode", choices=("faithful", "wellposed", "both"), default="both",
                    help="selection rule(s); both share one grid pass (default both)")
     _add_cloud_argument(p)
-    add_robot_argument(p, help="base robot: c, s, phi and joint ranges are kept")
+    add_robot_argument(p, role="base robot: c, s, phi and joint ranges are kept")
     p.add_argument("--joint-limits", action=argparse.BooleanOptionalAction, default=None,
                    help="count a point only inside the base robot's joint ranges; default: "
                         "off in faithful mode (Algorithm 1 as the thesis states it: the "

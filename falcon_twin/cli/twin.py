@@ -82,7 +82,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "pseudo-terminal, paced to real time. Prints 'PTY /dev/pts/N'; connect "
                     "with --backend serial --port /dev/pts/N, or use --backend hil in "
                     "Python (falcon_twin.backends.hil.HilBackend).")
-    add_robot_argument(p, help="robot of the plant (and the firmware's build)")
+    add_robot_argument(p, role="robot of the plant (and the firmware's build)")
     p.add_argument("--link-delay-ms", type=nonnegative_float, default=0.0, metavar="MS",
                    help="delay from host to MCU, ms (default 0)")
     p.add_argument("--baud", type=int, default=1_000_000, choices=(115200, 1_000_000))
@@ -102,9 +102,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_out_argument(p, "results/excite", "folder of the run log excitation.csv")
     p.add_argument("--backend", choices=("hil", "serial"), default="hil")
     p.add_argument("--port", default=None, help="serial port for --backend serial")
-    add_robot_argument(p, help="the nominal robot")
+    add_robot_argument(p, role="the nominal robot")
     add_robot_argument(p, None, flag="--plant", shown="the nominal robot",
-                       help="co-simulated plant, --backend hil")
+                       role="co-simulated plant, --backend hil")
     p.add_argument("--link-delay-ms", type=nonnegative_float, default=0.0, metavar="MS",
                    help="delay from host to MCU, ms, --backend hil (default 0)")
     p.add_argument("--episodes", type=positive_int, default=16,
@@ -125,7 +125,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("real_log", type=Path,
                    help="excitation run log (falcon-twin excite: PWM episodes)")
     add_out_argument(p, "results/sysid", "output folder (the optimiser's log: optimizer.log)")
-    add_robot_argument(p, None, shown="the log's parameters", help="nominal robot")
+    add_robot_argument(p, None, shown="the log's parameters", role="nominal robot")
     p.add_argument("--max-iters", type=positive_int, default=20, help="optimizer iterations")
     p.add_argument("--initial", choices=("stops", "measured"), default="stops",
                    help="initial pose of every episode (default: on the lower stops)")
