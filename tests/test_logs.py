@@ -3,6 +3,7 @@ import sys
 import textwrap
 
 import numpy as np
+import pandas as pd  # the dev extra installs it: the logs must read in pandas
 import pytest
 
 from falcon_twin import FalconParams
@@ -38,7 +39,6 @@ def test_readable_with_numpy_and_pandas(tmp_path):
     path = _write(tmp_path / "run.csv", 20, FalconParams.preset("original"))
     arr = np.genfromtxt(path, delimiter=",", names=True, skip_header=2)
     assert list(arr.dtype.names) == COLUMNS and arr["counts_0"][-1] == 19
-    pd = pytest.importorskip("pandas", reason="pandas is not installed")
     df = pd.read_csv(path, comment="#")
     assert list(df.columns) == COLUMNS and len(df) == 20
 
@@ -123,7 +123,6 @@ def test_gzip_log_reads_like_the_plain_one(tmp_path):
     # numpy and pandas read the compressed file directly
     arr = np.genfromtxt(packed_path, delimiter=",", names=True, skip_header=2)
     assert list(arr.dtype.names) == COLUMNS and arr["counts_0"][-1] == 499
-    pd = pytest.importorskip("pandas", reason="pandas is not installed")
     assert len(pd.read_csv(packed_path, comment="#")) == 500
 
 
