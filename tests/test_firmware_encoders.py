@@ -1,7 +1,9 @@
 """The firmware's two encoder builds on the emulated board (the real ELF in simavr): single
 channel (rising edges, direction latched from the command) and quadrature (channel B on
 D10-D12, x2 decoding). Ground truth comes from the emulator's plant (signed edges of channel
-A); every time is emulated (firmware) time.
+A); every time is emulated (firmware) time. The board waits for a PC stalled by a loaded
+machine (tests/emulated.py ``PACED``; the sweeps' own default): no test here is about the
+PC's timing.
 
     .venv/bin/python -m pytest -s tests/test_firmware_encoders.py   # prints the measured limits
 """
@@ -12,7 +14,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from emulated import TOLERANT
+from emulated import PACED, TOLERANT
 
 from falcon_twin import protocol as P
 from falcon_twin.backends import Command
@@ -91,7 +93,7 @@ def test_native_core_tests_pass_on_the_quadrature_build():
 def test_hello_reports_the_encoder_build(encoder):
     p = board_params(FalconParams(), encoder)
     assert encoder_slots(p) == 320  # the prototype's disks, whichever build
-    with EmulatedBoard(p) as board, SerialBackend(board.port, p, **TOLERANT) as robot:
+    with EmulatedBoard(p, **PACED) as board, SerialBackend(board.port, p, **TOLERANT) as robot:
         assert robot.hello.encoder == encoder
         assert robot.hello.counts_per_turn == FIRMWARE_COUNTS_PER_TURN[encoder]
         assert robot.board_encoder == encoder
@@ -99,7 +101,8 @@ def test_hello_reports_the_encoder_build(encoder):
 
 
 def test_quadrature_counts_equal_the_true_edges_through_reversals():
-    with EmulatedBoard(QUAD) as board, SerialBackend(board.port, QUAD, **TOLERANT) as robot:
+    with EmulatedBoard(QUAD, **PACED) as board, \
+            SerialBackend(board.port, QUAD, **TOLERANT) as robot:
         robot.home()
         c0, e0 = at_rest(robot, board, "quadrature")
         # no direction latch: each reversal is applied at once, mid-motion
@@ -118,7 +121,8 @@ def test_a_leg_back_driven_against_its_command(encoder, capsys):
     hand) drives it backward: the quadrature build counts the true motion, the single build
     counts every edge in the latched (commanded) direction, the wrong way."""
     p = board_params(FalconParams(), encoder)
-    with EmulatedBoard(p) as board, SerialBackend(board.port, p, mode="pwm", **TOLERANT) as robot:
+    with EmulatedBoard(p, **PACED) as board, \
+            SerialBackend(board.port, p, mode="pwm", **TOLERANT) as robot:
         run(robot, Command.pwm([0.0, 0.0, 0.0]), 5)  # at rest; the latch starts at +1
         c0, e0 = at_rest(robot, board, encoder)
         rising0 = board.state()["motors"][0]["rising"]

@@ -6,7 +6,10 @@ the byte, SYNC-dense garbage does not make the control tick late, and a setpoint
 gets whole frames through.
 
 A raw client (pyserial + :mod:`falcon_twin.protocol`) talks to the board here instead of
-:class:`SerialBackend`, so nothing feeds the watchdog behind the test's back.
+:class:`SerialBackend`, so nothing feeds the watchdog behind the test's back. The board waits
+for a client stalled by a loaded machine (tests/emulated.py ``PACED``): every client here keeps
+reading while it waits, and every bound is in firmware time, so a stall can neither trip the
+watchdog nor stretch a measured time; waits on the test's side end on the board's clock.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import time
 import numpy as np
 import pytest
 import serial
+from emulated import PACED
 
 from falcon_twin import protocol as P
 from falcon_twin.backends.emulator import EmulatedBoard, firmware_elf
@@ -79,10 +83,19 @@ class RawLink:
     def of(self, kind) -> list:
         return [m for _, m in self.frames if isinstance(m, kind)]
 
+    def pump_for(self, board: EmulatedBoard, seconds: float, timeout: float = 20.0) -> None:
+        """Reads what comes until ``seconds`` of firmware time have passed on ``board``."""
+        t0 = board.state()["t"]
+        deadline = time.monotonic() + timeout
+        while board.state()["t"] - t0 < seconds:
+            if time.monotonic() > deadline:
+                pytest.fail(f"the board's clock did not advance {seconds} s in {timeout} s")
+            self.pump()
+
 
 @pytest.fixture
 def board():
-    with EmulatedBoard(PARAMS, theta0=(0.3, 0.2, 0.4)) as b:
+    with EmulatedBoard(PARAMS, theta0=(0.3, 0.2, 0.4), **PACED) as b:
         yield b
 
 
@@ -106,13 +119,10 @@ def test_ping_and_get_counters_alone_do_not_keep_the_motors_running(board, link)
     # watchdog (fed by the setpoint's last byte) trips more than 100 ms after the pong
     link.send(P.Ping(1), P.SetPwm((120, 120, 120)))
     t_set = link.wait(P.Pong, lambda p: p.token == 1).time_us
-    for _ in range(20):  # the duty reaches the pins at the next 2 ms control tick
-        if np.all(duties(board) > 0):
-            break
-        time.sleep(0.002)
+    link.pump_for(board, 0.004)  # the duty reaches the pins at the next 2 ms control tick
     assert np.all(duties(board) > 0)
     # from now on only PING and GET_COUNTERS, every few ms, until the board stops
-    token, deadline = 2, time.monotonic() + 3.0
+    token, deadline = 2, time.monotonic() + 20.0
     while time.monotonic() < deadline:
         link.send(P.Ping(token), P.GetCounters())
         token += 1
@@ -149,25 +159,27 @@ def test_link_watchdog_above_500_ms_is_refused(board, link):
 def test_homing_keepalive_feeds_the_watchdog_and_ping_does_not(board, link):
     assert link.request(P.Home(0x07, -0.5 * PARAMS.counts_per_radian, 20000)).result == 0
     t0 = board.state()["t"]
-    for _ in range(40):  # pings only: homing must stop after the 100 ms watchdog
+    # pings only, every 5 ms of firmware time for 0.2 s: homing must stop after the 100 ms
+    # watchdog (homing from 0.2-0.4 rad at 0.5 rad/s takes longer than that)
+    while board.state()["t"] - t0 < 0.2:
         link.send(P.Ping(0))
-        time.sleep(0.005)
-    link.pump()
+        link.pump_for(board, 0.005)
     tel = link.wait(P.Telemetry)
     assert tel.faults & P.FAULT_WATCHDOG and tel.mode == P.MODE_IDLE
     assert link.request(P.ClearFaults()).result == P.ACK_OK
-    board_before = board.state()["t"]
-    assert board_before - t0 > 0.1
-    # with the keep-alive (HOME, mask 0) homing runs to its end
+    # with the keep-alive (HOME, mask 0) every 20 ms of firmware time homing runs to its end
     assert link.request(P.Home(0x07, -0.5 * PARAMS.counts_per_radian, 20000)).result == 0
-    deadline = time.monotonic() + 20
+    since = len(link.frames)  # telemetry from before this HOME's ACK does not count
+    deadline = time.monotonic() + 60
+    t = None
     while time.monotonic() < deadline:
         link.send(P.Home(0, 0.0, 0))
-        time.sleep(0.02)
-        link.pump()
-        t = link.of(P.Telemetry)[-1]
-        if t.mode == P.MODE_IDLE:
+        link.pump_for(board, 0.02)
+        after = [m for _, m in link.frames[since:] if isinstance(m, P.Telemetry)]
+        t = after[-1] if after else None
+        if t is not None and t.mode == P.MODE_IDLE:
             break
+    assert t is not None and t.mode == P.MODE_IDLE, t
     assert t.faults == 0 and t.status & 0x07 == 0x07, (t.faults, t.status)
     # once idle, a late keep-alive is refused and starts nothing
     assert link.request(P.Home(0, 0.0, 0)).result == P.ACK_BAD_MODE
@@ -191,14 +203,14 @@ def test_reset_code_drives_the_motor_pins_low_before_anything_else():
 
 
 def test_hung_loop_stops_the_motors_within_150_ms_and_the_hello_reports_it():
-    with EmulatedBoard(PARAMS, test_hooks=True) as board:
+    with EmulatedBoard(PARAMS, test_hooks=True, **PACED) as board:
         link = RawLink(board.port)
         try:
             link.send(P.HelloReq())
             assert link.wait(P.Hello).reset_flags & 0x08 == 0
             assert link.request(P.SetMode(P.MODE_PWM)).result == P.ACK_OK
             link.send(P.SetPwm((150, 150, 150)))
-            time.sleep(0.02)
+            link.pump_for(board, 0.01)  # firmware time: the next 2 ms control tick and more
             assert np.all(duties(board) > 0)
             link.send(P.HangForTest())
             hello = link.wait(P.Hello, timeout=5.0)  # the board's boot hello after the reset
@@ -227,13 +239,16 @@ def _cascade(windows: int) -> bytes:
     return bytes(out)
 
 
-def _drain(board: EmulatedBoard, total: int, timeout: float = 20.0) -> None:
+def _drain(board: EmulatedBoard, link: RawLink, total: int, timeout: float = 20.0) -> None:
+    """Until the emulated UART has received ``total`` bytes, and 50 ms of firmware time more
+    (beyond the parser's 20 ms inter-byte timeout: the flood's last partial frame is dropped
+    before the next request comes); the client reads meanwhile."""
     deadline = time.monotonic() + timeout
     while board.state()["rx_bytes"] < total:
         if time.monotonic() > deadline:
             pytest.fail("the emulator did not deliver the flood")
-        time.sleep(0.02)
-    time.sleep(0.05)
+        link.pump()
+    link.pump_for(board, 0.05)
 
 
 def test_rx_flood_is_counted_to_the_byte(board, link):
@@ -244,7 +259,7 @@ def test_rx_flood_is_counted_to_the_byte(board, link):
     c0 = link.counters()
     r0 = board.state()["rx_bytes"]  # bytes the emulated UART received
     link.io.write(garbage)
-    _drain(board, r0 + len(garbage))
+    _drain(board, link, r0 + len(garbage))
     c = link.counters()
     received = board.state()["rx_bytes"] - r0
     overflow = c.rx_overflow - c0.rx_overflow
@@ -262,7 +277,7 @@ def test_sync_dense_garbage_does_not_make_the_control_tick_late(board, link):
     s0 = board.state()
     t0, total = s0["t"], s0["rx_bytes"] + len(garbage)
     link.io.write(garbage)
-    _drain(board, total)
+    _drain(board, link, total)
     span = board.state()["t"] - t0
     c1 = link.counters()
     assert span > 0.34  # firmware time the garbage kept coming
@@ -287,7 +302,7 @@ def test_a_setpoint_flood_at_the_line_rate_still_gets_frames_through(board, link
     c0 = link.counters()
     s0 = board.state()
     link.io.write(flood)
-    _drain(board, s0["rx_bytes"] + len(flood))
+    _drain(board, link, s0["rx_bytes"] + len(flood))
     span = board.state()["t"] - s0["t"]  # firmware time
     c1 = link.counters()
     assert c1.rx_overflow - c0.rx_overflow > 10_000  # far more than the board could parse

@@ -147,12 +147,17 @@ def test_falcon_twin_hil_serves_the_firmware_on_a_pty():
         assert ready, "falcon-twin hil did not print its pty"
         line = proc.stdout.readline().split()
         assert line[0] == "PTY"
+        # the longest watchdog: the served board runs at real time, and this test is not about
+        # the PC's timing (a loaded machine stalls it for more than the default 0.1 s)
         with SerialBackend(line[1], PARAMS, mode="pwm", control_period=0.01, link_timeout=3.0,
-                           hello_timeout=20.0) as robot:
-            s0 = robot.read()
+                           hello_timeout=20.0, watchdog=0.5) as robot:
+            s0, n0 = robot.read(), robot._telemetry_count
             for _ in range(20):
                 s = robot.step()
-            assert s.time - s0.time == pytest.approx(0.2, abs=0.015)
+            # a frame every 10 ms of firmware time (a step after a stall takes in several)
+            frames = robot._telemetry_count - n0
+            assert frames >= 20 and s.extra["rx_gaps"] == 0
+            assert s.time - s0.time == pytest.approx(0.01 * frames, abs=0.0015)
     finally:
         proc.terminate()
         proc.wait(timeout=10)

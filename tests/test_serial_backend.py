@@ -2,7 +2,10 @@
 on a pseudo-terminal, the plant (motors, encoders, homing sensors) in the emulator host.
 
 Ground truth comes from the emulator (true encoder edges, applied duties, emulated time);
-the watchdog is measured in firmware (emulated) time, never by the wall clock.
+the watchdog is measured in firmware (emulated) time, never by the wall clock. The board waits
+for a PC stalled by a loaded machine (tests/emulated.py ``PACED``) except where the PC's
+silence is the subject (the watchdog tripping when the PC stalls) or the board must reset on
+open like an Uno.
 """
 
 from __future__ import annotations
@@ -11,11 +14,11 @@ import time
 
 import numpy as np
 import pytest
-from emulated import TOLERANT
+from emulated import PACED, TOLERANT
 
 from falcon_twin import protocol as P
 from falcon_twin.backends import Backend, Command
-from falcon_twin.backends.emulator import EmulatedBoard
+from falcon_twin.backends.emulator import HOST_LEAD, EmulatedBoard
 from falcon_twin.backends.serial import (
     BoardRefusedError,
     LinkLostError,
@@ -30,7 +33,15 @@ CPR = PARAMS.counts_per_radian
 
 @pytest.fixture
 def board():
-    """A fresh emulated board per test (starts in about 0.1 s), legs 0.2-0.4 rad above home."""
+    """A fresh emulated board per test (starts in about 0.1 s), legs 0.2-0.4 rad above home;
+    it waits for a PC stalled by a loaded machine (``PACED``)."""
+    with EmulatedBoard(PARAMS, theta0=(0.3, 0.2, 0.4), **PACED) as b:
+        yield b
+
+
+@pytest.fixture
+def realtime_board():
+    """The same at plain real time: it runs on whatever the PC does."""
     with EmulatedBoard(PARAMS, theta0=(0.3, 0.2, 0.4)) as b:
         yield b
 
@@ -56,11 +67,14 @@ def at_rest(robot: SerialBackend, board: EmulatedBoard) -> tuple[np.ndarray, np.
     return robot.step().counts, true_edges(board)
 
 
-def pause(board: EmulatedBoard, seconds: float) -> None:
-    """Wait until ``seconds`` of emulated (firmware) time have passed."""
+def pause(board: EmulatedBoard, seconds: float, robot: SerialBackend | None = None) -> None:
+    """Wait until ``seconds`` of emulated (firmware) time have passed, reading what ``robot``
+    receives meanwhile (a paced board waits for a PC that does not read)."""
     t0 = board.state()["t"]
     while board.state()["t"] - t0 < seconds:
-        time.sleep(0.005)
+        if robot is not None:
+            robot.read()
+        time.sleep(0.002)
 
 
 def run(robot: SerialBackend, command: Command, steps: int):
@@ -212,12 +226,12 @@ def test_corrupt_and_truncated_frames_are_counted_and_never_executed(board):
             bad[k] ^= 1 << int(rng.integers(0, 8))
             robot.send_raw(bytes(bad))
             n_bad += 1
-            pause(board, 0.03)  # longer than the inter-byte timeout, in firmware time
+            pause(board, 0.03, robot)  # longer than the inter-byte timeout, firmware time
             robot.step()
         for cut in (3, 6, len(good) - 1):  # truncated frames
             robot.send_raw(good[:cut])
             n_bad += 1
-            pause(board, 0.03)
+            pause(board, 0.03, robot)
             robot.step()
         robot.send_raw(good[:8])  # truncated and followed at once by a good frame: resync
         n_bad += 1
@@ -301,8 +315,9 @@ def test_a_board_reset_mid_run_is_reported_and_reconnecting_rehomes(board):
         robot.close()
 
 
-def test_watchdog_fault_raises_a_clear_error_when_the_pc_stalls(board):
-    with SerialBackend(board.port, PARAMS, watchdog=0.05) as robot:
+def test_watchdog_fault_raises_a_clear_error_when_the_pc_stalls(realtime_board):
+    # at real time: the PC's silence is the subject (a paced board would wait for it)
+    with SerialBackend(realtime_board.port, PARAMS, watchdog=0.05) as robot:
         # inside the raises block: a loaded machine may stall the test before the sleep too
         with pytest.raises(LinkLostError, match="watchdog tripped"):
             robot.write(Command.velocity([0.5, 0.5, 0.5]))
@@ -310,6 +325,31 @@ def test_watchdog_fault_raises_a_clear_error_when_the_pc_stalls(board):
             time.sleep(0.3)  # the PC stalls: no command for six watchdog periods
             for _ in range(20):
                 robot.step()
+
+
+def test_a_paced_board_waits_for_a_stalled_pc_and_goes_on_when_it_reads(board):
+    """What makes the other tests robust on a loaded machine (``PACED``): the board stops its
+    clock once a byte has waited unread for HOST_LEAD, so a PC stalled for six watchdog
+    periods trips nothing; the real-time board trips (the test above)."""
+    with SerialBackend(board.port, PARAMS, watchdog=0.05) as robot:  # telemetry every 10 ms
+        robot.write(Command.velocity([0.5, 0.5, 0.5]))
+        robot.step()
+        t0 = board.state()["t"]
+        time.sleep(0.3)  # the PC stalls: it neither reads nor sends
+        s = board.state()
+        # firmware time: to the next telemetry frame, then HOST_LEAD with it unread
+        assert s["waiting"] == 1 and s["host_waits"] >= 1
+        assert s["t"] - t0 <= 0.010 + HOST_LEAD + 0.005, s["t"] - t0
+        states = [robot.step() for _ in range(20)]  # no LinkLostError: the watchdog held
+        assert all(st.status == 0 for st in states)
+        assert states[-1].time - states[0].time >= 0.19  # and the board runs on
+        assert board.state()["host_wait_s"] > 0.1  # wall seconds it waited
+        robot.write(Command.velocity([0.0, 0.0, 0.0]))
+        robot.step()
+    with pytest.raises(ValueError, match="host_lead"):
+        EmulatedBoard(PARAMS, host_lead=0.2)
+    with pytest.raises(ValueError, match="reset_on_open"):
+        EmulatedBoard(PARAMS, host_lead=HOST_LEAD, reset_on_open=True)
 
 
 def test_open_fails_clearly_on_a_wrong_port():

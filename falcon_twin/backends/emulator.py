@@ -14,6 +14,13 @@ The plant integrates each motor alone (the averaged model of :mod:`falcon_twin.m
 plus the leg's lumped inertia reflected through the cable, no gravity, no coupling; an external
 joint torque per leg can be applied with :meth:`EmulatedBoard.load`).
 
+The board runs at real time (``speed`` 1): like a real board, it trips its link watchdog when
+the PC goes quiet for longer, a PC descheduled by a loaded machine included. With
+``host_lead`` it waits for the PC instead: emulated time stands still while a byte it sent has
+waited unread for longer than ``host_lead`` (emulated seconds), so a stalled PC cannot trip
+the watchdog, and a PC that keeps reading sees it exactly as at real time. :data:`HOST_LEAD`
+is the value the tests use where the PC's own timing is not what they test.
+
 Two encoder builds of the firmware (``firmware/Makefile`` ``ENCODER=``): ``"single"`` (the
 thesis prototype: one channel, rising edges, 320 counts per motor turn, direction latched from
 the command) and ``"quadrature"`` (channel B on D10-D12, x2 decoding: 640 counts per motor
@@ -40,7 +47,7 @@ from falcon_twin.backends.serial import LinkLostError, SerialBackend
 from falcon_twin.params import FalconParams
 
 __all__ = [
-    "EmulatedBoard", "EmulatorError", "ENCODERS", "FIRMWARE_COUNTS_PER_TURN",
+    "EmulatedBoard", "EmulatorError", "ENCODERS", "FIRMWARE_COUNTS_PER_TURN", "HOST_LEAD",
     "SLOTS_PER_TURN", "board_params", "edge_rate_sweep", "encoder_of", "encoder_slots",
     "ensure_built", "firmware_elf", "run_make",
 ]
@@ -70,6 +77,12 @@ SLOTS_PER_TURN = 320
 #: counts per motor turn of each firmware build, as its HELLO reports them: one per rising
 #: edge (single), one per edge of channel A (quadrature, x2 decoding; firmware/README.md)
 FIRMWARE_COUNTS_PER_TURN = {"single": SLOTS_PER_TURN, "quadrature": 2 * SLOTS_PER_TURN}
+#: s of emulated time the board may run on while the PC leaves its bytes unread, for a board
+#: that waits for the PC (``EmulatedBoard(host_lead=HOST_LEAD)``): far below the shortest link
+#: watchdog the tests set while the PC keeps up (50 ms); a PC that reads each telemetry frame
+#: (every 10 ms by default) then feeds the watchdog at most 2 periods + this apart, in
+#: firmware time, however long the machine stalls it
+HOST_LEAD = 0.01
 
 
 class EmulatorError(RuntimeError):
@@ -188,19 +201,29 @@ class EmulatedBoard:
     ``"single"`` or ``"quadrature"``; None (default) takes it from ``params``
     (:func:`encoder_of`); the disk's slots come from ``params`` (:func:`encoder_slots`), so
     forcing the other build makes a mismatch the backends must refuse. ``plant_dt``: seconds
-    per plant step, the time resolution of the encoder edges.
+    per plant step, the time resolution of the encoder edges. ``host_lead``: 0 (default) real
+    time; else at most 0.1 s, the board waits for a PC that left a byte unread for longer than
+    that (emulated s; see the module docstring; only while the line is up and a program has
+    the port open; not with ``reset_on_open``). A test of what the board does when the PC
+    stops reading (its watchdog) needs 0.
     """
 
     def __init__(self, params: FalconParams | None = None, *, baudrate: int = 1_000_000,
                  speed: float = 1.0, theta0=(0.3, 0.2, 0.4), home_angle: float = 0.0,
                  build: bool = True, test_hooks: bool = False,
                  reset_on_open: bool = False, encoder: str | None = None,
-                 plant_dt: float = 4e-6) -> None:
+                 plant_dt: float = 4e-6, host_lead: float = 0.0) -> None:
         self.params = params if params is not None else FalconParams()
         self.baudrate = baudrate
         self.encoder = encoder_of(self.params) if encoder is None else _check_encoder(encoder)
         if not (math.isfinite(plant_dt) and 0 < plant_dt <= 1e-4):
             raise ValueError(f"plant_dt must be within (0, 1e-4] s, got {plant_dt!r}")
+        if not (math.isfinite(host_lead) and 0 <= host_lead <= 0.1):
+            raise ValueError(f"host_lead must be within 0..0.1 s, got {host_lead!r}")
+        if host_lead and reset_on_open:
+            raise ValueError("host_lead needs reset_on_open=False (the board reads the PC's "
+                             "backlog on the port, which an Uno-like reset must leave closed)")
+        self.host_lead = float(host_lead)
         elf = firmware_elf(baudrate, test_hooks, self.encoder)
         self.elf = elf
         if build:
@@ -216,6 +239,7 @@ class EmulatedBoard:
                 "--theta0", ",".join(repr(t) for t in theta0),
                 "--home-angle", repr(float(home_angle)),
                 "--reset-on-open", "1" if reset_on_open else "0", "--plant-dt", repr(plant_dt),
+                "--host-lead", repr(self.host_lead),
                 *plant_arguments(self.params)]
         self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       stderr=subprocess.PIPE, text=True, bufsize=1)
@@ -246,7 +270,9 @@ class EmulatedBoard:
         return reply
 
     def state(self) -> dict:
-        """Plant ground truth; times are emulated seconds (see the module docstring)."""
+        """Plant ground truth; times are emulated seconds (see the module docstring). With
+        ``host_lead``: ``host_waits`` (times the board waited for the PC), ``host_wait_s``
+        (wall seconds it waited, the current wait not counted), ``waiting`` (now)."""
         return self._command("state")
 
     def link(self, up: bool) -> dict:
@@ -289,7 +315,8 @@ class EmulatedBoard:
 
 def edge_rate_sweep(encoder: str, duties, *, motors=(0, 1, 2), params: FalconParams | None = None,
                     settle: float = 0.3, measure: float = 0.1, plant_dt: float = 1e-6,
-                    speed: float = 1.0, stop_at_first_loss: bool = True) -> list[dict]:
+                    speed: float = 1.0, stop_at_first_loss: bool = True,
+                    host_lead: float = HOST_LEAD) -> list[dict]:
     """Counting accuracy of the ``encoder`` build against the encoder edge rate, on the
     emulated board: for each duty (the ``motors`` driven, PWM mode, gravity-free plant) spin up
     for ``settle`` s, measure the edge rate and the encoder interrupt over ``measure`` s, stop,
@@ -302,17 +329,19 @@ def edge_rate_sweep(encoder: str, duties, *, motors=(0, 1, 2), params: FalconPar
     quadrature); ``isr_cycles`` mean and ``isr_max`` cycles per encoder interrupt (vector
     entry to ``reti``), ``isr_load`` the CPU fraction it took; ``loop_overruns`` control ticks
     more than one period late and ``max_loop_gap_us`` during the level; ``link_lost``: the
-    board stopped answering or its link watchdog (0.5 s) tripped, its loop starved by the
-    interrupt (the sweep ends there). All times are emulated. Stops after the first level that
-    lost a count when ``stop_at_first_loss``."""
+    board stopped answering (no telemetry for 2 s) or its link watchdog (0.5 s) tripped, its
+    loop starved by the interrupt (the sweep ends there). All times are emulated. Stops after
+    the first level that lost a count when ``stop_at_first_loss``. ``host_lead``: the board
+    waits for the PC (:class:`EmulatedBoard`; default :data:`HOST_LEAD`), so a PC stalled by a
+    loaded machine cannot trip the watchdog: a trip is the board's own starved loop."""
     p = board_params(params if params is not None else FalconParams(), encoder)
     truth_key = "a_edges" if encoder == "quadrature" else "edges"
     scale = np.zeros(3)
     scale[list(motors)] = (1.0, 0.97, 0.94)[:len(motors)]
     rows = []
-    with EmulatedBoard(p, speed=speed, plant_dt=plant_dt) as board, \
+    with EmulatedBoard(p, speed=speed, plant_dt=plant_dt, host_lead=host_lead) as board, \
             SerialBackend(board.port, p, mode="pwm", control_period=0.01,
-                          watchdog=0.5) as robot:
+                          watchdog=0.5, link_timeout=2.0) as robot:
 
         def at_rest():
             for _ in range(400):

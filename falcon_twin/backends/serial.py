@@ -81,7 +81,11 @@ class SerialBackend(Backend):
     watchdog : seconds without a motion command (a setpoint; during homing the homing
         keep-alive) after which the board stops its motors; 0.01..0.5 s.
     link_timeout : seconds without telemetry after which :class:`LinkLostError` is raised.
-    hello_timeout : seconds to wait for the board's hello on open.
+    hello_timeout : seconds to wait for the board's hello on open; the configuration that
+        follows (mode, faults, watchdog and telemetry period, gains, the first telemetry)
+        gets as long again, each request re-sent every ``link_timeout`` until answered (they
+        are idempotent: a frame lost on the line, or a board or PC slowed by a loaded
+        machine, costs a retry, not the connection).
     home_velocity : joint rad/s of the homing move (negative: toward the sensors).
     home_timeout : seconds the board allows for homing.
     home_theta1 : joint angles (rad) at the homing sensors' switching points; None (the
@@ -257,9 +261,10 @@ class SerialBackend(Backend):
             self._hello_seen += 1
 
     def _wait_for(self, what: str, predicate, timeout: float,
-                  keepalive: P._Message | None = None):
+                  keepalive: P._Message | None = None, *, quiet: bool = False):
         """Pumps until ``predicate()`` is truthy; ``keepalive`` is re-sent every third of the
-        watchdog (only motion commands feed the board's watchdog: a PING would not)."""
+        watchdog (only motion commands feed the board's watchdog: a PING would not). After
+        ``timeout`` s: :class:`LinkLostError`, or None if ``quiet``."""
         deadline = self._clock() + timeout
         next_keepalive = self._clock()
         while True:
@@ -268,6 +273,12 @@ class SerialBackend(Backend):
                 return result
             now = self._clock()
             if now >= deadline:
+                # what arrived while this process was not running (a loaded machine can
+                # deschedule it past the deadline) is an answer in time, not a lost link
+                self._pump(False)
+                result = predicate()
+                if result or quiet:
+                    return result or None
                 raise LinkLostError(
                     f"no {what} from {self._where()} within {timeout * 1000:.0f} ms "
                     f"(link lost, wrong baud rate or board not running this firmware)")
@@ -276,11 +287,33 @@ class SerialBackend(Backend):
                 next_keepalive = now + self.watchdog / 3
             self._pump(True)
 
-    def _request(self, message: P._Message, timeout: float | None = None) -> P.Ack:
-        """Sends a command and waits for its ACK; refusals raise :class:`BoardRefusedError`."""
-        seq = self._send(message)
-        ack = self._wait_for(f"ACK of {type(message).__name__}",
-                             lambda: self._acks.pop(seq, None), timeout or self.link_timeout)
+    def _request(self, message: P._Message, timeout: float | None = None, *,
+                 until: float | None = None) -> P.Ack:
+        """Sends a command and waits ``timeout`` (default ``link_timeout``) for its ACK;
+        refusals raise :class:`BoardRefusedError`. ``until`` (a time on this clock): an
+        idempotent request, re-sent every ``timeout`` until answered or ``until`` passes
+        (the ACK of any copy answers it)."""
+        what = f"ACK of {type(message).__name__}"
+        timeout = timeout or self.link_timeout
+        start = self._clock()
+        seqs = [self._send(message)]
+
+        def answered():
+            return next((self._acks.pop(q) for q in seqs if q in self._acks), None)
+
+        while True:
+            left = timeout if until is None else min(timeout, until - self._clock())
+            ack = self._wait_for(what, answered, max(left, 1e-3), quiet=True)
+            if ack is not None:
+                break
+            if until is None or self._clock() >= until:
+                span, tries = timeout, ""
+                if len(seqs) > 1:
+                    span, tries = self._clock() - start, f", sent {len(seqs)} times"
+                raise LinkLostError(
+                    f"no {what} from {self._where()} within {span * 1000:.0f} ms{tries} (link "
+                    f"lost, wrong baud rate or board not running this firmware)")
+            seqs.append(self._send(message))
         if ack.result != P.ACK_OK:
             faults = self._telemetry.faults if self._telemetry else 0
             raise BoardRefusedError(
@@ -316,6 +349,9 @@ class SerialBackend(Backend):
         while self.hello is None:
             now = self._clock()
             if now >= deadline:
+                self._pump(False)  # what came while this process was descheduled counts
+                if self.hello is not None:
+                    break
                 raise LinkLostError(
                     f"no hello from {self._where()} within {self.hello_timeout:.1f} s at "
                     f"{self.baudrate} baud (wrong port or baud rate, or another firmware)")
@@ -336,13 +372,18 @@ class SerialBackend(Backend):
                 f"the board on {self._where()} was reset by its hardware watchdog (its loop "
                 f"hung); the fault is cleared and the board restarted idle", RuntimeWarning,
                 stacklevel=3)
-        self._request(P.SetMode(P.MODE_IDLE))
-        self._request(P.ClearFaults())
-        self._request(P.SetConfig(self._watchdog_ms, self._telemetry_units, self._rest_ms))
+        # the configuration: idempotent requests, each re-sent every link_timeout until
+        # answered, within hello_timeout in all
+        until = self._clock() + self.hello_timeout
+        self._request(P.SetMode(P.MODE_IDLE), until=until)
+        self._request(P.ClearFaults(), until=until)
+        self._request(P.SetConfig(self._watchdog_ms, self._telemetry_units, self._rest_ms),
+                      until=until)
         if self.gains is not None:
-            self._request(P.SetGains(0x07, *self.gains))
+            self._request(P.SetGains(0x07, *self.gains), until=until)
         count = self._telemetry_count  # frames come in order: the next one is configured
-        self._wait_for("telemetry", lambda: self._telemetry_count > count, self.link_timeout)
+        self._wait_for("telemetry", lambda: self._telemetry_count > count,
+                       max(self.link_timeout, until - self._clock()))
         # A board slow to start (a bootloader, an emulator compiling its plant) answers every
         # HELLO request queued meanwhile: those HELLOs precede the ACKs above, so they are
         # answers, not a reset. A reset from now on is one.

@@ -47,9 +47,11 @@ def _check(args: argparse.Namespace) -> int:
         raise ValueError(f"--duration must be within 0..5 s, got {args.duration!r}")
     params = FalconParams()
     if args.emulator:
-        from falcon_twin.backends.emulator import EmulatedBoard
+        from falcon_twin.backends.emulator import HOST_LEAD, EmulatedBoard
 
-        with EmulatedBoard(params, baudrate=args.baud) as board:
+        # the board waits for this process if a loaded machine stalls it (host_lead): the
+        # check is of the firmware and the link, not of this PC's scheduling
+        with EmulatedBoard(params, baudrate=args.baud, host_lead=HOST_LEAD) as board:
             print(f"emulated board on {board.port} ({args.baud} baud)")
             return check(board.port, params, args.baud, math.radians(args.speed),
                          args.duration, not args.no_motors)

@@ -3,7 +3,16 @@
 // direction pins of the three motors, integrates a DC motor model per motor and drives the
 // encoder (channels A and B) and homing-sensor input pins.
 //
-//   falcon_sim FIRMWARE.elf [--link PATH] [--speed 1.0] [plant options...]
+//   falcon_sim FIRMWARE.elf [--link PATH] [--speed 1.0] [--host-lead S] [plant options...]
+//
+// --host-lead S (s, 0 = off, at most 0.1): the board waits for a PC that fell behind in reading.
+// Emulated time (firmware and plant) stands still while a byte the board sent has waited
+// unread for more than S of emulated time (the pty's input queue, FIONREAD on its slave), and
+// goes on at --speed once the PC has read it. A PC descheduled by a loaded machine then cannot
+// trip the board's link watchdog; a PC that keeps reading sees the board exactly as without it.
+// It waits only while the line is up and a program has the port open (inotify on the slave:
+// opens less closes), so a PC that closed the port or a cut cable leave it at real time.
+// A PC that stops reading on purpose (to test the watchdog) needs it off.
 //
 // It prints "PTY /dev/pts/N" on stdout, then answers line commands on stdin, one JSON line
 // each on stdout:  state | link 0|1 | reset | load T1,T2,T3 | quit
@@ -22,6 +31,7 @@
 #include <termios.h>
 #include <time.h>
 #include <sys/inotify.h>
+#include <sys/ioctl.h>
 #include <unistd.h>
 
 #include <avr_ioport.h>
@@ -70,6 +80,19 @@ static unsigned long long rx_bytes, tx_bytes, dropped_out;
 static double rx_last_t = -1, pwm_zero_t = -1, pwm_nonzero_t = -1;
 static int resets;
 static double plant_dt = 4e-6;
+// --host-lead: (bytes the board had sent in all, emulated time) at the end of each slice that
+// sent some, oldest first, for the bytes the PC may not have read yet
+static double host_lead = 0.0;
+static unsigned long long emitted;  // bytes the board sent towards the pty (link up)
+#define EMIT_RING 4096
+static struct { unsigned long long upto; double t; } emit_ring[EMIT_RING];
+static size_t emit_head, emit_n;
+static unsigned long long emit_recorded;
+static unsigned long long host_waits;  // times the board waited for the PC to read
+static int host_watch = -1;            // inotify on the pty's slave: opens and closes
+static int host_opens;                 // programs that have the port open now
+static int host_waiting;               // the board is waiting for the PC now
+static double host_wait_s;             // wall seconds it waited, in all
 static avr_cycle_count_t plant_cycles;
 static avr_irq_t* enc_irq[N_MOTORS];
 static avr_irq_t* enc_b_irq[N_MOTORS];
@@ -198,7 +221,12 @@ static void uart_out_cb(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq; (void)param;
   ++tx_bytes;
   if (!link_up) { ++dropped_out; return; }
-  if (out_len < sizeof outbuf) outbuf[out_len++] = (uint8_t)value; else ++dropped_out;
+  if (out_len < sizeof outbuf) {
+    outbuf[out_len++] = (uint8_t)value;
+    ++emitted;
+  } else {
+    ++dropped_out;
+  }
 }
 static void uart_xon_cb(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq; (void)value; (void)param; uart_xoff = 0;
@@ -236,13 +264,63 @@ static void pump_pty(void) {
   }
 }
 
+// --host-lead: note the bytes the board sent during the slice just run.
+static void record_emitted(void) {
+  if (host_lead <= 0 || emitted == emit_recorded) return;
+  emit_recorded = emitted;
+  double t = (double)avr->cycle / (double)F_CPU;
+  if (emit_n == EMIT_RING) {  // full (cannot happen with a lead under 0.4 s): merge the newest
+    emit_ring[(emit_head + emit_n - 1) % EMIT_RING].upto = emitted;
+    return;
+  }
+  size_t k = (emit_head + emit_n++) % EMIT_RING;
+  emit_ring[k].upto = emitted;
+  emit_ring[k].t = t;
+}
+
+// --host-lead: follow the opens and closes of the port by other programs.
+static void count_port_users(void) {
+  char buf[4096] __attribute__((aligned(__alignof__(struct inotify_event))));
+  ssize_t n;
+  while ((n = read(host_watch, buf, sizeof buf)) > 0) {
+    for (char* q = buf; q < buf + n;) {
+      struct inotify_event* ev = (struct inotify_event*)q;
+      if (ev->mask & IN_OPEN) ++host_opens;
+      if (ev->mask & (IN_CLOSE_WRITE | IN_CLOSE_NOWRITE)) --host_opens;
+      q += sizeof *ev + ev->len;
+    }
+  }
+  if (host_opens < 0) host_opens = 0;
+}
+
+// Emulated time at which the oldest byte the PC has not read yet was sent, or -1 when it has
+// read everything. Unread: what the pty could not take yet, plus the slave's input queue. A
+// byte still in the kernel's flip buffer counts as read (the lenient side: the board runs on).
+static double oldest_unread_t(void) {
+  int queued = 0;
+  if (pty_slave < 0 || ioctl(pty_slave, FIONREAD, &queued) != 0 || queued < 0) queued = 0;
+  unsigned long long pending = out_len + (unsigned long long)queued;
+  if (pending == 0 || pending > emitted) {
+    emit_n = 0;
+    return -1.0;
+  }
+  unsigned long long oldest = emitted - pending + 1;  // its number, counted from 1
+  while (emit_n && emit_ring[emit_head].upto < oldest) {
+    emit_head = (emit_head + 1) % EMIT_RING;
+    --emit_n;
+  }
+  return emit_n ? emit_ring[emit_head].t : emu_time();
+}
+
 static void print_state(void) {
   printf("{\"t\": %.9f, \"cycle\": %llu, \"link\": %d, \"resets\": %d, \"rx_bytes\": %llu, "
          "\"tx_bytes\": %llu, \"rx_last_t\": %.9f, \"pwm_zero_t\": %.9f, "
          "\"pwm_nonzero_t\": %.9f, \"isr_n\": %llu, \"isr_cycles\": %llu, "
-         "\"isr_max\": %llu, \"motors\": [",
+         "\"isr_max\": %llu, \"host_lead\": %.9g, \"host_waits\": %llu, "
+         "\"host_wait_s\": %.6f, \"waiting\": %d, \"motors\": [",
          emu_time(), (unsigned long long)avr->cycle, link_up, resets, rx_bytes, tx_bytes,
-         rx_last_t, pwm_zero_t, pwm_nonzero_t, isr_n, isr_cycles, isr_max);
+         rx_last_t, pwm_zero_t, pwm_nonzero_t, isr_n, isr_cycles, isr_max, host_lead,
+         host_waits, host_wait_s, host_waiting);
   for (int i = 0; i < N_MOTORS; ++i) {
     motor_t* m = &motor[i];
     printf("%s{\"theta\": %.9g, \"omega\": %.9g, \"edges\": %lld, \"rising\": %lld, "
@@ -316,6 +394,7 @@ static void log_to_stderr(avr_t* a, const int level, const char* format, va_list
 static void usage(void) {
   fprintf(stderr,
           "usage: falcon_sim FIRMWARE.elf [--link PATH] [--speed X (1 = real time, 0 = free)]\n"
+          "  [--host-lead S (0 = off, at most 0.1)]\n"
           "  [--supply V] [--kt NM_PER_A] [--R OHM] [--imax A] [--J KGM2] [--damping NMS]\n"
           "  [--coulomb NM] [--slots N] [--ratio R] [--home-angle RAD] [--theta0 A,B,C]\n"
           "  [--plant-dt S] [--reset-on-open 0|1]\n");
@@ -338,6 +417,7 @@ int main(int argc, char** argv) {
     const char* v = argv[++k];
     if (!strcmp(a, "--link")) link_path = v;
     else if (!strcmp(a, "--speed")) speed = atof(v);
+    else if (!strcmp(a, "--host-lead")) host_lead = atof(v);
     else if (!strcmp(a, "--supply")) proto.supply = atof(v);
     else if (!strcmp(a, "--kt")) proto.kt = atof(v);
     else if (!strcmp(a, "--R")) proto.R = atof(v);
@@ -355,6 +435,15 @@ int main(int argc, char** argv) {
   }
   if (!(proto.J > 0 && proto.R > 0 && proto.slots > 0 && proto.ratio > 0 && plant_dt > 0)) {
     fprintf(stderr, "falcon_sim: J, R, slots, ratio and plant-dt must be positive\n");
+    return 2;
+  }
+  if (!(host_lead >= 0 && host_lead <= 0.1)) {
+    fprintf(stderr, "falcon_sim: --host-lead must be within 0..0.1 s\n");
+    return 2;
+  }
+  if (host_lead > 0 && reset_on_open) {
+    // it reads the PC's backlog on the pty's slave, which --reset-on-open must leave closed
+    fprintf(stderr, "falcon_sim: --host-lead needs --reset-on-open 0\n");
     return 2;
   }
 
@@ -429,6 +518,14 @@ int main(int argc, char** argv) {
       return 1;
     }
   }
+  if (host_lead > 0) {  // after our own open of the slave, which it must not count
+    host_watch = inotify_init1(IN_NONBLOCK);
+    if (host_watch < 0 ||
+        inotify_add_watch(host_watch, slave_name, IN_OPEN | IN_CLOSE_WRITE | IN_CLOSE_NOWRITE) < 0) {
+      perror("falcon_sim: inotify on the pty");
+      return 1;
+    }
+  }
   fcntl(pty_master, F_SETFL, fcntl(pty_master, F_GETFL) | O_NONBLOCK);
   if (link_path) {
     unlink(link_path);
@@ -444,8 +541,26 @@ int main(int argc, char** argv) {
   char line[256];
   size_t line_len = 0;
   int running = 1;
+  double wait_start = 0.0;
   while (running) {
-    avr_cycle_count_t target = avr->cycle + chunk;
+    if (host_lead > 0) {
+      count_port_users();
+      double since = link_up && host_opens > 0 ? oldest_unread_t() : -1.0;
+      // a PC whose writes fill our input buffer is blocked writing, not stalled: waiting for
+      // it to read would deadlock both
+      int behind = since >= 0 && emu_time() - since > host_lead && in_len < sizeof inbuf;
+      if (behind && !host_waiting) {
+        host_waiting = 1;
+        ++host_waits;
+        wait_start = wall_time();
+      } else if (!behind && host_waiting) {
+        host_waiting = 0;
+        host_wait_s += wall_time() - wait_start;
+        wall0 = wall_time();  // go on at --speed from here, no catching up
+        emu0 = emu_time();
+      }
+    }
+    avr_cycle_count_t target = host_waiting ? avr->cycle : avr->cycle + chunk;
     while (avr->cycle < target) {
       int st = avr_run(avr);
       if (st == cpu_Done || st == cpu_Crashed) {
@@ -479,9 +594,12 @@ int main(int argc, char** argv) {
       out_len = 0;  // nobody listens: what the board sends is lost, as on a closed port
     }
     feed_uart();
+    record_emitted();
 
     double sleep_s = 0.0;
-    if (speed > 0) {
+    if (host_waiting) {
+      sleep_s = 250e-6;  // look again at what the PC has read (its reads wake nothing here)
+    } else if (speed > 0) {
       double ahead = (emu_time() - emu0) / speed - (wall_time() - wall0);
       // Sleep whenever emulated time is ahead, to the microsecond (ppoll): the board then
       // runs at a steady pace, at most one slice (100 us) ahead of the wall clock. A
@@ -496,7 +614,8 @@ int main(int argc, char** argv) {
     struct pollfd pfd[2] = {{0, POLLIN, 0}, {pty_master, POLLIN, 0}};
     if (!client && sleep_s > 0.002) sleep_s = 0.002;  // look for a client every 2 ms
     struct timespec ts = {(time_t)sleep_s, (long)((sleep_s - (double)(time_t)sleep_s) * 1e9)};
-    int ready = ppoll(pfd, client ? 2 : 1, &ts, NULL);
+    // (while waiting, the pty is pumped each pass: polling it could spin on a full inbuf)
+    int ready = ppoll(pfd, client && !host_waiting ? 2 : 1, &ts, NULL);
     if (ready > 0 && client && (pfd[1].revents & POLLIN)) {
       pump_pty();  // the PC's bytes go in now, not after the next slice
       feed_uart();
