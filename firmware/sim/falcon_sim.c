@@ -294,10 +294,17 @@ static void count_port_users(void) {
 }
 
 // Emulated time at which the oldest byte the PC has not read yet was sent, or -1 when it has
-// read everything. Unread: what the pty could not take yet, plus the slave's input queue. A
-// byte still in the kernel's flip buffer counts as read (the lenient side: the board runs on).
+// read everything. Unread: what the pty could not take yet, plus the slave's input queue.
+// The kernel moves what the master writes into that queue later, from a worker thread, which
+// a loaded machine can delay by 100 ms: FIONREAD alone would count those bytes as read and
+// let the board run on. A poll of the slave first waits for that move (n_tty_poll flushes
+// the pending work when no input is there), so the count is exact.
 static double oldest_unread_t(void) {
   int queued = 0;
+  if (pty_slave >= 0) {
+    struct pollfd sp = {pty_slave, POLLIN, 0};
+    poll(&sp, 1, 0);
+  }
   if (pty_slave < 0 || ioctl(pty_slave, FIONREAD, &queued) != 0 || queued < 0) queued = 0;
   unsigned long long pending = out_len + (unsigned long long)queued;
   if (pending == 0 || pending > emitted) {
