@@ -61,6 +61,15 @@ def run(robot: SerialBackend, command: Command, steps: int):
     return [robot.step() for _ in range(steps)]
 
 
+def run_for(robot: SerialBackend, command: Command, seconds: float):
+    """``run`` for ``seconds`` of firmware time (after a stall, one step reads several frames)."""
+    robot.write(command)
+    states = [robot.step()]
+    while states[-1].time - states[0].time < seconds:
+        states.append(robot.step())
+    return states
+
+
 def test_build_variants_have_their_own_elfs_and_fit_the_uno():
     ensure_built()
     names = {firmware_elf(b, t, e).name for b in (1_000_000, 115200) for e in ("single",
@@ -106,8 +115,9 @@ def test_quadrature_counts_equal_the_true_edges_through_reversals():
         robot.home()
         c0, e0 = at_rest(robot, board, "quadrature")
         # no direction latch: each reversal is applied at once, mid-motion
+        # 0.25 s of firmware time each: a net motion (0.25, -1.0, 0.25 rad) whatever the steps
         for v in ([4.0, -3.0, 2.0], [-4.0, 3.0, -5.0], [2.0, 2.0, 6.0], [-1.0, -6.0, -2.0]):
-            states = run(robot, Command.velocity(v), 25)
+            states = run_for(robot, Command.velocity(v), 0.25)
             assert not any(s.extra["status_bits"] & 0x0700 for s in states)  # nothing held
         run(robot, Command.velocity([0.0, 0.0, 0.0]), 30)
         c1, e1 = at_rest(robot, board, "quadrature")

@@ -83,6 +83,16 @@ def run(robot: SerialBackend, command: Command, steps: int):
     return states
 
 
+def run_for(robot: SerialBackend, command: Command, seconds: float):
+    """``run`` for ``seconds`` of firmware time (telemetry time), however many frames a step
+    takes in (after a stall, one step reads several)."""
+    robot.write(command)
+    states = [robot.step()]
+    while states[-1].time - states[0].time < seconds:
+        states.append(robot.step())
+    return states
+
+
 def stop_and_settle(robot: SerialBackend, board: EmulatedBoard, steps: int = 60):
     run(robot, Command.velocity([0.0, 0.0, 0.0]), steps)
     for _ in range(50):
@@ -174,8 +184,10 @@ def test_counts_equal_the_true_edges_through_reversals(board):
         robot.home()
         # compare changes from a rest state on (the legs cross their sensors on the way)
         c0, e0 = at_rest(robot, board)
+        # each for 0.4 s of firmware time: the net motion (0.4, -1.6, 0.4 rad) does not depend
+        # on how the PC's steps fell
         for v in ([4.0, -3.0, 2.0], [-4.0, 3.0, -5.0], [2.0, 2.0, 6.0], [-1.0, -6.0, -2.0]):
-            run(robot, Command.velocity(v), 40)
+            run_for(robot, Command.velocity(v), 0.4)
         s = stop_and_settle(robot, board)
         truth = true_edges(board) - e0
         assert np.all(np.abs(truth) > 50)
