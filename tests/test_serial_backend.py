@@ -403,6 +403,112 @@ def test_a_board_with_another_protocol_version_is_refused():
     assert not robot.connected
 
 
+class _ScriptedBoard(_FakeTransport):
+    """A pyserial-like board of this protocol version that ACKs every command at once, except
+    the first ``drop`` SET_MODE frames (lost on the line), and sends a telemetry frame after
+    each SET_CONFIG; ``on_send(message)`` is called for each frame the PC sends."""
+
+    def __init__(self, drop: int = 0, on_send=None) -> None:
+        super().__init__(P.VERSION)
+        self.drop = drop
+        self.on_send = on_send
+        self.sent: list[P._Message] = []
+        self.configured = False
+
+    def write(self, data: bytes) -> int:
+        for f in self.parser.feed(data):
+            msg = P.decode(f)
+            self.sent.append(msg)
+            if self.on_send is not None:
+                self.on_send(msg)
+            if f.type == P.MSG_HELLO_REQ:
+                self.rx += P.encode(P.Hello(P.VERSION, P.FW_MAJOR, P.FW_MINOR, P.FW_PATCH, 3, 1,
+                                            2000, 100, 10, 30, P.ENCODER_SINGLE, 320), 0)
+                continue
+            if isinstance(msg, P.SetMode) and self.drop > 0:
+                self.drop -= 1
+                continue
+            self.rx += P.encode(P.Ack(f.seq, f.type, P.ACK_OK), 0)
+            self.configured |= isinstance(msg, P.SetConfig)
+        return len(data)
+
+    def read(self, n: int = 1) -> bytes:
+        if not self.rx and self.configured:  # configured: telemetry whenever the PC reads
+            self.rx += P.encode(P.Telemetry(0, (0, 0, 0), (0, 0, 0), 0, 0, 0, 0, 0), 0)
+        return super().read(n)
+
+
+def test_the_handshake_resends_a_lost_request_within_hello_timeout():
+    board = _ScriptedBoard(drop=2)  # the first two SET_MODE frames get no ACK
+    robot = SerialBackend(transport=board, params=PARAMS, link_timeout=0.05, hello_timeout=2.0)
+    robot.open()
+    assert robot.connected
+    assert sum(isinstance(m, P.SetMode) for m in board.sent) == 3  # re-sent every 50 ms
+    robot.close()
+    # a board that never answers: the handshake gives up after hello_timeout, saying so
+    board = _ScriptedBoard(drop=10**6)
+    robot = SerialBackend(transport=board, params=PARAMS, link_timeout=0.05, hello_timeout=0.3)
+    t0 = time.monotonic()
+    with pytest.raises(LinkLostError, match=r"no ACK of SetMode .* within \d+ ms, sent \d+ times"):
+        robot.open()
+    assert 0.3 <= time.monotonic() - t0 < 2.0
+    assert 4 <= sum(isinstance(m, P.SetMode) for m in board.sent) <= 8
+    assert not robot.connected
+
+
+class _StallingBoard(_ScriptedBoard):
+    """The ACK of CLEAR_FAULTS comes while the PC is away: the PC's read after sending it
+    finds nothing and takes 10 s of its clock (descheduled); the ACK is there for the look
+    after the next one."""
+
+    def __init__(self, now: list) -> None:
+        super().__init__()
+        self.now = now
+        self.late = b""
+        self.stage = 0  # 1: ACK held back, 2: the PC stalled, 3: the ACK can be seen
+
+    def write(self, data: bytes) -> int:
+        n0 = len(self.rx)
+        n = super().write(data)
+        if self.stage == 0 and isinstance(self.sent[-1], P.ClearFaults):
+            self.late, self.rx[n0:] = bytes(self.rx[n0:]), b""
+            self.stage = 1
+        return n
+
+    @property
+    def in_waiting(self) -> int:
+        if self.stage == 2:
+            self.stage = 3
+        elif self.stage == 3:
+            self.rx += self.late
+            self.stage = 4
+        return len(self.rx)
+
+    def read(self, n: int = 1) -> bytes:
+        if self.stage == 1:
+            self.now[0] += 10.0
+            self.stage = 2
+            return b""
+        return super().read(n)
+
+
+def test_an_answer_that_came_while_the_pc_was_descheduled_is_not_a_timeout():
+    """A loaded machine stops this process past a wait's deadline; the answer that arrived
+    meanwhile is read before a timeout is declared (it was: a lost link)."""
+    now = [0.0]
+
+    def clock():
+        now[0] += 1e-3  # 1 ms a look at the clock: the PC's own time
+        return now[0]
+
+    board = _StallingBoard(now)
+    robot = SerialBackend(transport=board, params=PARAMS, clock=clock, hello_timeout=5.0)
+    robot.open()  # the ACK was there when the PC came back, past every deadline
+    assert board.stage == 4
+    assert sum(isinstance(m, P.ClearFaults) for m in board.sent) == 1  # answered, not re-sent
+    robot.close()
+
+
 def test_bad_arguments_are_rejected():
     with pytest.raises(ValueError, match="control_period"):
         SerialBackend("/dev/null", control_period=0.01055)  # not a whole 0.1 ms

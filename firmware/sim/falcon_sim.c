@@ -10,8 +10,9 @@
 // unread for more than S of emulated time (the pty's input queue, FIONREAD on its slave), and
 // goes on at --speed once the PC has read it. A PC descheduled by a loaded machine then cannot
 // trip the board's link watchdog; a PC that keeps reading sees the board exactly as without it.
-// It waits only while the line is up and a program has the port open (inotify on the slave:
-// opens less closes), so a PC that closed the port or a cut cable leave it at real time.
+// It waits only while the line is up, a program has the port open (inotify on the slave:
+// opens less closes) and that program's own writes do not fill the input buffer (it is then
+// blocked writing, not stalled), so a closed port or a cut cable leave it at real time.
 // A PC that stops reading on purpose (to test the watchdog) needs it off.
 //
 // It prints "PTY /dev/pts/N" on stdout, then answers line commands on stdin, one JSON line
