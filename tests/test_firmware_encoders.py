@@ -115,13 +115,16 @@ def test_quadrature_counts_equal_the_true_edges_through_reversals():
         robot.home()
         c0, e0 = at_rest(robot, board, "quadrature")
         # no direction latch: each reversal is applied at once, mid-motion
-        # 0.25 s of firmware time each: a net motion (0.25, -1.0, 0.25 rad) whatever the steps
+        # 0.25 s of firmware time each (at least 1 rad/s: 0.25 rad, 196 counts), every leg
+        # moving in every phase
+        marks = [e0]
         for v in ([4.0, -3.0, 2.0], [-4.0, 3.0, -5.0], [2.0, 2.0, 6.0], [-1.0, -6.0, -2.0]):
             states = run_for(robot, Command.velocity(v), 0.25)
             assert not any(s.extra["status_bits"] & 0x0700 for s in states)  # nothing held
+            marks.append(truth(board, "quadrature"))
+        assert np.all(np.abs(np.diff(marks, axis=0)) > 50), marks
         run(robot, Command.velocity([0.0, 0.0, 0.0]), 30)
         c1, e1 = at_rest(robot, board, "quadrature")
-        assert np.all(np.abs(e1 - e0) > 100)
         np.testing.assert_array_equal(c1 - c0, e1 - e0)
 
 

@@ -184,13 +184,15 @@ def test_counts_equal_the_true_edges_through_reversals(board):
         robot.home()
         # compare changes from a rest state on (the legs cross their sensors on the way)
         c0, e0 = at_rest(robot, board)
-        # each for 0.4 s of firmware time: the net motion (0.4, -1.6, 0.4 rad) does not depend
-        # on how the PC's steps fell
+        # each for 0.4 s of firmware time (at least 1 rad/s: 0.4 rad, 250 counts), every leg
+        # moving in every phase
+        marks = [e0]
         for v in ([4.0, -3.0, 2.0], [-4.0, 3.0, -5.0], [2.0, 2.0, 6.0], [-1.0, -6.0, -2.0]):
             run_for(robot, Command.velocity(v), 0.4)
+            marks.append(true_edges(board))
+        assert np.all(np.abs(np.diff(marks, axis=0)) > 50), marks
         s = stop_and_settle(robot, board)
         truth = true_edges(board) - e0
-        assert np.all(np.abs(truth) > 50)
         np.testing.assert_array_equal(s.counts - c0, truth)
 
 

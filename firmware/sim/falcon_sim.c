@@ -247,6 +247,21 @@ static void feed_uart(void) {
   in_len -= k;
 }
 
+// --host-lead: bytes waiting in the pty's slave input queue, unread by the PC. The kernel
+// moves what the master writes into that queue later, from a worker thread, which a loaded
+// machine can delay by 100 ms; FIONREAD does not count them meanwhile. A poll of the slave
+// first waits for that move when the queue is empty (n_tty_poll flushes the pending work), and
+// pump_pty writes only into an empty queue, so nothing is ever in flight uncounted.
+static int host_paced(void) { return host_lead > 0 && link_up && host_opens > 0; }
+static int slave_unread(void) {
+  int queued = 0;
+  if (pty_slave < 0) return 0;
+  struct pollfd sp = {pty_slave, POLLIN, 0};
+  poll(&sp, 1, 0);
+  if (ioctl(pty_slave, FIONREAD, &queued) != 0 || queued < 0) queued = 0;
+  return queued;
+}
+
 static void pump_pty(void) {
   if (in_len < sizeof inbuf) {
     ssize_t n = read(pty_master, inbuf + in_len, sizeof inbuf - in_len);
@@ -254,7 +269,7 @@ static void pump_pty(void) {
       if (link_up) in_len += (size_t)n;  // a cut link loses what the PC sends
     }
   }
-  if (out_len) {
+  if (out_len && !(host_paced() && slave_unread() > 0)) {
     ssize_t n = write(pty_master, outbuf, out_len);
     if (n > 0) {
       memmove(outbuf, outbuf + n, out_len - (size_t)n);
@@ -295,19 +310,10 @@ static void count_port_users(void) {
 }
 
 // Emulated time at which the oldest byte the PC has not read yet was sent, or -1 when it has
-// read everything. Unread: what the pty could not take yet, plus the slave's input queue.
-// The kernel moves what the master writes into that queue later, from a worker thread, which
-// a loaded machine can delay by 100 ms: FIONREAD alone would count those bytes as read and
-// let the board run on. A poll of the slave first waits for that move (n_tty_poll flushes
-// the pending work when no input is there), so the count is exact.
+// read everything. Unread: what the pty could not take yet, plus the slave's input queue
+// (slave_unread: exact).
 static double oldest_unread_t(void) {
-  int queued = 0;
-  if (pty_slave >= 0) {
-    struct pollfd sp = {pty_slave, POLLIN, 0};
-    poll(&sp, 1, 0);
-  }
-  if (pty_slave < 0 || ioctl(pty_slave, FIONREAD, &queued) != 0 || queued < 0) queued = 0;
-  unsigned long long pending = out_len + (unsigned long long)queued;
+  unsigned long long pending = out_len + (unsigned long long)slave_unread();
   if (pending == 0 || pending > emitted) {
     emit_n = 0;
     return -1.0;
@@ -553,7 +559,7 @@ int main(int argc, char** argv) {
   while (running) {
     if (host_lead > 0) {
       count_port_users();
-      double since = link_up && host_opens > 0 ? oldest_unread_t() : -1.0;
+      double since = host_paced() ? oldest_unread_t() : -1.0;
       // a PC whose writes fill our input buffer is blocked writing, not stalled: waiting for
       // it to read would deadlock both
       int behind = since >= 0 && emu_time() - since > host_lead && in_len < sizeof inbuf;
