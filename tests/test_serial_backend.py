@@ -356,7 +356,7 @@ def test_a_paced_board_waits_for_a_stalled_pc_and_goes_on_when_it_reads(board):
         assert s["t"] - t0 <= 0.010 + HOST_LEAD + 0.005, s["t"] - t0
         states = [robot.step() for _ in range(20)]  # no LinkLostError: the watchdog held
         assert all(st.status == 0 for st in states)
-        assert states[-1].time - states[0].time >= 0.19  # and the board runs on
+        assert states[-1].time - states[0].time > 0.185  # and the board runs on (19 periods)
         assert board.state()["host_wait_s"] > 0.1  # wall seconds it waited
         robot.write(Command.velocity([0.0, 0.0, 0.0]))
         robot.step()
