@@ -2,7 +2,10 @@
 on a pseudo-terminal, the plant (motors, encoders, homing sensors) in the emulator host.
 
 Ground truth comes from the emulator (true encoder edges, applied duties, emulated time);
-the watchdog is measured in firmware (emulated) time, never by the wall clock.
+the watchdog is measured in firmware (emulated) time, never by the wall clock. The board waits
+for a PC stalled by a loaded machine (tests/emulated.py ``PACED``) except where the PC's
+silence is the subject (the watchdog tripping when the PC stalls) or the board must reset on
+open like an Uno.
 """
 
 from __future__ import annotations
@@ -11,11 +14,11 @@ import time
 
 import numpy as np
 import pytest
-from emulated import TOLERANT
+from emulated import PACED, TOLERANT
 
 from falcon_twin import protocol as P
 from falcon_twin.backends import Backend, Command
-from falcon_twin.backends.emulator import EmulatedBoard
+from falcon_twin.backends.emulator import HOST_LEAD, EmulatedBoard
 from falcon_twin.backends.serial import (
     BoardRefusedError,
     LinkLostError,
@@ -30,7 +33,15 @@ CPR = PARAMS.counts_per_radian
 
 @pytest.fixture
 def board():
-    """A fresh emulated board per test (starts in about 0.1 s), legs 0.2-0.4 rad above home."""
+    """A fresh emulated board per test (starts in about 0.1 s), legs 0.2-0.4 rad above home;
+    it waits for a PC stalled by a loaded machine (``PACED``)."""
+    with EmulatedBoard(PARAMS, theta0=(0.3, 0.2, 0.4), **PACED) as b:
+        yield b
+
+
+@pytest.fixture
+def realtime_board():
+    """The same at plain real time: it runs on whatever the PC does."""
     with EmulatedBoard(PARAMS, theta0=(0.3, 0.2, 0.4)) as b:
         yield b
 
@@ -56,16 +67,29 @@ def at_rest(robot: SerialBackend, board: EmulatedBoard) -> tuple[np.ndarray, np.
     return robot.step().counts, true_edges(board)
 
 
-def pause(board: EmulatedBoard, seconds: float) -> None:
-    """Wait until ``seconds`` of emulated (firmware) time have passed."""
+def pause(board: EmulatedBoard, seconds: float, robot: SerialBackend | None = None) -> None:
+    """Wait until ``seconds`` of emulated (firmware) time have passed, reading what ``robot``
+    receives meanwhile (a paced board waits for a PC that does not read)."""
     t0 = board.state()["t"]
     while board.state()["t"] - t0 < seconds:
-        time.sleep(0.005)
+        if robot is not None:
+            robot.read()
+        time.sleep(0.002)
 
 
 def run(robot: SerialBackend, command: Command, steps: int):
     robot.write(command)
     states = [robot.step() for _ in range(steps)]
+    return states
+
+
+def run_for(robot: SerialBackend, command: Command, seconds: float):
+    """``run`` for ``seconds`` of firmware time (telemetry time), however many frames a step
+    takes in (after a stall, one step reads several)."""
+    robot.write(command)
+    states = [robot.step()]
+    while states[-1].time - states[0].time < seconds:
+        states.append(robot.step())
     return states
 
 
@@ -160,11 +184,15 @@ def test_counts_equal_the_true_edges_through_reversals(board):
         robot.home()
         # compare changes from a rest state on (the legs cross their sensors on the way)
         c0, e0 = at_rest(robot, board)
+        # each for 0.4 s of firmware time (at least 1 rad/s: 0.4 rad, 250 counts), every leg
+        # moving in every phase
+        marks = [e0]
         for v in ([4.0, -3.0, 2.0], [-4.0, 3.0, -5.0], [2.0, 2.0, 6.0], [-1.0, -6.0, -2.0]):
-            run(robot, Command.velocity(v), 40)
+            run_for(robot, Command.velocity(v), 0.4)
+            marks.append(true_edges(board))
+        assert np.all(np.abs(np.diff(marks, axis=0)) > 50), marks
         s = stop_and_settle(robot, board)
         truth = true_edges(board) - e0
-        assert np.all(np.abs(truth) > 50)
         np.testing.assert_array_equal(s.counts - c0, truth)
 
 
@@ -212,12 +240,12 @@ def test_corrupt_and_truncated_frames_are_counted_and_never_executed(board):
             bad[k] ^= 1 << int(rng.integers(0, 8))
             robot.send_raw(bytes(bad))
             n_bad += 1
-            pause(board, 0.03)  # longer than the inter-byte timeout, in firmware time
+            pause(board, 0.03, robot)  # longer than the inter-byte timeout, firmware time
             robot.step()
         for cut in (3, 6, len(good) - 1):  # truncated frames
             robot.send_raw(good[:cut])
             n_bad += 1
-            pause(board, 0.03)
+            pause(board, 0.03, robot)
             robot.step()
         robot.send_raw(good[:8])  # truncated and followed at once by a good frame: resync
         n_bad += 1
@@ -301,8 +329,9 @@ def test_a_board_reset_mid_run_is_reported_and_reconnecting_rehomes(board):
         robot.close()
 
 
-def test_watchdog_fault_raises_a_clear_error_when_the_pc_stalls(board):
-    with SerialBackend(board.port, PARAMS, watchdog=0.05) as robot:
+def test_watchdog_fault_raises_a_clear_error_when_the_pc_stalls(realtime_board):
+    # at real time: the PC's silence is the subject (a paced board would wait for it)
+    with SerialBackend(realtime_board.port, PARAMS, watchdog=0.05) as robot:
         # inside the raises block: a loaded machine may stall the test before the sleep too
         with pytest.raises(LinkLostError, match="watchdog tripped"):
             robot.write(Command.velocity([0.5, 0.5, 0.5]))
@@ -310,6 +339,31 @@ def test_watchdog_fault_raises_a_clear_error_when_the_pc_stalls(board):
             time.sleep(0.3)  # the PC stalls: no command for six watchdog periods
             for _ in range(20):
                 robot.step()
+
+
+def test_a_paced_board_waits_for_a_stalled_pc_and_goes_on_when_it_reads(board):
+    """What makes the other tests robust on a loaded machine (``PACED``): the board stops its
+    clock once a byte has waited unread for HOST_LEAD, so a PC stalled for six watchdog
+    periods trips nothing; the real-time board trips (the test above)."""
+    with SerialBackend(board.port, PARAMS, watchdog=0.05) as robot:  # telemetry every 10 ms
+        robot.write(Command.velocity([0.5, 0.5, 0.5]))
+        robot.step()
+        t0 = board.state()["t"]
+        time.sleep(0.3)  # the PC stalls: it neither reads nor sends
+        s = board.state()
+        # firmware time: to the next telemetry frame, then HOST_LEAD with it unread
+        assert s["waiting"] == 1 and s["host_waits"] >= 1
+        assert s["t"] - t0 <= 0.010 + HOST_LEAD + 0.005, s["t"] - t0
+        states = [robot.step() for _ in range(20)]  # no LinkLostError: the watchdog held
+        assert all(st.status == 0 for st in states)
+        assert states[-1].time - states[0].time > 0.185  # and the board runs on (19 periods)
+        assert board.state()["host_wait_s"] > 0.1  # wall seconds it waited
+        robot.write(Command.velocity([0.0, 0.0, 0.0]))
+        robot.step()
+    with pytest.raises(ValueError, match="host_lead"):
+        EmulatedBoard(PARAMS, host_lead=0.2)
+    with pytest.raises(ValueError, match="reset_on_open"):
+        EmulatedBoard(PARAMS, host_lead=HOST_LEAD, reset_on_open=True)
 
 
 def test_open_fails_clearly_on_a_wrong_port():
@@ -349,6 +403,112 @@ def test_a_board_with_another_protocol_version_is_refused():
     with pytest.raises(ProtocolVersionError, match="protocol version"):
         robot.open()
     assert not robot.connected
+
+
+class _ScriptedBoard(_FakeTransport):
+    """A pyserial-like board of this protocol version that ACKs every command at once, except
+    the first ``drop`` SET_MODE frames (lost on the line), and sends a telemetry frame after
+    each SET_CONFIG; ``on_send(message)`` is called for each frame the PC sends."""
+
+    def __init__(self, drop: int = 0, on_send=None) -> None:
+        super().__init__(P.VERSION)
+        self.drop = drop
+        self.on_send = on_send
+        self.sent: list[P._Message] = []
+        self.configured = False
+
+    def write(self, data: bytes) -> int:
+        for f in self.parser.feed(data):
+            msg = P.decode(f)
+            self.sent.append(msg)
+            if self.on_send is not None:
+                self.on_send(msg)
+            if f.type == P.MSG_HELLO_REQ:
+                self.rx += P.encode(P.Hello(P.VERSION, P.FW_MAJOR, P.FW_MINOR, P.FW_PATCH, 3, 1,
+                                            2000, 100, 10, 30, P.ENCODER_SINGLE, 320), 0)
+                continue
+            if isinstance(msg, P.SetMode) and self.drop > 0:
+                self.drop -= 1
+                continue
+            self.rx += P.encode(P.Ack(f.seq, f.type, P.ACK_OK), 0)
+            self.configured |= isinstance(msg, P.SetConfig)
+        return len(data)
+
+    def read(self, n: int = 1) -> bytes:
+        if not self.rx and self.configured:  # configured: telemetry whenever the PC reads
+            self.rx += P.encode(P.Telemetry(0, (0, 0, 0), (0, 0, 0), 0, 0, 0, 0, 0), 0)
+        return super().read(n)
+
+
+def test_the_handshake_resends_a_lost_request_within_hello_timeout():
+    board = _ScriptedBoard(drop=2)  # the first two SET_MODE frames get no ACK
+    robot = SerialBackend(transport=board, params=PARAMS, link_timeout=0.05, hello_timeout=2.0)
+    robot.open()
+    assert robot.connected
+    assert sum(isinstance(m, P.SetMode) for m in board.sent) == 3  # re-sent every 50 ms
+    robot.close()
+    # a board that never answers: the handshake gives up after hello_timeout, saying so
+    board = _ScriptedBoard(drop=10**6)
+    robot = SerialBackend(transport=board, params=PARAMS, link_timeout=0.05, hello_timeout=0.3)
+    t0 = time.monotonic()
+    with pytest.raises(LinkLostError, match=r"no ACK of SetMode .* within \d+ ms, sent \d+ times"):
+        robot.open()
+    assert 0.3 <= time.monotonic() - t0 < 2.0
+    assert 4 <= sum(isinstance(m, P.SetMode) for m in board.sent) <= 8
+    assert not robot.connected
+
+
+class _StallingBoard(_ScriptedBoard):
+    """The ACK of CLEAR_FAULTS comes while the PC is away: the PC's read after sending it
+    finds nothing and takes 10 s of its clock (descheduled); the ACK is there for the look
+    after the next one."""
+
+    def __init__(self, now: list) -> None:
+        super().__init__()
+        self.now = now
+        self.late = b""
+        self.stage = 0  # 1: ACK held back, 2: the PC stalled, 3: the ACK can be seen
+
+    def write(self, data: bytes) -> int:
+        n0 = len(self.rx)
+        n = super().write(data)
+        if self.stage == 0 and isinstance(self.sent[-1], P.ClearFaults):
+            self.late, self.rx[n0:] = bytes(self.rx[n0:]), b""
+            self.stage = 1
+        return n
+
+    @property
+    def in_waiting(self) -> int:
+        if self.stage == 2:
+            self.stage = 3
+        elif self.stage == 3:
+            self.rx += self.late
+            self.stage = 4
+        return len(self.rx)
+
+    def read(self, n: int = 1) -> bytes:
+        if self.stage == 1:
+            self.now[0] += 10.0
+            self.stage = 2
+            return b""
+        return super().read(n)
+
+
+def test_an_answer_that_came_while_the_pc_was_descheduled_is_not_a_timeout():
+    """A loaded machine stops this process past a wait's deadline; the answer that arrived
+    meanwhile is read before a timeout is declared (it was: a lost link)."""
+    now = [0.0]
+
+    def clock():
+        now[0] += 1e-3  # 1 ms a look at the clock: the PC's own time
+        return now[0]
+
+    board = _StallingBoard(now)
+    robot = SerialBackend(transport=board, params=PARAMS, clock=clock, hello_timeout=5.0)
+    robot.open()  # the ACK was there when the PC came back, past every deadline
+    assert board.stage == 4
+    assert sum(isinstance(m, P.ClearFaults) for m in board.sent) == 1  # answered, not re-sent
+    robot.close()
 
 
 def test_bad_arguments_are_rejected():
