@@ -245,9 +245,6 @@ class Controller:
         :attr:`telemetry`."""
         raise NotImplementedError(f"{type(self).__name__} implements neither law() nor update()")
 
-    def _update_fast(self, state: State) -> Command:
-        raise NotImplementedError
-
 
 class OpenLoop(Controller):
     """Plays a table of PWM duties, one row per period, with no feedback (the excitation runs

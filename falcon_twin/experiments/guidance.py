@@ -102,26 +102,34 @@ def run_one(params: FalconParams, plan: BiopsyPlan, mode: str, *, seed: int = 0,
     if encoder not in ENCODERS:
         raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {encoder!r}")
     regions = default_regions(plan) if regions is None else regions
-    writer = None
     with SimBackend(params, encoder=encoder) as backend:
         controller = make_controller(params, backend.control_period, plan, mode,
                                      fixtures=fixtures, regions=regions)
         hand = SimulatedOperator(plan.positions, np.random.default_rng(seed), operator)
-        if log_path is not None:
-            writer = RunLogWriter(log_path, params, backend="sim", experiment="guidance",
-                                  mode=mode, plan=plan.name, seed=seed, encoder=encoder,
-                                  targets_mm=(plan.positions * 1e3).tolist(),
-                                  fixtures=dataclasses.asdict(fixtures or FixtureConfig()),
-                                  **_scene_meta(plan, regions, backend))
-        try:
-            result = run_plan(backend, controller, plan, operator=hand, mode=mode, log=writer,
-                              on_period=on_period)
-            if writer is not None:
-                writer.add_meta(perforations=_perforations_meta(result))
-        finally:
-            if writer is not None:
-                writer.close()
-        result.encoder_mode = encoder_mode(backend)
+        meta = dict(backend="sim", experiment="guidance", mode=mode, plan=plan.name, seed=seed,
+                    encoder=encoder, targets_mm=(plan.positions * 1e3).tolist(),
+                    fixtures=dataclasses.asdict(fixtures or FixtureConfig()))
+        return _run_logged(backend, controller, plan, regions, log_path, meta, operator=hand,
+                           mode=mode, on_period=on_period)
+
+
+def _run_logged(robot, controller, plan: BiopsyPlan, regions, log_path, meta: dict,
+                **run_kw) -> PlanRun:
+    """:func:`run_plan` on the open ``robot``, with a run log at ``log_path`` (None: none)
+    holding ``meta``, the scene and, at the end, the perforations; the result carries the
+    robot's encoder mode and the regions."""
+    writer = None
+    if log_path is not None:
+        writer = RunLogWriter(log_path, controller.params, **meta,
+                              **_scene_meta(plan, regions, robot))
+    try:
+        result = run_plan(robot, controller, plan, log=writer, **run_kw)
+        if writer is not None:
+            writer.add_meta(perforations=_perforations_meta(result))
+    finally:
+        if writer is not None:
+            writer.close()
+    result.encoder_mode = encoder_mode(robot)
     result.regions = list(regions)
     return result
 
@@ -199,31 +207,19 @@ def run_on_backend(params: FalconParams, plan: BiopsyPlan, mode: str, backend: s
         pedal = enter_pedal()
     if control_period is None:
         control_period = 1e-3 if backend == "hil" else 5e-3
-    writer = None
     with make_backend(params, backend, port=port, control_period=control_period,
                       **backend_options) as robot:
         controller = make_controller(params, robot.control_period, plan, mode,
                                      fixtures=fixtures, regions=regions)
-        if log_path is not None:
-            writer = RunLogWriter(log_path, params, backend=backend, experiment="guidance",
-                                  mode=mode, plan=plan.name, encoder_mode=encoder_mode(robot),
-                                  operator="simulated" if simulated else "person",
-                                  targets_mm=(plan.positions * 1e3).tolist(),
-                                  **_scene_meta(plan, regions, robot))
+        meta = dict(backend=backend, experiment="guidance", mode=mode, plan=plan.name,
+                    encoder_mode=encoder_mode(robot),
+                    operator="simulated" if simulated else "person",
+                    targets_mm=(plan.positions * 1e3).tolist())
         hand = (SimulatedOperator(plan.positions, np.random.default_rng(seed), operator)
                 if simulated else None)
-        try:
-            result = run_plan(robot, controller, plan, operator=hand,
-                              trigger=None if simulated else pedal, mode=mode, log=writer,
-                              max_duration=max_duration, on_period=on_period)
-            if writer is not None:
-                writer.add_meta(perforations=_perforations_meta(result))
-        finally:
-            if writer is not None:
-                writer.close()
-        result.encoder_mode = encoder_mode(robot)
-    result.regions = list(regions)
-    return result
+        return _run_logged(robot, controller, plan, regions, log_path, meta, operator=hand,
+                           trigger=None if simulated else pedal, mode=mode,
+                           max_duration=max_duration, on_period=on_period)
 
 
 def _run_job(job) -> PlanRun:
