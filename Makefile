@@ -27,8 +27,10 @@ demo: setup
 lint: $(STAMP)
 	$(BIN)/ruff check falcon_twin tests experiments benchmarks
 
+# The suite runs on every core (pytest-xdist; the slow tests start first, tests/conftest.py);
+# `$(BIN)/python -m pytest -q` runs it in one process.
 test: setup lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist worksteal
 
 # The documentation site (docs/, mkdocs.yml) into site/; `$(BIN)/mkdocs serve` previews it.
 docs: $(STAMP)

@@ -6,6 +6,13 @@ from falcon_twin import FalconParams, workspace
 PRESET_NAMES = ("original", "novint", "optimized")
 
 
+def pytest_collection_modifyitems(items):
+    """The tests marked slow run first (in their collected order, the others after them): on
+    several workers (``make test``: pytest-xdist) a long test that started last would keep the
+    run waiting on it alone."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 @pytest.fixture(params=PRESET_NAMES)
 def preset(request) -> FalconParams:
     return FalconParams.preset(request.param)

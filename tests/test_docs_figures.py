@@ -1,6 +1,7 @@
 """scripts/docs_figures.py: the tables the docs publish are written from metrics.json files."""
 
 import json
+import math
 
 import pytest
 from repo_scripts import ROOT, docs_figures
@@ -99,10 +100,16 @@ def test_tune_table_rows():
                                                                        "unstable": True},
          "heldout_rmse_cut_percent": 94.27,
          "ellipse_default": {"rmse_norm_mm": 0.133}, "ellipse_tuned": {"rmse_norm_mm": 0.095}}
-    text = docs_figures.tune_table({"robots": [r], "wall_seconds": 147.4}, "m.json")
+    settings = {"maxfev": 10, "segments": 2, "segment_duration": 1.0, "heldout_duration": 2.0,
+                "ellipse_duration": None, "seed": 0}
+    text = docs_figures.tune_table({"robots": [r], "settings": settings}, "m.json")
     assert ("| original | 4935 N/m, 79794 N/(m s), 20.0 N s/m | 39 | 1.90 -> 0.0871 "
             "| 1.50 -> 0.0861 (94 % less), FAILED: unstable | 0.133 -> 0.0950 |") in text
-    assert "147 s" in text
+    assert ("`falcon-twin tune --maxfev 10 --segments 2 --segment-duration 1 "
+            "--heldout-duration 2 --seed 0 --ellipse-duration 0`") in text
+    settings["ellipse_duration"] = 4 * math.pi  # the default, one turn: not spelled out
+    text = docs_figures.tune_table({"robots": [r], "settings": settings}, "m.json")
+    assert "--seed 0`" in text
 
 
 def test_sysid_table_rows_and_the_published_block_parses():

@@ -161,20 +161,39 @@ def test_cli_tune_refuses_zero_workers(capsys):
     assert "--workers: must be a positive whole number, got '0'" in capsys.readouterr().err
 
 
+#: docs/envs.md's tune table (``falcon-twin tune --maxfev 10 --segments 2 --segment-duration 1
+#: --heldout-duration 2 --seed 0``), per robot: (kp, ki, kd), evaluations, training cost default
+#: -> tuned, held-out RMSE default -> tuned, its cut in percent, the ellipse RMSE default -> tuned
+PUBLISHED_TUNE = {
+    "original": ((1589, 31698, 7.1), 9, (2.48, 0.315), (1.98, 0.228), 88, (0.133, 0.0816)),
+    "optimized": ((1589, 31698, 7.1), 9, (2.72, 0.393), (1.93, 0.298), 85, (0.126, 0.173)),
+}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("robot", ["original", "optimized"])
-def test_tuned_gains_cut_heldout_rmse_by_75_percent(robot, tmp_path):
-    """Tuned on random paths and biopsy point-to-point moves, checked on held-out ones
-    (docs/envs.md publishes the cut of these settings: measured 88 % original, 85 % optimized)."""
+def test_tuned_gains_reproduce_the_published_table(robot, tmp_path):
+    """Tuned on random paths and biopsy point-to-point moves, checked on held-out ones and on
+    the Fig 19 ellipse: the run docs/envs.md publishes, to its printed digits (the run is
+    seeded), and the held-out RMSE cut by at least 75 %."""
     from falcon_twin.experiments.tune import tune_robot
 
-    r = tune_robot(robot, tmp_path, heldout_duration=2.0, ellipse_duration=None, maxfev=10,
-                   segments=2, segment_duration=1.0, seed=0, progress=False)
+    r = tune_robot(robot, tmp_path, heldout_duration=2.0, maxfev=10, segments=2,
+                   segment_duration=1.0, seed=0, progress=False)
     assert not r["heldout_tuned"]["unstable"], r["heldout_tuned"]["reason"]
     assert r["heldout_rmse_cut_percent"] >= 75.0, r
-    # the published figures of these settings, to the printed percent (the run is seeded)
-    want = {"original": 88.0, "optimized": 85.0}[robot]
-    assert r["heldout_rmse_cut_percent"] == pytest.approx(want, abs=0.5), r
+    gains, evaluations, training, heldout, cut, ellipse = PUBLISHED_TUNE[robot]
+    got = r["gains"]
+    assert (got["kp"], got["ki"]) == pytest.approx(gains[:2], abs=0.5), r  # printed N/m
+    assert got["kd"] == pytest.approx(gains[2], abs=0.05), r
+    assert r["evaluations"] == evaluations
+    assert (r["default_training_cost_mm"], r["training_cost_mm"]) == pytest.approx(
+        training, rel=5e-3)
+    assert (r["heldout_default"]["rmse_norm_mm"], r["heldout_tuned"]["rmse_norm_mm"]) == (
+        pytest.approx(heldout, rel=5e-3))
+    assert r["heldout_rmse_cut_percent"] == pytest.approx(cut, abs=0.5), r
+    assert (r["ellipse_default"]["rmse_norm_mm"], r["ellipse_tuned"]["rmse_norm_mm"]) == (
+        pytest.approx(ellipse, rel=5e-3))
     assert gain_box.load_gains(r["gains_file"], robot=robot) == pytest.approx(r["gains"])
 
 

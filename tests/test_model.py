@@ -237,6 +237,7 @@ def test_unassemblable_parameters_name_the_problem():
 _TABLE2_MM = {"a": (60, 150), "b": (100, 300), "d": (10, 30), "r": (50, 150), "pv0": (20, 100)}
 
 
+@pytest.mark.slow
 def test_random_link_lengths_build_or_raise():
     """Table 2 ranges: each set builds with 3 DOF at home, or raises AssemblyError."""
     rng = np.random.default_rng(11)

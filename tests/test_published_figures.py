@@ -1,6 +1,7 @@
 """Figures the docs publish, reproduced by a run and compared with the page itself (so a
 regenerated page and the code cannot drift apart): every column of the optimisation report,
-the designer's pick, its robustness cases and the presets, the guidance spring alone, and,
+the designer's pick, its robustness cases and the presets, the front's strongest and
+least-torque designs, the guidance spring alone, and,
 marked slow, the guidance table with the force capacity. The other long runs have their own
 files: tests/test_demo.py (the Fig 19 table), tests/test_sysid.py (the sysid table),
 tests/test_optimize_faithful.py (the faithful winner from the full Table 2),
@@ -9,6 +10,7 @@ design-pid), tests/test_direction_observer.py and tests/test_hil_operator.py (th
 co-simulation tables)."""
 
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +23,9 @@ from falcon_twin.optimize.report import (
     thesis_optimum,
 )
 from falcon_twin.params import FalconParams
+
+#: the designs the docs publish figures of (models/designs/)
+DESIGNS = Path(__file__).parents[1] / "models" / "designs"
 
 
 def optimize_report() -> dict[str, dict[str, str]]:
@@ -158,7 +163,18 @@ def test_guidance_spring_alone_leaves_the_published_share_of_the_bias(tmp_path):
         assert got["error_max_mm"] == pytest.approx(mx, abs=0.006), robot
 
 
-def test_designers_pick_and_the_presets_give_the_published_figures():
+@pytest.fixture(scope="module")
+def designer():
+    """The designer of ``falcon-twin design``'s default run: default space and settings, the
+    SYNTHETIC cloud in the base frame."""
+    from falcon_twin.data import synthetic_cloud, to_base_frame
+    from falcon_twin.optimize.design import Designer, Settings, load_space
+
+    xyz, _ = to_base_frame(synthetic_cloud())
+    return Designer(load_space(), xyz, Settings())
+
+
+def test_designers_pick_and_the_presets_give_the_published_figures(designer):
     """docs/optimisation.md's designer figures of the shipped pick (models/designs/pick.toml,
     from ``falcon-twin design``'s default run) and of the thesis's robots, evaluated as that
     run evaluates them (default settings, the SYNTHETIC cloud in the base frame): coverage
@@ -166,18 +182,11 @@ def test_designers_pick_and_the_presets_give_the_published_figures():
     289 mm, footprint 318 mm, no other-mode sample (of the default 4096; the run's 1e6
     re-check is not repeated), the robustness cases; original 68.8 % and optimized 49.6 % at
     z = 100 mm, 91.6 % at its best z = 145 mm; both negative worst-pose forces. To the printed
-    digits; about 3 s of CPU. (The front's 1.71 N / 0.68 N m need the 30,000-design run: not
-    reproduced here.)"""
-    from pathlib import Path
-
-    from falcon_twin.data import synthetic_cloud, to_base_frame
-    from falcon_twin.optimize.design import Designer, Settings, load_space
+    digits; about 3 s of CPU."""
     from falcon_twin.optimize.design.report import preset_rows
     from falcon_twin.optimize.design.robustness import robustness
 
-    xyz, _ = to_base_frame(synthetic_cloud())
-    designer = Designer(load_space(), xyz, Settings())
-    pick = FalconParams.load(Path(__file__).parents[1] / "models" / "designs" / "pick.toml")
+    pick = FalconParams.load(DESIGNS / "pick.toml")
     for name, mm in (("a", 95.3), ("b", 173.8), ("d", 10.1), ("r", 58.7), ("pv0", 24.2),
                      ("mount_z", 165.6)):
         assert getattr(pick, name) * 1e3 == pytest.approx(mm, abs=0.05), name
@@ -203,3 +212,21 @@ def test_designers_pick_and_the_presets_give_the_published_figures():
         assert presets[label]["coverage"] * 100 == pytest.approx(coverage, abs=0.05), label
     assert presets["original (z = 100 mm)"]["force_min_N"] < 0
     assert presets["optimized (z = 100 mm)"]["force_min_N"] < 0
+
+
+def test_the_fronts_least_torque_and_strongest_designs_give_the_published_figures(designer):
+    """docs/optimisation.md's verdict on the default run's front: no design covering >= 99 %
+    with a + b <= 300 mm renders 4 N; the strongest renders 1.71 N, the least torque that
+    would give 4 N is 0.68 N m. The two front designs behind them are shipped
+    (models/designs/strongest.toml, least_torque.toml, saved with ``falcon-twin design --front
+    FILE --index N``) and evaluated here as the run evaluates them; the search that found them
+    (30,000 designs, 1-2 min) is not repeated."""
+    strongest = designer.evaluate_params(FalconParams.load(DESIGNS / "strongest.toml"))
+    least = designer.evaluate_params(FalconParams.load(DESIGNS / "least_torque.toml"))
+    for row in (strongest, least):
+        assert row["coverage"] >= 0.99 and row["a_plus_b_mm"] <= 300.0, row
+        assert row["hazard_count"] == 0 and 0 < row["force_min_N"] < 4.0, row
+    assert strongest["force_min_N"] == pytest.approx(1.71, abs=0.005)
+    assert least["torque_needed_Nm"] == pytest.approx(0.68, abs=0.005)
+    assert least["torque_needed_Nm"] <= strongest["torque_needed_Nm"]
+    assert least["force_min_N"] <= strongest["force_min_N"]

@@ -414,7 +414,8 @@ def run_experiment(
     scheduler's) and ``wall_seconds``. The evaluations' segments run on a :func:`process_pool`
     of ``workers`` processes (default one per core; 1: in this process) or, with ``scheduler``
     (``tcp://HOST:PORT``), on that Dask
-    cluster; the robots are tuned side by side on it."""
+    cluster; the robots are tuned side by side on it. ``settings`` records the arguments that
+    decide the figures (the run is seeded: the same settings give the same figures)."""
     robots = list(robots)
     folder = results_dir(out, "tune")
     workers = default_workers() if workers is None else workers
@@ -448,9 +449,12 @@ def run_experiment(
             executor.shutdown(cancel_futures=True)
     wall = time.perf_counter() - t0
     unstable = [r["robot"] for r in results if r["heldout_tuned"]["unstable"]]
+    settings = {"maxfev": maxfev, "segments": segments, "segment_duration": segment_duration,
+                "heldout_duration": heldout_duration, "ellipse_duration": ellipse_duration,
+                "seed": seed}
     metrics = {"robots": results, "status": "failed" if unstable else "ok",
-               "workers": None if scheduler else workers, "address": scheduler,
-               "wall_seconds": wall}
+               "settings": settings, "workers": None if scheduler else workers,
+               "address": scheduler, "wall_seconds": wall}
     write_json(folder / "metrics.json", metrics)
     write_index(folder, title="tune: PID gains tuned on the gym env, checked on held-out "
                               "references", metrics=metrics, tables={"robots": results})
