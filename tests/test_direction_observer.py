@@ -149,3 +149,59 @@ def test_ellipse_on_the_cosimulation():
     assert np.sqrt(np.mean(err**2)) == pytest.approx(0.78, abs=0.05)
     assert err.max() == pytest.approx(2.52, abs=0.1)
     assert est.max() == pytest.approx(1.65, abs=0.1)
+
+
+#: docs/control.md's observer table, the cells the two tests above do not reproduce (one run of
+#: ``experiments/observer.py``; the co-simulation is deterministic for a firmware build):
+#: (task, variant label) -> figures to 0.1 mm (hold: max, after 0.2 s, after 1 s; ellipse:
+#: RMSE, max; guidance: mean, max) or the start of the FAILED reason and when it happened (s)
+OBSERVER_TABLE = {
+    ("hold", "single, latch alone"): ("estimate lost", 0.016),
+    ("hold", "single, observer, rest 30 ms"): (6.9, 5.3, 0.9),
+    ("hold", "single, observer, rest 1 ms"): (47.9, 47.9, 4.6),
+    ("hold", "quadrature"): (4.7, 4.7, 0.56),
+    ("ellipse", "single, latch alone"): ("e-stop", 1.8),
+    ("ellipse", "single, observer, rest 30 ms"): ("e-stop", 5.6),
+    ("ellipse", "single, observer, rest 1 ms"): (0.85, 2.0),
+    ("ellipse", "quadrature"): (0.16, 0.62),
+    ("guidance", "single, latch alone"): ("target 'R-base-med' not reached", 3.6),
+    ("guidance", "single, observer, rest 30 ms"): ("target 'R-base-med' not reached", 2.8),
+    ("guidance", "single, observer, rest 1 ms"): ("emergency stop: joint speed", 1.7),
+    ("guidance", "single, observer, rest 0"): ("emergency stop: joint speed", 1.5),
+    ("guidance", "quadrature"): (0.11, 0.14),
+}
+#: the table's estimate column: max over the hold and the ellipse, mm
+OBSERVER_ESTIMATE = {"single, latch alone": 113.0, "single, observer, rest 30 ms": 1.1,
+                     "single, observer, rest 1 ms": 1.9, "quadrature": 0.21}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task, label", list(OBSERVER_TABLE), ids=lambda v: v)
+def test_the_observer_tables_other_cells(task, label):
+    """Each cell of docs/control.md's observer table besides the rest-0 hold and ellipse:
+    the figure to 0.1 mm, or FAILED with its reason within 0.1 s of the published instant;
+    the estimate column (max over hold and ellipse, the ellipse's on every row) to its
+    printed digits."""
+    import re
+
+    from falcon_twin.experiments.observer import VARIANTS, run_variant
+
+    _, encoder, observer, rest = next(v for v in VARIANTS if v[0] == label)
+    r = run_variant(task, PARAMS, "hil", encoder, observer, rest, hold=10.0, periods=1.0)
+    want = OBSERVER_TABLE[task, label]
+    if isinstance(want[0], str):
+        assert r.get("failed", "").startswith(want[0]), r
+        when = float(re.search(r"t = ([0-9.]+) s", r["failed"]).group(1))
+        assert when == pytest.approx(want[1], abs=0.1), r
+    else:
+        got = {"hold": lambda: (r["track_max_mm"], r["track_after_0.2_mm"],
+                                r["track_after_1_mm"]),
+               "ellipse": lambda: (r["track_rmse_mm"], r["track_max_mm"]),
+               "guidance": lambda: (r["target_mean_mm"], r["target_max_mm"])}[task]()
+        assert "failed" not in r, r
+        assert got == pytest.approx(want, abs=0.1), r
+    if task == "ellipse":  # the larger of each variant's two, as published
+        assert r["est_max_mm"] == pytest.approx(OBSERVER_ESTIMATE[label], abs=0.5 if
+                                                r["est_max_mm"] > 10 else 0.05), r
+    elif task == "hold":
+        assert r["est_max_mm"] <= OBSERVER_ESTIMATE[label], r
