@@ -16,7 +16,9 @@ from falcon_twin.experiments.hil_acceptance import run_acceptance
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--periods", type=float, default=1.0, help="ellipse turns (default 1)")
-    parser.add_argument("--out", type=Path, default=None, help="folder for the run logs")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="folder of the run logs and acceptance.json (default "
+                             "results/hil_acceptance)")
     args = parser.parse_args(argv)
     return 0 if run_acceptance(args.periods, args.out, stream=sys.stdout)["passed"] else 1
 

@@ -19,13 +19,16 @@ reversed command after one tick at zero instead of holding it until the motor re
 observer decides each edge's direction), and the quadrature build. It prints, per run, the
 estimate error against the plant's truth (platform mm, joint rad) and the tracking or
 targeting error; a run that e-stopped or failed prints FAILED with the reason, and the script
-exits non-zero then. The runs: :mod:`falcon_twin.experiments.observer`.
+exits non-zero then (the table of docs/control.md shows such runs: it exits 1). Every run's
+figures go to ``--out``/observer.json (default results/observer), from which
+``scripts/docs_figures.py`` writes that table. The runs: :mod:`falcon_twin.experiments.observer`.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from falcon_twin.cli.common import robot as robot_argument
 from falcon_twin.control.gains import HAND_TUNED as GAINS
@@ -37,6 +40,8 @@ from falcon_twin.experiments.observer import (
     format_row,
     run_variant,
 )
+from falcon_twin.experiments.results import results_dir
+from falcon_twin.jsonio import write_json
 
 
 def main(argv=None) -> int:
@@ -52,6 +57,9 @@ def main(argv=None) -> int:
                     help=f"comma list of variant numbers 1..{len(VARIANTS)} (default all)")
     ap.add_argument("--gravity-compensation", action="store_true",
                     help="hold and ellipse: add the model's gravity torques (eq 42)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="folder of observer.json, every run's figures (default "
+                         "results/observer)")
     args = ap.parse_args(argv)
     params = args.robot
     tasks = [t for t in args.tasks.split(",") if t]
@@ -87,6 +95,13 @@ def main(argv=None) -> int:
             results[(task, label)] = r
             failed |= "failed" in r
             print(format_row(task, label, r), flush=True)
+    folder = results_dir(args.out, "observer")
+    write_json(folder / "observer.json", {
+        "robot": params.name, "backend": args.backend, "control_period_s": CONTROL_PERIOD,
+        "hold_s": args.hold, "periods": args.periods, "targets": args.targets,
+        "gravity_compensation": args.gravity_compensation,
+        "runs": [{"task": task, "label": label, **r} for (task, label), r in results.items()]})
+    print(f"figures in {folder}/observer.json")
     if failed:
         print("FAILED: " + "; ".join(f"{task} {label}" for (task, label), r in results.items()
                                      if "failed" in r))

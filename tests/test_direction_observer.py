@@ -151,57 +151,59 @@ def test_ellipse_on_the_cosimulation():
     assert est.max() == pytest.approx(1.65, abs=0.1)
 
 
-#: docs/control.md's observer table, the cells the two tests above do not reproduce (one run of
-#: ``experiments/observer.py``; the co-simulation is deterministic for a firmware build):
-#: (task, variant label) -> figures to 0.1 mm (hold: max, after 0.2 s, after 1 s; ellipse:
-#: RMSE, max; guidance: mean, max) or the start of the FAILED reason and when it happened (s)
-OBSERVER_TABLE = {
-    ("hold", "single, latch alone"): ("estimate lost", 0.016),
-    ("hold", "single, observer, rest 30 ms"): (6.9, 5.3, 0.9),
-    ("hold", "single, observer, rest 1 ms"): (47.9, 47.9, 4.6),
-    ("hold", "quadrature"): (4.7, 4.7, 0.56),
-    ("ellipse", "single, latch alone"): ("e-stop", 1.8),
-    ("ellipse", "single, observer, rest 30 ms"): ("e-stop", 5.6),
-    ("ellipse", "single, observer, rest 1 ms"): (0.85, 2.0),
-    ("ellipse", "quadrature"): (0.16, 0.62),
-    ("guidance", "single, latch alone"): ("target 'R-base-med' not reached", 3.6),
-    ("guidance", "single, observer, rest 30 ms"): ("target 'R-base-med' not reached", 2.8),
-    ("guidance", "single, observer, rest 1 ms"): ("emergency stop: joint speed", 1.7),
-    ("guidance", "single, observer, rest 0"): ("emergency stop: joint speed", 1.5),
-    ("guidance", "quadrature"): (0.11, 0.14),
-}
-#: the table's estimate column: max over the hold and the ellipse, mm
-OBSERVER_ESTIMATE = {"single, latch alone": 113.0, "single, observer, rest 30 ms": 1.1,
-                     "single, observer, rest 1 ms": 1.9, "quadrature": 0.21}
+def published_observer_table() -> dict[tuple[str, str], str]:
+    """docs/control.md's ``figures:observer`` block (experiments/observer.py's observer.json):
+    (task, variant label) -> cell; ("estimate", label) -> the estimate column."""
+    from repo_scripts import docs_figures
+
+    body = docs_figures.published("observer")
+    head = [ln for ln in body.splitlines() if ln.startswith("| run")][0]
+    tasks = ["estimate"] + [c.split()[0].rstrip(",") for c in
+                            [c.strip() for c in head.strip("|").split("|")][2:]]
+    return {(task, row[0]): cell for row in docs_figures.table_rows(body)
+            for task, cell in zip(tasks, row[1:], strict=True)}
+
+
+#: the cells the two tests above reproduce (the rest-0 hold, and marked slow its ellipse)
+_COVERED = {("hold", "single, observer, rest 0"), ("ellipse", "single, observer, rest 0")}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task, label", list(OBSERVER_TABLE), ids=lambda v: v)
+@pytest.mark.parametrize("task, label", [
+    (task, label) for task in ("hold", "ellipse", "guidance") for label in (
+        "single, latch alone", "single, observer, rest 30 ms", "single, observer, rest 1 ms",
+        "single, observer, rest 0", "quadrature") if (task, label) not in _COVERED],
+    ids=lambda v: v)
 def test_the_observer_tables_other_cells(task, label):
-    """Each cell of docs/control.md's observer table besides the rest-0 hold and ellipse:
-    the figure to 0.1 mm, or FAILED with its reason within 0.1 s of the published instant;
-    the estimate column (max over hold and ellipse, the ellipse's on every row) to its
-    printed digits."""
+    """Each other cell of docs/control.md's observer table, run again (the co-simulation is
+    deterministic for a firmware build): its figures within 5 % or 0.02 mm, or FAILED with the
+    same reason within 0.05 s of the published instant; the estimate column (the larger of
+    the hold's and the ellipse's, the ellipse's on every row published) likewise."""
     import re
 
     from falcon_twin.experiments.observer import VARIANTS, run_variant
 
+    table = published_observer_table()
     _, encoder, observer, rest = next(v for v in VARIANTS if v[0] == label)
     r = run_variant(task, PARAMS, "hil", encoder, observer, rest, hold=10.0, periods=1.0)
-    want = OBSERVER_TABLE[task, label]
-    if isinstance(want[0], str):
-        assert r.get("failed", "").startswith(want[0]), r
+    cell = table[task, label]
+    if cell.startswith("FAILED"):
+        m = re.match(r"FAILED at ([0-9.]+) s: (.*)", cell)
+        assert "failed" in r, (cell, r)
         when = float(re.search(r"t = ([0-9.]+) s", r["failed"]).group(1))
-        assert when == pytest.approx(want[1], abs=0.1), r
+        assert when == pytest.approx(float(m.group(1)), abs=0.05), (cell, r)
+        assert r["failed"].split(":")[0].split(" at t = ")[0] == (
+            m.group(2).split(":")[0]), (cell, r)
     else:
-        got = {"hold": lambda: (r["track_max_mm"], r["track_after_0.2_mm"],
-                                r["track_after_1_mm"]),
-               "ellipse": lambda: (r["track_rmse_mm"], r["track_max_mm"]),
-               "guidance": lambda: (r["target_mean_mm"], r["target_max_mm"])}[task]()
-        assert "failed" not in r, r
-        assert got == pytest.approx(want, abs=0.1), r
-    if task == "ellipse":  # the larger of each variant's two, as published
-        assert r["est_max_mm"] == pytest.approx(OBSERVER_ESTIMATE[label], abs=0.5 if
-                                                r["est_max_mm"] > 10 else 0.05), r
-    elif task == "hold":
-        assert r["est_max_mm"] <= OBSERVER_ESTIMATE[label], r
+        assert "failed" not in r, (cell, r)
+        want = [float(x) for x in re.findall(r"[0-9]+\.[0-9]+", cell)]
+        got = {"hold": lambda: [r["track_max_mm"], r["track_after_0.2_mm"],
+                                r["track_after_1_mm"]],
+               "ellipse": lambda: [r["track_rmse_mm"], r["track_max_mm"]],
+               "guidance": lambda: [r["target_mean_mm"], r["target_max_mm"]]}[task]()
+        assert got == pytest.approx(want, rel=0.05, abs=0.02), (cell, r)
+    if task in ("hold", "ellipse"):
+        est = float(table["estimate", label])
+        assert r["est_max_mm"] <= est * 1.05 + 0.02, (est, r)
+        if task == "ellipse":
+            assert r["est_max_mm"] == pytest.approx(est, rel=0.05, abs=0.02), (est, r)

@@ -100,14 +100,20 @@ def test_ellipse_on_the_cosimulation_meets_the_acceptance():
     # docs/twin.md's table, mm: RMSE x, y, z (P to 0.02 mm, 0.1 on its z; PID to 0.01 mm) and
     # the estimates' worst error (to 0.02 mm)
     published = {("hil", "P"): (0.80, 0.92, 9.19), ("sim", "P"): (0.99, 0.97, 9.81),
+                 ("hil", "PD"): (0.77, 0.89, 9.21),
                  ("hil", "PID"): (0.09, 0.10, 0.08), ("sim", "PID"): (0.10, 0.10, 0.09)}
     for (where, label), want in published.items():
         got = (hil if where == "hil" else sim)[label]["rmse_mm"]
-        tol = (0.02, 0.02, 0.1) if label == "P" else (0.01,) * 3
+        tol = (0.02, 0.02, 0.1) if label in ("P", "PD") else (0.01,) * 3
         for axis, w, t in zip("xyz", want, tol, strict=True):
             assert got[axis] == pytest.approx(w, abs=t), (where, label, axis, got)
-    for label, want in (("P", 0.31), ("PD", 0.20), ("PID", 0.21)):
-        assert hil[label]["max_estimate_error_mm"] == pytest.approx(want, abs=0.02), label
+    for cases, label, want in ((hil, "P", 0.31), (hil, "PD", 0.20), (hil, "PID", 0.21),
+                               (sim, "P", 0.04), (sim, "PID", 0.05)):
+        assert cases[label]["max_estimate_error_mm"] == pytest.approx(want, abs=0.02), label
+    # the PID RMSE ratio co-simulation / simulator (norm over the axes), published 0.96x
+    ratio = (np.linalg.norm(list(hil["PID"]["rmse_mm"].values()))
+             / np.linalg.norm(list(sim["PID"]["rmse_mm"].values())))
+    assert ratio == pytest.approx(0.96, abs=0.03)
 
 
 #: docs/twin.md's table, ms: (compare, the co-simulation's records, positions' lag) at link

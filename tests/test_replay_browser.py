@@ -166,6 +166,7 @@ def _overlay_checks(url, shot_dir=None):
                 (shot_dir / f"{name}.png").write_bytes(shots[name])
 
         await page.evaluate("falconReplay.pause(); 1")  # it plays on load
+        info["paused_first"] = not await page.evaluate("viewer.animator.playing")
         await page.evaluate("viewer.animator.seek(0.2); 1")
         await shot("front_before")
         for v in ("default", "front", "side", "top"):
@@ -213,7 +214,9 @@ def test_replay_page_controls_legend_colorbar_and_guidance(tmp_path):
     assert info["targets"] == 3 and info["regions"] == 2
     assert "g (ghost ghost)" in info["title"]
     # the readout follows the log: log time after playing at 2x, and written into #t= on pause
-    assert info["playing"] and info["t_later"] > info["t_paused"] + 0.3
+    assert info["paused_first"]
+    assert info["playing"], info
+    assert info["t_later"] > info["t_paused"] + 0.3, info
     assert info["readout_later"] == f"t = {info['t_later']:.3f} s"
     assert info["hash"] == f"#t={info['t_later']:.3f}" and info["scale"] == 2.0
     # each view button changes the picture; the robot is in every one of them

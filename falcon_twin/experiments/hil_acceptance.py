@@ -10,13 +10,15 @@ driving the MuJoCo plant with gravity), quadrature build, original robot:
    reports from the logs against the one measured from the co-simulation's own records (goal
    within 2 ms), also with 8 ms more on the link; and the positions' lag, apart.
 
-:func:`run_acceptance` runs them; ``.venv/bin/python experiments/hil_acceptance.py [--periods
-P]`` prints them and exits 1 when a goal is missed (each figure is printed either way).
+The same guidance plan and the P and PID ellipses also run on the simulator, beside them.
+:func:`run_acceptance` runs them and writes every figure to ``acceptance.json`` beside the run
+logs (``scripts/docs_figures.py`` writes docs/twin.md's two tables from it);
+``.venv/bin/python experiments/hil_acceptance.py [--periods P]`` prints them and exits 1 when
+a goal is missed (each figure is printed either way).
 """
 
 from __future__ import annotations
 
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +26,9 @@ import numpy as np
 from falcon_twin import FalconParams
 from falcon_twin.control.gains import HAND_TUNED
 from falcon_twin.experiments import ellipse
-from falcon_twin.experiments.guidance import _plan_for, hardware_report, run_on_backend
+from falcon_twin.experiments.guidance import _plan_for, hardware_report, run_on_backend, run_one
+from falcon_twin.experiments.results import results_dir
+from falcon_twin.jsonio import write_json
 from falcon_twin.logs import RunLog
 from falcon_twin.twin.compare import compare
 from falcon_twin.twin.delay import pipeline_reference
@@ -34,18 +38,20 @@ __all__ = ["run_acceptance"]
 
 def run_acceptance(periods: float = 1.0, out: str | Path | None = None, *,
                    stream=None) -> dict:
-    """Issue 12's acceptance runs on the co-simulation (module docstring), the run logs in
-    ``out`` (default a new temporary folder); each figure with PASS or FAIL is printed to
-    ``stream`` (None: silent). Returns ``{"passed", "out", "guidance", "ellipse",
-    "sim_pid", "pid_ratio", "pipeline_error_s"}``: whether every goal was met, the folder,
-    the guidance run's metrics, the co-simulation's ellipse cases and the simulator's PID
-    case (:func:`falcon_twin.experiments.ellipse.run_case` figures), the PID RMSE ratio
-    co-simulation / simulator and, per link delay (s), the pipeline delay's error (s)."""
-    out = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="hil_acceptance_"))
-    out.mkdir(parents=True, exist_ok=True)
+    """Issue 12's acceptance runs on the co-simulation (module docstring), the run logs and
+    ``acceptance.json`` in ``out`` (default ``results/hil_acceptance``); each figure with PASS
+    or FAIL is printed to ``stream`` (None: silent). Returns (and writes) ``{"passed", "out",
+    "periods", "guidance", "sim_guidance", "ellipse", "sim_ellipse", "pid_ratio",
+    "pipeline"}``: whether every goal was met, the folder, the ellipse turns, the guidance
+    runs' metrics (co-simulation, simulator), the ellipse cases
+    (:func:`falcon_twin.experiments.ellipse.run_case` figures; the simulator's P and PID), the
+    PID RMSE ratio co-simulation / simulator and, per link delay in ms, the pipeline delay
+    compare reports, the co-simulation records' one (mean and spread), its error and the
+    positions' lag (s)."""
+    out = results_dir(out, "hil_acceptance")
     p = FalconParams.preset("original")
     ok = True
-    figures: dict = {"out": str(out), "pid_ratio": None, "pipeline_error_s": {}}
+    figures: dict = {"out": str(out), "periods": periods, "pid_ratio": None, "pipeline": {}}
 
     def say(line: str) -> None:
         if stream is not None:
@@ -55,6 +61,8 @@ def run_acceptance(periods: float = 1.0, out: str | Path | None = None, *,
     run = run_on_backend(p, plan, "guidance", "hil", encoder="quadrature", regions=regions)
     m = run.metrics()
     figures["guidance"] = m
+    figures["sim_guidance"] = run_one(p, plan, "guidance", encoder="quadrature",
+                                      regions=regions).metrics()
     say(hardware_report(run, "hil"))
     goal = m["status"] == "ok" and m["error_mean_mm"] < 1.0
     say(f"guidance, first 4 targets: mean error {m['error_mean_mm']:.2f} mm (goal < 1 mm) "
@@ -83,7 +91,9 @@ def run_acceptance(periods: float = 1.0, out: str | Path | None = None, *,
                                control_period=2e-3, log_path=out / "hil_PID_link8ms.csv",
                                on_backend=recorder(0.008), link_delay=0.008)
     _, sim = ellipse.run_case(cases[2], p, periods=periods, log_path=out / "sim_PID.csv")
-    figures["ellipse"], figures["sim_pid"] = hil, sim
+    _, sim_p = ellipse.run_case(cases[0], p, periods=periods)
+    figures["ellipse"] = hil
+    figures["sim_ellipse"] = {cases[0].label: sim_p, cases[2].label: sim}
     say("ellipse on the co-simulation (quadrature build), original robot:")
     for label, r in hil.items():
         if r["status"] == "failed":
@@ -119,8 +129,12 @@ def run_acceptance(periods: float = 1.0, out: str | Path | None = None, *,
               f"{ref.actuation[0] * 1e3:.2f} ms, {ref.commands} setpoints); error "
               f"{err * 1e3:.2f} ms (goal 2 ms) {'PASS' if err <= 2e-3 else 'FAIL'}; positions' "
               f"lag {c.delay * 1e3:.2f} ms (confidence {c.confidence:.0%})")
-        figures["pipeline_error_s"][link] = float(err)
+        figures["pipeline"][f"{link * 1e3:g}"] = {
+            "compare_s": c.pipeline_delay, "records_s": ref.total[0],
+            "records_spread_s": ref.total[1], "error_s": err, "positions_lag_s": c.delay}
         ok &= err <= 2e-3
-    say(f"run logs in {out}/")
-    return {"passed": bool(ok), **figures}
+    figures = {"passed": bool(ok), **figures}
+    write_json(out / "acceptance.json", figures)
+    say(f"run logs and acceptance.json in {out}/")
+    return figures
 
