@@ -73,6 +73,7 @@ class Variant:
     project: bool = False
     c_project: bool = False  # :func:`_c_rollout`; with gate inf: that loop, never projecting
     gate: float = 0.0  # m; 0: project after every step
+    mass_weighted: bool = False  # c_project in the kinetic-energy metric
 
 
 def _eq_solref(ref):
@@ -172,6 +173,12 @@ VARIANTS = {
                                c_project=True, gate=3e-6),
     "c_project_gated8": Variant("compiled projection after steps whose misfit exceeds 8e-6 m",
                                 c_project=True, gate=8e-6),
+    "c_project_gated8_M": Variant("compiled projection after steps whose misfit exceeds 8e-6 m, "
+                                  "mass-weighted (M^-1)", c_project=True, gate=8e-6,
+                                  mass_weighted=True),
+    "c_project_gated3_M": Variant("compiled projection after steps whose misfit exceeds 3e-6 m, "
+                                  "mass-weighted (M^-1)", c_project=True, gate=3e-6,
+                                  mass_weighted=True),
     "sub2_lim_tc5_margin1": Variant("2 substeps + limits solref (5 dt, 1) + margin 1 deg",
                                     nsub=2, edit=_limits(5.0, 1.0, margin_deg=1.0)),
     "sub2_lim_tc10_margin1": Variant("2 substeps + limits solref (10 dt, 1) + margin 1 deg",
@@ -204,12 +211,15 @@ def variant_model(params: FalconParams, v: Variant) -> mujoco.MjModel:
 
 
 @numba.njit(cache=True)
-def _min_norm(J, r, v, eps):
-    """Minimum-norm corrections ``dq = -J^T (J J^T + eps I)^-1 r`` and ``dv`` likewise for
-    ``J v``: one Cholesky factorisation of the (rank-deficient: 18 rows of rank 15,
-    regularised) loop Gram matrix, both right-hand sides."""
+def _min_norm(J, r, v, eps, X=None):
+    """Minimum-norm corrections ``dq = -X^T (J X^T + eps I)^-1 r`` and ``dv`` likewise for
+    ``J v``, with ``X = J`` (Euclidean in joint space) or ``X = J M^-1`` (kinetic-energy metric):
+    one Cholesky factorisation of the (rank-deficient: 18 rows of rank 15, regularised) loop
+    Gram matrix, both right-hand sides."""
     n = J.shape[0]
-    A = J @ J.T
+    if X is None:
+        X = J
+    A = J @ X.T
     scale = 0.0
     for i in range(n):
         scale += A[i, i]
@@ -221,7 +231,7 @@ def _min_norm(J, r, v, eps):
     rhs[:, 1] = J @ v
     y = np.linalg.solve(L, rhs)  # L y = rhs
     x = np.linalg.solve(L.T, y)  # L^T x = y
-    return -(J.T @ x[:, 0]), -(J.T @ x[:, 1])
+    return -(X.T @ x[:, 0]), -(X.T @ x[:, 1])
 
 
 @numba.njit(cache=True)
@@ -258,19 +268,25 @@ _c_integrate_pos = _lib.mj_integratePos
 _c_integrate_pos.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
                              ctypes.c_double]
 _c_integrate_pos.restype = None
+_c_solve_m = _lib.mj_solveM
+_c_solve_m.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                       ctypes.c_int]
+_c_solve_m.restype = None
 
 
 @numba.njit(cache=False)  # ctypes pointers: not cacheable on disk
 def _c_rollout(model_ptr, data_ptr, ctrl_seq, ctrl, qpos, qvel, site_xpos, s1, s2, gate,
-               nv, out_qpos, out_misfit):
+               nv, weighted, out_qpos, out_misfit):
     """``len(ctrl_seq)`` steps as ``mj_step2`` then ``mj_step1`` (positions current after
     each, as the plant's split stepping); after a step whose largest loop misfit exceeds
     ``gate`` (m; 0: every step; inf: never), one Gauss-Newton projection of the positions and
     a projection of the velocities (:func:`_min_norm` on the site Jacobians), then
     ``mj_step1`` again. Records qpos and the misfit after every step; returns the number of
-    steps projected."""
+    steps projected. ``weighted``: in the kinetic-energy metric (``M^-1`` from the
+    factorisation ``mj_step1`` left, ``mj_solveM``)."""
     nl = len(s1)
     J = np.empty((3 * nl, nv))
+    X = np.empty((3 * nl, nv))
     j1 = np.empty((3, nv))
     j2 = np.empty((3, nv))
     r = np.empty(3 * nl)
@@ -290,7 +306,11 @@ def _c_rollout(model_ptr, data_ptr, ctrl_seq, ctrl, qpos, qvel, site_xpos, s1, s
                     r[3 * k + a] = site_xpos[s1[k], a] - site_xpos[s2[k], a]
                     for b in range(nv):
                         J[3 * k + a, b] = j1[a, b] - j2[a, b]
-            dq, dv = _min_norm(J, r, qvel, 1e-12)
+            if weighted:
+                _c_solve_m(model_ptr, data_ptr, X.ctypes.data, J.ctypes.data, 3 * nl)
+                dq, dv = _min_norm(J, r, qvel, 1e-12, X)
+            else:
+                dq, dv = _min_norm(J, r, qvel, 1e-12)
             _c_integrate_pos(model_ptr, qpos.ctypes.data, dq.ctypes.data, 1.0)
             for b in range(nv):
                 qvel[b] += dv[b]
@@ -303,7 +323,7 @@ def _c_rollout(model_ptr, data_ptr, ctrl_seq, ctrl, qpos, qvel, site_xpos, s1, s
     return projected
 
 
-def _c_projected_rollout(model, x0, ctrl, gate):
+def _c_projected_rollout(model, x0, ctrl, gate, weighted=False):
     """:func:`_c_rollout` for each initial state: (qpos (n, t, nq), misfit (n, t), fraction of
     steps projected)."""
     data = mujoco.MjData(model)
@@ -318,7 +338,7 @@ def _c_projected_rollout(model, x0, ctrl, gate):
         mujoco.mj_forward(model, data)
         projected += _c_rollout(model._address, data._address, np.ascontiguousarray(ctrl[k]),
                                 data.ctrl, data.qpos, data.qvel, data.site_xpos, s1, s2,
-                                float(gate), model.nv, qpos[k], misfit[k])
+                                float(gate), model.nv, bool(weighted), qpos[k], misfit[k])
     return qpos, misfit, projected / (n * nstep)
 
 
@@ -380,7 +400,7 @@ def evaluate(params: FalconParams, v: Variant, *, n_drops: int, drop_s: float, n
         ctrl = np.repeat(ctrl_ms, v.nsub, axis=1)
         fraction = np.nan
         if v.c_project:
-            qpos, mis, fraction = _c_projected_rollout(model, x0, ctrl, v.gate)
+            qpos, mis, fraction = _c_projected_rollout(model, x0, ctrl, v.gate, v.mass_weighted)
             misfit = mis.max(axis=1)
         elif v.project:
             state, sens = _projected_rollout(model, x0, ctrl, v.gate)
@@ -451,7 +471,7 @@ def physics_cost(params: FalconParams, variants: dict, *, seconds: float = 2.0,
             for key, (model, x0, ctrl, v) in setups.items():
                 t = time.process_time()
                 if v.c_project:
-                    _c_projected_rollout(model, x0, ctrl, v.gate)
+                    _c_projected_rollout(model, x0, ctrl, v.gate, v.mass_weighted)
                 elif v.project:
                     _projected_rollout(model, x0, ctrl, v.gate)
                 else:
