@@ -18,7 +18,11 @@ interleaved; ``mujoco.rollout``, or the variant's own loop for the projections, 
 Python ``mj_step`` loop of the defaults), beside the load average.
 
 Nothing here changes the model's defaults: variants edit the compiled ``MjModel`` (or build at
-another timestep). Writes the table to stdout and, with ``--json``, every figure.
+another timestep). Writes the table to stdout and, with ``--json``, every figure. Variants
+stiffer than the discrete stability limit (``eq_tc1_*``, ``eq_direct_k1_b2``,
+``eq_direct_k2_b2``, ``sub2_eq_tc1``) blow up: MuJoCo prints a warning per reset rollout and
+their rows show it (misfit of metres, modes left). All variants on 6 designs take about 5
+minutes on this 2-core machine.
 
     .venv/bin/python experiments/loop_settings.py [--random 3] [--drops 30] [--pwm-runs 2]
         [--variants base,rk4,...]
@@ -179,6 +183,9 @@ VARIANTS = {
     "c_project_gated3_M": Variant("compiled projection after steps whose misfit exceeds 3e-6 m, "
                                   "mass-weighted (M^-1)", c_project=True, gate=3e-6,
                                   mass_weighted=True),
+    "c_project_gated8_M_margin05": Variant("c_project_gated8_M + limits margin 0.5 deg",
+                                           c_project=True, gate=8e-6, mass_weighted=True,
+                                           edit=_limits(margin_deg=0.5)),
     "sub2_lim_tc5_margin1": Variant("2 substeps + limits solref (5 dt, 1) + margin 1 deg",
                                     nsub=2, edit=_limits(5.0, 1.0, margin_deg=1.0)),
     "sub2_lim_tc10_margin1": Variant("2 substeps + limits solref (10 dt, 1) + margin 1 deg",
