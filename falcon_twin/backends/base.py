@@ -87,6 +87,16 @@ class Command:
         return cls("pwm", duty)
 
     @classmethod
+    def _of(cls, mode: CommandMode, value: np.ndarray) -> Command:
+        """``Command(mode, value)`` without the checks, for a controller's fast path whose
+        ``value`` is already a finite float ``(3,)`` array (a compiled kernel checked it) that
+        nothing changes afterwards: the same object at a sixth of the cost (about 1 us a
+        control period)."""
+        command = object.__new__(cls)
+        command.__dict__.update(mode=mode, value=value)
+        return command
+
+    @classmethod
     def velocity(cls, rad_per_s) -> Command:
         return cls("velocity", rad_per_s)
 
@@ -152,17 +162,20 @@ class Backend(abc.ABC):
         self._require()
         return self._read()
 
+    # write and step run every control period: the connected check is inlined there
     def write(self, command: Command) -> Command:
         """Set the command for the next periods; returns the command actually applied after
         the backend's own clipping."""
-        self._require()
+        if not self._connected:
+            self._require()
         if not isinstance(command, Command):
             raise TypeError(f"write() takes a Command, got {type(command).__name__}")
         return self._write(command)
 
     def step(self) -> State:
         """Advance one control period (simulate it, or wait for the next telemetry)."""
-        self._require()
+        if not self._connected:
+            self._require()
         return self._step()
 
     # -- subclass hooks -----------------------------------------------------------------

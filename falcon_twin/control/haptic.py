@@ -149,8 +149,15 @@ class HapticController(Controller):
         self._est = np.array([self.params.counts_per_radian, self.estimator.dt,
                               self.estimator.tau, float(self.observer is None)])
         self._W = np.zeros(42)  # the kernels' work array
+        self._table_rows()
         self._pack()
         return True
+
+    def _table_rows(self) -> None:
+        """The reference table's arrays the kernel reads (again after a plain lookup, which
+        may have extended the table)."""
+        table = self._table
+        self._rows = (*table.rows, table.ok)
 
     def _pack(self) -> None:
         self._gains, self._modes = self.pid.packed()
@@ -169,13 +176,13 @@ class HapticController(Controller):
     def _update_fast(self, state: State) -> Command:
         """:meth:`update` through the compiled kernels; the same steps in the same order."""
         t = state.time - self._t0
-        log = self._log
-        if self.safety.estopped:  # latched: no more work, motors off
+        log, safety = self._log, self.safety
+        if safety.estopped:  # latched: no more work, motors off
             log.repeat()
             return Command.pwm(np.zeros(3))
         if self.pid.version != self._version:  # gains changed (PID.set_gains)
             self._pack()
-        est, platform, table = self.estimator, self.platform, self._table
+        est, platform = self.estimator, self.platform
         if self.observer is None:
             w = est.velocity
             theta = np.asarray(state.theta1, dtype=float)
@@ -183,15 +190,22 @@ class HapticController(Controller):
             theta = np.asarray(self.observer.update(state), dtype=float)
             w = np.array(self.observer.theta1_dot, dtype=float)
         row = log.new_row()
-        tx, tv = table.rows
+        tx, tv, tok = self._rows
         # the reference from the table when it vouches for this period's row (inside the
         # fixture: accepted as it is), else status 4 and the plain way below
         status = kernels.haptic_step(
-            self._P, tx, tv, table.ok, t, self.pid._state, est._history, est._meta, w,
+            self._P, tx, tv, tok, t, self.pid._state, est._history, est._meta, w,
             state.counts, theta, platform.xyz, platform.jacobian, row, self._W)
+        if status == 0:  # the common period: the kernel did everything, the layer passed it
+            platform.ok = True
+            self._target = row[0:3]  # the accepted target (a row no later period rewrites)
+            safety.passed()
+            return Command._of("pwm", row[21:24])  # finite: safety_passes checked it
+        table = self._table
         x_ref = None  # read by the kernel from the table
         if status == 4:
             hit = table.lookup(t)
+            self._table_rows()
             x_ref, v_ref = self.trajectory(t) if hit is None else hit[:2]
             x_ref, v_ref = self._accept(x_ref, v_ref, t)
             status = kernels.haptic_period(
@@ -201,6 +215,7 @@ class HapticController(Controller):
         if status == 3:  # Newton failed: the batch retry, then the force law
             if x_ref is None:  # the table's row the kernel read
                 x_ref, v_ref = table.lookup(t)[:2]
+                self._table_rows()
             ok = platform.update_fast(theta, retry_only=True)
             status = kernels.haptic_act(self._K, self._D, self.safety.packed(), self._C,
                                         self._gains, self.pid._state, self._modes, x_ref,
@@ -214,11 +229,11 @@ class HapticController(Controller):
             raise ValueError(f"the PID's inputs must be finite, got x_ref={row[0:3]}, "
                              f"x={platform.xyz}, theta1_dot={w}")
         if status == 1:  # an intervention: the plain layer decides and reports
-            duty = self.safety.duty(duty.copy(), w.copy(),
-                                    xyz=platform.xyz.copy() if ok else np.full(3, np.nan),
-                                    jacobian=platform.jacobian.copy(), time=t)
+            duty = safety.duty(duty.copy(), w.copy(),
+                               xyz=platform.xyz.copy() if ok else np.full(3, np.nan),
+                               jacobian=platform.jacobian.copy(), time=t)
         else:
-            self.safety.passed()
+            safety.passed()
         return Command.pwm(duty)
 
     def _accept(self, x_ref, v_ref, t):

@@ -251,7 +251,9 @@ class Plant:
             self.pwm_out = _to_pwm(values)
             return self._hold([_DUTY[k + PWM_MAX] for k in self.pwm_out])
         self.pwm_out = None
-        return self._hold([min(max(x, -1.0), 1.0) for x in values])
+        if not (-1.0 <= min(values) and max(values) <= 1.0):  # clipped (else as it is)
+            values = [min(max(x, -1.0), 1.0) for x in values]
+        return self._hold(values)
 
     def write_pwm(self, pwm) -> np.ndarray:
         """Hold the board's integer ``pwm`` (3,) in [-255, 255] on the motors: the duty
