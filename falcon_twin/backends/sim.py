@@ -61,7 +61,7 @@ _NOT_HOLDING.flags.writeable = False
 
 
 @numba.njit(cache=True)
-def _readout(counts, history, steps, window, home, cpr, period, out):
+def _readout(counts, steps, out, history, window, home, cpr, period):
     """The compiled twin of :meth:`SimBackend._estimate_velocity` and the count angles:
     stores ``counts`` in the ring ``history`` at ``steps``; ``out[:3]`` theta1 from the counts,
     ``out[3:]`` the counts differentiated over ``min(steps, window)`` periods, rad/s."""
@@ -185,6 +185,9 @@ class SimBackend(Backend):
         self._sample = self.plant.home()
         self._encoder_view = None  # theta1, theta1_dot (6,) of the compiled readout
         self._history = np.zeros((self._window + 1, 3), dtype=np.int64)
+        # the compiled readout's arguments after (counts, steps, out), fixed until a reset
+        self._readout_args = (self._history, self._window, self.home_theta1, self._cpr,
+                              self.control_period)
         self._steps = 0
         self._command = Command.pwm(np.zeros(3))
         self._wanted = np.zeros(3)  # the pwm (analogWrite) or duty the command asks for
@@ -240,17 +243,16 @@ class SimBackend(Backend):
     def _step(self) -> State:
         try:
             if self._command.mode == "pwm":
-                self._sample = self._pwm_period()
+                self._sample = sample = self._pwm_period()
             else:
-                self._sample = self._velocity_period()
+                self._sample = sample = self._velocity_period()
         except DivergenceError as exc:
             raise BackendError(str(exc)) from None
-        self._counts = self._sample.counts
+        self._counts = sample.counts
         self._steps += 1
         if self.fast:
-            self._encoder_view = np.empty(6)
-            self._readout(self._counts, self._history, self._steps, self._window,
-                          self.home_theta1, self._cpr, self.control_period, self._encoder_view)
+            self._encoder_view = view = np.empty(6)
+            self._readout(sample.counts, self._steps, view, *self._readout_args)
         else:
             self._history[self._steps % len(self._history)] = self._counts  # ring buffer
             self._encoder_view = None
@@ -263,8 +265,9 @@ class SimBackend(Backend):
             self.plant.write(wanted)
 
     def _pwm_period(self) -> Sample:
-        if self._latch is not None:
-            self._apply(self._latch.apply(self._wanted, self._counts, self._sample.time))
+        if self._latch is None:
+            return self.plant.step(self.substeps)
+        self._apply(self._latch.apply(self._wanted, self._counts, self._sample.time))
         return self.plant.step(self.substeps)
 
     def _velocity_period(self) -> Sample:
@@ -302,12 +305,17 @@ class SimBackend(Backend):
             theta1_dot = self._estimate_velocity()
         else:
             theta1, theta1_dot = view[:3], view[3:]
+        command = self._command
+        if self._latch is None and command.mode == "pwm":
+            holding = _NOT_HOLDING  # read-only: one array for every period
+        else:
+            holding = self._holding()
         return State._of(
             time=s.time,
             counts=s.counts,
             theta1=theta1,
             theta1_dot=theta1_dot,
-            command=self._command,
+            command=command,
             status=0,
             true_theta1=s.theta1,
             true_theta1_dot=s.theta1_dot,
@@ -317,7 +325,7 @@ class SimBackend(Backend):
                 "current": s.current,
                 "loop_misfit": s.loop_misfit,
                 "platform_rotation": s.platform_rotation,
-                "holding": self._holding(),
+                "holding": holding,
             },
         )
 

@@ -60,7 +60,19 @@ from falcon_twin.model import (
 from falcon_twin.params import FalconParams
 from falcon_twin.plant import fast
 from falcon_twin.plant.board import pwm_duty
-from falcon_twin.plant.fast import OUT_BAD, OUT_SIZE, QUADRATURE, SINGLE
+from falcon_twin.plant.fast import (
+    OUT_BAD,
+    OUT_CURRENT,
+    OUT_MISFIT,
+    OUT_ROTATION,
+    OUT_SIZE,
+    OUT_THETA1,
+    OUT_THETA1_DOT,
+    OUT_TIME,
+    OUT_XYZ,
+    QUADRATURE,
+    SINGLE,
+)
 from falcon_twin.protocol import PWM_MAX
 
 __all__ = ["Plant", "Sample", "DivergenceError", "PWM_MODES", "duty_to_pwm", "resolve_encoder"]
@@ -69,6 +81,7 @@ __all__ = ["Plant", "Sample", "DivergenceError", "PWM_MODES", "duty_to_pwm", "re
 PWM_MODES = ("analogWrite", "ideal")
 #: the duty of every board pwm -255..255, index pwm + 255 (a table of pwm_duty, for speed)
 _DUTY = pwm_duty(np.arange(-PWM_MAX, PWM_MAX + 1)).tolist()
+_new_tuple = tuple.__new__
 _BAD = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
         mujoco.mjtWarning.mjWARN_BADQACC)
 
@@ -287,12 +300,17 @@ class Plant:
         if self.fast and self._kernel is not None:  # the compiled twin of what follows
             out = np.empty(OUT_SIZE)
             self._kernel(int(nstep), self.data.time, self._duty, sign, out, *self._bound)
-            if out[OUT_BAD] > 0:  # out[0], the time, is data.time unless MuJoCo reset it
+            scalars = out.tolist()  # the scalars as Python floats, in one call
+            time = scalars[OUT_TIME]
+            if scalars[OUT_BAD] > 0:  # out[0], the time, is data.time unless MuJoCo reset it
                 if check:
                     self._diverged()
-                out[0] = self.data.time
-            return Sample(float(out[0]), self._counts.copy(), self._duty.copy(), out[1:4],
-                          out[4:7], out[7:10], float(out[10]), float(out[11]), out[12:15])
+                time = out[OUT_TIME] = float(self.data.time)
+            # Sample(...) without its Python-level __new__ (the fields in their order)
+            return _new_tuple(Sample, (
+                time, self._counts.copy(), self._duty.copy(), out[OUT_THETA1:OUT_THETA1 + 3],
+                out[OUT_THETA1_DOT:OUT_THETA1_DOT + 3], out[OUT_XYZ:OUT_XYZ + 3],
+                scalars[OUT_MISFIT], scalars[OUT_ROTATION], out[OUT_CURRENT:OUT_CURRENT + 3]))
         m, d = self.model, self.data
         bad = self._bad_warnings()
         d.ctrl[:] = self._duty
