@@ -206,7 +206,7 @@ class SimBackend(Backend):
         if command.mode == "pwm":
             values = command.value.tolist()  # a Command's value is finite, (3,)
             if self._latch is None:  # held from now on: the periods only step
-                duty = self.plant.write_checked(values)
+                duty = self.plant.write_checked(values, command.value)
                 wanted = self.plant.pwm_out if self.pwm == "analogWrite" else duty
             elif self.pwm == "analogWrite":
                 wanted = duty_to_pwm(command.value)

@@ -12,6 +12,7 @@ of system identification through :class:`OpenLoop`).
 
 from __future__ import annotations
 
+import operator
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -449,6 +450,9 @@ class _Recorder:
         out = {}
         for key, rows in self.lists.items():
             if not rows:  # a telemetry-free controller
+                continue
+            if key == "applied" and all(map(operator.is_, rows, self.lists["duty"])):
+                out[key] = out["duty"].copy()  # every command applied as it was asked
                 continue
             # np.array is five times faster than np.stack on many small arrays; np.stack
             # raises, naming the shape, if a key's shape changed during the run

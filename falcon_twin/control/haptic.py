@@ -25,7 +25,9 @@ none); otherwise the plain path runs.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
+from numba._dispatcher import compute_fingerprint as _fingerprint
 
 from falcon_twin.backends.base import Command, State
 from falcon_twin.control import drive, kernels
@@ -149,6 +151,7 @@ class HapticController(Controller):
         self._est = np.array([self.params.counts_per_radian, self.estimator.dt,
                               self.estimator.tau, float(self.observer is None)])
         self._W = np.zeros(42)  # the kernels' work array
+        self._haptic_step = None  # the kernel's entry point for this run (_step_kernel)
         self._table_rows()
         self._pack()
         return True
@@ -193,9 +196,13 @@ class HapticController(Controller):
         tx, tv, tok = self._rows
         # the reference from the table when it vouches for this period's row (inside the
         # fixture: accepted as it is), else status 4 and the plain way below
-        status = kernels.haptic_step(
-            self._P, tx, tv, tok, t, self.pid._state, est._history, est._meta, w,
-            state.counts, theta, platform.xyz, platform.jacobian, row, self._W)
+        args = (self._P, tx, tv, tok, t, self.pid._state, est._history, est._meta, w,
+                state.counts, theta, platform.xyz, platform.jacobian, row, self._W)
+        if self._haptic_step is not None and type(t) is float and self._fingerprints == (
+                _fingerprint(w), _fingerprint(args[9]), _fingerprint(theta)):
+            status = self._haptic_step(*args)
+        else:
+            status = self._step_kernel(args)
         if status == 0:  # the common period: the kernel did everything, the layer passed it
             platform.ok = True
             self._target = row[0:3]  # the accepted target (a row no later period rewrites)
@@ -235,6 +242,20 @@ class HapticController(Controller):
         else:
             safety.passed()
         return Command.pwm(duty)
+
+    def _step_kernel(self, args: tuple) -> int:
+        """:func:`~falcon_twin.control.kernels.haptic_step` through numba's dispatcher (which
+        types every argument), keeping its compiled entry point for these argument types
+        (as :func:`falcon_twin.plant.fast.entry_point`): :meth:`_update_fast` calls that
+        directly (0.6 us less a period) while the rates, the state's counts and the angles
+        keep the types they had here (their numba fingerprints; the time a Python float; the
+        controller's own arrays keep theirs all run)."""
+        status = kernels.haptic_step(*args)
+        overload = kernels.haptic_step.overloads.get(tuple(numba.typeof(a) for a in args))
+        if overload is not None and type(args[4]) is float:
+            self._haptic_step = overload.entry_point
+            self._fingerprints = tuple(_fingerprint(args[k]) for k in (8, 9, 10))
+        return status
 
     def _accept(self, x_ref, v_ref, t):
         """The reference the safety layer accepts: a refused one holds the last accepted

@@ -256,17 +256,18 @@ class Plant:
             raise ValueError(f"duty must be a finite (3,) vector, got {duty!r}")
         return self.write_checked(values)
 
-    def write_checked(self, values: list) -> np.ndarray:
+    def write_checked(self, values: list, duty: np.ndarray | None = None) -> np.ndarray:
         """:meth:`write` of three finite Python floats the caller has checked (a validated
         :class:`~falcon_twin.backends.base.Command`'s ``value.tolist()``), without checking
-        them again."""
+        them again. ``duty``: the same values as a float (3,) array (the Command's
+        ``value``), copied where nothing is clipped (cheaper than an array of the list)."""
         if self.pwm == "analogWrite":
             self.pwm_out = _to_pwm(values)
-            return self._hold([_DUTY[k + PWM_MAX] for k in self.pwm_out])
+            return self._hold(np.array([_DUTY[k + PWM_MAX] for k in self.pwm_out]))
         self.pwm_out = None
-        if not (-1.0 <= min(values) and max(values) <= 1.0):  # clipped (else as it is)
-            values = [min(max(x, -1.0), 1.0) for x in values]
-        return self._hold(values)
+        if not (-1.0 <= min(values) and max(values) <= 1.0):  # clipped
+            return self._hold(np.array([min(max(x, -1.0), 1.0) for x in values]))
+        return self._hold(np.array(values) if duty is None else duty.copy())
 
     def write_pwm(self, pwm) -> np.ndarray:
         """Hold the board's integer ``pwm`` (3,) in [-255, 255] on the motors: the duty
@@ -277,12 +278,13 @@ class Plant:
                                      for v in values):
             raise ValueError(f"pwm must be three integers within +-{PWM_MAX}, got {pwm!r}")
         self.pwm_out = [int(v) for v in values]
-        return self._hold([_DUTY[k + PWM_MAX] for k in self.pwm_out])
+        return self._hold(np.array([_DUTY[k + PWM_MAX] for k in self.pwm_out]))
 
-    def _hold(self, duty: list) -> np.ndarray:
-        self._duty = np.array(duty)  # a fresh array each time (never changed in place)
-        self._ctrl[:] = self._duty
-        return self._duty.copy()
+    def _hold(self, duty: np.ndarray) -> np.ndarray:
+        """Hold ``duty``, a fresh float (3,) array the plant keeps (never changed in place)."""
+        self._duty = duty
+        self._ctrl[:] = duty
+        return duty.copy()
 
     # -- stepping -------------------------------------------------------------------------
     def step(self, nstep: int = 1, *, count_dir=None, check: bool = True) -> Sample:
