@@ -243,7 +243,10 @@ class SimBackend(Backend):
     def _step(self) -> State:
         try:
             if self._command.mode == "pwm":
-                self._sample = sample = self._pwm_period()
+                if self._latch is None:  # the duty held since the write
+                    self._sample = sample = self.plant.step(self.substeps)
+                else:
+                    self._sample = sample = self._pwm_period()
             else:
                 self._sample = sample = self._velocity_period()
         except DivergenceError as exc:
@@ -265,8 +268,7 @@ class SimBackend(Backend):
             self.plant.write(wanted)
 
     def _pwm_period(self) -> Sample:
-        if self._latch is None:
-            return self.plant.step(self.substeps)
+        """A pwm period through the direction latch."""
         self._apply(self._latch.apply(self._wanted, self._counts, self._sample.time))
         return self.plant.step(self.substeps)
 

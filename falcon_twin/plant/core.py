@@ -82,6 +82,9 @@ PWM_MODES = ("analogWrite", "ideal")
 #: the duty of every board pwm -255..255, index pwm + 255 (a table of pwm_duty, for speed)
 _DUTY = pwm_duty(np.arange(-PWM_MAX, PWM_MAX + 1)).tolist()
 _new_tuple = tuple.__new__
+#: the (3,) fields of the compiled period's ``out`` (:mod:`falcon_twin.plant.fast`)
+_THETA1, _THETA1_DOT, _XYZ, _CURRENT = (slice(k, k + 3) for k in (
+    OUT_THETA1, OUT_THETA1_DOT, OUT_XYZ, OUT_CURRENT))
 _BAD = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
         mujoco.mjtWarning.mjWARN_BADQACC)
 
@@ -310,9 +313,8 @@ class Plant:
                 time = out[OUT_TIME] = float(self.data.time)
             # Sample(...) without its Python-level __new__ (the fields in their order)
             return _new_tuple(Sample, (
-                time, self._counts.copy(), self._duty.copy(), out[OUT_THETA1:OUT_THETA1 + 3],
-                out[OUT_THETA1_DOT:OUT_THETA1_DOT + 3], out[OUT_XYZ:OUT_XYZ + 3],
-                scalars[OUT_MISFIT], scalars[OUT_ROTATION], out[OUT_CURRENT:OUT_CURRENT + 3]))
+                time, self._counts.copy(), self._duty.copy(), out[_THETA1], out[_THETA1_DOT],
+                out[_XYZ], scalars[OUT_MISFIT], scalars[OUT_ROTATION], out[_CURRENT]))
         m, d = self.model, self.data
         bad = self._bad_warnings()
         d.ctrl[:] = self._duty
