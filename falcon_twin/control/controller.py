@@ -373,15 +373,16 @@ def run(
     ref_key = controller.log_reference
     tel = None
     stopped_at = reason = None
+    update, write, record, step = controller.update, backend.write, rec.row, backend.step
     start = _time.perf_counter()
     try:
         for _ in steps:
-            cmd = controller.update(state)
+            cmd = update(state)
             if wants_telemetry:
                 tel = controller.telemetry
             if writer is not None:
                 writer.record(state, reference=tel.get(ref_key), xyz_estimate=tel.get("x_est"))
-            rec.row(state, cmd, backend.write(cmd), tel)
+            record(state, cmd, write(cmd), tel)
             if on_period is not None:
                 on_period(state, tel)
             if stop_on_estop and controller.stopped:
@@ -392,7 +393,7 @@ def run(
                 if stop:
                     reason = stop if isinstance(stop, str) else "stop condition (until)"
                     break
-            state = backend.step()
+            state = step()
     finally:
         backend.write(Command.pwm(np.zeros(3)))
         if writer is not None and writer is not log:
