@@ -202,6 +202,34 @@ def test_haptic_fast_path_equals_plain_on_a_recorded_run(kw):
     assert a.safety.counts == b.safety.counts
 
 
+def test_haptic_fast_path_takes_states_of_other_array_types():
+    """The fast path calls haptic_step through the compiled entry point of the run's first
+    argument types; a state whose counts (int32) and angles (a strided view) are of other
+    types goes through numba's dispatcher instead: the same commands and telemetry."""
+    import dataclasses
+
+    p = ORIGINAL
+    traj = with_lead_in(thesis_ellipse(p), None, 1.0)
+    make = _haptic(p, traj, SafetyConfig(fixture=default_fixture(p)))
+    states = _record(p, make, 200)
+    odd = []
+    for k, s in enumerate(states):
+        if k % 2:
+            wide = np.empty(6)
+            wide[::2] = s.theta1
+            s = dataclasses.replace(s, counts=s.counts.astype(np.int32), theta1=wide[::2])
+            assert not s.theta1.flags.c_contiguous
+        odd.append(s)
+    a, b = make(True), make(True)
+    a.reset(states[0])
+    b.reset(odd[0])
+    for s, t in zip(states, odd):
+        np.testing.assert_array_equal(a.update(s).value, b.update(t).value)
+        for k, v in a.telemetry.items():
+            np.testing.assert_array_equal(v, b.telemetry[k])
+    assert a._haptic_step is not None and b._haptic_step is not None  # entry points in use
+
+
 @pytest.mark.parametrize("mode", ["clip", "refuse"])
 def test_haptic_fast_path_hands_interventions_to_the_plain_layer(mode):
     """A small fixture the ellipse leaves: targets clipped (or refused), forces at the wall

@@ -112,6 +112,43 @@ def test_a_controller_without_a_law_says_so(robot):
         run(robot, Empty(), 0.01)
 
 
+def test_run_records_what_the_backend_applied_where_it_clipped(robot):
+    table = np.zeros((10, 3))
+    table[3:6] = [1.5, -0.2, -2.0]
+    log = run(robot, OpenLoop(P, DT, table), 10 * DT)
+    np.testing.assert_array_equal(log["duty"], table)
+    np.testing.assert_array_equal(log["applied"], np.clip(table, -1.0, 1.0))
+    table[3:6] = 0.5  # nothing clipped: the applied record is a copy of the duty's
+    log = run(robot, OpenLoop(P, DT, table), 10 * DT)
+    np.testing.assert_array_equal(log["applied"], table)
+    assert not np.shares_memory(log["applied"], log["duty"])
+
+
+def test_a_state_built_from_one_dict_is_the_state(robot):
+    """State._of takes the fields as one dict too (SimBackend's per-period read)."""
+    import dataclasses
+
+    from falcon_twin.backends.base import State
+
+    s = robot.home()
+    fields = {f.name: getattr(s, f.name) for f in dataclasses.fields(State)}
+    assert repr(State._of(fields)) == repr(s) == repr(State(**fields))
+
+
+def test_a_trusted_command_is_a_command():
+    """Command._of (a fast path's command, its checks done by a kernel): the object the
+    validated constructor builds, still frozen."""
+    import dataclasses
+
+    from falcon_twin.backends.base import Command
+
+    v = np.array([0.1, -0.2, 0.3])
+    a, b = Command._of("pwm", v), Command.pwm(v)
+    assert type(a) is Command and repr(a) == repr(b) and a.value is v and a.mode == "pwm"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.mode = "velocity"
+
+
 def test_the_backends_fast_state_is_a_state(robot):
     """SimBackend reads through State._of (no per-field frozen setattr): the same object as the
     dataclass constructor builds, still frozen; a missing field is refused."""

@@ -50,10 +50,13 @@ class State:
     extra: dict = field(default_factory=dict)  # backend-specific telemetry (counters, ...)
 
     @classmethod
-    def _of(cls, **fields) -> State:
+    def _of(cls, fields: dict | None = None, /, **kwargs) -> State:
         """``State(**fields)`` with every field given, for a backend's per-period read: the
         same object without the frozen dataclass's field-by-field ``object.__setattr__``
-        (two thirds of the cost of building it, about 1 us a control period)."""
+        (two thirds of the cost of building it, about 1 us a control period). The fields as
+        one dict (a literal: cheaper than keywords) or as keywords."""
+        if fields is None:
+            fields = kwargs
         if len(fields) != _STATE_FIELDS:
             raise TypeError(f"State._of needs all {_STATE_FIELDS} fields, got {sorted(fields)}")
         state = object.__new__(cls)

@@ -312,24 +312,24 @@ class SimBackend(Backend):
             holding = _NOT_HOLDING  # read-only: one array for every period
         else:
             holding = self._holding()
-        return State._of(
-            time=s.time,
-            counts=s.counts,
-            theta1=theta1,
-            theta1_dot=theta1_dot,
-            command=command,
-            status=0,
-            true_theta1=s.theta1,
-            true_theta1_dot=s.theta1_dot,
-            platform_xyz=s.platform_xyz,
-            extra={
+        return State._of({
+            "time": s.time,
+            "counts": s.counts,
+            "theta1": theta1,
+            "theta1_dot": theta1_dot,
+            "command": command,
+            "status": 0,
+            "true_theta1": s.theta1,
+            "true_theta1_dot": s.theta1_dot,
+            "platform_xyz": s.platform_xyz,
+            "extra": {
                 "duty": s.duty,
                 "current": s.current,
                 "loop_misfit": s.loop_misfit,
                 "platform_rotation": s.platform_rotation,
                 "holding": holding,
             },
-        )
+        })
 
     # -- simulator-only -------------------------------------------------------------------
     def apply_force(self, force, torque=None) -> None:
