@@ -223,7 +223,7 @@ def test_haptic_fast_path_takes_states_of_other_array_types():
     a, b = make(True), make(True)
     a.reset(states[0])
     b.reset(odd[0])
-    for s, t in zip(states, odd):
+    for s, t in zip(states, odd, strict=True):
         np.testing.assert_array_equal(a.update(s).value, b.update(t).value)
         for k, v in a.telemetry.items():
             np.testing.assert_array_equal(v, b.telemetry[k])

@@ -205,6 +205,11 @@ class SimBackend(Backend):
     def _write(self, command: Command) -> Command:
         if command.mode == "pwm":
             values = command.value.tolist()  # a Command's value is finite, (3,)
+            if (self._latch is None and self.pwm == "ideal" and -1.0 <= min(values)
+                    and max(values) <= 1.0):  # the common case, in short: held as it is
+                self._wanted = self.plant.write_checked(values, command.value)
+                self._command = command
+                return command
             if self._latch is None:  # held from now on: the periods only step
                 duty = self.plant.write_checked(values, command.value)
                 wanted = self.plant.pwm_out if self.pwm == "analogWrite" else duty
