@@ -12,6 +12,7 @@ of system identification through :class:`OpenLoop`).
 
 from __future__ import annotations
 
+import operator
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -372,15 +373,16 @@ def run(
     ref_key = controller.log_reference
     tel = None
     stopped_at = reason = None
+    update, write, record, step = controller.update, backend.write, rec.row, backend.step
     start = _time.perf_counter()
     try:
         for _ in steps:
-            cmd = controller.update(state)
+            cmd = update(state)
             if wants_telemetry:
                 tel = controller.telemetry
             if writer is not None:
                 writer.record(state, reference=tel.get(ref_key), xyz_estimate=tel.get("x_est"))
-            rec.row(state, cmd, backend.write(cmd), tel)
+            record(state, cmd, write(cmd), tel)
             if on_period is not None:
                 on_period(state, tel)
             if stop_on_estop and controller.stopped:
@@ -391,7 +393,7 @@ def run(
                 if stop:
                     reason = stop if isinstance(stop, str) else "stop condition (until)"
                     break
-            state = backend.step()
+            state = step()
     finally:
         backend.write(Command.pwm(np.zeros(3)))
         if writer is not None and writer is not log:
@@ -449,6 +451,9 @@ class _Recorder:
         out = {}
         for key, rows in self.lists.items():
             if not rows:  # a telemetry-free controller
+                continue
+            if key == "applied" and all(map(operator.is_, rows, self.lists["duty"])):
+                out[key] = out["duty"].copy()  # every command applied as it was asked
                 continue
             # np.array is five times faster than np.stack on many small arrays; np.stack
             # raises, naming the shape, if a key's shape changed during the run

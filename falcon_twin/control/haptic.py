@@ -25,7 +25,9 @@ none); otherwise the plain path runs.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
+from numba._dispatcher import compute_fingerprint as _fingerprint
 
 from falcon_twin.backends.base import Command, State
 from falcon_twin.control import drive, kernels
@@ -149,8 +151,16 @@ class HapticController(Controller):
         self._est = np.array([self.params.counts_per_radian, self.estimator.dt,
                               self.estimator.tau, float(self.observer is None)])
         self._W = np.zeros(42)  # the kernels' work array
+        self._haptic_step = None  # the kernel's entry point for this run (_step_kernel)
+        self._table_rows()
         self._pack()
         return True
+
+    def _table_rows(self) -> None:
+        """The reference table's arrays the kernel reads (again after a plain lookup, which
+        may have extended the table)."""
+        table = self._table
+        self._rows = (*table.rows, table.ok)
 
     def _pack(self) -> None:
         self._gains, self._modes = self.pid.packed()
@@ -169,13 +179,13 @@ class HapticController(Controller):
     def _update_fast(self, state: State) -> Command:
         """:meth:`update` through the compiled kernels; the same steps in the same order."""
         t = state.time - self._t0
-        log = self._log
-        if self.safety.estopped:  # latched: no more work, motors off
+        log, safety = self._log, self.safety
+        if safety.estopped:  # latched: no more work, motors off
             log.repeat()
             return Command.pwm(np.zeros(3))
         if self.pid.version != self._version:  # gains changed (PID.set_gains)
             self._pack()
-        est, platform, table = self.estimator, self.platform, self._table
+        est, platform = self.estimator, self.platform
         if self.observer is None:
             w = est.velocity
             theta = np.asarray(state.theta1, dtype=float)
@@ -183,15 +193,26 @@ class HapticController(Controller):
             theta = np.asarray(self.observer.update(state), dtype=float)
             w = np.array(self.observer.theta1_dot, dtype=float)
         row = log.new_row()
-        tx, tv = table.rows
+        tx, tv, tok = self._rows
         # the reference from the table when it vouches for this period's row (inside the
         # fixture: accepted as it is), else status 4 and the plain way below
-        status = kernels.haptic_step(
-            self._P, tx, tv, table.ok, t, self.pid._state, est._history, est._meta, w,
-            state.counts, theta, platform.xyz, platform.jacobian, row, self._W)
+        args = (self._P, tx, tv, tok, t, self.pid._state, est._history, est._meta, w,
+                state.counts, theta, platform.xyz, platform.jacobian, row, self._W)
+        if self._haptic_step is not None and type(t) is float and self._fingerprints == (
+                _fingerprint(w), _fingerprint(args[9]), _fingerprint(theta)):
+            status = self._haptic_step(*args)
+        else:
+            status = self._step_kernel(args)
+        if status == 0:  # the common period: the kernel did everything, the layer passed it
+            platform.ok = True
+            self._target = row[0:3]  # the accepted target (a row no later period rewrites)
+            safety.passed()
+            return Command._of("pwm", row[21:24])  # finite: safety_passes checked it
+        table = self._table
         x_ref = None  # read by the kernel from the table
         if status == 4:
             hit = table.lookup(t)
+            self._table_rows()
             x_ref, v_ref = self.trajectory(t) if hit is None else hit[:2]
             x_ref, v_ref = self._accept(x_ref, v_ref, t)
             status = kernels.haptic_period(
@@ -201,6 +222,7 @@ class HapticController(Controller):
         if status == 3:  # Newton failed: the batch retry, then the force law
             if x_ref is None:  # the table's row the kernel read
                 x_ref, v_ref = table.lookup(t)[:2]
+                self._table_rows()
             ok = platform.update_fast(theta, retry_only=True)
             status = kernels.haptic_act(self._K, self._D, self.safety.packed(), self._C,
                                         self._gains, self.pid._state, self._modes, x_ref,
@@ -214,12 +236,26 @@ class HapticController(Controller):
             raise ValueError(f"the PID's inputs must be finite, got x_ref={row[0:3]}, "
                              f"x={platform.xyz}, theta1_dot={w}")
         if status == 1:  # an intervention: the plain layer decides and reports
-            duty = self.safety.duty(duty.copy(), w.copy(),
-                                    xyz=platform.xyz.copy() if ok else np.full(3, np.nan),
-                                    jacobian=platform.jacobian.copy(), time=t)
+            duty = safety.duty(duty.copy(), w.copy(),
+                               xyz=platform.xyz.copy() if ok else np.full(3, np.nan),
+                               jacobian=platform.jacobian.copy(), time=t)
         else:
-            self.safety.passed()
+            safety.passed()
         return Command.pwm(duty)
+
+    def _step_kernel(self, args: tuple) -> int:
+        """:func:`~falcon_twin.control.kernels.haptic_step` through numba's dispatcher (which
+        types every argument), keeping its compiled entry point for these argument types
+        (as :func:`falcon_twin.plant.fast.entry_point`): :meth:`_update_fast` calls that
+        directly (0.6 us less a period) while the rates, the state's counts and the angles
+        keep the types they had here (their numba fingerprints; the time a Python float; the
+        controller's own arrays keep theirs all run)."""
+        status = kernels.haptic_step(*args)
+        overload = kernels.haptic_step.overloads.get(tuple(numba.typeof(a) for a in args))
+        if overload is not None and type(args[4]) is float:
+            self._haptic_step = overload.entry_point
+            self._fingerprints = tuple(_fingerprint(args[k]) for k in (8, 9, 10))
+        return status
 
     def _accept(self, x_ref, v_ref, t):
         """The reference the safety layer accepts: a refused one holds the last accepted

@@ -60,7 +60,19 @@ from falcon_twin.model import (
 from falcon_twin.params import FalconParams
 from falcon_twin.plant import fast
 from falcon_twin.plant.board import pwm_duty
-from falcon_twin.plant.fast import OUT_BAD, OUT_SIZE, QUADRATURE, SINGLE
+from falcon_twin.plant.fast import (
+    OUT_BAD,
+    OUT_CURRENT,
+    OUT_MISFIT,
+    OUT_ROTATION,
+    OUT_SIZE,
+    OUT_THETA1,
+    OUT_THETA1_DOT,
+    OUT_TIME,
+    OUT_XYZ,
+    QUADRATURE,
+    SINGLE,
+)
 from falcon_twin.protocol import PWM_MAX
 
 __all__ = ["Plant", "Sample", "DivergenceError", "PWM_MODES", "duty_to_pwm", "resolve_encoder"]
@@ -69,6 +81,10 @@ __all__ = ["Plant", "Sample", "DivergenceError", "PWM_MODES", "duty_to_pwm", "re
 PWM_MODES = ("analogWrite", "ideal")
 #: the duty of every board pwm -255..255, index pwm + 255 (a table of pwm_duty, for speed)
 _DUTY = pwm_duty(np.arange(-PWM_MAX, PWM_MAX + 1)).tolist()
+_new_tuple = tuple.__new__
+#: the (3,) fields of the compiled period's ``out`` (:mod:`falcon_twin.plant.fast`)
+_THETA1, _THETA1_DOT, _XYZ, _CURRENT = (slice(k, k + 3) for k in (
+    OUT_THETA1, OUT_THETA1_DOT, OUT_XYZ, OUT_CURRENT))
 _BAD = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
         mujoco.mjtWarning.mjWARN_BADQACC)
 
@@ -243,15 +259,18 @@ class Plant:
             raise ValueError(f"duty must be a finite (3,) vector, got {duty!r}")
         return self.write_checked(values)
 
-    def write_checked(self, values: list) -> np.ndarray:
+    def write_checked(self, values: list, duty: np.ndarray | None = None) -> np.ndarray:
         """:meth:`write` of three finite Python floats the caller has checked (a validated
         :class:`~falcon_twin.backends.base.Command`'s ``value.tolist()``), without checking
-        them again."""
+        them again. ``duty``: the same values as a float (3,) array (the Command's
+        ``value``), copied where nothing is clipped (cheaper than an array of the list)."""
         if self.pwm == "analogWrite":
             self.pwm_out = _to_pwm(values)
-            return self._hold([_DUTY[k + PWM_MAX] for k in self.pwm_out])
+            return self._hold(np.array([_DUTY[k + PWM_MAX] for k in self.pwm_out]))
         self.pwm_out = None
-        return self._hold([min(max(x, -1.0), 1.0) for x in values])
+        if not (-1.0 <= min(values) and max(values) <= 1.0):  # clipped
+            return self._hold(np.array([min(max(x, -1.0), 1.0) for x in values]))
+        return self._hold(np.array(values) if duty is None else duty.copy())
 
     def write_pwm(self, pwm) -> np.ndarray:
         """Hold the board's integer ``pwm`` (3,) in [-255, 255] on the motors: the duty
@@ -262,12 +281,13 @@ class Plant:
                                      for v in values):
             raise ValueError(f"pwm must be three integers within +-{PWM_MAX}, got {pwm!r}")
         self.pwm_out = [int(v) for v in values]
-        return self._hold([_DUTY[k + PWM_MAX] for k in self.pwm_out])
+        return self._hold(np.array([_DUTY[k + PWM_MAX] for k in self.pwm_out]))
 
-    def _hold(self, duty: list) -> np.ndarray:
-        self._duty = np.array(duty)  # a fresh array each time (never changed in place)
-        self._ctrl[:] = self._duty
-        return self._duty.copy()
+    def _hold(self, duty: np.ndarray) -> np.ndarray:
+        """Hold ``duty``, a fresh float (3,) array the plant keeps (never changed in place)."""
+        self._duty = duty
+        self._ctrl[:] = duty
+        return duty.copy()
 
     # -- stepping -------------------------------------------------------------------------
     def step(self, nstep: int = 1, *, count_dir=None, check: bool = True) -> Sample:
@@ -285,12 +305,16 @@ class Plant:
         if self.fast and self._kernel is not None:  # the compiled twin of what follows
             out = np.empty(OUT_SIZE)
             self._kernel(int(nstep), self.data.time, self._duty, sign, out, *self._bound)
-            if out[OUT_BAD] > 0:  # out[0], the time, is data.time unless MuJoCo reset it
+            scalars = out.tolist()  # the scalars as Python floats, in one call
+            time = scalars[OUT_TIME]
+            if scalars[OUT_BAD] > 0:  # out[0], the time, is data.time unless MuJoCo reset it
                 if check:
                     self._diverged()
-                out[0] = self.data.time
-            return Sample(float(out[0]), self._counts.copy(), self._duty.copy(), out[1:4],
-                          out[4:7], out[7:10], float(out[10]), float(out[11]), out[12:15])
+                time = out[OUT_TIME] = float(self.data.time)
+            # Sample(...) without its Python-level __new__ (the fields in their order)
+            return _new_tuple(Sample, (
+                time, self._counts.copy(), self._duty.copy(), out[_THETA1], out[_THETA1_DOT],
+                out[_XYZ], scalars[OUT_MISFIT], scalars[OUT_ROTATION], out[_CURRENT]))
         m, d = self.model, self.data
         bad = self._bad_warnings()
         d.ctrl[:] = self._duty
