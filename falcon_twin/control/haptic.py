@@ -27,7 +27,11 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from numba._dispatcher import compute_fingerprint as _fingerprint
+
+try:  # numba's own key of an argument's type (private: a numba without it keeps the dispatcher)
+    from numba._dispatcher import compute_fingerprint as _fingerprint
+except ImportError:  # pragma: no cover - another numba
+    _fingerprint = None
 
 from falcon_twin.backends.base import Command, State
 from falcon_twin.control import drive, kernels
@@ -252,7 +256,7 @@ class HapticController(Controller):
         controller's own arrays keep theirs all run)."""
         status = kernels.haptic_step(*args)
         overload = kernels.haptic_step.overloads.get(tuple(numba.typeof(a) for a in args))
-        if overload is not None and type(args[4]) is float:
+        if overload is not None and _fingerprint is not None and type(args[4]) is float:
             self._haptic_step = overload.entry_point
             self._fingerprints = tuple(_fingerprint(args[k]) for k in (8, 9, 10))
         return status
