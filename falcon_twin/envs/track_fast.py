@@ -29,6 +29,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
+from numba import prange
 
 from falcon_twin import kinematics, workspace
 from falcon_twin.control import kernels
@@ -36,7 +37,7 @@ from falcon_twin.control.controller import PlatformEstimator
 from falcon_twin.envs import tracking
 from falcon_twin.envs.references_fast import FastReferences, FastUsable, make_grid
 from falcon_twin.plant import fast
-from falcon_twin.plant.batch import BatchPlant
+from falcon_twin.plant.batch import BatchPlant, robot_period
 
 __all__ = ["TrackRobots", "FastUsable", "FAST_BACKEND_KWARGS", "REWARD_KEYS"]
 
@@ -51,67 +52,101 @@ _FIRST_BLOCK = 32  # reference rows sampled when an episode starts
 #: the task's reward terms and ends (falcon_twin.envs.tracking.outcome), compiled
 _outcome = numba.njit(cache=True, nogil=True)(tracking.outcome)
 
-def _finish(active, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok,
-            ref_x, ref_v, plant_out, a, settings, obs_low, obs_high, theta1, theta1_dot,
-            x_true, obs, reward, terminated, truncated, error, error_est, terms, scratch):
-    # After the physics of one control period, per active robot: what TrackEnv.step computes
+
+@numba.njit(cache=True, nogil=True)
+def _finish_one(r, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok, ref_x,
+                ref_v, plant_out, a, settings, obs_low, obs_high, theta1, theta1_dot, x_true,
+                obs, reward, terminated, truncated, error, error_est, terms, scratch):
+    # After the physics of one control period, robot r: what TrackEnv.step computes
     # (SimBackend._step/_read, PlatformEstimator.update, the task's outcome, the observation);
-    # terms (n, 3): reward_error, reward_effort, reward_termination
+    # terms (n, 3): reward_error, reward_effort, reward_termination. Compiled once, serial:
+    # the lone env and the batch's threads run this same function (robot i of a batch equals
+    # a lone Track-v0 bit for bit)
     max_error, error_scale, effort_weight, worst, n_steps = (
         settings[0], settings[1], settings[2], settings[3], settings[4])
     size = hist.shape[1]
+    kr = k[r]
+    failed = plant_out[r, fast.OUT_BAD] > 0
+    if not failed:
+        for i in range(3):
+            if not (math.isfinite(plant_out[r, fast.OUT_XYZ + i])):
+                failed = True
+    th = scratch[r, 0:3]
+    if not failed:
+        slot = kr % size
+        for i in range(3):
+            hist[r, slot, i] = counts[r, i]
+        w = min(kr, window)  # SimBackend._estimate_velocity
+        old = (kr - w) % size
+        for i in range(3):
+            th[i] = home_theta1[i] + counts[r, i] / cpr
+            dc = hist[r, slot, i] - hist[r, old, i]
+            theta1_dot[r, i] = dc / (w * dt * cpr)
+            theta1[r, i] = th[i]
+            x_true[r, i] = plant_out[r, fast.OUT_XYZ + i]
+        guess = scratch[r, 3:6]
+        guess[:] = xyz_est[r]
+        ok = kernels.track(kin, th, guess, scratch[r, 6:15].reshape((3, 3)), 1e-12, 8)
+        fk_ok[r] = ok
+        if ok:
+            xyz_est[r] = guess
+    else:
+        fk_ok[r] = True  # the last estimate stands
+    d = scratch[r, 33:36]
+    for i in range(3):
+        d[i] = x_true[r, i] - ref_x[r, kr, i]
+    error[r] = math.sqrt(np.dot(d, d))  # as np.linalg.norm (BLAS dot)
+    for i in range(3):
+        d[i] = xyz_est[r, i] - ref_x[r, kr, i]
+    error_est[r] = math.sqrt(np.dot(d, d))
+    rew, terms[r, 0], terms[r, 1], terms[r, 2], terminated[r], truncated[r] = _outcome(
+        error[r], failed, kr, a[r, 0], a[r, 1], a[r, 2], max_error, error_scale,
+        effort_weight, worst, n_steps)
+    reward[r] = rew
+    for i in range(3):
+        obs[r, i] = min(max(theta1[r, i], obs_low[i]), obs_high[i])
+        obs[r, 3 + i] = min(max(theta1_dot[r, i], obs_low[3 + i]), obs_high[3 + i])
+        obs[r, 6 + i] = min(max(xyz_est[r, i], obs_low[6 + i]), obs_high[6 + i])
+        obs[r, 9 + i] = min(max(ref_x[r, kr, i], obs_low[9 + i]), obs_high[9 + i])
+        obs[r, 12 + i] = min(max(ref_v[r, kr, i], obs_low[12 + i]), obs_high[12 + i])
+
+
+@numba.njit(cache=True, nogil=True)
+def _finish(active, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok,
+            ref_x, ref_v, plant_out, a, settings, obs_low, obs_high, theta1, theta1_dot,
+            x_true, obs, reward, terminated, truncated, error, error_est, terms, scratch):
+    # _finish_one of every active robot, serially (the lone env's path)
     for r in range(active.shape[0]):
-        if not active[r]:
-            continue
-        kr = k[r]
-        failed = plant_out[r, fast.OUT_BAD] > 0
-        if not failed:
-            for i in range(3):
-                if not (math.isfinite(plant_out[r, fast.OUT_XYZ + i])):
-                    failed = True
-        th = scratch[r, 0:3]
-        if not failed:
-            slot = kr % size
-            for i in range(3):
-                hist[r, slot, i] = counts[r, i]
-            w = min(kr, window)  # SimBackend._estimate_velocity
-            old = (kr - w) % size
-            for i in range(3):
-                th[i] = home_theta1[i] + counts[r, i] / cpr
-                dc = hist[r, slot, i] - hist[r, old, i]
-                theta1_dot[r, i] = dc / (w * dt * cpr)
-                theta1[r, i] = th[i]
-                x_true[r, i] = plant_out[r, fast.OUT_XYZ + i]
-            guess = scratch[r, 3:6]
-            guess[:] = xyz_est[r]
-            ok = kernels.track(kin, th, guess, scratch[r, 6:15].reshape((3, 3)), 1e-12, 8)
-            fk_ok[r] = ok
-            if ok:
-                xyz_est[r] = guess
-        else:
-            fk_ok[r] = True  # the last estimate stands
-        d = scratch[r, 33:36]
-        for i in range(3):
-            d[i] = x_true[r, i] - ref_x[r, kr, i]
-        error[r] = math.sqrt(np.dot(d, d))  # as np.linalg.norm (BLAS dot)
-        for i in range(3):
-            d[i] = xyz_est[r, i] - ref_x[r, kr, i]
-        error_est[r] = math.sqrt(np.dot(d, d))
-        rew, terms[r, 0], terms[r, 1], terms[r, 2], terminated[r], truncated[r] = _outcome(
-            error[r], failed, kr, a[r, 0], a[r, 1], a[r, 2], max_error, error_scale,
-            effort_weight, worst, n_steps)
-        reward[r] = rew
-        for i in range(3):
-            obs[r, i] = min(max(theta1[r, i], obs_low[i]), obs_high[i])
-            obs[r, 3 + i] = min(max(theta1_dot[r, i], obs_low[3 + i]), obs_high[3 + i])
-            obs[r, 6 + i] = min(max(xyz_est[r, i], obs_low[6 + i]), obs_high[6 + i])
-            obs[r, 9 + i] = min(max(ref_x[r, kr, i], obs_low[9 + i]), obs_high[9 + i])
-            obs[r, 12 + i] = min(max(ref_v[r, kr, i], obs_low[12 + i]), obs_high[12 + i])
+        if active[r]:
+            _finish_one(r, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok,
+                        ref_x, ref_v, plant_out, a, settings, obs_low, obs_high, theta1,
+                        theta1_dot, x_true, obs, reward, terminated, truncated, error,
+                        error_est, terms, scratch)
 
 
-# serial for any n (robot i must equal a lone Track-v0 bit for bit, and a parallel compilation
-# may round a reward's last bit differently); a few microseconds per robot
-_finish_serial = numba.njit(cache=True, nogil=True)(_finish)
+def _steps(model_ptr, data_ptrs, active, nstep, timestep, kind, index, config, duty, time,
+           ctrl, qpos, qvel, site_xpos, warnings, counts, angle, direction, last_edge, out,
+           k, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok, ref_x, ref_v, a,
+           settings, obs_low, obs_high, theta1, theta1_dot, x_true, obs, reward, terminated,
+           truncated, error, error_est, terms, scratch):
+    # the batch's step in one parallel loop: each thread runs, robot after robot, the
+    # physics of a control period (BatchPlant's robot_period) and then _finish_one
+    for j in prange(len(data_ptrs)):
+        r = np.int64(j)  # a typed List takes a signed index
+        if active[r]:
+            robot_period(r, model_ptr, data_ptrs, nstep, timestep, kind, index, config, duty,
+                         time, ctrl, qpos, qvel, site_xpos, warnings, counts, angle, direction,
+                         last_edge, out)
+            _finish_one(r, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok,
+                        ref_x, ref_v, out, a, settings, obs_low, obs_high, theta1, theta1_dot,
+                        x_true, obs, reward, terminated, truncated, error, error_est, terms,
+                        scratch)
+
+
+# calls C through ctypes pointers (robot_period): not cached on disk; nogil: the caller's
+# other thread runs the resets of robots outside `active` meanwhile (TrackRobots.step)
+_steps_parallel = numba.njit(parallel=True, cache=False, nogil=True)(_steps)
+_steps_serial = numba.njit(cache=False, nogil=True)(_steps)
 
 
 @numba.njit(cache=True)
@@ -195,7 +230,9 @@ class TrackRobots:
                                 **{key: kw[key] for key in _PLANT_KWARGS if key in kw})
         if parallel is None:
             parallel = self.n > 1
-        self._finish = _finish_serial
+        # n > 1: physics and _finish_one per robot in one loop (parallel unless told not to);
+        # one robot: its period directly (BatchPlant) and _finish
+        self._steps = _steps_parallel if parallel else _steps_serial
         self.cpr = float(p.counts_per_radian)
         self.kin = kernels.pack_kinematics(p)
         self.usable = FastUsable(p)
@@ -255,9 +292,9 @@ class TrackRobots:
     def step(self, actions, active=None, during=None) -> None:
         """One control period of every robot (or of the boolean mask ``active`` ``(n,)``)
         with ``actions`` ``(n, 3)`` in [-1, 1] (clipped); the results land in the arrays.
-        ``during``: a callable run on this thread while the compiled calls run on a worker
-        thread (without the GIL); it may reset robots outside ``active``
-        (:meth:`reset_robot`), nothing else."""
+        ``during``: a callable run on a worker thread while the compiled call runs on this
+        one (without the GIL); it may reset robots outside ``active`` (:meth:`reset_robot`),
+        nothing else."""
         act = self._all if active is None else active
         plant = self.plant
         if _prepare(np.asarray(actions, dtype=float), self.action, plant.duty,
@@ -268,12 +305,12 @@ class TrackRobots:
             plant.set_duty(self.action * self.settings.duty_limit)
         if during is None:
             self._compiled(act)
-        else:
+        else:  # the compiled call starts at once here; `during` takes the GIL it releases
             if self._worker is None:
                 self._worker = ThreadPoolExecutor(1, thread_name_prefix="falcon-track")
-            job = self._worker.submit(self._compiled, act)
+            job = self._worker.submit(during)
             try:
-                during()
+                self._compiled(act)
             finally:
                 job.result()
         if not self.fk_ok.all():
@@ -298,18 +335,32 @@ class TrackRobots:
             self._worker = None
 
     def _compiled(self, act) -> None:
-        s = self.settings
-        if self.n > 1:  # one robot steps serially (BatchPlant); 10-20 us a call saved
-            if self.threads is not None:  # numba's thread count is per calling thread
-                numba.set_num_threads(self.threads)
-            numba.set_parallel_chunksize(self.chunksize)
-        out = self.plant.advance(self.substeps, act)
-        self._finish(act, self.k, self.plant.counts, self.hist, self.window,
-                     s.control_period, self.cpr, self.home_theta1, self.kin, self.xyz_est,
-                     self.fk_ok, self.ref_x, self.ref_v, out, self.action, self._settings,
-                     s.obs_low, s.obs_high, self.theta1, self.theta1_dot, self.x_true,
-                     self.obs, self.reward, self.terminated, self.truncated, self.error,
-                     self.error_estimated, self.reward_terms, self._scratch)
+        s, plant = self.settings, self.plant
+        if self.n == 1:  # one robot: no threads (10-20 us a call saved), no typed lists
+            out = plant.advance(self.substeps, act)
+            _finish(act, self.k, plant.counts, self.hist, self.window, s.control_period,
+                    self.cpr, self.home_theta1, self.kin, self.xyz_est, self.fk_ok, self.ref_x,
+                    self.ref_v, out, self.action, self._settings, s.obs_low, s.obs_high,
+                    self.theta1, self.theta1_dot, self.x_true, self.obs, self.reward,
+                    self.terminated, self.truncated, self.error, self.error_estimated,
+                    self.reward_terms, self._scratch)
+            return
+        # numba's thread count and chunk size are per calling thread: set for this call only
+        threads = None if self.threads is None else numba.get_num_threads()
+        if threads is not None:
+            numba.set_num_threads(self.threads)
+        chunk = numba.set_parallel_chunksize(self.chunksize)
+        try:
+            self._steps(*plant.kernel_args(self.substeps, act), self.k, self.hist,
+                        self.window, s.control_period, self.cpr, self.home_theta1, self.kin,
+                        self.xyz_est, self.fk_ok, self.ref_x, self.ref_v, self.action,
+                        self._settings, s.obs_low, s.obs_high, self.theta1, self.theta1_dot,
+                        self.x_true, self.obs, self.reward, self.terminated, self.truncated,
+                        self.error, self.error_estimated, self.reward_terms, self._scratch)
+        finally:
+            numba.set_parallel_chunksize(chunk)
+            if threads is not None:
+                numba.set_num_threads(threads)
 
     def _allocate(self, rows: int) -> None:
         x, v = np.zeros((self.n, rows, 3)), np.zeros((self.n, rows, 3))

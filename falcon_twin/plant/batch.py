@@ -34,20 +34,31 @@ from falcon_twin.plant import fast
 from falcon_twin.plant.board import pwm_duty
 from falcon_twin.plant.core import PWM_MODES, Plant, duty_to_pwm
 
-__all__ = ["BatchPlant"]
+__all__ = ["BatchPlant", "robot_period"]
+
+
+@numba.njit(cache=False, nogil=True)  # fast.period calls C through ctypes pointers
+def robot_period(r, model_ptr, data_ptrs, nstep, timestep, kind, index, config, duty, time,
+                 ctrl, qpos, qvel, site_xpos, warnings, counts, angle, direction, last_edge,
+                 out):
+    """One control period of robot ``r`` (int64) of the batch: :func:`fast.period` on its
+    rows of the arrays of :meth:`BatchPlant.kernel_args` (without ``active``); its time
+    advances. For compiled callers that step the robots in their own loop."""
+    fast.period(nstep, time[r], duty[r], duty[r], out[r], model_ptr, data_ptrs[r], timestep,
+                kind, index, config, ctrl[r], qpos[r], qvel[r], site_xpos[r], warnings[r],
+                counts[r], angle[r], direction[r], last_edge[r])
+    time[r] = out[r, fast.OUT_TIME]
 
 
 def _periods(model_ptr, data_ptrs, active, nstep, timestep, kind, index, config, duty, time,
              ctrl, qpos, qvel, site_xpos, warnings, counts, angle, direction, last_edge, out):
-    # one control period of every active robot (fast.period per robot); time advances
+    # one control period of every active robot (robot_period each)
     for j in prange(len(data_ptrs)):
         r = np.int64(j)  # a typed List takes a signed index
         if active[r]:
-            fast.period(nstep, time[r], duty[r], duty[r], out[r], model_ptr, data_ptrs[r],
-                        timestep, kind, index, config, ctrl[r], qpos[r], qvel[r],
-                        site_xpos[r], warnings[r], counts[r], angle[r], direction[r],
-                        last_edge[r])
-            time[r] = out[r, fast.OUT_TIME]
+            robot_period(r, model_ptr, data_ptrs, nstep, timestep, kind, index, config, duty,
+                         time, ctrl, qpos, qvel, site_xpos, warnings, counts, angle, direction,
+                         last_edge, out)
 
 
 # nogil: a caller may run Python (other robots' resets) on another thread meanwhile
