@@ -49,54 +49,55 @@ _G_T, _G_EI, _G_ET, _G_ES, _G_ER, _G_RR, _G_RD, _G_PI, _G_PT, _G_PS, _G_PR = ran
 _wrap = numba.njit(cache=True)(kinematics.wrap_angle)  # the package's one angle wrap
 
 
-@numba.njit(cache=True)
-def _usable(lim, kin, xyz, z_min, det_margin, mode_sign, out):
-    # falcon_twin.workspace.usable point by point: the batch IGM of kinematics.inverse (its
+@numba.njit(cache=True, nogil=True)
+def _usable_point(lim, kin, x, y, z, z_min, det_margin, mode_sign, A):
+    # falcon_twin.workspace.usable of one point: the batch IGM of kinematics.inverse (its
     # wrapping and joint-range tests), A_r of kinematics.constraint_matrices (eqs 24-26) and
     # its determinant; lim: theta1, theta2 - theta1, theta3 ranges (lo, hi) x 3
-    # kin: a, b, c, d, r, s, pv0, cos phi (3), sin phi (3)
+    # kin: a, b, c, d, r, s, pv0, cos phi (3), sin phi (3); A: scratch (3, 3)
     a, b, c, d, r, s, pv0 = kin[0], kin[1], kin[2], kin[3], kin[4], kin[5], kin[6]
+    if not z > z_min:
+        return False
+    for i in range(3):
+        cp, sp = kin[7 + i], kin[10 + i]
+        pu = cp * x + sp * y - r  # eq 8
+        pv = -sp * x + cp * y + pv0  # eq 8
+        arg3 = (pv - s) / b  # eq 9
+        if not abs(arg3) <= 1.0:
+            return False
+        th3 = np.arccos(arg3)  # eq 9
+        K = 2.0 * d + b * np.sin(th3)
+        X = pu + c
+        rho = np.hypot(X, z)
+        arg1 = (rho**2 + a**2 - K**2) / (2.0 * a * rho)  # ERRATA E3 closed form of eq 12
+        if not (abs(arg1) <= 1.0 and rho > 0):
+            return False
+        th1 = np.arctan2(z, X) - np.arccos(arg1)  # ERRATA E3
+        th1 = -_wrap(-th1)  # to (-pi, pi], as kinematics.inverse
+        th2 = np.arctan2(z - a * np.sin(th1), X - a * np.cos(th1))  # eq 13, ERRATA E2
+        rel = _wrap(th2 - th1)
+        if not (lim[0] <= th1 <= lim[1] and lim[2] <= rel <= lim[3]
+                and lim[4] <= th3 <= lim[5]):
+            return False
+        s2, c2 = np.sin(th2), np.cos(th2)
+        s3, c3 = np.sin(th3), np.cos(th3)
+        A[i, 0] = c2 * s3 * cp - c3 * sp  # eq 24
+        A[i, 1] = c2 * s3 * sp + c3 * cp  # eq 25
+        A[i, 2] = s2 * s3  # eq 26
+    # det A_r by cofactors (the reference: np.linalg.det, LU; equal to rounding)
+    det = (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
+           - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
+           + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
+    return np.sign(det) == mode_sign and abs(det) >= det_margin
+
+
+@numba.njit(cache=True, nogil=True)
+def _usable(lim, kin, xyz, z_min, det_margin, mode_sign, out):
+    # _usable_point of every row of xyz (m, 3) into out (m,)
     A = np.empty((3, 3))
     for m in range(xyz.shape[0]):
-        x, y, z = xyz[m, 0], xyz[m, 1], xyz[m, 2]
-        ok = z > z_min
-        for i in range(3):
-            if not ok:
-                break
-            cp, sp = kin[7 + i], kin[10 + i]
-            pu = cp * x + sp * y - r  # eq 8
-            pv = -sp * x + cp * y + pv0  # eq 8
-            arg3 = (pv - s) / b  # eq 9
-            if not abs(arg3) <= 1.0:
-                ok = False
-                break
-            th3 = np.arccos(arg3)  # eq 9
-            K = 2.0 * d + b * np.sin(th3)
-            X = pu + c
-            rho = np.hypot(X, z)
-            arg1 = (rho**2 + a**2 - K**2) / (2.0 * a * rho)  # ERRATA E3 closed form of eq 12
-            if not (abs(arg1) <= 1.0 and rho > 0):
-                ok = False
-                break
-            th1 = np.arctan2(z, X) - np.arccos(arg1)  # ERRATA E3
-            th1 = -_wrap(-th1)  # to (-pi, pi], as kinematics.inverse
-            th2 = np.arctan2(z - a * np.sin(th1), X - a * np.cos(th1))  # eq 13, ERRATA E2
-            rel = _wrap(th2 - th1)
-            if not (lim[0] <= th1 <= lim[1] and lim[2] <= rel <= lim[3]
-                    and lim[4] <= th3 <= lim[5]):
-                ok = False
-                break
-            s2, c2 = np.sin(th2), np.cos(th2)
-            s3, c3 = np.sin(th3), np.cos(th3)
-            A[i, 0] = c2 * s3 * cp - c3 * sp  # eq 24
-            A[i, 1] = c2 * s3 * sp + c3 * cp  # eq 25
-            A[i, 2] = s2 * s3  # eq 26
-        if ok:  # det A_r by cofactors (the reference: np.linalg.det, LU; equal to rounding)
-            det = (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
-                   - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
-                   + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
-            ok = np.sign(det) == mode_sign and abs(det) >= det_margin
-        out[m] = ok
+        out[m] = _usable_point(lim, kin, xyz[m, 0], xyz[m, 1], xyz[m, 2], z_min, det_margin,
+                               mode_sign, A)
     return out
 
 
@@ -159,7 +160,7 @@ def make_grid(t, duration: float) -> np.ndarray:
     return g
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _evaluate(kind, spec, g, out_x, out_v):
     # the reference `spec` of family `kind` at the rows of grid g: out_x, out_v (m, 3)
     for j in range(g.shape[0]):
@@ -212,29 +213,33 @@ def _evaluate(kind, spec, g, out_x, out_v):
                     out_v[j, i] = 0.0
 
 
-@numba.njit(cache=True)
-def _check(kind, spec, g, lim, kin, det_margin, mode_sign, xs, vs, ok):
-    # every row of grid g usable (make_reference's check); xs, vs, ok: scratch (m, 3), (m,)
+@numba.njit(cache=True, nogil=True)
+def _check(kind, spec, g, lim, kin, det_margin, mode_sign, xs, vs):
+    # every row of grid g usable (make_reference's check; False at the first that is not);
+    # xs, vs: scratch (m, 3)
     _evaluate(kind, spec, g, xs, vs)
-    _usable(lim, kin, xs, 0.0, det_margin, mode_sign, ok)
-    for j in range(ok.shape[0]):
-        if not ok[j]:
+    A = np.empty((3, 3))
+    for j in range(xs.shape[0]):
+        if not _usable_point(lim, kin, xs[j, 0], xs[j, 1], xs[j, 2], 0.0, det_margin,
+                             mode_sign, A):
             return False
     return True
 
 
-@numba.njit(cache=True)
-def _select(cand, lim, kin, det_margin, mode_sign, min_separation, ok, targets, count):
+@numba.njit(cache=True, nogil=True)
+def _select(cand, lim, kin, det_margin, mode_sign, min_separation, targets, count):
     # biopsy_targets' loop over one batch of candidates: the usable ones at least
-    # min_separation from the previous target, appended to targets[count:]; the new count
-    _usable(lim, kin, cand, 0.0, det_margin, mode_sign, ok)
+    # min_separation from the previous target, appended to targets[count:]; the new count.
+    # A candidate's usable check runs only when it is needed (after its distance, before the
+    # batch is full): the same targets as checking the whole batch first
+    A = np.empty((3, 3))
     n = targets.shape[0]
     for m in range(cand.shape[0]):
-        if not ok[m]:
-            continue
         lx, ly, lz = targets[count - 1, 0], targets[count - 1, 1], targets[count - 1, 2]
         dx, dy, dz = cand[m, 0] - lx, cand[m, 1] - ly, cand[m, 2] - lz
-        if math.sqrt(dx * dx + dy * dy + dz * dz) >= min_separation:
+        if (math.sqrt(dx * dx + dy * dy + dz * dz) >= min_separation
+                and _usable_point(lim, kin, cand[m, 0], cand[m, 1], cand[m, 2], 0.0,
+                                  det_margin, mode_sign, A)):
             for i in range(3):
                 targets[count, i] = cand[m, i]
             count += 1
@@ -285,8 +290,6 @@ class FastReferences:
         self.check_grid = make_grid(t, self.duration)  # make_reference's samples
         m = len(t)
         self._xs, self._vs = np.empty((m, 3)), np.empty((m, 3))
-        self._ok = np.empty(m, dtype=np.bool_)
-        self._cand_ok = np.empty(64, dtype=np.bool_)
         self.n_targets = _p2p_pieces(self.duration)
         ax, ay, az, om = _ELLIPSE
         self._ellipse_duration = _LEAD_IN + 2 * math.pi / om  # with_lead_in's, one turn
@@ -301,7 +304,7 @@ class FastReferences:
         for _ in range(plain._MAX_DRAWS):
             spec, duration = self._spec(family, rng)
             if _check(kind, spec, self.check_grid, u.lim, u.kin, self.margin, self.sign,
-                      self._xs, self._vs, self._ok):
+                      self._xs, self._vs):
                 return CompiledReference(family, spec, duration, self.duration)
         raise NoUsableReferenceError(
             f"no {family!r} reference of {self.duration} s stayed in the usable workspace of "
@@ -335,8 +338,8 @@ class FastReferences:
             d *= (DEFAULT_RADIUS * rng.uniform(size=(64, 1)) ** (1 / 3)) / np.linalg.norm(
                 d, axis=1, keepdims=True)
             cand = start + d
-            count = _select(cand, u.lim, u.kin, self.margin, self.sign, _SEPARATION,
-                            self._cand_ok, targets, count)
+            count = _select(cand, u.lim, u.kin, self.margin, self.sign, _SEPARATION, targets,
+                            count)
             if count == n + 1:
                 return np.concatenate([[n], start, targets[1:].ravel()]), math.inf
         raise NoUsableReferenceError(

@@ -124,13 +124,19 @@ def _finish(active, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est,
                         error_est, terms, scratch)
 
 
-def _steps(model_ptr, data_ptrs, active, nstep, timestep, kind, index, config, duty, time,
-           ctrl, qpos, qvel, site_xpos, warnings, counts, angle, direction, last_edge, out,
-           k, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok, ref_x, ref_v, a,
-           settings, obs_low, obs_high, theta1, theta1_dot, x_true, obs, reward, terminated,
-           truncated, error, error_est, terms, scratch):
+def _steps(threads, chunksize, model_ptr, data_ptrs, active, nstep, timestep, kind, index,
+           config, duty, time, ctrl, qpos, qvel, site_xpos, warnings, counts, angle, direction,
+           last_edge, out, k, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok, ref_x,
+           ref_v, a, settings, obs_low, obs_high, theta1, theta1_dot, x_true, obs, reward,
+           terminated, truncated, error, error_est, terms, scratch):
     # the batch's step in one parallel loop: each thread runs, robot after robot, the
-    # physics of a control period (BatchPlant's robot_period) and then _finish_one
+    # physics of a control period (BatchPlant's robot_period) and then _finish_one.
+    # threads (0: numba's current count) and chunksize hold for this loop only (numba keeps
+    # both per calling thread; set here, they cost no Python call)
+    old_threads = numba.get_num_threads()
+    if threads > 0:
+        numba.set_num_threads(threads)
+    old_chunksize = numba.set_parallel_chunksize(chunksize)
     for j in prange(len(data_ptrs)):
         r = np.int64(j)  # a typed List takes a signed index
         if active[r]:
@@ -141,6 +147,8 @@ def _steps(model_ptr, data_ptrs, active, nstep, timestep, kind, index, config, d
                         ref_x, ref_v, out, a, settings, obs_low, obs_high, theta1, theta1_dot,
                         x_true, obs, reward, terminated, truncated, error, error_est, terms,
                         scratch)
+    numba.set_parallel_chunksize(old_chunksize)
+    numba.set_num_threads(old_threads)
 
 
 # calls C through ctypes pointers (robot_period): not cached on disk; nogil: the caller's
@@ -213,6 +221,7 @@ class TrackRobots:
                              f"{unknown}; it runs {list(FAST_BACKEND_KWARGS)}")
         self.settings, self.n = s, int(n)
         self.threads, self.chunksize = threads, int(chunksize)
+        self._threads = 0 if threads is None else int(threads)  # 0: numba's current count
         p = s.params
         timestep = float(kw.get("timestep", 0.001))
         ratio = s.control_period / timestep
@@ -345,22 +354,13 @@ class TrackRobots:
                     self.terminated, self.truncated, self.error, self.error_estimated,
                     self.reward_terms, self._scratch)
             return
-        # numba's thread count and chunk size are per calling thread: set for this call only
-        threads = None if self.threads is None else numba.get_num_threads()
-        if threads is not None:
-            numba.set_num_threads(self.threads)
-        chunk = numba.set_parallel_chunksize(self.chunksize)
-        try:
-            self._steps(*plant.kernel_args(self.substeps, act), self.k, self.hist,
-                        self.window, s.control_period, self.cpr, self.home_theta1, self.kin,
-                        self.xyz_est, self.fk_ok, self.ref_x, self.ref_v, self.action,
-                        self._settings, s.obs_low, s.obs_high, self.theta1, self.theta1_dot,
-                        self.x_true, self.obs, self.reward, self.terminated, self.truncated,
-                        self.error, self.error_estimated, self.reward_terms, self._scratch)
-        finally:
-            numba.set_parallel_chunksize(chunk)
-            if threads is not None:
-                numba.set_num_threads(threads)
+        self._steps(self._threads, self.chunksize, *plant.kernel_args(self.substeps, act),
+                    self.k, self.hist, self.window, s.control_period, self.cpr,
+                    self.home_theta1, self.kin, self.xyz_est, self.fk_ok, self.ref_x,
+                    self.ref_v, self.action, self._settings, s.obs_low, s.obs_high, self.theta1,
+                    self.theta1_dot, self.x_true, self.obs, self.reward, self.terminated,
+                    self.truncated, self.error, self.error_estimated, self.reward_terms,
+                    self._scratch)
 
     def _allocate(self, rows: int) -> None:
         x, v = np.zeros((self.n, rows, 3)), np.zeros((self.n, rows, 3))
