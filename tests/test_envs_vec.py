@@ -186,6 +186,57 @@ def test_vector_env_robot_equals_a_lone_env():
         np.testing.assert_array_equal(t[:, i], lt)
 
 
+def _narrow_theta1(robots, half_width):
+    """Narrows the usable theta1 range of TrackRobots' draws to home +- half_width rad (about
+    four draws in ten of a random reference then leave it)."""
+    lim = robots.usable.lim
+    lim[0], lim[1] = robots.home_theta1[0] - half_width, robots.home_theta1[0] + half_width
+
+
+def test_vector_env_redraws_as_a_lone_env():
+    """A robot reset by NEXT_STEP autoreset whose first draw fails the usable check (checked in
+    the batch kernel) draws again from its generator as a lone Track-v0 does: same draws,
+    same observations and rewards."""
+    n, kwargs = 3, {"duration": 0.3, "family": "random"}
+    actions = np.random.default_rng(4).uniform(-1, 1, (120, n, 3)).astype(np.float32)
+    vec = TrackVecEnv(n, **kwargs)
+    _narrow_theta1(vec.robots, 0.15)
+    draw, tried = vec.robots.draws.draw, []
+
+    def counted(family, rng, **kw):
+        tried.append(kw.get("tried", 0))
+        return draw(family, rng, **kw)
+
+    vec.robots.draws.draw = counted
+    obs, _ = vec.reset(seed=30)
+    o, r = [obs], []
+    for a in actions:
+        obs, rew, _, _, _ = vec.step(a)
+        o.append(obs)
+        r.append(rew)
+    vec.close()
+    assert 1 in tried  # a first draw failed in the kernel and was redrawn
+    o, r = np.array(o), np.array(r)
+    for i in range(n):
+        env = gym.make(TRACK, **kwargs)
+        _narrow_theta1(env.unwrapped._robots, 0.15)
+        lone_obs, _ = env.reset(seed=30 + i)
+        lo, lr, done = [lone_obs], [], False
+        for a in actions[:, i]:
+            if done:
+                lone_obs, _ = env.reset()
+                rew = 0.0
+                done = False
+            else:
+                lone_obs, rew, term, trunc, _ = env.step(a)
+                done = term or trunc
+            lo.append(lone_obs)
+            lr.append(rew)
+        env.close()
+        np.testing.assert_array_equal(o[:, i], np.array(lo))
+        np.testing.assert_array_equal(r[:, i], np.array(lr))
+
+
 def test_vector_env_same_step_and_disabled_autoreset():
     n = 2
     actions = np.ones((n, 3), dtype=np.float32)

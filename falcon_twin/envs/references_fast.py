@@ -291,27 +291,37 @@ class FastReferences:
         m = len(t)
         self._xs, self._vs = np.empty((m, 3)), np.empty((m, 3))
         self.n_targets = _p2p_pieces(self.duration)
+        #: the longest spec of a draw (ellipse 14, random 30, point-to-point 4 + 3 targets)
+        self.spec_size = max(14, 30, 4 + 3 * self.n_targets)
         ax, ay, az, om = _ELLIPSE
         self._ellipse_duration = _LEAD_IN + 2 * math.pi / om  # with_lead_in's, one turn
 
-    def draw(self, family: str, rng: np.random.Generator) -> CompiledReference:
+    def draw(self, family: str, rng: np.random.Generator, tried: int = 0) -> CompiledReference:
         """A reference of ``family`` (one of :data:`~falcon_twin.envs.references.FAMILIES`)
-        drawn from ``rng``, redrawn until usable (as ``make_reference``)."""
+        drawn from ``rng``, redrawn until usable (as ``make_reference``); ``tried``: draws of
+        this reference already taken from ``rng`` (:meth:`spec`) and found unusable."""
         if family not in _KIND:
             raise ValueError(f"family must be one of {', '.join(FAMILIES)}, got {family!r}")
         kind = _KIND[family]
         u = self.usable
-        for _ in range(plain._MAX_DRAWS):
-            spec, duration = self._spec(family, rng)
+        for _ in range(plain._MAX_DRAWS - tried):
+            spec, duration = self.spec(family, rng)
             if _check(kind, spec, self.check_grid, u.lim, u.kin, self.margin, self.sign,
                       self._xs, self._vs):
-                return CompiledReference(family, spec, duration, self.duration)
+                return self.reference(family, spec, duration)
         raise NoUsableReferenceError(
             f"no {family!r} reference of {self.duration} s stayed in the usable workspace of "
             f"{self.params.name!r} in {plain._MAX_DRAWS} draws"
         )
 
-    def _spec(self, family, rng):
+    def reference(self, family: str, spec, duration: float) -> CompiledReference:
+        """The reference of a draw (:meth:`spec`) that passed the usable check."""
+        return CompiledReference(family, spec, duration, self.duration)
+
+    def spec(self, family: str, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+        """One draw of ``family`` from ``rng`` before its usable check: the numbers of
+        ``_evaluate`` (:attr:`CompiledReference.spec`) and the reference's duration s.
+        :meth:`draw` checks it (``_check`` on :attr:`check_grid`) and redraws."""
         start = self.start
         if family == "ellipse":  # ellipse_reference
             ax, ay, az, om = _ELLIPSE

@@ -25,7 +25,6 @@ draw (its usable check is most of it) and one compiled call for the first observ
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -35,9 +34,16 @@ from falcon_twin import kinematics, workspace
 from falcon_twin.control import kernels
 from falcon_twin.control.controller import PlatformEstimator
 from falcon_twin.envs import tracking
-from falcon_twin.envs.references_fast import FastReferences, FastUsable, make_grid
+from falcon_twin.envs.references_fast import (
+    _KIND,
+    FastReferences,
+    FastUsable,
+    _check,
+    _evaluate,
+    make_grid,
+)
 from falcon_twin.plant import fast
-from falcon_twin.plant.batch import BatchPlant, robot_period
+from falcon_twin.plant.batch import BatchPlant, robot_home, robot_period
 
 __all__ = ["TrackRobots", "FastUsable", "FAST_BACKEND_KWARGS", "REWARD_KEYS"]
 
@@ -124,13 +130,34 @@ def _finish(active, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est,
                         error_est, terms, scratch)
 
 
+@numba.njit(cache=False, nogil=True)  # robot_home calls C through ctypes pointers
+def _start(r, model_ptr, data_ptrs, key, key_time, ctrl, qpos, duty, time, counts, angle,
+           direction, last_edge, kind, spec, first_grid, ref_x, ref_v, filled, platform_qpos,
+           start, home_theta1, obs_low, obs_high, hist, k, xyz_est, theta1, theta1_dot, x_true,
+           obs, error, error_est):
+    # a new episode of robot r whose reference (kind, spec) passed the usable check: homing
+    # (BatchPlant's robot_home), the reference at the first step times (first_grid, as
+    # TrackRobots._sample), the episode's state and first observation (_restart)
+    robot_home(r, model_ptr, data_ptrs, key, key_time, ctrl, duty, time, counts, angle,
+               direction, last_edge)
+    m = first_grid.shape[0]
+    _evaluate(kind, spec, first_grid, ref_x[r, :m], ref_v[r, :m])
+    filled[r] = m
+    _restart(r, qpos[r], platform_qpos, start, home_theta1, ref_x, ref_v, obs_low, obs_high,
+             hist, k, xyz_est, theta1, theta1_dot, x_true, obs, error, error_est)
+
+
 def _steps(threads, chunksize, model_ptr, data_ptrs, active, nstep, timestep, kind, index,
            config, duty, time, ctrl, qpos, qvel, site_xpos, warnings, counts, angle, direction,
            last_edge, out, k, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok, ref_x,
            ref_v, a, settings, obs_low, obs_high, theta1, theta1_dot, x_true, obs, reward,
-           terminated, truncated, error, error_est, terms, scratch):
+           terminated, truncated, error, error_est, terms, scratch, resetting, reset_ok, kinds,
+           specs, check_grid, lim, usable_kin, margin, mode_sign, check_x, check_v, key,
+           key_time, first_grid, filled, platform_qpos, start):
     # the batch's step in one parallel loop: each thread runs, robot after robot, the
-    # physics of a control period (BatchPlant's robot_period) and then _finish_one.
+    # physics of a control period (BatchPlant's robot_period) and then _finish_one for the
+    # robots of `active`, and the reset of the robots of `resetting` (the usable check of
+    # their first draw, specs[r]: reset_ok[r]; when it passed, _start).
     # threads (0: numba's current count) and chunksize hold for this loop only (numba keeps
     # both per calling thread; set here, they cost no Python call)
     old_threads = numba.get_num_threads()
@@ -147,12 +174,20 @@ def _steps(threads, chunksize, model_ptr, data_ptrs, active, nstep, timestep, ki
                         ref_x, ref_v, out, a, settings, obs_low, obs_high, theta1, theta1_dot,
                         x_true, obs, reward, terminated, truncated, error, error_est, terms,
                         scratch)
+        elif resetting[r]:
+            ok = _check(kinds[r], specs[r], check_grid, lim, usable_kin, margin, mode_sign,
+                        check_x[r], check_v[r])
+            reset_ok[r] = ok
+            if ok:
+                _start(r, model_ptr, data_ptrs, key, key_time, ctrl, qpos, duty, time, counts,
+                       angle, direction, last_edge, kinds[r], specs[r], first_grid, ref_x,
+                       ref_v, filled, platform_qpos, start, home_theta1, obs_low, obs_high,
+                       hist, k, xyz_est, theta1, theta1_dot, x_true, obs, error, error_est)
     numba.set_parallel_chunksize(old_chunksize)
     numba.set_num_threads(old_threads)
 
 
-# calls C through ctypes pointers (robot_period): not cached on disk; nogil: the caller's
-# other thread runs the resets of robots outside `active` meanwhile (TrackRobots.step)
+# calls C through ctypes pointers (robot_period): not cached on disk
 _steps_parallel = numba.njit(parallel=True, cache=False, nogil=True)(_steps)
 _steps_serial = numba.njit(cache=False, nogil=True)(_steps)
 
@@ -276,34 +311,41 @@ class TrackRobots:
         self.references = [None] * n
         self.families = [None] * n
         self._scratch = np.zeros((n, 36))
-        self._worker: ThreadPoolExecutor | None = None
         self._all = np.ones(n, dtype=bool)
+        # resets within a step (step's `resets`): the first draw of each, checked and started
+        # in the batch kernel
+        d = self.draws
+        self._resetting = np.zeros(n, dtype=bool)
+        self._reset_ok = np.zeros(n, dtype=bool)
+        self._kinds = np.zeros(n, dtype=np.int64)
+        self._specs = np.zeros((n, d.spec_size))
+        self._check_x = np.empty((n, len(d.check_grid), 3))
+        self._check_v = np.empty((n, len(d.check_grid), 3))
+        # the step times of an episode's first _FIRST_BLOCK rows (_sample from row 0)
+        if _FIRST_BLOCK <= len(self.step_grid):
+            self._first_grid = self.step_grid[:_FIRST_BLOCK]
+        else:
+            self._first_grid = make_grid(np.arange(0, _FIRST_BLOCK) * s.control_period,
+                                         s.duration)
 
     # -- per robot ------------------------------------------------------------------------
     def reset_robot(self, r: int, rng: np.random.Generator, family: str):
         """Home robot ``r``, draw its reference from ``rng`` (``family`` of
         :data:`~falcon_twin.envs.references.FAMILIES` or ``"mixed"``) and return its first
         observation (15,) float32."""
-        s = self.settings
-        family = s.episode_family(rng, family)
-        self.plant.home_one(r)
+        family = self.settings.episode_family(rng, family)
         ref = self.draws.draw(family, rng)  # make_reference(family, ..., start=self.start)
-        self.references[r], self.families[r] = ref, family
-        self.filled[r] = 0
-        self._sample(r, _FIRST_BLOCK)
-        _restart(r, self.plant.datas[r].qpos, self.plant.index.platform_qpos, self.start,
-                 self.home_theta1, self.ref_x, self.ref_v, s.obs_low, s.obs_high, self.hist,
-                 self.k, self.xyz_est, self.theta1, self.theta1_dot, self.x_true, self.obs,
-                 self.error, self.error_estimated)
+        self._begin(r, family, ref)
         return self.obs[r]
 
     # -- all robots -----------------------------------------------------------------------
-    def step(self, actions, active=None, during=None) -> None:
+    def step(self, actions, active=None, resets=None) -> None:
         """One control period of every robot (or of the boolean mask ``active`` ``(n,)``)
         with ``actions`` ``(n, 3)`` in [-1, 1] (clipped); the results land in the arrays.
-        ``during``: a callable run on a worker thread while the compiled call runs on this
-        one (without the GIL); it may reset robots outside ``active`` (:meth:`reset_robot`),
-        nothing else."""
+        ``resets``: robots outside ``active`` to reset in the same call, ``(r, rng, family)``
+        each as :meth:`reset_robot` takes them (their first observations land in
+        :attr:`obs`); the draws are made here, their usable checks and the new episodes'
+        starts run in the batch kernel beside the other robots' physics."""
         act = self._all if active is None else active
         plant = self.plant
         if _prepare(np.asarray(actions, dtype=float), self.action, plant.duty,
@@ -312,16 +354,30 @@ class TrackRobots:
                 self._sample(r, max(_FIRST_BLOCK, int(self.filled[r])))
         if plant.pwm != "ideal":
             plant.set_duty(self.action * self.settings.duty_limit)
-        if during is None:
+        drawn = []
+        if resets and self.n == 1:  # the lone robot is not stepped: reset it alone
+            for r, rng, family in resets:
+                self.reset_robot(r, rng, family)
+        elif resets:
+            episode_family, spec_of = self.settings.episode_family, self.draws.spec
+            for r, rng, family in resets:  # reset_robot's draws, checked in the kernel
+                family = episode_family(rng, family)
+                spec, duration = spec_of(family, rng)
+                self._specs[r, :len(spec)] = spec
+                self._kinds[r] = _KIND[family]
+                self._resetting[r] = True
+                drawn.append((r, rng, family, spec, duration))
+        try:
             self._compiled(act)
-        else:  # the compiled call starts at once here; `during` takes the GIL it releases
-            if self._worker is None:
-                self._worker = ThreadPoolExecutor(1, thread_name_prefix="falcon-track")
-            job = self._worker.submit(during)
-            try:
-                self._compiled(act)
-            finally:
-                job.result()
+        finally:
+            for r, *_ in drawn:
+                self._resetting[r] = False
+        for r, rng, family, spec, duration in drawn:
+            if self._reset_ok[r]:
+                self.references[r] = self.draws.reference(family, spec, duration)
+                self.families[r] = family
+            else:  # the first draw left the usable workspace: the next draws, as draw does
+                self._begin(r, family, self.draws.draw(family, rng, tried=1))
         if not self.fk_ok.all():
             self._fallback(np.flatnonzero(~self.fk_ok & act))
 
@@ -337,11 +393,18 @@ class TrackRobots:
             out.update(zip(REWARD_KEYS, (float(v) for v in self.reward_terms[r]), strict=True))
         return out
 
-    def close(self) -> None:
-        """Stop the worker thread of :meth:`step` (``during``), if one was started."""
-        if self._worker is not None:
-            self._worker.shutdown()
-            self._worker = None
+    def _begin(self, r: int, family: str, ref) -> None:
+        # a new episode of robot r on reference ref (usable): _start, compiled
+        s, plant = self.settings, self.plant
+        self.references[r], self.families[r] = ref, family
+        pv = plant._views
+        _start(np.int64(r), plant.model._address, plant._ptrs, plant._key, plant._key_time,
+               pv[0], pv[1], plant.duty, plant.time, plant.counts, plant._angle,
+               plant._direction, plant._last_edge, ref.kind, ref.spec, self._first_grid,
+               self.ref_x, self.ref_v, self.filled, plant.index.platform_qpos, self.start,
+               self.home_theta1, s.obs_low, s.obs_high, self.hist, self.k, self.xyz_est,
+               self.theta1, self.theta1_dot, self.x_true, self.obs, self.error,
+               self.error_estimated)
 
     def _compiled(self, act) -> None:
         s, plant = self.settings, self.plant
@@ -354,13 +417,17 @@ class TrackRobots:
                     self.terminated, self.truncated, self.error, self.error_estimated,
                     self.reward_terms, self._scratch)
             return
+        d, u = self.draws, self.usable
         self._steps(self._threads, self.chunksize, *plant.kernel_args(self.substeps, act),
                     self.k, self.hist, self.window, s.control_period, self.cpr,
                     self.home_theta1, self.kin, self.xyz_est, self.fk_ok, self.ref_x,
                     self.ref_v, self.action, self._settings, s.obs_low, s.obs_high, self.theta1,
                     self.theta1_dot, self.x_true, self.obs, self.reward, self.terminated,
                     self.truncated, self.error, self.error_estimated, self.reward_terms,
-                    self._scratch)
+                    self._scratch, self._resetting, self._reset_ok, self._kinds, self._specs,
+                    d.check_grid, u.lim, u.kin, d.margin, d.sign, self._check_x,
+                    self._check_v, plant._key, plant._key_time, self._first_grid, self.filled,
+                    plant.index.platform_qpos, self.start)
 
     def _allocate(self, rows: int) -> None:
         x, v = np.zeros((self.n, rows, 3)), np.zeros((self.n, rows, 3))

@@ -147,11 +147,9 @@ class TrackVecEnv(VectorEnv):
         infos = {}
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             waiting = np.flatnonzero(self._ended)
-            if len(waiting):
-                def resets():  # on this thread while the others' physics runs
-                    for i in waiting:
-                        self._reset_robot(int(i), None, self.family)
-                rob.step(actions, ~self._ended, during=resets)
+            if len(waiting):  # reset in the batch kernel, beside the others' physics
+                rob.step(actions, ~self._ended,
+                         resets=[(int(i), self._rng(int(i)), self.family) for i in waiting])
                 self._time_limit()
                 rob.reward[waiting] = 0.0
                 rob.reward_terms[waiting] = 0.0
@@ -192,8 +190,6 @@ class TrackVecEnv(VectorEnv):
                 rob.truncated.copy(), {**self._infos(rewards=True), **infos})
 
     def close_extras(self, **kwargs) -> None:
-        if self.robots is not None:
-            self.robots.close()
         self.robots = None
 
     # -- helpers ------------------------------------------------------------------------
@@ -203,9 +199,13 @@ class TrackVecEnv(VectorEnv):
         return tuple(-1 if s is None else s for s in self._seeds)
 
     def _reset_robot(self, i: int, seed, family) -> None:
+        self.robots.reset_robot(i, self._rng(i, seed), family)
+
+    def _rng(self, i: int, seed=None) -> np.random.Generator:
+        # robot i's generator: a new one for a seed (or the first time), else its own
         if seed is not None or self._rngs[i] is None:
             self._rngs[i], self._seeds[i] = seeding.np_random(seed)
-        self.robots.reset_robot(i, self._rngs[i], family)
+        return self._rngs[i]
 
     def _time_limit(self) -> None:
         # gym.make's TimeLimit around each Track-v0 robot (max_episode_steps, which

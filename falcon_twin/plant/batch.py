@@ -22,6 +22,8 @@ platform rotation rad, currents (3) A, bad-state warnings raised in the period).
 
 from __future__ import annotations
 
+import ctypes
+
 import mujoco
 import numba
 import numpy as np
@@ -34,7 +36,37 @@ from falcon_twin.plant import fast
 from falcon_twin.plant.board import pwm_duty
 from falcon_twin.plant.core import PWM_MODES, Plant, duty_to_pwm
 
-__all__ = ["BatchPlant", "robot_period"]
+__all__ = ["BatchPlant", "robot_home", "robot_period"]
+
+
+# MuJoCo's C functions of a reset, through ctypes as fast.period calls mj_step
+_mj_resetDataKeyframe = fast._lib.mj_resetDataKeyframe
+_mj_resetDataKeyframe.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+_mj_resetDataKeyframe.restype = None
+_mj_forward = fast._lib.mj_forward
+_mj_forward.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+_mj_forward.restype = None
+
+
+@numba.njit(cache=False, nogil=True)  # calls C through ctypes pointers
+def robot_home(r, model_ptr, data_ptrs, key, key_time, ctrl, duty, time, counts, angle,
+               direction, last_edge):
+    """:meth:`BatchPlant.home_one` of robot ``r`` (int64), compiled: the keyframe ``key``
+    (its time ``key_time`` s) at rest, ``mj_forward``, zero duty, the encoder zeroed there
+    (as :meth:`Plant.home <falcon_twin.plant.core.Plant.home>`)."""
+    _mj_resetDataKeyframe(model_ptr, data_ptrs[r], key)
+    _mj_forward(model_ptr, data_ptrs[r])
+    c = ctrl[r]
+    for i in range(c.shape[0]):
+        c[i] = 0.0
+    time[r] = key_time  # data.time after the keyframe reset
+    # falcon_twin.encoder.Encoder.reset / SingleChannelEncoder.reset
+    for i in range(3):
+        duty[r, i] = 0.0
+        counts[r, i] = 0
+        angle[r, i] = 0.0
+        direction[r, i] = 1
+        last_edge[r, i] = key_time
 
 
 @numba.njit(cache=False, nogil=True)  # fast.period calls C through ctypes pointers
@@ -103,7 +135,8 @@ class BatchPlant:
         self.datas = [plant.data] + [mujoco.MjData(self.model) for _ in range(self.n - 1)]
         self.index, self.home_theta1 = plant.index, plant.home_theta1
         self.encoder, self.timestep = plant.encoder, plant.timestep
-        self._key = plant._key
+        self._key = int(plant._key)
+        self._key_time = float(self.model.key_time[self._key])
         self.kind = plant._kind
         self._index, self._config = plant._index, plant._config
         self.counts = np.zeros((self.n, 3), dtype=np.int64)
@@ -138,17 +171,13 @@ class BatchPlant:
 
     def home_one(self, r: int) -> None:
         """:meth:`home` of robot ``r`` alone."""
-        d = self.datas[r]
-        mujoco.mj_resetDataKeyframe(self.model, d, self._key)
-        mujoco.mj_forward(self.model, d)
-        d.ctrl[:] = 0.0
-        self.duty[r] = 0.0
-        self.time[r] = d.time
-        # falcon_twin.encoder.Encoder.reset / SingleChannelEncoder.reset
-        self.counts[r] = 0
-        self._angle[r] = 0.0
-        self._direction[r] = 1
-        self._last_edge[r] = d.time
+        robot_home(np.int64(r), *self.home_args())
+
+    def home_args(self) -> tuple:
+        """The arguments of :func:`robot_home` after the robot's index."""
+        return (self.model._address, self._ptrs, self._key, self._key_time, self._views[0],
+                self.duty, self.time, self.counts, self._angle, self._direction,
+                self._last_edge)
 
     def step(self, duty, nstep: int, active=None) -> np.ndarray:
         """Hold ``duty`` ``(n, 3)`` (clipped to +-1, through the PWM stage) for ``nstep``
