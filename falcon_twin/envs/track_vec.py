@@ -2,10 +2,11 @@
 
 Every robot is a Track-v0 episode (:mod:`falcon_twin.envs.track_v0`: the same arguments,
 spaces, reward, termination and references); one :meth:`TrackVecEnv.step` advances all of
-them by one control period in two compiled calls (:class:`~falcon_twin.envs.track_fast.
-TrackRobots`: the physics of every robot on numba's threads, then the encoders' velocity,
-the forward geometry, the rewards and the observations). Robot ``i`` is exactly a
-``TrackEnv`` given the same seed and actions (``tests/test_envs_vec.py``).
+them by one control period in one compiled parallel loop (:class:`~falcon_twin.envs.
+track_fast.TrackRobots`: on numba's threads, robot after robot, the physics of its period,
+then the encoders' velocity, the forward geometry, the reward and the observation; the
+NEXT_STEP resets in the same loop). Robot ``i`` is exactly a ``TrackEnv`` given the same seed
+and actions (``tests/test_envs_vec.py``).
 
 Construct it with ``gym.make_vec("FalconTwin/Track-v0", num_envs=64,
 vectorization_mode="vector_entry_point", **track_kwargs)`` or ``TrackVecEnv(64, ...)``.
