@@ -12,7 +12,10 @@ applies it, :func:`~falcon_twin.plant.core.duty_to_pwm` then
 :func:`~falcon_twin.plant.board.pwm_duty`). ``tests/test_envs_vec.py`` checks that.
 
 MuJoCo's ``mj_step`` may run concurrently on different ``MjData`` of one ``MjModel`` (the model
-is read only); each thread steps its own robots.
+is read only); each thread steps its own robots. :func:`robot_period` (one robot's period) and
+:func:`robot_home` (:meth:`BatchPlant.home_one`: the keyframe reset and ``mj_forward``, also
+through ctypes) let a caller's compiled loop step and restart robots itself
+(:mod:`falcon_twin.envs.track_fast`).
 
 Arrays (``n`` robots, SI units): ``counts (n, 3)`` int64, ``duty (n, 3)``, ``time (n,)`` s and
 :attr:`out` ``(n, fast.OUT_SIZE)`` (per robot the layout of :mod:`falcon_twin.plant.fast`:
