@@ -18,25 +18,38 @@ The reference of an episode is drawn from the robot's generator by
 :func:`falcon_twin.envs.references.make_reference`, compiled) and sampled at the step times
 ``k control_period`` in blocks (32 steps when the episode starts, then twice as many each time
 the robot reaches the end of what is sampled; a sampled trajectory equals its per-step calls
-exactly); the kernel reads the table. A reset is the physics' keyframe reset, one compiled
-draw (its usable check is most of it) and one compiled call for the first observation.
+exactly); the kernel reads the table. A reset is the draw (the generator calls in Python,
+the usable check compiled: most of it) and one compiled call for the homing (MuJoCo's
+keyframe reset through ctypes), the first rows of the reference and the first observation.
+
+``n`` robots step in one parallel loop (``_steps``): a thread runs a robot's period
+(:func:`~falcon_twin.plant.batch.robot_period`) and then its ``_finish_one`` (the function
+a lone robot's ``_finish`` runs), or, for a robot that :meth:`TrackRobots.step` resets, the
+usable check of its first draw and its start; the draws are made before the loop.
 """
 
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
+from numba import prange
 
 from falcon_twin import kinematics, workspace
 from falcon_twin.control import kernels
 from falcon_twin.control.controller import PlatformEstimator
 from falcon_twin.envs import tracking
-from falcon_twin.envs.references_fast import FastReferences, FastUsable, make_grid
+from falcon_twin.envs.references_fast import (
+    _KIND,
+    FastReferences,
+    FastUsable,
+    _check,
+    _evaluate,
+    make_grid,
+)
 from falcon_twin.plant import fast
-from falcon_twin.plant.batch import BatchPlant
+from falcon_twin.plant.batch import BatchPlant, robot_home, robot_period
 
 __all__ = ["TrackRobots", "FastUsable", "FAST_BACKEND_KWARGS", "REWARD_KEYS"]
 
@@ -51,67 +64,138 @@ _FIRST_BLOCK = 32  # reference rows sampled when an episode starts
 #: the task's reward terms and ends (falcon_twin.envs.tracking.outcome), compiled
 _outcome = numba.njit(cache=True, nogil=True)(tracking.outcome)
 
-def _finish(active, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok,
-            ref_x, ref_v, plant_out, a, settings, obs_low, obs_high, theta1, theta1_dot,
-            x_true, obs, reward, terminated, truncated, error, error_est, terms, scratch):
-    # After the physics of one control period, per active robot: what TrackEnv.step computes
+
+@numba.njit(cache=True, nogil=True)
+def _finish_one(r, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok, ref_x,
+                ref_v, plant_out, a, settings, obs_low, obs_high, theta1, theta1_dot, x_true,
+                obs, reward, terminated, truncated, error, error_est, terms, scratch):
+    # After the physics of one control period, robot r: what TrackEnv.step computes
     # (SimBackend._step/_read, PlatformEstimator.update, the task's outcome, the observation);
-    # terms (n, 3): reward_error, reward_effort, reward_termination
+    # terms (n, 3): reward_error, reward_effort, reward_termination. Compiled once, serial:
+    # the lone env and the batch's threads run this same function (robot i of a batch equals
+    # a lone Track-v0 bit for bit)
     max_error, error_scale, effort_weight, worst, n_steps = (
         settings[0], settings[1], settings[2], settings[3], settings[4])
     size = hist.shape[1]
+    kr = k[r]
+    failed = plant_out[r, fast.OUT_BAD] > 0
+    if not failed:
+        for i in range(3):
+            if not (math.isfinite(plant_out[r, fast.OUT_XYZ + i])):
+                failed = True
+    th = scratch[r, 0:3]
+    if not failed:
+        slot = kr % size
+        for i in range(3):
+            hist[r, slot, i] = counts[r, i]
+        w = min(kr, window)  # SimBackend._estimate_velocity
+        old = (kr - w) % size
+        for i in range(3):
+            th[i] = home_theta1[i] + counts[r, i] / cpr
+            dc = hist[r, slot, i] - hist[r, old, i]
+            theta1_dot[r, i] = dc / (w * dt * cpr)
+            theta1[r, i] = th[i]
+            x_true[r, i] = plant_out[r, fast.OUT_XYZ + i]
+        guess = scratch[r, 3:6]
+        guess[:] = xyz_est[r]
+        ok = kernels.track(kin, th, guess, scratch[r, 6:15].reshape((3, 3)), 1e-12, 8)
+        fk_ok[r] = ok
+        if ok:
+            xyz_est[r] = guess
+    else:
+        fk_ok[r] = True  # the last estimate stands
+    d = scratch[r, 33:36]
+    for i in range(3):
+        d[i] = x_true[r, i] - ref_x[r, kr, i]
+    error[r] = math.sqrt(np.dot(d, d))  # as np.linalg.norm (BLAS dot)
+    for i in range(3):
+        d[i] = xyz_est[r, i] - ref_x[r, kr, i]
+    error_est[r] = math.sqrt(np.dot(d, d))
+    rew, terms[r, 0], terms[r, 1], terms[r, 2], terminated[r], truncated[r] = _outcome(
+        error[r], failed, kr, a[r, 0], a[r, 1], a[r, 2], max_error, error_scale,
+        effort_weight, worst, n_steps)
+    reward[r] = rew
+    for i in range(3):
+        obs[r, i] = min(max(theta1[r, i], obs_low[i]), obs_high[i])
+        obs[r, 3 + i] = min(max(theta1_dot[r, i], obs_low[3 + i]), obs_high[3 + i])
+        obs[r, 6 + i] = min(max(xyz_est[r, i], obs_low[6 + i]), obs_high[6 + i])
+        obs[r, 9 + i] = min(max(ref_x[r, kr, i], obs_low[9 + i]), obs_high[9 + i])
+        obs[r, 12 + i] = min(max(ref_v[r, kr, i], obs_low[12 + i]), obs_high[12 + i])
+
+
+@numba.njit(cache=True, nogil=True)
+def _finish(active, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok,
+            ref_x, ref_v, plant_out, a, settings, obs_low, obs_high, theta1, theta1_dot,
+            x_true, obs, reward, terminated, truncated, error, error_est, terms, scratch):
+    # _finish_one of every active robot, serially (the lone env's path)
     for r in range(active.shape[0]):
-        if not active[r]:
-            continue
-        kr = k[r]
-        failed = plant_out[r, fast.OUT_BAD] > 0
-        if not failed:
-            for i in range(3):
-                if not (math.isfinite(plant_out[r, fast.OUT_XYZ + i])):
-                    failed = True
-        th = scratch[r, 0:3]
-        if not failed:
-            slot = kr % size
-            for i in range(3):
-                hist[r, slot, i] = counts[r, i]
-            w = min(kr, window)  # SimBackend._estimate_velocity
-            old = (kr - w) % size
-            for i in range(3):
-                th[i] = home_theta1[i] + counts[r, i] / cpr
-                dc = hist[r, slot, i] - hist[r, old, i]
-                theta1_dot[r, i] = dc / (w * dt * cpr)
-                theta1[r, i] = th[i]
-                x_true[r, i] = plant_out[r, fast.OUT_XYZ + i]
-            guess = scratch[r, 3:6]
-            guess[:] = xyz_est[r]
-            ok = kernels.track(kin, th, guess, scratch[r, 6:15].reshape((3, 3)), 1e-12, 8)
-            fk_ok[r] = ok
+        if active[r]:
+            _finish_one(r, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok,
+                        ref_x, ref_v, plant_out, a, settings, obs_low, obs_high, theta1,
+                        theta1_dot, x_true, obs, reward, terminated, truncated, error,
+                        error_est, terms, scratch)
+
+
+@numba.njit(cache=False, nogil=True)  # robot_home calls C through ctypes pointers
+def _start(r, model_ptr, data_ptrs, key, key_time, ctrl, qpos, duty, time, counts, angle,
+           direction, last_edge, kind, spec, first_grid, ref_x, ref_v, filled, platform_qpos,
+           start, home_theta1, obs_low, obs_high, hist, k, xyz_est, theta1, theta1_dot, x_true,
+           obs, error, error_est):
+    # a new episode of robot r whose reference (kind, spec) passed the usable check: homing
+    # (BatchPlant's robot_home), the reference at the first step times (first_grid, as
+    # TrackRobots._sample), the episode's state and first observation (_restart)
+    robot_home(r, model_ptr, data_ptrs, key, key_time, ctrl, duty, time, counts, angle,
+               direction, last_edge)
+    m = first_grid.shape[0]
+    _evaluate(kind, spec, first_grid, ref_x[r, :m], ref_v[r, :m])
+    filled[r] = m
+    _restart(r, qpos[r], platform_qpos, start, home_theta1, ref_x, ref_v, obs_low, obs_high,
+             hist, k, xyz_est, theta1, theta1_dot, x_true, obs, error, error_est)
+
+
+def _steps(threads, chunksize, model_ptr, data_ptrs, active, nstep, timestep, kind, index,
+           config, duty, time, ctrl, qpos, qvel, site_xpos, warnings, counts, angle, direction,
+           last_edge, out, k, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok, ref_x,
+           ref_v, a, settings, obs_low, obs_high, theta1, theta1_dot, x_true, obs, reward,
+           terminated, truncated, error, error_est, terms, scratch, resetting, reset_ok, kinds,
+           specs, check_grid, lim, usable_kin, margin, mode_sign, check_x, check_v, key,
+           key_time, first_grid, filled, platform_qpos, start):
+    # the batch's step in one parallel loop: each thread runs, robot after robot, the
+    # physics of a control period (BatchPlant's robot_period) and then _finish_one for the
+    # robots of `active`, and the reset of the robots of `resetting` (the usable check of
+    # their first draw, specs[r]: reset_ok[r]; when it passed, _start).
+    # threads (0: numba's current count) and chunksize hold for this loop only (numba keeps
+    # both per calling thread; set here, they cost no Python call)
+    old_threads = numba.get_num_threads()
+    if threads > 0:
+        numba.set_num_threads(threads)
+    old_chunksize = numba.set_parallel_chunksize(chunksize)
+    for j in prange(len(data_ptrs)):
+        r = np.int64(j)  # a typed List takes a signed index
+        if active[r]:
+            robot_period(r, model_ptr, data_ptrs, nstep, timestep, kind, index, config, duty,
+                         time, ctrl, qpos, qvel, site_xpos, warnings, counts, angle, direction,
+                         last_edge, out)
+            _finish_one(r, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, fk_ok,
+                        ref_x, ref_v, out, a, settings, obs_low, obs_high, theta1, theta1_dot,
+                        x_true, obs, reward, terminated, truncated, error, error_est, terms,
+                        scratch)
+        elif resetting[r]:
+            ok = _check(kinds[r], specs[r], check_grid, lim, usable_kin, margin, mode_sign,
+                        check_x[r], check_v[r])
+            reset_ok[r] = ok
             if ok:
-                xyz_est[r] = guess
-        else:
-            fk_ok[r] = True  # the last estimate stands
-        d = scratch[r, 33:36]
-        for i in range(3):
-            d[i] = x_true[r, i] - ref_x[r, kr, i]
-        error[r] = math.sqrt(np.dot(d, d))  # as np.linalg.norm (BLAS dot)
-        for i in range(3):
-            d[i] = xyz_est[r, i] - ref_x[r, kr, i]
-        error_est[r] = math.sqrt(np.dot(d, d))
-        rew, terms[r, 0], terms[r, 1], terms[r, 2], terminated[r], truncated[r] = _outcome(
-            error[r], failed, kr, a[r, 0], a[r, 1], a[r, 2], max_error, error_scale,
-            effort_weight, worst, n_steps)
-        reward[r] = rew
-        for i in range(3):
-            obs[r, i] = min(max(theta1[r, i], obs_low[i]), obs_high[i])
-            obs[r, 3 + i] = min(max(theta1_dot[r, i], obs_low[3 + i]), obs_high[3 + i])
-            obs[r, 6 + i] = min(max(xyz_est[r, i], obs_low[6 + i]), obs_high[6 + i])
-            obs[r, 9 + i] = min(max(ref_x[r, kr, i], obs_low[9 + i]), obs_high[9 + i])
-            obs[r, 12 + i] = min(max(ref_v[r, kr, i], obs_low[12 + i]), obs_high[12 + i])
+                _start(r, model_ptr, data_ptrs, key, key_time, ctrl, qpos, duty, time, counts,
+                       angle, direction, last_edge, kinds[r], specs[r], first_grid, ref_x,
+                       ref_v, filled, platform_qpos, start, home_theta1, obs_low, obs_high,
+                       hist, k, xyz_est, theta1, theta1_dot, x_true, obs, error, error_est)
+    numba.set_parallel_chunksize(old_chunksize)
+    numba.set_num_threads(old_threads)
 
 
-# serial for any n (robot i must equal a lone Track-v0 bit for bit, and a parallel compilation
-# may round a reward's last bit differently); a few microseconds per robot
-_finish_serial = numba.njit(cache=True, nogil=True)(_finish)
+# calls C through ctypes pointers (robot_period): not cached on disk
+_steps_parallel = numba.njit(parallel=True, cache=False, nogil=True)(_steps)
+_steps_serial = numba.njit(cache=False, nogil=True)(_steps)
 
 
 @numba.njit(cache=True)
@@ -178,6 +262,7 @@ class TrackRobots:
                              f"{unknown}; it runs {list(FAST_BACKEND_KWARGS)}")
         self.settings, self.n = s, int(n)
         self.threads, self.chunksize = threads, int(chunksize)
+        self._threads = 0 if threads is None else int(threads)  # 0: numba's current count
         p = s.params
         timestep = float(kw.get("timestep", 0.001))
         ratio = s.control_period / timestep
@@ -195,7 +280,9 @@ class TrackRobots:
                                 **{key: kw[key] for key in _PLANT_KWARGS if key in kw})
         if parallel is None:
             parallel = self.n > 1
-        self._finish = _finish_serial
+        # n > 1: physics and _finish_one per robot in one loop (parallel unless told not to);
+        # one robot: its period directly (BatchPlant) and _finish
+        self._steps = _steps_parallel if parallel else _steps_serial
         self.cpr = float(p.counts_per_radian)
         self.kin = kernels.pack_kinematics(p)
         self.usable = FastUsable(p)
@@ -230,34 +317,41 @@ class TrackRobots:
         self.references = [None] * n
         self.families = [None] * n
         self._scratch = np.zeros((n, 36))
-        self._worker: ThreadPoolExecutor | None = None
         self._all = np.ones(n, dtype=bool)
+        # resets within a step (step's `resets`): the first draw of each, checked and started
+        # in the batch kernel
+        d = self.draws
+        self._resetting = np.zeros(n, dtype=bool)
+        self._reset_ok = np.zeros(n, dtype=bool)
+        self._kinds = np.zeros(n, dtype=np.int64)
+        self._specs = np.zeros((n, d.spec_size))
+        self._check_x = np.empty((n, len(d.check_grid), 3))
+        self._check_v = np.empty((n, len(d.check_grid), 3))
+        # the step times of an episode's first _FIRST_BLOCK rows (_sample from row 0)
+        if _FIRST_BLOCK <= len(self.step_grid):
+            self._first_grid = self.step_grid[:_FIRST_BLOCK]
+        else:
+            self._first_grid = make_grid(np.arange(0, _FIRST_BLOCK) * s.control_period,
+                                         s.duration)
 
     # -- per robot ------------------------------------------------------------------------
     def reset_robot(self, r: int, rng: np.random.Generator, family: str):
         """Home robot ``r``, draw its reference from ``rng`` (``family`` of
         :data:`~falcon_twin.envs.references.FAMILIES` or ``"mixed"``) and return its first
         observation (15,) float32."""
-        s = self.settings
-        family = s.episode_family(rng, family)
-        self.plant.home_one(r)
+        family = self.settings.episode_family(rng, family)
         ref = self.draws.draw(family, rng)  # make_reference(family, ..., start=self.start)
-        self.references[r], self.families[r] = ref, family
-        self.filled[r] = 0
-        self._sample(r, _FIRST_BLOCK)
-        _restart(r, self.plant.datas[r].qpos, self.plant.index.platform_qpos, self.start,
-                 self.home_theta1, self.ref_x, self.ref_v, s.obs_low, s.obs_high, self.hist,
-                 self.k, self.xyz_est, self.theta1, self.theta1_dot, self.x_true, self.obs,
-                 self.error, self.error_estimated)
+        self._begin(r, family, ref)
         return self.obs[r]
 
     # -- all robots -----------------------------------------------------------------------
-    def step(self, actions, active=None, during=None) -> None:
+    def step(self, actions, active=None, resets=None) -> None:
         """One control period of every robot (or of the boolean mask ``active`` ``(n,)``)
         with ``actions`` ``(n, 3)`` in [-1, 1] (clipped); the results land in the arrays.
-        ``during``: a callable run on this thread while the compiled calls run on a worker
-        thread (without the GIL); it may reset robots outside ``active``
-        (:meth:`reset_robot`), nothing else."""
+        ``resets``: robots outside ``active`` to reset in the same call, ``(r, rng, family)``
+        each as :meth:`reset_robot` takes them (their first observations land in
+        :attr:`obs`); the draws are made here, their usable checks and the new episodes'
+        starts run in the batch kernel beside the other robots' physics."""
         act = self._all if active is None else active
         plant = self.plant
         if _prepare(np.asarray(actions, dtype=float), self.action, plant.duty,
@@ -266,16 +360,30 @@ class TrackRobots:
                 self._sample(r, max(_FIRST_BLOCK, int(self.filled[r])))
         if plant.pwm != "ideal":
             plant.set_duty(self.action * self.settings.duty_limit)
-        if during is None:
+        drawn = []
+        if resets and self.n == 1:  # the lone robot is not stepped: reset it alone
+            for r, rng, family in resets:
+                self.reset_robot(r, rng, family)
+        elif resets:
+            episode_family, spec_of = self.settings.episode_family, self.draws.spec
+            for r, rng, family in resets:  # reset_robot's draws, checked in the kernel
+                family = episode_family(rng, family)
+                spec, duration = spec_of(family, rng)
+                self._specs[r, :len(spec)] = spec
+                self._kinds[r] = _KIND[family]
+                self._resetting[r] = True
+                drawn.append((r, rng, family, spec, duration))
+        try:
             self._compiled(act)
-        else:
-            if self._worker is None:
-                self._worker = ThreadPoolExecutor(1, thread_name_prefix="falcon-track")
-            job = self._worker.submit(self._compiled, act)
-            try:
-                during()
-            finally:
-                job.result()
+        finally:
+            for r, *_ in drawn:
+                self._resetting[r] = False
+        for r, rng, family, spec, duration in drawn:
+            if self._reset_ok[r]:
+                self.references[r] = self.draws.reference(family, spec, duration)
+                self.families[r] = family
+            else:  # the first draw left the usable workspace: the next draws, as draw does
+                self._begin(r, family, self.draws.draw(family, rng, tried=1))
         if not self.fk_ok.all():
             self._fallback(np.flatnonzero(~self.fk_ok & act))
 
@@ -291,25 +399,41 @@ class TrackRobots:
             out.update(zip(REWARD_KEYS, (float(v) for v in self.reward_terms[r]), strict=True))
         return out
 
-    def close(self) -> None:
-        """Stop the worker thread of :meth:`step` (``during``), if one was started."""
-        if self._worker is not None:
-            self._worker.shutdown()
-            self._worker = None
+    def _begin(self, r: int, family: str, ref) -> None:
+        # a new episode of robot r on reference ref (usable): _start, compiled
+        s, plant = self.settings, self.plant
+        self.references[r], self.families[r] = ref, family
+        pv = plant._views
+        _start(np.int64(r), plant.model._address, plant._ptrs, plant._key, plant._key_time,
+               pv[0], pv[1], plant.duty, plant.time, plant.counts, plant._angle,
+               plant._direction, plant._last_edge, ref.kind, ref.spec, self._first_grid,
+               self.ref_x, self.ref_v, self.filled, plant.index.platform_qpos, self.start,
+               self.home_theta1, s.obs_low, s.obs_high, self.hist, self.k, self.xyz_est,
+               self.theta1, self.theta1_dot, self.x_true, self.obs, self.error,
+               self.error_estimated)
 
     def _compiled(self, act) -> None:
-        s = self.settings
-        if self.n > 1:  # one robot steps serially (BatchPlant); 10-20 us a call saved
-            if self.threads is not None:  # numba's thread count is per calling thread
-                numba.set_num_threads(self.threads)
-            numba.set_parallel_chunksize(self.chunksize)
-        out = self.plant.advance(self.substeps, act)
-        self._finish(act, self.k, self.plant.counts, self.hist, self.window,
-                     s.control_period, self.cpr, self.home_theta1, self.kin, self.xyz_est,
-                     self.fk_ok, self.ref_x, self.ref_v, out, self.action, self._settings,
-                     s.obs_low, s.obs_high, self.theta1, self.theta1_dot, self.x_true,
-                     self.obs, self.reward, self.terminated, self.truncated, self.error,
-                     self.error_estimated, self.reward_terms, self._scratch)
+        s, plant = self.settings, self.plant
+        if self.n == 1:  # one robot: no threads (10-20 us a call saved), no typed lists
+            out = plant.advance(self.substeps, act)
+            _finish(act, self.k, plant.counts, self.hist, self.window, s.control_period,
+                    self.cpr, self.home_theta1, self.kin, self.xyz_est, self.fk_ok, self.ref_x,
+                    self.ref_v, out, self.action, self._settings, s.obs_low, s.obs_high,
+                    self.theta1, self.theta1_dot, self.x_true, self.obs, self.reward,
+                    self.terminated, self.truncated, self.error, self.error_estimated,
+                    self.reward_terms, self._scratch)
+            return
+        d, u = self.draws, self.usable
+        self._steps(self._threads, self.chunksize, *plant.kernel_args(self.substeps, act),
+                    self.k, self.hist, self.window, s.control_period, self.cpr,
+                    self.home_theta1, self.kin, self.xyz_est, self.fk_ok, self.ref_x,
+                    self.ref_v, self.action, self._settings, s.obs_low, s.obs_high, self.theta1,
+                    self.theta1_dot, self.x_true, self.obs, self.reward, self.terminated,
+                    self.truncated, self.error, self.error_estimated, self.reward_terms,
+                    self._scratch, self._resetting, self._reset_ok, self._kinds, self._specs,
+                    d.check_grid, u.lim, u.kin, d.margin, d.sign, self._check_x,
+                    self._check_v, plant._key, plant._key_time, self._first_grid, self.filled,
+                    plant.index.platform_qpos, self.start)
 
     def _allocate(self, rows: int) -> None:
         x, v = np.zeros((self.n, rows, 3)), np.zeros((self.n, rows, 3))

@@ -2,10 +2,11 @@
 
 Every robot is a Track-v0 episode (:mod:`falcon_twin.envs.track_v0`: the same arguments,
 spaces, reward, termination and references); one :meth:`TrackVecEnv.step` advances all of
-them by one control period in two compiled calls (:class:`~falcon_twin.envs.track_fast.
-TrackRobots`: the physics of every robot on numba's threads, then the encoders' velocity,
-the forward geometry, the rewards and the observations). Robot ``i`` is exactly a
-``TrackEnv`` given the same seed and actions (``tests/test_envs_vec.py``).
+them by one control period in one compiled parallel loop (:class:`~falcon_twin.envs.
+track_fast.TrackRobots`: on numba's threads, robot after robot, the physics of its period,
+then the encoders' velocity, the forward geometry, the reward and the observation; the
+NEXT_STEP resets in the same loop). Robot ``i`` is exactly a ``TrackEnv`` given the same seed
+and actions (``tests/test_envs_vec.py``).
 
 Construct it with ``gym.make_vec("FalconTwin/Track-v0", num_envs=64,
 vectorization_mode="vector_entry_point", **track_kwargs)`` or ``TrackVecEnv(64, ...)``.
@@ -147,11 +148,9 @@ class TrackVecEnv(VectorEnv):
         infos = {}
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             waiting = np.flatnonzero(self._ended)
-            if len(waiting):
-                def resets():  # on this thread while the others' physics runs
-                    for i in waiting:
-                        self._reset_robot(int(i), None, self.family)
-                rob.step(actions, ~self._ended, during=resets)
+            if len(waiting):  # reset in the batch kernel, beside the others' physics
+                rob.step(actions, ~self._ended,
+                         resets=[(int(i), self._rng(int(i)), self.family) for i in waiting])
                 self._time_limit()
                 rob.reward[waiting] = 0.0
                 rob.reward_terms[waiting] = 0.0
@@ -192,8 +191,6 @@ class TrackVecEnv(VectorEnv):
                 rob.truncated.copy(), {**self._infos(rewards=True), **infos})
 
     def close_extras(self, **kwargs) -> None:
-        if self.robots is not None:
-            self.robots.close()
         self.robots = None
 
     # -- helpers ------------------------------------------------------------------------
@@ -203,9 +200,13 @@ class TrackVecEnv(VectorEnv):
         return tuple(-1 if s is None else s for s in self._seeds)
 
     def _reset_robot(self, i: int, seed, family) -> None:
+        self.robots.reset_robot(i, self._rng(i, seed), family)
+
+    def _rng(self, i: int, seed=None) -> np.random.Generator:
+        # robot i's generator: a new one for a seed (or the first time), else its own
         if seed is not None or self._rngs[i] is None:
             self._rngs[i], self._seeds[i] = seeding.np_random(seed)
-        self.robots.reset_robot(i, self._rngs[i], family)
+        return self._rngs[i]
 
     def _time_limit(self) -> None:
         # gym.make's TimeLimit around each Track-v0 robot (max_episode_steps, which
