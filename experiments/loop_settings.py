@@ -51,10 +51,11 @@ from falcon_twin.experiments.results import write_json
 from falcon_twin.experiments.working_mode import (
     _det_of_qpos,
     _initial_states,
+    _sensor_model,
     _usable_poses,
     random_designs,
 )
-from falcon_twin.model import ModelIndex, build, names
+from falcon_twin.model import ModelIndex, names
 from falcon_twin.model.stops import working_stops
 from falcon_twin.params import PRESETS, FalconParams
 from falcon_twin.plant import fast
@@ -199,13 +200,7 @@ VARIANTS = {
 
 @functools.lru_cache(maxsize=32)
 def _compiled(params: FalconParams, nsub: int, integrator: str) -> mujoco.MjModel:
-    spec = build(params, timestep=CONTROL_DT / nsub, integrator=integrator)
-    for i in names.LEGS:
-        for w in names.RODS:
-            for site in (names.rod_end_site(i, w), names.platform_site(i, w)):
-                spec.add_sensor(type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
-                                objtype=mujoco.mjtObj.mjOBJ_SITE, objname=site)
-    return spec.compile()
+    return _sensor_model(params, timestep=CONTROL_DT / nsub, integrator=integrator)
 
 
 def variant_model(params: FalconParams, v: Variant) -> mujoco.MjModel:

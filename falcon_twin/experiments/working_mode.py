@@ -80,8 +80,10 @@ def random_designs(n: int, seed: int = 0, base: FalconParams | None = None):
     return designs, refused
 
 
-def _sensor_model(params: FalconParams) -> mujoco.MjModel:
-    spec = build(params)
+def _sensor_model(params: FalconParams, **build_options) -> mujoco.MjModel:
+    """The design's model (``build_options`` to :func:`falcon_twin.model.build`) with framepos
+    sensors on both balls of every rod, whose distances are the loops' misfit."""
+    spec = build(params, **build_options)
     for i in names.LEGS:
         for w in names.RODS:
             for site in (names.rod_end_site(i, w), names.platform_site(i, w)):
