@@ -67,7 +67,8 @@ def track_figures(params, seconds: float, rounds: int = 5) -> dict:
     """Env steps/s of Track-v0 (compiled and plain path) and Reacher-v5, alternated over
     ``rounds`` rounds of ``seconds / rounds`` s each; medians and the median ratio. Also
     Track-v0's physics alone (its five ``mj_step`` per env step, compiled, nothing else) as
-    env steps/s: the bound of the ratio."""
+    env steps/s, and with the action sampling added (``bound``): the bound of the ratio for
+    any implementation of Track-v0's step."""
     import statistics
 
     import numpy as np
@@ -76,8 +77,9 @@ def track_figures(params, seconds: float, rounds: int = 5) -> dict:
             "plain": gym.make("FalconTwin/Track-v0", params=params, fast=False),
             "reacher": gym.make("Reacher-v5")}
     rates = {k: [] for k in envs}
-    rates["physics"] = []
+    rates["physics"], rates["bound"], rates["sample_s"] = [], [], []
     plant = envs["track"].unwrapped._robots.plant
+    space = envs["track"].action_space
     duty = np.full((1, 3), 0.05)
     try:
         for _ in range(rounds):
@@ -89,12 +91,22 @@ def track_figures(params, seconds: float, rounds: int = 5) -> dict:
                 plant.step(duty, 1000)  # Track-v0's physics alone, 1000 mj_step per call
                 k += 1000
             rates["physics"].append(k / (time.perf_counter() - start) / 5)
+            k, start = 0, time.perf_counter()
+            while time.perf_counter() - start < 0.05 * seconds / rounds:
+                for _ in range(100):  # the random action each env step samples first
+                    space.sample()
+                k += 100
+            rates["sample_s"].append((time.perf_counter() - start) / k)
+            # the fastest a random-action loop with this physics can run: physics + sampling
+            rates["bound"].append(1.0 / (1.0 / rates["physics"][-1] + rates["sample_s"][-1]))
     finally:
         for env in envs.values():
             env.close()
     out = {k: statistics.median(v) for k, v in rates.items()}
     out["physics_ratio"] = statistics.median(
         p / r for p, r in zip(rates["physics"], rates["reacher"], strict=True))
+    out["bound_ratio"] = statistics.median(
+        b / r for b, r in zip(rates["bound"], rates["reacher"], strict=True))
     out["ratio"] = statistics.median(t / r for t, r in zip(rates["track"], rates["reacher"],
                                                            strict=True))
     out["ratios"] = [t / r for t, r in zip(rates["track"], rates["reacher"], strict=True)]
@@ -379,6 +391,9 @@ def main(argv: list[str] | None = None) -> int:
           f"rounds: {', '.join(f'{r:.2f}' for r in f['ratios'])})")
     print(f"Track-v0's physics alone (5 mj_step per env step, no sampling, no wrappers): "
           f"{f['physics']:,.0f} env steps/s, {f['physics_ratio']:.2f}x Reacher-v5's whole loop")
+    print(f"bound of the ratio (Track-v0's physics plus its action sampling, "
+          f"{f['sample_s'] * 1e6:.1f} us): {f['bound']:,.0f} env steps/s, "
+          f"{f['bound_ratio']:.2f}x Reacher-v5's whole loop")
     bench.write(path, {"robot": args.robot.name, "seconds": args.seconds, "rounds": args.rounds,
                        "step_s": dt, **f},
                 [goal("Track-v0 / Reacher-v5, env steps/s", f["ratio"], ">=", 1.0)])

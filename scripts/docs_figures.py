@@ -411,6 +411,9 @@ def bench_envs_table(m: dict, source: str) -> str:
          f"alternated rounds: {', '.join(f'{r:.2f}' for r in m['ratios'])})"],
         ["Track-v0's physics alone (5 `mj_step` per env step), env steps/s",
          f"{_g(m['physics'])} ({m['physics_ratio']:.2f}x Reacher-v5's whole loop)"],
+        [f"bound: Track-v0's physics plus its action sampling ({1e6 * m['sample_s']:.1f} us), "
+         "env steps/s",
+         f"{_g(m['bound'])} ({m['bound_ratio']:.2f}x Reacher-v5's whole loop)"],
     ]
     return "\n".join([bench_header(m, source) + " Random actions, one thread:", "",
                       *_table(["figure", "value"], rows), *goal_lines(m)])

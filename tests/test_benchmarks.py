@@ -218,9 +218,12 @@ def test_bench_envs(tmp_path):
     _lines(out, r"^Track-v0 \(original, 5 ms per step\): # env steps/s, real-time factor #",
            r"^Reacher-v5 \(20 ms per step\): # env steps/s",
            r"^ratio Track-v0 / Reacher-v5: # \(median of 1 alternated rounds: #\)",
-           r"^Track-v0's physics alone .*: # env steps/s, #x Reacher-v5's whole loop")
+           r"^Track-v0's physics alone .*: # env steps/s, #x Reacher-v5's whole loop",
+           r"^bound of the ratio \(Track-v0's physics plus its action sampling, # us\): # "
+           r"env steps/s, #x Reacher-v5's whole loop")
     m = _figures(tmp_path, "bench_envs.py", "bench-envs", rc)
     assert len(m["ratios"]) == 1
+    assert m["ratio"] <= m["bound_ratio"] * 1.1  # no step beats its own physics + sampling
 
 
 @pytest.mark.slow
