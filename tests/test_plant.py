@@ -230,7 +230,8 @@ def test_velocity_mode_reaches_the_setpoint():
 @pytest.mark.parametrize("fast", [False, True])
 def test_steps_are_mj_step_bit_for_bit(fast):
     """mj_step2 + mj_step1 per step (positions current, no extra mj_kinematics) gives the
-    states of plain mj_step, with a force applied on the way."""
+    states of plain mj_step, with a force applied on the way (while the loops stay under the
+    projection's gate)."""
     import mujoco
 
     p = FalconParams.preset("optimized")
@@ -251,3 +252,99 @@ def test_steps_are_mj_step_bit_for_bit(fast):
     mujoco.mj_kinematics(m, d)
     np.testing.assert_array_equal(plant.data.site_xpos, d.site_xpos)
     assert s.loop_misfit > 0.0
+    assert plant.loop_projections == 0  # this run stays under the loop gate
+
+
+def _slam(plant, steps=3000, seed=2):
+    """Open-loop random PWM that slams the legs into their stops (+-15 % duty redrawn every
+    50 ms, issue 15's drive); returns the largest loop misfit seen."""
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for u in np.repeat(rng.uniform(-0.15, 0.15, (steps // 50 + 1, 3)), 50, axis=0)[:steps]:
+        plant.write(u)
+        worst = max(worst, plant.step(1).loop_misfit)
+    return worst
+
+
+def _numpy_projection(m, d, sites):
+    """A plain numpy twin of falcon_twin.plant.fast.close_loops (same metric, same
+    regularisation): the projected (qpos, qvel)."""
+    import mujoco
+
+    nv = m.nv
+    J, r = [], []
+    for s1, s2 in sites:
+        j1, j2 = np.zeros((3, nv)), np.zeros((3, nv))
+        mujoco.mj_jacSite(m, d, j1, None, int(s1))
+        mujoco.mj_jacSite(m, d, j2, None, int(s2))
+        J.append(j1 - j2)
+        r.append(d.site_xpos[s1] - d.site_xpos[s2])
+    J, r = np.vstack(J), np.concatenate(r)
+    X = np.zeros_like(J)
+    mujoco.mj_solveM(m, d, X, J)  # rows of J M^-1
+    G = J @ X.T
+    G += 1e-12 * np.trace(G) / len(G) * np.eye(len(G))
+    lam = np.linalg.solve(G, np.stack([r, J @ d.qvel], axis=1))
+    qpos = d.qpos.copy()
+    mujoco.mj_integratePos(m, qpos, -(X.T @ lam[:, 0]), 1.0)
+    return qpos, d.qvel - X.T @ lam[:, 1]
+
+
+def test_close_loops_is_the_numpy_projection_and_closes_the_loops():
+    """The compiled projection against a plain numpy twin (to 1e-9), on a state a stop
+    impact left open by more than the gate; after it the loops close to < 1e-8 m and the
+    velocities satisfy the loops' velocity constraint J v = 0."""
+    import copy
+
+    import mujoco
+
+    from falcon_twin.plant import fast
+
+    plant = Plant(FalconParams.preset("optimized"), loop_gate=None)
+    m, d = plant.model, plant.data
+    rng = np.random.default_rng(2)
+    for u in np.repeat(rng.uniform(-0.15, 0.15, (100, 3)), 50, axis=0):
+        plant.write(u)
+        if plant.step(1).loop_misfit > fast.LOOP_GATE:
+            break
+    else:
+        pytest.fail("no step left the loops open by more than the gate")
+    sites = plant.index.loop_sites
+    qpos, qvel = _numpy_projection(m, d, sites)
+    twin = copy.copy(d)
+    assert fast.close_loops(m._address, twin._address, twin.qpos, twin.qvel, twin.site_xpos,
+                            plant._index, 1.0) == 0  # under the gate: untouched
+    np.testing.assert_array_equal(twin.qpos, d.qpos)
+    assert fast.close_loops(m._address, twin._address, twin.qpos, twin.qvel, twin.site_xpos,
+                            plant._index, fast.LOOP_GATE) == 1
+    np.testing.assert_allclose(twin.qpos, qpos, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(twin.qvel, qvel, rtol=0, atol=1e-9)
+    assert fast.loop_misfit(twin.site_xpos, plant._index) < 1e-8  # mj_step1 ran on the result
+    # the velocities lie in the loops' tangent space (of the state the step left): J v = 0
+    jv = [np.zeros((3, m.nv)), np.zeros((3, m.nv))]
+    for s1, s2 in sites:
+        mujoco.mj_jacSite(m, d, jv[0], None, int(s1))
+        mujoco.mj_jacSite(m, d, jv[1], None, int(s2))
+        assert np.linalg.norm((jv[0] - jv[1]) @ twin.qvel) < 1e-9  # m/s
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_the_loops_hold_under_slamming_pwm(fast):
+    """Issue 15's goal under open-loop random PWM into the stops: the loops' largest misfit
+    stays under the gate (8e-6 m < 1e-5 m) with the projection, and exceeds it without."""
+    p = FalconParams.preset("optimized")
+    on = Plant(p, fast=fast)
+    assert _slam(on) <= 8e-6 and on.loop_projections > 0
+    assert _slam(Plant(p, fast=fast, loop_gate=None)) > 1e-5
+
+
+def test_projecting_fast_path_matches_the_reference():
+    """Both paths project after the same steps through the same function: the same run."""
+    p = FalconParams.preset("optimized")
+    a, b = Plant(p, fast=False), Plant(p, fast=True)
+    _slam(a, 1500)
+    _slam(b, 1500)
+    assert a.loop_projections == b.loop_projections > 0
+    np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
+    np.testing.assert_array_equal(a.data.qvel, b.data.qvel)
+    np.testing.assert_array_equal(a.counts, b.counts)

@@ -61,9 +61,11 @@ from falcon_twin.params import FalconParams
 from falcon_twin.plant import fast
 from falcon_twin.plant.board import pwm_duty
 from falcon_twin.plant.fast import (
+    LOOP_GATE,
     OUT_BAD,
     OUT_CURRENT,
     OUT_MISFIT,
+    OUT_PROJECTED,
     OUT_ROTATION,
     OUT_SIZE,
     OUT_THETA1,
@@ -133,6 +135,11 @@ class Plant:
     pwm : ``"ideal"`` or ``"analogWrite"`` (the board's 8-bit output stage); see
         :meth:`write`.
     fast : run :meth:`step` compiled (numba) instead of the plain Python reference.
+    loop_gate : m, project the loops closed after every physics step whose largest loop
+        misfit exceeds it (:func:`falcon_twin.plant.fast.close_loops`; default
+        :data:`~falcon_twin.plant.fast.LOOP_GATE`, 8e-6 m); None: never (plain MuJoCo
+        stepping, as ``mujoco.mj_step``; misfit up to 6e-5 m at stop impacts). Not with
+        RK4 (its misfit stays near 2e-6 m).
     model_kwargs : further keywords of :func:`falcon_twin.model.build` (``gravity``,
         ``knee_mass``, ``loops``).
     model, data : an already compiled ``MjModel`` of ``build(params, ...)`` and its
@@ -141,7 +148,8 @@ class Plant:
 
     Attributes: ``model``, ``data``, ``index`` (:class:`~falcon_twin.model.ModelIndex`),
     ``encoder``, ``timestep`` (s), ``home_theta1`` (3,) rad, the motor angles the counts are
-    relative to.
+    relative to, ``loop_gate`` (m, inf: never), ``loop_projections`` (physics steps after
+    which the loops were projected, since construction).
 
     Each physics step is ``mj_step``'s work split as dm_control steps: ``mj_step2`` (forces,
     accelerations, integration) then ``mj_step1`` (positions and velocities of the new state),
@@ -164,6 +172,7 @@ class Plant:
         encoder: str | Encoder = "auto",
         pwm: str = "ideal",
         fast: bool = True,
+        loop_gate: float | None = LOOP_GATE,
         model_kwargs: dict | None = None,
         model: mujoco.MjModel | None = None,
         data: mujoco.MjData | None = None,
@@ -174,6 +183,8 @@ class Plant:
             raise ValueError(f"pwm must be one of {PWM_MODES}, got {pwm!r}")
         if not timestep > 0:
             raise ValueError(f"timestep must be positive, got {timestep!r} s")
+        if loop_gate is not None and not loop_gate >= 0:
+            raise ValueError(f"loop_gate must be >= 0 m or None, got {loop_gate!r}")
         if (model is None) != (data is None):
             raise ValueError("model and data go together: pass both or neither")
         self.params = params
@@ -193,6 +204,13 @@ class Plant:
         self._key = model.key(names.HOME_KEY).id
         # mj_step2 integrates with Euler or implicit only: RK4 takes mj_step
         self._split = model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4
+        self.loop_gate = math.inf if loop_gate is None else float(loop_gate)
+        self.loop_projections = 0
+        #: the loop site pairs etc. (layout of falcon_twin.plant.fast's ``index``)
+        self._index = np.concatenate([
+            self.index.motor_qpos, self.index.motor_dof,
+            [self.index.platform_qpos, len(self.index.loop_sites)],
+            self.index.loop_sites.reshape(-1)]).astype(np.int64)
         self._duty = np.zeros(3)
         #: the board pwm (3,) last written (by :meth:`write` with ``pwm="analogWrite"``, or
         #: :meth:`write_pwm`); None after an ideal :meth:`write`
@@ -307,6 +325,8 @@ class Plant:
             self._kernel(int(nstep), self.data.time, self._duty, sign, out, *self._bound)
             scalars = out.tolist()  # the scalars as Python floats, in one call
             time = scalars[OUT_TIME]
+            if scalars[OUT_PROJECTED]:
+                self.loop_projections += int(scalars[OUT_PROJECTED])
             if scalars[OUT_BAD] > 0:  # out[0], the time, is data.time unless MuJoCo reset it
                 if check:
                     self._diverged()
@@ -320,10 +340,14 @@ class Plant:
         d.ctrl[:] = self._duty
         n = self.params.cable_ratio
         motor_qpos = self.index.motor_qpos
+        gate = self.loop_gate
         for _ in range(nstep):
             if self._split:  # mj_step's work in dm_control's order (see the class docstring)
                 mujoco.mj_step2(m, d)
                 mujoco.mj_step1(m, d)
+                if gate < math.inf:  # the compiled period's projection, the same function
+                    self.loop_projections += fast.close_loops(
+                        m._address, d._address, d.qpos, d.qvel, d.site_xpos, self._index, gate)
             else:
                 mujoco.mj_step(m, d)
             self.encoder.update(n * (d.qpos[motor_qpos] - self.home_theta1), sign, d.time)
@@ -381,15 +405,12 @@ class Plant:
         kind = type(self.encoder)
         if kind not in (QuadratureEncoder, SingleChannelEncoder):
             return  # an encoder of its own: the reference path only
-        idx, p, e = self.index, self.params, self.encoder
+        p, e = self.params, self.encoder
         self._kind = QUADRATURE if kind is QuadratureEncoder else SINGLE
-        self._index = np.concatenate([
-            idx.motor_qpos, idx.motor_dof, [idx.platform_qpos, len(idx.loop_sites)],
-            idx.loop_sites.reshape(-1)]).astype(np.int64)
         self._config = np.array([
             *self.home_theta1, p.cable_ratio, e.pitch, getattr(e, "phase", 0.0),
             getattr(e, "rest_time", 0.0), p.supply_voltage, p.k_t, p.R_m, p.i_max,
-            float(self._split)])
+            float(self._split), self.loop_gate])
         self._unused = np.zeros(3, dtype=np.int64), np.zeros(3)
         self._kernel = self._first_call
         self._bind()

@@ -14,8 +14,22 @@ Layout of the arrays (built once by :class:`~falcon_twin.plant.core.Plant`):
 - ``config`` float64: home theta1 (3), cable ratio, encoder pitch (rad of motor shaft),
   single-channel phase (fraction of a pitch), single-channel rest time (s), supply voltage,
   k_t, R_m, i_max, split (1.0: step as ``mj_step2`` then ``mj_step1``, see
-  :class:`~falcon_twin.plant.core.Plant`; 0.0: ``mj_step``, then ``mj_kinematics``).
+  :class:`~falcon_twin.plant.core.Plant`; 0.0: ``mj_step``, then ``mj_kinematics``), loop
+  gate (m: :func:`close_loops` after every split step whose largest loop misfit exceeds it;
+  ``inf``: never).
 - ``out`` float64 (``OUT_SIZE``): see the ``OUT_*`` offsets.
+
+Loop projection (:func:`close_loops`, issue 15 part 3; the research is
+``experiments/loop_settings.py``, variant ``c_project_gated8_M``): at the 1 ms step the
+implicit integrator leaves the loops open by up to 6e-5 m at stop impacts (its O(dt^2) error
+on the curved loops; the equality solref is already deadbeat). After a step whose largest loop
+misfit exceeds the gate (:data:`LOOP_GATE`, 8e-6 m), one Gauss-Newton step projects the
+positions back onto the closed-loop geometry and the velocities onto its tangent space, both
+minimum-norm in the kinetic-energy metric (the heavy motor joints move least), then
+``mj_step1`` recomputes the positions and velocities of the projected state. This is
+post-stabilisation of the constraint manifold, stepping code and not a MuJoCo option: a plain
+``mujoco.mj_step`` or ``mujoco.rollout`` of the same model does not do it. Smooth runs whose
+misfit stays under the gate never trigger it (their states are bit for bit unchanged).
 """
 
 from __future__ import annotations
@@ -28,7 +42,8 @@ import mujoco
 import numba
 import numpy as np
 
-__all__ = ["period", "entry_point", "OUT_SIZE", "OUT_BAD", "QUADRATURE", "SINGLE"]
+__all__ = ["period", "close_loops", "loop_misfit", "entry_point", "LOOP_GATE", "OUT_SIZE",
+           "OUT_BAD", "OUT_PROJECTED", "QUADRATURE", "SINGLE"]
 
 QUADRATURE, SINGLE = 0, 1
 OUT_TIME = 0
@@ -39,7 +54,14 @@ OUT_MISFIT = 10
 OUT_ROTATION = 11
 OUT_CURRENT = 12
 OUT_BAD = 15  # bad-state warnings raised during the period (MuJoCo reset the state)
-OUT_SIZE = 16
+OUT_PROJECTED = 16  # physics steps of the period after which close_loops projected the loops
+OUT_SIZE = 17
+#: m, the largest loop misfit a physics step may leave before :func:`close_loops` projects
+#: (issue 15's goal is < 1e-5 m; 8e-6 m fires on 0.1-1.5 % of the steps of slamming random
+#: PWM: ``experiments/loop_settings.py``, variant ``c_project_gated8_M``)
+LOOP_GATE = 8e-6
+#: relative Tikhonov term of the loops' Gram matrix (18 rows of rank 15: regularised)
+_GRAM_EPS = 1e-12
 #: mjtWarning entries that mean MuJoCo found a bad state and reset it
 BAD_WARNINGS = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
                 int(mujoco.mjtWarning.mjWARN_BADQACC))
@@ -67,6 +89,18 @@ _mj_step1.restype = None
 _mj_step2 = _lib.mj_step2
 _mj_step2.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
 _mj_step2.restype = None
+_mj_jacSite = _lib.mj_jacSite
+_mj_jacSite.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                        ctypes.c_int]
+_mj_jacSite.restype = None
+_mj_solveM = _lib.mj_solveM
+_mj_solveM.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                       ctypes.c_int]
+_mj_solveM.restype = None
+_mj_integratePos = _lib.mj_integratePos
+_mj_integratePos.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                             ctypes.c_double]
+_mj_integratePos.restype = None
 
 
 def entry_point(dispatcher, *args):
@@ -78,6 +112,73 @@ def entry_point(dispatcher, *args):
     dispatcher(*args)
     overload = dispatcher.overloads.get(tuple(numba.typeof(a) for a in args))
     return dispatcher if overload is None else overload.entry_point
+
+
+@numba.njit(cache=True)
+def loop_misfit(site_xpos, index):
+    """The largest distance (m) between the two balls of any loop: the site pairs of
+    ``index`` (module docstring) in ``site_xpos`` (nsite, 3)."""
+    worst = 0.0
+    for r in range(index[7]):
+        s1 = index[8 + 2 * r]
+        s2 = index[9 + 2 * r]
+        g0 = site_xpos[s1, 0] - site_xpos[s2, 0]
+        g1 = site_xpos[s1, 1] - site_xpos[s2, 1]
+        g2 = site_xpos[s1, 2] - site_xpos[s2, 2]
+        worst = max(worst, g0 * g0 + g1 * g1 + g2 * g2)
+    return math.sqrt(worst)
+
+
+@numba.njit(cache=False)  # calls C through ctypes pointers: cannot be cached on disk
+def close_loops(model_ptr, data_ptr, qpos, qvel, site_xpos, index, gate):
+    """Project the loops closed when their largest misfit exceeds ``gate`` (m); returns 1 if
+    it projected, else 0. Needs the position and velocity stages of the current state
+    (``mj_step1`` done: site positions, Jacobians and the factorised mass matrix current).
+
+    With the loop residual ``r = x_rod_end - x_platform_ball`` (3 L,) of the ``L`` site pairs
+    of ``index``, its Jacobian ``J`` (3 L, nv) (``mj_jacSite``) and ``X = J M^-1``
+    (``mj_solveM``), the minimum-norm corrections in the kinetic-energy metric
+    ``dq = -X^T G^-1 r`` and ``dv = -X^T G^-1 J v`` with ``G = J X^T + eps tr(G)/3L I``
+    (Cholesky; 18 rows of rank 15, regularised): ``qpos <- qpos (+) dq``
+    (``mj_integratePos``), ``qvel += dv``, then ``mj_step1`` for the projected state. One
+    Gauss-Newton step: the residual left is second order in ``r`` (4-6e-9 m from 6e-5 m)."""
+    if not loop_misfit(site_xpos, index) > gate:
+        return 0
+    nl = index[7]
+    n = 3 * nl
+    nv = qvel.shape[0]
+    J = np.empty((n, nv))
+    X = np.empty((n, nv))
+    j1 = np.empty((3, nv))
+    j2 = np.empty((3, nv))
+    rhs = np.empty((n, 2))
+    for k in range(nl):
+        s1 = index[8 + 2 * k]
+        s2 = index[9 + 2 * k]
+        _mj_jacSite(model_ptr, data_ptr, j1.ctypes.data, 0, s1)
+        _mj_jacSite(model_ptr, data_ptr, j2.ctypes.data, 0, s2)
+        for a in range(3):
+            rhs[3 * k + a, 0] = site_xpos[s1, a] - site_xpos[s2, a]
+            for b in range(nv):
+                J[3 * k + a, b] = j1[a, b] - j2[a, b]
+    rhs[:, 1] = J @ qvel
+    _mj_solveM(model_ptr, data_ptr, X.ctypes.data, J.ctypes.data, n)  # rows of J M^-1
+    G = J @ X.T
+    trace = 0.0
+    for i in range(n):
+        trace += G[i, i]
+    for i in range(n):
+        G[i, i] += _GRAM_EPS * trace / n
+    L = np.linalg.cholesky(G)
+    y = np.linalg.solve(L, rhs)  # L y = rhs
+    x = np.linalg.solve(L.T, y)  # L^T x = y
+    dq = -(X.T @ x[:, 0])
+    dv = -(X.T @ x[:, 1])
+    _mj_integratePos(model_ptr, qpos.ctypes.data, dq.ctypes.data, 1.0)
+    for b in range(nv):
+        qvel[b] += dv[b]
+    _mj_step1(model_ptr, data_ptr)
+    return 1
 
 
 @numba.njit(cache=False)  # calls C through ctypes pointers: cannot be cached on disk
@@ -94,6 +195,8 @@ def period(nstep, time, duty, sign, out, model_ptr, data_ptr, timestep, kind, in
     phase = config[5]
     rest_time = config[6]
     split = config[11] > 0.5
+    gate = config[12]
+    projected = 0
     for i in range(3):
         ctrl[i] = duty[i]
     t = time
@@ -101,6 +204,7 @@ def period(nstep, time, duty, sign, out, model_ptr, data_ptr, timestep, kind, in
         if split:  # mj_step's work in dm_control's order: positions current at the end
             _mj_step2(model_ptr, data_ptr)
             _mj_step1(model_ptr, data_ptr)
+            projected += close_loops(model_ptr, data_ptr, qpos, qvel, site_xpos, index, gate)
         else:
             _mj_step(model_ptr, data_ptr)
         t += timestep  # what mj_step adds to data.time
@@ -138,16 +242,8 @@ def period(nstep, time, duty, sign, out, model_ptr, data_ptr, timestep, kind, in
     p = index[6]
     for k in range(3):
         out[OUT_XYZ + k] = qpos[p + k]
-    worst = 0.0
-    n_loops = index[7]
-    for r in range(n_loops):
-        s1 = index[8 + 2 * r]
-        s2 = index[9 + 2 * r]
-        g0 = site_xpos[s1, 0] - site_xpos[s2, 0]
-        g1 = site_xpos[s1, 1] - site_xpos[s2, 1]
-        g2 = site_xpos[s1, 2] - site_xpos[s2, 2]
-        worst = max(worst, g0 * g0 + g1 * g1 + g2 * g2)
-    out[OUT_MISFIT] = math.sqrt(worst)
+    out[OUT_MISFIT] = loop_misfit(site_xpos, index)
     w, x, y, z = qpos[p + 3], qpos[p + 4], qpos[p + 5], qpos[p + 6]
     out[OUT_ROTATION] = 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
     out[OUT_BAD] = warnings[_W0] + warnings[_W1] + warnings[_W2] - bad0
+    out[OUT_PROJECTED] = projected
