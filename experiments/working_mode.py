@@ -4,11 +4,12 @@ For the presets and ``--random`` random designs in Table 2's box (``model.build`
 them; the original's c, s, phi and joint ranges): the stops ``model.build`` derived, the base
 plate's radius, then ``--drops`` unpowered drops under gravity (the first from home, the others
 from random usable poses within the stops) and ``--pwm-runs`` runs of open-loop random PWM
-(+-15 % duty redrawn every 50 ms, ``--pwm-s`` long) from home, batched with mujoco.rollout
-(``falcon_twin.experiments.working_mode.run_experiment``). Goals (issue 15, part 3): never the
-other assembly mode, the platform within 1e-4 m of ``kinematics.forward``, no stop passed by
-more than 1 deg in a drop, loop misfit under 1e-5 m. Prints FAILED and exits 1 when one is
-missed.
+(+-15 % duty redrawn every 50 ms, ``--pwm-s`` long) from home, stepped through the plant's
+compiled period with its loop projection (``--no-loop-projection``: without it, as plain
+MuJoCo steps; ``falcon_twin.experiments.working_mode.run_experiment``). Goals (issue 15,
+part 3): never the other assembly mode, the platform within 1e-4 m of
+``kinematics.forward``, no stop passed by more than 1 deg in a drop, loop misfit under
+1e-5 m. Prints FAILED and exits 1 when one is missed.
 
     .venv/bin/python experiments/working_mode.py [--random 20] [--drops 200] [--pwm-runs 2]
 """
@@ -20,6 +21,7 @@ import sys
 
 from falcon_twin.experiments.results import write_json
 from falcon_twin.experiments.working_mode import format_goals, run_experiment
+from falcon_twin.plant.fast import LOOP_GATE
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,13 +32,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--drop-s", type=float, default=0.6)
     ap.add_argument("--pwm-runs", type=int, default=2)
     ap.add_argument("--pwm-s", type=float, default=5.0)
+    ap.add_argument("--no-loop-projection", action="store_true",
+                    help="step without the plant's projection of the loops (plain MuJoCo)")
     ap.add_argument("--json", default=None, metavar="FILE")
     ap.add_argument("--quiet", action="store_true",
                     help="no progress bar (default: a progress bar on stderr)")
     args = ap.parse_args(argv)
     result = run_experiment(args.random, seed=args.seed, n_drops=args.drops,
                             drop_s=args.drop_s, n_pwm=args.pwm_runs, pwm_s=args.pwm_s,
-                            stream=sys.stdout, progress=not args.quiet)
+                            stream=sys.stdout, progress=not args.quiet,
+                            loop_gate=None if args.no_loop_projection else LOOP_GATE)
     print(format_goals(result))
     if args.json:
         write_json(args.json, {k: result[k] for k in ("rows", "goals", "worst")})

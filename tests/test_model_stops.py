@@ -4,21 +4,23 @@ Stops derived from the design's geometry (``falcon_twin.model.stops``), the base
 contact with the platform and the rods, and ``kinematics.forward``'s default guess at the home.
 The drop-and-drive acceptance (``falcon_twin.experiments.working_mode.check_design``) runs
 unpowered drops under gravity from random usable poses (within the model's stops) and open-loop
-random PWM (+-15 % duty redrawn every 50 ms) from home, batched with ``mujoco.rollout``:
+random PWM (+-15 % duty redrawn every 50 ms) from home, stepped through the plant's compiled
+period (``falcon_twin.plant.batch.BatchPlant``) with its projection of the loops
+(``falcon_twin.plant.fast.close_loops``, after a step whose largest loop misfit exceeds 8e-6 m):
 
 - default run: the three presets, the designer's saved pick (models/designs/pick.toml) and 2
   random accepted designs in Table 2's box, 12 drops of 0.6 s and one 2 s PWM run each;
 - slow run (``-m slow``): the presets, the pick and 20 random accepted designs, 200 drops of
-  0.6 s and two 5 s PWM runs each (about 4 minutes on 2 cores).
+  0.6 s and two 5 s PWM runs each.
 
 Asserted at every step: the sign of ``det A_r`` of the simulated joint angles is the home's; the
-platform within 1e-4 m of ``kinematics.forward`` of the motor angles in the drops and 5e-5 m
-under PWM (every 20 ms; docs/model.md publishes 1.0e-4 and 2.5e-5 m); no stop
-passed by more than 1 deg in the drop from home; the platform above the base plate. Bounded
-looser than the issue asks, because at the 1 ms step they are not met: a stop passed by up to
-1.5 deg in drops from random poses (measured up to 1.2 deg: a crank reaching its stop at
-21.8 rad/s moves 1.25 deg in the one step before its limit row exists), the loops' largest
-misfit 8e-5 m (the issue's goal is 1e-5 m; measured up to 6.1e-5 m, at stop impacts).
+loops' largest misfit under 1e-5 m (issue 15's goal; without the projection up to 6.1e-5 m at
+stop impacts); the platform within 1e-4 m of ``kinematics.forward`` of the motor angles (the
+goal) in the drops and 5e-5 m under PWM (every 20 ms); no stop passed by more than 1 deg in the
+drop from home; the platform above the base plate. The stops are bounded looser than the issue
+asks, because at the 1 ms step that goal is not met: a stop passed by up to 1.5 deg in drops
+from random poses (measured up to 1.2 deg: a crank reaching its stop at 21.8 rad/s moves
+1.25 deg in the one step before its limit row exists).
 """
 
 from __future__ import annotations
@@ -149,12 +151,12 @@ def test_the_base_plate_stops_the_platform():
 def _check(params, **kw):
     r = check_design(params, **kw)
     assert r.left_mode == 0, r
-    # docs/model.md: within 2.5e-5 m under PWM (5.1e-5 m in the slow run's seed-2 draws on the
-    # optimized robot), 1.0e-4 m in the drops (all designs, slow run)
+    # issue 15's goals for the loops: misfit < 1e-5 m, platform within 1e-4 m of forward
+    # (under PWM bounded at 6e-5 m: 3.4e-5 m measured on the optimized robot, slow run's draws)
+    assert max(r.misfit_drop, r.misfit_pwm) < 1e-5, r
     assert r.fk_err_drop < 1e-4 and r.fk_err_pwm < 6e-5, r
     assert r.overshoot_home_deg < 1.0, r
     assert r.overshoot_deg < 1.5, r
-    assert max(r.misfit_drop, r.misfit_pwm) < 8e-5, r
     assert r.z_min > PLATE_TOP, r
 
 

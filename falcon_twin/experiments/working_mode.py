@@ -3,13 +3,17 @@
 For one design: ``n_drops`` unpowered drops under gravity from random usable poses (within the
 model's stops, :func:`falcon_twin.model.working_stops`), each ``drop_s`` long, and ``n_pwm``
 runs of open-loop random PWM from home (uniform +-``amp`` duty on each motor, redrawn every
-``period`` s) ``pwm_s`` long, all with ``mujoco.rollout`` on ``nthread`` threads. Checked:
+``period`` s) ``pwm_s`` long, all stepped as every simulator user steps the robot: the
+plant's compiled period (:class:`falcon_twin.plant.batch.BatchPlant`, one control period of
+one physics step), with its projection of the loops after a
+step that left them open by more than ``loop_gate`` (:func:`falcon_twin.plant.fast.close_loops`;
+a plain ``mujoco.rollout`` cannot project). Checked:
 
 - the assembly mode at every step: the sign of ``det A_r`` (eqs 22-26) of the simulated joint
   angles (motor theta1, knee, rod a's theta3) equals the home's;
 - the platform against :func:`falcon_twin.kinematics.forward` of the simulated motor angles
   from its default guess, every ``fk_every`` steps;
-- the largest loop misfit (framepos sensors on both balls of every loop), every step;
+- the largest loop misfit (both balls of every loop) of the state after every step;
 - how far any joint passes its stop (deg) during the drops (the first starts at home);
 - the lowest platform z (the base plate's top is at ``PLATE_TOP``).
 
@@ -19,13 +23,11 @@ runs of open-loop random PWM from home (uniform +-``amp`` duty on each motor, re
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import asdict, dataclass
 
 import mujoco
 import numpy as np
-from mujoco import rollout
 from tqdm import tqdm
 
 from falcon_twin import kinematics, workspace
@@ -33,6 +35,8 @@ from falcon_twin.model import AssemblyError, ModelIndex, build, names, qpos_from
 from falcon_twin.model.mjcf import plate_radius
 from falcon_twin.model.stops import working_stops
 from falcon_twin.params import PRESETS, FalconParams
+from falcon_twin.plant import fast
+from falcon_twin.plant.batch import BatchPlant
 
 __all__ = ["TABLE2_BOX", "GOALS", "ModeReport", "random_designs", "check_design",
            "run_experiment", "format_goals"]
@@ -140,31 +144,45 @@ def check_design(
     period: float = 0.05,
     fk_every: int = 20,
     seed: int = 0,
-    nthread: int | None = None,
+    nthread: int = 1,
+    loop_gate: float | None = fast.LOOP_GATE,
 ) -> ModeReport:
     """Drops and random PWM of ``params``' model (module docstring); the first drop starts
-    at home."""
+    at home. ``nthread``: 1 (default) steps the robots on one thread, more on numba's threads
+(a parallel call per physics step: slower than one thread on a shared 2-core machine);
+    ``loop_gate`` (m, None: never project) as :class:`~falcon_twin.plant.core.Plant`'s."""
     stops = working_stops(params)
     p = stops.params
-    model = _sensor_model(params)
+    model = build(params).compile()
     idx = ModelIndex.of(model)
     rng = np.random.default_rng(seed)
     dt = model.opt.timestep
-    nthread = (os.cpu_count() or 1) if nthread is None else nthread
-    datas = [mujoco.MjData(model) for _ in range(nthread)]
     home = workspace.home_position(params)
     sign = np.sign(kinematics.det_Ar(params, home))
-    qadr = 1  # mjSTATE_FULLPHYSICS: time, then qpos
     hinges = [j for j in range(model.njnt)
               if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE and model.jnt_limited[j]]
     hadr = model.jnt_qposadr[hinges]
     lo, hi = model.jnt_range[hinges, 0], model.jnt_range[hinges, 1]
 
     def run(x0, ctrl, nstep):
-        state, sens = rollout.rollout([model] * len(x0), datas, x0, ctrl, nstep=nstep)
-        qpos = state[..., qadr:qadr + model.nq]
-        s = sens.reshape(*sens.shape[:2], -1, 2, 3)
-        misfit = float(np.max(np.linalg.norm(s[..., 0, :] - s[..., 1, :], axis=-1)))
+        batch = BatchPlant(params, len(x0), parallel=nthread > 1 and len(x0) > 1,
+                           loop_gate=loop_gate)
+        m = batch.model
+        for d, x in zip(batch.datas, x0, strict=True):
+            mujoco.mj_setState(m, d, x, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+            mujoco.mj_forward(m, d)
+        batch.time[:] = x0[:, 0]
+        qpos = np.empty((len(x0), nstep, m.nq))
+        misfit = bad = 0.0
+        for t in range(nstep):
+            out = batch.step(ctrl[:, t], 1)
+            misfit = max(misfit, float(out[:, fast.OUT_MISFIT].max()))
+            bad += float(out[:, fast.OUT_BAD].sum())
+            for k, d in enumerate(batch.datas):
+                qpos[k, t] = d.qpos
+        if bad > 0:
+            raise RuntimeError(f"{params.name}: the simulation diverged (MuJoCo reset a "
+                               f"blown-up state {bad:.0f} times)")
         det = _det_of_qpos(p, model, qpos)
         left = np.any(~(np.sign(det) == sign), axis=1)
         sub = qpos[:, fk_every - 1::fk_every]
@@ -203,7 +221,8 @@ GOALS = ("never the other assembly mode", "platform within 1e-4 m of forward",
 
 def run_experiment(n_random: int = 20, *, seed: int = 15, n_drops: int = 200,
                    drop_s: float = 0.6, n_pwm: int = 2, pwm_s: float = 5.0,
-                   stream=None, progress: bool = False) -> dict:
+                   stream=None, progress: bool = False,
+                   loop_gate: float | None = fast.LOOP_GATE) -> dict:
     """:func:`check_design` on every preset and ``n_random`` random designs of Table 2's box
     (:func:`random_designs` with ``seed``; those ``model.build`` refuses are listed), then
     :data:`GOALS` over them. Returns ``{"rows", "goals", "worst", "refused", "seconds"}``: one
@@ -211,7 +230,8 @@ def run_experiment(n_random: int = 20, *, seed: int = 15, n_drops: int = 200,
     working_stops` moved, the base plate's radius, m), each goal met or not, the worst
     figures, the refused designs (name, reason) and the run's wall time (s). The table is
     printed to ``stream`` (None: silent) a row as each design is done; ``progress``: a tqdm
-    bar of the designs on stderr."""
+    bar of the designs on stderr; ``loop_gate``: :func:`check_design`'s (None: the plain MuJoCo
+    stepping, without the loop projection)."""
     def say(line: str) -> None:
         if stream is not None:
             print(line, file=stream, flush=True)
@@ -228,7 +248,8 @@ def run_experiment(n_random: int = 20, *, seed: int = 15, n_drops: int = 200,
         f"{'fk pwm':>8s} {'mis drop':>8s} {'mis pwm':>8s} {'over':>5s} {'home':>5s} "
         f"{'z min':>6s}  stops moved")
     for p in tqdm(designs, desc="working-mode", unit="design", disable=not progress):
-        r = check_design(p, n_drops=n_drops, drop_s=drop_s, n_pwm=n_pwm, pwm_s=pwm_s)
+        r = check_design(p, n_drops=n_drops, drop_s=drop_s, n_pwm=n_pwm, pwm_s=pwm_s,
+                         loop_gate=loop_gate)
         stops = working_stops(p)
         geo = " ".join(f"{getattr(p, k) * 1e3:.0f}" for k in ("a", "b", "d", "r", "pv0"))
         say(f"{p.name:12s} {geo:22s} {plate_radius(stops.params) * 1e3:5.0f} "
