@@ -20,7 +20,9 @@ through ctypes) let a caller's compiled loop step and restart robots itself
 Arrays (``n`` robots, SI units): ``counts (n, 3)`` int64, ``duty (n, 3)``, ``time (n,)`` s and
 :attr:`out` ``(n, fast.OUT_SIZE)`` (per robot the layout of :mod:`falcon_twin.plant.fast`:
 time, true theta1 (3) rad, true theta1_dot (3) rad/s, platform xyz (3) m, loop misfit m,
-platform rotation rad, currents (3) A, bad-state warnings raised in the period).
+platform rotation rad, currents (3) A, bad-state warnings raised in the period, physics steps
+after which the loops were projected, :func:`falcon_twin.plant.fast.close_loops`). The robots
+take the loop projection of their :class:`Plant` (``loop_gate`` among ``plant_kwargs``).
 """
 
 from __future__ import annotations
@@ -113,7 +115,7 @@ class BatchPlant:
     parallel : spread the robots over numba's threads (default: when ``n > 1``).
     plant_kwargs : further keywords of :class:`~falcon_twin.plant.core.Plant` that build the
         model (``mass_model``, ``probe``, ``home``, ``timestep``, ``integrator``,
-        ``model_kwargs``).
+        ``model_kwargs``) or set the loop projection (``loop_gate``).
 
     Attributes: ``model`` (shared), ``datas`` (``n`` MjData), ``plant`` (the :class:`Plant`
     that built the model; robot 0 is its ``data``), ``index``, ``home_theta1`` (3,) rad,

@@ -1,7 +1,8 @@
 """The compiled fast path of :meth:`falcon_twin.plant.core.Plant.step` (numba).
 
 One call runs a whole control period: MuJoCo's C ``mj_step`` (called through ctypes from the
-compiled code, on the live ``MjData``), the encoder update after every physics step, then
+compiled code, on the live ``MjData``), the loop projection when a step left the loops open
+(:func:`close_loops`), the encoder update after every physics step, then
 ``mj_kinematics`` and the ground truth of :class:`~falcon_twin.plant.core.Sample`, packed into
 one float array. It repeats, operation for operation, the plain Python path of
 :class:`~falcon_twin.plant.core.Plant` (``fast=False``), which stays the readable reference;
