@@ -4,7 +4,6 @@ import select
 import subprocess
 import sys
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -12,7 +11,7 @@ from falcon_twin import FalconParams
 from falcon_twin.backends.base import Command
 from falcon_twin.backends.hil import CoSimulation, HilBackend, build_cosim
 from falcon_twin.backends.serial import SerialBackend
-from falcon_twin.model import build, names
+from falcon_twin.plant import Plant
 from falcon_twin.twin.sysid import firmware_duty
 
 PARAMS = FalconParams.preset("original")
@@ -40,8 +39,10 @@ def _wait_duty(robot, want, steps=10):
 
 
 def test_plant_is_mujoco_driven_by_the_mcu_pins_in_lockstep():
-    """Replaying the duties the MCU's pins held, slice by slice, in plain MuJoCo gives the
-    co-simulated joint angles exactly: the plant is the model, driven by the firmware."""
+    """Replaying the duties the MCU's pins held, slice by slice, on a lone plant of the model
+    (MuJoCo's steps and the plant's loop projection, which this drive into the stops triggers)
+    gives the co-simulated joint angles exactly: the plant is the model, driven by the
+    firmware."""
     robot = HilBackend(PARAMS, mode="pwm", control_period=0.004)
     robot.cosim.record = True
     with robot:
@@ -54,16 +55,13 @@ def test_plant_is_mujoco_driven_by_the_mcu_pins_in_lockstep():
         assert robot.cosim.slices == len(hist) and len(hist) > 150
         times = np.array([h[0] for h in hist])
         np.testing.assert_allclose(np.diff(times), 0.001, atol=2e-6)  # 1 ms lockstep slices
-    m = build(PARAMS).compile()
-    d = mujoco.MjData(m)
-    mujoco.mj_resetDataKeyframe(m, d, m.key(names.HOME_KEY).id)
-    adr = [m.joint(names.motor_joint(i)).qposadr[0] for i in names.LEGS]
+    plant = Plant(PARAMS, encoder="quadrature", pwm="ideal", fast=False)
     worst = 0.0
     for _, duty, theta in hist:
-        d.ctrl[:] = duty
-        mujoco.mj_step(m, d)
-        worst = max(worst, float(np.abs(d.qpos[adr] - theta).max()))
+        plant.write(duty)
+        worst = max(worst, float(np.abs(plant.step(1).theta1 - theta).max()))
     assert worst == 0.0
+    assert plant.loop_projections > 0
     assert any(np.abs(h[1]).max() > 0.4 for h in hist)  # the MCU really drove the motors
 
 
