@@ -1,14 +1,13 @@
 """The operator's hand on the co-simulation: an external force on the MuJoCo plant's platform
 (``xfrc_applied``, as on SimBackend), which the firmware only sees through the encoders."""
 
-import mujoco
 import numpy as np
 import pytest
 
 from falcon_twin import FalconParams
 from falcon_twin.backends.hil import CoSimulation, CoSimulationError, build_cosim
 from falcon_twin.control.gains import HAND_TUNED
-from falcon_twin.model import ModelIndex, build, names
+from falcon_twin.plant import Plant
 
 PARAMS = FalconParams.preset("original")
 
@@ -23,16 +22,15 @@ def built():
 
 
 def _replay(history, force):
-    m = build(PARAMS).compile()
-    d = mujoco.MjData(m)
-    mujoco.mj_resetDataKeyframe(m, d, m.key(names.HOME_KEY).id)
-    idx = ModelIndex.of(m)
-    d.xfrc_applied[idx.platform_body, :3] = force
+    """The motor angles of a lone plant (MuJoCo's steps and the plant's loop projection, which
+    the fall onto the stops triggers) driven by the recorded duties with ``force`` on the
+    platform body."""
+    plant = Plant(PARAMS, encoder="quadrature", pwm="ideal", fast=False)
+    plant.apply_force(force)
     out = []
     for _, duty, _theta in history:
-        d.ctrl[:] = duty
-        mujoco.mj_step(m, d)
-        out.append(d.qpos[idx.motor_qpos].copy())
+        plant.write(duty)
+        out.append(plant.step(1).theta1)
     return np.array(out)
 
 
@@ -49,7 +47,7 @@ def test_external_force_is_the_plants_xfrc_applied():
         for _ in range(300):  # 0.3 s, the firmware idle (no host): motors off
             cosim.step()
         pushed = np.array([h[2] for h in cosim.history])
-    # the co-simulated plant is plain MuJoCo with that force on the platform body, exactly
+    # the co-simulated plant is the model with that force on the platform body, exactly
     np.testing.assert_array_equal(_replay(cosim.history, force), pushed)
     # and the force matters: without it the legs end elsewhere
     free = _replay(cosim.history, np.zeros(3))
