@@ -348,3 +348,8 @@ def test_projecting_fast_path_matches_the_reference():
     np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
     np.testing.assert_array_equal(a.data.qvel, b.data.qvel)
     np.testing.assert_array_equal(a.counts, b.counts)
+
+
+def test_a_negative_loop_gate_is_refused():
+    with pytest.raises(ValueError, match="loop_gate must be >= 0 m or None, got -1e-06"):
+        Plant(FalconParams.preset("original"), loop_gate=-1e-6)
