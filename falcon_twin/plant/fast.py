@@ -130,6 +130,74 @@ def loop_misfit(site_xpos, index):
     return math.sqrt(worst)
 
 
+@numba.njit(cache=True)
+def _loop_rows(site_xpos, index, jac, qvel, J, rhs):
+    """The loops' residual and Jacobian: ``J[3k + a] = jac[2k, a] - jac[2k + 1, a]`` of the
+    site Jacobians ``jac (2 L, 3, nv)`` (rod end, platform ball of each pair of ``index``),
+    ``rhs[:, 0] = r`` (the residual ``x_rod_end - x_platform_ball``) and ``rhs[:, 1] = J v``."""
+    nv = qvel.shape[0]
+    for k in range(index[7]):
+        s1 = index[8 + 2 * k]
+        s2 = index[9 + 2 * k]
+        for a in range(3):
+            rhs[3 * k + a, 0] = site_xpos[s1, a] - site_xpos[s2, a]
+            for b in range(nv):
+                J[3 * k + a, b] = jac[2 * k, a, b] - jac[2 * k + 1, a, b]
+    rhs[:, 1] = J @ qvel
+
+
+@numba.njit(cache=True)
+def _loop_correction(X, J, rhs, dq, dv):
+    """The minimum-norm corrections ``(dq, dv) = -X^T G^-1 (r, J v)`` of :func:`close_loops`
+    into ``dq``, ``dv`` from ``X = J M^-1``, ``J`` and ``rhs = (r, J v)``: ``G = J X^T``
+    plus the relative Tikhonov term (:data:`_GRAM_EPS`), solved by Cholesky."""
+    n = J.shape[0]
+    G = J @ X.T
+    trace = 0.0
+    for i in range(n):
+        trace += G[i, i]
+    for i in range(n):
+        G[i, i] += _GRAM_EPS * trace / n
+    L = np.linalg.cholesky(G)
+    y = np.linalg.solve(L, rhs)  # L y = rhs
+    x = np.linalg.solve(L.T, y)  # L^T x = y
+    dq[:] = -(X.T @ x[:, 0])
+    dv[:] = -(X.T @ x[:, 1])
+
+
+# The projection's array work as C callbacks compiled once and cached on disk: close_loops and
+# period (cache=False: they call MuJoCo through ctypes pointers) call them through their
+# addresses as they call MuJoCo. A plain njit call would link the callees' code into theirs
+# and optimise it again in every process (seconds of LLVM for the linear algebra).
+_f8p = numba.types.CPointer(numba.types.float64)
+_i8p = numba.types.CPointer(numba.types.int64)
+_i8 = numba.types.int64
+
+
+@numba.cfunc(numba.types.void(_f8p, _i8p, _f8p, _f8p, _f8p, _f8p, _i8, _i8, _i8),
+             cache=True)
+def _loop_rows_c(site_xpos, index, jac, qvel, J, rhs, nsite, nl, nv):
+    """:func:`_loop_rows` on raw pointers (shapes: ``nsite``, ``nl`` loops, ``nv``)."""
+    _loop_rows(numba.carray(site_xpos, (nsite, 3)), numba.carray(index, (8 + 2 * nl,)),
+               numba.carray(jac, (2 * nl, 3, nv)), numba.carray(qvel, (nv,)),
+               numba.carray(J, (3 * nl, nv)), numba.carray(rhs, (3 * nl, 2)))
+
+
+@numba.cfunc(numba.types.void(_f8p, _f8p, _f8p, _f8p, _f8p, _i8, _i8), cache=True)
+def _loop_correction_c(X, J, rhs, dq, dv, n, nv):
+    """:func:`_loop_correction` on raw pointers (``n`` loop rows, ``nv``)."""
+    _loop_correction(numba.carray(X, (n, nv)), numba.carray(J, (n, nv)),
+                     numba.carray(rhs, (n, 2)), numba.carray(dq, (nv,)),
+                     numba.carray(dv, (nv,)))
+
+
+_vp, _ci = ctypes.c_void_p, ctypes.c_int64
+_loop_rows_ptr = ctypes.CFUNCTYPE(None, _vp, _vp, _vp, _vp, _vp, _vp, _ci, _ci, _ci)(
+    _loop_rows_c.address)
+_loop_correction_ptr = ctypes.CFUNCTYPE(None, _vp, _vp, _vp, _vp, _vp, _ci, _ci)(
+    _loop_correction_c.address)
+
+
 @numba.njit(cache=False)  # calls C through ctypes pointers: cannot be cached on disk
 def close_loops(model_ptr, data_ptr, qpos, qvel, site_xpos, index, gate):
     """Project the loops closed when their largest misfit exceeds ``gate`` (m); returns 1 if
@@ -142,39 +210,28 @@ def close_loops(model_ptr, data_ptr, qpos, qvel, site_xpos, index, gate):
     ``dq = -X^T G^-1 r`` and ``dv = -X^T G^-1 J v`` with ``G = J X^T + eps tr(G)/3L I``
     (Cholesky; 18 rows of rank 15, regularised): ``qpos <- qpos (+) dq``
     (``mj_integratePos``), ``qvel += dv``, then ``mj_step1`` for the projected state. One
-    Gauss-Newton step: the residual left is second order in ``r`` (4-6e-9 m from 6e-5 m)."""
+    Gauss-Newton step: the residual left is second order in ``r`` (4-6e-9 m from 6e-5 m).
+    Only the MuJoCo calls are here; the array work is in the disk-cached :func:`_loop_rows`
+    and :func:`_loop_correction` (numba links their cached code instead of compiling it
+    again for every process)."""
     if not loop_misfit(site_xpos, index) > gate:
         return 0
     nl = index[7]
     n = 3 * nl
     nv = qvel.shape[0]
+    jac = np.empty((2 * nl, 3, nv))
+    for k in range(2 * nl):
+        _mj_jacSite(model_ptr, data_ptr, jac[k].ctypes.data, 0, index[8 + k])
     J = np.empty((n, nv))
-    X = np.empty((n, nv))
-    j1 = np.empty((3, nv))
-    j2 = np.empty((3, nv))
     rhs = np.empty((n, 2))
-    for k in range(nl):
-        s1 = index[8 + 2 * k]
-        s2 = index[9 + 2 * k]
-        _mj_jacSite(model_ptr, data_ptr, j1.ctypes.data, 0, s1)
-        _mj_jacSite(model_ptr, data_ptr, j2.ctypes.data, 0, s2)
-        for a in range(3):
-            rhs[3 * k + a, 0] = site_xpos[s1, a] - site_xpos[s2, a]
-            for b in range(nv):
-                J[3 * k + a, b] = j1[a, b] - j2[a, b]
-    rhs[:, 1] = J @ qvel
+    _loop_rows_ptr(site_xpos.ctypes.data, index.ctypes.data, jac.ctypes.data,
+                   qvel.ctypes.data, J.ctypes.data, rhs.ctypes.data, site_xpos.shape[0], nl, nv)
+    X = np.empty((n, nv))
     _mj_solveM(model_ptr, data_ptr, X.ctypes.data, J.ctypes.data, n)  # rows of J M^-1
-    G = J @ X.T
-    trace = 0.0
-    for i in range(n):
-        trace += G[i, i]
-    for i in range(n):
-        G[i, i] += _GRAM_EPS * trace / n
-    L = np.linalg.cholesky(G)
-    y = np.linalg.solve(L, rhs)  # L y = rhs
-    x = np.linalg.solve(L.T, y)  # L^T x = y
-    dq = -(X.T @ x[:, 0])
-    dv = -(X.T @ x[:, 1])
+    dq = np.empty(nv)
+    dv = np.empty(nv)
+    _loop_correction_ptr(X.ctypes.data, J.ctypes.data, rhs.ctypes.data, dq.ctypes.data,
+                         dv.ctypes.data, n, nv)
     _mj_integratePos(model_ptr, qpos.ctypes.data, dq.ctypes.data, 1.0)
     for b in range(nv):
         qvel[b] += dv[b]
