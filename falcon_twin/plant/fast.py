@@ -211,30 +211,32 @@ def close_loops(model_ptr, data_ptr, qpos, qvel, site_xpos, index, gate):
     (Cholesky; 18 rows of rank 15, regularised): ``qpos <- qpos (+) dq``
     (``mj_integratePos``), ``qvel += dv``, then ``mj_step1`` for the projected state. One
     Gauss-Newton step: the residual left is second order in ``r`` (4-6e-9 m from 6e-5 m).
-    Only the MuJoCo calls are here; the array work is in the disk-cached :func:`_loop_rows`
-    and :func:`_loop_correction` (numba links their cached code instead of compiling it
-    again for every process)."""
+    Only the MuJoCo calls are here; the array work is :func:`_loop_rows` and
+    :func:`_loop_correction`, called as disk-cached C callbacks (``_loop_rows_c``,
+    ``_loop_correction_c``) so that no process compiles the linear algebra again."""
     if not loop_misfit(site_xpos, index) > gate:
         return 0
     nl = index[7]
     n = 3 * nl
     nv = qvel.shape[0]
-    jac = np.empty((2 * nl, 3, nv))
+    # one work buffer (one allocation to compile): jac (2 L, 3, nv), J (n, nv), X (n, nv),
+    # rhs (n, 2), dq (nv), dv (nv); byte addresses of each part
+    work = np.empty(6 * nl * nv + 2 * n * nv + 2 * n + 2 * nv)
+    jac = work.ctypes.data
+    J = jac + 8 * (6 * nl * nv)
+    X = J + 8 * (n * nv)
+    rhs = X + 8 * (n * nv)
+    dq = rhs + 8 * (2 * n)
+    off_dv = 6 * nl * nv + 2 * n * nv + 2 * n + nv
     for k in range(2 * nl):
-        _mj_jacSite(model_ptr, data_ptr, jac[k].ctypes.data, 0, index[8 + k])
-    J = np.empty((n, nv))
-    rhs = np.empty((n, 2))
-    _loop_rows_ptr(site_xpos.ctypes.data, index.ctypes.data, jac.ctypes.data,
-                   qvel.ctypes.data, J.ctypes.data, rhs.ctypes.data, site_xpos.shape[0], nl, nv)
-    X = np.empty((n, nv))
-    _mj_solveM(model_ptr, data_ptr, X.ctypes.data, J.ctypes.data, n)  # rows of J M^-1
-    dq = np.empty(nv)
-    dv = np.empty(nv)
-    _loop_correction_ptr(X.ctypes.data, J.ctypes.data, rhs.ctypes.data, dq.ctypes.data,
-                         dv.ctypes.data, n, nv)
-    _mj_integratePos(model_ptr, qpos.ctypes.data, dq.ctypes.data, 1.0)
+        _mj_jacSite(model_ptr, data_ptr, jac + 8 * (3 * nv * k), 0, index[8 + k])
+    _loop_rows_ptr(site_xpos.ctypes.data, index.ctypes.data, jac, qvel.ctypes.data, J, rhs,
+                   site_xpos.shape[0], nl, nv)
+    _mj_solveM(model_ptr, data_ptr, X, J, n)  # rows of J M^-1
+    _loop_correction_ptr(X, J, rhs, dq, dq + 8 * nv, n, nv)
+    _mj_integratePos(model_ptr, qpos.ctypes.data, dq, 1.0)
     for b in range(nv):
-        qvel[b] += dv[b]
+        qvel[b] += work[off_dv + b]
     _mj_step1(model_ptr, data_ptr)
     return 1
 
