@@ -231,11 +231,14 @@ def test_velocity_mode_reaches_the_setpoint():
 def test_steps_are_mj_step_bit_for_bit(fast):
     """mj_step2 + mj_step1 per step (positions current, no extra mj_kinematics) gives the
     states of plain mj_step, with a force applied on the way (while the loops stay under the
-    projection's gate)."""
+    projection's gate; this drive reaches a stop at step 158 with a misfit between the stop
+    gate and the gate, so the stop gate is set to the gate here)."""
     import mujoco
 
+    from falcon_twin.plant.fast import LOOP_GATE
+
     p = FalconParams.preset("optimized")
-    plant = Plant(p, fast=fast)
+    plant = Plant(p, fast=fast, loop_stop_gate=LOOP_GATE)
     m = plant.model
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, m.key(names.HOME_KEY).id)
@@ -312,11 +315,12 @@ def test_close_loops_is_the_numpy_projection_and_closes_the_loops():
     sites = plant.index.loop_sites
     qpos, qvel = _numpy_projection(m, d, sites)
     twin = copy.copy(d)
+    limits = plant._gates[2:]  # the hinges' (lo, hi, margin)
     assert fast.close_loops(m._address, twin._address, twin.qpos, twin.qvel, twin.site_xpos,
-                            plant._index, 1.0) == 0  # under the gate: untouched
+                            plant._index, np.r_[1.0, 1.0, limits], 0) == 0  # under the gates
     np.testing.assert_array_equal(twin.qpos, d.qpos)
     assert fast.close_loops(m._address, twin._address, twin.qpos, twin.qvel, twin.site_xpos,
-                            plant._index, fast.LOOP_GATE) == 1
+                            plant._index, np.r_[fast.LOOP_GATE, 1.0, limits], 0) == 1
     np.testing.assert_allclose(twin.qpos, qpos, rtol=0, atol=1e-9)
     np.testing.assert_allclose(twin.qvel, qvel, rtol=0, atol=1e-9)
     assert fast.loop_misfit(twin.site_xpos, plant._index) < 1e-8  # mj_step1 ran on the result
@@ -350,6 +354,39 @@ def test_projecting_fast_path_matches_the_reference():
     np.testing.assert_array_equal(a.counts, b.counts)
 
 
+def test_the_stop_gate_applies_where_mujoco_has_a_joint_limit_row():
+    """fast.at_a_stop is MuJoCo's joint-limit condition: true exactly in the steps whose
+    constraint set has a joint-limit row; there a misfit over the stop gate projects, elsewhere
+    only one over the gate (here both paths of slamming PWM on the optimized robot)."""
+    import copy
+
+    import mujoco
+
+    from falcon_twin.plant import fast
+
+    plant = Plant(FalconParams.preset("optimized"), loop_gate=None)
+    m, d = plant.model, plant.data
+    gates = np.r_[fast.LOOP_GATE, fast.LOOP_STOP_GATE, plant._gates[2:]]
+    rng = np.random.default_rng(0)
+    seen, between = {True: 0, False: 0}, {True: 0, False: 0}
+    for u in np.repeat(rng.uniform(-0.15, 0.15, (40, 3)), 50, axis=0):
+        plant.write(u)
+        misfit = plant.step(1).loop_misfit
+        row = bool(np.any(d.efc_type[:d.nefc] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT))
+        assert fast.at_a_stop(d.qpos, plant._index, gates, 2) == row
+        seen[row] += 1
+        if fast.LOOP_STOP_GATE < misfit <= fast.LOOP_GATE:
+            between[row] += 1
+            twin = copy.copy(d)
+            assert fast.close_loops(m._address, twin._address, twin.qpos, twin.qvel,
+                                    twin.site_xpos, plant._index, gates, 0) == int(row)
+    assert min(seen.values()) > 100  # steps at a stop and away from the stops both met
+    assert min(between.values()) > 0  # and a misfit between the gates in both
+    assert Plant(FalconParams.preset("original"), loop_gate=None).loop_stop_gate == np.inf
+
+
 def test_a_negative_loop_gate_is_refused():
     with pytest.raises(ValueError, match="loop_gate must be >= 0 m or None, got -1e-06"):
         Plant(FalconParams.preset("original"), loop_gate=-1e-6)
+    with pytest.raises(ValueError, match="loop_stop_gate must be >= 0 m, got -1e-06"):
+        Plant(FalconParams.preset("original"), loop_stop_gate=-1e-6)

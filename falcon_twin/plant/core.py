@@ -62,6 +62,7 @@ from falcon_twin.plant import fast
 from falcon_twin.plant.board import pwm_duty
 from falcon_twin.plant.fast import (
     LOOP_GATE,
+    LOOP_STOP_GATE,
     OUT_BAD,
     OUT_CURRENT,
     OUT_MISFIT,
@@ -140,6 +141,9 @@ class Plant:
         :data:`~falcon_twin.plant.fast.LOOP_GATE`, 8e-6 m); None: never (plain MuJoCo
         stepping, as ``mujoco.mj_step``; misfit up to 6e-5 m at stop impacts). Not with
         RK4 (its misfit stays near 2e-6 m).
+    loop_stop_gate : m, the gate instead after a step that leaves a joint at or past its
+        stop (a joint-limit row; default :data:`~falcon_twin.plant.fast.LOOP_STOP_GATE`,
+        5e-6 m; never above ``loop_gate``; with ``loop_gate=None`` never either).
     model_kwargs : further keywords of :func:`falcon_twin.model.build` (``gravity``,
         ``knee_mass``, ``loops``).
     model, data : an already compiled ``MjModel`` of ``build(params, ...)`` and its
@@ -148,8 +152,8 @@ class Plant:
 
     Attributes: ``model``, ``data``, ``index`` (:class:`~falcon_twin.model.ModelIndex`),
     ``encoder``, ``timestep`` (s), ``home_theta1`` (3,) rad, the motor angles the counts are
-    relative to, ``loop_gate`` (m, inf: never), ``loop_projections`` (physics steps after
-    which the loops were projected, since construction).
+    relative to, ``loop_gate`` (m, inf: never), ``loop_stop_gate`` (m), ``loop_projections``
+    (physics steps after which the loops were projected, since construction).
 
     Each physics step is ``mj_step``'s work split as dm_control steps: ``mj_step2`` (forces,
     accelerations, integration) then ``mj_step1`` (positions and velocities of the new state),
@@ -173,6 +177,7 @@ class Plant:
         pwm: str = "ideal",
         fast: bool = True,
         loop_gate: float | None = LOOP_GATE,
+        loop_stop_gate: float = LOOP_STOP_GATE,
         model_kwargs: dict | None = None,
         model: mujoco.MjModel | None = None,
         data: mujoco.MjData | None = None,
@@ -185,6 +190,8 @@ class Plant:
             raise ValueError(f"timestep must be positive, got {timestep!r} s")
         if loop_gate is not None and not loop_gate >= 0:
             raise ValueError(f"loop_gate must be >= 0 m or None, got {loop_gate!r}")
+        if not loop_stop_gate >= 0:
+            raise ValueError(f"loop_stop_gate must be >= 0 m, got {loop_stop_gate!r}")
         if (model is None) != (data is None):
             raise ValueError("model and data go together: pass both or neither")
         self.params = params
@@ -205,12 +212,21 @@ class Plant:
         # mj_step2 integrates with Euler or implicit only: RK4 takes mj_step
         self._split = model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4
         self.loop_gate = math.inf if loop_gate is None else float(loop_gate)
+        self.loop_stop_gate = (math.inf if loop_gate is None
+                               else min(self.loop_gate, float(loop_stop_gate)))
         self.loop_projections = 0
+        hinges = np.flatnonzero(model.jnt_limited.astype(bool)
+                                & (model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE))
         #: the loop site pairs etc. (layout of falcon_twin.plant.fast's ``index``)
         self._index = np.concatenate([
             self.index.motor_qpos, self.index.motor_dof,
             [self.index.platform_qpos, len(self.index.loop_sites)],
-            self.index.loop_sites.reshape(-1)]).astype(np.int64)
+            self.index.loop_sites.reshape(-1), [len(hinges)],
+            model.jnt_qposadr[hinges]]).astype(np.int64)
+        #: the gates of fast.close_loops and the hinges' (lo, hi, margin) (``config`` from 12)
+        self._gates = np.concatenate([
+            [self.loop_gate, self.loop_stop_gate],
+            np.column_stack([model.jnt_range[hinges], model.jnt_margin[hinges]]).reshape(-1)])
         self._duty = np.zeros(3)
         #: the board pwm (3,) last written (by :meth:`write` with ``pwm="analogWrite"``, or
         #: :meth:`write_pwm`); None after an ideal :meth:`write`
@@ -340,14 +356,15 @@ class Plant:
         d.ctrl[:] = self._duty
         n = self.params.cable_ratio
         motor_qpos = self.index.motor_qpos
-        gate = self.loop_gate
+        gates = self._gates
         for _ in range(nstep):
             if self._split:  # mj_step's work in dm_control's order (see the class docstring)
                 mujoco.mj_step2(m, d)
                 mujoco.mj_step1(m, d)
-                if gate < math.inf:  # the compiled period's projection, the same function
+                if gates[0] < math.inf:  # the compiled period's projection, the same function
                     self.loop_projections += fast.close_loops(
-                        m._address, d._address, d.qpos, d.qvel, d.site_xpos, self._index, gate)
+                        m._address, d._address, d.qpos, d.qvel, d.site_xpos, self._index,
+                        gates, 0)
             else:
                 mujoco.mj_step(m, d)
             self.encoder.update(n * (d.qpos[motor_qpos] - self.home_theta1), sign, d.time)
@@ -410,7 +427,7 @@ class Plant:
         self._config = np.array([
             *self.home_theta1, p.cable_ratio, e.pitch, getattr(e, "phase", 0.0),
             getattr(e, "rest_time", 0.0), p.supply_voltage, p.k_t, p.R_m, p.i_max,
-            float(self._split), self.loop_gate])
+            float(self._split), *self._gates])
         self._unused = np.zeros(3, dtype=np.int64), np.zeros(3)
         self._kernel = self._first_call
         self._bind()

@@ -11,20 +11,23 @@ one float array. It repeats, operation for operation, the plain Python path of
 Layout of the arrays (built once by :class:`~falcon_twin.plant.core.Plant`):
 
 - ``index`` int64: motor qpos addresses (3), motor dof addresses (3), platform qpos address,
-  number of loops ``L``, then the ``L`` loop site pairs (rod end, platform ball).
+  number of loops ``L``, then the ``L`` loop site pairs (rod end, platform ball), then the
+  number ``H`` of limited hinges and their ``H`` qpos addresses.
 - ``config`` float64: home theta1 (3), cable ratio, encoder pitch (rad of motor shaft),
   single-channel phase (fraction of a pitch), single-channel rest time (s), supply voltage,
   k_t, R_m, i_max, split (1.0: step as ``mj_step2`` then ``mj_step1``, see
-  :class:`~falcon_twin.plant.core.Plant`; 0.0: ``mj_step``, then ``mj_kinematics``), loop
-  gate (m: :func:`close_loops` after every split step whose largest loop misfit exceeds it;
-  ``inf``: never).
+  :class:`~falcon_twin.plant.core.Plant`; 0.0: ``mj_step``, then ``mj_kinematics``), then
+  the loop gates of :func:`close_loops` (from offset 12): the gate (m; ``inf``: never), the
+  stop gate (m), and per limited hinge of ``index`` its range and limit margin (rad).
 - ``out`` float64 (``OUT_SIZE``): see the ``OUT_*`` offsets.
 
 Loop projection (:func:`close_loops`, issue 15 part 3; the research is
 ``experiments/loop_settings.py``, variant ``c_project_gated8_M``): at the 1 ms step the
 implicit integrator leaves the loops open by up to 6e-5 m at stop impacts (its O(dt^2) error
 on the curved loops; the equality solref is already deadbeat). After a step whose largest loop
-misfit exceeds the gate (:data:`LOOP_GATE`, 8e-6 m), one Gauss-Newton step projects the
+misfit exceeds the gate (:data:`LOOP_GATE`, 8e-6 m; :data:`LOOP_STOP_GATE`, 5e-6 m, in a step
+that leaves a joint at or past its stop: resting on its knee stop the optimized robot turns
+a misfit under 8e-6 m into 1.01e-4 m of platform error), one Gauss-Newton step projects the
 positions back onto the closed-loop geometry and the velocities onto its tangent space, both
 minimum-norm in the kinetic-energy metric (the heavy motor joints move least), then
 ``mj_step1`` recomputes the positions and velocities of the projected state. This is
@@ -43,7 +46,8 @@ import mujoco
 import numba
 import numpy as np
 
-__all__ = ["period", "close_loops", "loop_misfit", "entry_point", "LOOP_GATE", "OUT_SIZE",
+__all__ = ["period", "close_loops", "loop_misfit", "entry_point", "LOOP_GATE", "LOOP_STOP_GATE",
+           "OUT_SIZE",
            "OUT_BAD", "OUT_PROJECTED", "QUADRATURE", "SINGLE"]
 
 QUADRATURE, SINGLE = 0, 1
@@ -61,6 +65,12 @@ OUT_SIZE = 17
 #: (issue 15's goal is < 1e-5 m; 8e-6 m fires on 0.1-1.5 % of the steps of slamming random
 #: PWM: ``experiments/loop_settings.py``, variant ``c_project_gated8_M``)
 LOOP_GATE = 8e-6
+#: m, the gate instead of :data:`LOOP_GATE` after a step that leaves a limited joint at or past
+#: its stop (a joint-limit row of MuJoCo's constraint set): on its knee stop the optimized
+#: robot turns a misfit under 8e-6 m into 1.01e-4 m of platform error against
+#: ``kinematics.forward`` (issue 15's goal: <= 1e-4 m); with 5e-6 m its drops end within
+#: 4.0e-5 m. Runs that never reach a stop never meet it (docs/model.md)
+LOOP_STOP_GATE = 5e-6
 #: relative Tikhonov term of the loops' Gram matrix (18 rows of rank 15: regularised)
 _GRAM_EPS = 1e-12
 #: mjtWarning entries that mean MuJoCo found a bad state and reset it
@@ -128,6 +138,21 @@ def loop_misfit(site_xpos, index):
         g2 = site_xpos[s1, 2] - site_xpos[s2, 2]
         worst = max(worst, g0 * g0 + g1 * g1 + g2 * g2)
     return math.sqrt(worst)
+
+
+@numba.njit(cache=True)
+def at_a_stop(qpos, index, limits, at):
+    """True if a limited hinge of ``index`` (after the loop pairs: ``H``, then ``H`` qpos
+    addresses) is at or past its stop: MuJoCo's condition for a joint-limit row
+    (``mj_instantiateLimit``: ``q - lo < margin`` or ``hi - q < margin``), with
+    ``(lo, hi, margin)`` of hinge ``h`` at ``limits[at + 3 h]`` (rad)."""
+    h0 = 8 + 2 * index[7]
+    for h in range(index[h0]):
+        q = qpos[index[h0 + 1 + h]]
+        k = at + 3 * h
+        if q - limits[k] < limits[k + 2] or limits[k + 1] - q < limits[k + 2]:
+            return True
+    return False
 
 
 @numba.njit(cache=True)
@@ -199,10 +224,13 @@ _loop_correction_ptr = ctypes.CFUNCTYPE(None, _vp, _vp, _vp, _vp, _vp, _ci, _ci)
 
 
 @numba.njit(cache=False)  # calls C through ctypes pointers: cannot be cached on disk
-def close_loops(model_ptr, data_ptr, qpos, qvel, site_xpos, index, gate):
-    """Project the loops closed when their largest misfit exceeds ``gate`` (m); returns 1 if
-    it projected, else 0. Needs the position and velocity stages of the current state
-    (``mj_step1`` done: site positions, Jacobians and the factorised mass matrix current).
+def close_loops(model_ptr, data_ptr, qpos, qvel, site_xpos, index, gates, at):
+    """Project the loops closed when their largest misfit exceeds the gate ``gates[at]`` (m),
+    or the stop gate ``gates[at + 1]`` while a limited hinge of ``index`` is at or past its
+    stop (:func:`at_a_stop`, the ranges from ``gates[at + 2]``: the layout of ``config``
+    from offset 12 in the module docstring); returns 1 if it projected, else 0. Needs the
+    position and velocity stages of the current state (``mj_step1`` done: site positions,
+    Jacobians and the factorised mass matrix current).
 
     With the loop residual ``r = x_rod_end - x_platform_ball`` (3 L,) of the ``L`` site pairs
     of ``index``, its Jacobian ``J`` (3 L, nv) (``mj_jacSite``) and ``X = J M^-1``
@@ -214,8 +242,10 @@ def close_loops(model_ptr, data_ptr, qpos, qvel, site_xpos, index, gate):
     Only the MuJoCo calls are here; the array work is :func:`_loop_rows` and
     :func:`_loop_correction`, called as disk-cached C callbacks (``_loop_rows_c``,
     ``_loop_correction_c``) so that no process compiles the linear algebra again."""
-    if not loop_misfit(site_xpos, index) > gate:
-        return 0
+    misfit = loop_misfit(site_xpos, index)
+    if not misfit > gates[at]:
+        if not (misfit > gates[at + 1] and at_a_stop(qpos, index, gates, at + 2)):
+            return 0
     nl = index[7]
     n = 3 * nl
     nv = qvel.shape[0]
@@ -255,7 +285,6 @@ def period(nstep, time, duty, sign, out, model_ptr, data_ptr, timestep, kind, in
     phase = config[5]
     rest_time = config[6]
     split = config[11] > 0.5
-    gate = config[12]
     projected = 0
     for i in range(3):
         ctrl[i] = duty[i]
@@ -264,7 +293,8 @@ def period(nstep, time, duty, sign, out, model_ptr, data_ptr, timestep, kind, in
         if split:  # mj_step's work in dm_control's order: positions current at the end
             _mj_step2(model_ptr, data_ptr)
             _mj_step1(model_ptr, data_ptr)
-            projected += close_loops(model_ptr, data_ptr, qpos, qvel, site_xpos, index, gate)
+            projected += close_loops(model_ptr, data_ptr, qpos, qvel, site_xpos, index, config,
+                                     12)
         else:
             _mj_step(model_ptr, data_ptr)
         t += timestep  # what mj_step adds to data.time
