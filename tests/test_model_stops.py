@@ -6,7 +6,8 @@ The drop-and-drive acceptance (``falcon_twin.experiments.working_mode.check_desi
 unpowered drops under gravity from random usable poses (within the model's stops) and open-loop
 random PWM (+-15 % duty redrawn every 50 ms) from home, stepped through the plant's compiled
 period (``falcon_twin.plant.batch.BatchPlant``) with its projection of the loops
-(``falcon_twin.plant.fast.close_loops``, after a step whose largest loop misfit exceeds 8e-6 m):
+(``falcon_twin.plant.fast.close_loops``, after a step whose largest loop misfit exceeds 8e-6 m,
+or 5e-6 m in a step that leaves a joint at or past its stop):
 
 - default run: the three presets, the designer's saved pick (models/designs/pick.toml) and 2
   random accepted designs in Table 2's box, 12 drops of 0.6 s and one 2 s PWM run each;
@@ -169,6 +170,37 @@ def test_drops_and_random_pwm_keep_the_working_mode(k):
 @pytest.mark.parametrize("k", _designs(20), ids=_name)
 def test_drops_and_random_pwm_keep_the_working_mode_full(k):
     _check(_design(k), n_drops=200, drop_s=0.6, n_pwm=2, pwm_s=5.0, seed=2)
+
+
+def test_the_stop_gate_holds_the_optimized_robot_to_forward_at_its_knee_stop():
+    """The worst drop of ``check_design(optimized)``'s full run (seed 0, drop 169): with the
+    gate alone (8e-6 m) a misfit under it, on the knee stop, leaves the platform 1.01e-4 m
+    from ``kinematics.forward`` (issue 15's goal: 1e-4 m); the stop gate (5e-6 m in steps
+    that leave a joint at or past its stop) projects there too: 1.4e-5 m."""
+    import mujoco
+
+    from falcon_twin.experiments.working_mode import _initial_states, _usable_poses
+    from falcon_twin.plant import Plant, fast
+
+    params = FalconParams.preset("optimized")
+    p = working_stops(params).params
+    pose = _usable_poses(p, 199, np.random.default_rng(0))[168]
+
+    def worst(stop_gate):
+        plant = Plant(params, loop_stop_gate=stop_gate)
+        m, d = plant.model, plant.data
+        mujoco.mj_setState(m, d, _initial_states(m, p, pose[None])[0],
+                           mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        mujoco.mj_forward(m, d)
+        err = 0.0
+        for _ in range(30):  # 0.6 s, the platform against forward every 20 ms
+            s = plant.step(20)
+            xyz = kinematics.forward(params, s.theta1).xyz
+            err = max(err, float(np.linalg.norm(xyz - s.platform_xyz)))
+        return err
+
+    assert worst(fast.LOOP_GATE) > 1e-4
+    assert worst(fast.LOOP_STOP_GATE) < 2e-5
 
 
 def test_cached_stops_keep_the_callers_name():

@@ -5,8 +5,8 @@ model's stops, :func:`falcon_twin.model.working_stops`), each ``drop_s`` long, a
 runs of open-loop random PWM from home (uniform +-``amp`` duty on each motor, redrawn every
 ``period`` s) ``pwm_s`` long, all stepped as every simulator user steps the robot: the
 plant's compiled period (:class:`falcon_twin.plant.batch.BatchPlant`, one control period of
-one physics step), with its projection of the loops after a
-step that left them open by more than ``loop_gate`` (:func:`falcon_twin.plant.fast.close_loops`;
+one physics step), with its projection of the loops after a step that left them open by more
+than ``loop_gate`` (``loop_stop_gate`` at a stop: :func:`falcon_twin.plant.fast.close_loops`;
 a plain ``mujoco.rollout`` cannot project). Checked:
 
 - the assembly mode at every step: the sign of ``det A_r`` (eqs 22-26) of the simulated joint
@@ -146,11 +146,13 @@ def check_design(
     seed: int = 0,
     nthread: int = 1,
     loop_gate: float | None = fast.LOOP_GATE,
+    loop_stop_gate: float = fast.LOOP_STOP_GATE,
 ) -> ModeReport:
     """Drops and random PWM of ``params``' model (module docstring); the first drop starts
     at home. ``nthread``: 1 (default) steps the robots on one thread, more on numba's threads
 (a parallel call per physics step: slower than one thread on a shared 2-core machine);
-    ``loop_gate`` (m, None: never project) as :class:`~falcon_twin.plant.core.Plant`'s."""
+    ``loop_gate`` (m, None: never project) and ``loop_stop_gate`` (m) as
+    :class:`~falcon_twin.plant.core.Plant`'s."""
     stops = working_stops(params)
     p = stops.params
     model = build(params).compile()
@@ -166,7 +168,7 @@ def check_design(
 
     def run(x0, ctrl, nstep):
         batch = BatchPlant(params, len(x0), parallel=nthread > 1 and len(x0) > 1,
-                           loop_gate=loop_gate)
+                           loop_gate=loop_gate, loop_stop_gate=loop_stop_gate)
         m = batch.model
         for d, x in zip(batch.datas, x0, strict=True):
             mujoco.mj_setState(m, d, x, mujoco.mjtState.mjSTATE_FULLPHYSICS)
