@@ -75,6 +75,7 @@ from falcon_twin.plant.fast import (
     OUT_XYZ,
     QUADRATURE,
     SINGLE,
+    load_callbacks,
 )
 from falcon_twin.protocol import PWM_MAX
 
@@ -215,6 +216,7 @@ class Plant:
         self.loop_stop_gate = (math.inf if loop_gate is None
                                else min(self.loop_gate, float(loop_stop_gate)))
         self.loop_projections = 0
+        load_callbacks()  # before close_loops or period compile (they bake them in)
         hinges = np.flatnonzero(model.jnt_limited.astype(bool)
                                 & (model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE))
         #: the loop site pairs etc. (layout of falcon_twin.plant.fast's ``index``)

@@ -46,9 +46,8 @@ import mujoco
 import numba
 import numpy as np
 
-__all__ = ["period", "close_loops", "loop_misfit", "entry_point", "LOOP_GATE", "LOOP_STOP_GATE",
-           "OUT_SIZE",
-           "OUT_BAD", "OUT_PROJECTED", "QUADRATURE", "SINGLE"]
+__all__ = ["period", "close_loops", "load_callbacks", "loop_misfit", "entry_point", "LOOP_GATE",
+           "LOOP_STOP_GATE", "OUT_SIZE", "OUT_BAD", "OUT_PROJECTED", "QUADRATURE", "SINGLE"]
 
 QUADRATURE, SINGLE = 0, 1
 OUT_TIME = 0
@@ -193,14 +192,16 @@ def _loop_correction(X, J, rhs, dq, dv):
 # The projection's array work as C callbacks compiled once and cached on disk: close_loops and
 # period (cache=False: they call MuJoCo through ctypes pointers) call them through their
 # addresses as they call MuJoCo. A plain njit call would link the callees' code into theirs
-# and optimise it again in every process (seconds of LLVM for the linear algebra).
+# and optimise it again in every process (seconds of LLVM for the linear algebra). Made by
+# load_callbacks (the first Plant), not at import: numba bakes them into close_loops and
+# period when these compile, so they must exist by then.
 _f8p = numba.types.CPointer(numba.types.float64)
 _i8p = numba.types.CPointer(numba.types.int64)
 _i8 = numba.types.int64
+_ROWS_SIG = numba.types.void(_f8p, _i8p, _f8p, _f8p, _f8p, _f8p, _i8, _i8, _i8)
+_CORRECTION_SIG = numba.types.void(_f8p, _f8p, _f8p, _f8p, _f8p, _i8, _i8)
 
 
-@numba.cfunc(numba.types.void(_f8p, _i8p, _f8p, _f8p, _f8p, _f8p, _i8, _i8, _i8),
-             cache=True)
 def _loop_rows_c(site_xpos, index, jac, qvel, J, rhs, nsite, nl, nv):
     """:func:`_loop_rows` on raw pointers (shapes: ``nsite``, ``nl`` loops, ``nv``)."""
     _loop_rows(numba.carray(site_xpos, (nsite, 3)), numba.carray(index, (8 + 2 * nl,)),
@@ -208,7 +209,6 @@ def _loop_rows_c(site_xpos, index, jac, qvel, J, rhs, nsite, nl, nv):
                numba.carray(J, (3 * nl, nv)), numba.carray(rhs, (3 * nl, 2)))
 
 
-@numba.cfunc(numba.types.void(_f8p, _f8p, _f8p, _f8p, _f8p, _i8, _i8), cache=True)
 def _loop_correction_c(X, J, rhs, dq, dv, n, nv):
     """:func:`_loop_correction` on raw pointers (``n`` loop rows, ``nv``)."""
     _loop_correction(numba.carray(X, (n, nv)), numba.carray(J, (n, nv)),
@@ -216,11 +216,24 @@ def _loop_correction_c(X, J, rhs, dq, dv, n, nv):
                      numba.carray(dv, (nv,)))
 
 
-_vp, _ci = ctypes.c_void_p, ctypes.c_int64
-_loop_rows_ptr = ctypes.CFUNCTYPE(None, _vp, _vp, _vp, _vp, _vp, _vp, _ci, _ci, _ci)(
-    _loop_rows_c.address)
-_loop_correction_ptr = ctypes.CFUNCTYPE(None, _vp, _vp, _vp, _vp, _vp, _ci, _ci)(
-    _loop_correction_c.address)
+_callbacks: list = []  # the compiled CFunc objects (they own the code the pointers reach)
+_loop_rows_ptr = _loop_correction_ptr = None
+
+
+def load_callbacks() -> None:
+    """Compile (first time on a machine) or load from numba's disk cache the projection's C
+    callbacks, and bind their pointers for :func:`close_loops` and :func:`period`; call it
+    before either compiles (:class:`~falcon_twin.plant.core.Plant` does). Idempotent."""
+    global _loop_rows_ptr, _loop_correction_ptr
+    if _callbacks:
+        return
+    rows = numba.cfunc(_ROWS_SIG, cache=True)(_loop_rows_c)
+    correction = numba.cfunc(_CORRECTION_SIG, cache=True)(_loop_correction_c)
+    vp, ci = ctypes.c_void_p, ctypes.c_int64
+    _loop_rows_ptr = ctypes.CFUNCTYPE(None, vp, vp, vp, vp, vp, vp, ci, ci, ci)(rows.address)
+    _loop_correction_ptr = ctypes.CFUNCTYPE(None, vp, vp, vp, vp, vp, ci, ci)(
+        correction.address)
+    _callbacks.extend([rows, correction])
 
 
 @numba.njit(cache=False)  # calls C through ctypes pointers: cannot be cached on disk
@@ -241,7 +254,8 @@ def close_loops(model_ptr, data_ptr, qpos, qvel, site_xpos, index, gates, at):
     Gauss-Newton step: the residual left is second order in ``r`` (4-6e-9 m from 6e-5 m).
     Only the MuJoCo calls are here; the array work is :func:`_loop_rows` and
     :func:`_loop_correction`, called as disk-cached C callbacks (``_loop_rows_c``,
-    ``_loop_correction_c``) so that no process compiles the linear algebra again."""
+    ``_loop_correction_c``, :func:`load_callbacks`) so that no process compiles the linear
+    algebra again."""
     misfit = loop_misfit(site_xpos, index)
     if not misfit > gates[at]:
         if not (misfit > gates[at + 1] and at_a_stop(qpos, index, gates, at + 2)):
