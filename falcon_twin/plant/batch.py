@@ -22,7 +22,8 @@ Arrays (``n`` robots, SI units): ``counts (n, 3)`` int64, ``duty (n, 3)``, ``tim
 time, true theta1 (3) rad, true theta1_dot (3) rad/s, platform xyz (3) m, loop misfit m,
 platform rotation rad, currents (3) A, bad-state warnings raised in the period, physics steps
 after which the loops were projected, :func:`falcon_twin.plant.fast.close_loops`). The robots
-take the loop projection of their :class:`Plant` (``loop_gate`` among ``plant_kwargs``).
+take the loop projection of their :class:`Plant` (``loop_gate``, ``loop_stop_gate`` among
+``plant_kwargs``).
 """
 
 from __future__ import annotations
@@ -115,7 +116,7 @@ class BatchPlant:
     parallel : spread the robots over numba's threads (default: when ``n > 1``).
     plant_kwargs : further keywords of :class:`~falcon_twin.plant.core.Plant` that build the
         model (``mass_model``, ``probe``, ``home``, ``timestep``, ``integrator``,
-        ``model_kwargs``) or set the loop projection (``loop_gate``).
+        ``model_kwargs``) or set the loop projection (``loop_gate``, ``loop_stop_gate``).
 
     Attributes: ``model`` (shared), ``datas`` (``n`` MjData), ``plant`` (the :class:`Plant`
     that built the model; robot 0 is its ``data``), ``index``, ``home_theta1`` (3,) rad,
