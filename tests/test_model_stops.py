@@ -4,21 +4,24 @@ Stops derived from the design's geometry (``falcon_twin.model.stops``), the base
 contact with the platform and the rods, and ``kinematics.forward``'s default guess at the home.
 The drop-and-drive acceptance (``falcon_twin.experiments.working_mode.check_design``) runs
 unpowered drops under gravity from random usable poses (within the model's stops) and open-loop
-random PWM (+-15 % duty redrawn every 50 ms) from home, batched with ``mujoco.rollout``:
+random PWM (+-15 % duty redrawn every 50 ms) from home, stepped through the plant's compiled
+period (``falcon_twin.plant.batch.BatchPlant``) with its projection of the loops
+(``falcon_twin.plant.fast.close_loops``, after a step whose largest loop misfit exceeds 8e-6 m,
+or 5e-6 m in a step that leaves a joint at or past its stop):
 
 - default run: the three presets, the designer's saved pick (models/designs/pick.toml) and 2
   random accepted designs in Table 2's box, 12 drops of 0.6 s and one 2 s PWM run each;
 - slow run (``-m slow``): the presets, the pick and 20 random accepted designs, 200 drops of
-  0.6 s and two 5 s PWM runs each (about 4 minutes on 2 cores).
+  0.6 s and two 5 s PWM runs each.
 
 Asserted at every step: the sign of ``det A_r`` of the simulated joint angles is the home's; the
-platform within 1e-4 m of ``kinematics.forward`` of the motor angles in the drops and 5e-5 m
-under PWM (every 20 ms; docs/model.md publishes 1.0e-4 and 2.5e-5 m); no stop
-passed by more than 1 deg in the drop from home; the platform above the base plate. Bounded
-looser than the issue asks, because at the 1 ms step they are not met: a stop passed by up to
-1.5 deg in drops from random poses (measured up to 1.2 deg: a crank reaching its stop at
-21.8 rad/s moves 1.25 deg in the one step before its limit row exists), the loops' largest
-misfit 8e-5 m (the issue's goal is 1e-5 m; measured up to 6.1e-5 m, at stop impacts).
+loops' largest misfit under 1e-5 m (issue 15's goal; without the projection up to 6.1e-5 m at
+stop impacts); the platform within 1e-4 m of ``kinematics.forward`` of the motor angles (the
+goal) in the drops and 5e-5 m under PWM (every 20 ms); no stop passed by more than 1 deg in the
+drop from home; the platform above the base plate. The stops are bounded looser than the issue
+asks, because at the 1 ms step that goal is not met: a stop passed by up to 1.5 deg in drops
+from random poses (measured up to 1.2 deg: a crank reaching its stop at 21.8 rad/s moves
+1.25 deg in the one step before its limit row exists).
 """
 
 from __future__ import annotations
@@ -149,12 +152,12 @@ def test_the_base_plate_stops_the_platform():
 def _check(params, **kw):
     r = check_design(params, **kw)
     assert r.left_mode == 0, r
-    # docs/model.md: within 2.5e-5 m under PWM (5.1e-5 m in the slow run's seed-2 draws on the
-    # optimized robot), 1.0e-4 m in the drops (all designs, slow run)
+    # issue 15's goals for the loops: misfit < 1e-5 m, platform within 1e-4 m of forward
+    # (under PWM bounded at 6e-5 m: 3.4e-5 m measured on the optimized robot, slow run's draws)
+    assert max(r.misfit_drop, r.misfit_pwm) < 1e-5, r
     assert r.fk_err_drop < 1e-4 and r.fk_err_pwm < 6e-5, r
     assert r.overshoot_home_deg < 1.0, r
     assert r.overshoot_deg < 1.5, r
-    assert max(r.misfit_drop, r.misfit_pwm) < 8e-5, r
     assert r.z_min > PLATE_TOP, r
 
 
@@ -167,6 +170,37 @@ def test_drops_and_random_pwm_keep_the_working_mode(k):
 @pytest.mark.parametrize("k", _designs(20), ids=_name)
 def test_drops_and_random_pwm_keep_the_working_mode_full(k):
     _check(_design(k), n_drops=200, drop_s=0.6, n_pwm=2, pwm_s=5.0, seed=2)
+
+
+def test_the_stop_gate_holds_the_optimized_robot_to_forward_at_its_knee_stop():
+    """The worst drop of ``check_design(optimized)``'s full run (seed 0, drop 169): with the
+    gate alone (8e-6 m) a misfit under it, on the knee stop, leaves the platform 1.01e-4 m
+    from ``kinematics.forward`` (issue 15's goal: 1e-4 m); the stop gate (5e-6 m in steps
+    that leave a joint at or past its stop) projects there too: 1.4e-5 m."""
+    import mujoco
+
+    from falcon_twin.experiments.working_mode import _initial_states, _usable_poses
+    from falcon_twin.plant import Plant, fast
+
+    params = FalconParams.preset("optimized")
+    p = working_stops(params).params
+    pose = _usable_poses(p, 199, np.random.default_rng(0))[168]
+
+    def worst(stop_gate):
+        plant = Plant(params, loop_stop_gate=stop_gate)
+        m, d = plant.model, plant.data
+        mujoco.mj_setState(m, d, _initial_states(m, p, pose[None])[0],
+                           mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        mujoco.mj_forward(m, d)
+        err = 0.0
+        for _ in range(30):  # 0.6 s, the platform against forward every 20 ms
+            s = plant.step(20)
+            xyz = kinematics.forward(params, s.theta1).xyz
+            err = max(err, float(np.linalg.norm(xyz - s.platform_xyz)))
+        return err
+
+    assert worst(fast.LOOP_GATE) > 1e-4
+    assert worst(fast.LOOP_STOP_GATE) < 2e-5
 
 
 def test_cached_stops_keep_the_callers_name():
