@@ -186,6 +186,51 @@ def test_vector_env_robot_equals_a_lone_env():
         np.testing.assert_array_equal(t[:, i], lt)
 
 
+def test_vector_env_info_is_the_lone_envs_info():
+    """info of a NEXT_STEP vector env: per robot the values of a lone Track-v0's info (the
+    reset's after a reset, the step's after a step), each key with its mask (False only for
+    the reward terms of the robots that a step reset), new arrays every call."""
+    n, kwargs = 3, {"duration": 0.1, "family": "mixed"}
+    actions = np.random.default_rng(6).uniform(-1, 1, (45, n, 3)).astype(np.float32)
+    vec = TrackVecEnv(n, **kwargs)
+    lone = [gym.make(TRACK, **kwargs) for _ in range(n)]
+    try:
+        _, info = vec.reset(seed=40)
+        lone_info = [env.reset(seed=40 + i)[1] for i, env in enumerate(lone)]
+        done, was_reset, kept, resets = [False] * n, [True] * n, [], 0
+        for a in actions:
+            for i in range(n):
+                keys = set(lone_info[i])
+                for key in keys:
+                    np.testing.assert_array_equal(info[key][i], lone_info[i][key], err_msg=key)
+                    assert info["_" + key][i]
+                rewards = {"reward_error", "reward_effort", "reward_termination"}
+                assert {k for k in info if not k.startswith("_")} == keys | (
+                    rewards if kept else set())
+                if kept and was_reset[i]:  # reset by the step: no reward terms of its own
+                    assert not any(info["_" + k][i] for k in rewards)
+                    assert all(info[k][i] == 0.0 for k in rewards)
+            kept.append(info)
+            _, _, term, trunc, info = vec.step(a)
+            for i, env in enumerate(lone):
+                was_reset[i] = done[i]
+                if done[i]:
+                    lone_info[i] = env.reset()[1]
+                    done[i] = False
+                    resets += 1
+                else:
+                    _, _, t, tr, lone_info[i] = env.step(a[i])
+                    done[i] = t or tr
+                    assert (t, tr) == (term[i], trunc[i])
+        assert resets >= 3
+        assert kept[1]["error"] is not kept[2]["error"]
+        assert not np.shares_memory(kept[1]["error"], kept[2]["error"])
+    finally:
+        vec.close()
+        for env in lone:
+            env.close()
+
+
 def _narrow_theta1(robots, half_width):
     """Narrows the usable theta1 range of TrackRobots' draws to home +- half_width rad (about
     four draws in ten of a random reference then leave it)."""
@@ -314,3 +359,35 @@ def test_compiled_references_draw_as_make_reference(preset, family):
         for t in (rob.draws.check_grid[:, 0], off, 0.4):
             for x, y in zip(ref(t), fast(t), strict=True):
                 np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("family", ["mixed", "ellipse", "random", "point_to_point"])
+def test_compiled_draws_are_numpys(family):
+    """draw_kinds (the family and an ellipse or random spec drawn by compiled code on the
+    generator's own state) takes the draws of episode_family and FastReferences.spec: the same
+    kinds and specs, and the generator's state after them is NumPy's, over many seeds and
+    successive draws on one generator (a point-to-point spec stays NumPy's, drawn after)."""
+    from falcon_twin.envs.references_fast import _KIND, draw_kinds, state_address
+    from falcon_twin.envs.track_fast import TrackRobots
+    from falcon_twin.envs.track_v0 import track_settings
+
+    s = track_settings("original")
+    d = TrackRobots(s, 1).draws
+    kinds, specs = np.zeros(1, dtype=np.int64), np.zeros((1, d.spec_size))
+    seen = set()
+    for seed in range(300):
+        ref, fast = np.random.default_rng(seed), np.random.default_rng(seed)
+        state = np.array([state_address(fast)])
+        for _ in range(4):
+            name = s.episode_family(ref, family)
+            expected, _ = d.spec(name, ref)
+            kinds[0] = -1 if family == "mixed" else _KIND[family]
+            specs[:] = np.nan
+            draw_kinds(state, np.ones(1, dtype=bool), kinds, d.start, d.home, specs)
+            assert kinds[0] == _KIND[name]
+            seen.add(name)
+            got = d.spec(name, fast)[0] if name == "point_to_point" else specs[0, :len(expected)]
+            np.testing.assert_array_equal(got, expected)
+            assert fast.bit_generator.state == ref.bit_generator.state
+    assert len(seen) == (3 if family == "mixed" else 1)
+    assert state_address(np.random.Generator(np.random.Philox(0))) == 0  # NumPy draws only

@@ -34,7 +34,8 @@ from falcon_twin.envs.references import (
     NoUsableReferenceError,
 )
 
-__all__ = ["FastUsable", "FastReferences", "CompiledReference"]
+__all__ = ["FastUsable", "FastReferences", "CompiledReference", "draw_kinds",
+           "state_address"]
 
 # the keywords of the plain makers (their defaults)
 _LEAD_IN = 0.5  # ellipse_reference
@@ -248,6 +249,92 @@ def _select(cand, lim, kin, det_margin, mode_sign, min_separation, targets, coun
     return count
 
 
+# The generator calls of the draws, compiled: NumPy's own C functions of the PCG64 bit
+# generator (the default of numpy.random.default_rng and gymnasium's seeding), called
+# through ctypes on a Generator's state, with the arithmetic of NumPy's distributions
+# (random_uniform, buffered_bounded_lemire_uint32). The state is the Generator's own, so a
+# compiled draw and a NumPy draw may follow each other on one generator.
+# tests/test_envs_vec.py compares draws and the generator's state after them with NumPy's.
+_PCG64 = np.random.PCG64(0).ctypes
+_next_double = _PCG64.next_double
+_next_uint32 = _PCG64.next_uint32
+
+
+def state_address(rng: np.random.Generator) -> int:
+    """The address of ``rng``'s bit generator state for the compiled draws, or 0 when its bit
+    generator is not PCG64 (then only NumPy draws from it)."""
+    bg = rng.bit_generator
+    return int(bg.ctypes.state_address) if type(bg) is np.random.PCG64 else 0
+
+
+@numba.njit(cache=False, nogil=True)  # calls C through ctypes pointers
+def _uniform(state, low, high):
+    # Generator.uniform(low, high): random_uniform, low + (high - low) next_double
+    return low + (high - low) * _next_double(state)
+
+
+@numba.njit(cache=False, nogil=True)
+def _integers(state, high):
+    # Generator.integers(high) (int64, 0 <= v < high < 2**32): random_bounded_uint64_fill's
+    # 32-bit path, Lemire's multiply-shift with rejection (buffered_bounded_lemire_uint32)
+    rng = np.uint64(high - 1)
+    excl = rng + np.uint64(1)
+    m = np.uint64(_next_uint32(state)) * excl
+    leftover = m & np.uint64(0xFFFFFFFF)
+    if leftover < excl:
+        threshold = (np.uint64(0xFFFFFFFF) - rng) % excl
+        while leftover < threshold:
+            m = np.uint64(_next_uint32(state)) * excl
+            leftover = m & np.uint64(0xFFFFFFFF)
+    return np.int64(m >> np.uint64(32))
+
+
+@numba.njit(cache=False, nogil=True)
+def _draw_spec(state, kind, start, home, spec):
+    # FastReferences.spec of an ellipse (kind 0) or a random (kind 1) reference from the
+    # generator at `state`, into spec[:14] or spec[:30] (the same calls and arithmetic)
+    if kind == 0:  # ellipse_reference
+        ax, ay, az, om = _ELLIPSE
+        phase = _uniform(state, 0.0, 2 * math.pi)
+        a = om * 0.0 + phase  # Ellipse at t = 0: the end of the lead-in
+        for i in range(3):
+            spec[i] = start[i]
+            spec[6 + i] = home[i]
+        spec[3] = home[0] + ax * math.cos(a)
+        spec[4] = home[1] + ay * math.sin(a)
+        spec[5] = home[2] + az * math.sin(a)
+        spec[9], spec[10], spec[11], spec[12], spec[13] = ax, ay, az, om, phase
+        return
+    # random_smooth: w, ph, a (3, 3) each, drawn in that order, C order
+    lo, hi = _BAND
+    for j in range(9):
+        spec[12 + j] = 2 * math.pi * _uniform(state, lo, hi)
+    for j in range(9):
+        spec[21 + j] = _uniform(state, 0.0, 2 * math.pi)
+    for j in range(9):
+        spec[3 + j] = _uniform(state, 0.2, 1.0)
+    for i in range(3):  # a *= 0.5 radius / a.sum(axis=0)
+        f = 0.5 * DEFAULT_RADIUS / ((spec[3 + i] + spec[6 + i]) + spec[9 + i])
+        for k in range(3):
+            spec[3 + 3 * k + i] *= f
+        spec[i] = start[i]
+
+
+@numba.njit(cache=False, nogil=True)
+def draw_kinds(states, resetting, kinds, start, home, specs):
+    """The first draw of each robot of ``resetting`` (bool ``(n,)``) from its generator's
+    state (``states`` ``(n,)``, :func:`state_address`): the family when ``kinds[r]`` is -1
+    (``"mixed"``: ``integers(3)`` into ``kinds[r]``), then an ellipse or random reference's
+    spec into ``specs[r]``; a point-to-point robot (kind 2) keeps its spec for NumPy
+    (:meth:`FastReferences.spec`). The calls of ``episode_family`` and ``spec``."""
+    for r in range(resetting.shape[0]):
+        if resetting[r]:
+            if kinds[r] < 0:
+                kinds[r] = _integers(states[r], len(FAMILIES))
+            if kinds[r] < 2:
+                _draw_spec(states[r], kinds[r], start, home, specs[r])
+
+
 class CompiledReference(Trajectory):
     """A reference drawn by :class:`FastReferences`: ``family``, its numbers ``spec`` (the
     layout of ``_evaluate``) and ``duration`` as the plain ``Trajectory`` of the same draw."""
@@ -295,6 +382,9 @@ class FastReferences:
         self.spec_size = max(14, 30, 4 + 3 * self.n_targets)
         ax, ay, az, om = _ELLIPSE
         self._ellipse_duration = _LEAD_IN + 2 * math.pi / om  # with_lead_in's, one turn
+        #: per family (FAMILIES' order): the length of its spec and its reference's duration
+        self.spec_sizes = (14, 30, 4 + 3 * self.n_targets)
+        self.durations = (self._ellipse_duration, self.duration, math.inf)
 
     def draw(self, family: str, rng: np.random.Generator, tried: int = 0) -> CompiledReference:
         """A reference of ``family`` (one of :data:`~falcon_twin.envs.references.FAMILIES`)

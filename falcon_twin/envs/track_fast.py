@@ -40,13 +40,16 @@ from falcon_twin import kinematics, workspace
 from falcon_twin.control import kernels
 from falcon_twin.control.controller import PlatformEstimator
 from falcon_twin.envs import tracking
+from falcon_twin.envs.references import FAMILIES
 from falcon_twin.envs.references_fast import (
     _KIND,
     FastReferences,
     FastUsable,
     _check,
     _evaluate,
+    draw_kinds,
     make_grid,
+    state_address,
 )
 from falcon_twin.plant import fast
 from falcon_twin.plant.batch import BatchPlant, robot_home, robot_period
@@ -61,8 +64,25 @@ FAST_BACKEND_KWARGS = ("encoder", "pwm", "mass_model", "probe", "home", "timeste
                        "integrator", "model_kwargs", "velocity_window")
 _PLANT_KWARGS = ("mass_model", "probe", "home", "timestep", "integrator", "model_kwargs")
 _FIRST_BLOCK = 32  # reference rows sampled when an episode starts
+_FAMILY_CODE = {**_KIND, tracking.MIXED: -1}  # draw_kinds' kinds (-1: draw the family)
+#: the float keys of Track-v0's info in TrackRobots.info_block (n robots): the key's first
+#: row (a row holds n floats) and the shape of one robot's value; the reward terms' rows 3-5
+#: are TrackRobots.reward_terms (3, n)
+INFO_LAYOUT = {"time": (0, ()), "error": (1, ()), "error_estimated": (2, ()),
+               "reward_error": (3, ()), "reward_effort": (4, ()), "reward_termination": (5, ()),
+               "platform_xyz": (6, (3,)), "x_ref": (9, (3,))}
+_INFO_ROWS = 12
 #: the task's reward terms and ends (falcon_twin.envs.tracking.outcome), compiled
 _outcome = numba.njit(cache=True, nogil=True)(tracking.outcome)
+
+
+def info_views(block, n: int) -> dict:
+    """The arrays of the keys of :data:`INFO_LAYOUT`, views of ``block`` ``(12 n,)``."""
+    out = {}
+    for key, (row, shape) in INFO_LAYOUT.items():
+        rows = shape[0] if shape else 1
+        out[key] = block[row * n:(row + rows) * n].reshape((n, *shape))
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
@@ -111,7 +131,7 @@ def _finish_one(r, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, 
     for i in range(3):
         d[i] = xyz_est[r, i] - ref_x[r, kr, i]
     error_est[r] = math.sqrt(np.dot(d, d))
-    rew, terms[r, 0], terms[r, 1], terms[r, 2], terminated[r], truncated[r] = _outcome(
+    rew, terms[0, r], terms[1, r], terms[2, r], terminated[r], truncated[r] = _outcome(
         error[r], failed, kr, a[r, 0], a[r, 1], a[r, 2], max_error, error_scale,
         effort_weight, worst, n_steps)
     reward[r] = rew
@@ -121,6 +141,39 @@ def _finish_one(r, k, counts, hist, window, dt, cpr, home_theta1, kin, xyz_est, 
         obs[r, 6 + i] = min(max(xyz_est[r, i], obs_low[6 + i]), obs_high[6 + i])
         obs[r, 9 + i] = min(max(ref_x[r, kr, i], obs_low[9 + i]), obs_high[9 + i])
         obs[r, 12 + i] = min(max(ref_v[r, kr, i], obs_low[12 + i]), obs_high[12 + i])
+
+
+@numba.njit(cache=True, nogil=True)
+def _after(r, stepped, k, dt, max_steps, ref_x, reward, terms, terminated, truncated, ended,
+           time_s, x_ref_now):
+    # the end of a step of robot r, stepped (a period) or reset within the step (NEXT_STEP):
+    # the time limit (gym.make's TimeLimit: truncated once k reaches max_steps > 0); a reset
+    # robot has no reward and no end of its own; whether its episode ended; the info's time
+    # (s) and reference point
+    kr = k[r]
+    if stepped:
+        if max_steps > 0 and kr >= max_steps:
+            truncated[r] = True
+    else:
+        reward[r] = 0.0
+        for i in range(3):
+            terms[i, r] = 0.0
+        terminated[r] = False
+        truncated[r] = False
+    ended[r] = terminated[r] or truncated[r]
+    time_s[r] = kr * dt
+    for i in range(3):
+        x_ref_now[r, i] = ref_x[r, kr, i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _after_all(active, resetting, k, dt, max_steps, ref_x, reward, terms, terminated,
+               truncated, ended, time_s, x_ref_now):
+    # _after of every robot of active (stepped) or resetting, serially
+    for r in range(active.shape[0]):
+        if active[r] or resetting[r]:
+            _after(r, active[r], k, dt, max_steps, ref_x, reward, terms, terminated, truncated,
+                   ended, time_s, x_ref_now)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -159,11 +212,12 @@ def _steps(threads, chunksize, model_ptr, data_ptrs, active, nstep, timestep, ki
            ref_v, a, settings, obs_low, obs_high, theta1, theta1_dot, x_true, obs, reward,
            terminated, truncated, error, error_est, terms, scratch, resetting, reset_ok, kinds,
            specs, check_grid, lim, usable_kin, margin, mode_sign, check_x, check_v, key,
-           key_time, first_grid, filled, platform_qpos, start):
+           key_time, first_grid, filled, platform_qpos, start, max_steps, ended, time_s,
+           x_ref_now):
     # the batch's step in one parallel loop: each thread runs, robot after robot, the
     # physics of a control period (BatchPlant's robot_period) and then _finish_one for the
     # robots of `active`, and the reset of the robots of `resetting` (the usable check of
-    # their first draw, specs[r]: reset_ok[r]; when it passed, _start).
+    # their first draw, specs[r]: reset_ok[r]; when it passed, _start); then _after of both.
     # threads (0: numba's current count) and chunksize hold for this loop only (numba keeps
     # both per calling thread; set here, they cost no Python call)
     old_threads = numba.get_num_threads()
@@ -180,6 +234,8 @@ def _steps(threads, chunksize, model_ptr, data_ptrs, active, nstep, timestep, ki
                         ref_x, ref_v, out, a, settings, obs_low, obs_high, theta1, theta1_dot,
                         x_true, obs, reward, terminated, truncated, error, error_est, terms,
                         scratch)
+            _after(r, True, k, dt, max_steps, ref_x, reward, terms, terminated, truncated,
+                   ended, time_s, x_ref_now)
         elif resetting[r]:
             ok = _check(kinds[r], specs[r], check_grid, lim, usable_kin, margin, mode_sign,
                         check_x[r], check_v[r])
@@ -189,6 +245,8 @@ def _steps(threads, chunksize, model_ptr, data_ptrs, active, nstep, timestep, ki
                        angle, direction, last_edge, kinds[r], specs[r], first_grid, ref_x,
                        ref_v, filled, platform_qpos, start, home_theta1, obs_low, obs_high,
                        hist, k, xyz_est, theta1, theta1_dot, x_true, obs, error, error_est)
+                _after(r, False, k, dt, max_steps, ref_x, reward, terms, terminated,
+                       truncated, ended, time_s, x_ref_now)
     numba.set_parallel_chunksize(old_chunksize)
     numba.set_num_threads(old_threads)
 
@@ -249,11 +307,16 @@ class TrackRobots:
     """``n`` Track-v0 robots (see the module docstring); ``settings`` is a
     :class:`~falcon_twin.envs.track_v0.TrackSettings`. Arrays are ``(n, ...)``; after
     :meth:`step`, :attr:`obs` ``(n, 15)`` float32, :attr:`reward`, :attr:`terminated`,
-    :attr:`truncated`, :attr:`error` (m, true), :attr:`error_estimated` (m), :attr:`x_true`
-    ``(n, 3)`` m and :attr:`k` (steps since reset) hold the results of the stepped robots."""
+    :attr:`truncated`, :attr:`ended` (either), :attr:`error` (m, true),
+    :attr:`error_estimated` (m), :attr:`x_true` ``(n, 3)`` m, :attr:`x_ref_now` ``(n, 3)`` m
+    (the reference at the step's end), :attr:`time_s` s, :attr:`reward_terms` ``(3, n)``
+    (:data:`REWARD_KEYS`) and :attr:`k` (steps since reset) hold the results of the stepped
+    robots. The float results of Track-v0's ``info`` are views of one block,
+    :attr:`info_block` (:data:`INFO_LAYOUT`), so a vector env copies them at once.
+    ``max_steps`` > 0: a robot is also truncated when ``k`` reaches it (``TimeLimit``)."""
 
     def __init__(self, settings, n: int, *, parallel: bool | None = None,
-                 threads: int | None = None, chunksize: int = 0) -> None:
+                 threads: int | None = None, chunksize: int = 0, max_steps: int = 0) -> None:
         s = settings
         kw = dict(s.backend_kwargs)
         unknown = sorted(set(kw) - set(FAST_BACKEND_KWARGS))
@@ -305,23 +368,31 @@ class TrackRobots:
         self.fk_ok = np.ones(n, dtype=bool)
         self.theta1 = np.tile(self.home_theta1, (n, 1))
         self.theta1_dot = np.zeros((n, 3))
-        self.x_true = np.zeros((n, 3))
         self.obs = np.zeros((n, 15), dtype=np.float32)
         self.reward = np.zeros(n)
         self.terminated = np.zeros(n, dtype=bool)
         self.truncated = np.zeros(n, dtype=bool)
-        self.error = np.zeros(n)
-        self.error_estimated = np.zeros(n)
-        self.reward_terms = np.zeros((n, 3))  # reward_error, reward_effort, reward_termination
+        self.ended = np.zeros(n, dtype=bool)
+        self.max_steps = int(max_steps)
+        # the info's floats, views of one block (INFO_LAYOUT)
+        self.info_block = np.zeros(_INFO_ROWS * n)
+        v = info_views(self.info_block, n)
+        self.time_s, self.error, self.error_estimated = v["time"], v["error"], v[
+            "error_estimated"]
+        self.x_true, self.x_ref_now = v["platform_xyz"], v["x_ref"]
+        self.reward_terms = self.info_block[3 * n:6 * n].reshape(3, n)  # REWARD_KEYS
         self.action = np.zeros((n, 3))
         self.references = [None] * n
-        self.families = [None] * n
+        self.families = np.full(n, None, dtype=object)
         self._scratch = np.zeros((n, 36))
         self._all = np.ones(n, dtype=bool)
         # resets within a step (step's `resets`): the first draw of each, checked and started
         # in the batch kernel
         d = self.draws
         self._resetting = np.zeros(n, dtype=bool)
+        self._draw_here = np.zeros(n, dtype=bool)  # draws by draw_kinds
+        self._states = np.zeros(n, dtype=np.int64)  # state_address of each robot's generator
+        self._rng_of = [None] * n  # the generator of that address (kept alive)
         self._reset_ok = np.zeros(n, dtype=bool)
         self._kinds = np.zeros(n, dtype=np.int64)
         self._specs = np.zeros((n, d.spec_size))
@@ -364,26 +435,25 @@ class TrackRobots:
         if resets and self.n == 1:  # the lone robot is not stepped: reset it alone
             for r, rng, family in resets:
                 self.reset_robot(r, rng, family)
-        elif resets:
-            episode_family, spec_of = self.settings.episode_family, self.draws.spec
-            for r, rng, family in resets:  # reset_robot's draws, checked in the kernel
-                family = episode_family(rng, family)
-                spec, duration = spec_of(family, rng)
-                self._specs[r, :len(spec)] = spec
-                self._kinds[r] = _KIND[family]
                 self._resetting[r] = True
-                drawn.append((r, rng, family, spec, duration))
+        elif resets:
+            drawn = self._draw(resets)
         try:
             self._compiled(act)
+            d = self.draws
+            for r, rng in drawn:
+                kind = int(self._kinds[r])
+                family = FAMILIES[kind]
+                if self._reset_ok[r]:
+                    spec = self._specs[r, :d.spec_sizes[kind]].copy()
+                    self.references[r] = d.reference(family, spec, d.durations[kind])
+                    self.families[r] = family
+                else:  # the first draw left the usable workspace: the next draws, as draw does
+                    self._begin(r, family, d.draw(family, rng, tried=1))
+                    self._after(r, False)
         finally:
-            for r, *_ in drawn:
-                self._resetting[r] = False
-        for r, rng, family, spec, duration in drawn:
-            if self._reset_ok[r]:
-                self.references[r] = self.draws.reference(family, spec, duration)
-                self.families[r] = family
-            else:  # the first draw left the usable workspace: the next draws, as draw does
-                self._begin(r, family, self.draws.draw(family, rng, tried=1))
+            if resets:
+                self._resetting[:] = False
         if not self.fk_ok.all():
             self._fallback(np.flatnonzero(~self.fk_ok & act))
 
@@ -396,8 +466,37 @@ class TrackRobots:
                "error": float(self.error[r]), "error_estimated": float(self.error_estimated[r]),
                "platform_xyz": self.x_true[r].copy(), "x_ref": self.ref_x[r, k].copy()}
         if rewards:
-            out.update(zip(REWARD_KEYS, (float(v) for v in self.reward_terms[r]), strict=True))
+            out.update(zip(REWARD_KEYS, (float(v) for v in self.reward_terms[:, r]),
+                           strict=True))
         return out
+
+    def _draw(self, resets) -> list:
+        # the first draws of the robots reset within a step (reset_robot's): compiled for the
+        # generators draw_kinds takes, point-to-point targets and other generators by NumPy;
+        # the reference's kind and spec into _kinds, _specs; returns [(r, rng)]
+        d, here, drawn = self.draws, self._draw_here, []
+        for r, rng, family in resets:
+            if self._rng_of[r] is not rng:
+                self._rng_of[r], self._states[r] = rng, state_address(rng)
+            code = _FAMILY_CODE.get(family)
+            if code is None or self._states[r] == 0:  # NumPy's draws (or family's error)
+                family = self.settings.episode_family(rng, family)
+                spec, _ = d.spec(family, rng)
+                self._kinds[r] = _KIND[family]
+                self._specs[r, :len(spec)] = spec
+            else:
+                self._kinds[r] = code
+                here[r] = True
+            self._resetting[r] = True
+            drawn.append((r, rng))
+        if here.any():
+            draw_kinds(self._states, here, self._kinds, d.start, d.home, self._specs)
+            for r, rng in drawn:
+                if here[r] and self._kinds[r] == _KIND["point_to_point"]:
+                    spec, _ = d.spec("point_to_point", rng)
+                    self._specs[r, :len(spec)] = spec
+            here[:] = False
+        return drawn
 
     def _begin(self, r: int, family: str, ref) -> None:
         # a new episode of robot r on reference ref (usable): _start, compiled
@@ -411,6 +510,14 @@ class TrackRobots:
                self.home_theta1, s.obs_low, s.obs_high, self.hist, self.k, self.xyz_est,
                self.theta1, self.theta1_dot, self.x_true, self.obs, self.error,
                self.error_estimated)
+        self.time_s[r], self.x_ref_now[r] = 0.0, self.ref_x[r, 0]
+        self.ended[r] = False
+
+    def _after(self, r: int, stepped: bool) -> None:
+        # _after of robot r alone (outside the kernel)
+        _after(np.int64(r), stepped, self.k, self.settings.control_period, self.max_steps,
+               self.ref_x, self.reward, self.reward_terms, self.terminated, self.truncated,
+               self.ended, self.time_s, self.x_ref_now)
 
     def _compiled(self, act) -> None:
         s, plant = self.settings, self.plant
@@ -422,6 +529,9 @@ class TrackRobots:
                     self.theta1, self.theta1_dot, self.x_true, self.obs, self.reward,
                     self.terminated, self.truncated, self.error, self.error_estimated,
                     self.reward_terms, self._scratch)
+            _after_all(act, self._resetting, self.k, s.control_period, self.max_steps,
+                       self.ref_x, self.reward, self.reward_terms, self.terminated,
+                       self.truncated, self.ended, self.time_s, self.x_ref_now)
             return
         d, u = self.draws, self.usable
         self._steps(self._threads, self.chunksize, *plant.kernel_args(self.substeps, act),
@@ -433,7 +543,8 @@ class TrackRobots:
                     self._scratch, self._resetting, self._reset_ok, self._kinds, self._specs,
                     d.check_grid, u.lim, u.kin, d.margin, d.sign, self._check_x,
                     self._check_v, plant._key, plant._key_time, self._first_grid, self.filled,
-                    plant.index.platform_qpos, self.start)
+                    plant.index.platform_qpos, self.start, self.max_steps, self.ended,
+                    self.time_s, self.x_ref_now)
 
     def _allocate(self, rows: int) -> None:
         x, v = np.zeros((self.n, rows, 3)), np.zeros((self.n, rows, 3))

@@ -47,10 +47,21 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from falcon_twin.envs.track_fast import FAST_BACKEND_KWARGS, REWARD_KEYS, TrackRobots
+from falcon_twin.envs.track_fast import (
+    FAST_BACKEND_KWARGS,
+    REWARD_KEYS,
+    TrackRobots,
+    info_views,
+)
 from falcon_twin.envs.track_v0 import track_settings
 
 __all__ = ["TrackVecEnv"]
+
+#: the keys of Track-v0's info, in its order; after a step also the reward terms
+INFO_KEYS = ("time", "family", "error", "error_estimated", "platform_xyz", "x_ref",
+             *REWARD_KEYS)
+_N_PLAIN = len(INFO_KEYS) - len(REWARD_KEYS)
+_REWARD_ROWS = slice(_N_PLAIN, None)  # the reward terms' rows of TrackVecEnv._masks
 
 
 class TrackVecEnv(VectorEnv):
@@ -103,12 +114,15 @@ class TrackVecEnv(VectorEnv):
                          "render_fps": int(round(1.0 / s.control_period))}
         self.autoreset_mode = mode
         self.render_mode = None
-        self.robots = TrackRobots(s, self.num_envs, threads=threads, chunksize=chunksize)
+        self.robots = TrackRobots(s, self.num_envs, threads=threads, chunksize=chunksize,
+                                  max_steps=self.max_episode_steps or 0)
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
         self._seeds: list[int | None] = [None] * self.num_envs
         self._ended = np.zeros(self.num_envs, dtype=bool)
         self._started = False
-        self._mask = np.ones(self.num_envs, dtype=bool)
+        # the info's masks ((8, num_envs), INFO_KEYS' order): True, but the reward terms' of
+        # the robots that a NEXT_STEP step reset
+        self._masks = np.ones((len(INFO_KEYS), self.num_envs), dtype=bool)
 
     # -- gymnasium API ------------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
@@ -146,20 +160,17 @@ class TrackVecEnv(VectorEnv):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3), got "
                              f"{actions.shape}")
         infos = {}
+        masks = self._masks
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            waiting = np.flatnonzero(self._ended)
-            if len(waiting):  # reset in the batch kernel, beside the others' physics
-                rob.step(actions, ~self._ended,
-                         resets=[(int(i), self._rng(int(i)), self.family) for i in waiting])
-                self._time_limit()
-                rob.reward[waiting] = 0.0
-                rob.reward_terms[waiting] = 0.0
-                rob.terminated[waiting] = False
-                rob.truncated[waiting] = False
-                infos = self._reset_masks(waiting)
+            ended = self._ended
+            if ended.any():  # reset in the batch kernel, beside the others' physics
+                stepped = ~ended
+                rob.step(actions, stepped, resets=[(i, self._rng(i), self.family)
+                                                   for i in np.flatnonzero(ended).tolist()])
+                masks[_REWARD_ROWS] = stepped  # no reward terms of the reset robots
             else:
                 rob.step(actions)
-                self._time_limit()
+                masks[_REWARD_ROWS] = True
         elif self.autoreset_mode == AutoresetMode.DISABLED:
             if self._ended.any():
                 raise RuntimeError(
@@ -167,11 +178,11 @@ class TrackVecEnv(VectorEnv):
                     "reset them (options={'reset_mask': ...}) before stepping "
                     "(autoreset_mode DISABLED)")
             rob.step(actions)
-            self._time_limit()
+            masks[_REWARD_ROWS] = True
         else:  # SAME_STEP
             rob.step(actions)
-            self._time_limit()
-            done = np.flatnonzero(rob.terminated | rob.truncated)
+            masks[_REWARD_ROWS] = True
+            done = np.flatnonzero(rob.ended)
             if len(done):
                 final_obs = np.empty(self.num_envs, dtype=object)
                 final_info = np.empty(self.num_envs, dtype=object)
@@ -184,11 +195,15 @@ class TrackVecEnv(VectorEnv):
                 mask[done] = True
                 infos = {"final_obs": final_obs, "_final_obs": mask,
                          "final_info": final_info, "_final_info": mask.copy()}
-        self._ended = rob.terminated | rob.truncated
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
             self._ended[:] = False
+        else:
+            self._ended = rob.ended.copy()
+        out = self._infos(rewards=True)
+        if infos:
+            out.update(infos)
         return (rob.obs.copy(), rob.reward.copy(), rob.terminated.copy(),
-                rob.truncated.copy(), {**self._infos(rewards=True), **infos})
+                rob.truncated.copy(), out)
 
     def close_extras(self, **kwargs) -> None:
         self.robots = None
@@ -208,35 +223,16 @@ class TrackVecEnv(VectorEnv):
             self._rngs[i], self._seeds[i] = seeding.np_random(seed)
         return self._rngs[i]
 
-    def _time_limit(self) -> None:
-        # gym.make's TimeLimit around each Track-v0 robot (max_episode_steps, which
-        # gym.make_vec passes from the registration): truncated once k reaches it
-        if self.max_episode_steps is not None:
-            self.robots.truncated |= self.robots.k >= self.max_episode_steps
-
-    def _reset_masks(self, robots) -> dict:
-        # robots reset within a step have no reward terms: their masks are False
-        mask = np.ones(self.num_envs, dtype=bool)
-        mask[robots] = False
-        return {"_" + key: mask.copy() for key in REWARD_KEYS}
-
     def _infos(self, rewards: bool = False) -> dict:
-        rob = self.robots
-        rows = np.arange(self.num_envs)
-        family = np.empty(self.num_envs, dtype=object)
-        family[:] = rob.families
-        values = {
-            "time": rob.k * self.control_period,
-            "family": family,
-            "error": rob.error.copy(),
-            "error_estimated": rob.error_estimated.copy(),
-            "platform_xyz": rob.x_true.copy(),
-            "x_ref": rob.ref_x[rows, rob.k],
-        }
-        if rewards:
-            values.update(zip(REWARD_KEYS, rob.reward_terms.T.copy(), strict=True))
+        # Track-v0's info of every robot as SyncVectorEnv gathers it: each key's array (new
+        # arrays, views of one copy of the robots' info block) and its "_" mask
+        rob, n = self.robots, self.num_envs
+        values = info_views(rob.info_block.copy(), n)
+        values["family"] = rob.families.copy()
+        masks = self._masks.copy()
         out = {}
-        for key in values:
+        for key, mask in zip(INFO_KEYS if rewards else INFO_KEYS[:_N_PLAIN], masks,
+                             strict=False):
             out[key] = values[key]
-            out["_" + key] = self._mask.copy()
+            out["_" + key] = mask
         return out
