@@ -391,3 +391,35 @@ def test_compiled_draws_are_numpys(family):
             assert fast.bit_generator.state == ref.bit_generator.state
     assert len(seen) == (3 if family == "mixed" else 1)
     assert state_address(np.random.Generator(np.random.Philox(0))) == 0  # NumPy draws only
+
+
+def test_compiled_ball_draws_are_numpys():
+    """The compiled normal (NumPy's ziggurat, its rare tail beyond 3.65 included) and uniform
+    draws of biopsy_targets' candidates: NumPy's values and generator state; a generator that
+    is not PCG64 takes NumPy's draws, with the same references."""
+    from falcon_twin.envs import references
+    from falcon_twin.envs.references_fast import _ball_draws, state_address
+    from falcon_twin.envs.track_fast import TrackRobots
+    from falcon_twin.envs.track_v0 import track_settings
+
+    d, u = np.empty((64, 3)), np.empty((64, 1))
+    tail = 0
+    for seed in range(400):
+        ref, fast = np.random.default_rng(seed), np.random.default_rng(seed)
+        for _ in range(4):
+            expected = ref.normal(size=(64, 3)), ref.uniform(size=(64, 1))
+            _ball_draws(state_address(fast), d, u)
+            np.testing.assert_array_equal(d, expected[0])
+            np.testing.assert_array_equal(u, expected[1])
+            tail += np.count_nonzero(np.abs(d) > 3.6541528853610088)
+        assert fast.bit_generator.state == ref.bit_generator.state
+    assert tail > 0
+    s = track_settings("original")
+    rob = TrackRobots(s, 1)
+    for seed in range(5):
+        r_plain, r_fast = (np.random.Generator(np.random.Philox(seed)) for _ in range(2))
+        plain = references.make_reference("point_to_point", s.params, r_plain, s.duration,
+                                          start=rob.start)
+        fast = rob.draws.draw("point_to_point", r_fast)
+        for x, y in zip(plain(rob.step_grid[:, 0]), fast.fill(rob.step_grid), strict=True):
+            np.testing.assert_array_equal(x, y)

@@ -24,6 +24,7 @@ import math
 
 import numba
 import numpy as np
+from numba.np.random import _constants as _zig
 
 from falcon_twin import kinematics, workspace
 from falcon_twin.control.trajectory import Dwell, MinimumJerk, Sequence, Trajectory
@@ -258,6 +259,10 @@ def _select(cand, lim, kin, det_margin, mode_sign, min_separation, targets, coun
 _PCG64 = np.random.PCG64(0).ctypes
 _next_double = _PCG64.next_double
 _next_uint32 = _PCG64.next_uint32
+_next_uint64 = _PCG64.next_uint64
+# NumPy's ziggurat tables of the standard normal (ziggurat_constants.h), as numba holds them
+_WI, _KI, _FI = _zig.wi_double, _zig.ki_double, _zig.fi_double
+_NOR_R, _NOR_INV_R = _zig.ziggurat_nor_r, _zig.ziggurat_nor_inv_r
 
 
 def state_address(rng: np.random.Generator) -> int:
@@ -335,6 +340,55 @@ def draw_kinds(states, resetting, kinds, start, home, specs):
                 _draw_spec(states[r], kinds[r], start, home, specs[r])
 
 
+@numba.njit(cache=False, nogil=True)
+def _standard_normal(state):
+    # Generator.standard_normal: NumPy's ziggurat (random_standard_normal) on its tables
+    while True:
+        r = _next_uint64(state)
+        idx = r & np.uint64(0xFF)
+        r >>= np.uint64(8)
+        sign = r & np.uint64(1)
+        rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
+        x = rabs * _WI[idx]
+        if sign & np.uint64(1):
+            x = -x
+        if rabs < _KI[idx]:
+            return x
+        if idx == 0:
+            while True:
+                xx = -_NOR_INV_R * math.log1p(-_next_double(state))
+                yy = -math.log1p(-_next_double(state))
+                if yy + yy > xx * xx:
+                    if (rabs >> np.uint64(8)) & np.uint64(1):
+                        return -(_NOR_R + xx)
+                    return _NOR_R + xx
+        elif ((_FI[idx - 1] - _FI[idx]) * _next_double(state) + _FI[idx]
+              < math.exp(-0.5 * x * x)):
+            return x
+
+
+@numba.njit(cache=False, nogil=True)
+def _ball_draws(state, d, u):
+    # biopsy_targets' draws of one batch of candidates: d (64, 3) normal(size=(64, 3)), then
+    # u (64, 1) uniform(size=(64, 1)), C order
+    for m in range(d.shape[0]):
+        for i in range(3):
+            d[m, i] = 0.0 + 1.0 * _standard_normal(state)  # random_normal(0, 1)
+    for m in range(u.shape[0]):
+        u[m, 0] = _uniform(state, 0.0, 1.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _ball_candidates(d, root, radius, start, cand):
+    # biopsy_targets' candidates start + d radius u^(1/3) / |d| (root: u^(1/3) by NumPy,
+    # whose SIMD power rounds unlike the C library's); |d| as np.linalg.norm(d, axis=1)
+    for m in range(d.shape[0]):
+        norm = math.sqrt(d[m, 0] * d[m, 0] + d[m, 1] * d[m, 1] + d[m, 2] * d[m, 2])
+        f = (radius * root[m, 0]) / norm
+        for i in range(3):
+            cand[m, i] = start[i] + d[m, i] * f
+
+
 class CompiledReference(Trajectory):
     """A reference drawn by :class:`FastReferences`: ``family``, its numbers ``spec`` (the
     layout of ``_evaluate``) and ``duration`` as the plain ``Trajectory`` of the same draw."""
@@ -382,6 +436,10 @@ class FastReferences:
         self.spec_size = max(14, 30, 4 + 3 * self.n_targets)
         ax, ay, az, om = _ELLIPSE
         self._ellipse_duration = _LEAD_IN + 2 * math.pi / om  # with_lead_in's, one turn
+        # biopsy_targets' batch of 64 candidates: normal draws, uniform draws, their cube
+        # roots, the candidates
+        self._ball = (np.empty((64, 3)), np.empty((64, 1)), np.empty((64, 1)),
+                      np.empty((64, 3)))
         #: per family (FAMILIES' order): the length of its spec and its reference's duration
         self.spec_sizes = (14, 30, 4 + 3 * self.n_targets)
         self.durations = (self._ellipse_duration, self.duration, math.inf)
@@ -408,10 +466,13 @@ class FastReferences:
         """The reference of a draw (:meth:`spec`) that passed the usable check."""
         return CompiledReference(family, spec, duration, self.duration)
 
-    def spec(self, family: str, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    def spec(self, family: str, rng: np.random.Generator,
+             state: int | None = None) -> tuple[np.ndarray, float]:
         """One draw of ``family`` from ``rng`` before its usable check: the numbers of
         ``_evaluate`` (:attr:`CompiledReference.spec`) and the reference's duration s.
-        :meth:`draw` checks it (``_check`` on :attr:`check_grid`) and redraws."""
+        :meth:`draw` checks it (``_check`` on :attr:`check_grid`) and redraws. ``state``:
+        :func:`state_address` of ``rng`` when the caller has it (a point-to-point draw's
+        normal and uniform draws are compiled on a PCG64 state, else NumPy's)."""
         start = self.start
         if family == "ellipse":  # ellipse_reference
             ax, ay, az, om = _ELLIPSE
@@ -433,11 +494,16 @@ class FastReferences:
         targets[0] = start  # the previous target of the first
         count = 1
         u = self.usable
+        d, uni, root, cand = self._ball
+        state = state_address(rng) if state is None else state
         for _ in range(200):
-            d = rng.normal(size=(64, 3))
-            d *= (DEFAULT_RADIUS * rng.uniform(size=(64, 1)) ** (1 / 3)) / np.linalg.norm(
-                d, axis=1, keepdims=True)
-            cand = start + d
+            if state:
+                _ball_draws(state, d, uni)
+            else:
+                d[:] = rng.normal(size=(64, 3))
+                uni[:] = rng.uniform(size=(64, 1))
+            np.power(uni, 1 / 3, out=root)
+            _ball_candidates(d, root, DEFAULT_RADIUS, start, cand)
             count = _select(cand, u.lim, u.kin, self.margin, self.sign, _SEPARATION, targets,
                             count)
             if count == n + 1:

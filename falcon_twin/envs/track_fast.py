@@ -493,7 +493,7 @@ class TrackRobots:
             draw_kinds(self._states, here, self._kinds, d.start, d.home, self._specs)
             for r, rng in drawn:
                 if here[r] and self._kinds[r] == _KIND["point_to_point"]:
-                    spec, _ = d.spec("point_to_point", rng)
+                    spec, _ = d.spec("point_to_point", rng, int(self._states[r]))
                     self._specs[r, :len(spec)] = spec
             here[:] = False
         return drawn
