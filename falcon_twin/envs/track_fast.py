@@ -65,24 +65,13 @@ FAST_BACKEND_KWARGS = ("encoder", "pwm", "mass_model", "probe", "home", "timeste
 _PLANT_KWARGS = ("mass_model", "probe", "home", "timestep", "integrator", "model_kwargs")
 _FIRST_BLOCK = 32  # reference rows sampled when an episode starts
 _FAMILY_CODE = {**_KIND, tracking.MIXED: -1}  # draw_kinds' kinds (-1: draw the family)
-#: the float keys of Track-v0's info in TrackRobots.info_block (n robots): the key's first
-#: row (a row holds n floats) and the shape of one robot's value; the reward terms' rows 3-5
-#: are TrackRobots.reward_terms (3, n)
-INFO_LAYOUT = {"time": (0, ()), "error": (1, ()), "error_estimated": (2, ()),
-               "reward_error": (3, ()), "reward_effort": (4, ()), "reward_termination": (5, ()),
-               "platform_xyz": (6, (3,)), "x_ref": (9, (3,))}
-_INFO_ROWS = 12
+#: the float keys of Track-v0's info, one robot's value a float: the rows of
+#: TrackRobots.info_scalars (6, n); the last three are TrackRobots.reward_terms
+INFO_SCALARS = ("time", "error", "error_estimated", *REWARD_KEYS)
+#: ... and those whose value is a point (3,) m: TrackRobots.info_vectors (2, n, 3)
+INFO_VECTORS = ("platform_xyz", "x_ref")
 #: the task's reward terms and ends (falcon_twin.envs.tracking.outcome), compiled
 _outcome = numba.njit(cache=True, nogil=True)(tracking.outcome)
-
-
-def info_views(block, n: int) -> dict:
-    """The arrays of the keys of :data:`INFO_LAYOUT`, views of ``block`` ``(12 n,)``."""
-    out = {}
-    for key, (row, shape) in INFO_LAYOUT.items():
-        rows = shape[0] if shape else 1
-        out[key] = block[row * n:(row + rows) * n].reshape((n, *shape))
-    return out
 
 
 @numba.njit(cache=True, nogil=True)
@@ -311,8 +300,9 @@ class TrackRobots:
     :attr:`error_estimated` (m), :attr:`x_true` ``(n, 3)`` m, :attr:`x_ref_now` ``(n, 3)`` m
     (the reference at the step's end), :attr:`time_s` s, :attr:`reward_terms` ``(3, n)``
     (:data:`REWARD_KEYS`) and :attr:`k` (steps since reset) hold the results of the stepped
-    robots. The float results of Track-v0's ``info`` are views of one block,
-    :attr:`info_block` (:data:`INFO_LAYOUT`), so a vector env copies them at once.
+    robots. The float results of Track-v0's ``info`` are rows of two blocks,
+    :attr:`info_scalars` ``(6, n)`` (:data:`INFO_SCALARS`) and :attr:`info_vectors`
+    ``(2, n, 3)`` (:data:`INFO_VECTORS`), so a vector env copies them at once.
     ``max_steps`` > 0: a robot is also truncated when ``k`` reaches it (``TimeLimit``)."""
 
     def __init__(self, settings, n: int, *, parallel: bool | None = None,
@@ -374,13 +364,13 @@ class TrackRobots:
         self.truncated = np.zeros(n, dtype=bool)
         self.ended = np.zeros(n, dtype=bool)
         self.max_steps = int(max_steps)
-        # the info's floats, views of one block (INFO_LAYOUT)
-        self.info_block = np.zeros(_INFO_ROWS * n)
-        v = info_views(self.info_block, n)
-        self.time_s, self.error, self.error_estimated = v["time"], v["error"], v[
-            "error_estimated"]
-        self.x_true, self.x_ref_now = v["platform_xyz"], v["x_ref"]
-        self.reward_terms = self.info_block[3 * n:6 * n].reshape(3, n)  # REWARD_KEYS
+        # the info's floats in two blocks (INFO_SCALARS, INFO_VECTORS), so that a vector env
+        # copies them at once
+        self.info_scalars = np.zeros((len(INFO_SCALARS), n))
+        self.info_vectors = np.zeros((len(INFO_VECTORS), n, 3))
+        self.time_s, self.error, self.error_estimated = self.info_scalars[:3]
+        self.reward_terms = self.info_scalars[3:]  # (3, n), REWARD_KEYS
+        self.x_true, self.x_ref_now = self.info_vectors
         self.action = np.zeros((n, 3))
         self.references = [None] * n
         self.families = np.full(n, None, dtype=object)

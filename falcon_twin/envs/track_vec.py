@@ -47,12 +47,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from falcon_twin.envs.track_fast import (
-    FAST_BACKEND_KWARGS,
-    REWARD_KEYS,
-    TrackRobots,
-    info_views,
-)
+from falcon_twin.envs.track_fast import FAST_BACKEND_KWARGS, REWARD_KEYS, TrackRobots
 from falcon_twin.envs.track_v0 import track_settings
 
 __all__ = ["TrackVecEnv"]
@@ -225,14 +220,15 @@ class TrackVecEnv(VectorEnv):
 
     def _infos(self, rewards: bool = False) -> dict:
         # Track-v0's info of every robot as SyncVectorEnv gathers it: each key's array (new
-        # arrays, views of one copy of the robots' info block) and its "_" mask
-        rob, n = self.robots, self.num_envs
-        values = info_views(rob.info_block.copy(), n)
-        values["family"] = rob.families.copy()
-        masks = self._masks.copy()
-        out = {}
-        for key, mask in zip(INFO_KEYS if rewards else INFO_KEYS[:_N_PLAIN], masks,
-                             strict=False):
-            out[key] = values[key]
-            out["_" + key] = mask
+        # arrays: rows of one copy of the robots' info blocks) and its "_" mask (INFO_KEYS)
+        rob = self.robots
+        f, v, m = rob.info_scalars.copy(), rob.info_vectors.copy(), self._masks.copy()
+        out = {"time": f[0], "_time": m[0], "family": rob.families.copy(), "_family": m[1],
+               "error": f[1], "_error": m[2], "error_estimated": f[2],
+               "_error_estimated": m[3], "platform_xyz": v[0], "_platform_xyz": m[4],
+               "x_ref": v[1], "_x_ref": m[5]}
+        if rewards:  # REWARD_KEYS
+            out.update({"reward_error": f[3], "_reward_error": m[6],
+                        "reward_effort": f[4], "_reward_effort": m[7],
+                        "reward_termination": f[5], "_reward_termination": m[8]})
         return out
