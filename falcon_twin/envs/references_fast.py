@@ -16,6 +16,16 @@ code's order) runs compiled. ``tests/test_envs_vec.py`` compares draws of both p
 
 :func:`~falcon_twin.workspace.usable` point by point (:class:`FastUsable`) lives here too: the
 check of every draw runs on it.
+
+The generator calls themselves are NumPy's when the bit generator is not PCG64; on a PCG64
+generator (``default_rng``, gymnasium's seeding) they run compiled on the generator's own
+state (:func:`state_address`): NumPy's C functions of PCG64 through ctypes with the arithmetic
+of NumPy's distributions (``uniform``, ``integers`` below 2**32, ``normal`` by NumPy's
+ziggurat on its tables), so the values and the generator's state after them are NumPy's
+(``tests/test_envs_vec.py`` compares them over many seeds). :func:`draw_kinds` draws the
+family and an ellipse or random reference of many robots in one call; a point-to-point draw
+keeps NumPy's cube root (``u ** (1/3)``: NumPy's SIMD power and the C library's ``pow`` round
+differently).
 """
 
 from __future__ import annotations

@@ -18,14 +18,20 @@ The reference of an episode is drawn from the robot's generator by
 :func:`falcon_twin.envs.references.make_reference`, compiled) and sampled at the step times
 ``k control_period`` in blocks (32 steps when the episode starts, then twice as many each time
 the robot reaches the end of what is sampled; a sampled trajectory equals its per-step calls
-exactly); the kernel reads the table. A reset is the draw (the generator calls in Python,
-the usable check compiled: most of it) and one compiled call for the homing (MuJoCo's
-keyframe reset through ctypes), the first rows of the reference and the first observation.
+exactly); the kernel reads the table. A reset is the draw (the usable check compiled: most
+of it) and one compiled call for the homing (MuJoCo's keyframe reset through ctypes), the
+first rows of the reference and the first observation.
 
 ``n`` robots step in one parallel loop (``_steps``): a thread runs a robot's period
 (:func:`~falcon_twin.plant.batch.robot_period`) and then its ``_finish_one`` (the function
 a lone robot's ``_finish`` runs), or, for a robot that :meth:`TrackRobots.step` resets, the
-usable check of its first draw and its start; the draws are made before the loop.
+usable check of its first draw and its start, then ``_after`` (the time limit, a reset
+robot's zero reward, whether the episode ended, the info's time and reference point). The
+draws are made before the loop, by one compiled call for all the robots reset
+(:func:`~falcon_twin.envs.references_fast.draw_kinds`: the family of ``"mixed"`` and an
+ellipse or random reference, on each generator's own PCG64 state); a point-to-point draw
+takes a few calls (its cube roots are NumPy's), a generator of another bit generator NumPy's
+draws.
 """
 
 from __future__ import annotations
