@@ -529,18 +529,20 @@ class TrackRobots:
                        self.ref_x, self.reward, self.reward_terms, self.terminated,
                        self.truncated, self.ended, self.time_s, self.x_ref_now)
             return
-        d, u = self.draws, self.usable
+        if self._tail is None:  # the kernel's arguments after the plant's (the same arrays)
+            d, u = self.draws, self.usable
+            self._tail = (
+                self.k, self.hist, self.window, s.control_period, self.cpr, self.home_theta1,
+                self.kin, self.xyz_est, self.fk_ok, self.ref_x, self.ref_v, self.action,
+                self._settings, s.obs_low, s.obs_high, self.theta1, self.theta1_dot,
+                self.x_true, self.obs, self.reward, self.terminated, self.truncated,
+                self.error, self.error_estimated, self.reward_terms, self._scratch,
+                self._resetting, self._reset_ok, self._kinds, self._specs, d.check_grid,
+                u.lim, u.kin, d.margin, d.sign, self._check_x, self._check_v, plant._key,
+                plant._key_time, self._first_grid, self.filled, plant.index.platform_qpos,
+                self.start, self.max_steps, self.ended, self.time_s, self.x_ref_now)
         self._steps(self._threads, self.chunksize, *plant.kernel_args(self.substeps, act),
-                    self.k, self.hist, self.window, s.control_period, self.cpr,
-                    self.home_theta1, self.kin, self.xyz_est, self.fk_ok, self.ref_x,
-                    self.ref_v, self.action, self._settings, s.obs_low, s.obs_high, self.theta1,
-                    self.theta1_dot, self.x_true, self.obs, self.reward, self.terminated,
-                    self.truncated, self.error, self.error_estimated, self.reward_terms,
-                    self._scratch, self._resetting, self._reset_ok, self._kinds, self._specs,
-                    d.check_grid, u.lim, u.kin, d.margin, d.sign, self._check_x,
-                    self._check_v, plant._key, plant._key_time, self._first_grid, self.filled,
-                    plant.index.platform_qpos, self.start, self.max_steps, self.ended,
-                    self.time_s, self.x_ref_now)
+                    *self._tail)
 
     def _allocate(self, rows: int) -> None:
         x, v = np.zeros((self.n, rows, 3)), np.zeros((self.n, rows, 3))
@@ -548,6 +550,7 @@ class TrackRobots:
             m = self.ref_x.shape[1]
             x[:, :m], v[:, :m] = self.ref_x, self.ref_v
         self.ref_x, self.ref_v = x, v
+        self._tail = None  # _compiled's arguments hold the tables
 
     def _sample(self, r: int, rows: int) -> None:
         # the reference of robot r at the next `rows` step times (the table grows when an
