@@ -186,11 +186,12 @@ def test_vector_env_robot_equals_a_lone_env():
         np.testing.assert_array_equal(t[:, i], lt)
 
 
-def test_vector_env_info_is_the_lone_envs_info():
+@pytest.mark.parametrize("n", [1, 3])  # one robot: TrackRobots' lone path
+def test_vector_env_info_is_the_lone_envs_info(n):
     """info of a NEXT_STEP vector env: per robot the values of a lone Track-v0's info (the
     reset's after a reset, the step's after a step), each key with its mask (False only for
     the reward terms of the robots that a step reset), new arrays every call."""
-    n, kwargs = 3, {"duration": 0.1, "family": "mixed"}
+    kwargs = {"duration": 0.1, "family": "mixed"}
     actions = np.random.default_rng(6).uniform(-1, 1, (45, n, 3)).astype(np.float32)
     vec = TrackVecEnv(n, **kwargs)
     lone = [gym.make(TRACK, **kwargs) for _ in range(n)]
@@ -222,7 +223,7 @@ def test_vector_env_info_is_the_lone_envs_info():
                     _, _, t, tr, lone_info[i] = env.step(a[i])
                     done[i] = t or tr
                     assert (t, tr) == (term[i], trunc[i])
-        assert resets >= 3
+        assert resets >= 2
         assert kept[1]["error"] is not kept[2]["error"]
         assert not np.shares_memory(kept[1]["error"], kept[2]["error"])
     finally:
