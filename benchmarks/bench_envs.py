@@ -21,7 +21,7 @@ env steps/s of ``TrackVecEnv(N)`` with random actions and NEXT_STEP autoreset, a
 physics-only limit ``cores x physics steps/s / physics steps per env step``, the physics rate
 measured in the same rounds on one core (MuJoCo's ``mj_step`` through the compiled plant):
 
-    .venv/bin/python benchmarks/bench_envs.py --vector 64 [--seconds 5]
+    .venv/bin/python benchmarks/bench_envs.py --vector 64 [--seconds 5] [--chunksize 0]
 """
 
 from __future__ import annotations
@@ -102,12 +102,13 @@ def track_figures(params, seconds: float, rounds: int = 5) -> dict:
 
 
 def vector_figures(n: int, seconds: float, params=None, rounds: int = 3,
-                   seed: int = 0) -> dict:
-    """Env steps/s of ``TrackVecEnv(n)`` (random actions, NEXT_STEP autoreset) and the
-    physics-only limit in the same rounds: ``cores * physics_rate / substeps`` with
-    ``physics_rate`` the mj_step/s of one robot on one core (the compiled plant stepping
-    1000 physics steps per call, mid-motion) and ``cores`` numba's thread count. Also the
-    plant alone (all ``n`` robots' physics on the threads, no env) as a diagnostic."""
+                   seed: int = 0, chunksize: int = 0) -> dict:
+    """Env steps/s of ``TrackVecEnv(n, chunksize=chunksize)`` (random actions, NEXT_STEP
+    autoreset) and the physics-only limit in the same rounds: ``cores * physics_rate /
+    substeps`` with ``physics_rate`` the mj_step/s of one robot on one core (the compiled
+    plant stepping 1000 physics steps per call, mid-motion) and ``cores`` numba's thread
+    count. Also the plant alone (all ``n`` robots' physics on the threads, no env) as a
+    diagnostic."""
     import statistics
 
     import numba
@@ -116,7 +117,7 @@ def vector_figures(n: int, seconds: float, params=None, rounds: int = 3,
     from falcon_twin.envs.track_vec import TrackVecEnv
     from falcon_twin.plant.batch import BatchPlant
 
-    env = TrackVecEnv(n, params=params)
+    env = TrackVecEnv(n, params=params, chunksize=chunksize)
     substeps = env.robots.substeps
     one = BatchPlant(env.params, 1, parallel=False)
     many = BatchPlant(env.params, n)
@@ -162,7 +163,8 @@ def vector_figures(n: int, seconds: float, params=None, rounds: int = 3,
                                           for v, p in zip(vec, physics, strict=True)),
             "episode_steps": 1.0 / max(statistics.median(resets), 1e-12),
             "cpu": statistics.median(cpu), "cpu_physics": statistics.median(cpu_physics),
-            "load": os.getloadavg()[0]}
+            "load": os.getloadavg()[0], "chunksize": chunksize,
+            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "")}
 
 
 def gain_tuning_figures(presets=("original", "optimized"), *, evaluations: int = 6,
@@ -322,6 +324,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="Track-v0 / Reacher-v5 rounds, alternated (default 5)")
     parser.add_argument("--vector", type=int, default=None, metavar="N",
                         help="instead: the batched env of N robots against the physics limit")
+    parser.add_argument("--chunksize", type=int, default=0,
+                        help="--vector: robots per chunk handed to a free thread (default 0: "
+                             "numba's static split); OMP_WAIT_POLICY=ACTIVE in the "
+                             "environment overrides the benchmark's PASSIVE")
     parser.add_argument("--json", default=None, metavar="FILE",
                         help="write the figures and their context here (default "
                              "results/bench_envs.json; with --vector "
@@ -335,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     mode = "vector" if args.vector is not None else "gain_tuning" if args.gain_tuning else ""
     path = args.json or f"results/bench_envs{'_' + mode if mode else ''}.json"
     if args.vector is not None:
-        f = vector_figures(args.vector, args.seconds, args.robot)
+        f = vector_figures(args.vector, args.seconds, args.robot, chunksize=args.chunksize)
         print(f"TrackVecEnv, {f['n']} robots ({args.robot.name}), random actions, NEXT_STEP "
               f"autoreset (an episode every {f['episode_steps']:.0f} env steps): "
               f"{f['vec']:,.0f} env steps/s")
@@ -347,7 +353,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"CPU time per env step: {f['cpu'] * 1e6:.0f} us (all threads), of which the "
               f"physics' own {f['cpu_physics'] * 1e6:.0f} us ({f['substeps']} mj_step)")
         print(f"fraction of the limit: {f['fraction']:.0%} (goal >= 70 %; load average "
-              f"{f['load']:.1f} on {os.cpu_count()} CPUs)")
+              f"{f['load']:.1f} on {os.cpu_count()} CPUs; chunksize {f['chunksize']}, "
+              f"OMP_WAIT_POLICY {f['omp_wait_policy'] or 'unset'})")
         bench.write(path, {"robot": args.robot.name, "seconds": args.seconds, **f},
                     [goal("TrackVecEnv, fraction of the physics-only limit", f["fraction"],
                           ">=", 0.7)])
