@@ -428,13 +428,13 @@ class TrackRobots:
         if plant.pwm != "ideal":
             plant.set_duty(self.action * self.settings.duty_limit)
         drawn = []
-        if resets and self.n == 1:  # the lone robot is not stepped: reset it alone
-            for r, rng, family in resets:
-                self.reset_robot(r, rng, family)
-                self._resetting[r] = True
-        elif resets:
-            drawn = self._draw(resets)
         try:
+            if resets and self.n == 1:  # the lone robot is not stepped: reset it alone
+                for r, rng, family in resets:
+                    self.reset_robot(r, rng, family)
+                    self._resetting[r] = True
+            elif resets:
+                drawn = self._draw(resets)
             self._compiled(act)
             d = self.draws
             for r, rng in drawn:
@@ -450,6 +450,7 @@ class TrackRobots:
         finally:
             if resets:
                 self._resetting[:] = False
+                self._draw_here[:] = False
         if not self.fk_ok.all():
             self._fallback(np.flatnonzero(~self.fk_ok & act))
 
@@ -491,7 +492,6 @@ class TrackRobots:
                 if here[r] and self._kinds[r] == _KIND["point_to_point"]:
                     spec, _ = d.spec("point_to_point", rng, int(self._states[r]))
                     self._specs[r, :len(spec)] = spec
-            here[:] = False
         return drawn
 
     def _begin(self, r: int, family: str, ref) -> None:

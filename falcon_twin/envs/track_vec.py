@@ -115,7 +115,7 @@ class TrackVecEnv(VectorEnv):
         self._seeds: list[int | None] = [None] * self.num_envs
         self._ended = np.zeros(self.num_envs, dtype=bool)
         self._started = False
-        # the info's masks ((8, num_envs), INFO_KEYS' order): True, but the reward terms' of
+        # the info's masks ((9, num_envs), INFO_KEYS' order): True, but the reward terms' of
         # the robots that a NEXT_STEP step reset
         self._masks = np.ones((len(INFO_KEYS), self.num_envs), dtype=bool)
 
