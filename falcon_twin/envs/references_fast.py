@@ -16,6 +16,16 @@ code's order) runs compiled. ``tests/test_envs_vec.py`` compares draws of both p
 
 :func:`~falcon_twin.workspace.usable` point by point (:class:`FastUsable`) lives here too: the
 check of every draw runs on it.
+
+The generator calls themselves are NumPy's when the bit generator is not PCG64; on a PCG64
+generator (``default_rng``, gymnasium's seeding) they run compiled on the generator's own
+state (:func:`state_address`): NumPy's C functions of PCG64 through ctypes with the arithmetic
+of NumPy's distributions (``uniform``, ``integers`` below 2**32, ``normal`` by NumPy's
+ziggurat on its tables), so the values and the generator's state after them are NumPy's
+(``tests/test_envs_vec.py`` compares them over many seeds). :func:`draw_kinds` draws the
+family and an ellipse or random reference of many robots in one call; a point-to-point draw
+keeps NumPy's cube root (``u ** (1/3)``: NumPy's SIMD power and the C library's ``pow`` round
+differently).
 """
 
 from __future__ import annotations
@@ -24,6 +34,7 @@ import math
 
 import numba
 import numpy as np
+from numba.np.random import _constants as _zig
 
 from falcon_twin import kinematics, workspace
 from falcon_twin.control.trajectory import Dwell, MinimumJerk, Sequence, Trajectory
@@ -34,7 +45,8 @@ from falcon_twin.envs.references import (
     NoUsableReferenceError,
 )
 
-__all__ = ["FastUsable", "FastReferences", "CompiledReference"]
+__all__ = ["FastUsable", "FastReferences", "CompiledReference", "draw_kinds",
+           "state_address"]
 
 # the keywords of the plain makers (their defaults)
 _LEAD_IN = 0.5  # ellipse_reference
@@ -248,6 +260,145 @@ def _select(cand, lim, kin, det_margin, mode_sign, min_separation, targets, coun
     return count
 
 
+# The generator calls of the draws, compiled: NumPy's own C functions of the PCG64 bit
+# generator (the default of numpy.random.default_rng and gymnasium's seeding), called
+# through ctypes on a Generator's state, with the arithmetic of NumPy's distributions
+# (random_uniform, buffered_bounded_lemire_uint32). The state is the Generator's own, so a
+# compiled draw and a NumPy draw may follow each other on one generator.
+# tests/test_envs_vec.py compares draws and the generator's state after them with NumPy's.
+_PCG64 = np.random.PCG64(0).ctypes
+_next_double = _PCG64.next_double
+_next_uint32 = _PCG64.next_uint32
+_next_uint64 = _PCG64.next_uint64
+# NumPy's ziggurat tables of the standard normal (ziggurat_constants.h), as numba holds them
+_WI, _KI, _FI = _zig.wi_double, _zig.ki_double, _zig.fi_double
+_NOR_R, _NOR_INV_R = _zig.ziggurat_nor_r, _zig.ziggurat_nor_inv_r
+
+
+def state_address(rng: np.random.Generator) -> int:
+    """The address of ``rng``'s bit generator state for the compiled draws, or 0 when its bit
+    generator is not PCG64 (then only NumPy draws from it)."""
+    bg = rng.bit_generator
+    return int(bg.ctypes.state_address) if type(bg) is np.random.PCG64 else 0
+
+
+@numba.njit(cache=False, nogil=True)  # calls C through ctypes pointers
+def _uniform(state, low, high):
+    # Generator.uniform(low, high): random_uniform, low + (high - low) next_double
+    return low + (high - low) * _next_double(state)
+
+
+@numba.njit(cache=False, nogil=True)
+def _integers(state, high):
+    # Generator.integers(high) (int64, 0 <= v < high < 2**32): random_bounded_uint64_fill's
+    # 32-bit path, Lemire's multiply-shift with rejection (buffered_bounded_lemire_uint32)
+    rng = np.uint64(high - 1)
+    excl = rng + np.uint64(1)
+    m = np.uint64(_next_uint32(state)) * excl
+    leftover = m & np.uint64(0xFFFFFFFF)
+    if leftover < excl:
+        threshold = (np.uint64(0xFFFFFFFF) - rng) % excl
+        while leftover < threshold:
+            m = np.uint64(_next_uint32(state)) * excl
+            leftover = m & np.uint64(0xFFFFFFFF)
+    return np.int64(m >> np.uint64(32))
+
+
+@numba.njit(cache=False, nogil=True)
+def _draw_spec(state, kind, start, home, spec):
+    # FastReferences.spec of an ellipse (kind 0) or a random (kind 1) reference from the
+    # generator at `state`, into spec[:14] or spec[:30] (the same calls and arithmetic)
+    if kind == 0:  # ellipse_reference
+        ax, ay, az, om = _ELLIPSE
+        phase = _uniform(state, 0.0, 2 * math.pi)
+        a = om * 0.0 + phase  # Ellipse at t = 0: the end of the lead-in
+        for i in range(3):
+            spec[i] = start[i]
+            spec[6 + i] = home[i]
+        spec[3] = home[0] + ax * math.cos(a)
+        spec[4] = home[1] + ay * math.sin(a)
+        spec[5] = home[2] + az * math.sin(a)
+        spec[9], spec[10], spec[11], spec[12], spec[13] = ax, ay, az, om, phase
+        return
+    # random_smooth: w, ph, a (3, 3) each, drawn in that order, C order
+    lo, hi = _BAND
+    for j in range(9):
+        spec[12 + j] = 2 * math.pi * _uniform(state, lo, hi)
+    for j in range(9):
+        spec[21 + j] = _uniform(state, 0.0, 2 * math.pi)
+    for j in range(9):
+        spec[3 + j] = _uniform(state, 0.2, 1.0)
+    for i in range(3):  # a *= 0.5 radius / a.sum(axis=0)
+        f = 0.5 * DEFAULT_RADIUS / ((spec[3 + i] + spec[6 + i]) + spec[9 + i])
+        for k in range(3):
+            spec[3 + 3 * k + i] *= f
+        spec[i] = start[i]
+
+
+@numba.njit(cache=False, nogil=True)
+def draw_kinds(states, resetting, kinds, start, home, specs):
+    """The first draw of each robot of ``resetting`` (bool ``(n,)``) from its generator's
+    state (``states`` ``(n,)``, :func:`state_address`): the family when ``kinds[r]`` is -1
+    (``"mixed"``: ``integers(3)`` into ``kinds[r]``), then an ellipse or random reference's
+    spec into ``specs[r]``; a point-to-point robot (kind 2) keeps its spec for NumPy
+    (:meth:`FastReferences.spec`). The calls of ``episode_family`` and ``spec``."""
+    for r in range(resetting.shape[0]):
+        if resetting[r]:
+            if kinds[r] < 0:
+                kinds[r] = _integers(states[r], len(FAMILIES))
+            if kinds[r] < 2:
+                _draw_spec(states[r], kinds[r], start, home, specs[r])
+
+
+@numba.njit(cache=False, nogil=True)
+def _standard_normal(state):
+    # Generator.standard_normal: NumPy's ziggurat (random_standard_normal) on its tables
+    while True:
+        r = _next_uint64(state)
+        idx = r & np.uint64(0xFF)
+        r >>= np.uint64(8)
+        sign = r & np.uint64(1)
+        rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
+        x = rabs * _WI[idx]
+        if sign & np.uint64(1):
+            x = -x
+        if rabs < _KI[idx]:
+            return x
+        if idx == 0:
+            while True:
+                xx = -_NOR_INV_R * math.log1p(-_next_double(state))
+                yy = -math.log1p(-_next_double(state))
+                if yy + yy > xx * xx:
+                    if (rabs >> np.uint64(8)) & np.uint64(1):
+                        return -(_NOR_R + xx)
+                    return _NOR_R + xx
+        elif ((_FI[idx - 1] - _FI[idx]) * _next_double(state) + _FI[idx]
+              < math.exp(-0.5 * x * x)):
+            return x
+
+
+@numba.njit(cache=False, nogil=True)
+def _ball_draws(state, d, u):
+    # biopsy_targets' draws of one batch of candidates: d (64, 3) normal(size=(64, 3)), then
+    # u (64, 1) uniform(size=(64, 1)), C order
+    for m in range(d.shape[0]):
+        for i in range(3):
+            d[m, i] = 0.0 + 1.0 * _standard_normal(state)  # random_normal(0, 1)
+    for m in range(u.shape[0]):
+        u[m, 0] = _uniform(state, 0.0, 1.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _ball_candidates(d, root, radius, start, cand):
+    # biopsy_targets' candidates start + d radius u^(1/3) / |d| (root: u^(1/3) by NumPy,
+    # whose SIMD power rounds unlike the C library's); |d| as np.linalg.norm(d, axis=1)
+    for m in range(d.shape[0]):
+        norm = math.sqrt(d[m, 0] * d[m, 0] + d[m, 1] * d[m, 1] + d[m, 2] * d[m, 2])
+        f = (radius * root[m, 0]) / norm
+        for i in range(3):
+            cand[m, i] = start[i] + d[m, i] * f
+
+
 class CompiledReference(Trajectory):
     """A reference drawn by :class:`FastReferences`: ``family``, its numbers ``spec`` (the
     layout of ``_evaluate``) and ``duration`` as the plain ``Trajectory`` of the same draw."""
@@ -295,6 +446,13 @@ class FastReferences:
         self.spec_size = max(14, 30, 4 + 3 * self.n_targets)
         ax, ay, az, om = _ELLIPSE
         self._ellipse_duration = _LEAD_IN + 2 * math.pi / om  # with_lead_in's, one turn
+        # biopsy_targets' batch of 64 candidates: normal draws, uniform draws, their cube
+        # roots, the candidates
+        self._ball = (np.empty((64, 3)), np.empty((64, 1)), np.empty((64, 1)),
+                      np.empty((64, 3)))
+        #: per family (FAMILIES' order): the length of its spec and its reference's duration
+        self.spec_sizes = (14, 30, 4 + 3 * self.n_targets)
+        self.durations = (self._ellipse_duration, self.duration, math.inf)
 
     def draw(self, family: str, rng: np.random.Generator, tried: int = 0) -> CompiledReference:
         """A reference of ``family`` (one of :data:`~falcon_twin.envs.references.FAMILIES`)
@@ -318,10 +476,13 @@ class FastReferences:
         """The reference of a draw (:meth:`spec`) that passed the usable check."""
         return CompiledReference(family, spec, duration, self.duration)
 
-    def spec(self, family: str, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    def spec(self, family: str, rng: np.random.Generator,
+             state: int | None = None) -> tuple[np.ndarray, float]:
         """One draw of ``family`` from ``rng`` before its usable check: the numbers of
         ``_evaluate`` (:attr:`CompiledReference.spec`) and the reference's duration s.
-        :meth:`draw` checks it (``_check`` on :attr:`check_grid`) and redraws."""
+        :meth:`draw` checks it (``_check`` on :attr:`check_grid`) and redraws. ``state``:
+        :func:`state_address` of ``rng`` when the caller has it (a point-to-point draw's
+        normal and uniform draws are compiled on a PCG64 state, else NumPy's)."""
         start = self.start
         if family == "ellipse":  # ellipse_reference
             ax, ay, az, om = _ELLIPSE
@@ -343,11 +504,16 @@ class FastReferences:
         targets[0] = start  # the previous target of the first
         count = 1
         u = self.usable
+        d, uni, root, cand = self._ball
+        state = state_address(rng) if state is None else state
         for _ in range(200):
-            d = rng.normal(size=(64, 3))
-            d *= (DEFAULT_RADIUS * rng.uniform(size=(64, 1)) ** (1 / 3)) / np.linalg.norm(
-                d, axis=1, keepdims=True)
-            cand = start + d
+            if state:
+                _ball_draws(state, d, uni)
+            else:
+                d[:] = rng.normal(size=(64, 3))
+                uni[:] = rng.uniform(size=(64, 1))
+            np.power(uni, 1 / 3, out=root)
+            _ball_candidates(d, root, DEFAULT_RADIUS, start, cand)
             count = _select(cand, u.lim, u.kin, self.margin, self.sign, _SEPARATION, targets,
                             count)
             if count == n + 1:
