@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import ctypes
 import functools
 import math
 import os
@@ -258,22 +257,12 @@ def _project(model, data, neq_rows):
 
 
 # The projection at C speed: the plant's fast path (falcon_twin.plant.fast) calls MuJoCo's C
-# functions through ctypes from numba; the same here for mj_step2/mj_step1, mj_jacSite and
-# mj_integratePos, on the live MjData (site_xpos, qpos, qvel are views of its buffer).
-_lib = fast._lib
+# functions through ctypes from numba; the same bindings here for mj_step2/mj_step1,
+# mj_jacSite, mj_integratePos and mj_solveM, on the live MjData (site_xpos, qpos, qvel are
+# views of its buffer).
 _c_step1, _c_step2 = fast._mj_step1, fast._mj_step2
-_c_jac_site = _lib.mj_jacSite
-_c_jac_site.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
-                        ctypes.c_int]
-_c_jac_site.restype = None
-_c_integrate_pos = _lib.mj_integratePos
-_c_integrate_pos.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
-                             ctypes.c_double]
-_c_integrate_pos.restype = None
-_c_solve_m = _lib.mj_solveM
-_c_solve_m.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
-                       ctypes.c_int]
-_c_solve_m.restype = None
+_c_jac_site, _c_integrate_pos, _c_solve_m = fast._mj_jacSite, fast._mj_integratePos, \
+    fast._mj_solveM
 
 
 @numba.njit(cache=False)  # ctypes pointers: not cacheable on disk
