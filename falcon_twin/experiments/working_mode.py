@@ -31,7 +31,14 @@ import numpy as np
 from tqdm import tqdm
 
 from falcon_twin import kinematics, workspace
-from falcon_twin.model import AssemblyError, ModelIndex, build, names, qpos_from_angles
+from falcon_twin.model import (
+    AssemblyError,
+    ModelIndex,
+    build,
+    limited_hinges,
+    names,
+    qpos_from_angles,
+)
 from falcon_twin.model.mjcf import plate_radius
 from falcon_twin.model.stops import working_stops
 from falcon_twin.params import PRESETS, FalconParams
@@ -161,8 +168,7 @@ def check_design(
     dt = model.opt.timestep
     home = workspace.home_position(params)
     sign = np.sign(kinematics.det_Ar(params, home))
-    hinges = [j for j in range(model.njnt)
-              if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE and model.jnt_limited[j]]
+    hinges = limited_hinges(model)
     hadr = model.jnt_qposadr[hinges]
     lo, hi = model.jnt_range[hinges, 0], model.jnt_range[hinges, 1]
 

@@ -8,6 +8,7 @@ from falcon_twin.model import names
 from falcon_twin.model.analysis import (
     ModelIndex,
     gravity_torques,
+    limited_hinges,
     loop_jacobian,
     loop_misfit,
     mobility,
@@ -22,6 +23,7 @@ from falcon_twin.model.stops import WorkingStops, working_stops
 
 __all__ = [
     "names",
+    "limited_hinges",
     "build",
     "compile_model",
     "leg_geometry",

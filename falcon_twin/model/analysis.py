@@ -19,6 +19,7 @@ __all__ = [
     "set_platform_force",
     "loop_jacobian",
     "loop_misfit",
+    "limited_hinges",
     "mobility",
     "motion_basis",
     "platform_rotation",
@@ -76,6 +77,13 @@ def loop_misfit(model: mujoco.MjModel, data: mujoco.MjData) -> float:
         return 0.0
     d = data.site_xpos[idx.loop_sites[:, 0]] - data.site_xpos[idx.loop_sites[:, 1]]
     return float(np.max(np.linalg.norm(d, axis=-1)))
+
+
+def limited_hinges(model: mujoco.MjModel) -> np.ndarray:
+    """Joint ids of the hinges with a range (the joint stops: motors and knees, not the rods'
+    hinges), in joint order."""
+    return np.flatnonzero(model.jnt_limited.astype(bool)
+                          & (model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE))
 
 
 def _null_space(J: np.ndarray, rtol: float) -> np.ndarray:

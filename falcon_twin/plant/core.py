@@ -53,6 +53,7 @@ from falcon_twin.model import (
     MASS_MODELS,
     ModelIndex,
     build,
+    limited_hinges,
     names,
     qpos_from_angles,
     set_platform_force,
@@ -217,8 +218,7 @@ class Plant:
                                else min(self.loop_gate, float(loop_stop_gate)))
         self.loop_projections = 0
         load_callbacks()  # before close_loops or period compile (they bake them in)
-        hinges = np.flatnonzero(model.jnt_limited.astype(bool)
-                                & (model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE))
+        hinges = limited_hinges(model)
         #: the loop site pairs etc. (layout of falcon_twin.plant.fast's ``index``)
         self._index = np.concatenate([
             self.index.motor_qpos, self.index.motor_dof,
