@@ -54,7 +54,7 @@ from falcon_twin.experiments.working_mode import (
     _usable_poses,
     random_designs,
 )
-from falcon_twin.model import ModelIndex, names
+from falcon_twin.model import ModelIndex, limited_hinges, names
 from falcon_twin.model.stops import working_stops
 from falcon_twin.params import PRESETS, FalconParams
 from falcon_twin.plant import fast
@@ -212,27 +212,20 @@ def variant_model(params: FalconParams, v: Variant) -> mujoco.MjModel:
 
 
 @numba.njit(cache=True)
-def _min_norm(J, r, v, eps, X=None):
-    """Minimum-norm corrections ``dq = -X^T (J X^T + eps I)^-1 r`` and ``dv`` likewise for
-    ``J v``, with ``X = J`` (Euclidean in joint space) or ``X = J M^-1`` (kinetic-energy metric):
-    one Cholesky factorisation of the (rank-deficient: 18 rows of rank 15, regularised) loop
-    Gram matrix, both right-hand sides."""
-    n = J.shape[0]
+def _min_norm(J, r, v, X=None):
+    """Minimum-norm corrections ``dq``, ``dv`` of the loop residual ``r`` and of ``J v``, with
+    ``X = J`` (Euclidean in joint space) or ``X = J M^-1`` (kinetic-energy metric): the
+    plant's :func:`falcon_twin.plant.fast._loop_correction` (the regularised Gram matrix of
+    18 rows of rank 15, one Cholesky factorisation for both right-hand sides)."""
     if X is None:
         X = J
-    A = J @ X.T
-    scale = 0.0
-    for i in range(n):
-        scale += A[i, i]
-    for i in range(n):
-        A[i, i] += eps * scale / n
-    L = np.linalg.cholesky(A)
-    rhs = np.empty((n, 2))
+    rhs = np.empty((J.shape[0], 2))
     rhs[:, 0] = r
     rhs[:, 1] = J @ v
-    y = np.linalg.solve(L, rhs)  # L y = rhs
-    x = np.linalg.solve(L.T, y)  # L^T x = y
-    return -(X.T @ x[:, 0]), -(X.T @ x[:, 1])
+    dq = np.empty(J.shape[1])
+    dv = np.empty(J.shape[1])
+    fast._loop_correction(X, J, rhs, dq, dv)
+    return dq, dv
 
 
 @numba.njit(cache=True)
@@ -251,7 +244,7 @@ def _project(model, data, neq_rows):
     velocities projected onto the loops' tangent space (minimum norm, :func:`_min_norm`)."""
     mujoco.mj_fwdPosition(model, data)
     J = data.efc_J[:neq_rows * model.nv].reshape(neq_rows, model.nv)
-    dq, dv = _min_norm(J, data.efc_pos[:neq_rows], data.qvel, 1e-12)
+    dq, dv = _min_norm(J, data.efc_pos[:neq_rows], data.qvel)
     mujoco.mj_integratePos(model, data.qpos, dq, 1.0)
     data.qvel += dv
 
@@ -299,9 +292,9 @@ def _c_rollout(model_ptr, data_ptr, ctrl_seq, ctrl, qpos, qvel, site_xpos, s1, s
                         J[3 * k + a, b] = j1[a, b] - j2[a, b]
             if weighted:
                 _c_solve_m(model_ptr, data_ptr, X.ctypes.data, J.ctypes.data, 3 * nl)
-                dq, dv = _min_norm(J, r, qvel, 1e-12, X)
+                dq, dv = _min_norm(J, r, qvel, X)
             else:
-                dq, dv = _min_norm(J, r, qvel, 1e-12)
+                dq, dv = _min_norm(J, r, qvel)
             _c_integrate_pos(model_ptr, qpos.ctypes.data, dq.ctypes.data, 1.0)
             for b in range(nv):
                 qvel[b] += dv[b]
@@ -378,8 +371,7 @@ def evaluate(params: FalconParams, v: Variant, *, n_drops: int, drop_s: float, n
     rng = np.random.default_rng(seed)
     home = workspace.home_position(params)
     sign = np.sign(kinematics.det_Ar(params, home))
-    hinges = [j for j in range(model.njnt)
-              if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE and model.jnt_limited[j]]
+    hinges = limited_hinges(model)
     hadr = model.jnt_qposadr[hinges]
     lo, hi = model.jnt_range[hinges, 0], model.jnt_range[hinges, 1]
     knees = [model.joint(names.knee_joint(i)).qposadr[0] for i in names.LEGS]
