@@ -60,6 +60,8 @@ def main(argv: list[str] | None = None) -> dict:
     fl = dict(joint_limits=False)  # faithful mode
     evaluate_designs(base, xyz, sample[:2], zs, **fl)  # compile (or load the cache)
     evaluate_designs(base, xyz, sample[:2], zs, wellposed=True)
+    # ... and the extended-precision path, on a Table 2 set near a parallel singularity
+    evaluate_designs(base, xyz, [[0.15, 0.14, 0.03, 0.14, 0.02]], [0.1], **fl)
     t = time.perf_counter()
     out = evaluate_designs(base, xyz, sample, zs, **fl)
     t_kernel_sample = time.perf_counter() - t

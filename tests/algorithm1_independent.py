@@ -44,14 +44,17 @@ from numba import prange
 
 
 def algorithm1_sums(X, Y, Z, designs, zs, c, s, phis, limits, ranges, reached, sum_w,
-                    sum_cond):
+                    sum_cond, point_w, point_cond):
     """Algorithm 1 lines 8-15 for every set.
 
     ``X, Y, Z (N,)`` the cloud (m, base frame); ``designs (n, 5)`` rows ``[a, b, d, r, pv0]``
     (m); ``zs (n_z,)`` shifts (m); ``c, s`` (m) and ``phis (3,)`` (rad) fixed; ``limits``
     bool and ``ranges (3, 2)`` rad for ``th1``, ``th2 - th1``, ``th3``. Writes ``reached``
-    ``(n, n_z)`` int64, ``sum_w`` and ``sum_cond`` ``(n, n_z)`` float64.
+    ``(n, n_z)`` int64, ``sum_w`` and ``sum_cond`` ``(n, n_z)`` float64, and, when
+    ``point_w`` and ``point_cond`` are ``(n, n_z, N)`` (not empty), each reached point's
+    ``w`` and ``w / |det A_r|`` (0 where it is not reached).
     """
+    record = point_w.shape[0] > 0
     npts = X.shape[0]
     nz = zs.shape[0]
     for k in prange(designs.shape[0]):
@@ -156,16 +159,64 @@ def algorithm1_sums(X, Y, Z, designs, zs, c, s, phis, limits, ranges, reached, s
                 reached[k, iz] += 1  # line 12
                 sum_w[k, iz] += w  # line 13
                 sum_cond[k, iz] += w / abs(detA)
+                if record:
+                    point_w[k, iz, j] = w
+                    point_cond[k, iz, j] = w / abs(detA)
 
 
 #: the same function compiled (numba, threads over the parameter sets)
 algorithm1_sums_fast = numba.njit(parallel=True, cache=True)(algorithm1_sums)
 
 
-def evaluate(params, cloud_xyz, designs, zs, *, joint_limits=False, fast=True):
+def point_w_extended(params, design, z, xyz, digits=40):
+    """Eq 44 at reached points ``xyz (M, 3)`` of one design ``[a, b, d, r, pv0]`` and shift
+    ``z`` with ``digits`` decimal digits (mpmath), rounded to float64: the steps of
+    :func:`algorithm1_sums` (the ``-`` root of eq 12 in the plain form, eq 13 with the
+    quadrant), every input taken as the exact value of its float64 number."""
+    import mpmath
+
+    out = np.empty(len(xyz))
+    with mpmath.workdps(digits):
+        mpf = mpmath.mpf
+        a, b, d, r, pv0 = (mpf(float(v)) for v in design)
+        c, s = mpf(float(params.c)), mpf(float(params.s))
+        phis = [mpf(float(p)) for p in params.phi]
+        for n, (x, y, pz) in enumerate(np.asarray(xyz, dtype=float)):
+            x, y = mpf(float(x)), mpf(float(y))
+            pw = mpf(float(pz)) + mpf(float(z))  # line 9
+            A = mpmath.matrix(3, 3)
+            B = []
+            for i, phi in enumerate(phis):
+                pu = mpmath.cos(phi) * x + mpmath.sin(phi) * y - r  # eq 8
+                pv = -mpmath.sin(phi) * x + mpmath.cos(phi) * y + pv0  # eq 8
+                c3 = (pv - s) / b  # eq 9
+                s3 = mpmath.sqrt(1 - c3 * c3)
+                K = 2 * d + b * s3
+                l0 = pw * pw + pu * pu + 2 * c * pu - K * K - 2 * a * pu + (a - c) ** 2  # eq 11
+                l1 = -4 * a * pw  # eq 11
+                l2 = pw * pw + pu * pu + 2 * c * pu - K * K + 2 * a * pu + (a + c) ** 2
+                t = (-l1 - mpmath.sqrt(l1 * l1 - 4 * l2 * l0)) / (2 * l2)  # eq 12, '-' root
+                th1 = 2 * mpmath.atan(t)
+                th2 = mpmath.atan2(pw - a * mpmath.sin(th1), pu - a * mpmath.cos(th1) + c)
+                A[i, 0] = mpmath.cos(th2) * s3 * mpmath.cos(phi) - c3 * mpmath.sin(phi)  # 24
+                A[i, 1] = mpmath.cos(th2) * s3 * mpmath.sin(phi) + c3 * mpmath.cos(phi)  # 25
+                A[i, 2] = mpmath.sin(th2) * s3  # eq 26
+                B.append(a * mpmath.sin(th2 - th1) * s3)  # eq 27
+            out[n] = float(abs(B[0] * B[1] * B[2] / mpmath.det(A)))  # eq 44 = |det J|
+    return out
+
+
+def evaluate(params, cloud_xyz, designs, zs, *, joint_limits=False, fast=True,
+             refine_tol=None):
     """Run :func:`algorithm1_sums` with the fixed part (``c, s, phi`` and, with
     ``joint_limits``, the joint ranges) of ``params``; ``designs (n, 5)`` and ``zs (n_z,)``
-    metres. Returns ``(reached, sum_w, sum_cond)``, each ``(n, n_z)``."""
+    metres. Returns ``(reached, sum_w, sum_cond)``, each ``(n, n_z)``.
+
+    ``refine_tol``: where ``eps * sum_cond / sum_w`` (the estimated relative rounding error
+    of ``sum_w``) exceeds it, every reached point with ``w / |det A_r|`` above
+    ``refine_tol sum_w / (eps n_reached)`` is recomputed by :func:`point_w_extended`; the
+    points left then keep less than ``refine_tol``, and ``sum_cond`` sums over them only.
+    """
     xyz = np.asarray(cloud_xyz, dtype=float)
     designs = np.ascontiguousarray(designs, dtype=float)
     zs = np.ascontiguousarray(zs, dtype=float)
@@ -176,8 +227,30 @@ def evaluate(params, cloud_xyz, designs, zs, *, joint_limits=False, fast=True):
     ranges = np.array([params.theta1_range, params.theta2_rel_range, params.theta3_range],
                       dtype=float)
     fn = algorithm1_sums_fast if fast else algorithm1_sums
-    fn(np.ascontiguousarray(xyz[:, 0]), np.ascontiguousarray(xyz[:, 1]),
-       np.ascontiguousarray(xyz[:, 2]), designs, zs, float(params.c), float(params.s),
-       np.asarray(params.phi, dtype=float), bool(joint_limits), ranges, reached, sum_w,
-       sum_cond)
+    cols = [np.ascontiguousarray(xyz[:, i]) for i in range(3)]
+    fixed = (float(params.c), float(params.s), np.asarray(params.phi, dtype=float),
+             bool(joint_limits), ranges)
+    none = np.zeros((0, 0, 0))
+    fn(*cols, designs, zs, *fixed, reached, sum_w, sum_cond, none, none)
+    if refine_tol is None:
+        return reached, sum_w, sum_cond
+    eps = np.finfo(float).eps
+    for iz in range(nz):
+        ks = np.flatnonzero((reached[:, iz] > 0) & ~(eps * sum_cond[:, iz]
+                                                      <= refine_tol * sum_w[:, iz]))
+        if ks.size == 0:
+            continue
+        m = ks.size
+        r1, w1, c1 = np.zeros((m, 1), np.int64), np.zeros((m, 1)), np.zeros((m, 1))
+        pw, pc = np.zeros((m, 1, len(xyz))), np.zeros((m, 1, len(xyz)))
+        fn(*cols, designs[ks], zs[iz:iz + 1], *fixed, r1, w1, c1, pw, pc)
+        assert np.array_equal(r1[:, 0], reached[ks, iz])
+        for row, k in enumerate(ks):
+            w, cond = pw[row, 0], pc[row, 0]
+            limit = refine_tol * w.sum() / (eps * reached[k, iz])
+            sel = np.flatnonzero(~(cond <= limit))
+            w[sel] = point_w_extended(params, designs[k], zs[iz], xyz[sel])
+            cond[sel] = 0.0
+            sum_w[k, iz] = w.sum()
+            sum_cond[k, iz] = cond.sum()
     return reached, sum_w, sum_cond

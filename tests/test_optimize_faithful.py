@@ -2,11 +2,14 @@
 thesis (tests/algorithm1_independent.py) on the thesis's grids, Tables 2 and 3.
 
 Counts must be equal. Costs (mean eq 44 over the reached points) must agree to 1e-9
-relative, except for a set whose cost float64 cannot fix to 1e-9: rounding moves a point's
-``w`` by about ``eps / |det A_r|`` of itself in any implementation, so a set gets the extra
-allowance ``10 eps sum(w / |det A_r|) / sum(w)`` (its conditioning, computed by the independent
-implementation). On the full Table 2 (SYNTHETIC cloud) that allowance matters for 14 of
-196,020 sets, all dominated by a point within |det A_r| < 2e-7 of a parallel singularity.
+relative. Near a parallel singularity float64 cannot fix a cost to 1e-9 in any
+implementation (rounding moves a point's ``w`` by about ``eps / |det A_r|`` of itself), so
+both recompute the points that dominate a set's rounding error in extended precision, each
+in its own way: the kernel runs its own leg formulas on mpmath numbers
+(:mod:`falcon_twin.optimize.extended`), the independent implementation its own steps
+(:func:`algorithm1_independent.point_w_extended`). Without that, 14 of Table 2's 196,020
+sets differed by up to 2.1e-8, each dominated by a point within |det A_r| < 2e-7 of the
+singularity.
 """
 
 from __future__ import annotations
@@ -24,6 +27,12 @@ from falcon_twin.params import FalconParams
 
 BASE = FalconParams.preset("original")
 EPS = np.finfo(float).eps
+#: the independent implementation's own refinement threshold (the kernel's: REFINE_TOL)
+IND_TOL = 1e-11
+
+
+def _independent(params, xyz, designs, zs, **kw):
+    return independent.evaluate(params, xyz, designs, zs, refine_tol=IND_TOL, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -36,17 +45,18 @@ def _designs(grid):
 
 
 def _check(reached, mean_w, ind, *, rtol=1e-9):
-    """Kernel ``reached``/``mean_w`` ``(n, n_z)`` against the independent sums."""
+    """Kernel ``reached``/``mean_w`` ``(n, n_z)`` against the independent sums; returns the
+    relative cost differences of the reached sets."""
     r, sw, sc = ind
     np.testing.assert_array_equal(reached, r)
     hit = r > 0
     assert np.all(np.isnan(mean_w[~hit]))
+    assert np.all(EPS * sc[hit] <= IND_TOL * sw[hit])  # the refinement did its job
     want = sw[hit] / r[hit]
     rel = np.abs(mean_w[hit] - want) / want
-    allowance = rtol + 10 * EPS * sc[hit] / sw[hit]
-    bad = np.flatnonzero(rel > allowance)
-    assert bad.size == 0, (rel[bad][:5], allowance[bad][:5])
-    return rel, allowance
+    bad = np.flatnonzero(rel > rtol)
+    assert bad.size == 0, rel[bad][:5]
+    return rel
 
 
 def test_plain_python_and_compiled_independent_agree(cloud):
@@ -66,10 +76,8 @@ def test_table3_equals_the_independent_algorithm1(cloud, limits):
     # The whole Table 3 grid (648 sets) on the whole cloud.
     res = grid_search(BASE, TABLE3, cloud, joint_limits=limits)
     assert res.joint_limits is limits
-    ind = independent.evaluate(BASE, cloud, _designs(TABLE3), TABLE3.z, joint_limits=limits)
-    rel, allowance = _check(res.reached.reshape(-1, TABLE3.z.size),
-                            res.mean_w.reshape(-1, TABLE3.z.size), ind)
-    assert rel.max() <= 1e-9  # Table 3 needs no allowance
+    ind = _independent(BASE, cloud, _designs(TABLE3), TABLE3.z, joint_limits=limits)
+    _check(res.reached.reshape(-1, TABLE3.z.size), res.mean_w.reshape(-1, TABLE3.z.size), ind)
     assert 0 < ind[0].min() < ind[0].max() <= len(cloud)
 
 
@@ -80,7 +88,7 @@ def test_a_table2_sample_equals_the_independent_algorithm1(cloud, limits):
     out = evaluate_designs(BASE, cloud, designs, TABLE2.z, joint_limits=limits)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_w = np.where(out.reached > 0, out.sum_w / out.reached, np.nan)
-    ind = independent.evaluate(BASE, cloud, designs, TABLE2.z, joint_limits=limits)
+    ind = _independent(BASE, cloud, designs, TABLE2.z, joint_limits=limits)
     _check(out.reached, mean_w, ind)
     assert (ind[0] == 0).any() and (ind[0] > 0).any()
 
@@ -98,7 +106,7 @@ def test_random_designs_of_a_wide_box_equal_the_independent_algorithm1(cloud, li
     out = evaluate_designs(BASE, xyz, designs, zs, joint_limits=limits)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_w = np.where(out.reached > 0, out.sum_w / out.reached, np.nan)
-    ind = independent.evaluate(BASE, xyz, designs, zs, joint_limits=limits)
+    ind = _independent(BASE, xyz, designs, zs, joint_limits=limits)
     _check(out.reached, mean_w, ind)
     assert 0.05 < np.mean(ind[0] > 0) < 0.95
 
@@ -117,9 +125,8 @@ def test_faithful_mode_ignores_the_joint_ranges_and_the_option_restores_them(clo
     # cost() is Algorithm 1's cost: no ranges unless asked for
     w, n = cost(p, cloud, 0.1)
     wl, nl = cost(p, cloud, 0.1, joint_limits=True)
-    ind = independent.evaluate(p, cloud, [[p.a, p.b, p.d, p.r, p.pv0]], [0.1])
-    ind_l = independent.evaluate(p, cloud, [[p.a, p.b, p.d, p.r, p.pv0]], [0.1],
-                                 joint_limits=True)
+    ind = _independent(p, cloud, [[p.a, p.b, p.d, p.r, p.pv0]], [0.1])
+    ind_l = _independent(p, cloud, [[p.a, p.b, p.d, p.r, p.pv0]], [0.1], joint_limits=True)
     assert (n, nl) == (ind[0][0, 0], ind_l[0][0, 0]) and n > nl
     assert w == pytest.approx(ind[1][0, 0] / n, rel=1e-9)
     assert wl == pytest.approx(ind_l[1][0, 0] / nl, rel=1e-9)
@@ -146,6 +153,56 @@ def test_cli_joint_limits_option():
     assert ap.parse_args(["optimize", "--no-joint-limits"]).joint_limits is False
 
 
+#: Table 2's worst-conditioned set (design [a, b, d, r, pv0] and z, metres): float64 alone
+#: leaves eps sum(w / |det A_r|) / sum(w) = 5.1e-8 on it (found by a full Table 2 run)
+NEAR_SINGULAR = (np.array([150.0, 140.0, 30.0, 140.0, 20.0]) * 1e-3, 0.1)
+
+
+def _points(design, z, xyz):
+    """The independent per-point ``w`` and ``w / |det A_r|`` of one set, float64."""
+    r, sw, sc = (np.zeros((1, 1), np.int64), np.zeros((1, 1)), np.zeros((1, 1)))
+    pw, pc = np.zeros((1, 1, len(xyz))), np.zeros((1, 1, len(xyz)))
+    independent.algorithm1_sums_fast(
+        *(np.ascontiguousarray(xyz[:, i]) for i in range(3)), np.array([design]),
+        np.array([z]), float(BASE.c), float(BASE.s), np.asarray(BASE.phi, float), False,
+        np.zeros((3, 2)), r, sw, sc, pw, pc)
+    return pw[0, 0], pc[0, 0]
+
+
+def test_near_singular_points_in_extended_precision_agree(cloud):
+    # The kernel's extended path (its own leg formulas on mpmath numbers) and the
+    # independent one (its own steps on mpmath numbers) give the same float64 number at the
+    # set's worst points, where their float64 values differ in the 8th digit.
+    from falcon_twin.optimize import extended
+
+    design, z = NEAR_SINGULAR
+    w, cond = _points(design, z, cloud)
+    worst = np.argsort(-cond)[:12]
+    ours = extended.eq44(design, z, cloud[worst], BASE.c, BASE.s, BASE.phi)
+    theirs = independent.point_w_extended(BASE, design, z, cloud[worst])
+    np.testing.assert_allclose(ours, theirs, rtol=4 * EPS, atol=0)
+    assert np.max(np.abs(w[worst[0]] - theirs[0]) / theirs[0]) > 1e-9  # float64 is off
+
+
+def test_a_near_singular_set_is_recomputed_to_its_exact_cost(cloud):
+    # On a subsample of the cloud that keeps the set's dominant point: the exact cost (every
+    # point in extended precision) against the kernel, which recomputes only the points
+    # that dominate the rounding error.
+    from falcon_twin.optimize.kernel import REFINE_TOL
+
+    design, z = NEAR_SINGULAR
+    _, cond = _points(design, z, cloud)
+    xyz = cloud[np.union1d(np.arange(0, len(cloud), 25), np.argsort(-cond)[:3])]
+    w, _ = _points(design, z, xyz)
+    hit = w > 0
+    exact = independent.point_w_extended(BASE, design, z, xyz[hit]).sum() / hit.sum()
+    out = evaluate_designs(BASE, xyz, [design], [z], joint_limits=False)
+    assert out.reached[0, 0] == hit.sum()
+    assert EPS * out.sum_w_cond[0, 0] <= REFINE_TOL * out.sum_w[0, 0]
+    assert out.sum_w[0, 0] / out.reached[0, 0] == pytest.approx(exact, rel=1e-10)
+    assert abs(w.sum() / hit.sum() - exact) > 1e-9 * exact  # float64 alone would miss it
+
+
 @pytest.fixture(scope="module")
 def table2(cloud):
     """The full Table 2 in faithful mode (no joint ranges): 196,020 sets x 10,954 points,
@@ -157,10 +214,10 @@ def table2(cloud):
 @pytest.mark.timeout(1200)  # 150-205 s measured at load 8-10; the default is 600 s
 def test_full_table2_equals_the_independent_algorithm1(cloud, table2):
     res = table2
-    ind = independent.evaluate(BASE, cloud, _designs(TABLE2), TABLE2.z)
-    rel, allowance = _check(res.reached.reshape(-1, TABLE2.z.size),
-                            res.mean_w.reshape(-1, TABLE2.z.size), ind)
-    assert np.count_nonzero(rel > 1e-9) <= 30  # 14 measured (up to 2.1e-8), near a singularity
+    ind = _independent(BASE, cloud, _designs(TABLE2), TABLE2.z)
+    rel = _check(res.reached.reshape(-1, TABLE2.z.size), res.mean_w.reshape(-1, TABLE2.z.size),
+                 ind)
+    assert rel.max() <= 2e-10  # docs/optimisation.md: 1.1e-10
     assert np.median(rel) < 1e-13
 
 

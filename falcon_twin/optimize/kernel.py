@@ -50,9 +50,16 @@ Agreement with the reference: the same mathematics with different rounding
 test against an angle test), so a decision can differ only for a point within about 1e-15
 (relative) of a reachability or joint-limit boundary; the tests find identical counts on
 whole grids. Costs agree to 1e-9 relative except where a point lies almost on a parallel
-singularity: ``w`` there has a condition number near ``1 / |det A_r|`` in any implementation
-(at ``|det A_r| = 1e-5`` the two differ by ~1e-10; the faithful Table 2 winner has a point at
-4e-9, where only a few digits of its ``w`` mean anything).
+singularity: ``w`` there has a condition number near ``1 / |det A_r|`` in any float64
+implementation (at ``|det A_r| = 1e-5`` two differ by ~1e-10; the faithful Table 2 winner
+has a point at 4e-9, where float64 fixes only about 8 digits of its ``w``).
+
+Near-singular sets in extended precision: per point the kernel also sums ``w / |det A_r|``
+(:attr:`GridOutput.sum_w_cond`), so ``eps * sum_w_cond / sum_w`` estimates a set's relative
+rounding error. Where it exceeds :data:`REFINE_TOL` (1e-11), the set's points are evaluated
+again one by one (the same expressions), and those of largest ``w / |det A_r|`` are
+recomputed with 40 digits (:mod:`falcon_twin.optimize.extended`, the same leg functions on
+mpmath numbers) until the float64 points left are within it.
 
 Well-posed quantities (``wellposed=True``): the sign of ``det A_r`` against the design's
 working mode, ``|det A_r| >= det_margin``, and ``1/cond(J)`` from the largest eigenvalues of
@@ -70,9 +77,11 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from falcon_twin.optimize import extended
+from falcon_twin.optimize.legs import leg_rows, leg_z_free, three_legs
 from falcon_twin.params import FalconParams
 
-__all__ = ["KernelConstants", "GridOutput", "NO_LIMITS", "kernel_constants",
+__all__ = ["KernelConstants", "GridOutput", "NO_LIMITS", "REFINE_TOL", "kernel_constants",
            "evaluate_designs", "mode_signs", "set_threads"]
 
 # Axis sampling that picks a design's working assembly mode; the same rule as
@@ -97,6 +106,10 @@ class GridOutput(NamedTuple):
     with ``|det A_r| >= det_margin`` (well-posed mode only, else 0). ``sum_w_good`` and
     ``sum_inv_cond``: sums of eq 44 and of ``1/cond(J)`` over good points. ``min_abs_det``:
     the smallest ``|det A_r|`` over reached points (inf when none; well-posed mode only).
+    ``sum_w_cond``: sum of ``w / |det A_r|`` over the reached points whose ``w`` is float64
+    (not recomputed in extended precision): ``eps * sum_w_cond / sum_w`` estimates the
+    relative rounding error left in ``sum_w`` (at most :data:`REFINE_TOL` after
+    :func:`evaluate_designs`).
     """
 
     reached: np.ndarray
@@ -105,6 +118,7 @@ class GridOutput(NamedTuple):
     sum_w_good: np.ndarray
     sum_inv_cond: np.ndarray
     min_abs_det: np.ndarray
+    sum_w_cond: np.ndarray
 
 
 def _arc(rng: tuple[float, float], name: str) -> tuple[float, float, float, float]:
@@ -173,51 +187,6 @@ def _lam_max(m00, m01, m02, m11, m12, m22):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _leg(Xl, pw, base, K, c3, s3, cp, sp, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2):
-    # One leg's IGM (ERRATA E3 closed form, trig-free, division-free), its joint limits, and
-    # its row of A_r and B_i both multiplied by lam = K rho^4 > 0.
-    # With rho^2 = X^2 + p_w^2 and h = rho g = (rho^2 + a^2 - K^2) / (2a) (g the arccos
-    # argument of ERRATA E3): |g| <= 1  <=>  rho^2 - h^2 >= 0 (and rho > 0), and
-    # Cc = rho^2 cos th1 = X h + p_w sqrt(rho^2 - h^2), Ss = rho^2 sin th1 = p_w h - X sqrt(.);
-    # U = rho^2 (X - a cos th1) = rho^2 K cos th2, W = rho^2 K sin th2 (eq 13, ERRATA E2);
-    # P = K rho^4 cos(th2 - th1), Q = K rho^4 sin(th2 - th1).
-    # Scaling row i of A_r and B_i by the same lam_i > 0 leaves J = A_r^-1 B, w (eq 44) and
-    # the sign of det A_r unchanged; det A_r itself is det(scaled) / (lam_1 lam_2 lam_3).
-    rho2 = Xl * Xl + pw * pw
-    h = (rho2 + base) * inv2a
-    disc = rho2 - h * h
-    ok = (disc >= 0.0) & (rho2 > 0.0)
-    sq = math.sqrt(disc if disc > 0.0 else 0.0)
-    Cc = Xl * h + pw * sq
-    Ss = pw * h - Xl * sq
-    ok = ok & (Cc * cm1 + Ss * sm1 >= ch1 * rho2)  # theta1_range as an arc test
-    U = Xl * rho2 - a * Cc
-    W = pw * rho2 - a * Ss
-    P = U * Cc + W * Ss
-    Q = W * Cc - U * Ss
-    lam = K * rho2 * rho2
-    ok = ok & (P * cm2 + Q * sm2 >= ch2 * lam)  # theta2_rel_range as an arc test
-    Ur = U * rho2  # lam cos th2
-    A0 = Ur * s3 * cp - lam * c3 * sp  # eq 24, times lam
-    A1 = Ur * s3 * sp + lam * c3 * cp  # eq 25, times lam
-    A2 = W * rho2 * s3  # eq 26, times lam
-    B = a * Q * s3  # eq 27, times lam
-    return ok, A0, A1, A2, B, lam
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _prep(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp, sp):
-    # z-independent part of one leg at one point: eq 8 (u, v), eq 9 (th3), X = p_u + c, K
-    # and K^2 (K = 2d + b sin th3).
-    c3 = (-sp * x + cp * y + pv0 - s) * invb  # eq 9
-    ok = (c3 >= c3min) & (c3 <= c3max)  # theta3_range (inside [0, pi], so |c3| <= 1)
-    one = 1.0 - c3 * c3
-    s3 = math.sqrt(one if one > 0.0 else 0.0)
-    K = d2 + b * s3
-    return ok, cp * x + sp * y - r + c, c3, s3, K, K * K
-
-
-@njit(cache=True, inline="always", error_model="numpy")
 def _sum4(buf):
     # Deterministic sum with four accumulators (fixed order for any thread count).
     n = buf.shape[0]
@@ -267,22 +236,23 @@ GATHER_BELOW = 0.4
 @njit(cache=True, error_model="numpy")
 def _faithful_loop(n, X0, X1, X2, C0, C1, C2, S0, S1, S2, K0, K1, K2, Q0, Q1, Q2, Zs, zk,
                    a, a2, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2,
-                   out_w):
+                   out_w, out_e):
     # Algorithm 1 lines 9-13 for points 0..n-1 of the given leg data; branch-free.
     cb = 0
     for t in range(n):
         pw = Zs[t] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
-        ok0, A00, A01, A02, B0, L0 = _leg(X0[t], pw, a2 - Q0[t], K0[t], C0[t], S0[t], cp0,
+        ok0, A00, A01, A02, B0, L0 = leg_rows(X0[t], pw, a2 - Q0[t], K0[t], C0[t], S0[t], cp0,
                                           sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-        ok1, A10, A11, A12, B1, L1 = _leg(X1[t], pw, a2 - Q1[t], K1[t], C1[t], S1[t], cp1,
+        ok1, A10, A11, A12, B1, L1 = leg_rows(X1[t], pw, a2 - Q1[t], K1[t], C1[t], S1[t], cp1,
                                           sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-        ok2, A20, A21, A22, B2, L2 = _leg(X2[t], pw, a2 - Q2[t], K2[t], C2[t], S2[t], cp2,
+        ok2, A20, A21, A22, B2, L2 = leg_rows(X2[t], pw, a2 - Q2[t], K2[t], C2[t], S2[t], cp2,
                                           sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
         det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
                + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
         ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
         w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
         out_w[t] = w if ok else 0.0
+        out_e[t] = w * (L0 * L1 * L2) / abs(det) if ok else 0.0  # w / |det A_r|
         cb += ok
     return cb
 
@@ -290,23 +260,24 @@ def _faithful_loop(n, X0, X1, X2, C0, C1, C2, S0, S1, S2, K0, K1, K2, Q0, Q1, Q2
 @njit(cache=True, error_model="numpy")
 def _wellposed_loop(n, X0, X1, X2, C0, C1, C2, S0, S1, S2, K0, K1, K2, Q0, Q1, Q2, Zs, zk,
                     a, a2, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2,
-                    mode, det_margin, out_w, out_wg, out_det):
+                    mode, det_margin, out_w, out_e, out_wg, out_det):
     # _faithful_loop plus the working mode, the det margin and |det A_r|; branch-free.
     cb = 0
     gb = 0
     for t in range(n):
         pw = Zs[t] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
-        ok0, A00, A01, A02, B0, L0 = _leg(X0[t], pw, a2 - Q0[t], K0[t], C0[t], S0[t], cp0,
+        ok0, A00, A01, A02, B0, L0 = leg_rows(X0[t], pw, a2 - Q0[t], K0[t], C0[t], S0[t], cp0,
                                           sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-        ok1, A10, A11, A12, B1, L1 = _leg(X1[t], pw, a2 - Q1[t], K1[t], C1[t], S1[t], cp1,
+        ok1, A10, A11, A12, B1, L1 = leg_rows(X1[t], pw, a2 - Q1[t], K1[t], C1[t], S1[t], cp1,
                                           sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-        ok2, A20, A21, A22, B2, L2 = _leg(X2[t], pw, a2 - Q2[t], K2[t], C2[t], S2[t], cp2,
+        ok2, A20, A21, A22, B2, L2 = leg_rows(X2[t], pw, a2 - Q2[t], K2[t], C2[t], S2[t], cp2,
                                           sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
         det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
                + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
         ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
         w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
         out_w[t] = w if ok else 0.0
+        out_e[t] = w * (L0 * L1 * L2) / abs(det) if ok else 0.0  # w / |det A_r|
         cb += ok
         adet = abs(det)  # |det A_r| times lam_0 lam_1 lam_2
         sc = L0 * L1 * L2
@@ -319,7 +290,7 @@ def _wellposed_loop(n, X0, X1, X2, C0, C1, C2, S0, S1, S2, K0, K1, K2, Q0, Q1, Q
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
-            reached, sum_w, good, sum_w_good, min_det):
+            reached, sum_w, good, sum_w_good, min_det, sum_w_cond):
     # Designs starts[g] .. starts[g+1]-1 share b, d, r, pv0 (only a differs): their
     # z-independent leg data is computed once per block of points.
     n_grp = starts.shape[0] - 1
@@ -344,12 +315,14 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
         Q0, Q1, Q2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
         Zc = np.empty(BLOCK)
         bw = np.empty(BLOCK)
+        be = np.empty(BLOCK)
         bwg = np.empty(BLOCK)
         bdet = np.empty(BLOCK)
         Lq = np.empty(BLOCK)
         Hq = np.empty(BLOCK)
         cidx = np.empty(BLOCK, dtype=np.int64)
         gZ, gw, gwg = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
+        ge = np.empty(BLOCK)
         gX0, gX1, gX2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
         gC0, gC1, gC2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
         gS0, gS1, gS2 = np.empty(BLOCK), np.empty(BLOCK), np.empty(BLOCK)
@@ -358,6 +331,7 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
         cnt = np.zeros((nk, nz), dtype=np.int64)
         gcnt = np.zeros((nk, nz), dtype=np.int64)
         sw = np.zeros((nk, nz))
+        se = np.zeros((nk, nz))
         swg = np.zeros((nk, nz))
         mdet = np.full((nk, nz), np.inf)
         for j0 in range(0, npts, BLOCK):
@@ -381,11 +355,11 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                 x = X[jj]
                 y = Y[jj]
                 Zc[i] = Z[jj]
-                _, X0[i], C0[i], S0[i], Kl0[i], Q0[i] = _prep(
+                _, X0[i], C0[i], S0[i], Kl0[i], Q0[i] = leg_z_free(
                     x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp0, sp0)
-                _, X1[i], C1[i], S1[i], Kl1[i], Q1[i] = _prep(
+                _, X1[i], C1[i], S1[i], Kl1[i], Q1[i] = leg_z_free(
                     x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp1, sp1)
-                _, X2[i], C2[i], S2[i], Kl2[i], Q2[i] = _prep(
+                _, X2[i], C2[i], S2[i], Kl2[i], Q2[i] = leg_z_free(
                     x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp2, sp2)
             for kk in range(nk):
                 k = k0 + kk
@@ -397,7 +371,7 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                 # closes (ERRATA E3) exactly when (K - a)^2 <= rho^2 <= (K + a)^2, i.e. when
                 # p_w^2 lies in [(K - a)^2 - X^2, (K + a)^2 - X^2]; over the three legs, p_w^2
                 # in [Lq, Hq]. Widened by a relative 1e-9 it only discards points the exact
-                # test in _leg (rho^2 - h^2 >= 0) rejects too, so results do not change.
+                # test in leg_rows (rho^2 - h^2 >= 0) rejects too, so results do not change.
                 for i in range(m):
                     lo0 = (Kl0[i] - a) ** 2 - X0[i] * X0[i]
                     lo1 = (Kl1[i] - a) ** 2 - X1[i] * X1[i]
@@ -444,17 +418,19 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                             cb, gb = _wellposed_loop(
                                 m, X0, X1, X2, C0, C1, C2, S0, S1, S2, Kl0, Kl1, Kl2, Q0, Q1,
                                 Q2, Zc, zk, a, a2, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1,
-                                sm1, ch1, cm2, sm2, ch2, mode, det_margin, bw, bwg, bdet)
+                                sm1, ch1, cm2, sm2, ch2, mode, det_margin, bw, be, bwg, bdet)
                         else:
                             cb, gb = _wellposed_loop(
                                 mc, gX0, gX1, gX2, gC0, gC1, gC2, gS0, gS1, gS2, gK0, gK1,
                                 gK2, gQ0, gQ1, gQ2, gZ, zk, a, a2, inv2a, cp0, cp1, cp2, sp0,
                                 sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2, mode, det_margin, gw,
-                                gwg, bdet)
+                                ge, gwg, bdet)
                             bw[:m] = 0.0
+                            be[:m] = 0.0
                             bwg[:m] = 0.0
                             for t in range(mc):
                                 bw[cidx[t]] = gw[t]
+                                be[cidx[t]] = ge[t]
                                 bwg[cidx[t]] = gwg[t]
                         gcnt[kk, iz] += gb
                         swg[kk, iz] += _sum4(bwg[:m])
@@ -464,21 +440,25 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                             cb = _faithful_loop(
                                 m, X0, X1, X2, C0, C1, C2, S0, S1, S2, Kl0, Kl1, Kl2, Q0, Q1,
                                 Q2, Zc, zk, a, a2, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1,
-                                sm1, ch1, cm2, sm2, ch2, bw)
+                                sm1, ch1, cm2, sm2, ch2, bw, be)
                         else:
                             cb = _faithful_loop(
                                 mc, gX0, gX1, gX2, gC0, gC1, gC2, gS0, gS1, gS2, gK0, gK1,
                                 gK2, gQ0, gQ1, gQ2, gZ, zk, a, a2, inv2a, cp0, cp1, cp2, sp0,
-                                sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2, gw)
+                                sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2, gw, ge)
                             bw[:m] = 0.0
+                            be[:m] = 0.0
                             for t in range(mc):
                                 bw[cidx[t]] = gw[t]
+                                be[cidx[t]] = ge[t]
                     cnt[kk, iz] += cb
                     sw[kk, iz] += _sum4(bw[:m])
+                    se[kk, iz] += _sum4(be[:m])
         for kk in range(nk):
             for iz in range(nz):
                 reached[k0 + kk, iz] = cnt[kk, iz]
                 sum_w[k0 + kk, iz] = sw[kk, iz]
+                sum_w_cond[k0 + kk, iz] = se[kk, iz]
                 if wellposed:
                     good[k0 + kk, iz] = gcnt[kk, iz]
                     sum_w_good[k0 + kk, iz] = swg[kk, iz]
@@ -519,6 +499,14 @@ def _cos_third(r):
     return math.cos(phi)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _design(designs, k):
+    # Design k's lengths [a, b, d, r, pv0] as the leg functions take them.
+    a = designs[k, 0]
+    b = designs[k, 1]
+    return a, a * a, 0.5 / a, b, 2.0 * designs[k, 2], designs[k, 3], designs[k, 4], 1.0 / b
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _cond_kernel(X, Y, Z, designs, zs, consts, modes, det_margin, sel_k, sel_z, out_good,
                  out_sum):
@@ -532,16 +520,9 @@ def _cond_kernel(X, Y, Z, designs, zs, consts, modes, det_margin, sel_k, sel_z, 
      cp0, cp1, cp2, sp0, sp1, sp2) = _unpack(consts)
     for m in prange(sel_k.shape[0]):
         k = sel_k[m]
-        a = designs[k, 0]
-        b = designs[k, 1]
-        d2 = 2.0 * designs[k, 2]
-        r = designs[k, 3]
-        pv0 = designs[k, 4]
+        a, a2, inv2a, b, d2, r, pv0, invb = _design(designs, k)
         mode = modes[k]
         zk = zs[k, sel_z[m]]
-        a2 = a * a
-        inv2a = 0.5 / a
-        invb = 1.0 / b
         gcnt = 0
         buf = np.zeros(npts)
         gdb = np.empty(BLOCK, dtype=np.bool_)
@@ -552,27 +533,14 @@ def _cond_kernel(X, Y, Z, designs, zs, consts, modes, det_margin, sel_k, sel_z, 
             nb = min(BLOCK, npts - j0)
             for t in range(nb):
                 j = j0 + t
-                x = X[j]
-                y = Y[j]
-                o0, X0, c30, s30, Kl0, q0 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
-                                                  c3max, cp0, sp0)
-                o1, X1, c31, s31, Kl1, q1 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
-                                                  c3max, cp1, sp1)
-                o2, X2, c32, s32, Kl2, q2 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min,
-                                                  c3max, cp2, sp2)
-                pw = Z[j] + zk
-                ok0, A00, A01, A02, B0, L0 = _leg(X0, pw, a2 - q0, Kl0, c30, s30, cp0, sp0,
-                                                  a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-                ok1, A10, A11, A12, B1, L1 = _leg(X1, pw, a2 - q1, Kl1, c31, s31, cp1, sp1,
-                                                  a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-                ok2, A20, A21, A22, B2, L2 = _leg(X2, pw, a2 - q2, Kl2, c32, s32, cp2, sp2,
-                                                  a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+                (ok, det, A00, A01, A02, A10, A11, A12, A20, A21, A22, B0, B1, B2,
+                 L0, L1, L2) = three_legs(X[j], Y[j], Z[j] + zk, a, a2, inv2a, b, d2, r, pv0,
+                                          invb, c, s, c3min, c3max, cm1, sm1, ch1, cm2, sm2,
+                                          ch2, cp0, cp1, cp2, sp0, sp1, sp2)
+                gdb[t] = ok & (det * mode > 0.0) & (abs(det) >= det_margin * (L0 * L1 * L2))
                 C00 = A11 * A22 - A12 * A21
                 C01 = A12 * A20 - A10 * A22
                 C02 = A10 * A21 - A11 * A20
-                det = A00 * C00 + A01 * C01 + A02 * C02
-                gdb[t] = (o0 & o1 & o2 & ok0 & ok1 & ok2 & (det * mode > 0.0)
-                          & (abs(det) >= det_margin * (L0 * L1 * L2)))
                 C10 = A02 * A21 - A01 * A22
                 C11 = A00 * A22 - A02 * A20
                 C12 = A01 * A20 - A00 * A21
@@ -613,44 +581,110 @@ def _cond_kernel(X, Y, Z, designs, zs, consts, modes, det_margin, sel_k, sel_z, 
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
+def _points_kernel(X, Y, Z, designs, zs, consts, sel_k, sel_z, out_ok, out_w, out_e):
+    # Per point of selected (design, z) pairs: reached, eq 44 and w / |det A_r|, on the same
+    # expressions as _faithful_loop (the same points are reached, w is the same number).
+    npts = X.shape[0]
+    (c, s, cm1, sm1, ch1, cm2, sm2, ch2, c3min, c3max,
+     cp0, cp1, cp2, sp0, sp1, sp2) = _unpack(consts)
+    for m in prange(sel_k.shape[0]):
+        k = sel_k[m]
+        a, a2, inv2a, b, d2, r, pv0, invb = _design(designs, k)
+        zk = zs[k, sel_z[m]]
+        for j in range(npts):
+            # Algorithm 1 lines 9-11, the shift on a copy (ERRATA E12)
+            (ok, det, _, _, _, _, _, _, _, _, _, B0, B1, B2, L0, L1, L2) = three_legs(
+                X[j], Y[j], Z[j] + zk, a, a2, inv2a, b, d2, r, pv0, invb, c, s, c3min, c3max,
+                cm1, sm1, ch1, cm2, sm2, ch2, cp0, cp1, cp2, sp0, sp1, sp2)
+            w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
+            out_ok[m, j] = ok
+            out_w[m, j] = w if ok else 0.0
+            out_e[m, j] = w * (L0 * L1 * L2) / abs(det) if ok else 0.0  # w / |det A_r|
+
+
+#: the relative rounding error of a set's sum of eq 44 that :func:`evaluate_designs` leaves,
+#: estimated as ``eps * sum(w / |det A_r|) / sum(w)``: above it, the set's points of largest
+#: ``w / |det A_r|`` are recomputed in extended precision (:mod:`extended`) until the points
+#: left in float64 are within it
+REFINE_TOL = 1e-11
+
+#: (design, z) pairs whose points one call of _points_kernel holds
+_REFINE_BATCH = 64
+
+
+def _refine_near_singular(X, Y, Z, designs, zs, consts, phi, out, tol=REFINE_TOL):
+    # Recompute, in out.sum_w and out.sum_w_cond, the sets whose estimated rounding error
+    # exceeds tol (see REFINE_TOL). Returns the number of points recomputed.
+    eps = np.finfo(float).eps
+    with np.errstate(invalid="ignore"):
+        flag = (out.reached > 0) & ~(eps * out.sum_w_cond <= tol * out.sum_w)
+    sel_k, sel_z = (v.astype(np.int64) for v in np.nonzero(flag))
+    npts = X.shape[0]
+    c, s = consts[0], consts[1]
+    done = 0
+    for b0 in range(0, sel_k.size, _REFINE_BATCH):
+        bk, bz = sel_k[b0:b0 + _REFINE_BATCH], sel_z[b0:b0 + _REFINE_BATCH]
+        ok = np.zeros((bk.size, npts), np.bool_)
+        w, e = np.zeros((bk.size, npts)), np.zeros((bk.size, npts))
+        _points_kernel(X, Y, Z, designs, zs, consts, bk, bz, ok, w, e)
+        for m, (k, iz) in enumerate(zip(bk, bz, strict=True)):
+            idx = np.flatnonzero(ok[m])
+            if idx.size != out.reached[k, iz]:
+                raise RuntimeError("kernel passes disagree on the reached points (a kernel bug)")
+            wm, em = w[m, idx], e[m, idx]
+            finite = np.isfinite(em)
+            key = np.where(finite, em, np.inf)  # det A_r rounded to 0: recompute first
+            budget = tol * wm[finite].sum() / eps  # the sum of key the float64 points may keep
+            # Points under budget / (2 n) keep at most half of it together; the others are
+            # taken in decreasing key until what is left fits the budget.
+            small = key <= 0.5 * budget / idx.size
+            cand = np.flatnonzero(~small)
+            order = cand[np.argsort(-key[cand], kind="stable")]
+            tail = np.cumsum(key[order][::-1])[::-1] + key[small].sum()  # sum over order[i:]
+            sel = order[:int(np.searchsorted(-tail, -budget))]  # up to the first tail <= budget
+            n_sel = sel.size
+            j = idx[sel]
+            wm[sel] = extended.eq44(designs[k], zs[k, iz], np.stack([X[j], Y[j], Z[j]], 1),
+                                    c, s, phi)
+            em[sel] = 0.0
+            out.sum_w[k, iz] = wm.sum()
+            out.sum_w_cond[k, iz] = em.sum()
+            done += n_sel
+    return done
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
 def _mode_kernel(designs, consts, nsamp, out):
     # Sign of det A_r at the within-limits axis point of largest |det A_r| (0: none).
     (c, s, cm1, sm1, ch1, cm2, sm2, ch2, c3min, c3max,
      cp0, cp1, cp2, sp0, sp1, sp2) = _unpack(consts)
     for k in prange(designs.shape[0]):
-        a = designs[k, 0]
-        b = designs[k, 1]
-        d2 = 2.0 * designs[k, 2]
-        r = designs[k, 3]
-        pv0 = designs[k, 4]
-        a2 = a * a
-        inv2a = 0.5 / a
-        invb = 1.0 / b
+        a, a2, inv2a, b, d2, r, pv0, invb = _design(designs, k)
         zmax = 2.0 * (a + b + d2)
         best = -1.0
         sign = 0.0
-        o0, X0, c30, s30, Kl0, q0 = _prep(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
+        o0, X0, c30, s30, Kl0, q0 = leg_z_free(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
                                           c3max, cp0, sp0)
-        o1, X1, c31, s31, Kl1, q1 = _prep(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
+        o1, X1, c31, s31, Kl1, q1 = leg_z_free(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
                                           c3max, cp1, sp1)
-        o2, X2, c32, s32, Kl2, q2 = _prep(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
+        o2, X2, c32, s32, Kl2, q2 = leg_z_free(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
                                           c3max, cp2, sp2)
         if not (o0 & o1 & o2):
             out[k] = 0.0
             continue
         for iz in range(nsamp):
             pw = 1e-4 + (zmax - 1e-4) * iz / (nsamp - 1)
-            ok0, A00, A01, A02, B0, L0 = _leg(X0, pw, a2 - q0, Kl0, c30, s30, cp0, sp0, a, inv2a,
-                                          cm1, sm1, ch1, cm2, sm2, ch2)
-            ok1, A10, A11, A12, B1, L1 = _leg(X1, pw, a2 - q1, Kl1, c31, s31, cp1, sp1, a, inv2a,
-                                          cm1, sm1, ch1, cm2, sm2, ch2)
-            ok2, A20, A21, A22, B2, L2 = _leg(X2, pw, a2 - q2, Kl2, c32, s32, cp2, sp2, a, inv2a,
-                                          cm1, sm1, ch1, cm2, sm2, ch2)
+            ok0, A00, A01, A02, B0, L0 = leg_rows(X0, pw, a2 - q0, Kl0, c30, s30, cp0, sp0,
+                                                  a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+            ok1, A10, A11, A12, B1, L1 = leg_rows(X1, pw, a2 - q1, Kl1, c31, s31, cp1, sp1,
+                                                  a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
+            ok2, A20, A21, A22, B2, L2 = leg_rows(X2, pw, a2 - q2, Kl2, c32, s32, cp2, sp2,
+                                                  a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
             if not (ok0 & ok1 & ok2):
                 continue
             det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
                    + A02 * (A10 * A21 - A11 * A20))
-            adet = abs(det) / (L0 * L1 * L2)  # rows were scaled by lam_i (see _leg)
+            adet = abs(det) / (L0 * L1 * L2)  # rows were scaled by lam_i (see leg_rows)
             if adet > best:
                 best = adet
                 sign = 1.0 if det > 0 else (-1.0 if det < 0 else 0.0)
@@ -680,6 +714,12 @@ def _check_designs(designs) -> np.ndarray:
             bad = designs[designs[:, col] <= 0][0]
             raise ValueError(f"design {name} must be positive, got {bad.tolist()} (m)")
     return designs
+
+
+def _empty_output(n: int, nz: int) -> GridOutput:
+    return GridOutput(np.zeros((n, nz), np.int64), np.zeros((n, nz)),
+                      np.zeros((n, nz), np.int64), np.zeros((n, nz)), np.zeros((n, nz)),
+                      np.full((n, nz), np.inf), np.zeros((n, nz)))
 
 
 def mode_signs(params: FalconParams, designs, *, joint_limits: bool = True) -> np.ndarray:
@@ -741,9 +781,7 @@ def evaluate_designs(
     else:
         modes = np.zeros(n)
     nz = zs.shape[1]
-    out = GridOutput(np.zeros((n, nz), np.int64), np.zeros((n, nz)),
-                     np.zeros((n, nz), np.int64), np.zeros((n, nz)), np.zeros((n, nz)),
-                     np.full((n, nz), np.inf))
+    out = _empty_output(n, nz)
     modes = np.array(modes, dtype=float, order="C")
     # Group designs that differ only in a (their leg data is shared); results go back in the
     # caller's order. The grouping does not change any design's arithmetic.
@@ -752,17 +790,17 @@ def evaluate_designs(
     ds = np.ascontiguousarray(designs[order])
     same = np.all(ds[1:, 1:5] == ds[:-1, 1:5], axis=1)
     starts = np.concatenate([[0], np.flatnonzero(~same) + 1, [n]]).astype(np.int64)
-    part = GridOutput(np.zeros((n, nz), np.int64), np.zeros((n, nz)),
-                      np.zeros((n, nz), np.int64), np.zeros((n, nz)), np.zeros((n, nz)),
-                      np.full((n, nz), np.inf))
+    part = _empty_output(n, nz)
     # Groups differ in cost (the early exits): threads take them one at a time (dynamic
     # scheduling) instead of in two fixed halves; each group's sums are the same either way.
     with numba.parallel_chunksize(1):
         _kernel(X, Y, Z, ds, starts, np.ascontiguousarray(zs[order]), consts,
                 np.ascontiguousarray(modes[order]), float(det_margin), bool(wellposed),
-                part.reached, part.sum_w, part.good, part.sum_w_good, part.min_abs_det)
-    for f in range(6):
+                part.reached, part.sum_w, part.good, part.sum_w_good, part.min_abs_det,
+                part.sum_w_cond)
+    for f in range(len(GridOutput._fields)):
         out[f][order] = part[f]
+    _refine_near_singular(X, Y, Z, designs, zs, consts, np.asarray(params.phi, float), out)
     if wellposed:
         sel_k, sel_z = np.nonzero(out.good >= max(int(cond_min_good), 1))
         out.sum_inv_cond[:] = np.nan

@@ -256,7 +256,7 @@ def grid_search(
     if bar is not None:
         bar.close()
     out = GridOutput(*(_to_grid_order(np.concatenate([p[f] for p in pieces]), grid)
-                       for f in range(6)))
+                       for f in range(len(GridOutput._fields))))
     shape = grid.shape
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_w = np.where(out.reached > 0, out.sum_w / out.reached, np.nan)

@@ -3,7 +3,7 @@
 Each design is one row of a packed array (:func:`pack`): lengths, the mounting offset ``z``,
 ``c``, ``s``, its own joint ranges (as the arc tests of :mod:`falcon_twin.optimize.kernel`),
 ``phi``, and the two gravity loads of eq 42. The leg geometry is the trig-free, division-free
-IGM of :mod:`falcon_twin.optimize.kernel` (``_prep``, ``_leg``: eqs 8-13 with the ERRATA,
+IGM of :mod:`falcon_twin.optimize.legs` (``leg_z_free``, ``leg_rows``: eqs 8-13 with the ERRATA,
 ``A_r`` rows and ``B_i`` scaled by ``lam_i > 0``); from it, per cloud point ``p + z e_z``:
 
 * ``J = A_r^-1 B`` (eq 21) as ``adj(A_r) diag(B) / det A_r`` (scale-free in ``lam_i``);
@@ -44,7 +44,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from falcon_twin.optimize.kernel import MODE_AXIS_SAMPLES, _arc, _lam_max, _leg, _prep
+from falcon_twin.optimize.kernel import MODE_AXIS_SAMPLES, _arc, _lam_max
+from falcon_twin.optimize.legs import leg_rows, leg_z_free
 
 __all__ = ["NPACK", "METRICS", "pack", "evaluate_packed", "point_maps", "PointMaps",
            "mode_signs"]
@@ -98,19 +99,19 @@ def _config(P, k, x, y, pw):
     invb = 1.0 / b
     a2 = a * a
     inv2a = 0.5 / a
-    o0, X0, c30, s30, K0, q0 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp0, sp0)
-    o1, X1, c31, s31, K1, q1 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp1, sp1)
-    o2, X2, c32, s32, K2, q2 = _prep(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp2, sp2)
+    o0, X0, c30, s30, K0, q0 = leg_z_free(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp0, sp0)
+    o1, X1, c31, s31, K1, q1 = leg_z_free(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp1, sp1)
+    o2, X2, c32, s32, K2, q2 = leg_z_free(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp2, sp2)
     if not (o0 & o1 & o2):  # a th3 outside its range (eq 9): no need for the rest
         z0 = 0.0
         return (False, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0,
                 z0, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0)
-    ok0, A00, A01, A02, B0, L0 = _leg(X0, pw, a2 - q0, K0, c30, s30, cp0, sp0, a, inv2a,
-                                      cm1, sm1, ch1, cm2, sm2, ch2)
-    ok1, A10, A11, A12, B1, L1 = _leg(X1, pw, a2 - q1, K1, c31, s31, cp1, sp1, a, inv2a,
-                                      cm1, sm1, ch1, cm2, sm2, ch2)
-    ok2, A20, A21, A22, B2, L2 = _leg(X2, pw, a2 - q2, K2, c32, s32, cp2, sp2, a, inv2a,
-                                      cm1, sm1, ch1, cm2, sm2, ch2)
+    ok0, A00, A01, A02, B0, L0 = leg_rows(X0, pw, a2 - q0, K0, c30, s30, cp0, sp0, a, inv2a,
+                                          cm1, sm1, ch1, cm2, sm2, ch2)
+    ok1, A10, A11, A12, B1, L1 = leg_rows(X1, pw, a2 - q1, K1, c31, s31, cp1, sp1, a, inv2a,
+                                          cm1, sm1, ch1, cm2, sm2, ch2)
+    ok2, A20, A21, A22, B2, L2 = leg_rows(X2, pw, a2 - q2, K2, c32, s32, cp2, sp2, a, inv2a,
+                                          cm1, sm1, ch1, cm2, sm2, ch2)
     ok = ok0 & ok1 & ok2
     dets = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
             + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26, rows times lam_i
