@@ -616,8 +616,9 @@ def _refine_near_singular(X, Y, Z, designs, zs, consts, phi, out, tol=REFINE_TOL
     # Recompute, in out.sum_w and out.sum_w_cond, the sets whose estimated rounding error
     # exceeds tol (see REFINE_TOL). Returns the number of points recomputed.
     eps = np.finfo(float).eps
-    with np.errstate(invalid="ignore"):
-        flag = (out.reached > 0) & ~(eps * out.sum_w_cond <= tol * out.sum_w)
+    with np.errstate(invalid="ignore"):  # a w of inf (det A_r rounded to 0) is flagged too
+        flag = (out.reached > 0) & ~(np.isfinite(out.sum_w_cond)
+                                     & (eps * out.sum_w_cond <= tol * out.sum_w))
     sel_k, sel_z = (v.astype(np.int64) for v in np.nonzero(flag))
     npts = X.shape[0]
     c, s = consts[0], consts[1]
@@ -642,14 +643,13 @@ def _refine_near_singular(X, Y, Z, designs, zs, consts, phi, out, tol=REFINE_TOL
             order = cand[np.argsort(-key[cand], kind="stable")]
             tail = np.cumsum(key[order][::-1])[::-1] + key[small].sum()  # sum over order[i:]
             sel = order[:int(np.searchsorted(-tail, -budget))]  # up to the first tail <= budget
-            n_sel = sel.size
             j = idx[sel]
             wm[sel] = extended.eq44(designs[k], zs[k, iz], np.stack([X[j], Y[j], Z[j]], 1),
                                     c, s, phi)
             em[sel] = 0.0
             out.sum_w[k, iz] = wm.sum()
             out.sum_w_cond[k, iz] = em.sum()
-            done += n_sel
+            done += sel.size
     return done
 
 
@@ -664,11 +664,11 @@ def _mode_kernel(designs, consts, nsamp, out):
         best = -1.0
         sign = 0.0
         o0, X0, c30, s30, Kl0, q0 = leg_z_free(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
-                                          c3max, cp0, sp0)
+                                               c3max, cp0, sp0)
         o1, X1, c31, s31, Kl1, q1 = leg_z_free(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
-                                          c3max, cp1, sp1)
+                                               c3max, cp1, sp1)
         o2, X2, c32, s32, Kl2, q2 = leg_z_free(0.0, 0.0, b, d2, r, pv0, c, s, invb, c3min,
-                                          c3max, cp2, sp2)
+                                               c3max, cp2, sp2)
         if not (o0 & o1 & o2):
             out[k] = 0.0
             continue
