@@ -385,6 +385,33 @@ def test_the_stop_gate_applies_where_mujoco_has_a_joint_limit_row():
     assert Plant(FalconParams.preset("original"), loop_gate=None).loop_stop_gate == np.inf
 
 
+def test_loop_check_is_the_projections_test_on_a_state_stepped_elsewhere():
+    """Plant.loop_check (what sysid runs on its rollouts' states) says a step ending in a
+    state would be projected exactly when close_loops projects it, with the sample's misfit."""
+    import copy
+
+    from falcon_twin.plant import fast
+
+    p = FalconParams.preset("optimized")
+    free, gated = Plant(p, loop_gate=None), Plant(p)
+    m, d = gated.model, gated.data
+    rng = np.random.default_rng(0)
+    crossed_seen = {True: 0, False: 0}
+    for u in np.repeat(rng.uniform(-0.15, 0.15, (30, 3)), 50, axis=0):
+        free.write(u)
+        misfit = free.step(1).loop_misfit
+        d.qpos[:] = free.data.qpos
+        d.qvel[:] = free.data.qvel
+        got, crossed = gated.loop_check()
+        assert got == pytest.approx(misfit, rel=1e-12, abs=1e-15)
+        twin = copy.copy(d)
+        assert fast.close_loops(m._address, twin._address, twin.qpos, twin.qvel,
+                                twin.site_xpos, gated._index, gated._gates, 0) == int(crossed)
+        crossed_seen[crossed] += 1
+    assert min(crossed_seen.values()) > 0
+    assert free.loop_check()[1] is False  # no gate, nothing is projected
+
+
 def test_a_negative_loop_gate_is_refused():
     with pytest.raises(ValueError, match="loop_gate must be >= 0 m or None, got -1e-06"):
         Plant(FalconParams.preset("original"), loop_gate=-1e-6)

@@ -63,6 +63,11 @@ def test_sysid_recovers_the_perturbed_plant(cosimulated_log, tmp_path, capsys):
     # whole measured command-to-plant pipeline (+10 %).
     assert LINK_DELAY <= result.delay <= 1.1 * latency
     assert result.rms_after < min(result.rms_before / 3, 2e-3)  # published 1.35 mrad
+    # the fit's rollouts (plain MuJoCo) are what the plant steps: no state past its
+    # loop-projection gates (2.5e-6 m measured, gates 8e-6 m and 5e-6 m at a stop)
+    loops = result.extra["loops"]
+    assert loops["projected_steps"] == 0 and loops["loop_misfit_max_m"] < 5e-6
+    assert loops["steps"] > 10_000
     assert result.params.coulomb_friction == pytest.approx(f["frictionloss"]
                                                            * NOMINAL.coulomb_friction)
     # compare's RMSE of the open-loop replay: nominal drive vs identified (published 64x;
@@ -72,6 +77,7 @@ def test_sysid_recovers_the_perturbed_plant(cosimulated_log, tmp_path, capsys):
     report = tmp_path / "out" / "report.md"
     assert FalconParams.load(tmp_path / "out" / "identified.toml") == result.params
     assert "link delay" in report.read_text()
+    assert "no step passes it" in report.read_text()
     assert data["factors"] == pytest.approx(f) and data["truth"]["factors"]["damping"] == 1.4
     assert data["acceptance"]["pipeline_latency_ms"] == pytest.approx(latency * 1e3)
     # the run reproduces the table docs/twin.md publishes (scripts/docs_figures.py writes it

@@ -403,6 +403,16 @@ class Plant:
             current=current,
         )
 
+    def loop_check(self) -> tuple[float, bool]:
+        """The largest loop misfit (m) of the current ``qpos``, and whether a physics step
+        that ended here would be projected: :func:`falcon_twin.plant.fast.close_loops`'s test
+        (above ``loop_gate``, or above ``loop_stop_gate`` with a ranged hinge at its stop).
+        For states stepped elsewhere (a ``mujoco.rollout`` of this model)."""
+        mujoco.mj_kinematics(self.model, self.data)
+        misfit = float(fast.loop_misfit(self.data.site_xpos, self._index))
+        stop = bool(fast.at_a_stop(self.data.qpos, self._index, self._gates, 2))
+        return misfit, misfit > self.loop_gate or (stop and misfit > self.loop_stop_gate)
+
     @property
     def counts(self) -> np.ndarray:
         """Encoder counts (3,) int64 since homing."""

@@ -44,6 +44,7 @@ others, which the log cannot show): fitted leg by leg, that mode biases inertia 
 from __future__ import annotations
 
 import logging
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
@@ -56,12 +57,13 @@ from falcon_twin.jsonio import write_json
 from falcon_twin.logs import RunLog, RunLogWriter
 from falcon_twin.model import build, names, poses_from_theta1
 from falcon_twin.params import FalconParams
-from falcon_twin.plant import duty_to_pwm, pwm_duty
+from falcon_twin.plant import Plant, duty_to_pwm, pwm_duty
 from falcon_twin.twin.compare import compare
 from falcon_twin.twin.compare import write_report as compare_report
 
 __all__ = ["SysidResult", "identify", "firmware_duty", "measured_angles", "simulate_log",
-           "fitted_rows", "episodes", "write_report", "before_after", "ENCODER_SENSORS"]
+           "fitted_rows", "episodes", "write_report", "before_after", "rollout_loops",
+           "ENCODER_SENSORS"]
 
 ENCODER_SENSORS = tuple(f"encoder{i}" for i in names.LEGS)
 _FACTORS = {"armature": "I_m", "damping": "c_d", "frictionloss": "coulomb_friction"}
@@ -215,6 +217,7 @@ class SysidResult:
             "interval95_half_width": self.extra.get("interval95"),
             "episodes_fitted": self.extra.get("fitted"),
             "episodes_rejected": self.extra.get("rejected"),
+            "loops": self.extra.get("loops"),
         }
 
 
@@ -402,6 +405,12 @@ def identify(log: RunLog, *, params: FalconParams | None = None, mass_model: str
                                  name=f"{nominal.name}-identified")
     res, _, _ = prob.residual_fn(opt.as_vector(), opt.copy())
     rms1 = float(np.sqrt(np.sum(np.concatenate(res) ** 2)))
+    loops = rollout_loops(prob, identified, delays, mass_model)
+    if loops["projected_steps"]:
+        warnings.warn(f"sysid: the identified model's rollouts open a loop by up to "
+                      f"{loops['loop_misfit_max_m']:.2g} m at {loops['projected_steps']} "
+                      f"steps, past the plant's projection gate: the simulator steps "
+                      f"differently there from the fit", RuntimeWarning, stacklevel=2)
     # 95 % half-widths from the Jacobian at the optimum (white-noise assumption: the
     # residuals here are correlated in time, so these are lower bounds)
     _, half = sysid.calculate_intervals(res, result.jac)
@@ -411,8 +420,32 @@ def identify(log: RunLog, *, params: FalconParams | None = None, mass_model: str
                        iterations=len(result.extras.get("objective", [])),
                        extra={"problem": prob, "opt_params": opt, "opt_result": result,
                               "rejected": rejected, "fitted": prob.spans,
-                              "interval95": intervals,
+                              "interval95": intervals, "loops": loops,
                               "channel_delays": [float(d) for d in delays]})
+
+
+def rollout_loops(prob: _Problem, params: FalconParams, delays, mass_model: str) -> dict:
+    """Every episode of ``prob`` rolled out in the model of ``params`` with the per-motor
+    ``delays`` (s), as the fit rolls it out (plain MuJoCo, ``mujoco.rollout``), and every step
+    checked against the plant's loop projection (:meth:`Plant.loop_check`): the simulator
+    projects the loops closed where their misfit passes its gate, the rollouts do not, so a
+    fit whose rollouts pass it was made on a model the simulator does not step. Returns the
+    steps checked, the largest misfit (m) and the steps the plant would have projected."""
+    model = _spec(params, mass_model).compile()
+    data = mujoco.MjData(model)
+    plant = Plant(params, mass_model=mass_model, model=model, data=mujoco.MjData(model))
+    worst, projected, n = 0.0, 0, 0
+    for k, ep in enumerate(prob.episodes):
+        state = prob.ms.measured_rollout[k].initial_state
+        st, _ = rollout.rollout(model, data, state[None], ep.control_at(delays, prob.dt)[None, :-1])
+        for q in st[0][:, 1:1 + model.nq]:  # mjSTATE_FULLPHYSICS: time, then qpos
+            plant.data.qpos[:] = q
+            misfit, crossed = plant.loop_check()
+            worst = max(worst, misfit)
+            projected += crossed
+            n += 1
+    return {"steps": n, "loop_misfit_max_m": worst, "projected_steps": projected,
+            "gate_m": plant.loop_gate, "stop_gate_m": plant.loop_stop_gate}
 
 
 def _vector(prob: _Problem, **values) -> np.ndarray:
@@ -552,6 +585,15 @@ def write_report(result: SysidResult, out, *, truth: dict | None = None,
                   f"{comparison['rmse_after_deg']:.3f} deg identified "
                   f"({comparison['improvement']:.1f}x smaller); reports in compare_before/ "
                   f"and compare_after/.", ""]
+    loops = result.extra.get("loops")
+    if loops:
+        verdict = ("no step passes it" if not loops["projected_steps"] else
+                   f"{loops['projected_steps']} steps pass it, where the simulator, which "
+                   f"projects, steps differently from the fit")
+        lines += [f"Loops in the identified model's rollouts ({loops['steps']} steps): largest "
+                  f"misfit {loops['loop_misfit_max_m']:.2g} m; the plant projects above "
+                  f"{loops['gate_m']:.0e} m ({loops['stop_gate_m']:.0e} m at a stop): "
+                  f"{verdict}.", ""]
     rejected = result.extra.get("rejected")
     if rejected:
         lines += [f"Episodes left out (fit residual over 3x the median): "
