@@ -4,7 +4,7 @@ Near ``det A_r = 0`` rounding moves ``w = |B_1 B_2 B_3| / |det A_r|`` by about
 ``eps / |det A_r|`` of itself, whatever float64 implementation computes it. The kernel
 (:mod:`falcon_twin.optimize.kernel`) therefore recomputes the points that dominate a set's
 rounding error with :data:`DIGITS` decimal digits: :func:`eq44` runs the Python source of the
-kernel's own leg functions (:mod:`falcon_twin.optimize.legs`) on mpmath numbers, so the
+kernel's own leg functions (:func:`~falcon_twin.optimize.legs.three_legs`) on mpmath numbers, so the
 formulas are the kernel's, only the arithmetic is wider. The inputs (cloud points, lengths,
 ``z``, ``c``, ``s``, ``phi``) are taken as the exact values of their float64 numbers: the
 shift ``p_w + z`` and ``cos phi``, ``sin phi`` are formed in extended precision too.
@@ -26,20 +26,21 @@ __all__ = ["DIGITS", "eq44"]
 DIGITS = 40
 
 
-def _on_mpmath(fn):
-    # The numba function's Python source with ``math.sqrt`` taken from mpmath. The leg
-    # functions use nothing else, which is checked here so that a later edit cannot
-    # silently drop back to float64.
+def _on_mpmath(fn, **functions):
+    # The numba function's Python source with ``math.sqrt`` taken from mpmath and the
+    # functions it calls (``functions``) replaced by their mpmath versions. Nothing else may
+    # be looked up, which is checked here so that a later edit cannot silently drop back to
+    # float64.
     code = fn.py_func.__code__
-    if not set(code.co_names) <= {"math", "sqrt"}:
+    known = {"math": types.SimpleNamespace(sqrt=mpmath.sqrt), **functions}
+    if not set(code.co_names) <= {"sqrt", *known}:
         raise ImportError(f"{fn.py_func.__name__} uses {sorted(code.co_names)}: the extended "
-                          "path provides math.sqrt only")
-    return types.FunctionType(code, {"math": types.SimpleNamespace(sqrt=mpmath.sqrt)},
-                              fn.py_func.__name__)
+                          f"path provides {sorted(known)} and math.sqrt only")
+    return types.FunctionType(code, known, fn.py_func.__name__)
 
 
-_leg_z_free = _on_mpmath(legs.leg_z_free)
-_leg_rows = _on_mpmath(legs.leg_rows)
+_three_legs = _on_mpmath(legs.three_legs, leg_z_free=_on_mpmath(legs.leg_z_free),
+                         leg_rows=_on_mpmath(legs.leg_rows))
 
 
 @functools.lru_cache(maxsize=8)
@@ -63,16 +64,9 @@ def eq44(design, z: float, points, c: float, s: float, phi) -> np.ndarray:
         cp, sp = _cos_sin(tuple(float(p) for p in phi), DIGITS)
         a2, inv2a, invb, d2 = a * a, 1 / (2 * a), 1 / b, 2 * d
         for n, (x, y, zp) in enumerate(points):
-            x, y, pw = mpf(float(x)), mpf(float(y)), mpf(float(zp)) + zk  # line 9
-            rows = []
-            for i in range(3):
-                # limit tests packed as always true: only the rows are used here
-                _, X, c3, s3, K, KK = _leg_z_free(x, y, b, d2, r, pv0, c, s, invb, -2, 2,
-                                                  cp[i], sp[i])
-                rows.append(_leg_rows(X, pw, a2 - KK, K, c3, s3, cp[i], sp[i], a, inv2a,
-                                      1, 0, -2, 1, 0, -2)[1:5])
-            (A00, A01, A02, B0), (A10, A11, A12, B1), (A20, A21, A22, B2) = rows
-            det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
-                   + A02 * (A10 * A21 - A11 * A20))  # det A_r (times lam_1 lam_2 lam_3)
+            # the joint-range tests packed as always true: only the rows are used here
+            (_, det, _, _, _, _, _, _, _, _, _, B0, B1, B2, _, _, _) = _three_legs(
+                mpf(float(x)), mpf(float(y)), mpf(float(zp)) + zk,  # line 9
+                a, a2, inv2a, b, d2, r, pv0, invb, c, s, -2, 2, 1, 0, -2, 1, 0, -2, *cp, *sp)
             out[n] = float(abs(B0 * B1 * B2 / det))  # eq 44 = |det J|, J = A_r^-1 B
     return out

@@ -5,11 +5,12 @@ closed form of E3) and the leg's row of ``A_r`` and ``B_i`` (eqs 24-27), each mu
 ``lam_i = K rho^4 > 0``; the derivation is in :mod:`falcon_twin.optimize.kernel`.
 
 :func:`leg_z_free` is the part that does not depend on the shift ``z`` (eqs 8-9),
-:func:`leg_rows` the rest. Both are numba functions inlined into the kernels
-(:mod:`falcon_twin.optimize.kernel`, :mod:`falcon_twin.optimize.design.evaluate`); their
-Python source, which uses nothing but arithmetic, comparisons and ``math.sqrt``, also runs on
-mpmath numbers (:mod:`falcon_twin.optimize.extended`), so the extended-precision path computes
-the very same formulas.
+:func:`leg_rows` the rest, :func:`three_legs` both for the three legs and ``det A_r``. They
+are numba functions inlined into the kernels (:mod:`falcon_twin.optimize.kernel`,
+:mod:`falcon_twin.optimize.design.evaluate`); their Python source, which uses nothing but
+arithmetic, comparisons, ``math.sqrt`` and each other, also runs on mpmath numbers
+(:mod:`falcon_twin.optimize.extended`), so the extended-precision path computes the very same
+formulas.
 """
 
 from __future__ import annotations
