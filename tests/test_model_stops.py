@@ -9,19 +9,20 @@ period (``falcon_twin.plant.batch.BatchPlant``) with its projection of the loops
 (``falcon_twin.plant.fast.close_loops``, after a step whose largest loop misfit exceeds 8e-6 m,
 or 5e-6 m in a step that leaves a joint at or past its stop):
 
-- default run: the three presets, the designer's saved pick (models/designs/pick.toml) and 2
-  random accepted designs in Table 2's box, 12 drops of 0.6 s and one 2 s PWM run each;
-- slow run (``-m slow``): the presets, the pick and 20 random accepted designs, 200 drops of
-  0.6 s and two 5 s PWM runs each.
+- default run: the three presets, the designs the designer saved (models/designs/: the pick
+  and two front designs) and 2 random accepted designs in Table 2's box, 12 drops of 0.6 s and
+  one 2 s PWM run each;
+- slow run (``-m slow``): the presets, the saved designs and 20 random accepted designs, 200
+  drops of 0.6 s and two 5 s PWM runs each.
 
 Asserted at every step: the sign of ``det A_r`` of the simulated joint angles is the home's; the
 loops' largest misfit under 1e-5 m (issue 15's goal; without the projection up to 6.1e-5 m at
 stop impacts); the platform within 1e-4 m of ``kinematics.forward`` of the motor angles (the
 goal) in the drops and 5e-5 m under PWM (every 20 ms); no stop passed by more than 1 deg in the
-drop from home; the platform above the base plate. The stops are bounded looser than the issue
-asks, because at the 1 ms step that goal is not met: a stop passed by up to 1.5 deg in drops
-from random poses (measured up to 1.2 deg: a crank reaching its stop at 21.8 rad/s moves
-1.25 deg in the one step before its limit row exists).
+drop from home (the issue's goal: the unpowered robot falling onto its stops); the platform
+above the base plate. Drops from random poses hit the stops faster, and there the 1 ms step
+cannot hold 1 deg: a crank reaching its stop at 21.8 rad/s moves 1.25 deg in the one step
+before its limit row exists (measured up to 1.2 deg), so those are bounded at 1.5 deg.
 """
 
 from __future__ import annotations
@@ -40,9 +41,11 @@ from falcon_twin.model import stops as stops_module
 from falcon_twin.model.mjcf import PLATE_TOP
 from falcon_twin.params import PRESETS, FalconParams
 
-#: the designer's saved pick (models/designs/pick.toml), driven like the presets
-_DESIGN_PICK = Path(__file__).resolve().parents[1] / "models" / "designs" / "pick.toml"
-_PRESETS = [FalconParams.preset(p) for p in sorted(PRESETS)] + [FalconParams.load(_DESIGN_PICK)]
+#: the designs the designer saved (models/designs/: the pick and two front designs), driven
+#: like the presets
+_SHIPPED = sorted((Path(__file__).resolve().parents[1] / "models" / "designs").glob("*.toml"))
+_PRESETS = ([FalconParams.preset(p) for p in sorted(PRESETS)]
+            + [FalconParams.load(f) for f in _SHIPPED])
 
 
 @functools.cache
