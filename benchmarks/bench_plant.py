@@ -10,7 +10,11 @@ ratios compare figures of the same run):
 - ``Plant.step(1)``: the plant core's period (encoders, truth, divergence check), compiled
   (``fast=True``) and the plain Python reference (``fast=False``);
 - ``SimBackend.step()`` with the command held, and ``write`` + ``step`` with a new command
-  every period (what a controller does), compiled and reference.
+  every period (what a controller does), compiled and reference;
+- ``Plant.step(1)`` under open-loop random PWM that slams the legs into their stops (+-15 %
+  duty redrawn every 50 ms, the loops' worst case), with the plant's projection of the loops
+  (the default) and without it (``loop_gate=None``): what the projection costs where it fires,
+  and on how many periods it fires.
 
 Goal (issue 13): the whole loop, controller and backend, at most 3x the physics' own time per
 period; the backend alone should cost little more than ``mj_step``. Prints what that leaves
@@ -45,6 +49,12 @@ def _duties(n: int) -> np.ndarray:
     return 0.08 * np.sin(2 * np.pi * np.array([0.7, 1.1, 1.3]) * t)
 
 
+def _slamming(n: int) -> np.ndarray:
+    # +-15 % duty redrawn every 50 periods (50 ms), the same draws every round
+    draws = np.random.default_rng(0).uniform(-0.15, 0.15, (-(-n // 50), 3))
+    return np.repeat(draws, 50, axis=0)[:n]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3000, help="periods per timed round")
@@ -61,6 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     m, d = physics.model, physics.data
     plants = {fast: Plant(params, fast=fast) for fast in (True, False)}
     sims = {fast: SimBackend(params, fast=fast).open() for fast in (True, False)}
+    slam = _slamming(n)
+    slammed = {"on": Plant(params), "off": Plant(params, loop_gate=None)}
     state0 = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
     mujoco.mj_getState(m, d, state0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     ctrl = np.clip(duties, -1, 1)[None]
@@ -78,6 +90,13 @@ def main(argv: list[str] | None = None) -> int:
         def run():
             plant.write(duties[0])
             for _ in range(n):
+                plant.step(1)
+        return run
+
+    def slam_step(plant):
+        def run():
+            for u in slam:
+                plant.write(u)
                 plant.step(1)
         return run
 
@@ -104,13 +123,16 @@ def main(argv: list[str] | None = None) -> int:
         "SimBackend.step, reference": sim_step(sims[False]),
         "SimBackend write + step, compiled": sim_write_step(sims[True]),
         "SimBackend write + step, reference": sim_write_step(sims[False]),
+        "Plant.step, slamming PWM, projecting": slam_step(slammed["on"]),
+        "Plant.step, slamming PWM, plain": slam_step(slammed["off"]),
     }
     for run in cases.values():  # warm up (numba compiles the kernel on first use)
         run()
     best = dict.fromkeys(cases, np.inf)
     for _ in range(args.rounds):
-        for plant in (physics, *plants.values()):
+        for plant in (physics, *plants.values(), *slammed.values()):
             plant.home()
+        slammed["on"].loop_projections = 0
         for sim in sims.values():
             sim.home()
         for name, run in cases.items():
@@ -129,6 +151,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:38s} {t * 1e6:9.2f} {1e-3 / t:11.0f} {t / base:9.2f}")
     ratio = best["SimBackend write + step, compiled"] / base
     speedup = best["SimBackend write + step, reference"] / best["SimBackend write + step, compiled"]
+    projected = slammed["on"].loop_projections / n  # of the last round
+    slam_cost = (best["Plant.step, slamming PWM, projecting"]
+                 / best["Plant.step, slamming PWM, plain"])
+    print(f"  slamming PWM: the loop projection fired on {100 * projected:.1f} % of the periods "
+          f"and the period cost {slam_cost:.2f}x the period without it")
     print(f"  SimBackend write + step: compiled {speedup:.1f}x faster than the reference; "
           f"{ratio:.2f}x the physics' own time, which leaves the controller "
           f"{(GOAL - ratio) * base * 1e6:.1f} us a period ({GOAL - ratio:.2f}x) for the "
@@ -139,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         "cases": [{"case": name, "us_per_period": t * 1e6, "realtime_factor": 1e-3 / t,
                    "over_mj_step": t / base} for name, t in best.items()],
         "compiled_over_reference": speedup, "controller_budget_us": (GOAL - ratio) * base * 1e6,
+        "slamming_projected_fraction": projected, "slamming_projection_cost": slam_cost,
     }, [goal("SimBackend write + step, compiled, in mj_step periods", ratio, "<=", GOAL,
              "x mj_step", met=ratio < GOAL)])
     if ratio >= GOAL:

@@ -478,7 +478,16 @@ def bench_plant_table(m: dict, source: str) -> str:
         *_table(["case", "us per period", "x real time", "/ mj_step"], rows), "",
         f"`SimBackend` write + step: compiled {m['compiled_over_reference']:.1f}x faster than "
         f"the reference; it leaves the controller {budget:.1f} us a period for the whole "
-        "loop's 3x goal.", *goal_lines(m)])
+        "loop's 3x goal.", *_slamming_line(m), *goal_lines(m)])
+
+
+def _slamming_line(m: dict) -> list[str]:
+    if "slamming_projection_cost" not in m:
+        return []
+    return ["", f"Under slamming PWM (+-15 % duty redrawn every 50 ms) the loop projection "
+            f"fired on {100 * m['slamming_projected_fraction']:.1f} % of the periods, and a "
+            f"period with it cost {m['slamming_projection_cost']:.2f}x one without it "
+            "(`loop_gate=None`)."]
 
 
 def bench_sim_table(m: dict, source: str) -> str:

@@ -140,9 +140,14 @@ def test_bench_plant(tmp_path):
                "mj_step, Python loop (physics only)", "Plant.step, compiled",
                "Plant.step, reference", "SimBackend write + step, compiled",
                "SimBackend write + step, reference")),
+           r"^  Plant\.step, slamming PWM, projecting\s+#\s+#\s+#$",
+           r"^  Plant\.step, slamming PWM, plain\s+#\s+#\s+#$",
+           r"slamming PWM: the loop projection fired on # % of the periods and the period "
+           r"cost #x the period without it",
            r"SimBackend write \+ step: compiled #x faster than the reference")
     m = _figures(tmp_path, "bench_plant.py", "bench-plant", rc)
-    assert len(m["cases"]) == 8 and m["rounds"] == 1
+    assert len(m["cases"]) == 10 and m["rounds"] == 1
+    assert 0 <= m["slamming_projected_fraction"] < 1 and m["slamming_projection_cost"] > 0
 
 
 @pytest.mark.slow
