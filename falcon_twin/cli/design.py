@@ -18,6 +18,7 @@ from falcon_twin.cli.common import (
     positive_float,
     positive_int,
 )
+from falcon_twin.cli.optimize import _add_cloud_argument, _load_cloud
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -28,8 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="design space (TOML, [bounds] name = [low, high] in mm / deg); "
                         "default: a 40-150, b 60-300, d 10-40, r 20-150, pv0 10-100, "
                         "z 50-400 mm, knee_max 110-175 deg")
-    p.add_argument("--cloud", default=None, metavar="FILE",
-                   help="tracker export (.csv or .npz, mm); default: the SYNTHETIC cloud")
+    _add_cloud_argument(p)  # --cloud, --strict-cloud: as falcon-twin optimize
     add_robot_argument(p, role="base robot: drive, c, s, phi, crank stops")
     p.add_argument("--designs", type=positive_int, default=20000,
                    help="designs evaluated (20000)")
@@ -38,8 +38,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="then designs of a run focused on the goal: coverage and a + b as "
                         "constraints, force and reach as objectives (10000; 0: none)")
     p.add_argument("--collapse", type=positive_float, default=95.0,
-                   help="a design whose coverage falls below this percentage under other "
-                        "seeds, a left-out patient or a 20 mm misplacement is flagged (95)")
+                   help="a design whose coverage falls below this percentage in a "
+                        "robustness case (other seeds, or bootstrap clouds of a tracked "
+                        "cloud's patients; a left-out patient; a 20 mm misplacement) is "
+                        "flagged (95)")
     p.add_argument("--seed", type=nonnegative_int, default=0)
     p.add_argument("--det-margin", type=nonnegative_float, default=0.05,
                    help="singularity margin on |det A_r| for a covered pose (0.05)")
@@ -57,18 +59,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--front", default=None, metavar="FILE",
                    help="with --index: an existing front.json (no new run)")
     p.add_argument("--index", type=nonnegative_int, default=None,
-                   help="save front design K as design_K.toml with its maps (needs --front, or "
-                        "runs first)")
+                   help="save front design K as design_K.toml with its maps and Fig 12 "
+                        "(from --front FILE, or after this run)")
     p.add_argument("--workspace-spacing", type=positive_float, default=None, metavar="MM",
                    help="grid spacing of the Fig 12 workspaces, mm (default: reach / 60)")
-    p.add_argument("--no-robustness", action="store_true", help="skip the robustness checks")
+    p.add_argument("--no-robustness", action="store_true",
+                   help="skip the robustness cases (the pick is then the knee's first "
+                        "candidate that passes the dense hazard re-check)")
     add_quiet_argument(p)
     add_out_argument(p, "results/design", "output folder")
     p.set_defaults(func=_design)
 
 
 def _design(args) -> int:
-    from falcon_twin.data import load_cloud
     from falcon_twin.experiments import design
 
     if args.designs < 1 or args.pop < 4 or args.focus < 0:
@@ -81,7 +84,7 @@ def _design(args) -> int:
     spacing = None if args.workspace_spacing is None else args.workspace_spacing * 1e-3
     if spacing is not None and not spacing > 0:
         raise ValueError(f"--workspace-spacing must be positive (mm), got {args.workspace_spacing}")
-    cloud = None if args.cloud is None else load_cloud(args.cloud)
+    cloud = _load_cloud(args)
     if args.front is not None:
         if args.index is None:
             raise ValueError("--front needs --index K (the front design to save)")
@@ -103,4 +106,4 @@ def _design(args) -> int:
         robustness=not args.no_robustness, progress=not args.quiet, out=args.out,
         index=args.index, stream=sys.stdout)
     sys.stdout.flush()
-    return 0 if summary["front_size"] else 1
+    return 1 if summary.get("failed") or not summary["front_size"] else 0

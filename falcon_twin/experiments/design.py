@@ -50,6 +50,7 @@ from falcon_twin.optimize.design.problem import (
 )
 from falcon_twin.optimize.design.report import (
     describe,
+    first_hazard_free,
     front_rows,
     load_front,
     numpy_check,
@@ -58,7 +59,12 @@ from falcon_twin.optimize.design.report import (
     save_design,
     unit,
 )
-from falcon_twin.optimize.design.robustness import robust_pick, robustness
+from falcon_twin.optimize.design.robustness import (
+    GROUPS,
+    case_clouds,
+    robust_order,
+    robustness,
+)
 from falcon_twin.optimize.design.space import DesignSpace, load_space
 from falcon_twin.optimize.kernel import set_threads
 from falcon_twin.optimize.report import THESIS_OPTIMUM_Z as _THESIS_Z
@@ -68,6 +74,7 @@ from falcon_twin.plots.workspace import plot_workspaces
 __all__ = ["run_experiment", "save_front_design", "run_designer", "figures"]
 
 _MAX_CANDIDATES = 600  # pick candidates checked for robustness, nearest the knee first
+_MAX_DENSE = 25  # pick candidates given the 1e6-sample hazard re-check, in the pick's order
 
 
 def _say(stream, line: str) -> None:
@@ -109,16 +116,22 @@ def run_experiment(
     space of ``bounds`` (a TOML file in mm / deg; None: the default box) on ``cloud`` (a
     PoseCloud; None: the SYNTHETIC cloud): ``designs`` designs in populations of ``pop``, then
     ``focus`` designs of a run focused on the goal (0: none); a design whose coverage falls
-    below ``collapse`` (fraction) under other seeds, a left-out patient or a 20 mm misplacement
-    is flagged. ``det_margin``: singularity margin on ``|det A_r|``; ``force``: target force in
+    below ``collapse`` (fraction) in a robustness case of ``cloud`` (other seeds or, for a
+    tracked cloud, bootstrap clouds of its patients; a left-out patient; a 20 mm misplacement:
+    :mod:`~falcon_twin.optimize.design.robustness`) is flagged; ``robustness`` False: no
+    robustness case is evaluated, neither for the pick nor for its report. ``det_margin``:
+    singularity margin on ``|det A_r|``; ``force``: target force in
     every direction (N); ``torque``: joint torque of the motors (N m; None: the base's drive);
     ``probe``: the platform carries the TRUS probe's weight; ``region_margin``: the hazard
     check's widening of the cloud's box (m); ``scheduler``: a Dask scheduler the evaluations
     run on; ``threads``: local kernel threads; ``spacing``: grid spacing of the Fig 12
     workspaces (m; None: reach / 60). ``index``: also save front design K as
-    ``design_K.toml``. Writes the results folder ``out``; returns the designer's summary
-    (``front_size`` 0 when no design made the front). Progress lines go to ``stream`` (None:
-    silent)."""
+    ``design_K.toml`` with its maps and Fig 12 (as :func:`save_front_design`); a K that cannot
+    be on the front raises ``ValueError`` before the run, one beyond the front's size right
+    after the search (``front.json`` is written first). Writes the results folder ``out``;
+    returns the designer's summary (``front_size`` 0 when no design made the front;
+    ``failed``: the reason when no candidate passes the pick's dense hazard re-check, else
+    None). Progress lines go to ``stream`` (None: silent)."""
     if designs < 1 or pop < 4 or focus < 0:
         raise ValueError(f"designs must be >= 1, pop >= 4 and focus >= 0, got {designs}, "
                          f"{pop}, {focus}")
@@ -128,6 +141,10 @@ def run_experiment(
         raise ValueError(f"force must be positive (N), got {force}")
     if spacing is not None and not spacing > 0:
         raise ValueError(f"spacing must be positive (m), got {spacing}")
+    if index is not None and not 0 <= index < designs + focus:
+        raise ValueError(f"index {index} cannot be on the front of a run of {designs + focus} "
+                         f"designs (valid: 0..{designs + focus - 1} at most; the front's size "
+                         "is known after the search)")
     set_threads(threads)
     cloud, xyz, R = _base_frame_cloud(cloud)
     out = Path(out)
@@ -149,16 +166,9 @@ def run_experiment(
                      f"{'with' if space.rules.probe else 'without'} the probe's weight")
         summary = run_designer(space, xyz, designer, out, n_designs=designs,
                                       pop_size=pop, seed=seed, progress=progress,
-                                      robust=robustness, cloud_label=cloud.label(),
-                                      focus=focus, collapse=collapse, spacing=spacing,
+                               robust=robustness, cloud=cloud, focus=focus,
+                               collapse=collapse, spacing=spacing, index=index,
                                log=lambda line: _say(stream, line))
-        if index is not None:
-            space2, rows, _ = load_front(out / "front.json")
-            if not 0 <= index < len(rows):
-                raise ValueError(f"index {index} is not on the front (0..{len(rows) - 1})")
-            save_design(space2, row_vector(space2, rows[index]),
-                               out / f"design_{index}.toml", name=f"design-{index}")
-            _say(stream, f"wrote {out / f'design_{index}.toml'}")
     finally:
         if client is not None:
             client.close()
@@ -179,18 +189,26 @@ def save_front_design(front: str | Path, index: int, *, cloud=None, seed: int = 
     _, xyz, _ = _base_frame_cloud(cloud)
     out = Path(out)
     space, rows, saved = load_front(front)
-    if not 0 <= index < len(rows):
-        raise ValueError(f"index {index} is not on the front (0..{len(rows) - 1})")
+    _check_index(index, len(rows))
     # the front's own settings (margins, motors, target), not the caller's
     kw = {f.name: saved[f.name] for f in dataclasses.fields(Settings) if f.name in saved}
     kw["gravity"] = tuple(kw.get("gravity", (0.0, 0.0, -9.81)))
     designer = Designer(space, xyz, Settings(**kw), seed=seed)
-    x = row_vector(space, rows[index])
+    return _save_indexed(out, space, designer, row_vector(space, rows[index]), index, spacing)
+
+
+def _save_indexed(out: Path, space, designer, x, index: int, spacing) -> dict:
+    # design_<index>.toml with its maps and Fig 12: --front FILE --index K and --index K in a run
     path = out / f"design_{index}.toml"
     params = save_design(space, x, path, name=f"design-{index}")
-    files = figures(out, space, designer, params, xyz, f"design_{index}", spacing)
+    files = figures(out, space, designer, params, designer.cloud, f"design_{index}", spacing)
     return {"row": designer.evaluate_params(params), "params": params, "path": path,
             "files": files}
+
+
+def _check_index(index: int | None, n: int) -> None:
+    if index is not None and not 0 <= index < n:
+        raise ValueError(f"index {index} is not on the front (0..{n - 1}: {n} designs)")
 
 
 def figures(out: Path, space, designer, params, cloud_xyz, label,
@@ -223,15 +241,26 @@ def figures(out: Path, space, designer, params, cloud_xyz, label,
 
 def run_designer(space: DesignSpace, cloud_xyz, designer: Designer, out, *,
                  n_designs: int = 20000, pop_size: int = 200, seed: int = 0,
-                 progress: bool = False, robust: bool = True, cloud_label: str = "",
+                 progress: bool = False, robust: bool = True, cloud=None,
                  focus: int = 10000, collapse: float = 0.95, spacing: float | None = None,
-                 log=print) -> dict:
-    """NSGA-II over ``space`` on the cloud ``cloud_xyz`` (base frame, m) with ``designer``,
-    the front and its figure, the pick and its files in ``out`` (the table in the module
-    docstring; every JSON strict: non-finite numbers become null). Lines go to ``log``.
-    Returns the summary written to ``summary.json``."""
+                 index: int | None = None, log=print) -> dict:
+    """NSGA-II over ``space`` on the cloud ``cloud_xyz`` (base frame, m; ``cloud``: the
+    PoseCloud it comes from, whose patients the robustness cases use; None: the SYNTHETIC
+    cloud) with ``designer``, the front and its figure, the pick and its files in ``out`` (the
+    table in the module docstring; every JSON strict: non-finite numbers become null). Lines go
+    to ``log``. Returns the summary written to ``summary.json``.
+
+    The pick: the front's candidates in the knee order (:func:`~falcon_twin.optimize.design.
+    problem.knee_order`); with ``robust``, those keeping ``collapse`` coverage in every
+    robustness case first (:func:`~falcon_twin.optimize.design.robustness.robust_order`); the
+    first of them with no other-mode configuration within its joint ranges in 1e6 samples of
+    the covered region (:func:`~falcon_twin.optimize.design.report.first_hazard_free`, the
+    issue's constraint; the rejected ones are listed). When none of the first 25 passes, the
+    run FAILED: ``summary["failed"]`` says why, no pick is written."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    cloud = synthetic_cloud() if cloud is None else cloud
+    cloud_label = cloud.label()
     initial = [space.vector(FalconParams.preset(n), _THESIS_Z) for n in ("original", "optimized")]
     res: FrontResult = run_nsga2(designer, n_designs=n_designs, pop_size=pop_size, seed=seed,
                                  initial=initial, progress=progress, focus=focus)
@@ -241,70 +270,97 @@ def run_designer(space: DesignSpace, cloud_xyz, designer: Designer, out, *,
         f"{res.seconds:.1f} s ({rate:.0f} designs/s, kernel {designer.seconds:.1f} s), "
         f"{len(res.front)} on the front")
     front = res.table
-    presets = preset_rows(designer)
-    order, rule = knee_order(front)
-    log(f"robustness of the {min(len(order), _MAX_CANDIDATES)} pick candidates (5 seeds, "
-        "each patient left out, 26 misplacements)...")
-    k, worst_case, n_hold = robust_pick(designer, front, order, collapse=collapse,
-                                        max_candidates=_MAX_CANDIDATES)
-    if n_hold:
-        skipped = int(np.flatnonzero(order == k)[0])
-        rule += (f"; of those {n_hold} keep >= {collapse:.0%} coverage on other seeds, with a "
-                 f"patient left out and 20 mm misplaced: the pick is the best of them by the "
-                 f"knee rule ({skipped} nearer the knee lose it)")
-    else:
-        rule += (f"; none keeps {collapse:.0%} coverage in every robustness case: the pick is "
-                 f"the one with the best worst case ({worst_case:.1%}), FLAGGED")
-    verdict = torque_verdict(front)
-    np.savez_compressed(out / "archive.npz", **{k2: np.asarray(v) for k2, v in res.archive.items()})
     rows = front_rows(front, space.names)
     s = designer.settings
     settings = {**dataclasses.asdict(s), "tau_max_Nm": designer.tau_max,
                 "n_points": len(designer.cloud), "cloud": cloud_label}
-    write_json(out / "front.json", {
-        "space_toml": space.to_toml(), "base_toml": space.base.to_toml(),
-        "rules": dataclasses.asdict(space.rules), "settings": settings, "front": rows,
-        "presets": presets, "pick": {"index": k, "rule": rule}, "verdict": verdict})
-    params = save_design(space, res.x(k), out / "pick.toml", name="design-pick")
+    verdict = torque_verdict(front)
+    np.savez_compressed(out / "archive.npz", **{k2: np.asarray(v) for k2, v in res.archive.items()})
+    presets = preset_rows(designer)
+    front_json = {"space_toml": space.to_toml(), "base_toml": space.base.to_toml(),
+                  "rules": dataclasses.asdict(space.rules), "settings": settings, "front": rows,
+                  "presets": presets, "pick": None, "verdict": verdict}
+    if index is not None and not 0 <= index < len(front):
+        write_json(out / "front.json", front_json)
+        _check_index(index, len(front))  # raises; the front is saved for --front FILE --index
+    if not len(front):
+        return _failed(out, "the front is empty: every design evaluated violates the hazard "
+                       "constraint or covers no pose", res, front_json, presets, log)
+    order, rule = knee_order(front)
+    if robust:
+        cases, notes = case_clouds(cloud)
+        for note in notes:
+            log(f"robustness: {note}")
+        n_cand = min(len(order), _MAX_CANDIDATES)
+        log(f"robustness of the {n_cand} pick candidates ({len(cases)} cases: "
+            + ", ".join(f"{n} {g}" for g, n in _case_counts(cases).items()) + ")...")
+        order, worst, n_hold = robust_order(designer, front, order, collapse=collapse,
+                                            cases=cases, max_candidates=_MAX_CANDIDATES)
+    else:
+        worst, n_hold = None, None
+        rule += "; robustness not checked (--no-robustness)"
+    log(f"dense hazard re-check (1e6 samples) of the pick candidates in order, at most "
+        f"{_MAX_DENSE}...")
+    k, hazard, rejected = first_hazard_free(space, front, order, designer.cloud,
+                                            s.region_margin, max_checks=_MAX_DENSE)
+    for r in rejected:
+        log(f"  front #{r['index']} rejected: {r['reason']}")
+    failed = None
+    if k is None:
+        failed = (f"none of the {len(rejected)} pick candidates checked (of {len(order)}; at "
+                  f"most {_MAX_DENSE} are) passes the dense hazard re-check: each has "
+                  "configurations of the other assembly mode within its joint ranges in the "
+                  "covered region (front.json 'pick_rejected')")
+    else:
+        j = int(np.flatnonzero(order == k)[0])
+        dense_note = (f"{len(rejected)} before it rejected by the dense hazard re-check"
+                      if rejected else "it passes the dense hazard re-check")
+        if robust and j < n_hold:
+            rule += (f"; of those {n_hold} keep >= {collapse:.0%} coverage in every robustness "
+                     f"case: the pick is the first of them by the knee rule ({dense_note})")
+        elif robust:
+            rule += (f"; none that passes the dense hazard re-check keeps {collapse:.0%} "
+                     f"coverage in every robustness case: the pick is the one with the best "
+                     f"worst case ({worst[j]:.1%}; {dense_note}), FLAGGED")
+        else:
+            rule += f" ({dense_note})"
+    pick_info = None if k is None else {
+        "index": k, "rule": rule,
+        "robust_worst_coverage": None if worst is None else float(worst[j])}
+    front_json["pick"] = pick_info
+    front_json["pick_rejected"] = rejected
+    write_json(out / "front.json", front_json)
     fig = plot_front(front, out / "front.png", archive=res.archive, presets=presets, pick=k,
                      title=f"Designer's front: {res.n_evaluated} designs, NSGA-II; "
                            f"motors {designer.tau_max:.3f} N m; {cloud_label}")
-    pick = {"index": k, "rule": rule, "robust_worst_coverage": worst_case, **rows[k]}
-    files = figures(out, space, designer, params, designer.cloud, "pick", spacing)
-    check = numpy_check(params, designer.cloud, designer)
-    robust_out = robustness(space, s, params, collapse=collapse) if robust else None
     log(f"front: {fig}")
+    for label, r in presets.items():
+        log(f"{label}: " + describe(r))
+    _log_verdict(log, verdict, s, designer)
+    summary = {"designs": res.n_evaluated, "seconds": res.seconds, "designs_per_s": rate,
+               "kernel_seconds": designer.seconds, "front_size": len(front), "pick": None,
+               "pick_rejected": rejected, "failed": failed, "verdict": verdict,
+               "presets": presets, "robustness_flagged": None, "settings": settings}
+    if failed:
+        return _failed(out, failed, res, front_json, presets, log)
+    params = save_design(space, res.x(k), out / "pick.toml", name="design-pick")
+    pick = {**pick_info, **rows[k]}
+    files = figures(out, space, designer, params, designer.cloud, "pick", spacing)
+    check = numpy_check(params, designer.cloud, designer, hazard=hazard)
+    robust_out = robustness(space, s, params, cloud=cloud, collapse=collapse) if robust else None
     log(f"pick (front #{k}, {rule}): " + ", ".join(
         f"{n}={rows[k][f'{n}_{unit(n)}']:.1f} {unit(n)}" for n in space.names))
     log("  " + describe(rows[k]))
     log(f"  numpy cross-check: {check}")
-    for label, r in presets.items():
-        log(f"{label}: " + describe(r))
-    if verdict["met"]:
-        log(f"GOAL MET by {verdict['n_meeting']} front designs (coverage >= 99 %, >= 4 N in "
-            "every direction at every covered pose, a + b <= 300 mm)")
-    else:
-        extra = (f"; the least joint torque that gives {s.f_target:g} N at every covered pose "
-                 f"among the {verdict['n_geometric']} front designs with coverage >= 99 % and "
-                 f"a + b <= 300 mm: {verdict.get('least_torque_Nm', float('nan')):.3f} N m "
-                 f"(front #{verdict.get('least_torque_index')}; the motors give "
-                 f"{designer.tau_max:.3f} N m); best force there "
-                 f"{verdict.get('best_force_N', float('nan')):.2f} N"
-                 if verdict["n_geometric"] else "; no front design covers 99 % with a + b "
-                 "<= 300 mm")
-        log("GOAL NOT MET on this front" + extra)
     if robust_out is not None:
         log(f"robustness: worst coverage {robust_out['worst_coverage']:.2%} "
             f"({robust_out['worst_case']}), worst force {robust_out['worst_force_min_N']:.2f} N"
             + ("; FLAGGED: coverage collapses" if robust_out["flagged"] else ""))
-    write_json(out / "pick.json", {"pick": pick, "numpy_check": check,
-                                          "robustness": robust_out, "files": files,
-                                          "params_file": str(out / "pick.toml")})
-    summary = {"designs": res.n_evaluated, "seconds": res.seconds, "designs_per_s": rate,
-               "kernel_seconds": designer.seconds, "front_size": len(front), "pick": pick,
-               "verdict": verdict, "presets": presets,
-               "robustness_flagged": None if robust_out is None else robust_out["flagged"],
-               "settings": settings}
+    write_json(out / "pick.json", {"pick": pick, "numpy_check": check, "rejected": rejected,
+                                   "robustness": robust_out, "files": files,
+                                   "params_file": str(out / "pick.toml")})
+    summary.update(pick=pick, robustness_flagged=None if robust_out is None
+                   else robust_out["flagged"])
     write_json(out / "summary.json", summary)
     status = "goal met" if verdict["met"] else (
         f"goal not met: {s.f_target:g} N everywhere needs "
@@ -312,12 +368,65 @@ def run_designer(space: DesignSpace, cloud_xyz, designer: Designer, out, *,
     write_index(out, title="falcon-twin design: Pareto front and pick",
                 metrics={"status": status, "designs": res.n_evaluated,
                          "seconds": round(res.seconds, 1), "front": len(front),
-                         "pick_rule": rule, "robustness_flagged": summary["robustness_flagged"]},
-                tables={"pick": [pick], "presets": [{"label": k, **v}
-                                                    for k, v in presets.items()],
+                         "pick_rule": rule, "robustness_flagged": summary["robustness_flagged"],
+                         "robustness_notes": "; ".join(robust_out["notes"]) if robust_out
+                         else "not checked"},
+                tables={"pick": [pick], "presets": [{"label": k2, **v}
+                                                    for k2, v in presets.items()],
+                        "rejected": rejected,
                         "robustness": [] if robust_out is None else
-                        robust_out["seeds"] + robust_out["leave_one_patient_out"]
-                        + robust_out["placement"]})
+                        [c for g in GROUPS.values() for c in robust_out[g]]})
     log(f"wrote {out / 'pick.toml'}, {out / 'front.json'}, {out / 'pick.json'}, "
         f"{out / 'summary.json'}, {files.get('maps')}, {files.get('fig12')}")
+    if index is not None:
+        saved = _save_indexed(out, space, designer, res.x(index), index, spacing)
+        log(f"front #{index}: " + describe(saved["row"]))
+        log(f"wrote {saved['path']}, {saved['files'].get('maps')}, "
+            f"{saved['files'].get('fig12')}")
     return summary
+
+
+def _failed(out: Path, reason: str, res: FrontResult, front_json: dict, presets: dict,
+            log) -> dict:
+    # a run without a pick: front.json (with the rejected candidates), summary.json and the
+    # index page say FAILED and why; no pick.toml, pick.json or maps
+    front_json = {**front_json, "failed": reason}
+    write_json(out / "front.json", front_json)
+    log(f"FAILED: {reason}; no pick written")
+    rate = res.n_evaluated / res.seconds if res.seconds > 0 else float("nan")
+    summary = {"designs": res.n_evaluated, "seconds": res.seconds, "designs_per_s": rate,
+               "front_size": len(res.front), "pick": None,
+               "pick_rejected": front_json.get("pick_rejected", []), "failed": reason,
+               "verdict": front_json["verdict"], "presets": presets,
+               "robustness_flagged": None, "settings": front_json["settings"]}
+    write_json(out / "summary.json", summary)
+    write_index(out, title="falcon-twin design: Pareto front, FAILED",
+                metrics={"status": f"FAILED: {reason}", "designs": res.n_evaluated,
+                         "front": len(res.front)},
+                tables={"rejected": summary["pick_rejected"],
+                        "presets": [{"label": k, **v} for k, v in presets.items()]})
+    return summary
+
+
+def _case_counts(cases) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for label, _ in cases:
+        g = GROUPS[label.split()[0]].replace("_", " ")
+        counts[g] = counts.get(g, 0) + 1
+    return counts
+
+
+def _log_verdict(log, verdict: dict, s: Settings, designer: Designer) -> None:
+    if verdict["met"]:
+        log(f"GOAL MET by {verdict['n_meeting']} front designs (coverage >= 99 %, >= 4 N in "
+            "every direction at every covered pose, a + b <= 300 mm)")
+        return
+    extra = (f"; the least joint torque that gives {s.f_target:g} N at every covered pose "
+             f"among the {verdict['n_geometric']} front designs with coverage >= 99 % and "
+             f"a + b <= 300 mm: {verdict.get('least_torque_Nm', float('nan')):.3f} N m "
+             f"(front #{verdict.get('least_torque_index')}; the motors give "
+             f"{designer.tau_max:.3f} N m); best force there "
+             f"{verdict.get('best_force_N', float('nan')):.2f} N"
+             if verdict["n_geometric"] else "; no front design covers 99 % with a + b "
+             "<= 300 mm")
+    log("GOAL NOT MET on this front" + extra)

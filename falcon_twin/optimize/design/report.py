@@ -25,7 +25,7 @@ from falcon_twin.optimize.report import THESIS_OPTIMUM_Z, thesis_optimum
 from falcon_twin.params import FalconParams
 
 __all__ = ["front_rows", "load_front", "save_design", "preset_rows", "numpy_check",
-           "describe", "unit"]
+           "dense_hazard", "first_hazard_free", "describe", "unit"]
 
 _MM = 1e-3
 _DEG = math.pi / 180.0
@@ -61,10 +61,22 @@ def load_front(path) -> tuple[DesignSpace, list[dict], dict]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no front file (run falcon-twin design first)")
-    data = json.loads(path.read_text())
-    space = parse_space(data["space_toml"], base=FalconParams.from_toml(data["base_toml"]),
-                        rules=Rules(**data["rules"]), source=str(path))
-    return space, data["front"], data["settings"]
+    try:
+        data = json.loads(path.read_text())
+        space = parse_space(data["space_toml"], base=FalconParams.from_toml(data["base_toml"]),
+                            rules=Rules(**data["rules"]), source=str(path))
+        rows, settings = data["front"], data["settings"]
+        if not isinstance(rows, list) or not isinstance(settings, dict):
+            raise TypeError("'front' must be a list and 'settings' a table")
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not a front file of falcon-twin design (not valid JSON: "
+                         f"{exc})") from None
+    except KeyError as exc:
+        raise ValueError(f"{path}: not a front file of falcon-twin design (no key "
+                         f"{exc.args[0]!r})") from None
+    except (TypeError, AttributeError) as exc:
+        raise ValueError(f"{path}: not a front file of falcon-twin design ({exc})") from None
+    return space, rows, settings
 
 
 def row_vector(space: DesignSpace, row: dict) -> np.ndarray:
@@ -103,12 +115,35 @@ def preset_rows(designer: Designer, zs=None) -> dict[str, dict]:
     return rows
 
 
+def dense_hazard(params: FalconParams, cloud_xyz, region_margin: float, *,
+                 dense: int = 1_000_000) -> dict:
+    """``dense`` uniform samples (seeded; whole blocks of 250,000) of the covered region (the
+    cloud's box at ``params.mount_z`` widened by ``region_margin``, m) checked with
+    :mod:`falcon_twin.kinematics` for configurations of the other assembly mode within the
+    joint ranges (the designer's constraint, denser than the run's samples). Returns
+    ``hazard_dense_samples``, ``hazard_dense_within_ranges``, ``hazard_dense_other_mode``
+    (0: the design passes)."""
+    x = np.asarray(cloud_xyz) + np.array([0.0, 0.0, params.mount_z])
+    sign = float(np.sign(kinematics.det_Ar(params, workspace.home_position(params))))
+    rng = np.random.default_rng(0)
+    lo = x.min(0) - region_margin
+    hi = x.max(0) + region_margin
+    n_bad = n_within = 0
+    for _ in range(dense // 250_000):
+        pts = lo + rng.random((250_000, 3)) * (hi - lo)
+        within = kinematics.inverse(params, pts).within_limits
+        det = kinematics.det_Ar(params, pts[within])
+        n_within += int(within.sum())
+        n_bad += int(np.count_nonzero(np.sign(det) != sign))
+    return {"hazard_dense_samples": (dense // 250_000) * 250_000,
+            "hazard_dense_within_ranges": n_within, "hazard_dense_other_mode": n_bad}
+
+
 def numpy_check(params: FalconParams, cloud_xyz, designer: Designer, *,
-                dense: int = 1_000_000) -> dict:
+                dense: int = 1_000_000, hazard: dict | None = None) -> dict:
     """The pick's figures recomputed with :mod:`falcon_twin.kinematics` and
-    :mod:`falcon_twin.dynamics` (numpy, no kernel), for the record; and ``dense`` uniform
-    samples of the covered region (the cloud's box at ``z`` widened by the region margin)
-    checked for configurations of the other assembly mode within the joint ranges."""
+    :mod:`falcon_twin.dynamics` (numpy, no kernel), for the record; and :func:`dense_hazard`
+    with ``dense`` samples (``hazard``: its result when already computed)."""
     x = np.asarray(cloud_xyz) + np.array([0.0, 0.0, params.mount_z])
     s = designer.settings
     m_extra = params.probe_mass if designer.space.rules.probe else 0.0
@@ -121,23 +156,34 @@ def numpy_check(params: FalconParams, cloud_xyz, designer: Designer, *,
     G = dynamics.gravity(heavy, xyz=x[good], gravity=s.gravity)
     col = np.linalg.norm(J, axis=-2)
     f = ((designer.tau_max - np.abs(G)) / col).min(-1)
-    # the other mode within the joint ranges: dense uniform samples of the covered region
-    rng = np.random.default_rng(0)
-    lo = x.min(0) - s.region_margin
-    hi = x.max(0) + s.region_margin
-    n_bad = n_within = 0
-    for _ in range(dense // 250_000):
-        pts = lo + rng.random((250_000, 3)) * (hi - lo)
-        within = kinematics.inverse(params, pts).within_limits
-        det = kinematics.det_Ar(params, pts[within])
-        n_within += int(within.sum())
-        n_bad += int(np.count_nonzero(np.sign(det) != sign))
-    return {"coverage": float(good.mean()), "force_min_N": float(f.min()),
-            "hazard_dense_samples": (dense // 250_000) * 250_000,
-            "hazard_dense_within_ranges": n_within, "hazard_dense_other_mode": n_bad,
+    if hazard is None:
+        hazard = dense_hazard(params, cloud_xyz, s.region_margin, dense=dense)
+    return {"coverage": float(good.mean()), "force_min_N": float(f.min()), **hazard,
             "force_median_N": float(np.median(f)),
             "step_mm": float(col.max() / params.counts_per_radian / _MM),
             "inv_cond_min": float((1.0 / kinematics.condition_number(J)).min())}
+
+
+def first_hazard_free(space: DesignSpace, front: DesignTable, order, cloud_xyz,
+                      region_margin: float, *, dense: int = 1_000_000,
+                      max_checks: int = 25) -> tuple[int | None, dict | None, list[dict]]:
+    """The pick's dense hazard rule: the first design of ``order`` (indices into ``front``, in
+    the pick's order) with no configuration of the other assembly mode within its joint ranges
+    in :func:`dense_hazard`'s ``dense`` samples; candidates are checked lazily, at most
+    ``max_checks`` of them. Returns ``(index or None, its dense check, the rejected
+    candidates: index, reason and counts)``."""
+    rejected = []
+    for i in np.asarray(order)[:max_checks]:
+        i = int(i)
+        x = np.array([front[n][i] for n in space.names])
+        h = dense_hazard(space.params(x), cloud_xyz, region_margin, dense=dense)
+        if h["hazard_dense_other_mode"] == 0:
+            return i, h, rejected
+        rejected.append({"index": i, "reason": (
+            f"{h['hazard_dense_other_mode']} of {h['hazard_dense_within_ranges']} dense samples "
+            f"within the joint ranges (of {h['hazard_dense_samples']}) are in the other "
+            "assembly mode"), **h})
+    return None, None, rejected
 
 
 def describe(row: dict) -> str:
