@@ -109,6 +109,20 @@ class DesignSpace:
             if n in ("a", "b", "d", "r") and lo <= 0:
                 raise DesignSpaceError(f"{n} must stay positive, got a low bound of "
                                        f"{_show(n, lo)}")
+        if self.bounds["z"][0] < 0:
+            raise DesignSpaceError(
+                f"z must be >= 0 mm, got a low bound of {_show('z', self.bounds['z'][0])}: z "
+                "lifts the cloud's base frame above the robot's base plate, and a negative z "
+                "puts the cloud's centre (and most poses) behind the plate, where the platform "
+                "cannot go")
+        if "knee_max" in self.bounds:
+            lo, hi = self.bounds["knee_max"]
+            stop = self.base.theta2_rel_range[0]
+            if lo <= stop or hi > math.pi:
+                raise DesignSpaceError(
+                    f"knee_max must lie above the knee adapter's stop {_show('knee_max', stop)} "
+                    f"and at most 180 deg (the rods folded back onto the crank), got "
+                    f"{_show('knee_max', lo)}..{_show('knee_max', hi)}")
         if "d" in self.bounds and 2 * self.bounds["d"][0] <= self.rules.rod_clearance:
             raise DesignSpaceError(
                 f"d's low bound {_show('d', self.bounds['d'][0])} leaves the rods no room: "
@@ -263,9 +277,19 @@ def parse_space(text: str, *, base: FalconParams | None = None, rules: Rules | N
         if k not in names:
             raise DesignSpaceError(f"{path}: unknown rule {k!r}; valid: {', '.join(names)}")
         field_name, scale = names[k]
-        rule_kw[field_name] = bool(v) if scale is None else float(v) * scale
-    r = replace(rules or Rules(), **rule_kw)
+        if scale is None:
+            if not isinstance(v, bool):
+                raise DesignSpaceError(f"{path}: [rules] {k} must be true or false, got {v!r}")
+            rule_kw[field_name] = v
+            continue
+        unit = k.rsplit("_", 1)[-1] if k.endswith("_mm") else "kg/m"
+        if (isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v)
+                or not v > 0):
+            raise DesignSpaceError(f"{path}: [rules] {k} must be a positive number in {unit}, "
+                                   f"got {v!r}")
+        rule_kw[field_name] = float(v) * scale
     try:
+        r = replace(rules or Rules(), **rule_kw)
         return DesignSpace(bounds, base or FalconParams.preset("original"), r)
     except DesignSpaceError as exc:
         raise DesignSpaceError(f"{path}: {exc}") from None
