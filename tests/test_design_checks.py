@@ -198,4 +198,5 @@ def test_strict_cloud_refuses_duplicated_times(tmp_path, capsys):
                    tmp_path / "dup.csv")
     err = _error(["design", "--cloud", str(f), "--strict-cloud", "--designs", "20", "--pop",
                   "20", "--out", str(tmp_path / "d")], capsys, one_line=False)
-    assert "dup.csv" in err and "line 7: patient 3 time 0.4 s duplicates line 6" in err and not (tmp_path / "d").exists()
+    assert "dup.csv" in err and "line 7: patient 3 time 0.4 s duplicates line 6" in err
+    assert not (tmp_path / "d").exists()

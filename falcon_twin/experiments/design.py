@@ -14,16 +14,20 @@ Files written into the results folder (all JSON strict: non-finite numbers becom
 file                content
 ==================  =======================================================================
 front.json          the front's designs (index, variables in mm / deg, every field), the
-                    design space, the settings, the presets' rows, the verdict
+                    design space, the settings, the presets' rows, the verdict, the pick
+                    (null when the run FAILED) and ``pick_rejected`` (dense hazard re-check)
 archive.npz         every evaluated design (decision vectors SI, fields)
 front.png           force vs coverage vs size, the thesis's presets and the pick on them
 pick.toml           the pick as a FalconParams file (mm, deg; ``mount_z`` is its z)
-pick.json           the pick's figures, the numpy cross-check, robustness
+pick.json           the pick's figures, the numpy cross-check, the rejected candidates,
+                    robustness (with ``notes`` on the cases a user's cloud cannot give)
 maps_pick.png       force, cond(J), det A_r and resolution over the cloud for the pick
 fig12_pick.png      thesis Fig 12 (usable workspaces) with the cloud drawn inside each
-summary.json        run figures (designs, seconds, designs/s) and the verdict
+summary.json        run figures (designs, seconds, designs/s), the verdict,
+                    ``robustness_flagged`` and ``failed`` (the reason, or null)
 index.html          one page with the summary, the pick, the presets, robustness, the plots
-design_<k>.toml     front design ``k`` (``index=k``)
+design_<k>.toml     front design ``k`` (``index=k``), with ``maps_design_<k>.png`` and
+                    ``fig12_design_<k>.png``
 ==================  =======================================================================
 """
 

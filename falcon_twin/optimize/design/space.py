@@ -9,9 +9,11 @@ variable      meaning
 a, b, d       crank, rod length, half rod spacing (eq 5-7; ``2d`` is the knee arm)
 r, pv0        motor radius and leg-frame offset (eq 8)
 z             mounting offset: the cloud's base frame sits ``z`` above the robot base
-              (Algorithm 1 line 9, eq 45), i.e. the cloud is evaluated at ``p + z e_z``
+              (Algorithm 1 line 9, eq 45), i.e. the cloud is evaluated at ``p + z e_z``;
+              ``z >= 0`` (a negative z puts the cloud's centre behind the base plate)
 knee_max      the designer's knee stop (largest ``theta2 - theta1``), optional; the optimized
-              preset's 150 deg stop was such a choice
+              preset's 150 deg stop was such a choice; its bounds lie above the knee
+              adapter's stop (the base's, 15 deg) and at most 180 deg (folded onto the crank)
 c, s, phi     optional: knee offset (eq 5), parallelogram offset (eq 6), and a rotation of
               all three leg frames about z (added to the base's ``phi``, deg)
 ============  =============================================================================
