@@ -103,7 +103,7 @@ def test_design_run_without_a_hazard_free_candidate_fails(tmp_path, monkeypatch,
     monkeypatch.setattr(design, "first_hazard_free", none_pass)
     out = tmp_path / "d"
     rc = main(["design", "--designs", "40", "--pop", "20", "--focus", "0", "--no-robustness",
-               "--quiet", "--out", str(out)])
+               "--quiet", "--index", "0", "--workspace-spacing", "20", "--out", str(out)])
     text = capsys.readouterr().out
     assert rc == 1 and "FAILED: none of the" in text
     assert not (out / "pick.toml").exists() and not (out / "pick.json").exists()
@@ -111,6 +111,7 @@ def test_design_run_without_a_hazard_free_candidate_fails(tmp_path, monkeypatch,
     assert summary["failed"] and summary["pick"] is None and summary["pick_rejected"]
     front = json.loads((out / "front.json").read_text())
     assert front["pick"] is None and front["failed"] == summary["failed"]
+    assert (out / "design_0.toml").exists()  # --index K: the front's design, pick or not
 
 
 # -- error paths: exit 2, one line naming the file, the key and the problem --------------
@@ -188,6 +189,11 @@ def test_index_beyond_the_front_fails_right_after_the_search(tmp_path, capsys):
     n = len(front["front"])
     assert n < 40 and f"index 39 is not on the front (0..{n - 1}" in err
     assert front["pick"] is None and not (out / "pick.toml").exists()
+    err = _error(["design", "--front", str(out / "front.json"), "--index", "39", "--out",
+                  str(out)], capsys)
+    assert f"index 39 is not on the front (0..{n - 1}" in err
+    err = _error(["design", "--designs", "20", "--pop", "40", "--out", str(out / "e")], capsys)
+    assert "designs 20, pop 40" in err and not (out / "e").exists()
 
 
 def test_strict_cloud_refuses_duplicated_times(tmp_path, capsys):

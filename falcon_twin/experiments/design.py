@@ -136,9 +136,9 @@ def run_experiment(
     returns the designer's summary (``front_size`` 0 when no design made the front;
     ``failed``: the reason when no candidate passes the pick's dense hazard re-check, else
     None). Progress lines go to ``stream`` (None: silent)."""
-    if designs < 1 or pop < 4 or focus < 0:
-        raise ValueError(f"designs must be >= 1, pop >= 4 and focus >= 0, got {designs}, "
-                         f"{pop}, {focus}")
+    if designs < 1 or pop < 4 or focus < 0 or designs < pop:
+        raise ValueError(f"designs must be >= 1 and >= pop, pop >= 4 and focus >= 0, got "
+                         f"designs {designs}, pop {pop}, focus {focus}")
     if not 0 < collapse <= 1:
         raise ValueError(f"collapse must be a fraction in (0, 1], got {collapse}")
     if not force > 0:
@@ -346,7 +346,9 @@ def run_designer(space: DesignSpace, cloud_xyz, designer: Designer, out, *,
                "pick_rejected": rejected, "failed": failed, "verdict": verdict,
                "presets": presets, "robustness_flagged": None, "settings": settings}
     if failed:
-        return _failed(out, failed, res, front_json, presets, log)
+        summary = _failed(out, failed, res, front_json, presets, log)
+        _save_index_of_run(out, space, designer, res, index, spacing, log)
+        return summary
     params = save_design(space, res.x(k), out / "pick.toml", name="design-pick")
     pick = {**pick_info, **rows[k]}
     files = figures(out, space, designer, params, designer.cloud, "pick", spacing)
@@ -382,12 +384,17 @@ def run_designer(space: DesignSpace, cloud_xyz, designer: Designer, out, *,
                         [c for g in GROUPS.values() for c in robust_out[g]]})
     log(f"wrote {out / 'pick.toml'}, {out / 'front.json'}, {out / 'pick.json'}, "
         f"{out / 'summary.json'}, {files.get('maps')}, {files.get('fig12')}")
-    if index is not None:
-        saved = _save_indexed(out, space, designer, res.x(index), index, spacing)
-        log(f"front #{index}: " + describe(saved["row"]))
-        log(f"wrote {saved['path']}, {saved['files'].get('maps')}, "
-            f"{saved['files'].get('fig12')}")
+    _save_index_of_run(out, space, designer, res, index, spacing, log)
     return summary
+
+
+def _save_index_of_run(out, space, designer, res: FrontResult, index, spacing, log) -> None:
+    # --index K in a run: the front's design K, saved also when the pick FAILED
+    if index is None:
+        return
+    saved = _save_indexed(out, space, designer, res.x(index), index, spacing)
+    log(f"front #{index}: " + describe(saved["row"]))
+    log(f"wrote {saved['path']}, {saved['files'].get('maps')}, {saved['files'].get('fig12')}")
 
 
 def _failed(out: Path, reason: str, res: FrontResult, front_json: dict, presets: dict,

@@ -6,9 +6,11 @@ every direction and size on a pose cloud, with pymoo's NSGA-II over numba kernel
 * :mod:`~falcon_twin.optimize.design.evaluate`: the batched kernels of the objectives;
 * :mod:`~falcon_twin.optimize.design.problem`: the evaluator (local or Dask), NSGA-II, the
   front, the knee pick and the goal's verdict;
-* :mod:`~falcon_twin.optimize.design.robustness`: other seeds, leave-one-patient-out,
-  misplacement;
-* :mod:`~falcon_twin.optimize.design.report`: the whole run and its files.
+* :mod:`~falcon_twin.optimize.design.robustness`: other seeds (a tracked cloud: a bootstrap of
+  its patients), leave-one-patient-out, misplacement;
+* :mod:`~falcon_twin.optimize.design.report`: the front's rows and files, the numpy
+  cross-check and the pick's dense hazard re-check (the whole run is
+  :func:`falcon_twin.experiments.design.run_designer`).
 """
 
 from falcon_twin.optimize.design.evaluate import METRICS, PointMaps, evaluate_packed, point_maps
