@@ -275,7 +275,10 @@ def parse_space(text: str, *, base: FalconParams | None = None, rules: Rules | N
     names = {"hub_clearance_mm": ("hub_clearance", _MM), "rod_clearance_mm": ("rod_clearance", _MM),
              "density_a_kg_per_m": ("density_a", 1.0), "density_b_kg_per_m": ("density_b", 1.0),
              "probe": ("probe", None)}
-    for k, v in data.get("rules", {}).items():
+    raw_rules = data.get("rules", {})
+    if not isinstance(raw_rules, dict):
+        raise DesignSpaceError(f"{path}: [rules] must be a table, got {raw_rules!r}")
+    for k, v in raw_rules.items():
         if k not in names:
             raise DesignSpaceError(f"{path}: unknown rule {k!r}; valid: {', '.join(names)}")
         field_name, scale = names[k]
