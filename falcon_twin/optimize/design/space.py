@@ -9,9 +9,11 @@ variable      meaning
 a, b, d       crank, rod length, half rod spacing (eq 5-7; ``2d`` is the knee arm)
 r, pv0        motor radius and leg-frame offset (eq 8)
 z             mounting offset: the cloud's base frame sits ``z`` above the robot base
-              (Algorithm 1 line 9, eq 45), i.e. the cloud is evaluated at ``p + z e_z``
+              (Algorithm 1 line 9, eq 45), i.e. the cloud is evaluated at ``p + z e_z``;
+              ``z >= 0`` (a negative z puts the cloud's centre behind the base plate)
 knee_max      the designer's knee stop (largest ``theta2 - theta1``), optional; the optimized
-              preset's 150 deg stop was such a choice
+              preset's 150 deg stop was such a choice; its bounds lie above the knee
+              adapter's stop (the base's, 15 deg) and at most 180 deg (folded onto the crank)
 c, s, phi     optional: knee offset (eq 5), parallelogram offset (eq 6), and a rotation of
               all three leg frames about z (added to the base's ``phi``, deg)
 ============  =============================================================================
@@ -109,6 +111,20 @@ class DesignSpace:
             if n in ("a", "b", "d", "r") and lo <= 0:
                 raise DesignSpaceError(f"{n} must stay positive, got a low bound of "
                                        f"{_show(n, lo)}")
+        if self.bounds["z"][0] < 0:
+            raise DesignSpaceError(
+                f"z must be >= 0 mm, got a low bound of {_show('z', self.bounds['z'][0])}: z "
+                "lifts the cloud's base frame above the robot's base plate, and a negative z "
+                "puts the cloud's centre (and most poses) behind the plate, where the platform "
+                "cannot go")
+        if "knee_max" in self.bounds:
+            lo, hi = self.bounds["knee_max"]
+            stop = self.base.theta2_rel_range[0]
+            if lo <= stop or hi > math.pi:
+                raise DesignSpaceError(
+                    f"knee_max must lie above the knee adapter's stop {_show('knee_max', stop)} "
+                    f"and at most 180 deg (the rods folded back onto the crank), got "
+                    f"{_show('knee_max', lo)}..{_show('knee_max', hi)}")
         if "d" in self.bounds and 2 * self.bounds["d"][0] <= self.rules.rod_clearance:
             raise DesignSpaceError(
                 f"d's low bound {_show('d', self.bounds['d'][0])} leaves the rods no room: "
@@ -259,13 +275,26 @@ def parse_space(text: str, *, base: FalconParams | None = None, rules: Rules | N
     names = {"hub_clearance_mm": ("hub_clearance", _MM), "rod_clearance_mm": ("rod_clearance", _MM),
              "density_a_kg_per_m": ("density_a", 1.0), "density_b_kg_per_m": ("density_b", 1.0),
              "probe": ("probe", None)}
-    for k, v in data.get("rules", {}).items():
+    raw_rules = data.get("rules", {})
+    if not isinstance(raw_rules, dict):
+        raise DesignSpaceError(f"{path}: [rules] must be a table, got {raw_rules!r}")
+    for k, v in raw_rules.items():
         if k not in names:
             raise DesignSpaceError(f"{path}: unknown rule {k!r}; valid: {', '.join(names)}")
         field_name, scale = names[k]
-        rule_kw[field_name] = bool(v) if scale is None else float(v) * scale
-    r = replace(rules or Rules(), **rule_kw)
+        if scale is None:
+            if not isinstance(v, bool):
+                raise DesignSpaceError(f"{path}: [rules] {k} must be true or false, got {v!r}")
+            rule_kw[field_name] = v
+            continue
+        unit = k.rsplit("_", 1)[-1] if k.endswith("_mm") else "kg/m"
+        if (isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v)
+                or not v > 0):
+            raise DesignSpaceError(f"{path}: [rules] {k} must be a positive number in {unit}, "
+                                   f"got {v!r}")
+        rule_kw[field_name] = float(v) * scale
     try:
+        r = replace(rules or Rules(), **rule_kw)
         return DesignSpace(bounds, base or FalconParams.preset("original"), r)
     except DesignSpaceError as exc:
         raise DesignSpaceError(f"{path}: {exc}") from None
