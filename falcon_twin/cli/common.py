@@ -107,6 +107,25 @@ def ms(value: float | None) -> float | None:
 
 
 # -- options -----------------------------------------------------------------------------------
+def add_cloud_argument(p: argparse.ArgumentParser) -> None:
+    """``--cloud FILE`` and ``--strict-cloud`` (read back by :func:`cloud_from_args`)."""
+    p.add_argument("--cloud", default=None, metavar="FILE",
+                   help="tracker export (.csv or .npz, positions in mm); default: the SYNTHETIC "
+                        "cloud (falcon_twin.data.synthetic, 22 patients, 10,954 poses)")
+    p.add_argument("--strict-cloud", action="store_true",
+                   help="refuse a cloud with duplicated or decreasing times within a patient "
+                        "(default: load it and list those rows in a warning)")
+
+
+def cloud_from_args(args):
+    """The pose cloud of ``--cloud`` (the SYNTHETIC one when absent), loaded strictly with
+    ``--strict-cloud``."""
+    from falcon_twin.data import load_cloud, synthetic_cloud
+
+    return (synthetic_cloud() if args.cloud is None
+            else load_cloud(args.cloud, strict=args.strict_cloud))
+
+
 def add_robot_argument(parser: argparse.ArgumentParser, default: str | None = "original", *,
                        repeatable: bool = False, flag: str = "--robot", shown: str | None = None,
                        role: str = "robot") -> None:

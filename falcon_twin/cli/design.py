@@ -9,16 +9,17 @@ import argparse
 import sys
 
 from falcon_twin.cli.common import (
+    add_cloud_argument,
     add_out_argument,
     add_quiet_argument,
     add_robot_argument,
     add_scheduler_argument,
+    cloud_from_args,
     nonnegative_float,
     nonnegative_int,
     positive_float,
     positive_int,
 )
-from falcon_twin.cli.optimize import _add_cloud_argument, _load_cloud
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="design space (TOML, [bounds] name = [low, high] in mm / deg); "
                         "default: a 40-150, b 60-300, d 10-40, r 20-150, pv0 10-100, "
                         "z 50-400 mm, knee_max 110-175 deg")
-    _add_cloud_argument(p)  # --cloud, --strict-cloud: as falcon-twin optimize
+    add_cloud_argument(p)
     add_robot_argument(p, role="base robot: drive, c, s, phi, crank stops")
     p.add_argument("--designs", type=positive_int, default=20000,
                    help="designs evaluated (20000)")
@@ -84,7 +85,7 @@ def _design(args) -> int:
     spacing = None if args.workspace_spacing is None else args.workspace_spacing * 1e-3
     if spacing is not None and not spacing > 0:
         raise ValueError(f"--workspace-spacing must be positive (mm), got {args.workspace_spacing}")
-    cloud = _load_cloud(args)
+    cloud = cloud_from_args(args)
     if args.front is not None:
         if args.index is None:
             raise ValueError("--front needs --index K (the front design to save)")

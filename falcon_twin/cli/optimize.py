@@ -10,10 +10,12 @@ import sys
 from pathlib import Path
 
 from falcon_twin.cli.common import (
+    add_cloud_argument,
     add_out_argument,
     add_quiet_argument,
     add_robot_argument,
     add_scheduler_argument,
+    cloud_from_args,
     nonnegative_float,
     nonnegative_int,
     positive_float,
@@ -21,22 +23,6 @@ from falcon_twin.cli.common import (
 )
 
 _MM = 1e-3
-
-
-def _add_cloud_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--cloud", default=None, metavar="FILE",
-                   help="tracker export (.csv or .npz, positions in mm); default: the SYNTHETIC "
-                        "cloud (falcon_twin.data.synthetic, 22 patients, 10,954 poses)")
-    p.add_argument("--strict-cloud", action="store_true",
-                   help="refuse a cloud with duplicated or decreasing times within a patient "
-                        "(default: load it and list those rows in a warning)")
-
-
-def _load_cloud(args):
-    from falcon_twin.data import load_cloud, synthetic_cloud
-
-    return (synthetic_cloud() if args.cloud is None
-            else load_cloud(args.cloud, strict=args.strict_cloud))
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,11 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--patients", type=positive_int, default=22)
     q.set_defaults(func=_cloud_generate)
     q = csub.add_parser("info", help="print size, mean frame (eq 4) and base-frame extents")
-    _add_cloud_argument(q)
+    add_cloud_argument(q)
     q.set_defaults(func=_cloud_info)
     q = csub.add_parser("plot", help="draw the cloud with probe axes and the average frame "
                                      "(Fig 3)")
-    _add_cloud_argument(q)
+    add_cloud_argument(q)
     q.add_argument("--patient", type=nonnegative_int, default=None,
                    help="one patient (default: all)")
     q.add_argument("--every", type=positive_int, default=8,
@@ -70,7 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="table2, table3 or a grid file (.toml/.json, mm); default table2")
     p.add_argument("--mode", choices=("faithful", "wellposed", "both"), default="both",
                    help="selection rule(s); both share one grid pass (default both)")
-    _add_cloud_argument(p)
+    add_cloud_argument(p)
     add_robot_argument(p, role="base robot: c, s, phi and joint ranges are kept")
     p.add_argument("--joint-limits", action=argparse.BooleanOptionalAction, default=None,
                    help="count a point only inside the base robot's joint ranges; default: "
@@ -108,7 +94,7 @@ def _cloud_generate(args) -> int:
 def _cloud_info(args) -> int:
     from falcon_twin.data import average_frame, base_frame, to_base_frame
 
-    cloud = _load_cloud(args)
+    cloud = cloud_from_args(args)
     avg = average_frame(cloud)
     xyz, _ = to_base_frame(cloud, base_frame(cloud))
     print(cloud.label())
@@ -130,7 +116,7 @@ def _cloud_info(args) -> int:
 def _cloud_plot(args) -> int:
     from falcon_twin.data.plot import plot_cloud
 
-    cloud = _load_cloud(args)
+    cloud = cloud_from_args(args)
     path = plot_cloud(cloud, Path(args.out) / "cloud.png", patient=args.patient, every=args.every,
                       color_by=args.color)
     print(f"wrote {path}")
@@ -146,7 +132,7 @@ def _optimize(args) -> int:
     base = args.robot
     grid = resolve_grid(args.grid)
     result = run_experiment(
-        base, grid, _load_cloud(args), mode=args.mode, joint_limits=args.joint_limits,
+        base, grid, cloud_from_args(args), mode=args.mode, joint_limits=args.joint_limits,
         refine=args.refine, coverage=args.coverage / 100.0, det_margin=args.det_margin,
         top_k=args.top_k, maxiter=args.maxiter, scheduler=args.scheduler,
         threads=args.threads, out=args.out, progress=not args.quiet,
