@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+import strict_json
 
 from falcon_twin.cli import main
 from falcon_twin.data import save_cloud, synthetic_cloud, to_base_frame
@@ -66,6 +67,10 @@ def test_design_run_uses_the_users_cloud_and_saves_index_with_maps(tmp_path):
     summary = design.run_experiment(FalconParams.preset("original"), cloud=one, designs=40,
                                     pop=20, focus=0, progress=False, out=out, spacing=0.02,
                                     index=0, stream=log)
+    files = sorted(out.glob("*.json"))
+    assert {"pick.json", "front.json", "summary.json"} <= {f.name for f in files}
+    for f in files:  # strict JSON: no NaN or Infinity anywhere (json.loads would take them)
+        strict_json.load(f)
     rob = json.loads((out / "pick.json").read_text())["robustness"]
     assert rob["leave_one_patient_out"] == [] and rob["seeds"] == []
     assert [c["poses"] for c in rob["placement"]] == [len(one)] * 26
