@@ -39,8 +39,9 @@ def _on_mpmath(fn, **functions):
     return types.FunctionType(code, known, fn.py_func.__name__)
 
 
-_three_legs = _on_mpmath(legs.three_legs, leg_z_free=_on_mpmath(legs.leg_z_free),
-                         leg_rows=_on_mpmath(legs.leg_rows))
+_three_legs = _on_mpmath(
+    legs.three_legs, leg_z_free=_on_mpmath(legs.leg_z_free),
+    three_rows=_on_mpmath(legs.three_rows, leg_rows=_on_mpmath(legs.leg_rows)))
 
 
 @functools.lru_cache(maxsize=8)
@@ -62,11 +63,11 @@ def eq44(design, z: float, points, c: float, s: float, phi) -> np.ndarray:
         a, b, d, r, pv0 = (mpf(float(v)) for v in design)
         c, s, zk = mpf(float(c)), mpf(float(s)), mpf(float(z))
         cp, sp = _cos_sin(tuple(float(p) for p in phi), DIGITS)
-        a2, inv2a, invb, d2 = a * a, 1 / (2 * a), 1 / b, 2 * d
+        inv2a, invb, d2 = 1 / (2 * a), 1 / b, 2 * d
         for n, (x, y, zp) in enumerate(points):
             # the joint-range tests packed as always true: only the rows are used here
             (_, det, _, _, _, _, _, _, _, _, _, B0, B1, B2, _, _, _) = _three_legs(
                 mpf(float(x)), mpf(float(y)), mpf(float(zp)) + zk,  # line 9
-                a, a2, inv2a, b, d2, r, pv0, invb, c, s, -2, 2, 1, 0, -2, 1, 0, -2, *cp, *sp)
+                a, inv2a, b, d2, r, pv0, invb, c, s, -2, 2, 1, 0, -2, 1, 0, -2, *cp, *sp)
             out[n] = float(abs(B0 * B1 * B2 / det))  # eq 44 = |det J|, J = A_r^-1 B
     return out

@@ -78,7 +78,7 @@ import numpy as np
 from numba import njit, prange
 
 from falcon_twin.optimize import extended
-from falcon_twin.optimize.legs import leg_rows, leg_z_free, three_legs
+from falcon_twin.optimize.legs import leg_z_free, three_legs, three_rows
 from falcon_twin.params import FalconParams
 
 __all__ = ["KernelConstants", "GridOutput", "NO_LIMITS", "REFINE_TOL", "kernel_constants",
@@ -235,21 +235,17 @@ GATHER_BELOW = 0.4
 
 @njit(cache=True, error_model="numpy")
 def _faithful_loop(n, X0, X1, X2, C0, C1, C2, S0, S1, S2, K0, K1, K2, Q0, Q1, Q2, Zs, zk,
-                   a, a2, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2,
+                   a, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2,
                    out_w, out_e):
     # Algorithm 1 lines 9-13 for points 0..n-1 of the given leg data; branch-free.
     cb = 0
     for t in range(n):
         pw = Zs[t] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
-        ok0, A00, A01, A02, B0, L0 = leg_rows(X0[t], pw, a2 - Q0[t], K0[t], C0[t], S0[t], cp0,
-                                          sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-        ok1, A10, A11, A12, B1, L1 = leg_rows(X1[t], pw, a2 - Q1[t], K1[t], C1[t], S1[t], cp1,
-                                          sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-        ok2, A20, A21, A22, B2, L2 = leg_rows(X2[t], pw, a2 - Q2[t], K2[t], C2[t], S2[t], cp2,
-                                          sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-        det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
-               + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
-        ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
+        # Algorithm 1 line 11 (ok) and det A_r (eqs 22-26)
+        (ok, det, _, _, _, _, _, _, _, _, _, B0, B1, B2, L0, L1, L2) = three_rows(
+            X0[t], X1[t], X2[t], C0[t], C1[t], C2[t], S0[t], S1[t], S2[t], K0[t], K1[t], K2[t],
+            Q0[t], Q1[t], Q2[t], pw, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2, cp0, cp1, cp2, sp0,
+            sp1, sp2)
         w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
         out_w[t] = w if ok else 0.0
         out_e[t] = w * (L0 * L1 * L2) / abs(det) if ok else 0.0  # w / |det A_r|
@@ -259,22 +255,18 @@ def _faithful_loop(n, X0, X1, X2, C0, C1, C2, S0, S1, S2, K0, K1, K2, Q0, Q1, Q2
 
 @njit(cache=True, error_model="numpy")
 def _wellposed_loop(n, X0, X1, X2, C0, C1, C2, S0, S1, S2, K0, K1, K2, Q0, Q1, Q2, Zs, zk,
-                    a, a2, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2,
+                    a, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2,
                     mode, det_margin, out_w, out_e, out_wg, out_det):
     # _faithful_loop plus the working mode, the det margin and |det A_r|; branch-free.
     cb = 0
     gb = 0
     for t in range(n):
         pw = Zs[t] + zk  # Algorithm 1 line 9, on a copy (ERRATA E12)
-        ok0, A00, A01, A02, B0, L0 = leg_rows(X0[t], pw, a2 - Q0[t], K0[t], C0[t], S0[t], cp0,
-                                          sp0, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-        ok1, A10, A11, A12, B1, L1 = leg_rows(X1[t], pw, a2 - Q1[t], K1[t], C1[t], S1[t], cp1,
-                                          sp1, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-        ok2, A20, A21, A22, B2, L2 = leg_rows(X2[t], pw, a2 - Q2[t], K2[t], C2[t], S2[t], cp2,
-                                          sp2, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-        det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
-               + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26
-        ok = ok0 & ok1 & ok2  # Algorithm 1 line 11
+        # Algorithm 1 line 11 (ok) and det A_r (eqs 22-26)
+        (ok, det, _, _, _, _, _, _, _, _, _, B0, B1, B2, L0, L1, L2) = three_rows(
+            X0[t], X1[t], X2[t], C0[t], C1[t], C2[t], S0[t], S1[t], S2[t], K0[t], K1[t], K2[t],
+            Q0[t], Q1[t], Q2[t], pw, a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2, cp0, cp1, cp2, sp0,
+            sp1, sp2)
         w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
         out_w[t] = w if ok else 0.0
         out_e[t] = w * (L0 * L1 * L2) / abs(det) if ok else 0.0  # w / |det A_r|
@@ -365,7 +357,6 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                 k = k0 + kk
                 a = designs[k, 0]
                 mode = modes[k]
-                a2 = a * a
                 inv2a = 0.5 / a
                 # Early exit per point (z-free, once per a): every leg's crank triangle
                 # closes (ERRATA E3) exactly when (K - a)^2 <= rho^2 <= (K + a)^2, i.e. when
@@ -417,12 +408,12 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                         if dense:
                             cb, gb = _wellposed_loop(
                                 m, X0, X1, X2, C0, C1, C2, S0, S1, S2, Kl0, Kl1, Kl2, Q0, Q1,
-                                Q2, Zc, zk, a, a2, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1,
+                                Q2, Zc, zk, a, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1,
                                 sm1, ch1, cm2, sm2, ch2, mode, det_margin, bw, be, bwg, bdet)
                         else:
                             cb, gb = _wellposed_loop(
                                 mc, gX0, gX1, gX2, gC0, gC1, gC2, gS0, gS1, gS2, gK0, gK1,
-                                gK2, gQ0, gQ1, gQ2, gZ, zk, a, a2, inv2a, cp0, cp1, cp2, sp0,
+                                gK2, gQ0, gQ1, gQ2, gZ, zk, a, inv2a, cp0, cp1, cp2, sp0,
                                 sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2, mode, det_margin, gw,
                                 ge, gwg, bdet)
                             bw[:m] = 0.0
@@ -439,12 +430,12 @@ def _kernel(X, Y, Z, designs, starts, zs, consts, modes, det_margin, wellposed,
                         if dense:
                             cb = _faithful_loop(
                                 m, X0, X1, X2, C0, C1, C2, S0, S1, S2, Kl0, Kl1, Kl2, Q0, Q1,
-                                Q2, Zc, zk, a, a2, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1,
+                                Q2, Zc, zk, a, inv2a, cp0, cp1, cp2, sp0, sp1, sp2, cm1,
                                 sm1, ch1, cm2, sm2, ch2, bw, be)
                         else:
                             cb = _faithful_loop(
                                 mc, gX0, gX1, gX2, gC0, gC1, gC2, gS0, gS1, gS2, gK0, gK1,
-                                gK2, gQ0, gQ1, gQ2, gZ, zk, a, a2, inv2a, cp0, cp1, cp2, sp0,
+                                gK2, gQ0, gQ1, gQ2, gZ, zk, a, inv2a, cp0, cp1, cp2, sp0,
                                 sp1, sp2, cm1, sm1, ch1, cm2, sm2, ch2, gw, ge)
                             bw[:m] = 0.0
                             be[:m] = 0.0
@@ -504,7 +495,7 @@ def _design(designs, k):
     # Design k's lengths [a, b, d, r, pv0] as the leg functions take them.
     a = designs[k, 0]
     b = designs[k, 1]
-    return a, a * a, 0.5 / a, b, 2.0 * designs[k, 2], designs[k, 3], designs[k, 4], 1.0 / b
+    return a, 0.5 / a, b, 2.0 * designs[k, 2], designs[k, 3], designs[k, 4], 1.0 / b
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -520,7 +511,7 @@ def _cond_kernel(X, Y, Z, designs, zs, consts, modes, det_margin, sel_k, sel_z, 
      cp0, cp1, cp2, sp0, sp1, sp2) = _unpack(consts)
     for m in prange(sel_k.shape[0]):
         k = sel_k[m]
-        a, a2, inv2a, b, d2, r, pv0, invb = _design(designs, k)
+        a, inv2a, b, d2, r, pv0, invb = _design(designs, k)
         mode = modes[k]
         zk = zs[k, sel_z[m]]
         gcnt = 0
@@ -534,7 +525,7 @@ def _cond_kernel(X, Y, Z, designs, zs, consts, modes, det_margin, sel_k, sel_z, 
             for t in range(nb):
                 j = j0 + t
                 (ok, det, A00, A01, A02, A10, A11, A12, A20, A21, A22, B0, B1, B2,
-                 L0, L1, L2) = three_legs(X[j], Y[j], Z[j] + zk, a, a2, inv2a, b, d2, r, pv0,
+                 L0, L1, L2) = three_legs(X[j], Y[j], Z[j] + zk, a, inv2a, b, d2, r, pv0,
                                           invb, c, s, c3min, c3max, cm1, sm1, ch1, cm2, sm2,
                                           ch2, cp0, cp1, cp2, sp0, sp1, sp2)
                 gdb[t] = ok & (det * mode > 0.0) & (abs(det) >= det_margin * (L0 * L1 * L2))
@@ -589,12 +580,12 @@ def _points_kernel(X, Y, Z, designs, zs, consts, sel_k, sel_z, out_ok, out_w, ou
      cp0, cp1, cp2, sp0, sp1, sp2) = _unpack(consts)
     for m in prange(sel_k.shape[0]):
         k = sel_k[m]
-        a, a2, inv2a, b, d2, r, pv0, invb = _design(designs, k)
+        a, inv2a, b, d2, r, pv0, invb = _design(designs, k)
         zk = zs[k, sel_z[m]]
         for j in range(npts):
             # Algorithm 1 lines 9-11, the shift on a copy (ERRATA E12)
             (ok, det, _, _, _, _, _, _, _, _, _, B0, B1, B2, L0, L1, L2) = three_legs(
-                X[j], Y[j], Z[j] + zk, a, a2, inv2a, b, d2, r, pv0, invb, c, s, c3min, c3max,
+                X[j], Y[j], Z[j] + zk, a, inv2a, b, d2, r, pv0, invb, c, s, c3min, c3max,
                 cm1, sm1, ch1, cm2, sm2, ch2, cp0, cp1, cp2, sp0, sp1, sp2)
             w = abs(B0 * B1 * B2 / det)  # eq 44 = |det J|, J = A_r^-1 B
             out_ok[m, j] = ok
@@ -659,7 +650,7 @@ def _mode_kernel(designs, consts, nsamp, out):
     (c, s, cm1, sm1, ch1, cm2, sm2, ch2, c3min, c3max,
      cp0, cp1, cp2, sp0, sp1, sp2) = _unpack(consts)
     for k in prange(designs.shape[0]):
-        a, a2, inv2a, b, d2, r, pv0, invb = _design(designs, k)
+        a, inv2a, b, d2, r, pv0, invb = _design(designs, k)
         zmax = 2.0 * (a + b + d2)
         best = -1.0
         sign = 0.0
@@ -674,16 +665,11 @@ def _mode_kernel(designs, consts, nsamp, out):
             continue
         for iz in range(nsamp):
             pw = 1e-4 + (zmax - 1e-4) * iz / (nsamp - 1)
-            ok0, A00, A01, A02, B0, L0 = leg_rows(X0, pw, a2 - q0, Kl0, c30, s30, cp0, sp0,
-                                                  a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-            ok1, A10, A11, A12, B1, L1 = leg_rows(X1, pw, a2 - q1, Kl1, c31, s31, cp1, sp1,
-                                                  a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-            ok2, A20, A21, A22, B2, L2 = leg_rows(X2, pw, a2 - q2, Kl2, c32, s32, cp2, sp2,
-                                                  a, inv2a, cm1, sm1, ch1, cm2, sm2, ch2)
-            if not (ok0 & ok1 & ok2):
+            (ok, det, _, _, _, _, _, _, _, _, _, _, _, _, L0, L1, L2) = three_rows(
+                X0, X1, X2, c30, c31, c32, s30, s31, s32, Kl0, Kl1, Kl2, q0, q1, q2, pw, a,
+                inv2a, cm1, sm1, ch1, cm2, sm2, ch2, cp0, cp1, cp2, sp0, sp1, sp2)
+            if not ok:
                 continue
-            det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
-                   + A02 * (A10 * A21 - A11 * A20))
             adet = abs(det) / (L0 * L1 * L2)  # rows were scaled by lam_i (see leg_rows)
             if adet > best:
                 best = adet

@@ -5,7 +5,8 @@ closed form of E3) and the leg's row of ``A_r`` and ``B_i`` (eqs 24-27), each mu
 ``lam_i = K rho^4 > 0``; the derivation is in :mod:`falcon_twin.optimize.kernel`.
 
 :func:`leg_z_free` is the part that does not depend on the shift ``z`` (eqs 8-9),
-:func:`leg_rows` the rest, :func:`three_legs` both for the three legs and ``det A_r``. They
+:func:`leg_rows` the rest, :func:`three_rows` the rest of the three legs and ``det A_r``,
+:func:`three_legs` all of it at one point. They
 are numba functions inlined into the kernels (:mod:`falcon_twin.optimize.kernel`,
 :mod:`falcon_twin.optimize.design.evaluate`); their Python source, which uses nothing but
 arithmetic, comparisons, ``math.sqrt`` and each other, also runs on mpmath numbers
@@ -19,7 +20,7 @@ import math
 
 from numba import njit
 
-__all__ = ["leg_rows", "leg_z_free", "three_legs"]
+__all__ = ["leg_rows", "leg_z_free", "three_legs", "three_rows"]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -68,17 +69,13 @@ def leg_z_free(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp, sp):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def three_legs(x, y, pw, a, a2, inv2a, b, d2, r, pv0, invb, c, s, c3min, c3max,
-               cm1, sm1, ch1, cm2, sm2, ch2, cp0, cp1, cp2, sp0, sp1, sp2):
-    # The three legs at one point (x, y) and height pw (the cloud point shifted by z):
-    # ok (every leg closes within the ranges, Algorithm 1 line 11), the rows of A_r and B
-    # times lam_i (eqs 24-27), lam_i, and det A_r times lam_0 lam_1 lam_2 (eqs 22-26).
-    o0, X0, c30, s30, K0, q0 = leg_z_free(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max,
-                                          cp0, sp0)
-    o1, X1, c31, s31, K1, q1 = leg_z_free(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max,
-                                          cp1, sp1)
-    o2, X2, c32, s32, K2, q2 = leg_z_free(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max,
-                                          cp2, sp2)
+def three_rows(X0, X1, X2, c30, c31, c32, s30, s31, s32, K0, K1, K2, q0, q1, q2, pw, a,
+               inv2a, cm1, sm1, ch1, cm2, sm2, ch2, cp0, cp1, cp2, sp0, sp1, sp2):
+    # The three legs at height pw from their z-free parts (leg_z_free's X, c3, s3, K, K^2):
+    # ok (every crank triangle closes within the ranges), det A_r times lam_0 lam_1 lam_2
+    # (eqs 22-26), the rows of A_r and B times lam_i (eqs 24-27), and lam_i. (At most 30
+    # arguments: CPython passes more as a tuple, which numba cannot inline.)
+    a2 = a * a
     ok0, A00, A01, A02, B0, L0 = leg_rows(X0, pw, a2 - q0, K0, c30, s30, cp0, sp0, a, inv2a,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
     ok1, A10, A11, A12, B1, L1 = leg_rows(X1, pw, a2 - q1, K1, c31, s31, cp1, sp1, a, inv2a,
@@ -87,5 +84,21 @@ def three_legs(x, y, pw, a, a2, inv2a, b, d2, r, pv0, invb, c, s, c3min, c3max,
                                           cm1, sm1, ch1, cm2, sm2, ch2)
     det = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
            + A02 * (A10 * A21 - A11 * A20))
-    return (o0 & o1 & o2 & ok0 & ok1 & ok2, det, A00, A01, A02, A10, A11, A12, A20, A21, A22,
-            B0, B1, B2, L0, L1, L2)
+    return (ok0 & ok1 & ok2, det, A00, A01, A02, A10, A11, A12, A20, A21, A22, B0, B1, B2,
+            L0, L1, L2)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def three_legs(x, y, pw, a, inv2a, b, d2, r, pv0, invb, c, s, c3min, c3max,
+               cm1, sm1, ch1, cm2, sm2, ch2, cp0, cp1, cp2, sp0, sp1, sp2):
+    # The three legs at one point (x, y) and height pw (the cloud point shifted by z):
+    # leg_z_free, then three_rows; ok also holds the th3 range tests (Algorithm 1 line 11).
+    o0, X0, c30, s30, K0, q0 = leg_z_free(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max,
+                                          cp0, sp0)
+    o1, X1, c31, s31, K1, q1 = leg_z_free(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max,
+                                          cp1, sp1)
+    o2, X2, c32, s32, K2, q2 = leg_z_free(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max,
+                                          cp2, sp2)
+    rows = three_rows(X0, X1, X2, c30, c31, c32, s30, s31, s32, K0, K1, K2, q0, q1, q2, pw, a,
+                      inv2a, cm1, sm1, ch1, cm2, sm2, ch2, cp0, cp1, cp2, sp0, sp1, sp2)
+    return (o0 & o1 & o2 & rows[0],) + rows[1:]

@@ -45,7 +45,7 @@ import numpy as np
 from numba import njit, prange
 
 from falcon_twin.optimize.kernel import MODE_AXIS_SAMPLES, _arc, _lam_max
-from falcon_twin.optimize.legs import leg_rows, leg_z_free
+from falcon_twin.optimize.legs import leg_z_free, three_rows
 
 __all__ = ["NPACK", "METRICS", "pack", "evaluate_packed", "point_maps", "PointMaps",
            "mode_signs"]
@@ -97,7 +97,6 @@ def _config(P, k, x, y, pw):
     (a, b, d2, r, pv0, _z, c, s, cm1, sm1, ch1, cm2, sm2, ch2, c3min, c3max,
      cp0, cp1, cp2, sp0, sp1, sp2) = _row(P, k)
     invb = 1.0 / b
-    a2 = a * a
     inv2a = 0.5 / a
     o0, X0, c30, s30, K0, q0 = leg_z_free(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp0, sp0)
     o1, X1, c31, s31, K1, q1 = leg_z_free(x, y, b, d2, r, pv0, c, s, invb, c3min, c3max, cp1, sp1)
@@ -106,15 +105,10 @@ def _config(P, k, x, y, pw):
         z0 = 0.0
         return (False, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0,
                 z0, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0, z0)
-    ok0, A00, A01, A02, B0, L0 = leg_rows(X0, pw, a2 - q0, K0, c30, s30, cp0, sp0, a, inv2a,
-                                          cm1, sm1, ch1, cm2, sm2, ch2)
-    ok1, A10, A11, A12, B1, L1 = leg_rows(X1, pw, a2 - q1, K1, c31, s31, cp1, sp1, a, inv2a,
-                                          cm1, sm1, ch1, cm2, sm2, ch2)
-    ok2, A20, A21, A22, B2, L2 = leg_rows(X2, pw, a2 - q2, K2, c32, s32, cp2, sp2, a, inv2a,
-                                          cm1, sm1, ch1, cm2, sm2, ch2)
-    ok = ok0 & ok1 & ok2
-    dets = (A00 * (A11 * A22 - A12 * A21) + A01 * (A12 * A20 - A10 * A22)
-            + A02 * (A10 * A21 - A11 * A20))  # det A_r, eqs 22-26, rows times lam_i
+    (ok, dets, A00, A01, A02, A10, A11, A12, A20, A21, A22, B0, B1, B2, L0, L1, L2) = \
+        three_rows(X0, X1, X2, c30, c31, c32, s30, s31, s32, K0, K1, K2, q0, q1, q2, pw, a,
+                   inv2a, cm1, sm1, ch1, cm2, sm2, ch2, cp0, cp1, cp2, sp0, sp1, sp2)
+    # dets: det A_r (eqs 22-26) with the rows times lam_i
     lam = L0 * L1 * L2
     det = dets / lam if ok else 0.0
     return (ok, det, dets, A00, A01, A02, A10, A11, A12, A20, A21, A22, B0, B1, B2,
