@@ -417,3 +417,19 @@ def test_a_negative_loop_gate_is_refused():
         Plant(FalconParams.preset("original"), loop_gate=-1e-6)
     with pytest.raises(ValueError, match="loop_stop_gate must be >= 0 m, got -1e-06"):
         Plant(FalconParams.preset("original"), loop_stop_gate=-1e-6)
+
+
+def test_the_published_slamming_projection_fraction(monkeypatch):
+    """docs/benchmarks.md's bench-plant block: under benchmarks/bench_plant.py's slamming PWM
+    (3000 periods from home) the loop projection fired on 0.1 % of the periods (3 of 3000)."""
+    from repo_scripts import ROOT, load
+
+    from falcon_twin.experiments.common import quadrature_encoders
+
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    bench = load("benchmarks/bench_plant.py")
+    plant = Plant(quadrature_encoders(FalconParams.preset("optimized")))
+    for u in bench._slamming(3000):
+        plant.write(u)
+        plant.step(1)
+    assert 0 < plant.loop_projections <= 9  # 0.1 % published: 3 of 3000

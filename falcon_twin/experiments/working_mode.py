@@ -250,8 +250,7 @@ def run_experiment(n_random: int = 20, *, seed: int = 15, n_drops: int = 200,
             print(line, file=stream, flush=True)
 
     t0 = time.perf_counter()
-    given = list(designs)
-    designs = [FalconParams.preset(p) for p in sorted(PRESETS)] + given
+    designs = [FalconParams.preset(p) for p in sorted(PRESETS)] + list(designs)
     extra, refused = random_designs(n_random, seed=seed)
     designs += extra
     say(f"{len(extra)} random designs accepted by model.build, {len(refused)} refused")
