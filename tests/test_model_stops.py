@@ -162,6 +162,7 @@ def _check(params, **kw):
     assert r.overshoot_home_deg < 1.0, r
     assert r.overshoot_deg < 1.5, r
     assert r.z_min > PLATE_TOP, r
+    return r
 
 
 @pytest.mark.parametrize("k", _designs(2), ids=_name)
@@ -172,7 +173,10 @@ def test_drops_and_random_pwm_keep_the_working_mode(k):
 @pytest.mark.slow
 @pytest.mark.parametrize("k", _designs(20), ids=_name)
 def test_drops_and_random_pwm_keep_the_working_mode_full(k):
-    _check(_design(k), n_drops=200, drop_s=0.6, n_pwm=2, pwm_s=5.0, seed=2)
+    r = _check(_design(k), n_drops=200, drop_s=0.6, n_pwm=2, pwm_s=5.0, seed=2)
+    # docs/model.md's figures: falling from home 0.01-0.47 deg (the first drop, whatever the
+    # seed); the other drops up to 0.95 deg in its run, 1.01 deg with these draws (the pick)
+    assert r.overshoot_home_deg < 0.6 and r.overshoot_deg < 1.1, r
 
 
 def test_the_stop_gate_holds_the_optimized_robot_to_forward_at_its_knee_stop():
